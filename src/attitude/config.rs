@@ -1,0 +1,143 @@
+//! Configuration of the attitude filter: tuning values with their units and defaults.
+
+use core::fmt;
+
+use crate::{c, Real};
+
+/// Tuning of [`AttitudeFilter`](super::AttitudeFilter).
+///
+/// Noise is given as continuous densities so that one tuning serves any sample rate: with a sample interval `h`,
+/// the process noise of one step is `N_k = diag(σ_g²·h·I₃, σ_w²·h·I₃)` ([Kang18] Eq. (4.3.40), where the thesis
+/// leaves `N_k = diag(c·I, d·I)` as free constants), and the per-sample variance of a measured direction is
+/// `σ_i² = density²/h` ([Kang18] Sec. 4.3.5, σ₁ and σ₂).
+///
+/// Optional features are `Option`s: `None` disables them; no sentinel values.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AttitudeConfig<T> {
+    /// Gyroscope white-noise density σ_g, rad/s/√Hz. It also absorbs unmodelled gyro errors (scale, misalignment).
+    /// Default 5·10⁻³.
+    pub gyro_noise_density: T,
+    /// Gyroscope bias random walk σ_w, rad/s²/√Hz (rad/s per √s). Default 2·10⁻⁴.
+    pub gyro_bias_random_walk: T,
+    /// Direction noise density of the normalised accelerometer, rad·√s (so that the per-sample standard deviation
+    /// at interval `h` is `density/√h` rad). It covers sensor noise and the accelerations of motion. Default 1·10⁻².
+    pub acc_direction_noise_density: T,
+    /// Direction noise density of the normalised magnetometer, rad·√s. Default 3·10⁻².
+    pub mag_direction_noise_density: T,
+    /// The norm of gravity used by the accelerometer norm gate, m/s². Default 9.81.
+    pub gravity_mps2: T,
+    /// Reject the accelerometer when `|‖a‖/g − 1|` exceeds this fraction ([Kang18] App. A.7, the reliability
+    /// indicator with threshold γ₁). `None`: never reject on the norm. Default `Some(0.2)`.
+    pub acc_norm_gate: Option<T>,
+    /// Reject the magnetometer when `|‖m‖/m_ref − 1|` exceeds this fraction, `m_ref` being the field norm learnt at
+    /// the first magnetometer sample ([Kang18] App. A.7, threshold γ₂). `None`: never reject on the norm.
+    /// Default `Some(0.2)`.
+    pub mag_norm_gate: Option<T>,
+    /// Reject an update whose normalised innovation squared exceeds this χ² value. `None`: no gate.
+    /// Default `None` (the norm gates handle disturbances; a χ² gate can lock out a filter that has been wrong).
+    pub nis_gate: Option<T>,
+    /// The angle φ between the up direction and the magnetic field, rad ([Kang18] Eq. (4.3.57); π/2 plus the
+    /// magnetic dip). `None`: measured from the first sample with a magnetometer. Default `None`.
+    pub mag_field_angle_rad: Option<T>,
+    /// Standard deviation of the initial orientation error when the filter initialises itself from a
+    /// measurement, rad (each axis). Default 0.1.
+    pub initial_attitude_std_rad: T,
+    /// Standard deviation of the initial gyro bias (which starts at zero), rad/s (each axis). Default 0.02.
+    pub initial_bias_std_rps: T,
+    /// Scaling α of the unscented transform, `0 < α ≤ 1`: the sigma points sit at `±α·√6` standard deviations
+    /// ([Kang18] App. A.5, Eqs. (A.5.13)–(A.5.14), with λ = 6(α² − 1)). Default 0.5.
+    pub ukf_alpha: T,
+    /// Prior-distribution parameter β of the unscented transform (2 for a Gaussian). Default 2.
+    pub ukf_beta: T,
+    /// Iterations of the weighted mean on the group ([Kang18] Algorithm 5), 1 to 10. Default 3.
+    pub mean_iterations: u8,
+    /// The largest accepted sample interval, s. A longer gap is an error: propagating a gyro sample over it would
+    /// be meaningless; re-initialise instead. Default 1.0.
+    pub max_dt_s: T,
+}
+
+impl<T: Real> Default for AttitudeConfig<T> {
+    fn default() -> Self {
+        Self {
+            gyro_noise_density: c(5e-3),
+            gyro_bias_random_walk: c(2e-4),
+            acc_direction_noise_density: c(1e-2),
+            mag_direction_noise_density: c(3e-2),
+            gravity_mps2: c(9.81),
+            acc_norm_gate: Some(c(0.2)),
+            mag_norm_gate: Some(c(0.2)),
+            nis_gate: None,
+            mag_field_angle_rad: None,
+            initial_attitude_std_rad: c(0.1),
+            initial_bias_std_rps: c(0.02),
+            ukf_alpha: c(0.5),
+            ukf_beta: c(2.0),
+            mean_iterations: 3,
+            max_dt_s: c(1.0),
+        }
+    }
+}
+
+/// A configuration value outside its valid range.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConfigError {
+    /// The name of the offending field.
+    pub field: &'static str,
+    /// What the field must satisfy.
+    pub requirement: &'static str,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "invalid attitude configuration: `{}` must be {}", self.field, self.requirement)
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for ConfigError {}
+
+fn positive<T: Real>(value: T, field: &'static str) -> Result<(), ConfigError> {
+    if value.is_finite() && value > T::zero() {
+        Ok(())
+    } else {
+        Err(ConfigError { field, requirement: "finite and > 0" })
+    }
+}
+
+fn optional_positive<T: Real>(value: Option<T>, field: &'static str) -> Result<(), ConfigError> {
+    value.map_or(Ok(()), |v| positive(v, field))
+}
+
+impl<T: Real> AttitudeConfig<T> {
+    /// Checks every field; the filter constructors call it.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive(self.gyro_noise_density, "gyro_noise_density")?;
+        positive(self.gyro_bias_random_walk, "gyro_bias_random_walk")?;
+        positive(self.acc_direction_noise_density, "acc_direction_noise_density")?;
+        positive(self.mag_direction_noise_density, "mag_direction_noise_density")?;
+        positive(self.gravity_mps2, "gravity_mps2")?;
+        optional_positive(self.acc_norm_gate, "acc_norm_gate")?;
+        optional_positive(self.mag_norm_gate, "mag_norm_gate")?;
+        optional_positive(self.nis_gate, "nis_gate")?;
+        if let Some(phi) = self.mag_field_angle_rad {
+            if !(phi.is_finite() && phi > c(1e-3) && phi < T::pi() - c(1e-3)) {
+                return Err(ConfigError {
+                    field: "mag_field_angle_rad",
+                    requirement: "finite and strictly between 0 and π (field not parallel to gravity)",
+                });
+            }
+        }
+        positive(self.initial_attitude_std_rad, "initial_attitude_std_rad")?;
+        positive(self.initial_bias_std_rps, "initial_bias_std_rps")?;
+        if !(self.ukf_alpha.is_finite() && self.ukf_alpha > T::zero() && self.ukf_alpha <= T::one()) {
+            return Err(ConfigError { field: "ukf_alpha", requirement: "finite, > 0 and ≤ 1" });
+        }
+        if !(self.ukf_beta.is_finite() && self.ukf_beta >= T::zero()) {
+            return Err(ConfigError { field: "ukf_beta", requirement: "finite and ≥ 0" });
+        }
+        if !(1..=10).contains(&self.mean_iterations) {
+            return Err(ConfigError { field: "mean_iterations", requirement: "between 1 and 10" });
+        }
+        positive(self.max_dt_s, "max_dt_s")
+    }
+}

@@ -1,0 +1,618 @@
+//! The intrinsic unscented Kalman filter on SO(3)×R³ ([Kang18] Sec. 4.3.4).
+
+use core::fmt;
+
+use nalgebra::{Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
+
+use super::config::{AttitudeConfig, ConfigError};
+use super::wahba::{self, DirectionObservation};
+use crate::lie::so3;
+use crate::{c, Real};
+
+/// Rows/columns of the orientation error `δθ` in the 6-D error state `[δθ, δb_g]` (crate conventions).
+pub const THETA: core::ops::Range<usize> = 0..3;
+/// Rows/columns of the gyro-bias error `δb_g` in the error state.
+pub const BIAS: core::ops::Range<usize> = 3..6;
+/// Number of sigma points of the time update, `2·6 + 1` ([Kang18] Eqs. (4.3.34)–(4.3.37)).
+pub const SIGMA_POINTS: usize = 13;
+
+/// The smallest angle between the accelerometer and magnetometer directions for the pair to fix a heading: below
+/// it (about 3°) the magnetometer is rejected as parallel.
+const MIN_SIN_ACC_MAG: f64 = 0.05;
+
+/// One IMU sample. Each sample carries the time elapsed since the previous one, so rates may vary and gaps
+/// (up to [`AttitudeConfig::max_dt_s`]) are allowed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImuSample<T> {
+    /// Time since the previous sample, s. The gyro reading is held over this interval.
+    pub dt_s: T,
+    /// Angular rate in the body frame, rad/s.
+    pub gyr_body_rps: Vector3<T>,
+    /// Specific force in the body frame, m/s² (about `+g` on the up axis at rest).
+    pub acc_body_mps2: Vector3<T>,
+    /// Magnetic field in the body frame, any unit; `None` for a 6-axis IMU or a missing sample.
+    pub mag_body: Option<Vector3<T>>,
+}
+
+/// The reference magnetic field in the world frame: its angle from the up axis and its norm. The horizontal part
+/// points north, so the reference direction is `r₂ = (0, sin φ, cos φ)` in ENU ([Kang18] Eq. (4.3.57)).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MagReference<T> {
+    /// Angle φ between up and the field, rad (π/2 plus the dip angle).
+    pub field_angle_rad: T,
+    /// Norm of the field, in the unit of the magnetometer samples.
+    pub norm: T,
+}
+
+impl<T: Real> MagReference<T> {
+    /// The unit reference direction `r₂` in the world (ENU) frame.
+    pub fn direction_world(&self) -> Vector3<T> {
+        Vector3::new(T::zero(), self.field_angle_rad.sin(), self.field_angle_rad.cos())
+    }
+}
+
+/// The filter's estimate: the state `(R, b)` of the group 𝓜 = SO(3)×R³ and its right-invariant covariance
+/// ([Kang18] Sec. 4.3.1), plus the magnetic reference learnt at initialisation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AttitudeState<T: Real> {
+    /// Orientation, body to world (ENU).
+    pub world_from_body: UnitQuaternion<T>,
+    /// Gyroscope bias, rad/s, body frame: the true rate is `gyr − bias`.
+    pub gyro_bias_rps: Vector3<T>,
+    /// Covariance of the error `[δθ, δb_g]` with `R = Exp(δθ)·R̂`, `b = b̂ + δb_g` (rad², rad²/s, rad²/s²).
+    pub covariance: Matrix6<T>,
+    /// The magnetic reference, once a magnetometer sample has been seen.
+    pub mag_reference: Option<MagReference<T>>,
+}
+
+/// Which input an error or rejection is about.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Input {
+    /// The gyroscope sample.
+    Gyroscope,
+    /// The accelerometer sample.
+    Accelerometer,
+    /// The magnetometer sample.
+    Magnetometer,
+    /// The sample interval.
+    TimeStep,
+    /// A state given to [`AttitudeFilter::set_state`].
+    State,
+}
+
+/// An error of the attitude filter. Whenever a call returns one, the filter state is exactly what it was before.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum AttitudeError {
+    /// The configuration is invalid.
+    Config(ConfigError),
+    /// An input holds NaN or an infinity.
+    NonFinite(Input),
+    /// A vector input has zero norm (or too small to normalise).
+    ZeroNorm(Input),
+    /// The sample interval is not strictly positive (time went backwards or stood still).
+    NonPositiveTimeStep,
+    /// The sample interval exceeds [`AttitudeConfig::max_dt_s`]; re-initialise after such a gap.
+    TimeStepTooLarge,
+    /// A state's covariance is not symmetric positive definite, or its quaternion is not a unit quaternion.
+    InvalidState,
+    /// The call needs an initialised filter (give it a measurement first, or a state).
+    NotInitialized,
+    /// A numerical failure (a covariance lost positive definiteness); the step was discarded.
+    Numerical,
+}
+
+impl fmt::Display for Input {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Gyroscope => "gyroscope",
+            Self::Accelerometer => "accelerometer",
+            Self::Magnetometer => "magnetometer",
+            Self::TimeStep => "time step",
+            Self::State => "state",
+        })
+    }
+}
+
+impl fmt::Display for AttitudeError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Config(e) => e.fmt(f),
+            Self::NonFinite(i) => write!(f, "the {i} input is not finite (NaN or infinity)"),
+            Self::ZeroNorm(i) => write!(f, "the {i} vector has zero norm and gives no direction"),
+            Self::NonPositiveTimeStep => f.write_str("the sample interval is not positive (time went backwards?)"),
+            Self::TimeStepTooLarge => f.write_str("the sample interval exceeds max_dt_s; re-initialise after a gap"),
+            Self::InvalidState => {
+                f.write_str("the state is invalid: non-finite, non-unit quaternion or covariance not SPD")
+            }
+            Self::NotInitialized => f.write_str("the filter is not initialised yet"),
+            Self::Numerical => f.write_str("numerical failure: the covariance lost positive definiteness"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for AttitudeError {}
+
+impl From<ConfigError> for AttitudeError {
+    fn from(e: ConfigError) -> Self {
+        Self::Config(e)
+    }
+}
+
+/// How a direction sensor was used by an update.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VectorUse {
+    /// It entered the measurement.
+    Used,
+    /// No sample was given.
+    Absent,
+    /// Its norm was outside the configured gate ([Kang18] App. A.7, the vector selector).
+    RejectedNorm,
+    /// The magnetometer was nearly parallel to the accelerometer: no heading information.
+    RejectedParallel,
+    /// The measurement failed the χ² gate on the normalised innovation.
+    RejectedInnovation,
+    /// Not used because the accelerometer was rejected (the magnetometer alone does not enter).
+    NotUsable,
+}
+
+/// What one measurement update did: a value returned by every update (diagnostics, no logging in the core).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UpdateReport<T> {
+    /// This call initialised the filter from its measurement (the gyro sample was not integrated).
+    pub initialized: bool,
+    /// How the accelerometer was used.
+    pub acc: VectorUse,
+    /// How the magnetometer was used.
+    pub mag: VectorUse,
+    /// Degrees of freedom of the measurement: 3 (Wahba, gravity and field), 2 (gravity only) or 0 (no update).
+    pub dof: u8,
+    /// The innovation `δ = Log(Y·R̂ᵀ)` ([Kang18] Eq. (4.3.48)), world frame, rad. With `dof = 2` its z component is
+    /// zero (the rotation tilting the measured gravity onto the up axis).
+    pub innovation: Vector3<T>,
+    /// The normalised innovation squared `δᵀ·P_yy⁻¹·δ` (χ² with `dof` degrees of freedom when consistent).
+    pub nis: T,
+}
+
+impl<T: Real> UpdateReport<T> {
+    fn empty(acc: VectorUse, mag: VectorUse) -> Self {
+        Self { initialized: false, acc, mag, dof: 0, innovation: Vector3::zeros(), nis: T::zero() }
+    }
+}
+
+/// Derived coefficients of the unscented transform ([Kang18] Eqs. (A.5.13)–(A.5.14), N_x = 6).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UkfWeights<T> {
+    /// Sigma-point scale `γ = √(N_x + λ) = α·√6`.
+    pub gamma: T,
+    /// Mean weight of the centre point, `w_m⁰ = 1 − 1/α²`.
+    pub mean_center: T,
+    /// Covariance weight of the centre point, `w_c⁰ = w_m⁰ + 1 − α² + β`.
+    pub cov_center: T,
+    /// Weight of each of the 12 other points, `1/(12·α²)` for mean and covariance.
+    pub other: T,
+}
+
+impl<T: Real> UkfWeights<T> {
+    /// The weights for scaling `alpha` and prior parameter `beta`.
+    pub fn new(alpha: T, beta: T) -> Self {
+        let a2 = alpha * alpha;
+        let mean_center = T::one() - T::one() / a2;
+        Self {
+            gamma: alpha * c::<T>(6.0).sqrt(),
+            mean_center,
+            cov_center: mean_center + T::one() - a2 + beta,
+            other: T::one() / (c::<T>(12.0) * a2),
+        }
+    }
+}
+
+/// The 13 sigma points of a state: `(R̂, b̂)`, then `(Exp(±γ·s_i^R)·R̂, b̂ ± γ·s_i^b)` for the columns `s_i` of the
+/// lower Cholesky factor of `P` ([Kang18] Eqs. (4.3.34)–(4.3.37), (4.2.3)). Fails if `P` is not positive definite.
+pub fn sigma_points<T: Real>(
+    state: &AttitudeState<T>,
+    gamma: T,
+) -> Option<([UnitQuaternion<T>; SIGMA_POINTS], [Vector3<T>; SIGMA_POINTS])> {
+    let l = state.covariance.cholesky()?.unpack();
+    let mut rot = [state.world_from_body; SIGMA_POINTS];
+    let mut bias = [state.gyro_bias_rps; SIGMA_POINTS];
+    for i in 0..6 {
+        let s = l.column(i) * gamma;
+        let s_rot = Vector3::new(s[0], s[1], s[2]);
+        let s_bias = Vector3::new(s[3], s[4], s[5]);
+        rot[1 + i] = so3::exp(&s_rot) * state.world_from_body;
+        rot[7 + i] = so3::exp(&-s_rot) * state.world_from_body;
+        bias[1 + i] = state.gyro_bias_rps + s_bias;
+        bias[7 + i] = state.gyro_bias_rps - s_bias;
+    }
+    Some((rot, bias))
+}
+
+/// The weighted intrinsic mean of rotations ([Kang18] Algorithm 5): starting from `rot[0]`, repeat
+/// `T ← Exp(Σ w_i·Log(Z_i·T⁻¹))·T`.
+pub fn rotation_mean<T: Real>(
+    rot: &[UnitQuaternion<T>; SIGMA_POINTS],
+    weights: &UkfWeights<T>,
+    iterations: u8,
+) -> UnitQuaternion<T> {
+    let mut mean = rot[0];
+    for _ in 0..iterations {
+        let inv = mean.inverse();
+        let mut step = so3::log(&(rot[0] * inv)) * weights.mean_center;
+        for z in &rot[1..] {
+            step += so3::log(&(z * inv)) * weights.other;
+        }
+        mean = so3::exp(&step) * mean;
+    }
+    mean
+}
+
+/// Symmetrises a covariance and checks that it is finite and positive definite.
+fn checked_covariance<T: Real>(p: Matrix6<T>) -> Option<Matrix6<T>> {
+    let p = (p + p.transpose()) * c::<T>(0.5);
+    (p.iter().all(|x| x.is_finite()) && p.cholesky().is_some()).then_some(p)
+}
+
+fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), AttitudeError> {
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(AttitudeError::NonFinite(input));
+    }
+    let n = v.norm();
+    if !(n > c::<T>(1e-18)) || !n.is_finite() {
+        return Err(AttitudeError::ZeroNorm(input));
+    }
+    Ok((v / n, n))
+}
+
+/// The attitude filter: the intrinsic UKF on SO(3)×R³ of Kang 2018 with the Wahba-problem measurement.
+///
+/// Call [`step`](Self::step) once per IMU sample (or [`predict`](Self::predict) and
+/// [`update`](Self::update) separately). The first accepted accelerometer sample initialises the orientation
+/// (from Wahba's problem with a magnetometer, with the heading referenced to magnetic north; from gravity alone
+/// otherwise, with zero yaw), unless a state was given with [`with_state`](Self::with_state).
+///
+/// Beyond the thesis:
+/// - noise is parameterised by densities and each sample has its own interval;
+/// - without a usable magnetometer sample the update is the 2-D gravity direction measurement (the Wahba
+///   measurement in the limit σ₂ → ∞, whose information about the heading is zero), where the thesis's vector
+///   selector substitutes the prediction `R̂ᵀ·r₂` and so claims heading information it never measured;
+/// - the covariance update uses the Joseph form before the `J_l` correction of Eq. (4.3.50);
+/// - every call is transactional: an error leaves the state untouched.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AttitudeFilter<T: Real> {
+    config: AttitudeConfig<T>,
+    weights: UkfWeights<T>,
+    state: Option<AttitudeState<T>>,
+}
+
+impl<T: Real> AttitudeFilter<T> {
+    /// A filter that initialises itself from its first accepted measurement.
+    pub fn new(config: AttitudeConfig<T>) -> Result<Self, ConfigError> {
+        config.validate()?;
+        Ok(Self { weights: UkfWeights::new(config.ukf_alpha, config.ukf_beta), config, state: None })
+    }
+
+    /// A filter that starts from a given state (validated like [`set_state`](Self::set_state)).
+    pub fn with_state(config: AttitudeConfig<T>, state: AttitudeState<T>) -> Result<Self, AttitudeError> {
+        let mut filter = Self::new(config)?;
+        filter.set_state(state)?;
+        Ok(filter)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &AttitudeConfig<T> {
+        &self.config
+    }
+
+    /// The unscented-transform weights derived from the configuration.
+    pub fn weights(&self) -> &UkfWeights<T> {
+        &self.weights
+    }
+
+    /// The state, once initialised.
+    pub fn state(&self) -> Option<&AttitudeState<T>> {
+        self.state.as_ref()
+    }
+
+    /// Whether the filter has a state.
+    pub fn is_initialized(&self) -> bool {
+        self.state.is_some()
+    }
+
+    /// The orientation estimate, body to world (ENU), once initialised.
+    pub fn world_from_body(&self) -> Option<UnitQuaternion<T>> {
+        self.state.map(|s| s.world_from_body)
+    }
+
+    /// The gyro-bias estimate, rad/s, once initialised.
+    pub fn gyro_bias_rps(&self) -> Option<Vector3<T>> {
+        self.state.map(|s| s.gyro_bias_rps)
+    }
+
+    /// Replaces the state after checking it: finite values, a unit quaternion (renormalised when its norm is
+    /// within 1e-3 of one), a magnetic reference with a positive norm and an angle in (0, π), and a covariance
+    /// that is symmetric positive definite (it is symmetrised).
+    pub fn set_state(&mut self, state: AttitudeState<T>) -> Result<(), AttitudeError> {
+        let q = state.world_from_body.quaternion();
+        let q_norm = q.norm();
+        let finite = q.coords.iter().all(|x| x.is_finite()) && state.gyro_bias_rps.iter().all(|x| x.is_finite());
+        if !finite || (q_norm - T::one()).abs() > c(1e-3) {
+            return Err(AttitudeError::InvalidState);
+        }
+        if let Some(m) = state.mag_reference {
+            let ok = m.norm.is_finite()
+                && m.norm > T::zero()
+                && m.field_angle_rad.is_finite()
+                && m.field_angle_rad > T::zero()
+                && m.field_angle_rad < T::pi();
+            if !ok {
+                return Err(AttitudeError::InvalidState);
+            }
+        }
+        let covariance = checked_covariance(state.covariance).ok_or(AttitudeError::InvalidState)?;
+        self.state = Some(AttitudeState {
+            world_from_body: UnitQuaternion::new_normalize(*q),
+            covariance,
+            ..state
+        });
+        Ok(())
+    }
+
+    /// Forgets the state; the next measurement initialises the filter again.
+    pub fn reset(&mut self) {
+        self.state = None;
+    }
+
+    fn check_dt(&self, dt_s: T) -> Result<(), AttitudeError> {
+        if !dt_s.is_finite() {
+            Err(AttitudeError::NonFinite(Input::TimeStep))
+        } else if dt_s <= T::zero() {
+            Err(AttitudeError::NonPositiveTimeStep)
+        } else if dt_s > self.config.max_dt_s {
+            Err(AttitudeError::TimeStepTooLarge)
+        } else {
+            Ok(())
+        }
+    }
+
+    /// Processes one sample: the time update with its gyro reading, then the measurement update with its
+    /// accelerometer (and magnetometer). On an uninitialised filter the sample initialises it instead.
+    pub fn step(&mut self, sample: &ImuSample<T>) -> Result<UpdateReport<T>, AttitudeError> {
+        self.check_dt(sample.dt_s)?;
+        if !sample.gyr_body_rps.iter().all(|x| x.is_finite()) {
+            return Err(AttitudeError::NonFinite(Input::Gyroscope));
+        }
+        let Some(state) = self.state else {
+            return self.initialize(&sample.acc_body_mps2, sample.mag_body.as_ref());
+        };
+        let predicted = self.propagate(&state, &sample.gyr_body_rps, sample.dt_s)?;
+        let (next, report) =
+            self.correct(&predicted, &sample.acc_body_mps2, sample.mag_body.as_ref(), sample.dt_s)?;
+        self.state = Some(next);
+        Ok(report)
+    }
+
+    /// The time update alone ([Kang18] Sec. 4.3.4.2): integrates the gyro reading over `dt_s`.
+    pub fn predict(&mut self, gyr_body_rps: &Vector3<T>, dt_s: T) -> Result<(), AttitudeError> {
+        self.check_dt(dt_s)?;
+        if !gyr_body_rps.iter().all(|x| x.is_finite()) {
+            return Err(AttitudeError::NonFinite(Input::Gyroscope));
+        }
+        let state = self.state.ok_or(AttitudeError::NotInitialized)?;
+        self.state = Some(self.propagate(&state, gyr_body_rps, dt_s)?);
+        Ok(())
+    }
+
+    /// The measurement update alone ([Kang18] Sec. 4.3.4.3). `dt_s` is the interval the measurement stands for,
+    /// which scales its noise (see [`AttitudeConfig`]). On an uninitialised filter it initialises it.
+    pub fn update(
+        &mut self,
+        acc_body_mps2: &Vector3<T>,
+        mag_body: Option<&Vector3<T>>,
+        dt_s: T,
+    ) -> Result<UpdateReport<T>, AttitudeError> {
+        self.check_dt(dt_s)?;
+        let Some(state) = self.state else {
+            return self.initialize(acc_body_mps2, mag_body);
+        };
+        let (next, report) = self.correct(&state, acc_body_mps2, mag_body, dt_s)?;
+        self.state = Some(next);
+        Ok(report)
+    }
+
+    fn acc_passes_gate(&self, acc_norm: T) -> bool {
+        self.config
+            .acc_norm_gate
+            .is_none_or(|gate| (acc_norm / self.config.gravity_mps2 - T::one()).abs() <= gate)
+    }
+
+    /// Initialisation ([Kang18] Sec. 4.3.4.1): the orientation from Wahba's problem on the first measurement.
+    fn initialize(
+        &mut self,
+        acc_body_mps2: &Vector3<T>,
+        mag_body: Option<&Vector3<T>>,
+    ) -> Result<UpdateReport<T>, AttitudeError> {
+        let (up_body, acc_norm) = unit(acc_body_mps2, Input::Accelerometer)?;
+        let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
+        if !self.acc_passes_gate(acc_norm) {
+            let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
+            return Ok(UpdateReport::empty(VectorUse::RejectedNorm, mag_use));
+        }
+        let tilt = so3::exp(&so3::rotation_between_unit(&up_body, &Vector3::z()));
+        let (world_from_body, mag_reference, mag_use) = match mag {
+            None => (tilt, None, VectorUse::Absent),
+            Some((mag_dir, _)) if up_body.cross(&mag_dir).norm() < c(MIN_SIN_ACC_MAG) => {
+                (tilt, None, VectorUse::RejectedParallel)
+            }
+            Some((mag_dir, mag_norm)) => {
+                let angle = self
+                    .config
+                    .mag_field_angle_rad
+                    .unwrap_or_else(|| up_body.dot(&mag_dir).acos());
+                let reference = MagReference { field_angle_rad: angle, norm: mag_norm };
+                let obs = [
+                    DirectionObservation { body: up_body, world: Vector3::z(), variance: T::one() },
+                    DirectionObservation { body: mag_dir, world: reference.direction_world(), variance: T::one() },
+                ];
+                let q = wahba::solve(&obs).map_err(|_| AttitudeError::Numerical)?;
+                (q, Some(reference), VectorUse::Used)
+            }
+        };
+        let a2 = self.config.initial_attitude_std_rad * self.config.initial_attitude_std_rad;
+        let b2 = self.config.initial_bias_std_rps * self.config.initial_bias_std_rps;
+        let covariance = Matrix6::from_diagonal(&Vector6::new(a2, a2, a2, b2, b2, b2));
+        self.state = Some(AttitudeState {
+            world_from_body,
+            gyro_bias_rps: Vector3::zeros(),
+            covariance,
+            mag_reference,
+        });
+        Ok(UpdateReport { initialized: true, ..UpdateReport::empty(VectorUse::Used, mag_use) })
+    }
+
+    /// The unscented time update ([Kang18] Eqs. (4.3.34)–(4.3.42)): sigma points, propagation
+    /// `Υ_R = R·Exp((ω − b)·h)`, `Υ_b = b` (Eq. (4.3.38)), group mean (Algorithm 5, Eq. (4.3.39)) and covariance
+    /// `Σ w_c·q·qᵀ + N_k` (Eq. (4.3.40)).
+    fn propagate(
+        &self,
+        state: &AttitudeState<T>,
+        gyr_body_rps: &Vector3<T>,
+        dt_s: T,
+    ) -> Result<AttitudeState<T>, AttitudeError> {
+        let w = &self.weights;
+        let (mut rot, bias) = sigma_points(state, w.gamma).ok_or(AttitudeError::Numerical)?;
+        for (r, b) in rot.iter_mut().zip(bias.iter()) {
+            *r *= so3::exp(&((gyr_body_rps - b) * dt_s));
+        }
+        let mean_rot = rotation_mean(&rot, w, self.config.mean_iterations);
+        // The bias part of the group mean is exact after one pass: Log((R_i,b_i)(R_T,b_T)⁻¹) = (…, b_i − b_T).
+        let mut mean_bias = bias[0] * w.mean_center;
+        for b in &bias[1..] {
+            mean_bias += b * w.other;
+        }
+        let inv = mean_rot.inverse();
+        let mut covariance = Matrix6::zeros();
+        for i in 0..SIGMA_POINTS {
+            let dr = so3::log(&(rot[i] * inv));
+            let db = bias[i] - mean_bias;
+            let q = Vector6::new(dr.x, dr.y, dr.z, db.x, db.y, db.z);
+            let weight = if i == 0 { w.cov_center } else { w.other };
+            covariance += q * q.transpose() * weight;
+        }
+        let g2 = self.config.gyro_noise_density * self.config.gyro_noise_density * dt_s;
+        let w2 = self.config.gyro_bias_random_walk * self.config.gyro_bias_random_walk * dt_s;
+        covariance += Matrix6::from_diagonal(&Vector6::new(g2, g2, g2, w2, w2, w2));
+        let covariance = checked_covariance(covariance).ok_or(AttitudeError::Numerical)?;
+        Ok(AttitudeState { world_from_body: mean_rot, gyro_bias_rps: mean_bias, covariance, ..*state })
+    }
+
+    /// The measurement update ([Kang18] Eqs. (4.3.43)–(4.3.50)).
+    fn correct(
+        &self,
+        state: &AttitudeState<T>,
+        acc_body_mps2: &Vector3<T>,
+        mag_body: Option<&Vector3<T>>,
+        dt_s: T,
+    ) -> Result<(AttitudeState<T>, UpdateReport<T>), AttitudeError> {
+        let (up_body, acc_norm) = unit(acc_body_mps2, Input::Accelerometer)?;
+        let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
+        if !self.acc_passes_gate(acc_norm) {
+            let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
+            return Ok((*state, UpdateReport::empty(VectorUse::RejectedNorm, mag_use)));
+        }
+        let mut next = *state;
+        let (mag_dir, mag_use) = match mag {
+            None => (None, VectorUse::Absent),
+            Some((dir, _)) if up_body.cross(&dir).norm() < c(MIN_SIN_ACC_MAG) => (None, VectorUse::RejectedParallel),
+            Some((dir, norm)) => match next.mag_reference {
+                None => {
+                    // First magnetometer sample after a gravity-only start: it defines the reference.
+                    let angle = self.config.mag_field_angle_rad.unwrap_or_else(|| up_body.dot(&dir).acos());
+                    next.mag_reference = Some(MagReference { field_angle_rad: angle, norm });
+                    (Some(dir), VectorUse::Used)
+                }
+                Some(reference) => {
+                    let within = self
+                        .config
+                        .mag_norm_gate
+                        .is_none_or(|gate| (norm / reference.norm - T::one()).abs() <= gate);
+                    if within {
+                        (Some(dir), VectorUse::Used)
+                    } else {
+                        (None, VectorUse::RejectedNorm)
+                    }
+                }
+            },
+        };
+        let acc_var = self.config.acc_direction_noise_density * self.config.acc_direction_noise_density / dt_s;
+        let result = match (mag_dir, next.mag_reference) {
+            (Some(mag_dir), Some(reference)) => {
+                let mag_var = self.config.mag_direction_noise_density * self.config.mag_direction_noise_density / dt_s;
+                let obs = [
+                    DirectionObservation { body: up_body, world: Vector3::z(), variance: acc_var },
+                    DirectionObservation { body: mag_dir, world: reference.direction_world(), variance: mag_var },
+                ];
+                // Y from Wahba (Eq. (4.3.28)), W from Lemma 4.2 (Eq. (4.3.56)), δ = Log(Y·R̂ᵀ) (Eq. (4.3.48)).
+                let y = wahba::solve(&obs).map_err(|_| AttitudeError::Numerical)?;
+                let noise = wahba::covariance_world(&obs).map_err(|_| AttitudeError::Numerical)?;
+                let innovation = so3::log(&(y * next.world_from_body.inverse()));
+                let h = SMatrix::<T, 3, 6>::identity();
+                rotation_update(&next, &h, &innovation, &noise).map(|(s, nis)| (s, nis, 3, innovation))
+            }
+            _ => {
+                // Gravity only: δ tilts the predicted up direction R̂·v₁ onto e_z; δ_z = 0.
+                let up_world = next.world_from_body * up_body;
+                let innovation = so3::rotation_between_unit(&up_world, &Vector3::z());
+                let h = SMatrix::<T, 2, 6>::identity();
+                let noise = nalgebra::Matrix2::identity() * acc_var;
+                let delta = nalgebra::Vector2::new(innovation.x, innovation.y);
+                rotation_update(&next, &h, &delta, &noise).map(|(s, nis)| (s, nis, 2, innovation))
+            }
+        };
+        let (updated, nis, dof, innovation) = result.ok_or(AttitudeError::Numerical)?;
+        let mut report = UpdateReport { initialized: false, acc: VectorUse::Used, mag: mag_use, dof, innovation, nis };
+        if self.config.nis_gate.is_some_and(|gate| nis > gate) {
+            report.acc = VectorUse::RejectedInnovation;
+            if report.mag == VectorUse::Used {
+                report.mag = VectorUse::RejectedInnovation;
+            }
+            report.dof = 0;
+            return Ok((*state, report));
+        }
+        Ok((updated, report))
+    }
+}
+
+/// The Kalman correction by a measurement of the orientation error, `δ = H·[δθ, δb] + w` with `H` selecting
+/// rotation rows. With the redrawn symmetric sigma points the unscented quantities are exactly
+/// `P_yy = H·P·Hᵀ + W` and `P_xy = P·Hᵀ` ([Kang18] Eqs. (4.3.46)–(4.3.47); a test checks this against the sigma
+/// points), so `K = P_xy·P_yy⁻¹`, `φ = K·δ`, `R̂⁺ = Exp(φ^R)·R̂`, `b̂⁺ = b̂ + φ^b` (Eq. (4.3.49)) and
+/// `P⁺ = J_l(φ)·P_ε·J_l(φ)ᵀ` (Eq. (4.3.50)) with `P_ε` in Joseph form `(I − KH)·P·(I − KH)ᵀ + K·W·Kᵀ` ([Bucy68]).
+/// Returns the new state and the NIS, or `None` if a matrix lost positive definiteness.
+fn rotation_update<T: Real, const M: usize>(
+    state: &AttitudeState<T>,
+    h: &SMatrix<T, M, 6>,
+    innovation: &SVector<T, M>,
+    noise: &SMatrix<T, M, M>,
+) -> Option<(AttitudeState<T>, T)> {
+    let p = state.covariance;
+    let p_xy = p * h.transpose();
+    let p_yy = h * p_xy + noise;
+    let chol = p_yy.cholesky()?;
+    let gain = chol.solve(&p_xy.transpose()).transpose();
+    let nis = innovation.dot(&chol.solve(innovation));
+    let phi = gain * innovation;
+    let phi_rot = Vector3::new(phi[0], phi[1], phi[2]);
+    let i_kh = Matrix6::identity() - gain * h;
+    let p_eps = i_kh * p * i_kh.transpose() + gain * noise * gain.transpose();
+    let mut j_l = Matrix6::identity();
+    j_l.fixed_view_mut::<3, 3>(0, 0).copy_from(&so3::left_jacobian(&phi_rot));
+    let covariance = checked_covariance(j_l * p_eps * j_l.transpose())?;
+    let next = AttitudeState {
+        world_from_body: so3::exp(&phi_rot) * state.world_from_body,
+        gyro_bias_rps: state.gyro_bias_rps + Vector3::new(phi[3], phi[4], phi[5]),
+        covariance,
+        ..*state
+    };
+    nis.is_finite().then_some((next, nis))
+}

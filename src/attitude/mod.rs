@@ -1,0 +1,33 @@
+//! Attitude and gyro-bias estimation: the intrinsic unscented Kalman filter on SO(3)×R³ of [Kang18] Ch. 4.
+//!
+//! - [`AttitudeFilter`] is the filter; [`AttitudeConfig`] its tuning; [`AttitudeState`] its estimate.
+//! - [`wahba`] solves Wahba's problem and gives the analytic covariance of its solution (the filter's
+//!   measurement and measurement noise).
+//!
+//! ```
+//! use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample};
+//! use liefuse::nalgebra::Vector3;
+//!
+//! let mut filter = AttitudeFilter::<f32>::new(AttitudeConfig::default()).unwrap();
+//! let sample = ImuSample {
+//!     dt_s: 0.01,
+//!     gyr_body_rps: Vector3::new(0.0, 0.0, 0.0),
+//!     acc_body_mps2: Vector3::new(0.0, 0.0, 9.81),
+//!     mag_body: Some(Vector3::new(0.0, 20.0, -40.0)),
+//! };
+//! for _ in 0..100 {
+//!     filter.step(&sample).unwrap();
+//! }
+//! let world_from_body = filter.world_from_body().unwrap();
+//! assert!(world_from_body.angle() < 0.05);
+//! ```
+
+mod config;
+mod filter;
+pub mod wahba;
+
+pub use config::{AttitudeConfig, ConfigError};
+pub use filter::{
+    rotation_mean, sigma_points, AttitudeError, AttitudeFilter, AttitudeState, ImuSample, Input, MagReference,
+    UkfWeights, UpdateReport, VectorUse, BIAS, SIGMA_POINTS, THETA,
+};

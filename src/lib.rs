@@ -1,0 +1,98 @@
+//! # liefuse
+//!
+//! Attitude and pose estimation and sensor calibration on Lie groups, written so that one code base runs on a
+//! Cortex-M microcontroller, on a desktop replaying logs, and from Python.
+//!
+//! With default features the crate is `#![no_std]` and allocates nothing: every matrix is a fixed-size nalgebra
+//! matrix and every filter state lives inline in its struct. The feature `std` adds what needs an operating system.
+//!
+//! ## Modules
+//!
+//! - [`lie`]: the groups SO(3) and SE(3): exp, log, hat/vee, adjoints, left and right Jacobians and inverses.
+//! - [`attitude`]: the intrinsic unscented Kalman filter on SO(3)×R³ of Kang 2018 (orientation and gyro bias),
+//!   whose measurement is the solution of Wahba's problem with its analytic covariance.
+//!
+//! ## Conventions
+//!
+//! These hold everywhere in the crate; function docs refer back here instead of repeating them.
+//!
+//! - **Quaternions** are Hamilton quaternions (`i·j = k`), stored and exchanged **w first** `(w, x, y, z)`.
+//!   A quaternion named `a_from_b` maps coordinates in frame `b` to frame `a`: `p_a = a_from_b · p_b`.
+//!   The attitude estimate is `world_from_body`, i.e. **body-to-world**.
+//! - **World frame** for attitude is **ENU**: x east, y north, z up. At rest an accelerometer measures the
+//!   specific force `+g·e_z` expressed in the body frame; the horizontal part of the magnetic field points north.
+//! - **Perturbations.** Group elements are perturbed on the **left** (world frame), as in the thesis of Kang:
+//!   `R = Exp(δθ)·R̂` and `b = b̂ + δb` (right-invariant error, Kang 2018 Eq. (2.3.8)). The error-state order of
+//!   the attitude UKF is `[δθ, δb_g]` (6-vector). Functions that take or return Jacobians say which side they
+//!   perturb. `Exp`/`Log` are the maps between R³ (or R⁶) and the group.
+//! - **Tangent order of SE(3)** is `(ω, v)`: rotation first, as in Kang 2018 Eq. (2.2.6).
+//! - **Units** are SI: seconds, rad, rad/s, m/s², and the magnetometer in any unit (only its direction and the
+//!   ratio of its norm to the reference norm are used). Noise is given as densities (per √Hz) so that a tuning does
+//!   not depend on the sample rate.
+//! - **Names** carry frames and clocks: `world_from_body`, `gyr_body_rps`, `dt_s`.
+//! - **Scalars**: everything is generic over [`Real`], implemented for `f32` and `f64`.
+//!
+//! ## References
+//!
+//! - \[Kang18\] D. Kang, *Geometric Algorithms for Sensor Fusion: From Calibration to State Estimation*, PhD thesis,
+//!   Seoul National University, 2018. Equation numbers `(c.s.n)` in this crate refer to it unless said otherwise.
+//! - \[Sola18\] J. Solà, J. Deray, D. Atchuthan, *A micro Lie theory for state estimation in robotics*,
+//!   arXiv:1812.01537, 2018.
+//! - \[Barfoot17\] T. D. Barfoot, *State Estimation for Robotics*, Cambridge University Press, 2017.
+//! - \[Markley88\] F. L. Markley, *Attitude determination using vector observations and the singular value
+//!   decomposition*, J. Astronautical Sciences 36(3), 1988.
+//! - \[Shuster81\] M. D. Shuster, S. D. Oh, *Three-axis attitude determination from vector observations*,
+//!   J. Guidance and Control 4(1), 1981.
+//! - \[Bucy68\] R. S. Bucy, P. D. Joseph, *Filtering for Stochastic Processes with Applications to Guidance*, 1968
+//!   (the Joseph form of the covariance update).
+#![cfg_attr(not(feature = "std"), no_std)]
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+
+#[cfg(feature = "std")]
+extern crate std;
+
+pub mod attitude;
+pub mod lie;
+
+pub use nalgebra;
+
+/// The scalar types the crate is generic over: `f32` and `f64`.
+///
+/// It is sealed: the numerical thresholds of the crate are chosen for IEEE single and double precision.
+pub trait Real: nalgebra::RealField + Copy + sealed::Sealed {
+    /// `√ε`, a threshold used to switch to series expansions.
+    fn sqrt_eps() -> Self;
+    /// `ε^(1/4)`, a threshold for expansions whose closed form loses `ε/θ²`.
+    fn eps_quarter() -> Self;
+}
+
+impl Real for f32 {
+    fn sqrt_eps() -> Self {
+        3.452_669_8e-4
+    }
+    fn eps_quarter() -> Self {
+        1.858_136_1e-2
+    }
+}
+
+impl Real for f64 {
+    fn sqrt_eps() -> Self {
+        1.490_116_119_384_765_6e-8
+    }
+    fn eps_quarter() -> Self {
+        1.220_703_125e-4
+    }
+}
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for f32 {}
+    impl Sealed for f64 {}
+}
+
+/// Converts an `f64` constant to the scalar type `T` (exact for `f64`, rounded for `f32`).
+#[inline(always)]
+pub(crate) fn c<T: Real>(x: f64) -> T {
+    nalgebra::convert(x)
+}
