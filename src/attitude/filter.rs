@@ -247,6 +247,11 @@ pub fn rotation_mean<T: Real>(
     mean
 }
 
+/// Removes the rounding drift of a product of unit quaternions.
+fn renormalized<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
+    UnitQuaternion::new_normalize(q.into_inner())
+}
+
 /// Symmetrises a covariance and checks that it is finite and positive definite.
 fn checked_covariance<T: Real>(p: Matrix6<T>) -> Option<Matrix6<T>> {
     let p = (p + p.transpose()) * c::<T>(0.5);
@@ -350,11 +355,13 @@ impl<T: Real> AttitudeFilter<T> {
             }
         }
         let covariance = checked_covariance(state.covariance).ok_or(AttitudeError::InvalidState)?;
-        self.state = Some(AttitudeState {
-            world_from_body: UnitQuaternion::new_normalize(*q),
-            covariance,
-            ..state
-        });
+        // A quaternion that is unit to rounding is kept bit for bit, so that a saved state restores exactly.
+        let world_from_body = if (q_norm - T::one()).abs() > c::<T>(8.0) * T::default_epsilon() {
+            UnitQuaternion::new_normalize(*q)
+        } else {
+            state.world_from_body
+        };
+        self.state = Some(AttitudeState { world_from_body, covariance, ..state });
         Ok(())
     }
 
@@ -503,7 +510,7 @@ impl<T: Real> AttitudeFilter<T> {
         let w2 = self.config.gyro_bias_random_walk * self.config.gyro_bias_random_walk * dt_s;
         covariance += Matrix6::from_diagonal(&Vector6::new(g2, g2, g2, w2, w2, w2));
         let covariance = checked_covariance(covariance).ok_or(AttitudeError::Numerical)?;
-        Ok(AttitudeState { world_from_body: mean_rot, gyro_bias_rps: mean_bias, covariance, ..*state })
+        Ok(AttitudeState { world_from_body: renormalized(mean_rot), gyro_bias_rps: mean_bias, covariance, ..*state })
     }
 
     /// The measurement update ([Kang18] Eqs. (4.3.43)–(4.3.50)).
@@ -609,7 +616,7 @@ fn rotation_update<T: Real, const M: usize>(
     j_l.fixed_view_mut::<3, 3>(0, 0).copy_from(&so3::left_jacobian(&phi_rot));
     let covariance = checked_covariance(j_l * p_eps * j_l.transpose())?;
     let next = AttitudeState {
-        world_from_body: so3::exp(&phi_rot) * state.world_from_body,
+        world_from_body: renormalized(so3::exp(&phi_rot) * state.world_from_body),
         gyro_bias_rps: state.gyro_bias_rps + Vector3::new(phi[3], phi[4], phi[5]),
         covariance,
         ..*state
