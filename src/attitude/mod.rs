@@ -1,6 +1,7 @@
 //! Attitude and gyro-bias estimation: the intrinsic unscented Kalman filter on SO(3)×R³ of [Kang18] Ch. 4.
 //!
 //! - [`AttitudeFilter`] is the filter; [`AttitudeConfig`] its tuning; [`AttitudeState`] its estimate.
+//! - [`metrics`] computes the error metrics of the BROAD benchmark.
 //! - [`wahba`] solves Wahba's problem and gives the analytic covariance of its solution (the filter's
 //!   measurement and measurement noise).
 //!
@@ -24,6 +25,7 @@
 
 mod config;
 mod filter;
+pub mod metrics;
 pub mod wahba;
 
 pub use config::{AttitudeConfig, ConfigError};

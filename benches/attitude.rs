@@ -1,0 +1,51 @@
+//! One predict + update step of the attitude UKF, f32 and f64, 9D (Wahba measurement) and 6D (gravity only).
+//! Kang 2018 Table 4.5 reports 8.1 µs per step (platform not stated).
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample};
+use liefuse::nalgebra::Vector3;
+use liefuse::Real;
+
+/// A slowly rotating sample stream, so that each step does real work.
+fn samples<T: Real>(with_mag: bool) -> Vec<ImuSample<T>> {
+    (0..1024)
+        .map(|k| {
+            let t = k as f64 * 0.005;
+            let (s, c) = (t.sin(), t.cos());
+            let cast = |x: f64| -> T { liefuse::nalgebra::convert(x) };
+            ImuSample {
+                dt_s: cast(0.005),
+                gyr_body_rps: Vector3::new(cast(0.3 * s), cast(-0.2), cast(0.1 * c)),
+                acc_body_mps2: Vector3::new(cast(0.3 * s), cast(0.2 * c), cast(9.8)),
+                mag_body: with_mag.then(|| Vector3::new(cast(20.0 * c), cast(20.0 * s), cast(-40.0))),
+            }
+        })
+        .collect()
+}
+
+fn bench_step<T: Real>(c: &mut Criterion, name: &str, with_mag: bool) {
+    let data = samples::<T>(with_mag);
+    let mut filter = AttitudeFilter::<T>::new(AttitudeConfig::default()).unwrap();
+    for s in &data {
+        filter.step(s).unwrap();
+    }
+    let mut i = 0;
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            i = (i + 1) % data.len();
+            black_box(filter.step(black_box(&data[i])).unwrap());
+        })
+    });
+}
+
+fn attitude(c: &mut Criterion) {
+    bench_step::<f64>(c, "attitude_step_f64_9d", true);
+    bench_step::<f32>(c, "attitude_step_f32_9d", true);
+    bench_step::<f64>(c, "attitude_step_f64_6d", false);
+    bench_step::<f32>(c, "attitude_step_f32_6d", false);
+}
+
+criterion_group!(benches, attitude);
+criterion_main!(benches);

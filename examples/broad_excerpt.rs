@@ -1,0 +1,92 @@
+//! Runs the attitude filter on an excerpt of a real BROAD recording and prints its accuracy against the optical
+//! reference with the BROAD metric (RMSE over the samples of the movement phases).
+//!
+//! ```text
+//! cargo run --release --features std --example broad_excerpt [-- FILE.csv] [--no-mag]
+//! ```
+//!
+//! FILE.csv has the columns `t_s,gx,gy,gz,ax,ay,az,mx,my,mz,qw,qx,qy,qz,movement` (rad/s, m/s², µT, reference
+//! quaternion body-to-ENU w first, movement flag); `#` lines are comments. `scripts/make_broad_excerpt.py` cuts
+//! such a file from any BROAD trial. Reference samples with NaN (optical dropouts) are left out of the metric.
+
+use std::error::Error;
+use std::process::ExitCode;
+
+use liefuse::attitude::metrics::{orientation_error, RmsAccumulator};
+use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample, VectorUse};
+use liefuse::nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+const DEFAULT_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/broad_06_fast_rotation_excerpt.csv");
+
+fn run() -> Result<(), Box<dyn Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let use_mag = !args.iter().any(|a| a == "--no-mag");
+    let path = args.iter().find(|a| !a.starts_with("--")).cloned().unwrap_or_else(|| DEFAULT_FILE.to_owned());
+    let mut reader = csv::ReaderBuilder::new().comment(Some(b'#')).from_path(&path)?;
+    let expected = ["t_s", "gx", "gy", "gz", "ax", "ay", "az", "mx", "my", "mz", "qw", "qx", "qy", "qz", "movement"];
+    let header: Vec<String> = reader.headers()?.iter().map(str::to_owned).collect();
+    if header != expected {
+        return Err(format!("{path}: expected the header {}, found {}", expected.join(","), header.join(",")).into());
+    }
+    let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default())?;
+    let mut rms = RmsAccumulator::default();
+    let (mut samples, mut acc_rejected, mut mag_rejected) = (0usize, 0usize, 0usize);
+    let mut last_t: Option<f64> = None;
+    let mut last_q = UnitQuaternion::identity();
+    let started = std::time::Instant::now();
+    for (line, record) in reader.records().enumerate() {
+        let record = record?;
+        let v: Vec<f64> = record.iter().map(str::parse).collect::<Result<_, _>>().map_err(|e| format!("row {}: {e}", line + 1))?;
+        if v.len() != expected.len() {
+            return Err(format!("row {}: {} columns, expected {}", line + 1, v.len(), expected.len()).into());
+        }
+        let dt_s = match last_t {
+            Some(t) => v[0] - t,
+            None => 1.0 / 285.714,
+        };
+        last_t = Some(v[0]);
+        let sample = ImuSample {
+            dt_s,
+            gyr_body_rps: Vector3::new(v[1], v[2], v[3]),
+            acc_body_mps2: Vector3::new(v[4], v[5], v[6]),
+            mag_body: use_mag.then(|| Vector3::new(v[7], v[8], v[9])),
+        };
+        let report = filter.step(&sample).map_err(|e| format!("row {}: {e}", line + 1))?;
+        samples += 1;
+        acc_rejected += usize::from(report.acc != VectorUse::Used);
+        mag_rejected += usize::from(use_mag && report.mag != VectorUse::Used);
+        if let Some(q) = filter.world_from_body() {
+            last_q = q;
+        }
+        let reference = Quaternion::new(v[10], v[11], v[12], v[13]);
+        if v[14] == 1.0 && reference.coords.iter().all(|x| x.is_finite()) {
+            rms.add(&orientation_error(&last_q, &UnitQuaternion::new_normalize(reference)));
+        }
+    }
+    let elapsed = started.elapsed();
+    let errors = rms.rms().ok_or("no sample of a movement phase with a valid reference")?;
+    println!("{path}");
+    println!(
+        "{samples} samples ({} mode), {} in the metric; accelerometer rejected {acc_rejected}×, magnetometer {mag_rejected}×",
+        if use_mag { "9D" } else { "6D" },
+        rms.count()
+    );
+    println!(
+        "RMSE total {:.2}°, heading {:.2}°, inclination {:.2}° (BROAD metric, movement phases)",
+        errors.total_rad.to_degrees(),
+        errors.heading_rad.to_degrees(),
+        errors.inclination_rad.to_degrees()
+    );
+    println!("{:.3} µs per sample", elapsed.as_secs_f64() * 1e6 / samples as f64);
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
