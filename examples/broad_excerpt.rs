@@ -36,7 +36,8 @@ fn run() -> Result<(), Box<dyn Error>> {
     let started = std::time::Instant::now();
     for (line, record) in reader.records().enumerate() {
         let record = record?;
-        let v: Vec<f64> = record.iter().map(str::parse).collect::<Result<_, _>>().map_err(|e| format!("row {}: {e}", line + 1))?;
+        let v: Vec<f64> =
+            record.iter().map(str::parse).collect::<Result<_, _>>().map_err(|e| format!("row {}: {e}", line + 1))?;
         if v.len() != expected.len() {
             return Err(format!("row {}: {} columns, expected {}", line + 1, v.len(), expected.len()).into());
         }

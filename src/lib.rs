@@ -72,7 +72,7 @@ impl Real for f32 {
         3.452_669_8e-4
     }
     fn eps_quarter() -> Self {
-        1.858_136_1e-2
+        1.858_136e-2
     }
 }
 

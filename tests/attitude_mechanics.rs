@@ -5,8 +5,8 @@ mod common;
 
 use common::*;
 use liefuse::attitude::{
-    rotation_mean, sigma_points, wahba, AttitudeConfig, AttitudeError, AttitudeFilter, AttitudeState, ImuSample,
-    Input, VectorUse, SIGMA_POINTS,
+    rotation_mean, sigma_points, wahba, AttitudeConfig, AttitudeError, AttitudeFilter, AttitudeState, ImuSample, Input,
+    VectorUse, SIGMA_POINTS,
 };
 use liefuse::lie::so3;
 use liefuse::nalgebra::{Matrix3, Matrix6, SMatrix, UnitQuaternion, Vector3, Vector6};
@@ -137,7 +137,8 @@ fn measurement_update_equals_the_unscented_quantities_of_the_thesis() {
 fn noise_free_prediction_is_exact_gyro_integration() {
     // Spec test 12: with no noise, no bias and P → 0 the prediction is R_k·Exp(ω^m·h), the bias unchanged.
     let mut r = rng(33);
-    let config = AttitudeConfig { gyro_noise_density: 1e-15, gyro_bias_random_walk: 1e-15, ..AttitudeConfig::default() };
+    let config =
+        AttitudeConfig { gyro_noise_density: 1e-15, gyro_bias_random_walk: 1e-15, ..AttitudeConfig::default() };
     for _ in 0..100 {
         let start = AttitudeState {
             world_from_body: random_rotation(&mut r),
@@ -258,7 +259,10 @@ fn six_axis_mode_leaves_heading_unobserved_and_fixes_inclination() {
     let up_est = s.world_from_body.inverse() * Vector3::z();
     let up_true = truth.inverse() * Vector3::z();
     assert!(up_est.angle(&up_true).to_degrees() < 3.0, "inclination tracked");
-    assert!(s.covariance[(2, 2)] > 10.0 * s.covariance[(0, 0)], "heading variance must stay large without a magnetometer");
+    assert!(
+        s.covariance[(2, 2)] > 10.0 * s.covariance[(0, 0)],
+        "heading variance must stay large without a magnetometer"
+    );
 }
 
 #[test]
@@ -347,7 +351,10 @@ fn invalid_configuration_and_state_are_rejected() {
     for s in [not_spd, nan_bias] {
         assert_eq!(filter.set_state(s), Err(AttitudeError::InvalidState));
     }
-    assert_eq!(*filter.state().unwrap(), AttitudeState { covariance: (good.covariance + good.covariance.transpose()) * 0.5, ..good });
+    assert_eq!(
+        *filter.state().unwrap(),
+        AttitudeState { covariance: (good.covariance + good.covariance.transpose()) * 0.5, ..good }
+    );
 }
 
 #[test]
@@ -379,9 +386,7 @@ fn variable_rate_and_gaps_are_handled() {
         truth *= so3::exp(&(omega * dt));
         t += dt;
         let (acc, mag) = readings(&truth);
-        filter
-            .step(&ImuSample { dt_s: dt, gyr_body_rps: omega, acc_body_mps2: acc, mag_body: Some(mag) })
-            .unwrap();
+        filter.step(&ImuSample { dt_s: dt, gyr_body_rps: omega, acc_body_mps2: acc, mag_body: Some(mag) }).unwrap();
         if k > 500 {
             let e = angle_between(&filter.world_from_body().unwrap(), &truth).to_degrees();
             assert!(e < 2.0, "step {k}: error {e}°");

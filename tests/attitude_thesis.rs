@@ -169,7 +169,15 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
         let mut r = rng(seed);
         let mut truth = random_rotation(&mut r);
         let mut bias = Vector3::new(-0.06, 0.3, 0.3);
-        let e0 = l0 * Vector6::new(normal(&mut r), normal(&mut r), normal(&mut r), normal(&mut r), normal(&mut r), normal(&mut r));
+        let e0 = l0
+            * Vector6::new(
+                normal(&mut r),
+                normal(&mut r),
+                normal(&mut r),
+                normal(&mut r),
+                normal(&mut r),
+                normal(&mut r),
+            );
         let init = AttitudeState {
             world_from_body: so3::exp(&-Vector3::new(e0[0], e0[1], e0[2])) * truth,
             gyro_bias_rps: bias - Vector3::new(e0[3], e0[4], e0[5]),

@@ -61,11 +61,35 @@ fn jacobians_match_finite_differences_on_the_manifold() {
         let ctx = format!("seed 13 point {i}");
         let t = se3::exp(xi);
         let t_inv = t.inverse();
-        assert_jacobian(&se3::left_jacobian(xi), |d| se3::log(&(se3::exp(&(xi + d)) * t_inv)), &Vector6::zeros(), 1e-6, &ctx);
-        assert_jacobian(&se3::right_jacobian(xi), |d| se3::log(&(t_inv * se3::exp(&(xi + d)))), &Vector6::zeros(), 1e-6, &ctx);
+        assert_jacobian(
+            &se3::left_jacobian(xi),
+            |d| se3::log(&(se3::exp(&(xi + d)) * t_inv)),
+            &Vector6::zeros(),
+            1e-6,
+            &ctx,
+        );
+        assert_jacobian(
+            &se3::right_jacobian(xi),
+            |d| se3::log(&(t_inv * se3::exp(&(xi + d)))),
+            &Vector6::zeros(),
+            1e-6,
+            &ctx,
+        );
         if xi.fixed_rows::<3>(0).norm() < std::f64::consts::PI - 1e-3 {
-            assert_jacobian(&se3::left_jacobian_inv(xi), |d| se3::log(&(se3::exp(d) * t)) - xi, &Vector6::zeros(), 1e-5, &ctx);
-            assert_jacobian(&se3::right_jacobian_inv(xi), |d| se3::log(&(t * se3::exp(d))) - xi, &Vector6::zeros(), 1e-5, &ctx);
+            assert_jacobian(
+                &se3::left_jacobian_inv(xi),
+                |d| se3::log(&(se3::exp(d) * t)) - xi,
+                &Vector6::zeros(),
+                1e-5,
+                &ctx,
+            );
+            assert_jacobian(
+                &se3::right_jacobian_inv(xi),
+                |d| se3::log(&(t * se3::exp(d))) - xi,
+                &Vector6::zeros(),
+                1e-5,
+                &ctx,
+            );
             let e = se3::left_jacobian(xi) * se3::left_jacobian_inv(xi) - Matrix6::identity();
             assert!(e.abs().max() < 1e-9, "{ctx}");
         }

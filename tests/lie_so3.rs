@@ -17,7 +17,8 @@ fn exp_log_round_trip_over_the_angle_range() {
     // Spec test 1: θ ∈ [1e-9, π − 1e-6].
     let mut r = rng(1);
     for i in 0..2000 {
-        let angle = if i % 2 == 0 { 1e-9 * 10f64.powf(9.0 * (i as f64) / 2000.0) } else { (PI - 1e-6) * (i as f64) / 2000.0 };
+        let angle =
+            if i % 2 == 0 { 1e-9 * 10f64.powf(9.0 * (i as f64) / 2000.0) } else { (PI - 1e-6) * (i as f64) / 2000.0 };
         let phi = rotation_vector_with_angle(&mut r, angle.max(1e-9));
         let back = so3::log(&so3::exp(&phi));
         assert!((back - phi).norm() < 1e-12 * phi.norm().max(1.0), "seed 1 i {i}: {phi} -> {back}");
@@ -84,13 +85,37 @@ fn jacobians_match_finite_differences_on_the_manifold() {
         let exp_a_inv = so3::exp(a).inverse();
         let exp_a = so3::exp(a);
         // J_l: Log(Exp(a + δ)·Exp(a)⁻¹) ≈ J_l(a)·δ.
-        assert_jacobian(&so3::left_jacobian(a), |d| so3::log(&(so3::exp(&(a + d)) * exp_a_inv)), &Vector3::zeros(), 1e-7, &ctx);
+        assert_jacobian(
+            &so3::left_jacobian(a),
+            |d| so3::log(&(so3::exp(&(a + d)) * exp_a_inv)),
+            &Vector3::zeros(),
+            1e-7,
+            &ctx,
+        );
         // J_r: Log(Exp(a)⁻¹·Exp(a + δ)) ≈ J_r(a)·δ.
-        assert_jacobian(&so3::right_jacobian(a), |d| so3::log(&(exp_a_inv * so3::exp(&(a + d)))), &Vector3::zeros(), 1e-7, &ctx);
+        assert_jacobian(
+            &so3::right_jacobian(a),
+            |d| so3::log(&(exp_a_inv * so3::exp(&(a + d)))),
+            &Vector3::zeros(),
+            1e-7,
+            &ctx,
+        );
         if a.norm() < PI - 1e-4 {
             // J_l⁻¹: Log(Exp(δ)·Exp(a)) ≈ a + J_l⁻¹(a)·δ;  J_r⁻¹: Log(Exp(a)·Exp(δ)) ≈ a + J_r⁻¹(a)·δ.
-            assert_jacobian(&so3::left_jacobian_inv(a), |d| so3::log(&(so3::exp(d) * exp_a)) - a, &Vector3::zeros(), 1e-6, &ctx);
-            assert_jacobian(&so3::right_jacobian_inv(a), |d| so3::log(&(exp_a * so3::exp(d))) - a, &Vector3::zeros(), 1e-6, &ctx);
+            assert_jacobian(
+                &so3::left_jacobian_inv(a),
+                |d| so3::log(&(so3::exp(d) * exp_a)) - a,
+                &Vector3::zeros(),
+                1e-6,
+                &ctx,
+            );
+            assert_jacobian(
+                &so3::right_jacobian_inv(a),
+                |d| so3::log(&(exp_a * so3::exp(d))) - a,
+                &Vector3::zeros(),
+                1e-6,
+                &ctx,
+            );
         }
         assert!((so3::left_jacobian(a) * so3::left_jacobian_inv(a) - Matrix3::identity()).abs().max() < 1e-9, "{ctx}");
         // Adjoint: d/dδ Log(R·Exp(δ)·Rᵀ) = Ad_R.

@@ -64,7 +64,8 @@ fn lemma_4_2_covariance_matches_the_thesis_closed_form_and_values() {
     let refs = thesis_references();
     let w = wahba::covariance_world(&observations(refs)).unwrap();
     let (s1, s2, s, c) = (SIGMA1 * SIGMA1, SIGMA2 * SIGMA2, PHI.sin(), PHI.cos());
-    let closed = Matrix3::new(s1 * s2 / (s1 + s2), 0.0, 0.0, 0.0, (s2 + s1 * c * c) / (s * s), s1 * c / s, 0.0, s1 * c / s, s1);
+    let closed =
+        Matrix3::new(s1 * s2 / (s1 + s2), 0.0, 0.0, 0.0, (s2 + s1 * c * c) / (s * s), s1 * c / s, 0.0, s1 * c / s, s1);
     assert!((w - closed).abs().max() < 1e-15);
     assert!((w[(0, 0)] - 7.13992e-5).abs() < 1e-10);
     assert!((w[(1, 1)] - 6.66333e-4).abs() < 1e-9);

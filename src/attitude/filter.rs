@@ -207,12 +207,12 @@ impl<T: Real> UkfWeights<T> {
     }
 }
 
+/// The rotation and bias parts of the 13 sigma points.
+pub type SigmaPoints<T> = ([UnitQuaternion<T>; SIGMA_POINTS], [Vector3<T>; SIGMA_POINTS]);
+
 /// The 13 sigma points of a state: `(R̂, b̂)`, then `(Exp(±γ·s_i^R)·R̂, b̂ ± γ·s_i^b)` for the columns `s_i` of the
 /// lower Cholesky factor of `P` ([Kang18] Eqs. (4.3.34)–(4.3.37), (4.2.3)). Fails if `P` is not positive definite.
-pub fn sigma_points<T: Real>(
-    state: &AttitudeState<T>,
-    gamma: T,
-) -> Option<([UnitQuaternion<T>; SIGMA_POINTS], [Vector3<T>; SIGMA_POINTS])> {
+pub fn sigma_points<T: Real>(state: &AttitudeState<T>, gamma: T) -> Option<SigmaPoints<T>> {
     let l = state.covariance.cholesky()?.unpack();
     let mut rot = [state.world_from_body; SIGMA_POINTS];
     let mut bias = [state.gyro_bias_rps; SIGMA_POINTS];
@@ -263,7 +263,7 @@ fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), Attitu
         return Err(AttitudeError::NonFinite(input));
     }
     let n = v.norm();
-    if !(n > c::<T>(1e-18)) || !n.is_finite() {
+    if n.partial_cmp(&c::<T>(1e-18)) != Some(core::cmp::Ordering::Greater) || !n.is_finite() {
         return Err(AttitudeError::ZeroNorm(input));
     }
     Ok((v / n, n))
@@ -393,8 +393,7 @@ impl<T: Real> AttitudeFilter<T> {
             return self.initialize(&sample.acc_body_mps2, sample.mag_body.as_ref());
         };
         let predicted = self.propagate(&state, &sample.gyr_body_rps, sample.dt_s)?;
-        let (next, report) =
-            self.correct(&predicted, &sample.acc_body_mps2, sample.mag_body.as_ref(), sample.dt_s)?;
+        let (next, report) = self.correct(&predicted, &sample.acc_body_mps2, sample.mag_body.as_ref(), sample.dt_s)?;
         self.state = Some(next);
         Ok(report)
     }
@@ -428,9 +427,7 @@ impl<T: Real> AttitudeFilter<T> {
     }
 
     fn acc_passes_gate(&self, acc_norm: T) -> bool {
-        self.config
-            .acc_norm_gate
-            .is_none_or(|gate| (acc_norm / self.config.gravity_mps2 - T::one()).abs() <= gate)
+        self.config.acc_norm_gate.is_none_or(|gate| (acc_norm / self.config.gravity_mps2 - T::one()).abs() <= gate)
     }
 
     /// Initialisation ([Kang18] Sec. 4.3.4.1): the orientation from Wahba's problem on the first measurement.
@@ -452,10 +449,7 @@ impl<T: Real> AttitudeFilter<T> {
                 (tilt, None, VectorUse::RejectedParallel)
             }
             Some((mag_dir, mag_norm)) => {
-                let angle = self
-                    .config
-                    .mag_field_angle_rad
-                    .unwrap_or_else(|| up_body.dot(&mag_dir).acos());
+                let angle = self.config.mag_field_angle_rad.unwrap_or_else(|| up_body.dot(&mag_dir).acos());
                 let reference = MagReference { field_angle_rad: angle, norm: mag_norm };
                 let obs = [
                     DirectionObservation { body: up_body, world: Vector3::z(), variance: T::one() },
@@ -468,12 +462,8 @@ impl<T: Real> AttitudeFilter<T> {
         let a2 = self.config.initial_attitude_std_rad * self.config.initial_attitude_std_rad;
         let b2 = self.config.initial_bias_std_rps * self.config.initial_bias_std_rps;
         let covariance = Matrix6::from_diagonal(&Vector6::new(a2, a2, a2, b2, b2, b2));
-        self.state = Some(AttitudeState {
-            world_from_body,
-            gyro_bias_rps: Vector3::zeros(),
-            covariance,
-            mag_reference,
-        });
+        self.state =
+            Some(AttitudeState { world_from_body, gyro_bias_rps: Vector3::zeros(), covariance, mag_reference });
         Ok(UpdateReport { initialized: true, ..UpdateReport::empty(VectorUse::Used, mag_use) })
     }
 
@@ -539,10 +529,8 @@ impl<T: Real> AttitudeFilter<T> {
                     (Some(dir), VectorUse::Used)
                 }
                 Some(reference) => {
-                    let within = self
-                        .config
-                        .mag_norm_gate
-                        .is_none_or(|gate| (norm / reference.norm - T::one()).abs() <= gate);
+                    let within =
+                        self.config.mag_norm_gate.is_none_or(|gate| (norm / reference.norm - T::one()).abs() <= gate);
                     if within {
                         (Some(dir), VectorUse::Used)
                     } else {

@@ -18,10 +18,7 @@ pub struct OrientationError<T> {
 
 /// The BROAD errors of `estimate` against `reference`, both `world_from_body` in ENU, from the error quaternion in
 /// the world frame `e = q_est ⊗ q_ref⁻¹`.
-pub fn orientation_error<T: Real>(
-    estimate: &UnitQuaternion<T>,
-    reference: &UnitQuaternion<T>,
-) -> OrientationError<T> {
+pub fn orientation_error<T: Real>(estimate: &UnitQuaternion<T>, reference: &UnitQuaternion<T>) -> OrientationError<T> {
     let e = (estimate * reference.inverse()).into_inner();
     let (w, z) = (e.w.abs(), e.k.abs());
     let two = c::<T>(2.0);

@@ -31,5 +31,5 @@ pub mod wahba;
 pub use config::{AttitudeConfig, ConfigError};
 pub use filter::{
     rotation_mean, sigma_points, AttitudeError, AttitudeFilter, AttitudeState, ImuSample, Input, MagReference,
-    UkfWeights, UpdateReport, VectorUse, BIAS, SIGMA_POINTS, THETA,
+    SigmaPoints, UkfWeights, UpdateReport, VectorUse, BIAS, SIGMA_POINTS, THETA,
 };

@@ -59,9 +59,7 @@ pub fn solve<T: Real>(observations: &[DirectionObservation<T>]) -> Result<UnitQu
     for o in observations {
         f += o.body * o.world.transpose() / o.variance;
     }
-    let svd = f
-        .try_svd(true, true, T::default_epsilon(), 100)
-        .ok_or(WahbaError::Numerical)?;
+    let svd = f.try_svd(true, true, T::default_epsilon(), 100).ok_or(WahbaError::Numerical)?;
     let (u, v_t) = match (svd.u, svd.v_t) {
         (Some(u), Some(v_t)) => (u, v_t),
         _ => return Err(WahbaError::Numerical),
@@ -81,7 +79,7 @@ pub fn solve<T: Real>(observations: &[DirectionObservation<T>]) -> Result<UnitQu
     }
     // The middle singular value vanishes when all directions are parallel.
     let middle = s[0] + s[1] + s[2] - s[i_min] - s[i_max];
-    if !(middle > s[i_max] * T::sqrt_eps()) {
+    if middle.partial_cmp(&(s[i_max] * T::sqrt_eps())) != Some(core::cmp::Ordering::Greater) {
         return Err(WahbaError::Degenerate);
     }
     let mut v = v_t.transpose();
@@ -107,7 +105,8 @@ fn covariance_of<T: Real>(
     // Parallel directions leave the information rank-deficient: compare its determinant with the cube of its
     // mean eigenvalue.
     let mean_eig = information.trace() / crate::c::<T>(3.0);
-    if !(information.determinant() > mean_eig * mean_eig * mean_eig * T::sqrt_eps()) {
+    let threshold = mean_eig * mean_eig * mean_eig * T::sqrt_eps();
+    if information.determinant().partial_cmp(&threshold) != Some(core::cmp::Ordering::Greater) {
         return Err(WahbaError::Degenerate);
     }
     let cov = information.try_inverse().ok_or(WahbaError::Degenerate)?;

@@ -11,28 +11,14 @@ use crate::{c, Real};
 /// The skew-symmetric matrix `[φ]` with `[φ]·x = φ × x` ([Kang18] Sec. 2.1, "skew operator").
 #[inline]
 pub fn hat<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
-    Matrix3::new(
-        T::zero(),
-        -phi.z,
-        phi.y,
-        phi.z,
-        T::zero(),
-        -phi.x,
-        -phi.y,
-        phi.x,
-        T::zero(),
-    )
+    Matrix3::new(T::zero(), -phi.z, phi.y, phi.z, T::zero(), -phi.x, -phi.y, phi.x, T::zero())
 }
 
 /// The inverse of [`hat`]: the vector of a skew-symmetric matrix. Only the skew part of `m` is read.
 #[inline]
 pub fn vee<T: Real>(m: &Matrix3<T>) -> Vector3<T> {
     let half = c::<T>(0.5);
-    Vector3::new(
-        (m[(2, 1)] - m[(1, 2)]) * half,
-        (m[(0, 2)] - m[(2, 0)]) * half,
-        (m[(1, 0)] - m[(0, 1)]) * half,
-    )
+    Vector3::new((m[(2, 1)] - m[(1, 2)]) * half, (m[(0, 2)] - m[(2, 0)]) * half, (m[(1, 0)] - m[(0, 1)]) * half)
 }
 
 /// The exponential map `Exp: R³ → SO(3)` ([Kang18] Eq. (2.2.4)), as the unit quaternion
@@ -59,11 +45,7 @@ pub fn exp<T: Real>(phi: &Vector3<T>) -> UnitQuaternion<T> {
 #[inline]
 pub fn log<T: Real>(q: &UnitQuaternion<T>) -> Vector3<T> {
     let q = q.quaternion();
-    let (w, v) = if q.w < T::zero() {
-        (-q.w, -q.imag())
-    } else {
-        (q.w, q.imag())
-    };
+    let (w, v) = if q.w < T::zero() { (-q.w, -q.imag()) } else { (q.w, q.imag()) };
     let n_sq = v.norm_squared();
     let n = n_sq.sqrt();
     // 2·atan2(n, w)/n, with the series (2/w)(1 − (n/w)²/3 + (n/w)⁴/5) for small n (w ≈ 1 there).
@@ -87,17 +69,11 @@ pub fn adjoint<T: Real>(world_from_body: &UnitQuaternion<T>) -> Matrix3<T> {
 fn jacobian_coefficients<T: Real>(theta_sq: T) -> (T, T) {
     let theta = theta_sq.sqrt();
     if theta < T::eps_quarter() {
-        (
-            c::<T>(0.5) - theta_sq / c(24.0),
-            c::<T>(1.0 / 6.0) - theta_sq / c(120.0),
-        )
+        (c::<T>(0.5) - theta_sq / c(24.0), c::<T>(1.0 / 6.0) - theta_sq / c(120.0))
     } else {
         let s_half = (theta * c(0.5)).sin();
         // 1 − cos θ = 2 sin²(θ/2) has no cancellation.
-        (
-            c::<T>(2.0) * s_half * s_half / theta_sq,
-            (theta - theta.sin()) / (theta_sq * theta),
-        )
+        (c::<T>(2.0) * s_half * s_half / theta_sq, (theta - theta.sin()) / (theta_sq * theta))
     }
 }
 
@@ -152,11 +128,7 @@ pub fn rotation_between_unit<T: Real>(from: &Vector3<T>, to: &Vector3<T>) -> Vec
         cross
     } else {
         // Antiparallel: any axis orthogonal to `from`.
-        let helper = if from.x.abs() < c(0.9) {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
+        let helper = if from.x.abs() < c(0.9) { Vector3::x() } else { Vector3::y() };
         let axis = from.cross(&helper).normalize();
         axis * T::pi()
     }

@@ -11,7 +11,6 @@
 
 use core::panic::PanicInfo;
 
-use cortex_m as _; // provides the single-core critical section that semihosting output needs
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use liefuse::attitude::metrics::orientation_error;
@@ -30,10 +29,17 @@ fn record(chunk: &[u8]) -> [f32; 14] {
     values
 }
 
+/// Waits for the debugger after semihosting exit (never reached under qemu).
+fn halt() -> ! {
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
 fn fail(message: &str) -> ! {
     hprintln!("FAIL {}", message);
     debug::exit(debug::EXIT_FAILURE);
-    loop {}
+    halt()
 }
 
 #[entry]
@@ -75,12 +81,12 @@ fn main() -> ! {
     );
     hprintln!("OK");
     debug::exit(debug::EXIT_SUCCESS);
-    loop {}
+    halt()
 }
 
 #[panic_handler]
 fn panic(info: &PanicInfo) -> ! {
     hprintln!("PANIC {}", info);
     debug::exit(debug::EXIT_FAILURE);
-    loop {}
+    halt()
 }

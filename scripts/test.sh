@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# The project's one test command (README.md, "Test"). It installs what it needs on a fresh machine with Rust,
+# Python 3.11 and gcc: the rustfmt/clippy components, the thumbv7em-none-eabihf target and qemu-system-arm.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+step() { printf '\n==> %s\n' "$*"; }
+
+step "toolchain: rustfmt, clippy, thumbv7em-none-eabihf"
+rustup component add rustfmt clippy >/dev/null 2>&1 || true
+rustup target add thumbv7em-none-eabihf >/dev/null
+if ! command -v qemu-system-arm >/dev/null 2>&1; then
+  step "installing qemu-system-arm (Debian)"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq qemu-system-arm >/dev/null
+fi
+
+step "formatting"
+cargo fmt --all --check
+(cd examples/firmware && cargo fmt --check)
+
+step "clippy (warnings denied): host with std, and the no_std core for thumbv7em-none-eabihf"
+cargo clippy --all-targets --features std -- -D warnings
+cargo clippy --no-default-features --target thumbv7em-none-eabihf -- -D warnings
+
+step "tests (unit, integration, property, doc)"
+cargo test --features std
+
+step "no_std core built for thumbv7em-none-eabihf"
+cargo build --release --no-default-features --target thumbv7em-none-eabihf
+
+step "firmware: a #![no_std] binary linking liefuse, run under qemu-system-arm (mps2-an386, Cortex-M4F)"
+(cd examples/firmware && cargo clippy --release -- -D warnings && cargo build --release)
+out=$(cd examples/firmware && timeout 120 cargo run --release 2>&1) || { echo "$out"; echo "firmware run failed"; exit 1; }
+echo "$out" | tail -n 5
+echo "$out" | grep -q '^samples 2285$' || { echo "firmware did not process the 2285 embedded samples"; exit 1; }
+echo "$out" | grep -q '^OK$' || { echo "firmware did not report OK"; exit 1; }
+
+step "all checks passed"
