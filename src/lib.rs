@@ -54,6 +54,7 @@ extern crate std;
 
 pub mod attitude;
 pub mod lie;
+mod linalg;
 
 pub use nalgebra;
 
@@ -65,6 +66,9 @@ pub trait Real: nalgebra::RealField + Copy + sealed::Sealed {
     fn sqrt_eps() -> Self;
     /// `ε^(1/4)`, a threshold for expansions whose closed form loses `ε/θ²`.
     fn eps_quarter() -> Self;
+    /// The angle (rad) below which the series of [`lie::so3::exp`] and [`lie::so3::log`] are accurate to
+    /// rounding; they replace the trigonometric functions there, which is most of the time in a filter.
+    fn series_angle() -> Self;
 }
 
 impl Real for f32 {
@@ -74,6 +78,9 @@ impl Real for f32 {
     fn eps_quarter() -> Self {
         1.858_136e-2
     }
+    fn series_angle() -> Self {
+        0.5
+    }
 }
 
 impl Real for f64 {
@@ -82,6 +89,9 @@ impl Real for f64 {
     }
     fn eps_quarter() -> Self {
         1.220_703_125e-4
+    }
+    fn series_angle() -> Self {
+        0.2
     }
 }
 

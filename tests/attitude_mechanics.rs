@@ -51,7 +51,7 @@ fn sigma_points_and_weights_reproduce_mean_and_covariance() {
             let s = random_state(&mut r);
             let (rot, bias) = sigma_points(&s, w.gamma).unwrap();
             assert_eq!(rot.len(), SIGMA_POINTS);
-            let mean = rotation_mean(&rot, &w, 4);
+            let (mean, _) = rotation_mean(&rot, &w, 4);
             assert!(angle_between(&mean, &s.world_from_body) < 1e-12, "the redrawn set's mean is X̂");
             let mut p = Matrix6::zeros();
             for i in 0..SIGMA_POINTS {
@@ -90,7 +90,7 @@ fn measurement_update_equals_the_unscented_quantities_of_the_thesis() {
 
         let w = *filter.weights();
         let (rot, bias) = sigma_points(&before, w.gamma).unwrap();
-        let y_hat = rotation_mean(&rot, &w, 4);
+        let (y_hat, _) = rotation_mean(&rot, &w, 4);
         assert!(angle_between(&y_hat, &before.world_from_body) < 1e-12, "Ŷ = R̂");
         let reference = before.mag_reference.unwrap();
         let var_a = config.acc_direction_noise_density.powi(2) / dt;

@@ -179,3 +179,25 @@ proptest! {
         prop_assert!((so3::adjoint(&(a * s)) - so3::adjoint(&a) * so3::adjoint(&s)).abs().max() < 1e-12);
     }
 }
+
+#[test]
+fn series_branches_agree_with_the_closed_forms_across_their_thresholds() {
+    // exp and log switch to Taylor series below Real::series_angle (0.2 rad in f64, 0.5 in f32).
+    let mut r = rng(9);
+    for i in 0..4000 {
+        let angle = 1e-6 + (i as f64) * 1e-3 / 4.0;
+        let axis = normal3(&mut r).normalize();
+        let phi = axis * angle;
+        let q = so3::exp(&phi);
+        let (w, k) = ((angle / 2.0).cos(), (angle / 2.0).sin() / angle);
+        let expected = liefuse::nalgebra::Quaternion::new(w, phi.x * k, phi.y * k, phi.z * k);
+        assert!((q.into_inner() - expected).norm() < 2e-16, "f64 exp at {angle}");
+        let back = so3::log(&q);
+        assert!((back - phi).norm() < 4e-16 * angle.max(1.0), "f64 log at {angle}: {}", (back - phi).norm());
+        let phi32 = phi.cast::<f32>();
+        let q32 = so3::exp(&phi32);
+        assert!((q32.into_inner().cast::<f64>() - expected).norm() < 2e-7, "f32 exp at {angle}");
+        let back32 = so3::log(&q32);
+        assert!((back32.cast::<f64>() - phi).norm() < 3e-7 * angle.max(1.0), "f32 log at {angle}");
+    }
+}

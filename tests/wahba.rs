@@ -113,3 +113,40 @@ fn monte_carlo_covariance_of_the_solution_matches_w() {
     assert!(rel < 0.03, "relative Frobenius difference {rel}");
     assert!(mean.abs().max() < 1e-3, "mean {mean}");
 }
+
+#[test]
+fn closed_form_two_vector_solution_equals_the_svd_solution() {
+    let mut r = rng(24);
+    for i in 0..5000 {
+        let truth = random_rotation(&mut r);
+        let r1 = normal3(&mut r).normalize();
+        let r2 = normal3(&mut r).normalize();
+        let noise = if i % 2 == 0 { 0.05 } else { 0.5 };
+        let v1 = (truth.inverse() * r1 + normal3(&mut r) * noise).normalize();
+        let v2 = (truth.inverse() * r2 + normal3(&mut r) * noise).normalize();
+        let var = [1e-4 * (1.0 + normal(&mut r).abs()), 1e-4 * (1.0 + 10.0 * normal(&mut r).abs())];
+        let obs = [
+            DirectionObservation { body: v1, world: r1, variance: var[0] },
+            DirectionObservation { body: v2, world: r2, variance: var[1] },
+        ];
+        if v1.cross(&v2).norm() < 1e-3 || r1.cross(&r2).norm() < 1e-3 {
+            continue;
+        }
+        let svd = wahba::solve(&obs).unwrap();
+        let closed = wahba::solve_two(&obs[0], &obs[1]).unwrap();
+        // Optimality: the gradient Σ w_i (R·v_i) × r_i vanishes at the minimiser.
+        let grad = |q: &liefuse::nalgebra::UnitQuaternion<f64>| {
+            obs.iter().map(|o| (q * o.body).cross(&o.world) / o.variance).sum::<Vector3<f64>>().norm()
+                / (1.0 / var[0] + 1.0 / var[1])
+        };
+        assert!(grad(&closed) < 1e-13, "seed 24 case {i}: gradient {:e} at the closed form", grad(&closed));
+        assert!(
+            angle_between(&svd, &closed) < 1e-7,
+            "seed 24 case {i}: {} (svd gradient {:e})",
+            angle_between(&svd, &closed),
+            grad(&svd)
+        );
+    }
+    let parallel = DirectionObservation { body: Vector3::z(), world: Vector3::z(), variance: 1.0 };
+    assert_eq!(wahba::solve_two(&parallel, &parallel), Err(WahbaError::Degenerate));
+}

@@ -7,6 +7,7 @@ use nalgebra::{Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
 use super::config::{AttitudeConfig, ConfigError};
 use super::wahba::{self, DirectionObservation};
 use crate::lie::so3;
+use crate::linalg::{cholesky_lower, cholesky_solve};
 use crate::{c, Real};
 
 /// Rows/columns of the orientation error `δθ` in the 6-D error state `[δθ, δb_g]` (crate conventions).
@@ -213,7 +214,7 @@ pub type SigmaPoints<T> = ([UnitQuaternion<T>; SIGMA_POINTS], [Vector3<T>; SIGMA
 /// The 13 sigma points of a state: `(R̂, b̂)`, then `(Exp(±γ·s_i^R)·R̂, b̂ ± γ·s_i^b)` for the columns `s_i` of the
 /// lower Cholesky factor of `P` ([Kang18] Eqs. (4.3.34)–(4.3.37), (4.2.3)). Fails if `P` is not positive definite.
 pub fn sigma_points<T: Real>(state: &AttitudeState<T>, gamma: T) -> Option<SigmaPoints<T>> {
-    let l = state.covariance.cholesky()?.unpack();
+    let l = cholesky_lower(&state.covariance)?;
     let mut rot = [state.world_from_body; SIGMA_POINTS];
     let mut bias = [state.gyro_bias_rps; SIGMA_POINTS];
     for i in 0..6 {
@@ -228,23 +229,41 @@ pub fn sigma_points<T: Real>(state: &AttitudeState<T>, gamma: T) -> Option<Sigma
     Some((rot, bias))
 }
 
-/// The weighted intrinsic mean of rotations ([Kang18] Algorithm 5): starting from `rot[0]`, repeat
-/// `T ← Exp(Σ w_i·Log(Z_i·T⁻¹))·T`.
+/// The weighted intrinsic mean of rotations ([Kang18] Algorithm 5) and the deviations `Log(Z_i·T̂⁻¹)` of the
+/// points from it. Starting from `rot[0]`, it repeats `T ← Exp(Σ w_i·Log(Z_i·T⁻¹))·T` at most `iterations` times,
+/// stopping once a pass moves the mean by less than `√ε` rad: the iteration contracts by about the square of the
+/// spread of the points per pass, so the mean is then exact to far below `√ε`, and the deviations of that pass,
+/// re-centred by the last step, are those of the new mean to second order.
 pub fn rotation_mean<T: Real>(
     rot: &[UnitQuaternion<T>; SIGMA_POINTS],
     weights: &UkfWeights<T>,
     iterations: u8,
-) -> UnitQuaternion<T> {
+) -> (UnitQuaternion<T>, [Vector3<T>; SIGMA_POINTS]) {
     let mut mean = rot[0];
+    let mut deviations = [Vector3::zeros(); SIGMA_POINTS];
+    let tolerance_sq = T::sqrt_eps() * T::sqrt_eps();
     for _ in 0..iterations {
         let inv = mean.inverse();
-        let mut step = so3::log(&(rot[0] * inv)) * weights.mean_center;
-        for z in &rot[1..] {
-            step += so3::log(&(z * inv)) * weights.other;
+        for (d, z) in deviations.iter_mut().zip(rot.iter()) {
+            *d = so3::log(&(z * inv));
+        }
+        let mut step = deviations[0] * weights.mean_center;
+        for d in &deviations[1..] {
+            step += d * weights.other;
         }
         mean = so3::exp(&step) * mean;
+        if step.norm_squared() < tolerance_sq {
+            for d in deviations.iter_mut() {
+                *d -= step;
+            }
+            return (mean, deviations);
+        }
     }
-    mean
+    let inv = mean.inverse();
+    for (d, z) in deviations.iter_mut().zip(rot.iter()) {
+        *d = so3::log(&(z * inv));
+    }
+    (mean, deviations)
 }
 
 /// Removes the rounding drift of a product of unit quaternions.
@@ -255,7 +274,7 @@ fn renormalized<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
 /// Symmetrises a covariance and checks that it is finite and positive definite.
 fn checked_covariance<T: Real>(p: Matrix6<T>) -> Option<Matrix6<T>> {
     let p = (p + p.transpose()) * c::<T>(0.5);
-    (p.iter().all(|x| x.is_finite()) && p.cholesky().is_some()).then_some(p)
+    cholesky_lower(&p).map(|_| p)
 }
 
 fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), AttitudeError> {
@@ -455,7 +474,7 @@ impl<T: Real> AttitudeFilter<T> {
                     DirectionObservation { body: up_body, world: Vector3::z(), variance: T::one() },
                     DirectionObservation { body: mag_dir, world: reference.direction_world(), variance: T::one() },
                 ];
-                let q = wahba::solve(&obs).map_err(|_| AttitudeError::Numerical)?;
+                let q = wahba::solve_two(&obs[0], &obs[1]).map_err(|_| AttitudeError::Numerical)?;
                 (q, Some(reference), VectorUse::Used)
             }
         };
@@ -481,20 +500,18 @@ impl<T: Real> AttitudeFilter<T> {
         for (r, b) in rot.iter_mut().zip(bias.iter()) {
             *r *= so3::exp(&((gyr_body_rps - b) * dt_s));
         }
-        let mean_rot = rotation_mean(&rot, w, self.config.mean_iterations);
+        let (mean_rot, deviations) = rotation_mean(&rot, w, self.config.mean_iterations);
         // The bias part of the group mean is exact after one pass: Log((R_i,b_i)(R_T,b_T)⁻¹) = (…, b_i − b_T).
         let mut mean_bias = bias[0] * w.mean_center;
         for b in &bias[1..] {
             mean_bias += b * w.other;
         }
-        let inv = mean_rot.inverse();
         let mut covariance = Matrix6::zeros();
         for i in 0..SIGMA_POINTS {
-            let dr = so3::log(&(rot[i] * inv));
-            let db = bias[i] - mean_bias;
+            let (dr, db) = (deviations[i], bias[i] - mean_bias);
             let q = Vector6::new(dr.x, dr.y, dr.z, db.x, db.y, db.z);
             let weight = if i == 0 { w.cov_center } else { w.other };
-            covariance += q * q.transpose() * weight;
+            covariance.ger(weight, &q, &q, T::one());
         }
         let g2 = self.config.gyro_noise_density * self.config.gyro_noise_density * dt_s;
         let w2 = self.config.gyro_bias_random_walk * self.config.gyro_bias_random_walk * dt_s;
@@ -547,8 +564,8 @@ impl<T: Real> AttitudeFilter<T> {
                     DirectionObservation { body: up_body, world: Vector3::z(), variance: acc_var },
                     DirectionObservation { body: mag_dir, world: reference.direction_world(), variance: mag_var },
                 ];
-                // Y from Wahba (Eq. (4.3.28)), W from Lemma 4.2 (Eq. (4.3.56)), δ = Log(Y·R̂ᵀ) (Eq. (4.3.48)).
-                let y = wahba::solve(&obs).map_err(|_| AttitudeError::Numerical)?;
+                // Y from Wahba (Eq. (4.3.27), in the closed form of `solve_two`, equal to the SVD of Eq. (4.3.28)), W from Lemma 4.2 (Eq. (4.3.56)), δ = Log(Y·R̂ᵀ) (Eq. (4.3.48)).
+                let y = wahba::solve_two(&obs[0], &obs[1]).map_err(|_| AttitudeError::Numerical)?;
                 let noise = wahba::covariance_world(&obs).map_err(|_| AttitudeError::Numerical)?;
                 let innovation = so3::log(&(y * next.world_from_body.inverse()));
                 let h = SMatrix::<T, 3, 6>::identity();
@@ -593,16 +610,23 @@ fn rotation_update<T: Real, const M: usize>(
     let p = state.covariance;
     let p_xy = p * h.transpose();
     let p_yy = h * p_xy + noise;
-    let chol = p_yy.cholesky()?;
-    let gain = chol.solve(&p_xy.transpose()).transpose();
-    let nis = innovation.dot(&chol.solve(innovation));
+    let l = cholesky_lower(&p_yy)?;
+    let gain = cholesky_solve(&l, &p_xy.transpose()).transpose();
+    let nis = innovation.dot(&cholesky_solve(&l, innovation));
     let phi = gain * innovation;
     let phi_rot = Vector3::new(phi[0], phi[1], phi[2]);
-    let i_kh = Matrix6::identity() - gain * h;
-    let p_eps = i_kh * p * i_kh.transpose() + gain * noise * gain.transpose();
-    let mut j_l = Matrix6::identity();
-    j_l.fixed_view_mut::<3, 3>(0, 0).copy_from(&so3::left_jacobian(&phi_rot));
-    let covariance = checked_covariance(j_l * p_eps * j_l.transpose())?;
+    // Joseph form with A = I − K·H: A·P = P − K·(H·P) and A·P·Aᵀ = A·P − (A·P·Hᵀ)·Kᵀ.
+    let ap = p - gain * p_xy.transpose();
+    let p_eps = ap - (ap * h.transpose()) * gain.transpose() + gain * noise * gain.transpose();
+    // J_l(φ) = diag(Q(φ^R), I₃) (Eq. (4.3.53)) acts on the rotation rows and columns only.
+    let q = so3::left_jacobian(&phi_rot);
+    let mut p_post = p_eps;
+    let rr = q * p_eps.fixed_view::<3, 3>(0, 0) * q.transpose();
+    let rb = q * p_eps.fixed_view::<3, 3>(0, 3);
+    p_post.fixed_view_mut::<3, 3>(0, 0).copy_from(&rr);
+    p_post.fixed_view_mut::<3, 3>(0, 3).copy_from(&rb);
+    p_post.fixed_view_mut::<3, 3>(3, 0).copy_from(&rb.transpose());
+    let covariance = checked_covariance(p_post)?;
     let next = AttitudeState {
         world_from_body: renormalized(so3::exp(&phi_rot) * state.world_from_body),
         gyro_bias_rps: state.gyro_bias_rps + Vector3::new(phi[3], phi[4], phi[5]),

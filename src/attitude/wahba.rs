@@ -92,6 +92,46 @@ pub fn solve<T: Real>(observations: &[DirectionObservation<T>]) -> Result<UnitQu
     Ok(UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)))
 }
 
+/// The same optimum as [`solve`] for exactly two directions, in closed form (no SVD): the optimal rotation maps
+/// the normal `v₁ × v₂` of the body pair onto the normal `r₁ × r₂` of the reference pair exactly ([Markley88],
+/// and F. L. Markley, *Attitude determination using two vector measurements*, NASA CP-1999-209235), so it is the
+/// rotation `R₀` that aligns `v₁ → r₁` and the normals, followed by the rotation about `r₁ × r₂` by
+/// `ψ = arg(w₁ + w₂·e^{iΔ})`, where `Δ` is the angle left between `R₀·v₂` and `r₂` and `w_i = 1/σ_i²`: the
+/// minimiser of `2w₁(1 − cos ψ) + 2w₂(1 − cos(Δ − ψ))`. Returns `world_from_body`.
+pub fn solve_two<T: Real>(
+    first: &DirectionObservation<T>,
+    second: &DirectionObservation<T>,
+) -> Result<UnitQuaternion<T>, WahbaError> {
+    check_variances(&[*first, *second])?;
+    let (b1, r1) = (first.body, first.world);
+    let b3 = b1.cross(&second.body);
+    let r3 = r1.cross(&second.world);
+    let (nb, nr) = (b3.norm(), r3.norm());
+    if nb.partial_cmp(&T::sqrt_eps()) != Some(core::cmp::Ordering::Greater)
+        || nr.partial_cmp(&T::sqrt_eps()) != Some(core::cmp::Ordering::Greater)
+    {
+        return Err(WahbaError::Degenerate);
+    }
+    let (b3, r3) = (b3 / nb, r3 / nr);
+    // R₀ = [r₁, r₃, r₁×r₃]·[b₁, b₃, b₁×b₃]ᵀ (b₁ ⟂ b₃ and r₁ ⟂ r₃, so both triads are orthonormal).
+    let mb = Matrix3::from_columns(&[b1, b3, b1.cross(&b3)]);
+    let mr = Matrix3::from_columns(&[r1, r3, r1.cross(&r3)]);
+    let r0 = mr * mb.transpose();
+    let u2 = r0 * second.body;
+    let (cos_d, sin_d) = (u2.dot(&second.world), r3.dot(&u2.cross(&second.world)));
+    let (w1, w2) = (T::one() / first.variance, T::one() / second.variance);
+    let (re, im) = (w1 + w2 * cos_d, w2 * sin_d);
+    let norm = (re * re + im * im).sqrt();
+    if norm.partial_cmp(&T::zero()) != Some(core::cmp::Ordering::Greater) || !norm.is_finite() {
+        return Err(WahbaError::Numerical);
+    }
+    let (c, s) = (re / norm, im / norm);
+    // Rodrigues' formula for the rotation by ψ about r₃.
+    let rot_psi = Matrix3::identity() * c + crate::lie::so3::hat(&r3) * s + r3 * r3.transpose() * (T::one() - c);
+    let r = rot_psi * r0;
+    Ok(UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)))
+}
+
 fn covariance_of<T: Real>(
     observations: &[DirectionObservation<T>],
     direction: impl Fn(&DirectionObservation<T>) -> Vector3<T>,

@@ -22,19 +22,29 @@ pub fn vee<T: Real>(m: &Matrix3<T>) -> Vector3<T> {
 }
 
 /// The exponential map `Exp: R³ → SO(3)` ([Kang18] Eq. (2.2.4)), as the unit quaternion
-/// `(cos(θ/2), sin(θ/2)·φ/θ)` with `θ = ‖φ‖`. Exact at `φ = 0`; a Taylor series is used for small angles.
+/// `(cos(θ/2), sin(θ/2)·φ/θ)` with `θ = ‖φ‖`. Exact at `φ = 0`. Below [`Real::series_angle`] both parts come from
+/// their Taylor series (truncation below rounding), which avoids the trigonometric calls.
 #[inline]
 pub fn exp<T: Real>(phi: &Vector3<T>) -> UnitQuaternion<T> {
     let theta_sq = phi.norm_squared();
-    let theta = theta_sq.sqrt();
-    let half = theta * c(0.5);
-    // sin(θ/2)/θ, with its series 1/2 − θ²/48 + θ⁴/3840 where the quotient loses precision.
-    let k = if theta < T::eps_quarter() {
-        c::<T>(0.5) - theta_sq / c(48.0) + theta_sq * theta_sq / c(3840.0)
+    let (w, k) = if theta_sq < T::series_angle() * T::series_angle() {
+        // x = (θ/2)²; cos(θ/2) = Σ (−x)ⁿ/(2n)!, sin(θ/2)/θ = ½·Σ (−x)ⁿ/(2n+1)!, through n = 5.
+        let x = theta_sq * c(0.25);
+        let cos = T::one()
+            - x * (c::<T>(1.0 / 2.0)
+                - x * (c::<T>(1.0 / 24.0)
+                    - x * (c::<T>(1.0 / 720.0) - x * (c::<T>(1.0 / 40320.0) - x * c::<T>(1.0 / 3628800.0)))));
+        let sinc = T::one()
+            - x * (c::<T>(1.0 / 6.0)
+                - x * (c::<T>(1.0 / 120.0)
+                    - x * (c::<T>(1.0 / 5040.0) - x * (c::<T>(1.0 / 362880.0) - x * c::<T>(1.0 / 39916800.0)))));
+        (cos, sinc * c(0.5))
     } else {
-        half.sin() / theta
+        let theta = theta_sq.sqrt();
+        let half = theta * c(0.5);
+        (half.cos(), half.sin() / theta)
     };
-    UnitQuaternion::new_unchecked(Quaternion::new(half.cos(), phi.x * k, phi.y * k, phi.z * k))
+    UnitQuaternion::new_unchecked(Quaternion::new(w, phi.x * k, phi.y * k, phi.z * k))
 }
 
 /// The logarithm `Log: SO(3) → R³` ([Kang18] Eq. (2.2.5)), returning the rotation vector with angle in `[0, π]`.
@@ -47,12 +57,20 @@ pub fn log<T: Real>(q: &UnitQuaternion<T>) -> Vector3<T> {
     let q = q.quaternion();
     let (w, v) = if q.w < T::zero() { (-q.w, -q.imag()) } else { (q.w, q.imag()) };
     let n_sq = v.norm_squared();
-    let n = n_sq.sqrt();
-    // 2·atan2(n, w)/n, with the series (2/w)(1 − (n/w)²/3 + (n/w)⁴/5) for small n (w ≈ 1 there).
-    let k = if n < T::eps_quarter() {
-        let r_sq = n_sq / (w * w);
-        c::<T>(2.0) / w * (T::one() - r_sq / c(3.0) + r_sq * r_sq / c(5.0))
+    // 2·atan2(n, w)/n. For small r = n/w it is (2/w)·atan(r)/r = (2/w)·Σ (−r²)ⁱ/(2i+1) through i = 7, whose
+    // truncation is below rounding for r = tan(θ/2) < series_angle/2.
+    let r_max = T::series_angle() * c(0.5);
+    let k = if n_sq < r_max * r_max * w * w {
+        let r2 = n_sq / (w * w);
+        let series = T::one()
+            - r2 * (c::<T>(1.0 / 3.0)
+                - r2 * (c::<T>(1.0 / 5.0)
+                    - r2 * (c::<T>(1.0 / 7.0)
+                        - r2 * (c::<T>(1.0 / 9.0)
+                            - r2 * (c::<T>(1.0 / 11.0) - r2 * (c::<T>(1.0 / 13.0) - r2 * c::<T>(1.0 / 15.0)))))));
+        c::<T>(2.0) / w * series
     } else {
+        let n = n_sq.sqrt();
         c::<T>(2.0) * n.atan2(w) / n
     };
     v * k
