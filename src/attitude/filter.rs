@@ -214,7 +214,11 @@ pub type SigmaPoints<T> = ([UnitQuaternion<T>; SIGMA_POINTS], [Vector3<T>; SIGMA
 /// The 13 sigma points of a state: `(R̂, b̂)`, then `(Exp(±γ·s_i^R)·R̂, b̂ ± γ·s_i^b)` for the columns `s_i` of the
 /// lower Cholesky factor of `P` ([Kang18] Eqs. (4.3.34)–(4.3.37), (4.2.3)). Fails if `P` is not positive definite.
 pub fn sigma_points<T: Real>(state: &AttitudeState<T>, gamma: T) -> Option<SigmaPoints<T>> {
-    let l = cholesky_lower(&state.covariance)?;
+    Some(sigma_points_from_factor(state, &cholesky_lower(&state.covariance)?, gamma))
+}
+
+/// [`sigma_points`] from a known lower Cholesky factor `l` of the covariance.
+fn sigma_points_from_factor<T: Real>(state: &AttitudeState<T>, l: &Matrix6<T>, gamma: T) -> SigmaPoints<T> {
     let mut rot = [state.world_from_body; SIGMA_POINTS];
     let mut bias = [state.gyro_bias_rps; SIGMA_POINTS];
     for i in 0..6 {
@@ -226,7 +230,7 @@ pub fn sigma_points<T: Real>(state: &AttitudeState<T>, gamma: T) -> Option<Sigma
         bias[1 + i] = state.gyro_bias_rps + s_bias;
         bias[7 + i] = state.gyro_bias_rps - s_bias;
     }
-    Some((rot, bias))
+    (rot, bias)
 }
 
 /// The weighted intrinsic mean of rotations ([Kang18] Algorithm 5) and the deviations `Log(Z_i·T̂⁻¹)` of the
@@ -271,10 +275,9 @@ fn renormalized<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
     UnitQuaternion::new_normalize(q.into_inner())
 }
 
-/// Symmetrises a covariance and checks that it is finite and positive definite.
-fn checked_covariance<T: Real>(p: Matrix6<T>) -> Option<Matrix6<T>> {
-    let p = (p + p.transpose()) * c::<T>(0.5);
-    cholesky_lower(&p).map(|_| p)
+/// The symmetric part of a covariance (rounding makes the products of an update slightly asymmetric).
+fn symmetrized<T: Real>(p: Matrix6<T>) -> Matrix6<T> {
+    (p + p.transpose()) * c::<T>(0.5)
 }
 
 fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), AttitudeError> {
@@ -307,13 +310,21 @@ pub struct AttitudeFilter<T: Real> {
     config: AttitudeConfig<T>,
     weights: UkfWeights<T>,
     state: Option<AttitudeState<T>>,
+    /// The lower Cholesky factor of the state's covariance: the proof that it is positive definite, and the
+    /// square root the next time update draws its sigma points from.
+    factor: Matrix6<T>,
 }
 
 impl<T: Real> AttitudeFilter<T> {
     /// A filter that initialises itself from its first accepted measurement.
     pub fn new(config: AttitudeConfig<T>) -> Result<Self, ConfigError> {
         config.validate()?;
-        Ok(Self { weights: UkfWeights::new(config.ukf_alpha, config.ukf_beta), config, state: None })
+        Ok(Self {
+            weights: UkfWeights::new(config.ukf_alpha, config.ukf_beta),
+            config,
+            state: None,
+            factor: Matrix6::zeros(),
+        })
     }
 
     /// A filter that starts from a given state (validated like [`set_state`](Self::set_state)).
@@ -373,14 +384,22 @@ impl<T: Real> AttitudeFilter<T> {
                 return Err(AttitudeError::InvalidState);
             }
         }
-        let covariance = checked_covariance(state.covariance).ok_or(AttitudeError::InvalidState)?;
         // A quaternion that is unit to rounding is kept bit for bit, so that a saved state restores exactly.
         let world_from_body = if (q_norm - T::one()).abs() > c::<T>(8.0) * T::default_epsilon() {
             UnitQuaternion::new_normalize(*q)
         } else {
             state.world_from_body
         };
-        self.state = Some(AttitudeState { world_from_body, covariance, ..state });
+        self.commit(AttitudeState { world_from_body, ..state }).map_err(|_| AttitudeError::InvalidState)
+    }
+
+    /// Makes `state` the filter's state if its covariance, symmetrised, is positive definite; otherwise leaves
+    /// everything as it was.
+    fn commit(&mut self, state: AttitudeState<T>) -> Result<(), AttitudeError> {
+        let covariance = symmetrized(state.covariance);
+        let factor = cholesky_lower(&covariance).ok_or(AttitudeError::Numerical)?;
+        self.state = Some(AttitudeState { covariance, ..state });
+        self.factor = factor;
         Ok(())
     }
 
@@ -413,7 +432,7 @@ impl<T: Real> AttitudeFilter<T> {
         };
         let predicted = self.propagate(&state, &sample.gyr_body_rps, sample.dt_s)?;
         let (next, report) = self.correct(&predicted, &sample.acc_body_mps2, sample.mag_body.as_ref(), sample.dt_s)?;
-        self.state = Some(next);
+        self.commit(next)?;
         Ok(report)
     }
 
@@ -424,8 +443,8 @@ impl<T: Real> AttitudeFilter<T> {
             return Err(AttitudeError::NonFinite(Input::Gyroscope));
         }
         let state = self.state.ok_or(AttitudeError::NotInitialized)?;
-        self.state = Some(self.propagate(&state, gyr_body_rps, dt_s)?);
-        Ok(())
+        let predicted = self.propagate(&state, gyr_body_rps, dt_s)?;
+        self.commit(predicted)
     }
 
     /// The measurement update alone ([Kang18] Sec. 4.3.4.3). `dt_s` is the interval the measurement stands for,
@@ -441,7 +460,7 @@ impl<T: Real> AttitudeFilter<T> {
             return self.initialize(acc_body_mps2, mag_body);
         };
         let (next, report) = self.correct(&state, acc_body_mps2, mag_body, dt_s)?;
-        self.state = Some(next);
+        self.commit(next)?;
         Ok(report)
     }
 
@@ -481,8 +500,7 @@ impl<T: Real> AttitudeFilter<T> {
         let a2 = self.config.initial_attitude_std_rad * self.config.initial_attitude_std_rad;
         let b2 = self.config.initial_bias_std_rps * self.config.initial_bias_std_rps;
         let covariance = Matrix6::from_diagonal(&Vector6::new(a2, a2, a2, b2, b2, b2));
-        self.state =
-            Some(AttitudeState { world_from_body, gyro_bias_rps: Vector3::zeros(), covariance, mag_reference });
+        self.commit(AttitudeState { world_from_body, gyro_bias_rps: Vector3::zeros(), covariance, mag_reference })?;
         Ok(UpdateReport { initialized: true, ..UpdateReport::empty(VectorUse::Used, mag_use) })
     }
 
@@ -496,7 +514,8 @@ impl<T: Real> AttitudeFilter<T> {
         dt_s: T,
     ) -> Result<AttitudeState<T>, AttitudeError> {
         let w = &self.weights;
-        let (mut rot, bias) = sigma_points(state, w.gamma).ok_or(AttitudeError::Numerical)?;
+        // `state` is the committed state, whose factor the filter holds.
+        let (mut rot, bias) = sigma_points_from_factor(state, &self.factor, w.gamma);
         for (r, b) in rot.iter_mut().zip(bias.iter()) {
             *r *= so3::exp(&((gyr_body_rps - b) * dt_s));
         }
@@ -516,7 +535,9 @@ impl<T: Real> AttitudeFilter<T> {
         let g2 = self.config.gyro_noise_density * self.config.gyro_noise_density * dt_s;
         let w2 = self.config.gyro_bias_random_walk * self.config.gyro_bias_random_walk * dt_s;
         covariance += Matrix6::from_diagonal(&Vector6::new(g2, g2, g2, w2, w2, w2));
-        let covariance = checked_covariance(covariance).ok_or(AttitudeError::Numerical)?;
+        if !covariance.iter().all(|x| x.is_finite()) {
+            return Err(AttitudeError::Numerical);
+        }
         Ok(AttitudeState { world_from_body: renormalized(mean_rot), gyro_bias_rps: mean_bias, covariance, ..*state })
     }
 
@@ -626,7 +647,7 @@ fn rotation_update<T: Real, const M: usize>(
     p_post.fixed_view_mut::<3, 3>(0, 0).copy_from(&rr);
     p_post.fixed_view_mut::<3, 3>(0, 3).copy_from(&rb);
     p_post.fixed_view_mut::<3, 3>(3, 0).copy_from(&rb.transpose());
-    let covariance = checked_covariance(p_post)?;
+    let covariance = symmetrized(p_post);
     let next = AttitudeState {
         world_from_body: renormalized(so3::exp(&phi_rot) * state.world_from_body),
         gyro_bias_rps: state.gyro_bias_rps + Vector3::new(phi[3], phi[4], phi[5]),
