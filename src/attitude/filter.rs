@@ -225,8 +225,11 @@ fn sigma_points_from_factor<T: Real>(state: &AttitudeState<T>, l: &Matrix6<T>, g
         let s = l.column(i) * gamma;
         let s_rot = Vector3::new(s[0], s[1], s[2]);
         let s_bias = Vector3::new(s[3], s[4], s[5]);
-        rot[1 + i] = so3::exp(&s_rot) * state.world_from_body;
-        rot[7 + i] = so3::exp(&-s_rot) * state.world_from_body;
+        // Columns 3–5 of the lower-triangular factor have no rotation part: those points keep R̂.
+        if s_rot != Vector3::zeros() {
+            rot[1 + i] = so3::exp(&s_rot) * state.world_from_body;
+            rot[7 + i] = so3::exp(&-s_rot) * state.world_from_body;
+        }
         bias[1 + i] = state.gyro_bias_rps + s_bias;
         bias[7 + i] = state.gyro_bias_rps - s_bias;
     }
@@ -234,10 +237,10 @@ fn sigma_points_from_factor<T: Real>(state: &AttitudeState<T>, l: &Matrix6<T>, g
 }
 
 /// The weighted intrinsic mean of rotations ([Kang18] Algorithm 5) and the deviations `Log(Z_i·T̂⁻¹)` of the
-/// points from it. Starting from `rot[0]`, it repeats `T ← Exp(Σ w_i·Log(Z_i·T⁻¹))·T` at most `iterations` times,
-/// stopping once a pass moves the mean by less than `√ε` rad: the iteration contracts by about the square of the
-/// spread of the points per pass, so the mean is then exact to far below `√ε`, and the deviations of that pass,
-/// re-centred by the last step, are those of the new mean to second order.
+/// points from it. Starting from `rot[0]`, it repeats `T ← Exp(s)·T` with `s = Σ w_i·Log(Z_i·T⁻¹)` at most
+/// `iterations` times. Near the mean the iteration contracts by about `σ²` per pass (`σ` the largest deviation:
+/// the next pass would move `T` by about `‖s‖·σ²`), so it stops once `‖s‖·σ < √ε`, when the mean is exact to
+/// `√ε·σ` and the deviations of that pass, re-centred by `s`, are those of the new mean to first order in `s`.
 pub fn rotation_mean<T: Real>(
     rot: &[UnitQuaternion<T>; SIGMA_POINTS],
     weights: &UkfWeights<T>,
@@ -256,7 +259,8 @@ pub fn rotation_mean<T: Real>(
             step += d * weights.other;
         }
         mean = so3::exp(&step) * mean;
-        if step.norm_squared() < tolerance_sq {
+        let spread_sq = deviations.iter().map(|d| d.norm_squared()).fold(T::zero(), |a, b| a.max(b));
+        if step.norm_squared() * spread_sq < tolerance_sq {
             for d in deviations.iter_mut() {
                 *d -= step;
             }
@@ -530,8 +534,10 @@ impl<T: Real> AttitudeFilter<T> {
             let (dr, db) = (deviations[i], bias[i] - mean_bias);
             let q = Vector6::new(dr.x, dr.y, dr.z, db.x, db.y, db.z);
             let weight = if i == 0 { w.cov_center } else { w.other };
-            covariance.ger(weight, &q, &q, T::one());
+            covariance.syger(weight, &q, &q, T::one());
         }
+        // `syger` filled the lower triangle.
+        covariance.fill_upper_triangle_with_lower_triangle();
         let g2 = self.config.gyro_noise_density * self.config.gyro_noise_density * dt_s;
         let w2 = self.config.gyro_bias_random_walk * self.config.gyro_bias_random_walk * dt_s;
         covariance += Matrix6::from_diagonal(&Vector6::new(g2, g2, g2, w2, w2, w2));
@@ -589,17 +595,15 @@ impl<T: Real> AttitudeFilter<T> {
                 let y = wahba::solve_two(&obs[0], &obs[1]).map_err(|_| AttitudeError::Numerical)?;
                 let noise = wahba::covariance_world(&obs).map_err(|_| AttitudeError::Numerical)?;
                 let innovation = so3::log(&(y * next.world_from_body.inverse()));
-                let h = SMatrix::<T, 3, 6>::identity();
-                rotation_update(&next, &h, &innovation, &noise).map(|(s, nis)| (s, nis, 3, innovation))
+                rotation_update(&next, &innovation, &noise).map(|(s, nis)| (s, nis, 3, innovation))
             }
             _ => {
                 // Gravity only: δ tilts the predicted up direction R̂·v₁ onto e_z; δ_z = 0.
                 let up_world = next.world_from_body * up_body;
                 let innovation = so3::rotation_between_unit(&up_world, &Vector3::z());
-                let h = SMatrix::<T, 2, 6>::identity();
                 let noise = nalgebra::Matrix2::identity() * acc_var;
                 let delta = nalgebra::Vector2::new(innovation.x, innovation.y);
-                rotation_update(&next, &h, &delta, &noise).map(|(s, nis)| (s, nis, 2, innovation))
+                rotation_update(&next, &delta, &noise).map(|(s, nis)| (s, nis, 2, innovation))
             }
         };
         let (updated, nis, dof, innovation) = result.ok_or(AttitudeError::Numerical)?;
@@ -616,29 +620,29 @@ impl<T: Real> AttitudeFilter<T> {
     }
 }
 
-/// The Kalman correction by a measurement of the orientation error, `δ = H·[δθ, δb] + w` with `H` selecting
-/// rotation rows. With the redrawn symmetric sigma points the unscented quantities are exactly
+/// The Kalman correction by a measurement of the orientation error, `δ = H·[δθ, δb] + w` with `H = [I_M 0]`
+/// selecting the first `M` rotation rows. With the redrawn symmetric sigma points the unscented quantities are exactly
 /// `P_yy = H·P·Hᵀ + W` and `P_xy = P·Hᵀ` ([Kang18] Eqs. (4.3.46)–(4.3.47); a test checks this against the sigma
 /// points), so `K = P_xy·P_yy⁻¹`, `φ = K·δ`, `R̂⁺ = Exp(φ^R)·R̂`, `b̂⁺ = b̂ + φ^b` (Eq. (4.3.49)) and
 /// `P⁺ = J_l(φ)·P_ε·J_l(φ)ᵀ` (Eq. (4.3.50)) with `P_ε` in Joseph form `(I − KH)·P·(I − KH)ᵀ + K·W·Kᵀ` ([Bucy68]).
 /// Returns the new state and the NIS, or `None` if a matrix lost positive definiteness.
 fn rotation_update<T: Real, const M: usize>(
     state: &AttitudeState<T>,
-    h: &SMatrix<T, M, 6>,
     innovation: &SVector<T, M>,
     noise: &SMatrix<T, M, M>,
 ) -> Option<(AttitudeState<T>, T)> {
     let p = state.covariance;
-    let p_xy = p * h.transpose();
-    let p_yy = h * p_xy + noise;
+    // H = [I_M 0] selects rotation rows: P_xy = P·Hᵀ = P[:, :M], P_yy = H·P·Hᵀ + W = P[:M, :M] + W.
+    let p_xy: SMatrix<T, 6, M> = p.fixed_view::<6, M>(0, 0).into_owned();
+    let p_yy: SMatrix<T, M, M> = p.fixed_view::<M, M>(0, 0) + noise;
     let l = cholesky_lower(&p_yy)?;
     let gain = cholesky_solve(&l, &p_xy.transpose()).transpose();
     let nis = innovation.dot(&cholesky_solve(&l, innovation));
     let phi = gain * innovation;
     let phi_rot = Vector3::new(phi[0], phi[1], phi[2]);
-    // Joseph form with A = I − K·H: A·P = P − K·(H·P) and A·P·Aᵀ = A·P − (A·P·Hᵀ)·Kᵀ.
+    // Joseph form with A = I − K·H: A·P = P − K·(H·P) = P − K·P_xyᵀ and A·P·Aᵀ = A·P − (A·P·Hᵀ)·Kᵀ.
     let ap = p - gain * p_xy.transpose();
-    let p_eps = ap - (ap * h.transpose()) * gain.transpose() + gain * noise * gain.transpose();
+    let p_eps = ap - ap.fixed_view::<6, M>(0, 0) * gain.transpose() + gain * noise * gain.transpose();
     // J_l(φ) = diag(Q(φ^R), I₃) (Eq. (4.3.53)) acts on the rotation rows and columns only.
     let q = so3::left_jacobian(&phi_rot);
     let mut p_post = p_eps;
