@@ -2,8 +2,11 @@
 //! reference with the BROAD metric (RMSE over the samples of the movement phases).
 //!
 //! ```text
-//! cargo run --release --features std --example broad_excerpt [-- FILE.csv] [--no-mag]
+//! cargo run --release --features std --example broad_excerpt [-- FILE.csv] [--no-mag] [--from S] [--to S]
 //! ```
+//!
+//! `--from`/`--to` keep only the samples with `from ≤ t_s < to` (the firmware example embeds seconds 6–14 of the
+//! bundled file, and CI compares its f32 result with this f64 one on the same samples).
 //!
 //! FILE.csv has the columns `t_s,gx,gy,gz,ax,ay,az,mx,my,mz,qw,qx,qy,qz,movement` (rad/s, m/s², µT, reference
 //! quaternion body-to-ENU w first, movement flag); `#` lines are comments. `scripts/make_broad_excerpt.py` cuts
@@ -19,9 +22,22 @@ use liefuse::nalgebra::{Quaternion, UnitQuaternion, Vector3};
 const DEFAULT_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/broad_06_fast_rotation_excerpt.csv");
 
 fn run() -> Result<(), Box<dyn Error>> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let use_mag = !args.iter().any(|a| a == "--no-mag");
-    let path = args.iter().find(|a| !a.starts_with("--")).cloned().unwrap_or_else(|| DEFAULT_FILE.to_owned());
+    let mut args = std::env::args().skip(1);
+    let (mut use_mag, mut path, mut from_s, mut to_s) =
+        (true, DEFAULT_FILE.to_owned(), f64::NEG_INFINITY, f64::INFINITY);
+    while let Some(arg) = args.next() {
+        let mut number = |name: &str| -> Result<f64, Box<dyn Error>> {
+            let v = args.next().ok_or(format!("{name} needs a value"))?;
+            v.parse().map_err(|e| format!("{name} {v}: {e}").into())
+        };
+        match arg.as_str() {
+            "--no-mag" => use_mag = false,
+            "--from" => from_s = number("--from")?,
+            "--to" => to_s = number("--to")?,
+            a if a.starts_with("--") => return Err(format!("unknown option {a}").into()),
+            a => path = a.to_owned(),
+        }
+    }
     let mut reader = csv::ReaderBuilder::new().comment(Some(b'#')).from_path(&path)?;
     let expected = ["t_s", "gx", "gy", "gz", "ax", "ay", "az", "mx", "my", "mz", "qw", "qx", "qy", "qz", "movement"];
     let header: Vec<String> = reader.headers()?.iter().map(str::to_owned).collect();
@@ -46,6 +62,9 @@ fn run() -> Result<(), Box<dyn Error>> {
             None => 1.0 / 285.714,
         };
         last_t = Some(v[0]);
+        if v[0] < from_s || v[0] >= to_s {
+            continue;
+        }
         let sample = ImuSample {
             dt_s,
             gyr_body_rps: Vector3::new(v[1], v[2], v[3]),
@@ -78,7 +97,9 @@ fn run() -> Result<(), Box<dyn Error>> {
         errors.heading_rad.to_degrees(),
         errors.inclination_rad.to_degrees()
     );
-    println!("{:.3} µs per sample", elapsed.as_secs_f64() * 1e6 / samples as f64);
+    let q = last_q.into_inner();
+    println!("final world_from_body {} {} {} {}", q.w, q.i, q.j, q.k);
+    println!("{:.3} µs per sample, reading the file included", elapsed.as_secs_f64() * 1e6 / samples as f64);
     Ok(())
 }
 

@@ -32,9 +32,25 @@ cargo build --release --no-default-features --target thumbv7em-none-eabihf
 
 step "firmware: a #![no_std] binary linking liefuse, run under qemu-system-arm (mps2-an386, Cortex-M4F)"
 (cd examples/firmware && cargo clippy --release -- -D warnings && cargo build --release)
-out=$(cd examples/firmware && timeout 120 cargo run --release 2>&1) || { echo "$out"; echo "firmware run failed"; exit 1; }
-echo "$out" | tail -n 5
+out=$(cd examples/firmware && timeout 300 cargo run --release 2>&1) || { echo "$out"; echo "firmware run failed"; exit 1; }
+echo "$out" | grep -v "^ *\(Finished\|Running\|Compiling\)"
 echo "$out" | grep -q '^samples 2285$' || { echo "firmware did not process the 2285 embedded samples"; exit 1; }
 echo "$out" | grep -q '^OK$' || { echo "firmware did not report OK"; exit 1; }
+
+step "firmware f32 result against the host f64 filter on the same samples (must agree within 0.1°)"
+host=$(cargo run -q --release --features std --example broad_excerpt -- --from 6 --to 14)
+echo "$host"
+fw_q=$(echo "$out" | sed -n 's/^world_from_body //p')
+host_q=$(echo "$host" | sed -n 's/^final world_from_body //p')
+python3 - "$fw_q" "$host_q" <<'PY'
+import math, sys
+a = [float(x) for x in sys.argv[1].split()]
+b = [float(x) for x in sys.argv[2].split()]
+na, nb = math.sqrt(sum(x * x for x in a)), math.sqrt(sum(x * x for x in b))
+dot = abs(sum(x * y for x, y in zip(a, b))) / (na * nb)
+angle = math.degrees(2 * math.acos(min(1.0, dot)))
+print(f"firmware f32 vs host f64: {angle:.5f} deg")
+sys.exit(0 if angle < 0.1 else 1)
+PY
 
 step "all checks passed"

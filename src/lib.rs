@@ -55,6 +55,7 @@ extern crate std;
 pub mod attitude;
 pub mod lie;
 mod linalg;
+mod trig;
 
 pub use nalgebra;
 

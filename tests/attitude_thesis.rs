@@ -221,3 +221,48 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
     assert!(anees > lo && anees < hi, "average NEES {anees} outside [{lo}, {hi}]");
     assert!((anis - 3.0).abs() < 0.3, "average NIS {anis} far from its 3 degrees of freedom");
 }
+
+#[test]
+fn the_f32_filter_also_beats_table_4_2() {
+    for seed in [1u64, 2, 3] {
+        let run = simulate(seed, true);
+        let c64 = thesis_config();
+        let config = AttitudeConfig::<f32> {
+            gyro_noise_density: c64.gyro_noise_density as f32,
+            gyro_bias_random_walk: c64.gyro_bias_random_walk as f32,
+            acc_direction_noise_density: c64.acc_direction_noise_density as f32,
+            mag_direction_noise_density: c64.mag_direction_noise_density as f32,
+            acc_norm_gate: None,
+            mag_norm_gate: None,
+            mag_field_angle_rad: Some(PHI as f32),
+            ..AttitudeConfig::default()
+        };
+        let init = initial_state(&run.truth[0], thesis_p0());
+        let init32 = AttitudeState {
+            world_from_body: init.world_from_body.cast::<f32>(),
+            gyro_bias_rps: init.gyro_bias_rps.cast::<f32>(),
+            covariance: init.covariance.cast::<f32>(),
+            mag_reference: None,
+        };
+        let mut filter = AttitudeFilter::with_state(config, init32).unwrap();
+        let (mut sum_att, mut sum_bias, mut count) = (0.0, 0.0, 0usize);
+        for (k, s) in run.samples.iter().enumerate() {
+            let s32 = ImuSample {
+                dt_s: s.dt_s as f32,
+                gyr_body_rps: s.gyr_body_rps.cast::<f32>(),
+                acc_body_mps2: s.acc_body_mps2.cast::<f32>(),
+                mag_body: s.mag_body.map(|m| m.cast::<f32>()),
+            };
+            filter.step(&s32).unwrap();
+            if (10.0..=44.0).contains(&((k + 1) as f64 * H)) {
+                let q = filter.world_from_body().unwrap().cast::<f64>();
+                sum_att += angle_between(&q, &run.truth[k + 1]).to_degrees();
+                sum_bias += (filter.gyro_bias_rps().unwrap().cast::<f64>() - run.bias).norm();
+                count += 1;
+            }
+        }
+        let (att, bias) = (sum_att / count as f64, sum_bias / count as f64);
+        println!("f32 seed {seed}: mean attitude error {att:.4}°, mean bias error {bias:.5} rad/s");
+        assert!(att < 0.7594 && bias < 0.0179, "f32 seed {seed}: {att}° {bias} rad/s");
+    }
+}

@@ -191,9 +191,9 @@ fn series_branches_agree_with_the_closed_forms_across_their_thresholds() {
         let q = so3::exp(&phi);
         let (w, k) = ((angle / 2.0).cos(), (angle / 2.0).sin() / angle);
         let expected = liefuse::nalgebra::Quaternion::new(w, phi.x * k, phi.y * k, phi.z * k);
-        assert!((q.into_inner() - expected).norm() < 2e-16, "f64 exp at {angle}");
+        assert!((q.into_inner() - expected).norm() < 5e-16, "f64 exp at {angle}");
         let back = so3::log(&q);
-        assert!((back - phi).norm() < 4e-16 * angle.max(1.0), "f64 log at {angle}: {}", (back - phi).norm());
+        assert!((back - phi).norm() < 8e-16 * angle.max(1.0), "f64 log at {angle}: {}", (back - phi).norm());
         let phi32 = phi.cast::<f32>();
         let q32 = so3::exp(&phi32);
         assert!((q32.into_inner().cast::<f64>() - expected).norm() < 2e-7, "f32 exp at {angle}");

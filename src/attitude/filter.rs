@@ -48,7 +48,8 @@ pub struct MagReference<T> {
 impl<T: Real> MagReference<T> {
     /// The unit reference direction `r₂` in the world (ENU) frame.
     pub fn direction_world(&self) -> Vector3<T> {
-        Vector3::new(T::zero(), self.field_angle_rad.sin(), self.field_angle_rad.cos())
+        let (s, co) = crate::trig::sin_cos(self.field_angle_rad);
+        Vector3::new(T::zero(), s, co)
     }
 }
 

@@ -81,7 +81,7 @@ fn q_block<T: Real>(omega: &Vector3<T>, v: &Vector3<T>) -> Matrix3<T> {
             c::<T>(1.0 / 120.0) - theta_sq / c(2520.0),
         )
     } else {
-        let (s, co) = (theta.sin(), theta.cos());
+        let (s, co) = crate::trig::sin_cos(theta);
         let t4 = theta_sq * theta_sq;
         (
             (theta - s) / (theta_sq * theta),

@@ -6,6 +6,7 @@
 
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
+use crate::trig::sin_cos;
 use crate::{c, Real};
 
 /// The skew-symmetric matrix `[φ]` with `[φ]·x = φ × x` ([Kang18] Sec. 2.1, "skew operator").
@@ -41,8 +42,8 @@ pub fn exp<T: Real>(phi: &Vector3<T>) -> UnitQuaternion<T> {
         (cos, sinc * c(0.5))
     } else {
         let theta = theta_sq.sqrt();
-        let half = theta * c(0.5);
-        (half.cos(), half.sin() / theta)
+        let (s, co) = sin_cos(theta * c(0.5));
+        (co, s / theta)
     };
     UnitQuaternion::new_unchecked(Quaternion::new(w, phi.x * k, phi.y * k, phi.z * k))
 }
@@ -89,9 +90,9 @@ fn jacobian_coefficients<T: Real>(theta_sq: T) -> (T, T) {
     if theta < T::eps_quarter() {
         (c::<T>(0.5) - theta_sq / c(24.0), c::<T>(1.0 / 6.0) - theta_sq / c(120.0))
     } else {
-        let s_half = (theta * c(0.5)).sin();
+        let (s_half, c_half) = sin_cos(theta * c(0.5));
         // 1 − cos θ = 2 sin²(θ/2) has no cancellation.
-        (c::<T>(2.0) * s_half * s_half / theta_sq, (theta - theta.sin()) / (theta_sq * theta))
+        (c::<T>(2.0) * s_half * s_half / theta_sq, (theta - c::<T>(2.0) * s_half * c_half) / (theta_sq * theta))
     }
 }
 
@@ -114,7 +115,8 @@ pub fn left_jacobian_inv<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
         c::<T>(1.0 / 12.0) + theta_sq / c(720.0)
     } else {
         let half = theta * c(0.5);
-        (T::one() - half * half.cos() / half.sin()) / theta_sq
+        let (s_half, c_half) = sin_cos(half);
+        (T::one() - half * c_half / s_half) / theta_sq
     };
     let k = hat(phi);
     Matrix3::identity() - k * c::<T>(0.5) + k * k * e

@@ -1,8 +1,21 @@
 //! The liefuse attitude filter in f32 on a Cortex-M4F, over a window of a real BROAD recording embedded in flash.
 //!
-//! Run it under qemu with `cargo run --release` from this folder (the runner is in `.cargo/config.toml`). It prints
-//! the final orientation, its error against the optical reference and the number of samples processed, then exits
-//! through semihosting with status 0 (or 1 after a panic or a filter error).
+//! Run it under qemu with `cargo run --release` from this folder (the runner in `.cargo/config.toml` starts
+//! `qemu-system-arm -machine mps2-an386 -cpu cortex-m4 -icount shift=0`). It prints the number of samples processed,
+//! the final orientation, its error against the optical reference, the filter's RAM, the deepest stack the loop
+//! used and the instructions per step, then exits through semihosting with status 0 (1 after a panic or an error).
+//!
+//! Measurements:
+//! - **Stack**: the words below the stack pointer are painted with a pattern before the loop; afterwards the lowest
+//!   overwritten word gives the deepest stack any step reached (the only `unsafe` code, volatile reads and writes
+//!   of that unused region).
+//! - **Instructions**: with `-icount shift=0`, qemu advances virtual time by 1 ns per guest instruction, and SysTick
+//!   (processor clock source) counts the 25 MHz system clock of the MPS2 board, one tick per 40 instructions. The
+//!   firmware reads SysTick around every step and reports the mean; a calibration loop of known length checks the
+//!   scale. Counts, not seconds: repeatable for the same binary.
+//!
+//! Build with `--features baseline` for the same program without the filter (a plain gyro integration), so that
+//! the difference of the two images is the filter's flash footprint (`scripts/firmware_footprint.sh`).
 //!
 //! Data: BROAD trial 06_undisturbed_fast_rotation_A (D. Laidig, M. Caruso, A. Cereatti, T. Seel, Data 6(7):72,
 //! 2021, doi:10.3390/data6070072, CC BY 4.0), via `tests/data/broad_06_fast_rotation_excerpt.csv`.
@@ -11,15 +24,21 @@
 
 use core::panic::PanicInfo;
 
+use cortex_m::peripheral::syst::SystClkSource;
+use cortex_m::peripheral::SYST;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use liefuse::attitude::metrics::orientation_error;
-use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample};
 use liefuse::nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 /// Records of 14 little-endian f32 values, written by `build.rs`.
 static EXCERPT: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/excerpt.bin"));
 const RECORD_BYTES: usize = 14 * 4;
+/// Guest instructions per SysTick tick under `-icount shift=0` on mps2-an386 (1 ns per instruction, 25 MHz clock).
+const INSTRUCTIONS_PER_TICK: u32 = 40;
+/// Bytes of stack painted below the stack pointer at entry.
+const PAINT_BYTES: u32 = 32 * 1024;
+const PAINT: u32 = 0xA5A5_5A5A;
 
 fn record(chunk: &[u8]) -> [f32; 14] {
     let mut values = [0.0f32; 14];
@@ -42,22 +61,132 @@ fn fail(message: &str) -> ! {
     halt()
 }
 
+/// Paints `PAINT_BYTES` below the current stack pointer (leaving 256 bytes for this frame); returns the region.
+fn paint_stack() -> (u32, u32) {
+    let top = cortex_m::register::msp::read() - 256;
+    let bottom = top - PAINT_BYTES;
+    let mut a = bottom;
+    while a < top {
+        // SAFETY: the region lies below the live stack in the 4 MiB RAM of the board and is not in use.
+        unsafe { core::ptr::write_volatile(a as *mut u32, PAINT) };
+        a += 4;
+    }
+    (bottom, top)
+}
+
+/// The number of painted bytes that were overwritten, measured from the top of the painted region.
+fn stack_used(bottom: u32, top: u32) -> u32 {
+    let mut a = bottom;
+    // SAFETY: reads of the painted region.
+    while a < top && unsafe { core::ptr::read_volatile(a as *const u32) } == PAINT {
+        a += 4;
+    }
+    top - a
+}
+
+/// Ticks elapsed on the down-counting 24-bit SysTick between two readings.
+fn ticks_between(start: u32, end: u32) -> u32 {
+    start.wrapping_sub(end) & 0x00FF_FFFF
+}
+
+#[cfg(not(feature = "baseline"))]
+mod estimator {
+    use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample};
+    use liefuse::nalgebra::{UnitQuaternion, Vector3};
+
+    pub struct Estimator(AttitudeFilter<f32>);
+
+    impl Estimator {
+        pub fn new() -> Option<Self> {
+            AttitudeFilter::new(AttitudeConfig::default()).ok().map(Self)
+        }
+        #[inline(never)]
+        pub fn step(&mut self, dt: f32, gyr: Vector3<f32>, acc: Vector3<f32>, mag: Vector3<f32>) -> bool {
+            let sample = ImuSample { dt_s: dt, gyr_body_rps: gyr, acc_body_mps2: acc, mag_body: Some(mag) };
+            self.0.step(&sample).is_ok()
+        }
+        pub fn world_from_body(&self) -> Option<UnitQuaternion<f32>> {
+            self.0.world_from_body()
+        }
+        pub fn ram_bytes(&self) -> usize {
+            core::mem::size_of::<AttitudeFilter<f32>>()
+        }
+        pub fn state_bytes(&self) -> usize {
+            core::mem::size_of::<liefuse::attitude::AttitudeState<f32>>()
+        }
+    }
+}
+
+#[cfg(feature = "baseline")]
+mod estimator {
+    //! The same program without the filter: plain gyro integration, for the flash-footprint difference.
+    use liefuse::nalgebra::{UnitQuaternion, Vector3};
+
+    pub struct Estimator(UnitQuaternion<f32>);
+
+    impl Estimator {
+        pub fn new() -> Option<Self> {
+            Some(Self(UnitQuaternion::identity()))
+        }
+        #[inline(never)]
+        pub fn step(&mut self, dt: f32, gyr: Vector3<f32>, _acc: Vector3<f32>, _mag: Vector3<f32>) -> bool {
+            let h = gyr * (0.5 * dt);
+            let dq = liefuse::nalgebra::Quaternion::new(1.0, h.x, h.y, h.z);
+            self.0 = UnitQuaternion::new_normalize(self.0.into_inner() * dq);
+            true
+        }
+        pub fn world_from_body(&self) -> Option<UnitQuaternion<f32>> {
+            Some(self.0)
+        }
+        pub fn ram_bytes(&self) -> usize {
+            core::mem::size_of::<Self>()
+        }
+        pub fn state_bytes(&self) -> usize {
+            core::mem::size_of::<Self>()
+        }
+    }
+}
+
+/// A loop of a known 3 instructions per iteration (nop, subs, bne), to check the SysTick scale under icount.
+#[inline(never)]
+fn calibration_loop(syst: &SYST) -> u32 {
+    let start = SYST::get_current();
+    for _ in 0..30_000u32 {
+        cortex_m::asm::nop();
+    }
+    let _ = syst;
+    ticks_between(start, SYST::get_current()) * INSTRUCTIONS_PER_TICK
+}
+
 #[entry]
 fn main() -> ! {
-    let Ok(mut filter) = AttitudeFilter::<f32>::new(AttitudeConfig::default()) else {
+    let Some(peripherals) = cortex_m::Peripherals::take() else {
+        fail("peripherals taken twice");
+    };
+    let mut syst = peripherals.SYST;
+    syst.set_clock_source(SystClkSource::Core);
+    syst.set_reload(0x00FF_FFFF);
+    syst.clear_current();
+    syst.enable_counter();
+
+    let Some(mut estimator) = estimator::Estimator::new() else {
         fail("default configuration rejected");
     };
+    let (bottom, top) = paint_stack();
     let mut samples = 0u32;
+    let mut ticks_total = 0u64;
     let mut reference = UnitQuaternion::identity();
     for chunk in EXCERPT.chunks_exact(RECORD_BYTES) {
         let v = record(chunk);
-        let sample = ImuSample {
-            dt_s: v[0],
-            gyr_body_rps: Vector3::new(v[1], v[2], v[3]),
-            acc_body_mps2: Vector3::new(v[4], v[5], v[6]),
-            mag_body: Some(Vector3::new(v[7], v[8], v[9])),
-        };
-        if filter.step(&sample).is_err() {
+        let start = SYST::get_current();
+        let ok = estimator.step(
+            v[0],
+            Vector3::new(v[1], v[2], v[3]),
+            Vector3::new(v[4], v[5], v[6]),
+            Vector3::new(v[7], v[8], v[9]),
+        );
+        ticks_total += u64::from(ticks_between(start, SYST::get_current()));
+        if !ok {
             fail("the filter rejected a sample");
         }
         let q_ref = Quaternion::new(v[10], v[11], v[12], v[13]);
@@ -66,18 +195,27 @@ fn main() -> ! {
         }
         samples += 1;
     }
-    let Some(estimate) = filter.world_from_body() else {
+    let stack = stack_used(bottom, top);
+    let calibration = calibration_loop(&syst);
+    let Some(estimate) = estimator.world_from_body() else {
         fail("the filter never initialised");
     };
     let e = orientation_error(&estimate, &reference);
     let q = estimate.into_inner();
     hprintln!("samples {}", samples);
-    hprintln!("world_from_body w {} x {} y {} z {}", q.w, q.i, q.j, q.k);
+    hprintln!("world_from_body {} {} {} {}", q.w, q.i, q.j, q.k);
     hprintln!(
         "error vs optical reference: total {} deg, heading {} deg, inclination {} deg",
         e.total_rad.to_degrees(),
         e.heading_rad.to_degrees(),
         e.inclination_rad.to_degrees()
+    );
+    hprintln!("filter RAM {} bytes (state {} bytes)", estimator.ram_bytes(), estimator.state_bytes());
+    hprintln!("deepest stack of the loop {} bytes", stack);
+    hprintln!(
+        "instructions per step {} (qemu icount; calibration loop of 90000 instructions measured {})",
+        ticks_total * u64::from(INSTRUCTIONS_PER_TICK) / u64::from(samples.max(1)),
+        calibration
     );
     hprintln!("OK");
     debug::exit(debug::EXIT_SUCCESS);
