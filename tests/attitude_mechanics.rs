@@ -231,6 +231,9 @@ fn initialisation_from_the_first_sample() {
         let report = filter.update(&acc, Some(&mag), 0.01).unwrap();
         assert!(report.initialized);
         assert!(angle_between(&filter.world_from_body().unwrap(), &truth) < 1e-9, "9D: the full orientation");
+        let wxyz = filter.state().unwrap().world_from_body_wxyz();
+        let q = filter.world_from_body().unwrap();
+        assert_eq!(wxyz, [q.w, q.i, q.j, q.k], "w first");
         let reference = filter.state().unwrap().mag_reference.unwrap();
         assert!((reference.field_angle_rad - (20f64.atan2(-40.0))).abs() < 1e-9);
 

@@ -45,6 +45,15 @@ pub struct MagReference<T> {
     pub norm: T,
 }
 
+impl<T: Real> AttitudeState<T> {
+    /// The orientation as `[w, x, y, z]` (Hamilton, body to ENU): the crate's exchange order. (nalgebra stores
+    /// quaternion coordinates as `[x, y, z, w]`; `UnitQuaternion::coords` is in that storage order.)
+    pub fn world_from_body_wxyz(&self) -> [T; 4] {
+        let q = self.world_from_body.quaternion();
+        [q.w, q.i, q.j, q.k]
+    }
+}
+
 impl<T: Real> MagReference<T> {
     /// The unit reference direction `r₂` in the world (ENU) frame.
     pub fn direction_world(&self) -> Vector3<T> {
