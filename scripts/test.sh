@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The project's one test command (README.md, "Test"). It installs what it needs on a fresh machine with Rust,
-# Python 3.11 and gcc: the rustfmt/clippy components, the thumbv7em-none-eabihf target and qemu-system-arm.
+# Python 3.11 and gcc: the rustfmt/clippy components, the thumbv7em-none-eabihf target, qemu-system-arm, and the
+# Python packages for the wheel's tests (maturin comes through pip's build isolation, numpy and pytest).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -52,5 +53,13 @@ angle = math.degrees(2 * math.acos(min(1.0, dot)))
 print(f"firmware f32 vs host f64: {angle:.5f} deg")
 sys.exit(0 if angle < 0.1 else 1)
 PY
+
+step "Python wheel: build with maturin (pip install ./python), clippy, pytest"
+cargo clippy -p liefuse-python -- -D warnings
+python3 -m pip install --quiet --upgrade pip >/dev/null 2>&1 || true
+python3 -m pip install --quiet "numpy>=1.21" "pytest>=7" 2>&1 | grep -v "WARNING: Running pip as" || true
+python3 -m pip install --quiet --force-reinstall --no-deps ./python 2>&1 | grep -v "WARNING: Running pip as" || true
+python3 -c "import liefuse; print('liefuse', liefuse.__version__, 'installed from', liefuse.__file__)"
+(cd python && python3 -m pytest -q tests)
 
 step "all checks passed"

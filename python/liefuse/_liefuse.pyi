@@ -1,0 +1,125 @@
+"""Type stubs of the compiled module ``liefuse._liefuse``."""
+
+from typing import Optional, TypedDict
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+class UpdateReport(TypedDict):
+    """What the last update did."""
+
+    initialized: bool
+    """This sample initialised the filter (its gyro reading was not integrated)."""
+    acc: str
+    """How the accelerometer was used: 'used', 'rejected_norm', 'rejected_innovation'."""
+    mag: str
+    """How the magnetometer was used: 'used', 'absent', 'rejected_norm', 'rejected_parallel', 'not_usable', ..."""
+    dof: int
+    """Degrees of freedom of the measurement: 3 (gravity and field), 2 (gravity only) or 0 (none)."""
+    innovation: npt.NDArray[np.float64]
+    """Innovation, rad, world frame, shape (3,)."""
+    nis: float
+    """Normalised innovation squared."""
+
+class Options(TypedDict, total=False):
+    """Filter options; they mirror the Rust ``AttitudeConfig`` (units in the names or below)."""
+
+    gyro_noise_density: float
+    """Gyroscope white-noise density, rad/s/sqrt(Hz)."""
+    gyro_bias_random_walk: float
+    """Gyroscope bias random walk, rad/s^2/sqrt(Hz)."""
+    acc_direction_noise_density: float
+    """Direction noise density of the normalised accelerometer, rad*sqrt(s)."""
+    mag_direction_noise_density: float
+    """Direction noise density of the normalised magnetometer, rad*sqrt(s)."""
+    gravity_mps2: float
+    """Gravity norm used by the accelerometer gate, m/s^2."""
+    acc_norm_gate: Optional[float]
+    """Reject the accelerometer when |norm/g - 1| exceeds this; None disables."""
+    mag_norm_gate: Optional[float]
+    """Reject the magnetometer when |norm/norm_ref - 1| exceeds this; None disables."""
+    nis_gate: Optional[float]
+    """Chi-square gate on the normalised innovation; None disables."""
+    mag_field_angle_rad: Optional[float]
+    """Angle between up and the magnetic field, rad; None measures it at the first sample."""
+    initial_attitude_std_rad: float
+    """Initial orientation standard deviation, rad."""
+    initial_bias_std_rps: float
+    """Initial gyro-bias standard deviation, rad/s."""
+    ukf_alpha: float
+    """Unscented-transform scaling, 0 < alpha <= 1."""
+    ukf_beta: float
+    """Unscented-transform prior parameter (2 for a Gaussian)."""
+    mean_iterations: int
+    """Maximum iterations of the group mean, 1 to 10."""
+    max_dt_s: float
+    """Largest accepted sample interval, s."""
+
+class AttitudeFilter:
+    """The attitude filter at a fixed sample rate.
+
+    Args:
+        sample_rate_hz: the IMU sample rate, Hz (each sample stands for 1/sample_rate_hz s).
+        **options: see :class:`Options`; an unknown name raises TypeError, an invalid value ValueError.
+    """
+
+    def __init__(self, sample_rate_hz: float, **options: object) -> None: ...
+    @staticmethod
+    def default_options() -> Options:
+        """The default options."""
+    @property
+    def options(self) -> Options:
+        """The options in force."""
+    @property
+    def sample_rate_hz(self) -> float:
+        """The sample rate, Hz."""
+    def update(
+        self, gyr: npt.ArrayLike, acc: npt.ArrayLike, mag: Optional[npt.ArrayLike] = None
+    ) -> None:
+        """Process one sample.
+
+        Args:
+            gyr: angular rate, rad/s, body frame, shape (3,).
+            acc: specific force, m/s^2, body frame, shape (3,).
+            mag: magnetic field, any unit, body frame, shape (3,), or None (6-axis).
+
+        Raises:
+            ValueError: wrong shape, a non-finite value or a zero vector; the state is unchanged.
+        """
+    def update_batch(
+        self, gyr: npt.ArrayLike, acc: npt.ArrayLike, mag: Optional[npt.ArrayLike] = None
+    ) -> npt.NDArray[np.float64]:
+        """Process N samples (releases the GIL); equal to N calls of :meth:`update`.
+
+        Args:
+            gyr: angular rates, rad/s, shape (N, 3), any float dtype, C or F order.
+            acc: specific forces, m/s^2, shape (N, 3).
+            mag: magnetic field, any unit, shape (N, 3), or None (6-axis).
+
+        Returns:
+            Orientation after each sample, body-to-ENU, w x y z, shape (N, 4), float64; NaN rows before the
+            filter initialised.
+
+        Raises:
+            ValueError: wrong shapes or lengths, a non-finite value or a zero vector (checked before any sample
+                is processed, so the state is unchanged).
+        """
+    @property
+    def initialized(self) -> bool:
+        """Whether a sample has initialised the filter."""
+    @property
+    def quat(self) -> Optional[npt.NDArray[np.float64]]:
+        """Orientation, body-to-ENU, w x y z, shape (4,); None before initialisation."""
+    @property
+    def gyro_bias(self) -> Optional[npt.NDArray[np.float64]]:
+        """Gyroscope bias, rad/s, body frame, shape (3,); None before initialisation."""
+    @property
+    def covariance(self) -> Optional[npt.NDArray[np.float64]]:
+        """Covariance of the error [dtheta (world frame, rad), db_g (rad/s)], shape (6, 6)."""
+    @property
+    def last_report(self) -> Optional[UpdateReport]:
+        """What the last update did; None before any."""
+    def reset(self) -> None:
+        """Forget the state; the next sample initialises the filter again."""

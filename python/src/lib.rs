@@ -1,0 +1,302 @@
+//! Python bindings of liefuse: a thin pyo3 + numpy layer over the Rust API (`liefuse::attitude`).
+//!
+//! Every function validates its input and raises `ValueError` (never panics); batch calls copy the input once,
+//! release the GIL while filtering and return new numpy arrays.
+
+use liefuse::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, ImuSample, UpdateReport, VectorUse};
+use liefuse::nalgebra::{Matrix6, Vector3};
+use numpy::ndarray::Array2;
+use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLikeDyn};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// A `(N, 3)` float64 array copied into vectors, with the shape checked.
+fn rows3(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vec<Vector3<f64>>> {
+    let view = array.as_array();
+    let shape = view.shape();
+    if shape.len() != 2 || shape[1] != 3 {
+        return Err(PyValueError::new_err(format!("{name} must have shape (N, 3), got {shape:?}")));
+    }
+    Ok(view.rows().into_iter().map(|r| Vector3::new(r[0], r[1], r[2])).collect())
+}
+
+/// A length-3 vector, from a `(3,)` array.
+fn vec3(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vector3<f64>> {
+    let view = array.as_array();
+    if view.shape() != [3] {
+        return Err(PyValueError::new_err(format!("{name} must have shape (3,), got {:?}", view.shape())));
+    }
+    Ok(Vector3::new(view[[0]], view[[1]], view[[2]]))
+}
+
+fn value_error(e: AttitudeError) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn vector_use(u: VectorUse) -> &'static str {
+    match u {
+        VectorUse::Used => "used",
+        VectorUse::Absent => "absent",
+        VectorUse::RejectedNorm => "rejected_norm",
+        VectorUse::RejectedParallel => "rejected_parallel",
+        VectorUse::RejectedInnovation => "rejected_innovation",
+        VectorUse::NotUsable => "not_usable",
+    }
+}
+
+/// Reads an optional float option: absent keeps the default, `None` disables it.
+fn optional_float(value: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
+    if value.is_none() {
+        Ok(None)
+    } else {
+        Ok(Some(value.extract::<f64>()?))
+    }
+}
+
+/// Applies keyword options to a configuration; an unknown name is a `TypeError`, as for any Python call.
+fn apply_options(config: &mut AttitudeConfig<f64>, options: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
+    let Some(options) = options else { return Ok(()) };
+    for (key, value) in options.iter() {
+        let name: String = key.extract()?;
+        match name.as_str() {
+            "gyro_noise_density" => config.gyro_noise_density = value.extract()?,
+            "gyro_bias_random_walk" => config.gyro_bias_random_walk = value.extract()?,
+            "acc_direction_noise_density" => config.acc_direction_noise_density = value.extract()?,
+            "mag_direction_noise_density" => config.mag_direction_noise_density = value.extract()?,
+            "gravity_mps2" => config.gravity_mps2 = value.extract()?,
+            "acc_norm_gate" => config.acc_norm_gate = optional_float(&value)?,
+            "mag_norm_gate" => config.mag_norm_gate = optional_float(&value)?,
+            "nis_gate" => config.nis_gate = optional_float(&value)?,
+            "mag_field_angle_rad" => config.mag_field_angle_rad = optional_float(&value)?,
+            "initial_attitude_std_rad" => config.initial_attitude_std_rad = value.extract()?,
+            "initial_bias_std_rps" => config.initial_bias_std_rps = value.extract()?,
+            "ukf_alpha" => config.ukf_alpha = value.extract()?,
+            "ukf_beta" => config.ukf_beta = value.extract()?,
+            "mean_iterations" => config.mean_iterations = value.extract()?,
+            "max_dt_s" => config.max_dt_s = value.extract()?,
+            other => return Err(PyTypeError::new_err(format!("AttitudeFilter got an unexpected option '{other}'"))),
+        }
+    }
+    Ok(())
+}
+
+fn options_dict<'py>(py: Python<'py>, c: &AttitudeConfig<f64>) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("gyro_noise_density", c.gyro_noise_density)?;
+    d.set_item("gyro_bias_random_walk", c.gyro_bias_random_walk)?;
+    d.set_item("acc_direction_noise_density", c.acc_direction_noise_density)?;
+    d.set_item("mag_direction_noise_density", c.mag_direction_noise_density)?;
+    d.set_item("gravity_mps2", c.gravity_mps2)?;
+    d.set_item("acc_norm_gate", c.acc_norm_gate)?;
+    d.set_item("mag_norm_gate", c.mag_norm_gate)?;
+    d.set_item("nis_gate", c.nis_gate)?;
+    d.set_item("mag_field_angle_rad", c.mag_field_angle_rad)?;
+    d.set_item("initial_attitude_std_rad", c.initial_attitude_std_rad)?;
+    d.set_item("initial_bias_std_rps", c.initial_bias_std_rps)?;
+    d.set_item("ukf_alpha", c.ukf_alpha)?;
+    d.set_item("ukf_beta", c.ukf_beta)?;
+    d.set_item("mean_iterations", c.mean_iterations)?;
+    d.set_item("max_dt_s", c.max_dt_s)?;
+    Ok(d)
+}
+
+/// The attitude filter (intrinsic UKF on SO(3)×R³, Kang 2018) at a fixed sample rate.
+#[pyclass(name = "AttitudeFilter", module = "liefuse._liefuse")]
+struct PyAttitudeFilter {
+    inner: AttitudeFilter<f64>,
+    dt_s: f64,
+    last_report: Option<UpdateReport<f64>>,
+}
+
+impl PyAttitudeFilter {
+    fn sample(&self, gyr: Vector3<f64>, acc: Vector3<f64>, mag: Option<Vector3<f64>>) -> ImuSample<f64> {
+        ImuSample { dt_s: self.dt_s, gyr_body_rps: gyr, acc_body_mps2: acc, mag_body: mag }
+    }
+}
+
+/// Checks a batch before any sample is processed, so that a bad value changes nothing: every value finite, and the
+/// accelerometer and magnetometer rows non-zero.
+fn check_batch(gyr: &[Vector3<f64>], acc: &[Vector3<f64>], mag: Option<&[Vector3<f64>]>) -> PyResult<()> {
+    if acc.len() != gyr.len() || mag.is_some_and(|m| m.len() != gyr.len()) {
+        return Err(PyValueError::new_err(format!(
+            "gyr, acc and mag must have the same number of rows, got {}, {} and {}",
+            gyr.len(),
+            acc.len(),
+            mag.map_or("None".to_owned(), |m| m.len().to_string())
+        )));
+    }
+    let check = |name: &str, rows: &[Vector3<f64>], nonzero: bool| -> PyResult<()> {
+        for (k, r) in rows.iter().enumerate() {
+            if !r.iter().all(|x| x.is_finite()) {
+                return Err(PyValueError::new_err(format!("{name}[{k}] is not finite: {:?}", r.as_slice())));
+            }
+            if nonzero && r.norm_squared() == 0.0 {
+                return Err(PyValueError::new_err(format!("{name}[{k}] is a zero vector")));
+            }
+        }
+        Ok(())
+    };
+    check("gyr", gyr, false)?;
+    check("acc", acc, true)?;
+    if let Some(m) = mag {
+        check("mag", m, true)?;
+    }
+    Ok(())
+}
+
+#[pymethods]
+impl PyAttitudeFilter {
+    #[new]
+    #[pyo3(signature = (sample_rate_hz, **options))]
+    fn new(sample_rate_hz: f64, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0) {
+            return Err(PyValueError::new_err(format!("sample_rate_hz must be finite and > 0, got {sample_rate_hz}")));
+        }
+        let mut config = AttitudeConfig::default();
+        apply_options(&mut config, options)?;
+        let inner = AttitudeFilter::new(config).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(Self { inner, dt_s: 1.0 / sample_rate_hz, last_report: None })
+    }
+
+    /// The default options, as a dict.
+    #[staticmethod]
+    fn default_options(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+        options_dict(py, &AttitudeConfig::default())
+    }
+
+    /// The options in force, as a dict.
+    #[getter]
+    fn options<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        options_dict(py, self.inner.config())
+    }
+
+    /// The sample rate, Hz.
+    #[getter]
+    fn sample_rate_hz(&self) -> f64 {
+        1.0 / self.dt_s
+    }
+
+    /// One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) any unit or None.
+    #[pyo3(signature = (gyr, acc, mag=None))]
+    fn update(
+        &mut self,
+        gyr: PyArrayLikeDyn<'_, f64, AllowTypeChange>,
+        acc: PyArrayLikeDyn<'_, f64, AllowTypeChange>,
+        mag: Option<PyArrayLikeDyn<'_, f64, AllowTypeChange>>,
+    ) -> PyResult<()> {
+        let gyr = vec3("gyr", &gyr)?;
+        let acc = vec3("acc", &acc)?;
+        let mag = mag.map(|m| vec3("mag", &m)).transpose()?;
+        let sample = self.sample(gyr, acc, mag);
+        let report = self.inner.step(&sample).map_err(value_error)?;
+        self.last_report = Some(report);
+        Ok(())
+    }
+
+    /// Many samples: gyr and acc (N, 3), mag (N, 3) or None; returns the orientation after each sample as (N, 4)
+    /// float64, w x y z (NaN rows before the filter initialised). Releases the GIL while filtering.
+    #[pyo3(signature = (gyr, acc, mag=None))]
+    fn update_batch<'py>(
+        &mut self,
+        py: Python<'py>,
+        gyr: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        acc: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        mag: Option<PyArrayLikeDyn<'py, f64, AllowTypeChange>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let gyr = rows3("gyr", &gyr)?;
+        let acc = rows3("acc", &acc)?;
+        let mag = mag.map(|m| rows3("mag", &m)).transpose()?;
+        check_batch(&gyr, &acc, mag.as_deref())?;
+        let dt_s = self.dt_s;
+        let filter = &mut self.inner;
+        let (out, last, failure) = py.detach(|| {
+            let mut out = vec![f64::NAN; gyr.len() * 4];
+            let mut last = None;
+            for (k, row) in out.chunks_exact_mut(4).enumerate() {
+                let sample = ImuSample {
+                    dt_s,
+                    gyr_body_rps: gyr[k],
+                    acc_body_mps2: acc[k],
+                    mag_body: mag.as_ref().map(|m| m[k]),
+                };
+                match filter.step(&sample) {
+                    Ok(report) => last = Some(report),
+                    Err(e) => return (out, last, Some((k, e))),
+                }
+                if let Some(s) = filter.state() {
+                    row.copy_from_slice(&s.world_from_body_wxyz());
+                }
+            }
+            (out, last, None)
+        });
+        if last.is_some() {
+            self.last_report = last;
+        }
+        if let Some((k, e)) = failure {
+            return Err(PyValueError::new_err(format!("sample {k}: {e}; the filter keeps the state before it")));
+        }
+        let n = out.len() / 4;
+        let array = Array2::from_shape_vec((n, 4), out).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(array.into_pyarray(py))
+    }
+
+    /// Whether the filter has been initialised by a sample.
+    #[getter]
+    fn initialized(&self) -> bool {
+        self.inner.is_initialized()
+    }
+
+    /// Orientation, body-to-ENU, w x y z, shape (4,); None before initialisation.
+    #[getter]
+    fn quat<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.inner.state().map(|s| PyArray1::from_slice(py, &s.world_from_body_wxyz()))
+    }
+
+    /// Gyroscope bias, rad/s, body frame, shape (3,); None before initialisation.
+    #[getter]
+    fn gyro_bias<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.inner.gyro_bias_rps().map(|b| PyArray1::from_slice(py, b.as_slice()))
+    }
+
+    /// Covariance of the error [δθ (world frame), δb_g], shape (6, 6); None before initialisation.
+    #[getter]
+    fn covariance<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        self.inner.state().map(|s| {
+            let p: Matrix6<f64> = s.covariance;
+            Array2::from_shape_fn((6, 6), |(i, j)| p[(i, j)]).into_pyarray(py)
+        })
+    }
+
+    /// What the last update did: a dict with initialized, acc, mag, dof, innovation (3,), nis; None before any.
+    #[getter]
+    fn last_report<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(r) = self.last_report else { return Ok(None) };
+        let d = PyDict::new(py);
+        d.set_item("initialized", r.initialized)?;
+        d.set_item("acc", vector_use(r.acc))?;
+        d.set_item("mag", vector_use(r.mag))?;
+        d.set_item("dof", r.dof)?;
+        d.set_item("innovation", PyArray1::from_slice(py, r.innovation.as_slice()))?;
+        d.set_item("nis", r.nis)?;
+        Ok(Some(d))
+    }
+
+    /// Forgets the state; the next sample initialises the filter again.
+    fn reset(&mut self) {
+        self.inner.reset();
+        self.last_report = None;
+    }
+
+    fn __repr__(&self) -> String {
+        format!("AttitudeFilter(sample_rate_hz={}, initialized={})", 1.0 / self.dt_s, self.inner.is_initialized())
+    }
+}
+
+/// The compiled core of the `liefuse` package.
+#[pymodule]
+fn _liefuse(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyAttitudeFilter>()?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
