@@ -56,10 +56,10 @@ PY
 
 step "Python wheel: build with maturin (pip install ./python), clippy, pytest"
 cargo clippy -p liefuse-python -- -D warnings
-python3 -m pip install --quiet --upgrade pip >/dev/null 2>&1 || true
-python3 -m pip install --quiet "numpy>=1.21" "pytest>=7" 2>&1 | grep -v "WARNING: Running pip as" || true
-python3 -m pip install --quiet --force-reinstall --no-deps ./python 2>&1 | grep -v "WARNING: Running pip as" || true
+export PIP_ROOT_USER_ACTION=ignore PIP_DISABLE_PIP_VERSION_CHECK=1
+python3 -m pip install --quiet "numpy>=1.21" "pytest>=7"
+python3 -m pip install --quiet --force-reinstall --no-deps ./python
 python3 -c "import liefuse; print('liefuse', liefuse.__version__, 'installed from', liefuse.__file__)"
-(cd python && python3 -m pytest -q tests)
+python3 -m pytest -q -p no:cacheprovider --import-mode=importlib python/tests
 
 step "all checks passed"
