@@ -20,12 +20,9 @@ fn random_spd(r: &mut rand_chacha::ChaCha8Rng, scale: f64) -> Matrix6<f64> {
 }
 
 fn random_state(r: &mut rand_chacha::ChaCha8Rng) -> AttitudeState<f64> {
-    AttitudeState {
-        world_from_body: random_rotation(r),
-        gyro_bias_rps: normal3(r) * 0.01,
-        covariance: random_spd(r, 0.1),
-        mag_reference: None,
-    }
+    let q = random_rotation(r);
+    let b = normal3(r) * 0.01;
+    AttitudeState::new(q, b, random_spd(r, 0.1))
 }
 
 /// Body-frame accelerometer and magnetometer readings for a true orientation (ENU references, dip ~ 60°).
@@ -70,7 +67,7 @@ fn measurement_update_equals_the_unscented_quantities_of_the_thesis() {
     // Spec test 11: P_yy = P_RR + W and P_xy = P[:, 0:3] from the sigma points; the update is the thesis's
     // R̂⁺ = Exp((Kδ)_R)·R̂, b̂⁺ = b̂ + (Kδ)_b and P⁺ = J_l(P − K·P_yy·Kᵀ)J_lᵀ.
     let mut r = rng(32);
-    let config = AttitudeConfig { acc_norm_gate: None, mag_norm_gate: None, ..AttitudeConfig::default() };
+    let config = AttitudeConfig { acc_norm_gate: None, mag_norm_gate: None, ..AttitudeConfig::thesis() };
     let dt = 0.01;
     for _ in 0..50 {
         let mut state = random_state(&mut r);
@@ -140,12 +137,7 @@ fn noise_free_prediction_is_exact_gyro_integration() {
     let config =
         AttitudeConfig { gyro_noise_density: 1e-15, gyro_bias_random_walk: 1e-15, ..AttitudeConfig::default() };
     for _ in 0..100 {
-        let start = AttitudeState {
-            world_from_body: random_rotation(&mut r),
-            gyro_bias_rps: Vector3::zeros(),
-            covariance: Matrix6::identity() * 1e-24,
-            mag_reference: None,
-        };
+        let start = AttitudeState::new(random_rotation(&mut r), Vector3::zeros(), Matrix6::identity() * 1e-24);
         let mut filter = AttitudeFilter::with_state(config, start).unwrap();
         let omega = normal3(&mut r);
         let h = 0.005 + 0.01 * normal(&mut r).abs();
@@ -185,7 +177,7 @@ fn is_spd(p: &Matrix6<f64>) -> bool {
 fn covariance_stays_symmetric_positive_definite_over_a_million_steps() {
     // Spec test 13: 10⁶ steps of the moving simulation, P symmetric positive definite at every step.
     // The simulated gyro noise, 0.12 rad/s per sample at 60 Hz, as a density.
-    let config = AttitudeConfig { gyro_noise_density: 0.12 / 60f64.sqrt(), ..AttitudeConfig::default() };
+    let config = AttitudeConfig { gyro_noise_density: 0.12 / 60f64.sqrt(), ..AttitudeConfig::thesis() };
     let mut filter = AttitudeFilter::<f64>::new(config).unwrap();
     let mut worst: f64 = 0.0;
     for (k, (truth, sample)) in moving_samples(34, 1_000_000).enumerate() {
@@ -218,7 +210,8 @@ fn f32_filter_tracks_the_f64_filter() {
         let q32 = f32_filter.world_from_body().unwrap().cast::<f64>();
         worst = worst.max(angle_between(&q32, &f64_filter.world_from_body().unwrap()));
     }
-    assert!(worst.to_degrees() < 0.05, "f32 and f64 differ by {}°", worst.to_degrees());
+    // The firmware's criterion (issue 5): f32 within 0.1° of f64 on the same samples.
+    assert!(worst.to_degrees() < 0.1, "f32 and f64 differ by {}°", worst.to_degrees());
 }
 
 #[test]
@@ -273,7 +266,8 @@ fn disturbed_vectors_are_rejected_by_the_norm_gates() {
     let mut r = rng(38);
     let truth = random_rotation(&mut r);
     let (acc, mag) = readings(&truth);
-    let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
+    // The thesis's vector selector on raw samples (no low-pass, which would average the disturbance away).
+    let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::thesis()).unwrap();
     filter.update(&acc, Some(&mag), 0.01).unwrap();
     let report = filter.update(&(acc * 1.5), Some(&mag), 0.01).unwrap();
     assert_eq!((report.acc, report.mag, report.dof), (VectorUse::RejectedNorm, VectorUse::NotUsable, 0));
@@ -281,7 +275,7 @@ fn disturbed_vectors_are_rejected_by_the_norm_gates() {
     assert_eq!((report.acc, report.mag, report.dof), (VectorUse::Used, VectorUse::RejectedNorm, 2));
     let report = filter.update(&acc, Some(&(acc.normalize() * mag.norm())), 0.01).unwrap();
     assert_eq!(report.mag, VectorUse::RejectedParallel);
-    let gated = AttitudeConfig { nis_gate: Some(16.0), ..AttitudeConfig::default() };
+    let gated = AttitudeConfig { nis_gate: Some(16.0), ..AttitudeConfig::thesis() };
     let mut filter = AttitudeFilter::with_state(gated, *filter.state().unwrap()).unwrap();
     let before = *filter.state().unwrap();
     let wrong = so3::exp(&Vector3::new(0.0, 1.0, 0.0)) * truth;

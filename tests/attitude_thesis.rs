@@ -29,7 +29,7 @@ fn thesis_config() -> AttitudeConfig<f64> {
         acc_norm_gate: None,
         mag_norm_gate: None,
         mag_field_angle_rad: Some(PHI),
-        ..AttitudeConfig::default()
+        ..AttitudeConfig::thesis()
     }
 }
 
@@ -76,12 +76,7 @@ struct Outcome {
 /// Initial estimate of the thesis: R̂₁ = Ř₁·Exp(a₁), a₁ = (3.13/√3)(1, 1, 1) (179.34°), b̂₁ = 0.
 fn initial_state(truth0: &UnitQuaternion<f64>, p0: Matrix6<f64>) -> AttitudeState<f64> {
     let a1 = Vector3::new(1.0, 1.0, 1.0) * (3.13 / 3f64.sqrt());
-    AttitudeState {
-        world_from_body: truth0 * so3::exp(&a1),
-        gyro_bias_rps: Vector3::zeros(),
-        covariance: p0,
-        mag_reference: None,
-    }
+    AttitudeState::new(truth0 * so3::exp(&a1), Vector3::zeros(), p0)
 }
 
 fn thesis_p0() -> Matrix6<f64> {
@@ -178,12 +173,11 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
                 normal(&mut r),
                 normal(&mut r),
             );
-        let init = AttitudeState {
-            world_from_body: so3::exp(&-Vector3::new(e0[0], e0[1], e0[2])) * truth,
-            gyro_bias_rps: bias - Vector3::new(e0[3], e0[4], e0[5]),
-            covariance: p0,
-            mag_reference: None,
-        };
+        let init = AttitudeState::new(
+            so3::exp(&-Vector3::new(e0[0], e0[1], e0[2])) * truth,
+            bias - Vector3::new(e0[3], e0[4], e0[5]),
+            p0,
+        );
         let mut filter = AttitudeFilter::with_state(config, init).unwrap();
         let mut run_nees = 0.0;
         let mut run_count = 0;
@@ -235,15 +229,14 @@ fn the_f32_filter_also_beats_table_4_2() {
             acc_norm_gate: None,
             mag_norm_gate: None,
             mag_field_angle_rad: Some(PHI as f32),
-            ..AttitudeConfig::default()
+            ..AttitudeConfig::thesis()
         };
         let init = initial_state(&run.truth[0], thesis_p0());
-        let init32 = AttitudeState {
-            world_from_body: init.world_from_body.cast::<f32>(),
-            gyro_bias_rps: init.gyro_bias_rps.cast::<f32>(),
-            covariance: init.covariance.cast::<f32>(),
-            mag_reference: None,
-        };
+        let init32 = AttitudeState::new(
+            init.world_from_body.cast::<f32>(),
+            init.gyro_bias_rps.cast::<f32>(),
+            init.covariance.cast::<f32>(),
+        );
         let mut filter = AttitudeFilter::with_state(config, init32).unwrap();
         let (mut sum_att, mut sum_bias, mut count) = (0.0, 0.0, 0usize);
         for (k, s) in run.samples.iter().enumerate() {

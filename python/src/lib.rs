@@ -3,7 +3,9 @@
 //! Every function validates its input and raises `ValueError` (never panics); batch calls copy the input once,
 //! release the GIL while filtering and return new numpy arrays.
 
-use liefuse::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, ImuSample, UpdateReport, VectorUse};
+use liefuse::attitude::{
+    AttitudeConfig, AttitudeError, AttitudeFilter, ImuSample, MagUpdate, RestDetection, UpdateReport, VectorUse,
+};
 use liefuse::nalgebra::{Matrix6, Vector3};
 use numpy::ndarray::Array2;
 use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLikeDyn};
@@ -54,6 +56,11 @@ fn optional_float(value: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
     }
 }
 
+/// The rest-detection settings to modify; an error when rest detection was switched off.
+fn rest(config: &mut AttitudeConfig<f64>) -> PyResult<&mut RestDetection<f64>> {
+    config.rest_detection.as_mut().ok_or_else(|| PyValueError::new_err("rest_* options need rest_detection=True"))
+}
+
 /// Applies keyword options to a configuration; an unknown name is a `TypeError`, as for any Python call.
 fn apply_options(config: &mut AttitudeConfig<f64>, options: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
     let Some(options) = options else { return Ok(()) };
@@ -75,6 +82,30 @@ fn apply_options(config: &mut AttitudeConfig<f64>, options: Option<&Bound<'_, Py
             "ukf_beta" => config.ukf_beta = value.extract()?,
             "mean_iterations" => config.mean_iterations = value.extract()?,
             "max_dt_s" => config.max_dt_s = value.extract()?,
+            "acc_lowpass_time_s" => config.acc_lowpass_time_s = optional_float(&value)?,
+            "mag_update" => {
+                let v: String = value.extract()?;
+                config.mag_update = match v.as_str() {
+                    "heading" => MagUpdate::Heading,
+                    "wahba" => MagUpdate::Wahba,
+                    _ => {
+                        return Err(PyValueError::new_err(format!(
+                            "mag_update must be 'heading' or 'wahba', got '{v}'"
+                        )))
+                    }
+                }
+            }
+            "mag_dip_gate_rad" => config.mag_dip_gate_rad = optional_float(&value)?,
+            "mag_new_field_time_s" => config.mag_new_field_time_s = optional_float(&value)?,
+            "rest_detection" => {
+                let on: bool = value.extract()?;
+                config.rest_detection = if on { Some(config.rest_detection.unwrap_or_default()) } else { None };
+            }
+            "rest_gyro_threshold_rps" => rest(config)?.gyro_threshold_rps = value.extract()?,
+            "rest_acc_threshold_mps2" => rest(config)?.acc_threshold_mps2 = value.extract()?,
+            "rest_min_duration_s" => rest(config)?.min_duration_s = value.extract()?,
+            "rest_lowpass_time_s" => rest(config)?.lowpass_time_s = value.extract()?,
+            "rest_bias_noise_density" => rest(config)?.bias_noise_density = value.extract()?,
             other => return Err(PyTypeError::new_err(format!("AttitudeFilter got an unexpected option '{other}'"))),
         }
     }
@@ -98,6 +129,18 @@ fn options_dict<'py>(py: Python<'py>, c: &AttitudeConfig<f64>) -> PyResult<Bound
     d.set_item("ukf_beta", c.ukf_beta)?;
     d.set_item("mean_iterations", c.mean_iterations)?;
     d.set_item("max_dt_s", c.max_dt_s)?;
+    d.set_item("acc_lowpass_time_s", c.acc_lowpass_time_s)?;
+    d.set_item("mag_update", if c.mag_update == MagUpdate::Heading { "heading" } else { "wahba" })?;
+    d.set_item("mag_dip_gate_rad", c.mag_dip_gate_rad)?;
+    d.set_item("mag_new_field_time_s", c.mag_new_field_time_s)?;
+    d.set_item("rest_detection", c.rest_detection.is_some())?;
+    if let Some(r) = &c.rest_detection {
+        d.set_item("rest_gyro_threshold_rps", r.gyro_threshold_rps)?;
+        d.set_item("rest_acc_threshold_mps2", r.acc_threshold_mps2)?;
+        d.set_item("rest_min_duration_s", r.min_duration_s)?;
+        d.set_item("rest_lowpass_time_s", r.lowpass_time_s)?;
+        d.set_item("rest_bias_noise_density", r.bias_noise_density)?;
+    }
     Ok(d)
 }
 

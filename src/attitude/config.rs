@@ -4,6 +4,47 @@ use core::fmt;
 
 use crate::{c, Real};
 
+/// How the magnetometer enters the measurement update.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MagUpdate {
+    /// The thesis's measurement: the Wahba solution from gravity and field together, a full orientation with the
+    /// covariance of Lemma 4.2 ([Kang18] Eqs. (4.3.27)–(4.3.33), (4.3.56)). A disturbed field also tilts it.
+    Wahba,
+    /// Beyond the thesis: the gravity-direction update first, then a 1-D heading measurement from the horizontal
+    /// part of the field that corrects heading and gyro bias only, so that magnetic disturbances never reach the
+    /// inclination (as VQF keeps its heading correction apart).
+    Heading,
+}
+
+/// Rest detection (beyond the thesis): while the gyro and accelerometer stay within thresholds of their low-passed
+/// values for long enough, the low-passed gyro reading is a direct measurement of the gyro bias.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RestDetection<T> {
+    /// Largest deviation of the gyro from its low-passed value, and largest low-passed rate, rad/s. Default 0.035
+    /// (2°/s).
+    pub gyro_threshold_rps: T,
+    /// Largest deviation of the accelerometer from its low-passed value, m/s². Default 0.5.
+    pub acc_threshold_mps2: T,
+    /// How long both must hold before the bias is measured, s. Default 1.5.
+    pub min_duration_s: T,
+    /// Time constant of the low-pass filters, s. Default 0.5.
+    pub lowpass_time_s: T,
+    /// Noise density of the bias measurement at rest, rad/s·√s (per-sample σ = density/√h). Default 2·10⁻³.
+    pub bias_noise_density: T,
+}
+
+impl<T: Real> Default for RestDetection<T> {
+    fn default() -> Self {
+        Self {
+            gyro_threshold_rps: c(0.035),
+            acc_threshold_mps2: c(0.5),
+            min_duration_s: c(1.5),
+            lowpass_time_s: c(0.5),
+            bias_noise_density: c(2e-3),
+        }
+    }
+}
+
 /// Tuning of [`AttitudeFilter`](super::AttitudeFilter).
 ///
 /// Noise is given as continuous densities so that one tuning serves any sample rate: with a sample interval `h`,
@@ -54,6 +95,21 @@ pub struct AttitudeConfig<T> {
     /// The largest accepted sample interval, s. A longer gap is an error: propagating a gyro sample over it would
     /// be meaningless; re-initialise instead. Default 1.0.
     pub max_dt_s: T,
+    /// Beyond the thesis: the time constant, s, of a low-pass filter applied to the accelerometer in a strapdown
+    /// (gyro-integrated) frame before it measures gravity, which averages out the accelerations of motion (VQF's
+    /// approach). The norm gate then applies to the filtered vector. `None`: the raw sample, as in the thesis.
+    /// Default `Some(3.0)`.
+    pub acc_lowpass_time_s: Option<T>,
+    /// How the magnetometer is used. Default [`MagUpdate::Heading`].
+    pub mag_update: MagUpdate,
+    /// Beyond the thesis: reject the magnetometer when the angle between the field and the (filtered) up direction
+    /// differs from the reference angle by more than this, rad. `None`: no dip gate. Default `Some(0.17)` (10°).
+    pub mag_dip_gate_rad: Option<T>,
+    /// Beyond the thesis: when the magnetometer has been rejected this long, s, while the field stayed consistent
+    /// with itself, that field becomes the new reference. `None`: never. Default `Some(20.0)`.
+    pub mag_new_field_time_s: Option<T>,
+    /// Rest detection and bias measurement at rest. `None`: off, as in the thesis. Default on.
+    pub rest_detection: Option<RestDetection<T>>,
 }
 
 impl<T: Real> Default for AttitudeConfig<T> {
@@ -74,6 +130,11 @@ impl<T: Real> Default for AttitudeConfig<T> {
             ukf_beta: c(2.0),
             mean_iterations: 3,
             max_dt_s: c(1.0),
+            acc_lowpass_time_s: Some(c(3.0)),
+            mag_update: MagUpdate::Heading,
+            mag_dip_gate_rad: Some(c(0.17)),
+            mag_new_field_time_s: Some(c(20.0)),
+            rest_detection: Some(RestDetection::default()),
         }
     }
 }
@@ -138,6 +199,30 @@ impl<T: Real> AttitudeConfig<T> {
         if !(1..=10).contains(&self.mean_iterations) {
             return Err(ConfigError { field: "mean_iterations", requirement: "between 1 and 10" });
         }
-        positive(self.max_dt_s, "max_dt_s")
+        positive(self.max_dt_s, "max_dt_s")?;
+        optional_positive(self.acc_lowpass_time_s, "acc_lowpass_time_s")?;
+        optional_positive(self.mag_dip_gate_rad, "mag_dip_gate_rad")?;
+        optional_positive(self.mag_new_field_time_s, "mag_new_field_time_s")?;
+        if let Some(r) = &self.rest_detection {
+            positive(r.gyro_threshold_rps, "rest_detection.gyro_threshold_rps")?;
+            positive(r.acc_threshold_mps2, "rest_detection.acc_threshold_mps2")?;
+            positive(r.min_duration_s, "rest_detection.min_duration_s")?;
+            positive(r.lowpass_time_s, "rest_detection.lowpass_time_s")?;
+            positive(r.bias_noise_density, "rest_detection.bias_noise_density")?;
+        }
+        Ok(())
+    }
+
+    /// The configuration of the thesis's filter: the Wahba measurement of the raw accelerometer and magnetometer
+    /// with the vector norm gates only (no low-pass, no dip gate, no rest detection).
+    pub fn thesis() -> Self {
+        Self {
+            acc_lowpass_time_s: None,
+            mag_update: MagUpdate::Wahba,
+            mag_dip_gate_rad: None,
+            mag_new_field_time_s: None,
+            rest_detection: None,
+            ..Self::default()
+        }
     }
 }

@@ -4,7 +4,7 @@ use core::fmt;
 
 use nalgebra::{Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
 
-use super::config::{AttitudeConfig, ConfigError};
+use super::config::{AttitudeConfig, ConfigError, MagUpdate};
 use super::wahba::{self, DirectionObservation};
 use crate::lie::so3;
 use crate::linalg::{cholesky_lower, cholesky_solve};
@@ -74,6 +74,56 @@ pub struct AttitudeState<T: Real> {
     pub covariance: Matrix6<T>,
     /// The magnetic reference, once a magnetometer sample has been seen.
     pub mag_reference: Option<MagReference<T>>,
+    /// The preprocessing state beyond the thesis (accelerometer low-pass, rest and disturbance detection).
+    pub aux: Auxiliary<T>,
+}
+
+impl<T: Real> AttitudeState<T> {
+    /// A state with the given estimate and covariance, no magnetic reference and fresh preprocessing.
+    pub fn new(world_from_body: UnitQuaternion<T>, gyro_bias_rps: Vector3<T>, covariance: Matrix6<T>) -> Self {
+        Self { world_from_body, gyro_bias_rps, covariance, mag_reference: None, aux: Auxiliary::new(world_from_body) }
+    }
+}
+
+/// The preprocessing state of the filter beyond the thesis. It is part of [`AttitudeState`] so that a saved state
+/// restores the filter exactly.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Auxiliary<T: Real> {
+    /// The strapdown frame: the orientation integrated from the gyro alone (bias estimate removed), never
+    /// corrected. Linear accelerations average out in it, gravity does not.
+    pub strap_from_body: UnitQuaternion<T>,
+    /// The low-passed specific force in the strapdown frame, m/s²; `None` until the first sample.
+    pub acc_lowpass_strap: Option<Vector3<T>>,
+    /// The low-passed gyro reading, rad/s (rest detection).
+    pub gyr_lowpass_rps: Vector3<T>,
+    /// The low-passed accelerometer reading in the body frame, m/s² (rest detection); `None` until the first.
+    pub acc_lowpass_body: Option<Vector3<T>>,
+    /// Whether the last gyro sample was within the rest thresholds.
+    pub gyro_quiet: bool,
+    /// How long the sensor has been at rest, s.
+    pub rest_duration_s: T,
+    /// A field that differs from the reference but agrees with itself, and for how long, s.
+    pub mag_candidate: Option<(MagReference<T>, T)>,
+}
+
+impl<T: Real> Auxiliary<T> {
+    /// Fresh preprocessing whose strapdown frame starts at `world_from_body`.
+    pub fn new(world_from_body: UnitQuaternion<T>) -> Self {
+        Self {
+            strap_from_body: world_from_body,
+            acc_lowpass_strap: None,
+            gyr_lowpass_rps: Vector3::zeros(),
+            acc_lowpass_body: None,
+            gyro_quiet: false,
+            rest_duration_s: T::zero(),
+            mag_candidate: None,
+        }
+    }
+}
+
+/// One step `x ← x + (u − x)·h/(τ + h)` of a first-order low-pass filter with time constant `τ`.
+fn lowpass<T: Real>(x: &Vector3<T>, u: &Vector3<T>, dt_s: T, tau_s: T) -> Vector3<T> {
+    x + (u - x) * (dt_s / (tau_s + dt_s))
 }
 
 /// Which input an error or rejection is about.
@@ -514,7 +564,9 @@ impl<T: Real> AttitudeFilter<T> {
         let a2 = self.config.initial_attitude_std_rad * self.config.initial_attitude_std_rad;
         let b2 = self.config.initial_bias_std_rps * self.config.initial_bias_std_rps;
         let covariance = Matrix6::from_diagonal(&Vector6::new(a2, a2, a2, b2, b2, b2));
-        self.commit(AttitudeState { world_from_body, gyro_bias_rps: Vector3::zeros(), covariance, mag_reference })?;
+        let mut state = AttitudeState::new(world_from_body, Vector3::zeros(), covariance);
+        state.mag_reference = mag_reference;
+        self.commit(state)?;
         Ok(UpdateReport { initialized: true, ..UpdateReport::empty(VectorUse::Used, mag_use) })
     }
 
@@ -554,10 +606,100 @@ impl<T: Real> AttitudeFilter<T> {
         if !covariance.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::Numerical);
         }
-        Ok(AttitudeState { world_from_body: renormalized(mean_rot), gyro_bias_rps: mean_bias, covariance, ..*state })
+        let mut aux = state.aux;
+        aux.strap_from_body =
+            renormalized(aux.strap_from_body * so3::exp(&((gyr_body_rps - state.gyro_bias_rps) * dt_s)));
+        if let Some(rest) = &self.config.rest_detection {
+            let deviation = (gyr_body_rps - aux.gyr_lowpass_rps).norm();
+            aux.gyr_lowpass_rps = lowpass(&aux.gyr_lowpass_rps, gyr_body_rps, dt_s, rest.lowpass_time_s);
+            aux.gyro_quiet =
+                deviation < rest.gyro_threshold_rps && aux.gyr_lowpass_rps.norm() < rest.gyro_threshold_rps;
+        }
+        Ok(AttitudeState {
+            world_from_body: renormalized(mean_rot),
+            gyro_bias_rps: mean_bias,
+            covariance,
+            aux,
+            ..*state
+        })
     }
 
-    /// The measurement update ([Kang18] Eqs. (4.3.43)–(4.3.50)).
+    /// The accelerometer direction the update uses, and the norm its gate tests: the raw sample, or (with
+    /// `acc_lowpass_time_s`) the sample low-passed in the strapdown frame and rotated back into the body frame.
+    fn gravity_direction(
+        &self,
+        aux: &mut Auxiliary<T>,
+        acc_body_mps2: &Vector3<T>,
+        dt_s: T,
+    ) -> Result<(Vector3<T>, T), AttitudeError> {
+        let Some(tau) = self.config.acc_lowpass_time_s else {
+            return unit(acc_body_mps2, Input::Accelerometer);
+        };
+        let acc_strap = aux.strap_from_body * acc_body_mps2;
+        let filtered = match aux.acc_lowpass_strap {
+            Some(previous) => lowpass(&previous, &acc_strap, dt_s, tau),
+            None => acc_strap,
+        };
+        aux.acc_lowpass_strap = Some(filtered);
+        unit(&(aux.strap_from_body.inverse() * filtered), Input::Accelerometer)
+    }
+
+    /// Updates the rest detector with an accelerometer sample; returns whether the sensor is at rest long enough.
+    fn at_rest(&self, aux: &mut Auxiliary<T>, acc_body_mps2: &Vector3<T>, dt_s: T) -> bool {
+        let Some(rest) = &self.config.rest_detection else { return false };
+        let previous = aux.acc_lowpass_body.unwrap_or(*acc_body_mps2);
+        let quiet = aux.gyro_quiet && (acc_body_mps2 - previous).norm() < rest.acc_threshold_mps2;
+        aux.acc_lowpass_body = Some(lowpass(&previous, acc_body_mps2, dt_s, rest.lowpass_time_s));
+        aux.rest_duration_s = if quiet { aux.rest_duration_s + dt_s } else { T::zero() };
+        aux.rest_duration_s >= rest.min_duration_s
+    }
+
+    /// Decides whether a magnetometer sample is usable: the parallel test, the norm and dip gates against the
+    /// reference, and the acceptance of a new field that has persisted (`mag_new_field_time_s`). May set or
+    /// replace the reference.
+    fn check_mag(
+        &self,
+        state: &mut AttitudeState<T>,
+        up_body: &Vector3<T>,
+        dir: &Vector3<T>,
+        norm: T,
+        dt_s: T,
+    ) -> VectorUse {
+        if up_body.cross(dir).norm() < c(MIN_SIN_ACC_MAG) {
+            return VectorUse::RejectedParallel;
+        }
+        let angle = up_body.dot(dir).acos();
+        let measured = MagReference { field_angle_rad: self.config.mag_field_angle_rad.unwrap_or(angle), norm };
+        let Some(reference) = state.mag_reference else {
+            // The first magnetometer sample (after a gravity-only start) defines the reference.
+            state.mag_reference = Some(measured);
+            return VectorUse::Used;
+        };
+        let agrees = |r: &MagReference<T>| {
+            self.config.mag_norm_gate.is_none_or(|gate| (norm / r.norm - T::one()).abs() <= gate)
+                && self.config.mag_dip_gate_rad.is_none_or(|gate| (angle - r.field_angle_rad).abs() <= gate)
+        };
+        if agrees(&reference) {
+            state.aux.mag_candidate = None;
+            return VectorUse::Used;
+        }
+        let Some(new_field_time) = self.config.mag_new_field_time_s else { return VectorUse::RejectedNorm };
+        let candidate = match state.aux.mag_candidate {
+            Some((c_ref, duration)) if agrees(&c_ref) => (c_ref, duration + dt_s),
+            _ => (MagReference { field_angle_rad: angle, norm }, T::zero()),
+        };
+        if candidate.1 >= new_field_time {
+            state.mag_reference = Some(MagReference { field_angle_rad: angle, norm });
+            state.aux.mag_candidate = None;
+            VectorUse::Used
+        } else {
+            state.aux.mag_candidate = Some(candidate);
+            VectorUse::RejectedNorm
+        }
+    }
+
+    /// The measurement update ([Kang18] Eqs. (4.3.43)–(4.3.50)), with the preprocessing beyond the thesis that
+    /// the configuration enables.
     fn correct(
         &self,
         state: &AttitudeState<T>,
@@ -565,58 +707,88 @@ impl<T: Real> AttitudeFilter<T> {
         mag_body: Option<&Vector3<T>>,
         dt_s: T,
     ) -> Result<(AttitudeState<T>, UpdateReport<T>), AttitudeError> {
-        let (up_body, acc_norm) = unit(acc_body_mps2, Input::Accelerometer)?;
+        unit(acc_body_mps2, Input::Accelerometer)?;
         let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
-        if !self.acc_passes_gate(acc_norm) {
-            let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
-            return Ok((*state, UpdateReport::empty(VectorUse::RejectedNorm, mag_use)));
-        }
         let mut next = *state;
+        let (up_body, gate_norm) = self.gravity_direction(&mut next.aux, acc_body_mps2, dt_s)?;
+        let resting = self.at_rest(&mut next.aux, acc_body_mps2, dt_s);
+        if resting {
+            if let Some(rest) = &self.config.rest_detection {
+                // At rest the low-passed gyro reading measures the bias: z = b + w, H = [0 I₃].
+                let var = rest.bias_noise_density * rest.bias_noise_density / dt_s;
+                let p = next.covariance;
+                let innovation = next.aux.gyr_lowpass_rps - next.gyro_bias_rps;
+                let p_xy: SMatrix<T, 6, 3> = p.fixed_view::<6, 3>(0, 3).into_owned();
+                let s0: SMatrix<T, 3, 3> = p.fixed_view::<3, 3>(3, 3).into_owned();
+                let noise = nalgebra::Matrix3::identity() * var;
+                next = kalman_update(&next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?.0;
+            }
+        }
+        if !self.acc_passes_gate(gate_norm) {
+            let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
+            return Ok((next, UpdateReport::empty(VectorUse::RejectedNorm, mag_use)));
+        }
         let (mag_dir, mag_use) = match mag {
             None => (None, VectorUse::Absent),
-            Some((dir, _)) if up_body.cross(&dir).norm() < c(MIN_SIN_ACC_MAG) => (None, VectorUse::RejectedParallel),
-            Some((dir, norm)) => match next.mag_reference {
-                None => {
-                    // First magnetometer sample after a gravity-only start: it defines the reference.
-                    let angle = self.config.mag_field_angle_rad.unwrap_or_else(|| up_body.dot(&dir).acos());
-                    next.mag_reference = Some(MagReference { field_angle_rad: angle, norm });
-                    (Some(dir), VectorUse::Used)
-                }
-                Some(reference) => {
-                    let within =
-                        self.config.mag_norm_gate.is_none_or(|gate| (norm / reference.norm - T::one()).abs() <= gate);
-                    if within {
-                        (Some(dir), VectorUse::Used)
-                    } else {
-                        (None, VectorUse::RejectedNorm)
-                    }
-                }
+            Some((dir, norm)) => match self.check_mag(&mut next, &up_body, &dir, norm, dt_s) {
+                VectorUse::Used => (Some(dir), VectorUse::Used),
+                other => (None, other),
             },
         };
         let acc_var = self.config.acc_direction_noise_density * self.config.acc_direction_noise_density / dt_s;
-        let result = match (mag_dir, next.mag_reference) {
-            (Some(mag_dir), Some(reference)) => {
-                let mag_var = self.config.mag_direction_noise_density * self.config.mag_direction_noise_density / dt_s;
+        let mag_var = self.config.mag_direction_noise_density * self.config.mag_direction_noise_density / dt_s;
+        let p = next.covariance;
+        let (updated, nis, dof, innovation) = match (mag_dir, next.mag_reference, self.config.mag_update) {
+            (Some(mag_dir), Some(reference), MagUpdate::Wahba) => {
                 let obs = [
                     DirectionObservation { body: up_body, world: Vector3::z(), variance: acc_var },
                     DirectionObservation { body: mag_dir, world: reference.direction_world(), variance: mag_var },
                 ];
-                // Y from Wahba (Eq. (4.3.27), in the closed form of `solve_two`, equal to the SVD of Eq. (4.3.28)), W from Lemma 4.2 (Eq. (4.3.56)), δ = Log(Y·R̂ᵀ) (Eq. (4.3.48)).
+                // Y from Wahba (Eq. (4.3.27), in the closed form of `solve_two`, equal to the SVD of Eq. (4.3.28)),
+                // W from Lemma 4.2 (Eq. (4.3.56)), δ = Log(Y·R̂ᵀ) (Eq. (4.3.48)); H = [I₃ 0].
                 let y = wahba::solve_two(&obs[0], &obs[1]).map_err(|_| AttitudeError::Numerical)?;
                 let noise = wahba::covariance_world(&obs).map_err(|_| AttitudeError::Numerical)?;
                 let innovation = so3::log(&(y * next.world_from_body.inverse()));
-                rotation_update(&next, &innovation, &noise).map(|(s, nis)| (s, nis, 3, innovation))
+                let p_xy: SMatrix<T, 6, 3> = p.fixed_view::<6, 3>(0, 0).into_owned();
+                let s0: SMatrix<T, 3, 3> = p.fixed_view::<3, 3>(0, 0).into_owned();
+                let (s, nis) =
+                    kalman_update(&next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
+                (s, nis, 3, innovation)
             }
-            _ => {
-                // Gravity only: δ tilts the predicted up direction R̂·v₁ onto e_z; δ_z = 0.
+            (mag_dir, _, _) => {
+                // Gravity: δ tilts the predicted up direction R̂·v₁ onto e_z; δ_z = 0; H = [I₂ 0].
                 let up_world = next.world_from_body * up_body;
-                let innovation = so3::rotation_between_unit(&up_world, &Vector3::z());
+                let tilt = so3::rotation_between_unit(&up_world, &Vector3::z());
+                let delta = nalgebra::Vector2::new(tilt.x, tilt.y);
+                let p_xy: SMatrix<T, 6, 2> = p.fixed_view::<6, 2>(0, 0).into_owned();
+                let s0: SMatrix<T, 2, 2> = p.fixed_view::<2, 2>(0, 0).into_owned();
                 let noise = nalgebra::Matrix2::identity() * acc_var;
-                let delta = nalgebra::Vector2::new(innovation.x, innovation.y);
-                rotation_update(&next, &delta, &noise).map(|(s, nis)| (s, nis, 2, innovation))
+                let (mut s, mut nis) =
+                    kalman_update(&next, &p_xy, &s0, &delta, &noise, &[]).ok_or(AttitudeError::Numerical)?;
+                let mut innovation = tilt;
+                let mut dof = 2;
+                if let Some(mag_dir) = mag_dir {
+                    // Heading: the rotation ψ about the vertical that brings the horizontal part of R̂·m̂ onto north,
+                    // H = [0 0 1 0 0 0], the tilt rows of the gain frozen so that the field cannot tilt the estimate.
+                    let m_world = s.world_from_body * mag_dir;
+                    let horizontal = (m_world.x * m_world.x + m_world.y * m_world.y).sqrt();
+                    if horizontal > c(0.05) {
+                        let psi = m_world.x.atan2(m_world.y);
+                        let pc = s.covariance;
+                        let p_xy: SMatrix<T, 6, 1> = pc.fixed_view::<6, 1>(0, 2).into_owned();
+                        let s0 = SMatrix::<T, 1, 1>::new(pc[(2, 2)]);
+                        let noise = SMatrix::<T, 1, 1>::new(mag_var / (horizontal * horizontal));
+                        let (s2, nis2) = kalman_update(&s, &p_xy, &s0, &SVector::<T, 1>::new(psi), &noise, &[0, 1])
+                            .ok_or(AttitudeError::Numerical)?;
+                        s = s2;
+                        nis += nis2;
+                        innovation.z = psi;
+                        dof = 3;
+                    }
+                }
+                (s, nis, dof, innovation)
             }
         };
-        let (updated, nis, dof, innovation) = result.ok_or(AttitudeError::Numerical)?;
         let mut report = UpdateReport { initialized: false, acc: VectorUse::Used, mag: mag_use, dof, innovation, nis };
         if self.config.nis_gate.is_some_and(|gate| nis > gate) {
             report.acc = VectorUse::RejectedInnovation;
@@ -624,35 +796,39 @@ impl<T: Real> AttitudeFilter<T> {
                 report.mag = VectorUse::RejectedInnovation;
             }
             report.dof = 0;
-            return Ok((*state, report));
+            return Ok((next, report));
         }
         Ok((updated, report))
     }
 }
 
-/// The Kalman correction by a measurement of the orientation error, `δ = H·[δθ, δb] + w` with `H = [I_M 0]`
-/// selecting the first `M` rotation rows. With the redrawn symmetric sigma points the unscented quantities are exactly
-/// `P_yy = H·P·Hᵀ + W` and `P_xy = P·Hᵀ` ([Kang18] Eqs. (4.3.46)–(4.3.47); a test checks this against the sigma
-/// points), so `K = P_xy·P_yy⁻¹`, `φ = K·δ`, `R̂⁺ = Exp(φ^R)·R̂`, `b̂⁺ = b̂ + φ^b` (Eq. (4.3.49)) and
-/// `P⁺ = J_l(φ)·P_ε·J_l(φ)ᵀ` (Eq. (4.3.50)) with `P_ε` in Joseph form `(I − KH)·P·(I − KH)ᵀ + K·W·Kᵀ` ([Bucy68]).
+/// The Kalman correction by a linear measurement of the error state, `δ = H·[δθ, δb] + w`, `w ~ N(0, W)`, given
+/// `P_xy = P·Hᵀ` and `S₀ = H·P·Hᵀ`. With the redrawn symmetric sigma points the unscented quantities are exactly
+/// these ([Kang18] Eqs. (4.3.46)–(4.3.47) with `H = [I₃ 0]`; a test checks them against the sigma points), so
+/// `K = P_xy·(S₀ + W)⁻¹`, `φ = K·δ`, `R̂⁺ = Exp(φ^R)·R̂`, `b̂⁺ = b̂ + φ^b` (Eq. (4.3.49)) and
+/// `P⁺ = J_l(φ)·P_ε·J_l(φ)ᵀ` (Eq. (4.3.50)), with `P_ε = A·P·Aᵀ + K·W·Kᵀ`, `A = I − K·H`, in Joseph form
+/// ([Bucy68]), valid for any gain. The gain rows listed in `frozen` are zeroed (those states are not corrected).
 /// Returns the new state and the NIS, or `None` if a matrix lost positive definiteness.
-fn rotation_update<T: Real, const M: usize>(
+fn kalman_update<T: Real, const M: usize>(
     state: &AttitudeState<T>,
+    p_xy: &SMatrix<T, 6, M>,
+    s0: &SMatrix<T, M, M>,
     innovation: &SVector<T, M>,
     noise: &SMatrix<T, M, M>,
+    frozen: &[usize],
 ) -> Option<(AttitudeState<T>, T)> {
     let p = state.covariance;
-    // H = [I_M 0] selects rotation rows: P_xy = P·Hᵀ = P[:, :M], P_yy = H·P·Hᵀ + W = P[:M, :M] + W.
-    let p_xy: SMatrix<T, 6, M> = p.fixed_view::<6, M>(0, 0).into_owned();
-    let p_yy: SMatrix<T, M, M> = p.fixed_view::<M, M>(0, 0) + noise;
-    let l = cholesky_lower(&p_yy)?;
-    let gain = cholesky_solve(&l, &p_xy.transpose()).transpose();
+    let l = cholesky_lower(&(s0 + noise))?;
+    let mut gain = cholesky_solve(&l, &p_xy.transpose()).transpose();
+    for &row in frozen {
+        gain.row_mut(row).fill(T::zero());
+    }
     let nis = innovation.dot(&cholesky_solve(&l, innovation));
     let phi = gain * innovation;
     let phi_rot = Vector3::new(phi[0], phi[1], phi[2]);
-    // Joseph form with A = I − K·H: A·P = P − K·(H·P) = P − K·P_xyᵀ and A·P·Aᵀ = A·P − (A·P·Hᵀ)·Kᵀ.
+    // A·P = P − K·H·P = P − K·P_xyᵀ, and A·P·Aᵀ = A·P − (A·P·Hᵀ)·Kᵀ with A·P·Hᵀ = P_xy − K·S₀.
     let ap = p - gain * p_xy.transpose();
-    let p_eps = ap - ap.fixed_view::<6, M>(0, 0) * gain.transpose() + gain * noise * gain.transpose();
+    let p_eps = ap - (p_xy - gain * s0) * gain.transpose() + gain * noise * gain.transpose();
     // J_l(φ) = diag(Q(φ^R), I₃) (Eq. (4.3.53)) acts on the rotation rows and columns only.
     let q = so3::left_jacobian(&phi_rot);
     let mut p_post = p_eps;

@@ -28,8 +28,8 @@ mod filter;
 pub mod metrics;
 pub mod wahba;
 
-pub use config::{AttitudeConfig, ConfigError};
+pub use config::{AttitudeConfig, ConfigError, MagUpdate, RestDetection};
 pub use filter::{
-    rotation_mean, sigma_points, AttitudeError, AttitudeFilter, AttitudeState, ImuSample, Input, MagReference,
-    SigmaPoints, UkfWeights, UpdateReport, VectorUse, BIAS, SIGMA_POINTS, THETA,
+    rotation_mean, sigma_points, AttitudeError, AttitudeFilter, AttitudeState, Auxiliary, ImuSample, Input,
+    MagReference, SigmaPoints, UkfWeights, UpdateReport, VectorUse, BIAS, SIGMA_POINTS, THETA,
 };
