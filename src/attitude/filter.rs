@@ -92,8 +92,9 @@ pub struct Auxiliary<T: Real> {
     /// The strapdown frame: the orientation integrated from the gyro alone (bias estimate removed), never
     /// corrected. Linear accelerations average out in it, gravity does not.
     pub strap_from_body: UnitQuaternion<T>,
-    /// The low-passed specific force in the strapdown frame, m/s²; `None` until the first sample.
-    pub acc_lowpass_strap: Option<Vector3<T>>,
+    /// The state `(s₁, s₂)` of the second-order low-pass filter of the specific force in the strapdown frame,
+    /// m/s² (direct form II transposed); `None` until the first sample.
+    pub acc_lowpass_strap: Option<[Vector3<T>; 2]>,
     /// The low-passed gyro reading, rad/s (rest detection).
     pub gyr_lowpass_rps: Vector3<T>,
     /// The low-passed accelerometer reading in the body frame, m/s² (rest detection); `None` until the first.
@@ -119,6 +120,19 @@ impl<T: Real> Auxiliary<T> {
             mag_candidate: None,
         }
     }
+}
+
+/// Coefficients `(b₀, a₁, a₂)` of the second-order Butterworth low-pass filter with cutoff `f_c = √2/(2πτ)`
+/// (VQF's definition of the time constant `τ`), discretised at interval `h` by the bilinear transform; `b₁ = 2b₀`,
+/// `b₂ = b₀` (S. Butterworth 1930; the bilinear transform as in any DSP text).
+fn butterworth2<T: Real>(dt_s: T, tau_s: T) -> (T, T, T) {
+    let sqrt2 = c::<T>(core::f64::consts::SQRT_2);
+    let fc = sqrt2 / (c::<T>(2.0) * T::pi() * tau_s);
+    let (s, co) = crate::trig::sin_cos(T::pi() * fc * dt_s);
+    let k = s / co;
+    let d = k * k + sqrt2 * k + T::one();
+    let b0 = k * k / d;
+    (b0, c::<T>(2.0) * (k * k - T::one()) / d, (T::one() - sqrt2 * k + k * k) / d)
 }
 
 /// One step `x ← x + (u − x)·h/(τ + h)` of a first-order low-pass filter with time constant `τ`.
@@ -636,11 +650,12 @@ impl<T: Real> AttitudeFilter<T> {
             return unit(acc_body_mps2, Input::Accelerometer);
         };
         let acc_strap = aux.strap_from_body * acc_body_mps2;
-        let filtered = match aux.acc_lowpass_strap {
-            Some(previous) => lowpass(&previous, &acc_strap, dt_s, tau),
-            None => acc_strap,
-        };
-        aux.acc_lowpass_strap = Some(filtered);
+        let (b0, a1, a2) = butterworth2(dt_s, tau);
+        let (b1, b2) = (b0 * c(2.0), b0);
+        // Start as if the first sample had always been there (the steady state of the filter).
+        let [s1, s2] = aux.acc_lowpass_strap.unwrap_or([acc_strap * (T::one() - b0), acc_strap * (b2 - a2)]);
+        let filtered = acc_strap * b0 + s1;
+        aux.acc_lowpass_strap = Some([acc_strap * b1 - filtered * a1 + s2, acc_strap * b2 - filtered * a2]);
         unit(&(aux.strap_from_body.inverse() * filtered), Input::Accelerometer)
     }
 
@@ -756,12 +771,25 @@ impl<T: Real> AttitudeFilter<T> {
                 (s, nis, 3, innovation)
             }
             (mag_dir, _, _) => {
-                // Gravity: δ tilts the predicted up direction R̂·v₁ onto e_z; δ_z = 0; H = [I₂ 0].
+                // Gravity: δ tilts the predicted up direction R̂·v₁ onto e_z; δ_z = 0; H = [I₂ 0] for the raw sample.
+                // The low-passed sample lags: it measures the error of τ seconds ago (the DC group delay of the
+                // filter), δθ(t − τ) ≈ δθ(t) + τ·R̂·δb, so H = [E, τ·E·R̂] with E the first two rows of I₃; without
+                // the bias term a bias error would hide in a steady tilt of about τ·δb.
                 let up_world = next.world_from_body * up_body;
                 let tilt = so3::rotation_between_unit(&up_world, &Vector3::z());
                 let delta = nalgebra::Vector2::new(tilt.x, tilt.y);
-                let p_xy: SMatrix<T, 6, 2> = p.fixed_view::<6, 2>(0, 0).into_owned();
-                let s0: SMatrix<T, 2, 2> = p.fixed_view::<2, 2>(0, 0).into_owned();
+                let (p_xy, s0): (SMatrix<T, 6, 2>, SMatrix<T, 2, 2>) = match self.config.acc_lowpass_time_s {
+                    None => (p.fixed_view::<6, 2>(0, 0).into_owned(), p.fixed_view::<2, 2>(0, 0).into_owned()),
+                    Some(tau) => {
+                        let mut h = SMatrix::<T, 2, 6>::zeros();
+                        h[(0, 0)] = T::one();
+                        h[(1, 1)] = T::one();
+                        let r = next.world_from_body.to_rotation_matrix().into_inner() * tau;
+                        h.fixed_view_mut::<2, 3>(0, 3).copy_from(&r.fixed_view::<2, 3>(0, 0));
+                        let p_xy = p * h.transpose();
+                        (p_xy, h * p_xy)
+                    }
+                };
                 let noise = nalgebra::Matrix2::identity() * acc_var;
                 let (mut s, mut nis) =
                     kalman_update(&next, &p_xy, &s0, &delta, &noise, &[]).ok_or(AttitudeError::Numerical)?;
@@ -778,8 +806,9 @@ impl<T: Real> AttitudeFilter<T> {
                         let p_xy: SMatrix<T, 6, 1> = pc.fixed_view::<6, 1>(0, 2).into_owned();
                         let s0 = SMatrix::<T, 1, 1>::new(pc[(2, 2)]);
                         let noise = SMatrix::<T, 1, 1>::new(mag_var / (horizontal * horizontal));
-                        let (s2, nis2) = kalman_update(&s, &p_xy, &s0, &SVector::<T, 1>::new(psi), &noise, &[0, 1])
-                            .ok_or(AttitudeError::Numerical)?;
+                        let (s2, nis2) =
+                            kalman_update(&s, &p_xy, &s0, &SVector::<T, 1>::new(psi), &noise, &[0, 1, 3, 4, 5])
+                                .ok_or(AttitudeError::Numerical)?;
                         s = s2;
                         nis += nis2;
                         innovation.z = psi;
