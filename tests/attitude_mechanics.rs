@@ -193,8 +193,13 @@ fn covariance_stays_symmetric_positive_definite_over_a_million_steps() {
 
 #[test]
 fn f32_filter_tracks_the_f64_filter() {
-    let mut f64_filter = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
-    let mut f32_filter = AttitudeFilter::<f32>::new(AttitudeConfig::default()).unwrap();
+    // The thesis simulation (gyro bias 0.42 rad/s, 0.12 rad/s noise per sample) with the thesis's filter; the
+    // default configuration is compared on real data in `attitude_real_data.rs`.
+    let config = AttitudeConfig { gyro_noise_density: 0.12 / 60f64.sqrt(), ..AttitudeConfig::thesis() };
+    let mut f64_filter = AttitudeFilter::<f64>::new(config).unwrap();
+    let config32 =
+        AttitudeConfig::<f32> { gyro_noise_density: (0.12 / 60f64.sqrt()) as f32, ..AttitudeConfig::thesis() };
+    let mut f32_filter = AttitudeFilter::<f32>::new(config32).unwrap();
     let mut worst: f64 = 0.0;
     for (k, (_, s)) in moving_samples(35, 20_000).enumerate() {
         f64_filter.step(&s).unwrap();
@@ -239,7 +244,8 @@ fn initialisation_from_the_first_sample() {
 
 #[test]
 fn six_axis_mode_leaves_heading_unobserved_and_fixes_inclination() {
-    let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
+    let config = AttitudeConfig { gyro_noise_density: 0.12 / 60f64.sqrt(), ..AttitudeConfig::thesis() };
+    let mut filter = AttitudeFilter::<f64>::new(config).unwrap();
     let mut last = None;
     for (truth, mut sample) in moving_samples(37, 6000) {
         sample.mag_body = None;

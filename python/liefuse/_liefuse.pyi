@@ -56,6 +56,28 @@ class Options(TypedDict, total=False):
     """Maximum iterations of the group mean, 1 to 10."""
     max_dt_s: float
     """Largest accepted sample interval, s."""
+    acc_lowpass_time_s: Optional[float]
+    """Time constant of the accelerometer low-pass in the strapdown frame, s; None uses the raw sample (thesis)."""
+    mag_update: str
+    """'heading' (gravity, then a heading-only magnetometer update) or 'wahba' (the thesis's measurement)."""
+    mag_dip_gate_rad: Optional[float]
+    """Reject the magnetometer when its angle from up differs from the reference by more than this, rad."""
+    mag_new_field_time_s: Optional[float]
+    """After this long (s) of a consistent but different field, it becomes the reference; None never."""
+    gyro_scale_noise: Optional[float]
+    """Rate-proportional process noise (gyro scale and misalignment errors), sqrt(s); None disables."""
+    rest_detection: bool
+    """Rest detection with a gyro-bias measurement at rest."""
+    rest_gyro_threshold_rps: float
+    """Rest: largest gyro deviation from its low-passed value (and low-passed rate), rad/s."""
+    rest_acc_threshold_mps2: float
+    """Rest: largest accelerometer deviation from its low-passed value, m/s^2."""
+    rest_min_duration_s: float
+    """Rest: how long the thresholds must hold, s."""
+    rest_lowpass_time_s: float
+    """Rest: time constant of the low-pass filters, s."""
+    rest_bias_noise_density: float
+    """Rest: noise density of the bias measurement, rad/s*sqrt(s)."""
 
 class AttitudeFilter:
     """The attitude filter at a fixed sample rate.

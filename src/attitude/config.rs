@@ -29,7 +29,7 @@ pub struct RestDetection<T> {
     pub min_duration_s: T,
     /// Time constant of the low-pass filters, s. Default 0.5.
     pub lowpass_time_s: T,
-    /// Noise density of the bias measurement at rest, rad/s·√s (per-sample σ = density/√h). Default 2·10⁻³.
+    /// Noise density of the bias measurement at rest, rad/s·√s (per-sample σ = density/√h). Default 1·10⁻³.
     pub bias_noise_density: T,
 }
 
@@ -40,7 +40,7 @@ impl<T: Real> Default for RestDetection<T> {
             acc_threshold_mps2: c(0.5),
             min_duration_s: c(1.5),
             lowpass_time_s: c(0.5),
-            bias_noise_density: c(2e-3),
+            bias_noise_density: c(1e-3),
         }
     }
 }
@@ -52,16 +52,18 @@ impl<T: Real> Default for RestDetection<T> {
 /// leaves `N_k = diag(c·I, d·I)` as free constants), and the per-sample variance of a measured direction is
 /// `σ_i² = density²/h` ([Kang18] Sec. 4.3.5, σ₁ and σ₂).
 ///
-/// Optional features are `Option`s: `None` disables them; no sentinel values.
+/// Optional features are `Option`s: `None` disables them; no sentinel values. The defaults were tuned once, on the
+/// seventeen BROAD trials the project has (`python/benchmarks/broad.py`), one parameter set for all of them;
+/// [`AttitudeConfig::thesis`] gives the filter of the thesis.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AttitudeConfig<T> {
     /// Gyroscope white-noise density σ_g, rad/s/√Hz. It also absorbs unmodelled gyro errors (scale, misalignment).
     /// Default 5·10⁻³.
     pub gyro_noise_density: T,
-    /// Gyroscope bias random walk σ_w, rad/s²/√Hz (rad/s per √s). Default 2·10⁻⁴.
+    /// Gyroscope bias random walk σ_w, rad/s²/√Hz (rad/s per √s). Default 2·10⁻⁵.
     pub gyro_bias_random_walk: T,
     /// Direction noise density of the normalised accelerometer, rad·√s (so that the per-sample standard deviation
-    /// at interval `h` is `density/√h` rad). It covers sensor noise and the accelerations of motion. Default 1·10⁻².
+    /// at interval `h` is `density/√h` rad). It covers sensor noise and the accelerations of motion. Default 7·10⁻³.
     pub acc_direction_noise_density: T,
     /// Direction noise density of the normalised magnetometer, rad·√s. Default 3·10⁻².
     pub mag_direction_noise_density: T,
@@ -98,7 +100,7 @@ pub struct AttitudeConfig<T> {
     /// Beyond the thesis: the time constant, s, of a low-pass filter applied to the accelerometer in a strapdown
     /// (gyro-integrated) frame before it measures gravity, which averages out the accelerations of motion (VQF's
     /// approach). The norm gate then applies to the filtered vector. `None`: the raw sample, as in the thesis.
-    /// Default `Some(3.0)`.
+    /// Default `Some(2.0)`.
     pub acc_lowpass_time_s: Option<T>,
     /// How the magnetometer is used. Default [`MagUpdate::Heading`].
     pub mag_update: MagUpdate,
@@ -110,14 +112,18 @@ pub struct AttitudeConfig<T> {
     pub mag_new_field_time_s: Option<T>,
     /// Rest detection and bias measurement at rest. `None`: off, as in the thesis. Default on.
     pub rest_detection: Option<RestDetection<T>>,
+    /// Beyond the thesis: rate-proportional process noise for the gyro's scale-factor and misalignment errors,
+    /// √s: the orientation noise of a step is `(σ_g² + (k·‖ω − b̂‖)²)·h`, so that the filter trusts gravity more
+    /// while the integration of fast rotations accumulates error. `None`: none, as in the thesis. Default `Some(0.01)`.
+    pub gyro_scale_noise: Option<T>,
 }
 
 impl<T: Real> Default for AttitudeConfig<T> {
     fn default() -> Self {
         Self {
             gyro_noise_density: c(5e-3),
-            gyro_bias_random_walk: c(2e-4),
-            acc_direction_noise_density: c(1e-2),
+            gyro_bias_random_walk: c(2e-5),
+            acc_direction_noise_density: c(7e-3),
             mag_direction_noise_density: c(3e-2),
             gravity_mps2: c(9.81),
             acc_norm_gate: Some(c(0.2)),
@@ -130,11 +136,12 @@ impl<T: Real> Default for AttitudeConfig<T> {
             ukf_beta: c(2.0),
             mean_iterations: 3,
             max_dt_s: c(1.0),
-            acc_lowpass_time_s: Some(c(3.0)),
+            acc_lowpass_time_s: Some(c(2.0)),
             mag_update: MagUpdate::Heading,
             mag_dip_gate_rad: Some(c(0.17)),
             mag_new_field_time_s: Some(c(20.0)),
             rest_detection: Some(RestDetection::default()),
+            gyro_scale_noise: Some(c(0.01)),
         }
     }
 }
@@ -203,6 +210,7 @@ impl<T: Real> AttitudeConfig<T> {
         optional_positive(self.acc_lowpass_time_s, "acc_lowpass_time_s")?;
         optional_positive(self.mag_dip_gate_rad, "mag_dip_gate_rad")?;
         optional_positive(self.mag_new_field_time_s, "mag_new_field_time_s")?;
+        optional_positive(self.gyro_scale_noise, "gyro_scale_noise")?;
         if let Some(r) = &self.rest_detection {
             positive(r.gyro_threshold_rps, "rest_detection.gyro_threshold_rps")?;
             positive(r.acc_threshold_mps2, "rest_detection.acc_threshold_mps2")?;
@@ -214,7 +222,7 @@ impl<T: Real> AttitudeConfig<T> {
     }
 
     /// The configuration of the thesis's filter: the Wahba measurement of the raw accelerometer and magnetometer
-    /// with the vector norm gates only (no low-pass, no dip gate, no rest detection).
+    /// with the vector norm gates only (no low-pass, no dip gate, no rest detection, constant process noise).
     pub fn thesis() -> Self {
         Self {
             acc_lowpass_time_s: None,
@@ -222,6 +230,7 @@ impl<T: Real> AttitudeConfig<T> {
             mag_dip_gate_rad: None,
             mag_new_field_time_s: None,
             rest_detection: None,
+            gyro_scale_noise: None,
             ..Self::default()
         }
     }

@@ -615,8 +615,14 @@ impl<T: Real> AttitudeFilter<T> {
         // `syger` filled the lower triangle.
         covariance.fill_upper_triangle_with_lower_triangle();
         let g2 = self.config.gyro_noise_density * self.config.gyro_noise_density * dt_s;
+        // The rate-proportional part enters the tilt (world x, y) only: it is there to let gravity correct the
+        // integration of fast rotations sooner, not to hand the heading to the magnetometer.
+        let s2 = self
+            .config
+            .gyro_scale_noise
+            .map_or(T::zero(), |k| (gyr_body_rps - state.gyro_bias_rps).norm_squared() * k * k * dt_s);
         let w2 = self.config.gyro_bias_random_walk * self.config.gyro_bias_random_walk * dt_s;
-        covariance += Matrix6::from_diagonal(&Vector6::new(g2, g2, g2, w2, w2, w2));
+        covariance += Matrix6::from_diagonal(&Vector6::new(g2 + s2, g2 + s2, g2, w2, w2, w2));
         if !covariance.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::Numerical);
         }
