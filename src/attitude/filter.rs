@@ -301,8 +301,10 @@ fn sigma_points_from_factor<T: Real>(state: &AttitudeState<T>, l: &Matrix6<T>, g
         let s_bias = Vector3::new(s[3], s[4], s[5]);
         // Columns 3–5 of the lower-triangular factor have no rotation part: those points keep R̂.
         if s_rot != Vector3::zeros() {
-            rot[1 + i] = so3::exp(&s_rot) * state.world_from_body;
-            rot[7 + i] = so3::exp(&-s_rot) * state.world_from_body;
+            // Exp(−a) is the conjugate of Exp(a), bit for bit.
+            let e = so3::exp(&s_rot);
+            rot[1 + i] = e * state.world_from_body;
+            rot[7 + i] = e.conjugate() * state.world_from_body;
         }
         bias[1 + i] = state.gyro_bias_rps + s_bias;
         bias[7 + i] = state.gyro_bias_rps - s_bias;
@@ -468,15 +470,17 @@ impl<T: Real> AttitudeFilter<T> {
         } else {
             state.world_from_body
         };
-        self.commit(AttitudeState { world_from_body, ..state }).map_err(|_| AttitudeError::InvalidState)
+        let covariance = symmetrized(state.covariance);
+        self.commit(AttitudeState { world_from_body, covariance, ..state }).map_err(|_| AttitudeError::InvalidState)
     }
 
     /// Makes `state` the filter's state if its covariance, symmetrised, is positive definite; otherwise leaves
     /// everything as it was.
+    /// The covariances the filter computes are exactly symmetric (every update symmetrises); `set_state`
+    /// symmetrises what it is given.
     fn commit(&mut self, state: AttitudeState<T>) -> Result<(), AttitudeError> {
-        let covariance = symmetrized(state.covariance);
-        let factor = cholesky_lower(&covariance).ok_or(AttitudeError::Numerical)?;
-        self.state = Some(AttitudeState { covariance, ..state });
+        let factor = cholesky_lower(&state.covariance).ok_or(AttitudeError::Numerical)?;
+        self.state = Some(state);
         self.factor = factor;
         Ok(())
     }
@@ -742,7 +746,7 @@ impl<T: Real> AttitudeFilter<T> {
                 let p_xy: SMatrix<T, 6, 3> = p.fixed_view::<6, 3>(0, 3).into_owned();
                 let s0: SMatrix<T, 3, 3> = p.fixed_view::<3, 3>(3, 3).into_owned();
                 let noise = nalgebra::Matrix3::identity() * var;
-                next = kalman_update(&next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?.0;
+                kalman_update(&mut next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
             }
         }
         if !self.acc_passes_gate(gate_norm) {
@@ -772,8 +776,9 @@ impl<T: Real> AttitudeFilter<T> {
                 let innovation = so3::log(&(y * next.world_from_body.inverse()));
                 let p_xy: SMatrix<T, 6, 3> = p.fixed_view::<6, 3>(0, 0).into_owned();
                 let s0: SMatrix<T, 3, 3> = p.fixed_view::<3, 3>(0, 0).into_owned();
-                let (s, nis) =
-                    kalman_update(&next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
+                let mut s = next;
+                let nis =
+                    kalman_update(&mut s, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
                 (s, nis, 3, innovation)
             }
             (mag_dir, _, _) => {
@@ -797,8 +802,8 @@ impl<T: Real> AttitudeFilter<T> {
                     }
                 };
                 let noise = nalgebra::Matrix2::identity() * acc_var;
-                let (mut s, mut nis) =
-                    kalman_update(&next, &p_xy, &s0, &delta, &noise, &[]).ok_or(AttitudeError::Numerical)?;
+                let mut s = next;
+                let mut nis = kalman_update(&mut s, &p_xy, &s0, &delta, &noise, &[]).ok_or(AttitudeError::Numerical)?;
                 let mut innovation = tilt;
                 let mut dof = 2;
                 if let Some(mag_dir) = mag_dir {
@@ -812,11 +817,8 @@ impl<T: Real> AttitudeFilter<T> {
                         let p_xy: SMatrix<T, 6, 1> = pc.fixed_view::<6, 1>(0, 2).into_owned();
                         let s0 = SMatrix::<T, 1, 1>::new(pc[(2, 2)]);
                         let noise = SMatrix::<T, 1, 1>::new(mag_var / (horizontal * horizontal));
-                        let (s2, nis2) =
-                            kalman_update(&s, &p_xy, &s0, &SVector::<T, 1>::new(psi), &noise, &[0, 1, 3, 4, 5])
-                                .ok_or(AttitudeError::Numerical)?;
-                        s = s2;
-                        nis += nis2;
+                        nis += kalman_update(&mut s, &p_xy, &s0, &SVector::<T, 1>::new(psi), &noise, &[0, 1, 3, 4, 5])
+                            .ok_or(AttitudeError::Numerical)?;
                         innovation.z = psi;
                         dof = 3;
                     }
@@ -843,15 +845,16 @@ impl<T: Real> AttitudeFilter<T> {
 /// `K = P_xy·(S₀ + W)⁻¹`, `φ = K·δ`, `R̂⁺ = Exp(φ^R)·R̂`, `b̂⁺ = b̂ + φ^b` (Eq. (4.3.49)) and
 /// `P⁺ = J_l(φ)·P_ε·J_l(φ)ᵀ` (Eq. (4.3.50)), with `P_ε = A·P·Aᵀ + K·W·Kᵀ`, `A = I − K·H`, in Joseph form
 /// ([Bucy68]), valid for any gain. The gain rows listed in `frozen` are zeroed (those states are not corrected).
-/// Returns the new state and the NIS, or `None` if a matrix lost positive definiteness.
+/// Updates `state` in place and returns the NIS, or returns `None` (and leaves `state`) if a matrix lost positive
+/// definiteness.
 fn kalman_update<T: Real, const M: usize>(
-    state: &AttitudeState<T>,
+    state: &mut AttitudeState<T>,
     p_xy: &SMatrix<T, 6, M>,
     s0: &SMatrix<T, M, M>,
     innovation: &SVector<T, M>,
     noise: &SMatrix<T, M, M>,
     frozen: &[usize],
-) -> Option<(AttitudeState<T>, T)> {
+) -> Option<T> {
     let p = state.covariance;
     let l = cholesky_lower(&(s0 + noise))?;
     let mut gain = cholesky_solve(&l, &p_xy.transpose()).transpose();
@@ -873,11 +876,11 @@ fn kalman_update<T: Real, const M: usize>(
     p_post.fixed_view_mut::<3, 3>(0, 3).copy_from(&rb);
     p_post.fixed_view_mut::<3, 3>(3, 0).copy_from(&rb.transpose());
     let covariance = symmetrized(p_post);
-    let next = AttitudeState {
-        world_from_body: renormalized(so3::exp(&phi_rot) * state.world_from_body),
-        gyro_bias_rps: state.gyro_bias_rps + Vector3::new(phi[3], phi[4], phi[5]),
-        covariance,
-        ..*state
-    };
-    nis.is_finite().then_some((next, nis))
+    if !nis.is_finite() {
+        return None;
+    }
+    state.world_from_body = renormalized(so3::exp(&phi_rot) * state.world_from_body);
+    state.gyro_bias_rps += Vector3::new(phi[3], phi[4], phi[5]);
+    state.covariance = covariance;
+    Some(nis)
 }

@@ -86,10 +86,20 @@ pub fn adjoint<T: Real>(world_from_body: &UnitQuaternion<T>) -> Matrix3<T> {
 /// Coefficients `((1 − cos θ)/θ², (θ − sin θ)/θ³)` of the left Jacobian, with series near 0.
 #[inline]
 fn jacobian_coefficients<T: Real>(theta_sq: T) -> (T, T) {
-    let theta = theta_sq.sqrt();
-    if theta < T::eps_quarter() {
-        (c::<T>(0.5) - theta_sq / c(24.0), c::<T>(1.0 / 6.0) - theta_sq / c(120.0))
+    if theta_sq < T::series_angle() * T::series_angle() {
+        // Σ (−θ²)ⁿ/(2n+2)! and Σ (−θ²)ⁿ/(2n+3)! through n = 5 (truncation below rounding).
+        let x = theta_sq;
+        let a = c::<T>(1.0 / 2.0)
+            - x * (c::<T>(1.0 / 24.0)
+                - x * (c::<T>(1.0 / 720.0)
+                    - x * (c::<T>(1.0 / 40320.0) - x * (c::<T>(1.0 / 3628800.0) - x * c::<T>(1.0 / 479001600.0)))));
+        let b = c::<T>(1.0 / 6.0)
+            - x * (c::<T>(1.0 / 120.0)
+                - x * (c::<T>(1.0 / 5040.0)
+                    - x * (c::<T>(1.0 / 362880.0) - x * (c::<T>(1.0 / 39916800.0) - x * c::<T>(1.0 / 6227020800.0)))));
+        (a, b)
     } else {
+        let theta = theta_sq.sqrt();
         let (s_half, c_half) = sin_cos(theta * c(0.5));
         // 1 − cos θ = 2 sin²(θ/2) has no cancellation.
         (c::<T>(2.0) * s_half * s_half / theta_sq, (theta - c::<T>(2.0) * s_half * c_half) / (theta_sq * theta))
@@ -110,10 +120,14 @@ pub fn left_jacobian<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
 #[inline]
 pub fn left_jacobian_inv<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
     let theta_sq = phi.norm_squared();
-    let theta = theta_sq.sqrt();
-    let e = if theta < T::eps_quarter() {
-        c::<T>(1.0 / 12.0) + theta_sq / c(720.0)
+    let e = if theta_sq < T::series_angle() * T::series_angle() {
+        // The Bernoulli-number series 1/12 + θ²/720 + θ⁴/30240 + θ⁶/1209600 + θ⁸/47900160.
+        let x = theta_sq;
+        c::<T>(1.0 / 12.0)
+            + x * (c::<T>(1.0 / 720.0)
+                + x * (c::<T>(1.0 / 30240.0) + x * (c::<T>(1.0 / 1209600.0) + x * c::<T>(1.0 / 47900160.0))))
     } else {
+        let theta = theta_sq.sqrt();
         let half = theta * c(0.5);
         let (s_half, c_half) = sin_cos(half);
         (T::one() - half * c_half / s_half) / theta_sq
