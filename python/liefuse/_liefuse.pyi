@@ -13,7 +13,7 @@ class UpdateReport(TypedDict):
     initialized: bool
     """This sample initialised the filter (its gyro reading was not integrated)."""
     acc: str
-    """How the accelerometer was used: 'used', 'rejected_norm', 'rejected_innovation'."""
+    """How the accelerometer was used: 'used', 'pending' (gathered for the next update), 'rejected_norm', ..."""
     mag: str
     """How the magnetometer was used: 'used', 'absent', 'rejected_norm', 'rejected_parallel', 'not_usable', ..."""
     dof: int
@@ -66,6 +66,8 @@ class Options(TypedDict, total=False):
     """After this long (s) of a consistent but different field, it becomes the reference; None never."""
     gyro_scale_noise: Optional[float]
     """Rate-proportional process noise (gyro scale and misalignment errors), sqrt(s); None disables."""
+    update_rate_hz: Optional[float]
+    """Rate of the unscented and measurement updates, Hz; samples in between are gathered. None: every sample."""
     rest_detection: bool
     """Rest detection with a gyro-bias measurement at rest."""
     rest_gyro_threshold_rps: float

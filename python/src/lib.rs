@@ -44,6 +44,7 @@ fn vector_use(u: VectorUse) -> &'static str {
         VectorUse::RejectedParallel => "rejected_parallel",
         VectorUse::RejectedInnovation => "rejected_innovation",
         VectorUse::NotUsable => "not_usable",
+        VectorUse::Pending => "pending",
     }
 }
 
@@ -98,6 +99,7 @@ fn apply_options(config: &mut AttitudeConfig<f64>, options: Option<&Bound<'_, Py
             "mag_dip_gate_rad" => config.mag_dip_gate_rad = optional_float(&value)?,
             "mag_new_field_time_s" => config.mag_new_field_time_s = optional_float(&value)?,
             "gyro_scale_noise" => config.gyro_scale_noise = optional_float(&value)?,
+            "update_rate_hz" => config.update_rate_hz = optional_float(&value)?,
             "rest_detection" => {
                 let on: bool = value.extract()?;
                 config.rest_detection = if on { Some(config.rest_detection.unwrap_or_default()) } else { None };
@@ -135,6 +137,7 @@ fn options_dict<'py>(py: Python<'py>, c: &AttitudeConfig<f64>) -> PyResult<Bound
     d.set_item("mag_dip_gate_rad", c.mag_dip_gate_rad)?;
     d.set_item("mag_new_field_time_s", c.mag_new_field_time_s)?;
     d.set_item("gyro_scale_noise", c.gyro_scale_noise)?;
+    d.set_item("update_rate_hz", c.update_rate_hz)?;
     d.set_item("rest_detection", c.rest_detection.is_some())?;
     if let Some(r) = &c.rest_detection {
         d.set_item("rest_gyro_threshold_rps", r.gyro_threshold_rps)?;

@@ -116,6 +116,12 @@ pub struct AttitudeConfig<T> {
     /// √s: the orientation noise of a step is `(σ_g² + (k·‖ω − b̂‖)²)·h`, so that the filter trusts gravity more
     /// while the integration of fast rotations accumulates error. `None`: none, as in the thesis. Default `Some(0.01)`.
     pub gyro_scale_noise: Option<T>,
+    /// Beyond the thesis: the rate, Hz, at which the unscented time update and the measurement updates run.
+    /// [`step`](super::AttitudeFilter::step) integrates every gyro sample into the published orientation and
+    /// gathers the samples in between (gyro preintegrated, accelerometer low-passed, magnetometer averaged); an
+    /// update's noise stands for the time it gathered, so the tuning does not change. The thesis ran its filter
+    /// at 60 Hz. `None`: every sample. Default `Some(60.0)`.
+    pub update_rate_hz: Option<T>,
 }
 
 impl<T: Real> Default for AttitudeConfig<T> {
@@ -142,6 +148,7 @@ impl<T: Real> Default for AttitudeConfig<T> {
             mag_new_field_time_s: Some(c(20.0)),
             rest_detection: Some(RestDetection::default()),
             gyro_scale_noise: Some(c(0.01)),
+            update_rate_hz: Some(c(60.0)),
         }
     }
 }
@@ -211,6 +218,7 @@ impl<T: Real> AttitudeConfig<T> {
         optional_positive(self.mag_dip_gate_rad, "mag_dip_gate_rad")?;
         optional_positive(self.mag_new_field_time_s, "mag_new_field_time_s")?;
         optional_positive(self.gyro_scale_noise, "gyro_scale_noise")?;
+        optional_positive(self.update_rate_hz, "update_rate_hz")?;
         if let Some(r) = &self.rest_detection {
             positive(r.gyro_threshold_rps, "rest_detection.gyro_threshold_rps")?;
             positive(r.acc_threshold_mps2, "rest_detection.acc_threshold_mps2")?;
@@ -231,6 +239,7 @@ impl<T: Real> AttitudeConfig<T> {
             mag_new_field_time_s: None,
             rest_detection: None,
             gyro_scale_noise: None,
+            update_rate_hz: None,
             ..Self::default()
         }
     }

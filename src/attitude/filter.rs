@@ -2,7 +2,7 @@
 
 use core::fmt;
 
-use nalgebra::{Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
 
 use super::config::{AttitudeConfig, ConfigError, MagUpdate};
 use super::wahba::{self, DirectionObservation};
@@ -48,8 +48,9 @@ pub struct MagReference<T> {
 impl<T: Real> AttitudeState<T> {
     /// The orientation as `[w, x, y, z]` (Hamilton, body to ENU): the crate's exchange order. (nalgebra stores
     /// quaternion coordinates as `[x, y, z, w]`; `UnitQuaternion::coords` is in that storage order.)
+    /// It is the current orientation ([`current_world_from_body`](Self::current_world_from_body)).
     pub fn world_from_body_wxyz(&self) -> [T; 4] {
-        let q = self.world_from_body.quaternion();
+        let q = self.current_world_from_body().into_inner();
         [q.w, q.i, q.j, q.k]
     }
 }
@@ -76,12 +77,66 @@ pub struct AttitudeState<T: Real> {
     pub mag_reference: Option<MagReference<T>>,
     /// The preprocessing state beyond the thesis (accelerometer low-pass, rest and disturbance detection).
     pub aux: Auxiliary<T>,
+    /// The samples gathered since the last unscented update when the updates run at a lower rate than the
+    /// samples ([`AttitudeConfig::update_rate_hz`]); empty otherwise.
+    pub pending: Preintegration<T>,
 }
 
 impl<T: Real> AttitudeState<T> {
     /// A state with the given estimate and covariance, no magnetic reference and fresh preprocessing.
     pub fn new(world_from_body: UnitQuaternion<T>, gyro_bias_rps: Vector3<T>, covariance: Matrix6<T>) -> Self {
-        Self { world_from_body, gyro_bias_rps, covariance, mag_reference: None, aux: Auxiliary::new(world_from_body) }
+        Self {
+            world_from_body,
+            gyro_bias_rps,
+            covariance,
+            mag_reference: None,
+            aux: Auxiliary::new(world_from_body),
+            pending: Preintegration::empty(),
+        }
+    }
+
+    /// The current orientation: [`world_from_body`](Self::world_from_body) (the estimate at the last unscented
+    /// update, where `covariance` applies) followed by the gyro samples integrated since.
+    pub fn current_world_from_body(&self) -> UnitQuaternion<T> {
+        if self.pending.dt_s == T::zero() {
+            self.world_from_body
+        } else {
+            self.world_from_body * self.pending.delta
+        }
+    }
+}
+
+/// Gyro samples integrated since the last unscented update (beyond the thesis; see
+/// [`AttitudeConfig::update_rate_hz`]), with the Jacobian of the increment with respect to the bias, as in IMU
+/// preintegration (C. Forster et al., *On-manifold preintegration for real-time visual-inertial odometry*, IEEE
+/// T-RO 33(1), 2017, Eqs. (35), (44)): `ΔR(b̂ + δ) ≈ ΔR̂·Exp(J·δ)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Preintegration<T: Real> {
+    /// `ΔR̂ = Π Exp((ω_k − b̂)·h_k)`.
+    pub delta: UnitQuaternion<T>,
+    /// `J`, with `J ← Exp(u_k)ᵀ·J − J_r(u_k)·h_k`, `u_k = (ω_k − b̂)·h_k`.
+    pub d_delta_d_bias: Matrix3<T>,
+    /// The time gathered, s.
+    pub dt_s: T,
+    /// `Σ ‖ω_k − b̂‖²·h_k`, for the rate-proportional process noise, rad²/s.
+    pub rate_sq_dt: T,
+    /// The sum of the magnetometer samples rotated into the strapdown frame.
+    pub mag_sum_strap: Vector3<T>,
+    /// How many magnetometer samples the sum holds.
+    pub mag_samples: u32,
+}
+
+impl<T: Real> Preintegration<T> {
+    /// Nothing gathered.
+    pub fn empty() -> Self {
+        Self {
+            delta: UnitQuaternion::identity(),
+            d_delta_d_bias: Matrix3::zeros(),
+            dt_s: T::zero(),
+            rate_sq_dt: T::zero(),
+            mag_sum_strap: Vector3::zeros(),
+            mag_samples: 0,
+        }
     }
 }
 
@@ -120,6 +175,21 @@ impl<T: Real> Auxiliary<T> {
             mag_candidate: None,
         }
     }
+}
+
+/// The gyro increment of a time update: one sample `(ω, h)`, or the samples gathered in the state's `pending`.
+enum Increment<'a, T: Real> {
+    Sample(&'a Vector3<T>, T),
+    Preintegrated,
+}
+
+/// A preprocessed accelerometer sample: the direction of up in the body frame, the norm the gate tests, and
+/// whether the sensor rests.
+#[derive(Clone, Copy)]
+struct Gravity<T> {
+    up_body: Vector3<T>,
+    gate_norm: T,
+    resting: bool,
 }
 
 /// Coefficients `(b₀, a₁, a₂)` of the second-order Butterworth low-pass filter with cutoff `f_c = √2/(2πτ)`
@@ -229,6 +299,8 @@ pub enum VectorUse {
     RejectedInnovation,
     /// Not used because the accelerometer was rejected (the magnetometer alone does not enter).
     NotUsable,
+    /// Gathered for the next update ([`AttitudeConfig::update_rate_hz`]).
+    Pending,
 }
 
 /// What one measurement update did: a value returned by every update (diagnostics, no logging in the core).
@@ -434,9 +506,10 @@ impl<T: Real> AttitudeFilter<T> {
         self.state.is_some()
     }
 
-    /// The orientation estimate, body to world (ENU), once initialised.
+    /// The current orientation estimate, body to world (ENU), once initialised (with gathered samples, the
+    /// estimate of the last update followed by their gyro integration).
     pub fn world_from_body(&self) -> Option<UnitQuaternion<T>> {
-        self.state.map(|s| s.world_from_body)
+        self.state.map(|s| s.current_world_from_body())
     }
 
     /// The gyro-bias estimate, rad/s, once initialised.
@@ -503,7 +576,9 @@ impl<T: Real> AttitudeFilter<T> {
     }
 
     /// Processes one sample: the time update with its gyro reading, then the measurement update with its
-    /// accelerometer (and magnetometer). On an uninitialised filter the sample initialises it instead.
+    /// accelerometer (and magnetometer). On an uninitialised filter the sample initialises it instead. With
+    /// [`AttitudeConfig::update_rate_hz`] the unscented updates run at that rate and the samples in between are
+    /// gathered (the returned report then says [`VectorUse::Pending`]).
     pub fn step(&mut self, sample: &ImuSample<T>) -> Result<UpdateReport<T>, AttitudeError> {
         self.check_dt(sample.dt_s)?;
         if !sample.gyr_body_rps.iter().all(|x| x.is_finite()) {
@@ -512,10 +587,58 @@ impl<T: Real> AttitudeFilter<T> {
         let Some(state) = self.state else {
             return self.initialize(&sample.acc_body_mps2, sample.mag_body.as_ref());
         };
-        let predicted = self.propagate(&state, &sample.gyr_body_rps, sample.dt_s)?;
-        let (next, report) = self.correct(&predicted, &sample.acc_body_mps2, sample.mag_body.as_ref(), sample.dt_s)?;
-        self.commit(next)?;
+        let Some(rate) = self.config.update_rate_hz else {
+            let mut predicted = self.propagate(&state, &Increment::Sample(&sample.gyr_body_rps, sample.dt_s))?;
+            self.advance_aux(&mut predicted.aux, &state.gyro_bias_rps, &sample.gyr_body_rps, sample.dt_s);
+            let (next, report) =
+                self.correct(&predicted, &sample.acc_body_mps2, sample.mag_body.as_ref(), sample.dt_s)?;
+            self.commit(next)?;
+            return Ok(report);
+        };
+        let acc = unit(&sample.acc_body_mps2, Input::Accelerometer)?;
+        let mag = sample.mag_body.map(|m| unit(&m, Input::Magnetometer)).transpose()?;
+        let mut next = state;
+        // Gather the sample: gyro preintegration, strapdown frame, low-passes, magnetometer sum.
+        let u = (sample.gyr_body_rps - state.gyro_bias_rps) * sample.dt_s;
+        let e = so3::exp(&u);
+        let pending = &mut next.pending;
+        pending.d_delta_d_bias = e.to_rotation_matrix().into_inner().transpose() * pending.d_delta_d_bias
+            - so3::right_jacobian(&u) * sample.dt_s;
+        pending.delta = renormalized(pending.delta * e);
+        pending.dt_s += sample.dt_s;
+        pending.rate_sq_dt += u.norm_squared() / sample.dt_s;
+        self.advance_aux(&mut next.aux, &state.gyro_bias_rps, &sample.gyr_body_rps, sample.dt_s);
+        if let Some(m) = &sample.mag_body {
+            next.pending.mag_sum_strap += next.aux.strap_from_body * m;
+            next.pending.mag_samples += 1;
+        }
+        let gravity = self.preprocess(&mut next.aux, &sample.acc_body_mps2, acc, sample.dt_s)?;
+        // Due when the next sample would overshoot the update interval by more than it undershoots now.
+        let interval = T::one() / rate;
+        if next.pending.dt_s + sample.dt_s * c(0.5) < interval {
+            self.commit(next)?;
+            let mag_use = if mag.is_some() { VectorUse::Pending } else { VectorUse::Absent };
+            return Ok(UpdateReport::empty(VectorUse::Pending, mag_use));
+        }
+        let dt_update = next.pending.dt_s;
+        let mag_mean = (next.pending.mag_samples > 0).then(|| {
+            next.aux.strap_from_body.inverse() * (next.pending.mag_sum_strap / c::<T>(next.pending.mag_samples as f64))
+        });
+        let mag_mean = mag_mean.map(|m| unit(&m, Input::Magnetometer)).transpose()?;
+        let predicted = self.propagate(&next, &Increment::Preintegrated)?;
+        let (updated, report) = self.measure(&predicted, gravity, mag_mean, dt_update)?;
+        self.commit(updated)?;
         Ok(report)
+    }
+
+    /// Runs the unscented time update over the samples gathered by [`step`](Self::step), if any, so that
+    /// [`predict`](Self::predict) and [`update`](Self::update) continue from a state without pending samples.
+    fn flushed(&self, state: &AttitudeState<T>) -> Result<AttitudeState<T>, AttitudeError> {
+        if state.pending.dt_s == T::zero() {
+            Ok(*state)
+        } else {
+            self.propagate(state, &Increment::Preintegrated)
+        }
     }
 
     /// The time update alone ([Kang18] Sec. 4.3.4.2): integrates the gyro reading over `dt_s`.
@@ -525,7 +648,10 @@ impl<T: Real> AttitudeFilter<T> {
             return Err(AttitudeError::NonFinite(Input::Gyroscope));
         }
         let state = self.state.ok_or(AttitudeError::NotInitialized)?;
-        let predicted = self.propagate(&state, gyr_body_rps, dt_s)?;
+        let state = self.flushed(&state)?;
+        self.commit(state)?;
+        let mut predicted = self.propagate(&state, &Increment::Sample(gyr_body_rps, dt_s))?;
+        self.advance_aux(&mut predicted.aux, &state.gyro_bias_rps, gyr_body_rps, dt_s);
         self.commit(predicted)
     }
 
@@ -541,9 +667,25 @@ impl<T: Real> AttitudeFilter<T> {
         let Some(state) = self.state else {
             return self.initialize(acc_body_mps2, mag_body);
         };
+        unit(acc_body_mps2, Input::Accelerometer)?;
+        mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
+        let state = self.flushed(&state)?;
+        self.commit(state)?;
         let (next, report) = self.correct(&state, acc_body_mps2, mag_body, dt_s)?;
         self.commit(next)?;
         Ok(report)
+    }
+
+    /// Advances the strapdown frame and the gyro low-pass of the rest detector by one gyro sample, with the bias
+    /// estimate `bias` of the last update.
+    fn advance_aux(&self, aux: &mut Auxiliary<T>, bias: &Vector3<T>, gyr_body_rps: &Vector3<T>, dt_s: T) {
+        aux.strap_from_body = renormalized(aux.strap_from_body * so3::exp(&((gyr_body_rps - bias) * dt_s)));
+        if let Some(rest) = &self.config.rest_detection {
+            let deviation = (gyr_body_rps - aux.gyr_lowpass_rps).norm();
+            aux.gyr_lowpass_rps = lowpass(&aux.gyr_lowpass_rps, gyr_body_rps, dt_s, rest.lowpass_time_s);
+            aux.gyro_quiet =
+                deviation < rest.gyro_threshold_rps && aux.gyr_lowpass_rps.norm() < rest.gyro_threshold_rps;
+        }
     }
 
     fn acc_passes_gate(&self, acc_norm: T) -> bool {
@@ -590,19 +732,32 @@ impl<T: Real> AttitudeFilter<T> {
 
     /// The unscented time update ([Kang18] Eqs. (4.3.34)–(4.3.42)): sigma points, propagation
     /// `Υ_R = R·Exp((ω − b)·h)`, `Υ_b = b` (Eq. (4.3.38)), group mean (Algorithm 5, Eq. (4.3.39)) and covariance
-    /// `Σ w_c·q·qᵀ + N_k` (Eq. (4.3.40)).
+    /// `Σ w_c·q·qᵀ + N_k` (Eq. (4.3.40)). Over gathered samples the increment of each sigma point is the
+    /// preintegrated `ΔR̂·Exp(J·(b_i − b̂))`, exact to first order in `b_i − b̂` (below 10⁻⁹ rad at these sizes).
     fn propagate(
         &self,
         state: &AttitudeState<T>,
-        gyr_body_rps: &Vector3<T>,
-        dt_s: T,
+        increment: &Increment<'_, T>,
     ) -> Result<AttitudeState<T>, AttitudeError> {
         let w = &self.weights;
-        // `state` is the committed state, whose factor the filter holds.
+        // `state` carries the committed covariance, whose factor the filter holds.
         let (mut rot, bias) = sigma_points_from_factor(state, &self.factor, w.gamma);
-        for (r, b) in rot.iter_mut().zip(bias.iter()) {
-            *r *= so3::exp(&((gyr_body_rps - b) * dt_s));
-        }
+        let (dt_s, rate_sq_dt) = match *increment {
+            Increment::Sample(gyr_body_rps, dt_s) => {
+                for (r, b) in rot.iter_mut().zip(bias.iter()) {
+                    *r *= so3::exp(&((gyr_body_rps - b) * dt_s));
+                }
+                (dt_s, (gyr_body_rps - state.gyro_bias_rps).norm_squared() * dt_s)
+            }
+            Increment::Preintegrated => {
+                let p = &state.pending;
+                for (r, b) in rot.iter_mut().zip(bias.iter()) {
+                    let db = b - state.gyro_bias_rps;
+                    *r = *r * p.delta * so3::exp(&(p.d_delta_d_bias * db));
+                }
+                (p.dt_s, p.rate_sq_dt)
+            }
+        };
         let (mean_rot, deviations) = rotation_mean(&rot, w, self.config.mean_iterations);
         // The bias part of the group mean is exact after one pass: Log((R_i,b_i)(R_T,b_T)⁻¹) = (…, b_i − b_T).
         let mut mean_bias = bias[0] * w.mean_center;
@@ -621,29 +776,17 @@ impl<T: Real> AttitudeFilter<T> {
         let g2 = self.config.gyro_noise_density * self.config.gyro_noise_density * dt_s;
         // The rate-proportional part enters the tilt (world x, y) only: it is there to let gravity correct the
         // integration of fast rotations sooner, not to hand the heading to the magnetometer.
-        let s2 = self
-            .config
-            .gyro_scale_noise
-            .map_or(T::zero(), |k| (gyr_body_rps - state.gyro_bias_rps).norm_squared() * k * k * dt_s);
+        let s2 = self.config.gyro_scale_noise.map_or(T::zero(), |k| rate_sq_dt * k * k);
         let w2 = self.config.gyro_bias_random_walk * self.config.gyro_bias_random_walk * dt_s;
         covariance += Matrix6::from_diagonal(&Vector6::new(g2 + s2, g2 + s2, g2, w2, w2, w2));
         if !covariance.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::Numerical);
         }
-        let mut aux = state.aux;
-        aux.strap_from_body =
-            renormalized(aux.strap_from_body * so3::exp(&((gyr_body_rps - state.gyro_bias_rps) * dt_s)));
-        if let Some(rest) = &self.config.rest_detection {
-            let deviation = (gyr_body_rps - aux.gyr_lowpass_rps).norm();
-            aux.gyr_lowpass_rps = lowpass(&aux.gyr_lowpass_rps, gyr_body_rps, dt_s, rest.lowpass_time_s);
-            aux.gyro_quiet =
-                deviation < rest.gyro_threshold_rps && aux.gyr_lowpass_rps.norm() < rest.gyro_threshold_rps;
-        }
         Ok(AttitudeState {
             world_from_body: renormalized(mean_rot),
             gyro_bias_rps: mean_bias,
             covariance,
-            aux,
+            pending: Preintegration::empty(),
             ..*state
         })
     }
@@ -723,6 +866,24 @@ impl<T: Real> AttitudeFilter<T> {
         }
     }
 
+    /// The per-sample preprocessing of an accelerometer sample (whose direction and norm `acc` holds): the
+    /// direction the gravity update will use, the norm its gate tests, and whether the sensor rests.
+    fn preprocess(
+        &self,
+        aux: &mut Auxiliary<T>,
+        acc_body_mps2: &Vector3<T>,
+        acc: (Vector3<T>, T),
+        dt_s: T,
+    ) -> Result<Gravity<T>, AttitudeError> {
+        let (up_body, gate_norm) = if self.config.acc_lowpass_time_s.is_some() {
+            self.gravity_direction(aux, acc_body_mps2, dt_s)?
+        } else {
+            acc
+        };
+        let resting = self.at_rest(aux, acc_body_mps2, dt_s);
+        Ok(Gravity { up_body, gate_norm, resting })
+    }
+
     /// The measurement update ([Kang18] Eqs. (4.3.43)–(4.3.50)), with the preprocessing beyond the thesis that
     /// the configuration enables.
     fn correct(
@@ -732,11 +893,24 @@ impl<T: Real> AttitudeFilter<T> {
         mag_body: Option<&Vector3<T>>,
         dt_s: T,
     ) -> Result<(AttitudeState<T>, UpdateReport<T>), AttitudeError> {
-        unit(acc_body_mps2, Input::Accelerometer)?;
+        let acc = unit(acc_body_mps2, Input::Accelerometer)?;
         let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
         let mut next = *state;
-        let (up_body, gate_norm) = self.gravity_direction(&mut next.aux, acc_body_mps2, dt_s)?;
-        let resting = self.at_rest(&mut next.aux, acc_body_mps2, dt_s);
+        let gravity = self.preprocess(&mut next.aux, acc_body_mps2, acc, dt_s)?;
+        self.measure(&next, gravity, mag, dt_s)
+    }
+
+    /// The updates from a preprocessed gravity direction and magnetometer (direction, norm), standing for the
+    /// interval `dt_s`: the bias at rest, then gravity and the field (Wahba or gravity-then-heading).
+    fn measure(
+        &self,
+        state: &AttitudeState<T>,
+        gravity: Gravity<T>,
+        mag: Option<(Vector3<T>, T)>,
+        dt_s: T,
+    ) -> Result<(AttitudeState<T>, UpdateReport<T>), AttitudeError> {
+        let mut next = *state;
+        let Gravity { up_body, gate_norm, resting } = gravity;
         if resting {
             if let Some(rest) = &self.config.rest_detection {
                 // At rest the low-passed gyro reading measures the bias: z = b + w, H = [0 I₃].

@@ -31,5 +31,5 @@ pub mod wahba;
 pub use config::{AttitudeConfig, ConfigError, MagUpdate, RestDetection};
 pub use filter::{
     rotation_mean, sigma_points, AttitudeError, AttitudeFilter, AttitudeState, Auxiliary, ImuSample, Input,
-    MagReference, SigmaPoints, UkfWeights, UpdateReport, VectorUse, BIAS, SIGMA_POINTS, THETA,
+    MagReference, Preintegration, SigmaPoints, UkfWeights, UpdateReport, VectorUse, BIAS, SIGMA_POINTS, THETA,
 };
