@@ -77,13 +77,33 @@ def test_outputs_are_w_first_unit_quaternions_and_spd_covariance(excerpt):
     np.testing.assert_array_equal(p, p.T)
     assert np.all(np.linalg.eigvalsh(p) > 0)
     report = f.last_report
-    assert report["acc"] == "used" and report["dof"] in (2, 3)
+    assert report["acc"] in ("used", "pending") and report["dof"] in (0, 2, 3)
 
 
 def test_six_axis_mode(excerpt):
-    f = liefuse.AttitudeFilter(excerpt["rate"])
+    f = liefuse.AttitudeFilter(excerpt["rate"], update_rate_hz=None)
     q = f.update_batch(excerpt["gyr"][:500], excerpt["acc"][:500])
     assert np.all(np.isfinite(q)) and f.last_report["mag"] == "absent" and f.last_report["dof"] == 2
+
+
+def test_updates_run_at_the_configured_rate(excerpt):
+    # 285.7 Hz samples, updates at 60 Hz by default: about 60 of the samples of one second carry an update.
+    f = liefuse.AttitudeFilter(excerpt["rate"])
+    n = int(round(excerpt["rate"]))
+    kinds = []
+    for k in range(n):
+        f.update(excerpt["gyr"][k], excerpt["acc"][k], excerpt["mag"][k])
+        kinds.append(f.last_report["acc"])
+    used = kinds.count("used")
+    assert 55 <= used <= 66 and kinds.count("pending") == n - used  # the first "used" is the initialisation
+    # Over the whole excerpt, the decimated updates and updates at every sample agree to a small fraction of the
+    # error against the reference (about 3 degrees; measured 0.011° RMS): nothing of the low-passed gravity is lost.
+    g, a, m = excerpt["gyr"], excerpt["acc"], excerpt["mag"]
+    q_dec = liefuse.AttitudeFilter(excerpt["rate"]).update_batch(g, a, m)
+    q_all = liefuse.AttitudeFilter(excerpt["rate"], update_rate_hz=None).update_batch(g, a, m)
+    dot = np.abs(np.sum(q_dec[1:] * q_all[1:], axis=1))
+    angle_deg = np.degrees(2 * np.arccos(np.clip(dot, None, 1.0)))
+    assert np.sqrt(np.mean(angle_deg**2)) < 0.05
 
 
 @pytest.mark.parametrize(

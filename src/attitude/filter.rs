@@ -457,7 +457,7 @@ fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), Attitu
 ///   selector substitutes the prediction `R̂ᵀ·r₂` and so claims heading information it never measured;
 /// - the covariance update uses the Joseph form before the `J_l` correction of Eq. (4.3.50);
 /// - every call is transactional: an error leaves the state untouched.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct AttitudeFilter<T: Real> {
     config: AttitudeConfig<T>,
     weights: UkfWeights<T>,
@@ -465,6 +465,16 @@ pub struct AttitudeFilter<T: Real> {
     /// The lower Cholesky factor of the state's covariance: the proof that it is positive definite, and the
     /// square root the next time update draws its sigma points from.
     factor: Matrix6<T>,
+    /// The accelerometer low-pass coefficients `[h, b₀, a₁, a₂]` for the last sample interval `h` (derived from
+    /// the configuration and `h`, so equality ignores it).
+    lowpass_coefficients: [T; 4],
+}
+
+/// Two filters are equal when their configurations and states are (the derived values follow from those).
+impl<T: Real> PartialEq for AttitudeFilter<T> {
+    fn eq(&self, other: &Self) -> bool {
+        self.config == other.config && self.state == other.state
+    }
 }
 
 impl<T: Real> AttitudeFilter<T> {
@@ -476,6 +486,7 @@ impl<T: Real> AttitudeFilter<T> {
             config,
             state: None,
             factor: Matrix6::zeros(),
+            lowpass_coefficients: [T::zero(); 4],
         })
     }
 
@@ -581,6 +592,7 @@ impl<T: Real> AttitudeFilter<T> {
     /// gathered (the returned report then says [`VectorUse::Pending`]).
     pub fn step(&mut self, sample: &ImuSample<T>) -> Result<UpdateReport<T>, AttitudeError> {
         self.check_dt(sample.dt_s)?;
+        self.refresh_lowpass(sample.dt_s);
         if !sample.gyr_body_rps.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::NonFinite(Input::Gyroscope));
         }
@@ -597,29 +609,39 @@ impl<T: Real> AttitudeFilter<T> {
         };
         let acc = unit(&sample.acc_body_mps2, Input::Accelerometer)?;
         let mag = sample.mag_body.map(|m| unit(&m, Input::Magnetometer)).transpose()?;
-        let mut next = state;
-        // Gather the sample: gyro preintegration, strapdown frame, low-passes, magnetometer sum.
+        // Gather the sample into copies of the small parts of the state: gyro preintegration, strapdown frame,
+        // low-passes, magnetometer sum.
+        let (mut pending, mut aux) = (state.pending, state.aux);
         let u = (sample.gyr_body_rps - state.gyro_bias_rps) * sample.dt_s;
         let e = so3::exp(&u);
-        let pending = &mut next.pending;
         pending.d_delta_d_bias = e.to_rotation_matrix().into_inner().transpose() * pending.d_delta_d_bias
             - so3::right_jacobian(&u) * sample.dt_s;
         pending.delta = renormalized(pending.delta * e);
         pending.dt_s += sample.dt_s;
         pending.rate_sq_dt += u.norm_squared() / sample.dt_s;
-        self.advance_aux(&mut next.aux, &state.gyro_bias_rps, &sample.gyr_body_rps, sample.dt_s);
+        self.advance_aux_by(&mut aux, &e, &sample.gyr_body_rps, sample.dt_s);
         if let Some(m) = &sample.mag_body {
-            next.pending.mag_sum_strap += next.aux.strap_from_body * m;
-            next.pending.mag_samples += 1;
+            pending.mag_sum_strap += aux.strap_from_body * m;
+            pending.mag_samples += 1;
         }
-        let gravity = self.preprocess(&mut next.aux, &sample.acc_body_mps2, acc, sample.dt_s)?;
+        let gravity = self.preprocess(&mut aux, &sample.acc_body_mps2, acc, sample.dt_s)?;
+        let finite = pending.delta.coords.iter().chain(pending.d_delta_d_bias.iter()).all(|x| x.is_finite())
+            && aux.strap_from_body.coords.iter().all(|x| x.is_finite());
+        if !finite {
+            return Err(AttitudeError::Numerical);
+        }
         // Due when the next sample would overshoot the update interval by more than it undershoots now.
         let interval = T::one() / rate;
-        if next.pending.dt_s + sample.dt_s * c(0.5) < interval {
-            self.commit(next)?;
+        if pending.dt_s + sample.dt_s * c(0.5) < interval {
+            // The covariance is unchanged, so is its factor: only the gathered parts are written.
+            if let Some(s) = self.state.as_mut() {
+                s.pending = pending;
+                s.aux = aux;
+            }
             let mag_use = if mag.is_some() { VectorUse::Pending } else { VectorUse::Absent };
             return Ok(UpdateReport::empty(VectorUse::Pending, mag_use));
         }
+        let next = AttitudeState { pending, aux, ..state };
         let dt_update = next.pending.dt_s;
         let mag_mean = (next.pending.mag_samples > 0).then(|| {
             next.aux.strap_from_body.inverse() * (next.pending.mag_sum_strap / c::<T>(next.pending.mag_samples as f64))
@@ -664,6 +686,7 @@ impl<T: Real> AttitudeFilter<T> {
         dt_s: T,
     ) -> Result<UpdateReport<T>, AttitudeError> {
         self.check_dt(dt_s)?;
+        self.refresh_lowpass(dt_s);
         let Some(state) = self.state else {
             return self.initialize(acc_body_mps2, mag_body);
         };
@@ -679,12 +702,33 @@ impl<T: Real> AttitudeFilter<T> {
     /// Advances the strapdown frame and the gyro low-pass of the rest detector by one gyro sample, with the bias
     /// estimate `bias` of the last update.
     fn advance_aux(&self, aux: &mut Auxiliary<T>, bias: &Vector3<T>, gyr_body_rps: &Vector3<T>, dt_s: T) {
-        aux.strap_from_body = renormalized(aux.strap_from_body * so3::exp(&((gyr_body_rps - bias) * dt_s)));
+        self.advance_aux_by(aux, &so3::exp(&((gyr_body_rps - bias) * dt_s)), gyr_body_rps, dt_s);
+    }
+
+    /// [`advance_aux`](Self::advance_aux) with the increment `Exp((ω − b̂)·h)` already computed.
+    fn advance_aux_by(
+        &self,
+        aux: &mut Auxiliary<T>,
+        increment: &UnitQuaternion<T>,
+        gyr_body_rps: &Vector3<T>,
+        dt_s: T,
+    ) {
+        aux.strap_from_body = renormalized(aux.strap_from_body * increment);
         if let Some(rest) = &self.config.rest_detection {
             let deviation = (gyr_body_rps - aux.gyr_lowpass_rps).norm();
             aux.gyr_lowpass_rps = lowpass(&aux.gyr_lowpass_rps, gyr_body_rps, dt_s, rest.lowpass_time_s);
             aux.gyro_quiet =
                 deviation < rest.gyro_threshold_rps && aux.gyr_lowpass_rps.norm() < rest.gyro_threshold_rps;
+        }
+    }
+
+    /// Recomputes the low-pass coefficients when the sample interval changed.
+    fn refresh_lowpass(&mut self, dt_s: T) {
+        if let Some(tau) = self.config.acc_lowpass_time_s {
+            if self.lowpass_coefficients[0] != dt_s {
+                let (b0, a1, a2) = butterworth2(dt_s, tau);
+                self.lowpass_coefficients = [dt_s, b0, a1, a2];
+            }
         }
     }
 
@@ -803,7 +847,9 @@ impl<T: Real> AttitudeFilter<T> {
             return unit(acc_body_mps2, Input::Accelerometer);
         };
         let acc_strap = aux.strap_from_body * acc_body_mps2;
-        let (b0, a1, a2) = butterworth2(dt_s, tau);
+        let [h, b0, a1, a2] = self.lowpass_coefficients;
+        // `step` and `update` refresh the coefficients for their interval first.
+        let (b0, a1, a2) = if h == dt_s { (b0, a1, a2) } else { butterworth2(dt_s, tau) };
         let (b1, b2) = (b0 * c(2.0), b0);
         // Start as if the first sample had always been there (the steady state of the filter).
         let [s1, s2] = aux.acc_lowpass_strap.unwrap_or([acc_strap * (T::one() - b0), acc_strap * (b2 - a2)]);
