@@ -596,14 +596,15 @@ impl<T: Real> AttitudeFilter<T> {
         if !sample.gyr_body_rps.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::NonFinite(Input::Gyroscope));
         }
-        let Some(state) = self.state else {
+        let Some(state) = self.state.as_ref() else {
             return self.initialize(&sample.acc_body_mps2, sample.mag_body.as_ref());
         };
         let Some(rate) = self.config.update_rate_hz else {
-            let mut predicted = self.propagate(&state, &Increment::Sample(&sample.gyr_body_rps, sample.dt_s))?;
-            self.advance_aux(&mut predicted.aux, &state.gyro_bias_rps, &sample.gyr_body_rps, sample.dt_s);
-            let (next, report) =
-                self.correct(&predicted, &sample.acc_body_mps2, sample.mag_body.as_ref(), sample.dt_s)?;
+            let mut next = *state;
+            let bias = next.gyro_bias_rps;
+            self.propagate(&mut next, &self.factor, &Increment::Sample(&sample.gyr_body_rps, sample.dt_s))?;
+            self.advance_aux(&mut next.aux, &bias, &sample.gyr_body_rps, sample.dt_s);
+            let report = self.correct(&mut next, &sample.acc_body_mps2, sample.mag_body.as_ref(), sample.dt_s)?;
             self.commit(next)?;
             return Ok(report);
         };
@@ -641,26 +642,29 @@ impl<T: Real> AttitudeFilter<T> {
             let mag_use = if mag.is_some() { VectorUse::Pending } else { VectorUse::Absent };
             return Ok(UpdateReport::empty(VectorUse::Pending, mag_use));
         }
-        let next = AttitudeState { pending, aux, ..state };
+        let mut next = AttitudeState { pending, aux, ..*state };
         let dt_update = next.pending.dt_s;
         let mag_mean = (next.pending.mag_samples > 0).then(|| {
             next.aux.strap_from_body.inverse() * (next.pending.mag_sum_strap / c::<T>(next.pending.mag_samples as f64))
         });
         let mag_mean = mag_mean.map(|m| unit(&m, Input::Magnetometer)).transpose()?;
-        let predicted = self.propagate(&next, &Increment::Preintegrated)?;
-        let (updated, report) = self.measure(&predicted, gravity, mag_mean, dt_update)?;
-        self.commit(updated)?;
+        self.propagate(&mut next, &self.factor, &Increment::Preintegrated)?;
+        let report = self.measure(&mut next, gravity, mag_mean, dt_update)?;
+        self.commit(next)?;
         Ok(report)
     }
 
-    /// Runs the unscented time update over the samples gathered by [`step`](Self::step), if any, so that
-    /// [`predict`](Self::predict) and [`update`](Self::update) continue from a state without pending samples.
-    fn flushed(&self, state: &AttitudeState<T>) -> Result<AttitudeState<T>, AttitudeError> {
+    /// A working copy of the state with the unscented time update run over the samples gathered by
+    /// [`step`](Self::step), if any, and the Cholesky factor of its covariance, so that [`predict`](Self::predict)
+    /// and [`update`](Self::update) continue from a state without pending samples.
+    fn flushed(&self) -> Result<(AttitudeState<T>, Matrix6<T>), AttitudeError> {
+        let mut state = self.state.ok_or(AttitudeError::NotInitialized)?;
         if state.pending.dt_s == T::zero() {
-            Ok(*state)
-        } else {
-            self.propagate(state, &Increment::Preintegrated)
+            return Ok((state, self.factor));
         }
+        self.propagate(&mut state, &self.factor, &Increment::Preintegrated)?;
+        let factor = cholesky_lower(&state.covariance).ok_or(AttitudeError::Numerical)?;
+        Ok((state, factor))
     }
 
     /// The time update alone ([Kang18] Sec. 4.3.4.2): integrates the gyro reading over `dt_s`.
@@ -669,12 +673,11 @@ impl<T: Real> AttitudeFilter<T> {
         if !gyr_body_rps.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::NonFinite(Input::Gyroscope));
         }
-        let state = self.state.ok_or(AttitudeError::NotInitialized)?;
-        let state = self.flushed(&state)?;
-        self.commit(state)?;
-        let mut predicted = self.propagate(&state, &Increment::Sample(gyr_body_rps, dt_s))?;
-        self.advance_aux(&mut predicted.aux, &state.gyro_bias_rps, gyr_body_rps, dt_s);
-        self.commit(predicted)
+        let (mut next, factor) = self.flushed()?;
+        let bias = next.gyro_bias_rps;
+        self.propagate(&mut next, &factor, &Increment::Sample(gyr_body_rps, dt_s))?;
+        self.advance_aux(&mut next.aux, &bias, gyr_body_rps, dt_s);
+        self.commit(next)
     }
 
     /// The measurement update alone ([Kang18] Sec. 4.3.4.3). `dt_s` is the interval the measurement stands for,
@@ -687,14 +690,11 @@ impl<T: Real> AttitudeFilter<T> {
     ) -> Result<UpdateReport<T>, AttitudeError> {
         self.check_dt(dt_s)?;
         self.refresh_lowpass(dt_s);
-        let Some(state) = self.state else {
+        if self.state.is_none() {
             return self.initialize(acc_body_mps2, mag_body);
-        };
-        unit(acc_body_mps2, Input::Accelerometer)?;
-        mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
-        let state = self.flushed(&state)?;
-        self.commit(state)?;
-        let (next, report) = self.correct(&state, acc_body_mps2, mag_body, dt_s)?;
+        }
+        let (mut next, _) = self.flushed()?;
+        let report = self.correct(&mut next, acc_body_mps2, mag_body, dt_s)?;
         self.commit(next)?;
         Ok(report)
     }
@@ -780,12 +780,13 @@ impl<T: Real> AttitudeFilter<T> {
     /// preintegrated `ΔR̂·Exp(J·(b_i − b̂))`, exact to first order in `b_i − b̂` (below 10⁻⁹ rad at these sizes).
     fn propagate(
         &self,
-        state: &AttitudeState<T>,
+        state: &mut AttitudeState<T>,
+        factor: &Matrix6<T>,
         increment: &Increment<'_, T>,
-    ) -> Result<AttitudeState<T>, AttitudeError> {
+    ) -> Result<(), AttitudeError> {
         let w = &self.weights;
-        // `state` carries the committed covariance, whose factor the filter holds.
-        let (mut rot, bias) = sigma_points_from_factor(state, &self.factor, w.gamma);
+        // `factor` is the lower Cholesky factor of `state.covariance`.
+        let (mut rot, bias) = sigma_points_from_factor(state, factor, w.gamma);
         let (dt_s, rate_sq_dt) = match *increment {
             Increment::Sample(gyr_body_rps, dt_s) => {
                 for (r, b) in rot.iter_mut().zip(bias.iter()) {
@@ -826,13 +827,11 @@ impl<T: Real> AttitudeFilter<T> {
         if !covariance.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::Numerical);
         }
-        Ok(AttitudeState {
-            world_from_body: renormalized(mean_rot),
-            gyro_bias_rps: mean_bias,
-            covariance,
-            pending: Preintegration::empty(),
-            ..*state
-        })
+        state.world_from_body = renormalized(mean_rot);
+        state.gyro_bias_rps = mean_bias;
+        state.covariance = covariance;
+        state.pending = Preintegration::empty();
+        Ok(())
     }
 
     /// The accelerometer direction the update uses, and the norm its gate tests: the raw sample, or (with
@@ -934,28 +933,27 @@ impl<T: Real> AttitudeFilter<T> {
     /// the configuration enables.
     fn correct(
         &self,
-        state: &AttitudeState<T>,
+        state: &mut AttitudeState<T>,
         acc_body_mps2: &Vector3<T>,
         mag_body: Option<&Vector3<T>>,
         dt_s: T,
-    ) -> Result<(AttitudeState<T>, UpdateReport<T>), AttitudeError> {
+    ) -> Result<UpdateReport<T>, AttitudeError> {
         let acc = unit(acc_body_mps2, Input::Accelerometer)?;
         let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
-        let mut next = *state;
-        let gravity = self.preprocess(&mut next.aux, acc_body_mps2, acc, dt_s)?;
-        self.measure(&next, gravity, mag, dt_s)
+        let gravity = self.preprocess(&mut state.aux, acc_body_mps2, acc, dt_s)?;
+        self.measure(state, gravity, mag, dt_s)
     }
 
     /// The updates from a preprocessed gravity direction and magnetometer (direction, norm), standing for the
-    /// interval `dt_s`: the bias at rest, then gravity and the field (Wahba or gravity-then-heading).
+    /// interval `dt_s`: the bias at rest, then gravity and the field (Wahba or gravity-then-heading). Works in
+    /// place on the caller's working copy (the caller discards it on an error).
     fn measure(
         &self,
-        state: &AttitudeState<T>,
+        next: &mut AttitudeState<T>,
         gravity: Gravity<T>,
         mag: Option<(Vector3<T>, T)>,
         dt_s: T,
-    ) -> Result<(AttitudeState<T>, UpdateReport<T>), AttitudeError> {
-        let mut next = *state;
+    ) -> Result<UpdateReport<T>, AttitudeError> {
         let Gravity { up_body, gate_norm, resting } = gravity;
         if resting {
             if let Some(rest) = &self.config.rest_detection {
@@ -966,16 +964,16 @@ impl<T: Real> AttitudeFilter<T> {
                 let p_xy: SMatrix<T, 6, 3> = p.fixed_view::<6, 3>(0, 3).into_owned();
                 let s0: SMatrix<T, 3, 3> = p.fixed_view::<3, 3>(3, 3).into_owned();
                 let noise = nalgebra::Matrix3::identity() * var;
-                kalman_update(&mut next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
+                kalman_update(next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
             }
         }
         if !self.acc_passes_gate(gate_norm) {
             let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
-            return Ok((next, UpdateReport::empty(VectorUse::RejectedNorm, mag_use)));
+            return Ok(UpdateReport::empty(VectorUse::RejectedNorm, mag_use));
         }
         let (mag_dir, mag_use) = match mag {
             None => (None, VectorUse::Absent),
-            Some((dir, norm)) => match self.check_mag(&mut next, &up_body, &dir, norm, dt_s) {
+            Some((dir, norm)) => match self.check_mag(next, &up_body, &dir, norm, dt_s) {
                 VectorUse::Used => (Some(dir), VectorUse::Used),
                 other => (None, other),
             },
@@ -983,7 +981,9 @@ impl<T: Real> AttitudeFilter<T> {
         let acc_var = self.config.acc_direction_noise_density * self.config.acc_direction_noise_density / dt_s;
         let mag_var = self.config.mag_direction_noise_density * self.config.mag_direction_noise_density / dt_s;
         let p = next.covariance;
-        let (updated, nis, dof, innovation) = match (mag_dir, next.mag_reference, self.config.mag_update) {
+        // What a χ² gate restores if it rejects the update.
+        let before = self.config.nis_gate.map(|_| (next.world_from_body, next.gyro_bias_rps, next.covariance));
+        let (nis, dof, innovation) = match (mag_dir, next.mag_reference, self.config.mag_update) {
             (Some(mag_dir), Some(reference), MagUpdate::Wahba) => {
                 let obs = [
                     DirectionObservation { body: up_body, world: Vector3::z(), variance: acc_var },
@@ -996,10 +996,8 @@ impl<T: Real> AttitudeFilter<T> {
                 let innovation = so3::log(&(y * next.world_from_body.inverse()));
                 let p_xy: SMatrix<T, 6, 3> = p.fixed_view::<6, 3>(0, 0).into_owned();
                 let s0: SMatrix<T, 3, 3> = p.fixed_view::<3, 3>(0, 0).into_owned();
-                let mut s = next;
-                let nis =
-                    kalman_update(&mut s, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
-                (s, nis, 3, innovation)
+                let nis = kalman_update(next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
+                (nis, 3, innovation)
             }
             (mag_dir, _, _) => {
                 // Gravity: δ tilts the predicted up direction R̂·v₁ onto e_z; δ_z = 0; H = [I₂ 0] for the raw sample.
@@ -1022,28 +1020,27 @@ impl<T: Real> AttitudeFilter<T> {
                     }
                 };
                 let noise = nalgebra::Matrix2::identity() * acc_var;
-                let mut s = next;
-                let mut nis = kalman_update(&mut s, &p_xy, &s0, &delta, &noise, &[]).ok_or(AttitudeError::Numerical)?;
+                let mut nis = kalman_update(next, &p_xy, &s0, &delta, &noise, &[]).ok_or(AttitudeError::Numerical)?;
                 let mut innovation = tilt;
                 let mut dof = 2;
                 if let Some(mag_dir) = mag_dir {
                     // Heading: the rotation ψ about the vertical that brings the horizontal part of R̂·m̂ onto north,
                     // H = [0 0 1 0 0 0], the tilt rows of the gain frozen so that the field cannot tilt the estimate.
-                    let m_world = s.world_from_body * mag_dir;
+                    let m_world = next.world_from_body * mag_dir;
                     let horizontal = (m_world.x * m_world.x + m_world.y * m_world.y).sqrt();
                     if horizontal > c(0.05) {
                         let psi = m_world.x.atan2(m_world.y);
-                        let pc = s.covariance;
+                        let pc = next.covariance;
                         let p_xy: SMatrix<T, 6, 1> = pc.fixed_view::<6, 1>(0, 2).into_owned();
                         let s0 = SMatrix::<T, 1, 1>::new(pc[(2, 2)]);
                         let noise = SMatrix::<T, 1, 1>::new(mag_var / (horizontal * horizontal));
-                        nis += kalman_update(&mut s, &p_xy, &s0, &SVector::<T, 1>::new(psi), &noise, &[0, 1, 3, 4, 5])
+                        nis += kalman_update(next, &p_xy, &s0, &SVector::<T, 1>::new(psi), &noise, &[0, 1, 3, 4, 5])
                             .ok_or(AttitudeError::Numerical)?;
                         innovation.z = psi;
                         dof = 3;
                     }
                 }
-                (s, nis, dof, innovation)
+                (nis, dof, innovation)
             }
         };
         let mut report = UpdateReport { initialized: false, acc: VectorUse::Used, mag: mag_use, dof, innovation, nis };
@@ -1053,9 +1050,13 @@ impl<T: Real> AttitudeFilter<T> {
                 report.mag = VectorUse::RejectedInnovation;
             }
             report.dof = 0;
-            return Ok((next, report));
+            if let Some((q, b, p)) = before {
+                next.world_from_body = q;
+                next.gyro_bias_rps = b;
+                next.covariance = p;
+            }
         }
-        Ok((updated, report))
+        Ok(report)
     }
 }
 
