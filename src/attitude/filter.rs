@@ -778,6 +778,7 @@ impl<T: Real> AttitudeFilter<T> {
     /// `Υ_R = R·Exp((ω − b)·h)`, `Υ_b = b` (Eq. (4.3.38)), group mean (Algorithm 5, Eq. (4.3.39)) and covariance
     /// `Σ w_c·q·qᵀ + N_k` (Eq. (4.3.40)). Over gathered samples the increment of each sigma point is the
     /// preintegrated `ΔR̂·Exp(J·(b_i − b̂))`, exact to first order in `b_i − b̂` (below 10⁻⁹ rad at these sizes).
+    #[inline(never)]
     fn propagate(
         &self,
         state: &mut AttitudeState<T>,
@@ -947,6 +948,7 @@ impl<T: Real> AttitudeFilter<T> {
     /// The updates from a preprocessed gravity direction and magnetometer (direction, norm), standing for the
     /// interval `dt_s`: the bias at rest, then gravity and the field (Wahba or gravity-then-heading). Works in
     /// place on the caller's working copy (the caller discards it on an error).
+    #[inline(never)]
     fn measure(
         &self,
         next: &mut AttitudeState<T>,
@@ -1068,12 +1070,37 @@ impl<T: Real> AttitudeFilter<T> {
 /// ([Bucy68]), valid for any gain. The gain rows listed in `frozen` are zeroed (those states are not corrected).
 /// Updates `state` in place and returns the NIS, or returns `None` (and leaves `state`) if a matrix lost positive
 /// definiteness.
+///
+/// A measurement of `M < 3` components is padded to three with zero cross-covariance, zero innovation and unit
+/// noise, which leaves the gain of the padding zero: one compiled instance serves every size (a firmware image
+/// then holds one copy of the 6×6 algebra instead of three).
 fn kalman_update<T: Real, const M: usize>(
     state: &mut AttitudeState<T>,
     p_xy: &SMatrix<T, 6, M>,
     s0: &SMatrix<T, M, M>,
     innovation: &SVector<T, M>,
     noise: &SMatrix<T, M, M>,
+    frozen: &[usize],
+) -> Option<T> {
+    let mut p_xy3 = SMatrix::<T, 6, 3>::zeros();
+    let mut s03 = nalgebra::Matrix3::zeros();
+    let mut noise3 = nalgebra::Matrix3::identity();
+    let mut innovation3 = Vector3::zeros();
+    p_xy3.fixed_view_mut::<6, M>(0, 0).copy_from(p_xy);
+    s03.fixed_view_mut::<M, M>(0, 0).copy_from(s0);
+    noise3.fixed_view_mut::<M, M>(0, 0).copy_from(noise);
+    innovation3.fixed_rows_mut::<M>(0).copy_from(innovation);
+    kalman_update3(state, &p_xy3, &s03, &innovation3, &noise3, frozen)
+}
+
+// Not inlined: one copy, called from several places (the call costs nothing next to the 6×6 algebra).
+#[inline(never)]
+fn kalman_update3<T: Real>(
+    state: &mut AttitudeState<T>,
+    p_xy: &SMatrix<T, 6, 3>,
+    s0: &nalgebra::Matrix3<T>,
+    innovation: &Vector3<T>,
+    noise: &nalgebra::Matrix3<T>,
     frozen: &[usize],
 ) -> Option<T> {
     let p = state.covariance;
