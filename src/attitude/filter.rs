@@ -360,12 +360,20 @@ pub type SigmaPoints<T> = ([UnitQuaternion<T>; SIGMA_POINTS], [Vector3<T>; SIGMA
 /// The 13 sigma points of a state: `(R̂, b̂)`, then `(Exp(±γ·s_i^R)·R̂, b̂ ± γ·s_i^b)` for the columns `s_i` of the
 /// lower Cholesky factor of `P` ([Kang18] Eqs. (4.3.34)–(4.3.37), (4.2.3)). Fails if `P` is not positive definite.
 pub fn sigma_points<T: Real>(state: &AttitudeState<T>, gamma: T) -> Option<SigmaPoints<T>> {
-    Some(sigma_points_from_factor(state, &cholesky_lower(&state.covariance)?, gamma))
+    Some(sigma_points_from_factor(state, &cholesky_lower(&state.covariance)?, gamma, None))
 }
 
 /// [`sigma_points`] from a known lower Cholesky factor `l` of the covariance.
-fn sigma_points_from_factor<T: Real>(state: &AttitudeState<T>, l: &Matrix6<T>, gamma: T) -> SigmaPoints<T> {
-    let mut rot = [state.world_from_body; SIGMA_POINTS];
+/// The rotations are right-multiplied by `then` (`Exp(±γ·s)·R̂·then`), which saves a product per point when the
+/// time update composes them with the same increment next.
+fn sigma_points_from_factor<T: Real>(
+    state: &AttitudeState<T>,
+    l: &Matrix6<T>,
+    gamma: T,
+    then: Option<&UnitQuaternion<T>>,
+) -> SigmaPoints<T> {
+    let base = then.map_or(state.world_from_body, |t| state.world_from_body * t);
+    let mut rot = [base; SIGMA_POINTS];
     let mut bias = [state.gyro_bias_rps; SIGMA_POINTS];
     for i in 0..6 {
         let s = l.column(i) * gamma;
@@ -375,8 +383,8 @@ fn sigma_points_from_factor<T: Real>(state: &AttitudeState<T>, l: &Matrix6<T>, g
         if s_rot != Vector3::zeros() {
             // Exp(−a) is the conjugate of Exp(a), bit for bit.
             let e = so3::exp(&s_rot);
-            rot[1 + i] = e * state.world_from_body;
-            rot[7 + i] = e.conjugate() * state.world_from_body;
+            rot[1 + i] = e * base;
+            rot[7 + i] = e.conjugate() * base;
         }
         bias[1 + i] = state.gyro_bias_rps + s_bias;
         bias[7 + i] = state.gyro_bias_rps - s_bias;
@@ -425,6 +433,13 @@ pub fn rotation_mean<T: Real>(
 /// Removes the rounding drift of a product of unit quaternions.
 fn renormalized<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
     UnitQuaternion::new_normalize(q.into_inner())
+}
+
+/// The same to first order, `q·(3 − ‖q‖²)/2`, without a square root or division: for the per-sample products,
+/// whose norm drifts from one by a few ε per step, it brings the norm back to one within rounding.
+fn renormalized_fast<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
+    let q = q.into_inner();
+    UnitQuaternion::new_unchecked(q * ((c::<T>(3.0) - q.norm_squared()) * c(0.5)))
 }
 
 /// The symmetric part of a covariance (rounding makes the products of an update slightly asymmetric).
@@ -617,7 +632,7 @@ impl<T: Real> AttitudeFilter<T> {
         let e = so3::exp(&u);
         pending.d_delta_d_bias = e.to_rotation_matrix().into_inner().transpose() * pending.d_delta_d_bias
             - so3::right_jacobian(&u) * sample.dt_s;
-        pending.delta = renormalized(pending.delta * e);
+        pending.delta = renormalized_fast(pending.delta * e);
         pending.dt_s += sample.dt_s;
         pending.rate_sq_dt += u.norm_squared() / sample.dt_s;
         self.advance_aux_by(&mut aux, &e, &sample.gyr_body_rps, sample.dt_s);
@@ -713,7 +728,7 @@ impl<T: Real> AttitudeFilter<T> {
         gyr_body_rps: &Vector3<T>,
         dt_s: T,
     ) {
-        aux.strap_from_body = renormalized(aux.strap_from_body * increment);
+        aux.strap_from_body = renormalized_fast(aux.strap_from_body * increment);
         if let Some(rest) = &self.config.rest_detection {
             let deviation = (gyr_body_rps - aux.gyr_lowpass_rps).norm();
             aux.gyr_lowpass_rps = lowpass(&aux.gyr_lowpass_rps, gyr_body_rps, dt_s, rest.lowpass_time_s);
@@ -787,7 +802,11 @@ impl<T: Real> AttitudeFilter<T> {
     ) -> Result<(), AttitudeError> {
         let w = &self.weights;
         // `factor` is the lower Cholesky factor of `state.covariance`.
-        let (mut rot, bias) = sigma_points_from_factor(state, factor, w.gamma);
+        let then = match increment {
+            Increment::Preintegrated => Some(&state.pending.delta),
+            Increment::Sample(..) => None,
+        };
+        let (mut rot, bias) = sigma_points_from_factor(state, factor, w.gamma, then);
         let (dt_s, rate_sq_dt) = match *increment {
             Increment::Sample(gyr_body_rps, dt_s) => {
                 for (r, b) in rot.iter_mut().zip(bias.iter()) {
@@ -799,7 +818,8 @@ impl<T: Real> AttitudeFilter<T> {
                 let p = &state.pending;
                 for (r, b) in rot.iter_mut().zip(bias.iter()) {
                     let db = b - state.gyro_bias_rps;
-                    *r = *r * p.delta * so3::exp(&(p.d_delta_d_bias * db));
+                    // `r` already holds Exp(±γ·s)·R̂·ΔR̂.
+                    *r *= so3::exp(&(p.d_delta_d_bias * db));
                 }
                 (p.dt_s, p.rate_sq_dt)
             }
