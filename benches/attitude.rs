@@ -1,4 +1,4 @@
-//! One predict + update step of the attitude UKF, f32 and f64, 9D (Wahba measurement) and 6D (gravity only).
+//! One step of the attitude UKF, f32 and f64, 9D and 6D, in the default configuration and in the thesis's.
 //! Kang 2018 Table 4.5 reports 8.1 µs per step (platform not stated).
 
 use std::hint::black_box;
@@ -25,9 +25,9 @@ fn samples<T: Real>(with_mag: bool) -> Vec<ImuSample<T>> {
         .collect()
 }
 
-fn bench_step<T: Real>(c: &mut Criterion, name: &str, with_mag: bool) {
+fn bench_step<T: Real>(c: &mut Criterion, name: &str, with_mag: bool, config: AttitudeConfig<T>) {
     let data = samples::<T>(with_mag);
-    let mut filter = AttitudeFilter::<T>::new(AttitudeConfig::default()).unwrap();
+    let mut filter = AttitudeFilter::<T>::new(config).unwrap();
     for s in &data {
         filter.step(s).unwrap();
     }
@@ -41,10 +41,15 @@ fn bench_step<T: Real>(c: &mut Criterion, name: &str, with_mag: bool) {
 }
 
 fn attitude(c: &mut Criterion) {
-    bench_step::<f64>(c, "attitude_step_f64_9d", true);
-    bench_step::<f32>(c, "attitude_step_f32_9d", true);
-    bench_step::<f64>(c, "attitude_step_f64_6d", false);
-    bench_step::<f32>(c, "attitude_step_f32_6d", false);
+    // The default configuration (updates at 60 Hz on 200 Hz samples: the mean over the gathering and the
+    // updating samples).
+    bench_step::<f64>(c, "attitude_step_f64_9d", true, AttitudeConfig::default());
+    bench_step::<f32>(c, "attitude_step_f32_9d", true, AttitudeConfig::default());
+    bench_step::<f64>(c, "attitude_step_f64_6d", false, AttitudeConfig::default());
+    bench_step::<f32>(c, "attitude_step_f32_6d", false, AttitudeConfig::default());
+    // The thesis's filter: the unscented time update and the Wahba measurement update at every sample.
+    bench_step::<f64>(c, "attitude_step_f64_9d_thesis", true, AttitudeConfig::thesis());
+    bench_step::<f32>(c, "attitude_step_f32_9d_thesis", true, AttitudeConfig::thesis());
 }
 
 criterion_group!(benches, attitude);

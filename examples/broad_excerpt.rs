@@ -46,7 +46,7 @@ fn run() -> Result<(), Box<dyn Error>> {
     }
     let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default())?;
     let mut rms = RmsAccumulator::default();
-    let (mut samples, mut acc_rejected, mut mag_rejected) = (0usize, 0usize, 0usize);
+    let (mut samples, mut updates, mut acc_rejected, mut mag_rejected) = (0usize, 0usize, 0usize, 0usize);
     let mut last_t: Option<f64> = None;
     let mut last_q = UnitQuaternion::identity();
     let started = std::time::Instant::now();
@@ -73,8 +73,10 @@ fn run() -> Result<(), Box<dyn Error>> {
         };
         let report = filter.step(&sample).map_err(|e| format!("row {}: {e}", line + 1))?;
         samples += 1;
-        acc_rejected += usize::from(report.acc != VectorUse::Used);
-        mag_rejected += usize::from(use_mag && report.mag != VectorUse::Used);
+        let rejected = |u: VectorUse| !matches!(u, VectorUse::Used | VectorUse::Pending | VectorUse::Absent);
+        updates += usize::from(report.acc == VectorUse::Used);
+        acc_rejected += usize::from(rejected(report.acc));
+        mag_rejected += usize::from(use_mag && rejected(report.mag));
         if let Some(q) = filter.world_from_body() {
             last_q = q;
         }
@@ -87,7 +89,8 @@ fn run() -> Result<(), Box<dyn Error>> {
     let errors = rms.rms().ok_or("no sample of a movement phase with a valid reference")?;
     println!("{path}");
     println!(
-        "{samples} samples ({} mode), {} in the metric; accelerometer rejected {acc_rejected}×, magnetometer {mag_rejected}×",
+        "{samples} samples ({} mode), {} in the metric; {updates} updates, accelerometer rejected {acc_rejected}×, \
+         magnetometer {mag_rejected}×",
         if use_mag { "9D" } else { "6D" },
         rms.count()
     );
