@@ -22,11 +22,12 @@ cargo fmt --all --check
 (cd examples/firmware && cargo fmt --check)
 
 step "clippy (warnings denied): host with std, and the no_std core for thumbv7em-none-eabihf"
-cargo clippy --all-targets --features std -- -D warnings
+cargo clippy --all-targets --features std,glam -- -D warnings
 cargo clippy --no-default-features --target thumbv7em-none-eabihf -- -D warnings
+cargo clippy --no-default-features --features glam --target thumbv7em-none-eabihf -- -D warnings
 
 step "tests (unit, integration, property, doc)"
-cargo test --features std
+cargo test --features std,glam
 
 step "no_std core built for thumbv7em-none-eabihf"
 cargo build --release --no-default-features --target thumbv7em-none-eabihf

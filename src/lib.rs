@@ -12,6 +12,8 @@
 //! - [`attitude`]: the intrinsic unscented Kalman filter on SO(3)×R³ of Kang 2018 (orientation and gyro bias),
 //!   whose measurement is the solution of Wahba's problem with its analytic covariance.
 //!
+//! - [`glam`] (feature `glam`): conversions to and from glam types.
+//!
 //! ## Conventions
 //!
 //! These hold everywhere in the crate; function docs refer back here instead of repeating them.
@@ -53,6 +55,9 @@
 extern crate std;
 
 pub mod attitude;
+#[cfg(feature = "glam")]
+#[path = "interop_glam.rs"]
+pub mod glam;
 pub mod lie;
 mod linalg;
 mod trig;
