@@ -22,12 +22,12 @@ cargo fmt --all --check
 (cd examples/firmware && cargo fmt --check)
 
 step "clippy (warnings denied): host with std, and the no_std core for thumbv7em-none-eabihf"
-cargo clippy --all-targets --features std,glam -- -D warnings
+cargo clippy --all-targets --features std,glam,mcap -- -D warnings
 cargo clippy --no-default-features --target thumbv7em-none-eabihf -- -D warnings
 cargo clippy --no-default-features --features glam --target thumbv7em-none-eabihf -- -D warnings
 
 step "tests (unit, integration, property, doc)"
-cargo test --features std,glam
+cargo test --features std,glam,mcap
 
 step "no_std core built for thumbv7em-none-eabihf"
 cargo build --release --no-default-features --target thumbv7em-none-eabihf
@@ -62,5 +62,21 @@ python3 -m pip install --quiet "numpy>=1.21" "pytest>=7"
 python3 -m pip install --quiet --force-reinstall --no-deps ./python
 python3 -c "import liefuse; print('liefuse', liefuse.__version__, 'installed from', liefuse.__file__)"
 python3 -m pytest -q -p no:cacheprovider --import-mode=importlib python/tests
+
+step "MCAP replay: README's main command, and its output read by the independent ROS 2 decoder (mcap-ros2-support)"
+python3 -m pip install --quiet "mcap>=1.2" "mcap-ros2-support>=0.5"
+out_mcap=$(mktemp -d)/estimates.mcap
+cargo run -q --release --features mcap --bin liefuse -- replay tests/data/broad_06_excerpt_ros2.mcap -o "$out_mcap"
+python3 - "$out_mcap" <<'PY'
+import math, sys
+from mcap_ros2.reader import read_ros2_messages
+count = 0
+for m in read_ros2_messages(sys.argv[1], topics=["/liefuse/pose"]):
+    q = m.ros_msg.pose.orientation
+    assert abs(math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w) - 1.0) < 1e-9, "unit quaternion"
+    count += 1
+print(f"mcap-ros2-support decoded {count} PoseStamped estimates")
+sys.exit(0 if count == 5715 else 1)
+PY
 
 step "all checks passed"

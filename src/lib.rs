@@ -13,6 +13,7 @@
 //!   whose measurement is the solution of Wahba's problem with its analytic covariance.
 //!
 //! - [`glam`] (feature `glam`): conversions to and from glam types.
+//! - [`replay`] (feature `mcap`): MCAP log replay, ROS 2 and JSON messages in, estimates out.
 //!
 //! ## Conventions
 //!
@@ -60,6 +61,8 @@ pub mod attitude;
 pub mod glam;
 pub mod lie;
 mod linalg;
+#[cfg(feature = "mcap")]
+pub mod replay;
 mod trig;
 
 pub use nalgebra;

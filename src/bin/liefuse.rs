@@ -1,0 +1,191 @@
+//! The `liefuse` command-line tool (feature `mcap`): replay MCAP logs through the attitude filter.
+//!
+//! ```text
+//! liefuse replay IN.mcap -o OUT.mcap [--no-mag] [--imu-topic T] [--mag-topic T] [filter options]
+//! liefuse info IN.mcap
+//! ```
+//!
+//! Exit codes: 0 success; 1 the replay stopped on damaged or invalid input (the output holds every estimate made
+//! before it); 2 the command could not start (bad arguments, files that cannot be opened).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use liefuse::attitude::AttitudeConfig;
+use liefuse::replay::{self, ReplayOptions, Summary};
+
+#[derive(Parser)]
+#[command(
+    name = "liefuse",
+    version,
+    about = "Attitude estimation on Lie groups: replay IMU logs (MCAP) through the filter"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Replay an MCAP log through the attitude filter and write the estimates to an MCAP file.
+    Replay {
+        /// The input MCAP file (ROS 2 sensor_msgs/msg/Imu and MagneticField, CDR or JSON).
+        input: PathBuf,
+        /// The output MCAP file (/liefuse/pose and /liefuse/gyro_bias).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Run the 6D filter (ignore the magnetometer).
+        #[arg(long)]
+        no_mag: bool,
+        /// The IMU topic (default: found by schema).
+        #[arg(long)]
+        imu_topic: Option<String>,
+        /// The magnetometer topic (default: found by schema).
+        #[arg(long)]
+        mag_topic: Option<String>,
+        #[command(flatten)]
+        filter: FilterOptions,
+    },
+    /// List the channels of an MCAP file and what the replay would use.
+    Info {
+        /// The MCAP file.
+        input: PathBuf,
+    },
+}
+
+/// Filter options (defaults: `AttitudeConfig::default()`; units as in its documentation).
+#[derive(Args)]
+struct FilterOptions {
+    /// Gyroscope noise density, rad/s/√Hz.
+    #[arg(long)]
+    gyro_noise_density: Option<f64>,
+    /// Gyroscope bias random walk, rad/s²/√Hz.
+    #[arg(long)]
+    gyro_bias_random_walk: Option<f64>,
+    /// Accelerometer direction noise density, rad·√s.
+    #[arg(long)]
+    acc_direction_noise_density: Option<f64>,
+    /// Magnetometer direction noise density, rad·√s.
+    #[arg(long)]
+    mag_direction_noise_density: Option<f64>,
+    /// Rate of the filter's updates, Hz (0: every sample).
+    #[arg(long)]
+    update_rate_hz: Option<f64>,
+    /// Use the thesis's filter (Kang 2018) instead of the robust default.
+    #[arg(long)]
+    thesis: bool,
+}
+
+impl FilterOptions {
+    fn config(&self) -> AttitudeConfig<f64> {
+        let mut c = if self.thesis { AttitudeConfig::thesis() } else { AttitudeConfig::default() };
+        if let Some(v) = self.gyro_noise_density {
+            c.gyro_noise_density = v;
+        }
+        if let Some(v) = self.gyro_bias_random_walk {
+            c.gyro_bias_random_walk = v;
+        }
+        if let Some(v) = self.acc_direction_noise_density {
+            c.acc_direction_noise_density = v;
+        }
+        if let Some(v) = self.mag_direction_noise_density {
+            c.mag_direction_noise_density = v;
+        }
+        if let Some(v) = self.update_rate_hz {
+            c.update_rate_hz = (v > 0.0).then_some(v);
+        }
+        c
+    }
+}
+
+fn print_summary(s: &Summary) {
+    println!(
+        "read {} messages: {} IMU on {}, {} magnetometer on {} ({} paired)",
+        s.messages_read,
+        s.imu_messages,
+        s.imu_topic.as_deref().unwrap_or("-"),
+        s.mag_messages,
+        s.mag_topic.as_deref().unwrap_or("-"),
+        s.mag_used
+    );
+    println!("timestamps: {} from header stamps, {} from log times", s.header_stamps, s.log_times);
+    if let Some((a, b)) = s.span_ns {
+        println!("duration: {:.3} s of data", (b - a) as f64 * 1e-9);
+    }
+    for (name, uses) in [("accelerometer", &s.acc_use), ("magnetometer", &s.mag_use)] {
+        if !uses.is_empty() {
+            let parts: Vec<String> = uses.iter().map(|(k, v)| format!("{v} {k}")).collect();
+            println!("{name}: {}", parts.join(", "));
+        }
+    }
+    println!("wrote {} estimates; {:.3} s, {:.0} messages/s", s.estimates_written, s.elapsed_s, s.rate_per_s());
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Info { input } => match replay::info(&input) {
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+            Ok((channels, damage)) => {
+                println!("{}", input.display());
+                for c in &channels {
+                    let role = replay::detected_role(c).map_or(String::new(), |r| format!("  -> replay uses as {r}"));
+                    println!(
+                        "  {:<28} {:<36} {:<6} {:>8} messages, {:.3} s{role}",
+                        c.topic,
+                        c.schema,
+                        c.encoding,
+                        c.messages,
+                        (c.span_ns.1 - c.span_ns.0) as f64 * 1e-9
+                    );
+                }
+                if channels.iter().all(|c| replay::detected_role(c) != Some("IMU")) {
+                    println!("  no IMU channel the replay can use");
+                }
+                match damage {
+                    Some(e) => {
+                        eprintln!("error: {e}");
+                        ExitCode::from(1)
+                    }
+                    None => ExitCode::SUCCESS,
+                }
+            }
+        },
+        Command::Replay { input, output, no_mag, imu_topic, mag_topic, filter } => {
+            let options = ReplayOptions { imu_topic, mag_topic, use_mag: !no_mag, config: filter.config() };
+            if let Err(e) = options.config.validate() {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
+            }
+            let bar = ProgressBar::new_spinner();
+            bar.set_style(
+                ProgressStyle::with_template("{spinner} {pos} messages ({per_sec})")
+                    .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+            );
+            let result = replay::replay(&input, &output, &options, |n| bar.set_position(n));
+            bar.finish_and_clear();
+            match result {
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+                Ok(summary) => {
+                    print_summary(&summary);
+                    println!("output: {}", output.display());
+                    match &summary.failure {
+                        Some(e) => {
+                            eprintln!("error: {e}");
+                            ExitCode::from(1)
+                        }
+                        None => ExitCode::SUCCESS,
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,219 @@
+//! MCAP replay (feature `mcap`) on logs written by an independent writer (the Python `mcap` and
+//! `mcap-ros2-support` packages, `scripts/make_sample_mcap.py`): equality with the library API, and the behaviour on
+//! truncated, corrupt, wrong-schema, out-of-order and non-finite input.
+#![cfg(feature = "mcap")]
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample};
+use liefuse::nalgebra::Vector3;
+use liefuse::replay::messages::{self, Encoding, Header, Imu, PoseStamped, Quaternion, Time, Vector3 as RosVector3};
+use liefuse::replay::{replay, ReplayError, ReplayOptions, POSE_TOPIC};
+
+fn data(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("liefuse-replay-{}", std::process::id()));
+    fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// The orientations (w, x, y, z) of an output file's pose channel, read with the mcap crate alone.
+fn poses(path: &Path) -> Vec<[f64; 4]> {
+    let file = BufReader::new(fs::File::open(path).unwrap());
+    let mut out = Vec::new();
+    for message in mcap::io::MessageReader::new(file) {
+        let message = message.expect("the output must stay a valid MCAP file");
+        if message.channel.topic == POSE_TOPIC {
+            let p: PoseStamped = Encoding::Cdr.decode(&message.data).unwrap();
+            let q = p.pose.orientation;
+            out.push([q.w, q.x, q.y, q.z]);
+        }
+    }
+    out
+}
+
+/// The library API on the samples the generator wrote: stamps rounded to ns as it did, the magnetometer in tesla,
+/// and the replay's pairing (each IMU message takes the magnetometer message before it).
+fn library_orientations(seconds: f64) -> Vec<[f64; 4]> {
+    let text = fs::read_to_string(data("broad_06_fast_rotation_excerpt.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .filter(|v: &Vec<f64>| v[0] < seconds)
+        .collect();
+    let t0: u64 = 1_700_000_000_000_000_000;
+    let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
+    let mut out = Vec::new();
+    let mut previous: Option<u64> = None;
+    for (k, v) in rows.iter().enumerate() {
+        let t_ns = t0 + (v[0] * 1e9).round() as u64;
+        let dt_s = previous.map_or(0.01, |p| (t_ns - p) as f64 * 1e-9);
+        previous = Some(t_ns);
+        let mag = (k > 0).then(|| {
+            let m = &rows[k - 1];
+            Vector3::new(m[7] * 1e-6, m[8] * 1e-6, m[9] * 1e-6)
+        });
+        let s = ImuSample {
+            dt_s,
+            gyr_body_rps: Vector3::new(v[1], v[2], v[3]),
+            acc_body_mps2: Vector3::new(v[4], v[5], v[6]),
+            mag_body: mag,
+        };
+        filter.step(&s).unwrap();
+        out.push(filter.state().unwrap().world_from_body_wxyz());
+    }
+    out
+}
+
+#[test]
+fn replayed_orientations_equal_the_library_api_for_cdr_and_json() {
+    let expected = library_orientations(20.0);
+    for (input, name) in [("broad_06_excerpt_ros2.mcap", "cdr.mcap"), ("broad_06_excerpt_json.mcap", "json.mcap")] {
+        let out = temp(name);
+        let summary = replay(&data(input), &out, &ReplayOptions::default(), |_| {}).unwrap();
+        assert!(summary.failure.is_none(), "{input}: {:?}", summary.failure);
+        assert_eq!(summary.imu_messages as usize, expected.len());
+        assert_eq!(summary.header_stamps, summary.imu_messages, "stamps come from the headers");
+        let got = poses(&out);
+        assert_eq!(got.len(), expected.len(), "{input}: one pose per IMU sample");
+        for (k, (a, b)) in got.iter().zip(&expected).enumerate() {
+            let diff = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+            assert!(diff < 1e-12, "{input} sample {k}: {a:?} vs {b:?}");
+        }
+    }
+}
+
+#[test]
+fn a_truncated_file_keeps_every_estimate_before_the_damage() {
+    let full = temp("full.mcap");
+    replay(&data("broad_06_excerpt_ros2.mcap"), &full, &ReplayOptions::default(), |_| {}).unwrap();
+    let complete = poses(&full);
+    let bytes = fs::read(data("broad_06_excerpt_ros2.mcap")).unwrap();
+    let truncated = temp("truncated_in.mcap");
+    fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let out = temp("truncated_out.mcap");
+    let summary = replay(&truncated, &out, &ReplayOptions::default(), |_| {}).unwrap();
+    assert!(matches!(summary.failure, Some(ReplayError::Mcap { .. })), "{:?}", summary.failure);
+    let got = poses(&out);
+    assert!(!got.is_empty() && got.len() < complete.len(), "{} of {}", got.len(), complete.len());
+    assert_eq!(got[..], complete[..got.len()], "the estimates before the damage are those of the full replay");
+}
+
+#[test]
+fn a_corrupt_file_is_an_error_and_the_output_stays_valid() {
+    let mut bytes = fs::read(data("broad_06_excerpt_ros2.mcap")).unwrap();
+    let mid = bytes.len() / 2;
+    for b in &mut bytes[mid..mid + 64] {
+        *b ^= 0x5a;
+    }
+    let input = temp("corrupt_in.mcap");
+    fs::write(&input, &bytes).unwrap();
+    let out = temp("corrupt_out.mcap");
+    let summary = replay(&input, &out, &ReplayOptions::default(), |_| {}).unwrap();
+    assert!(summary.failure.is_some(), "corruption must be reported");
+    poses(&out);
+    // Garbage that is no MCAP at all.
+    let garbage = temp("garbage.mcap");
+    fs::write(&garbage, b"not an mcap file at all").unwrap();
+    let summary = replay(&garbage, &temp("garbage_out.mcap"), &ReplayOptions::default(), |_| {}).unwrap();
+    assert!(matches!(summary.failure, Some(ReplayError::Mcap { .. })));
+}
+
+#[test]
+fn wrong_schemas_and_missing_topics_are_clear_errors() {
+    let out = temp("schema_out.mcap");
+    let s = replay(&data("imu_other_schema.mcap"), &out, &ReplayOptions::default(), |_| {}).unwrap();
+    match &s.failure {
+        Some(e @ ReplayError::NoImuTopic(topics)) => {
+            assert_eq!(topics, &["/chatter".to_owned()]);
+            assert!(e.to_string().contains("--imu-topic"));
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(poses(&out).is_empty());
+    let forced = ReplayOptions { imu_topic: Some("/chatter".into()), ..ReplayOptions::default() };
+    let s = replay(&data("imu_other_schema.mcap"), &out, &forced, |_| {}).unwrap();
+    assert!(matches!(s.failure, Some(ReplayError::UnsupportedSchema { .. })), "{:?}", s.failure);
+    let missing = ReplayOptions { imu_topic: Some("/nope".into()), ..ReplayOptions::default() };
+    let s = replay(&data("broad_06_excerpt_ros2.mcap"), &out, &missing, |_| {}).unwrap();
+    assert!(matches!(s.failure, Some(ReplayError::TopicNotFound(ref t)) if t == "/nope"), "{:?}", s.failure);
+}
+
+#[test]
+fn time_going_backwards_stops_the_replay_with_the_estimates_before_it() {
+    let out = temp("order_out.mcap");
+    let s = replay(&data("imu_out_of_order.mcap"), &out, &ReplayOptions::default(), |_| {}).unwrap();
+    match s.failure {
+        Some(ReplayError::TimeNotIncreasing { index, previous_ns, stamp_ns }) => {
+            assert_eq!(index, 401);
+            assert!(stamp_ns < previous_ns);
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(poses(&out).len(), 401);
+}
+
+#[test]
+fn non_finite_values_stop_the_replay_with_the_estimates_before_it() {
+    // A log written with the mcap crate (not by liefuse's writer), with a NaN at message 50.
+    let input = temp("nan_in.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(fs::File::create(&input).unwrap())).unwrap();
+    let schema = w.add_schema("sensor_msgs/msg/Imu", "ros2msg", b"").unwrap();
+    let channel = w.add_channel(schema, "/imu", "cdr", &BTreeMap::new()).unwrap();
+    for k in 0..100u64 {
+        let t = 1_000_000_000 + k * 5_000_000;
+        let z = if k == 50 { f64::NAN } else { 9.81 };
+        let imu = Imu {
+            header: Header { stamp: Time::from_ns(t), frame_id: String::new() },
+            orientation: Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 },
+            orientation_covariance: [0.0; 9],
+            angular_velocity: RosVector3::default(),
+            angular_velocity_covariance: [0.0; 9],
+            linear_acceleration: RosVector3 { x: 0.0, y: 0.0, z },
+            linear_acceleration_covariance: [0.0; 9],
+        };
+        let header =
+            mcap::records::MessageHeader { channel_id: channel, sequence: k as u32, log_time: t, publish_time: t };
+        w.write_to_known_channel(&header, &messages::encode_cdr(&imu).unwrap()).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    let out = temp("nan_out.mcap");
+    let s = replay(&input, &out, &ReplayOptions::default(), |_| {}).unwrap();
+    assert!(matches!(s.failure, Some(ReplayError::Filter { index: 50, .. })), "{:?}", s.failure);
+    assert_eq!(poses(&out).len(), 50);
+}
+
+#[test]
+fn the_command_line_tool_reports_and_exits_with_the_right_codes() {
+    let exe = env!("CARGO_BIN_EXE_liefuse");
+    let out = temp("cli_out.mcap");
+    let ok = Command::new(exe)
+        .args(["replay", data("broad_06_excerpt_ros2.mcap").to_str().unwrap(), "-o", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&ok.stdout);
+    assert!(ok.status.success(), "{stdout}{}", String::from_utf8_lossy(&ok.stderr));
+    assert!(stdout.contains("5715 IMU on /imu") && stdout.contains("wrote 5715 estimates"), "{stdout}");
+    let damaged = Command::new(exe)
+        .args(["replay", data("imu_out_of_order.mcap").to_str().unwrap(), "-o", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(damaged.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&damaged.stderr).contains("out of order or duplicate"));
+    let missing =
+        Command::new(exe).args(["replay", "/no/such/file.mcap", "-o", out.to_str().unwrap()]).output().unwrap();
+    assert_eq!(missing.status.code(), Some(2));
+    let info = Command::new(exe).args(["info", data("broad_06_excerpt_json.mcap").to_str().unwrap()]).output().unwrap();
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(info.status.success() && text.contains("replay uses as IMU") && text.contains("json"), "{text}");
+}
