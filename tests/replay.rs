@@ -217,3 +217,23 @@ fn the_command_line_tool_reports_and_exits_with_the_right_codes() {
     let text = String::from_utf8_lossy(&info.stdout);
     assert!(info.status.success() && text.contains("replay uses as IMU") && text.contains("json"), "{text}");
 }
+
+#[test]
+fn the_plot_is_a_png_and_its_series_stays_bounded() {
+    let out = temp("plot_out.mcap");
+    let png = temp("plot.png");
+    let options = ReplayOptions { plot: Some(png.clone()), ..ReplayOptions::default() };
+    let s = replay(&data("broad_06_excerpt_ros2.mcap"), &out, &options, |_| {}).unwrap();
+    assert!(s.failure.is_none() && s.plot_error.is_none(), "{:?} {:?}", s.failure, s.plot_error);
+    let bytes = fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    assert!(bytes.len() > 10_000, "a real picture, {} bytes", bytes.len());
+    let mut series = liefuse::replay::plot::Series::new(100);
+    for k in 0..100_000 {
+        series.push([k as f64, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    }
+    let points = series.points();
+    assert!(points.len() <= 100 && points.len() >= 50, "{}", points.len());
+    assert!(points.windows(2).all(|w| w[1][0] > w[0][0]), "in time order");
+    assert!(points[points.len() - 1][0] > 60_000.0, "spans the whole replay");
+}

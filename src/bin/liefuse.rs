@@ -1,7 +1,7 @@
 //! The `liefuse` command-line tool (feature `mcap`): replay MCAP logs through the attitude filter.
 //!
 //! ```text
-//! liefuse replay IN.mcap -o OUT.mcap [--no-mag] [--imu-topic T] [--mag-topic T] [filter options]
+//! liefuse replay IN.mcap -o OUT.mcap [--no-mag] [--plot PLOT.png] [--imu-topic T] [--mag-topic T] [filter options]
 //! liefuse info IN.mcap
 //! ```
 //!
@@ -39,6 +39,9 @@ enum Command {
         /// Run the 6D filter (ignore the magnetometer).
         #[arg(long)]
         no_mag: bool,
+        /// Draw orientation (roll, pitch, yaw) and gyro bias over time into this PNG file.
+        #[arg(long)]
+        plot: Option<PathBuf>,
         /// The IMU topic (default: found by schema).
         #[arg(long)]
         imu_topic: Option<String>,
@@ -156,8 +159,8 @@ fn main() -> ExitCode {
                 }
             }
         },
-        Command::Replay { input, output, no_mag, imu_topic, mag_topic, filter } => {
-            let options = ReplayOptions { imu_topic, mag_topic, use_mag: !no_mag, config: filter.config() };
+        Command::Replay { input, output, no_mag, plot, imu_topic, mag_topic, filter } => {
+            let options = ReplayOptions { imu_topic, mag_topic, use_mag: !no_mag, config: filter.config(), plot };
             if let Err(e) = options.config.validate() {
                 eprintln!("error: {e}");
                 return ExitCode::from(2);
@@ -177,6 +180,12 @@ fn main() -> ExitCode {
                 Ok(summary) => {
                     print_summary(&summary);
                     println!("output: {}", output.display());
+                    if let (Some(path), None) = (&options.plot, &summary.plot_error) {
+                        println!("plot: {}", path.display());
+                    }
+                    if let Some(e) = &summary.plot_error {
+                        eprintln!("warning: no plot: {e}");
+                    }
                     match &summary.failure {
                         Some(e) => {
                             eprintln!("error: {e}");

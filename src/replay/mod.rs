@@ -16,6 +16,7 @@
 //! produced before the damage.
 
 pub mod messages;
+pub mod plot;
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -51,11 +52,13 @@ pub struct ReplayOptions {
     pub use_mag: bool,
     /// The filter's configuration.
     pub config: AttitudeConfig<f64>,
+    /// Draw orientation and gyro bias over time into this PNG file (also after damage, up to it).
+    pub plot: Option<std::path::PathBuf>,
 }
 
 impl Default for ReplayOptions {
     fn default() -> Self {
-        Self { imu_topic: None, mag_topic: None, use_mag: true, config: AttitudeConfig::default() }
+        Self { imu_topic: None, mag_topic: None, use_mag: true, config: AttitudeConfig::default(), plot: None }
     }
 }
 
@@ -173,6 +176,8 @@ pub struct Summary {
     pub elapsed_s: f64,
     /// Why the replay stopped early, if it did (the output holds every estimate before it).
     pub failure: Option<ReplayError>,
+    /// Why the plot could not be drawn, if one was asked for and failed.
+    pub plot_error: Option<String>,
 }
 
 impl Summary {
@@ -306,6 +311,7 @@ pub fn replay(
     let mut topics_seen: Vec<String> = Vec::new();
     let mut latest_mag: Option<(u64, NVector3<f64>)> = None;
     let mut previous_ns: Option<u64> = None;
+    let mut series = plot::Series::new(4000);
     let failure = (|| -> Result<(), ReplayError> {
         for message in mcap::io::MessageReader::new(BufReader::new(file)) {
             let message =
@@ -394,6 +400,19 @@ pub fn replay(
                         let b = state.gyro_bias_rps;
                         out.write(stamp_ns, message.log_time, state.world_from_body_wxyz(), [b.x, b.y, b.z])?;
                         summary.estimates_written += 1;
+                        if options.plot.is_some() {
+                            let (roll, pitch, yaw) = state.current_world_from_body().euler_angles();
+                            let t = (stamp_ns - summary.span_ns.map_or(stamp_ns, |s| s.0)) as f64 * 1e-9;
+                            series.push([
+                                t,
+                                roll.to_degrees(),
+                                pitch.to_degrees(),
+                                yaw.to_degrees(),
+                                b.x.to_degrees(),
+                                b.y.to_degrees(),
+                                b.z.to_degrees(),
+                            ]);
+                        }
                     }
                 }
             }
@@ -416,6 +435,9 @@ pub fn replay(
     .err();
     progress(summary.messages_read);
     out.finish()?;
+    if let Some(path) = &options.plot {
+        summary.plot_error = plot::draw(&series, path).err();
+    }
     summary.failure = failure;
     summary.elapsed_s = started.elapsed().as_secs_f64();
     Ok(summary)
