@@ -10,6 +10,8 @@ From the bundled BROAD excerpt (CC BY 4.0, see tests/data/README.md) it writes, 
 The magnetometer is converted from µT to tesla, as sensor_msgs/MagneticField requires.
 
 Usage: python3 scripts/make_sample_mcap.py [--seconds 20]    (pip install mcap mcap-ros2-support)
+       python3 scripts/make_sample_mcap.py --long OUT.mcap --repeat 60
+           writes a long log for the streaming benchmark: the excerpt repeated, stamps continuing.
 """
 import argparse
 import json
@@ -148,8 +150,17 @@ def write_other_schema(path):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--long", type=pathlib.Path, default=None)
+    ap.add_argument("--repeat", type=int, default=60)
     args = ap.parse_args()
     t, gyr, acc, mag = load(args.seconds)
+    if args.long is not None:
+        period = t[-1] + (t[1] - t[0])
+        reps = args.repeat
+        tt = np.concatenate([t + k * period for k in range(reps)])
+        write_ros2(args.long, tt, np.tile(gyr, (reps, 1)), np.tile(acc, (reps, 1)), np.tile(mag, (reps, 1)))
+        print(args.long, args.long.stat().st_size, "bytes,", 2 * len(tt), "messages")
+        return
     write_ros2(DATA / "broad_06_excerpt_ros2.mcap", t, gyr, acc, mag)
     write_json(DATA / "broad_06_excerpt_json.mcap", t, gyr, acc, mag)
     n = 600

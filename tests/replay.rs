@@ -162,16 +162,15 @@ fn time_going_backwards_stops_the_replay_with_the_estimates_before_it() {
     assert_eq!(poses(&out).len(), 401);
 }
 
-#[test]
-fn non_finite_values_stop_the_replay_with_the_estimates_before_it() {
-    // A log written with the mcap crate (not by liefuse's writer), with a NaN at message 50.
-    let input = temp("nan_in.mcap");
-    let mut w = mcap::Writer::new(std::io::BufWriter::new(fs::File::create(&input).unwrap())).unwrap();
+/// A ROS 2 IMU log written with the mcap crate (not by liefuse's writer): 100 messages at 200 Hz at rest, with
+/// `tamper(k, &mut stamp_ns, &mut acc_z)` applied to each.
+fn write_log(path: &Path, tamper: impl Fn(u64, &mut u64, &mut f64)) {
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(fs::File::create(path).unwrap())).unwrap();
     let schema = w.add_schema("sensor_msgs/msg/Imu", "ros2msg", b"").unwrap();
     let channel = w.add_channel(schema, "/imu", "cdr", &BTreeMap::new()).unwrap();
     for k in 0..100u64 {
-        let t = 1_000_000_000 + k * 5_000_000;
-        let z = if k == 50 { f64::NAN } else { 9.81 };
+        let (mut t, mut z) = (1_000_000_000 + k * 5_000_000, 9.81);
+        tamper(k, &mut t, &mut z);
         let imu = Imu {
             header: Header { stamp: Time::from_ns(t), frame_id: String::new() },
             orientation: Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 },
@@ -186,11 +185,37 @@ fn non_finite_values_stop_the_replay_with_the_estimates_before_it() {
         w.write_to_known_channel(&header, &messages::encode_cdr(&imu).unwrap()).unwrap();
     }
     w.finish().unwrap();
-    drop(w);
+}
+
+#[test]
+fn non_finite_values_stop_the_replay_with_the_estimates_before_it() {
+    let input = temp("nan_in.mcap");
+    write_log(&input, |k, _, z| {
+        if k == 50 {
+            *z = f64::NAN;
+        }
+    });
     let out = temp("nan_out.mcap");
     let s = replay(&input, &out, &ReplayOptions::default(), |_| {}).unwrap();
     assert!(matches!(s.failure, Some(ReplayError::Filter { index: 50, .. })), "{:?}", s.failure);
     assert_eq!(poses(&out).len(), 50);
+}
+
+#[test]
+fn a_duplicate_stamp_stops_the_replay_with_the_estimates_before_it() {
+    let input = temp("dup_in.mcap");
+    write_log(&input, |k, t, _| {
+        if k == 30 {
+            *t -= 5_000_000;
+        }
+    });
+    let out = temp("dup_out.mcap");
+    let s = replay(&input, &out, &ReplayOptions::default(), |_| {}).unwrap();
+    match s.failure {
+        Some(ReplayError::TimeNotIncreasing { index: 30, previous_ns, stamp_ns }) => assert_eq!(previous_ns, stamp_ns),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(poses(&out).len(), 30);
 }
 
 #[test]
