@@ -293,6 +293,16 @@ fn role_of(channel: &mcap::Channel, options: &ReplayOptions) -> Result<Role, Rep
     Ok(Role::Other)
 }
 
+/// Decodes message `index` of `topic`.
+fn decode<T: for<'de> serde::Deserialize<'de>>(
+    encoding: Encoding,
+    data: &[u8],
+    topic: &str,
+    index: u64,
+) -> Result<T, ReplayError> {
+    encoding.decode(data).map_err(|error| ReplayError::Decode { topic: topic.to_owned(), index, error })
+}
+
 /// Replays `input` through the filter into `output`. `progress` is called with the number of messages read from
 /// time to time. Returns an error only when the replay cannot start (the files); damage met on the way is in
 /// [`Summary::failure`].
@@ -346,11 +356,7 @@ pub fn replay(
                 Role::Mag(encoding) => {
                     let index = summary.mag_messages;
                     summary.mag_messages += 1;
-                    let m: MagneticField = encoding.decode(&message.data).map_err(|error| ReplayError::Decode {
-                        topic: channel.topic.clone(),
-                        index,
-                        error,
-                    })?;
+                    let m: MagneticField = decode(encoding, &message.data, &channel.topic, index)?;
                     let t = m.header.stamp.to_ns().unwrap_or(message.log_time);
                     let f = m.magnetic_field;
                     latest_mag = Some((t, NVector3::new(f.x, f.y, f.z)));
@@ -358,11 +364,7 @@ pub fn replay(
                 Role::Imu(encoding) => {
                     let index = summary.imu_messages;
                     summary.imu_messages += 1;
-                    let imu: Imu = encoding.decode(&message.data).map_err(|error| ReplayError::Decode {
-                        topic: channel.topic.clone(),
-                        index,
-                        error,
-                    })?;
+                    let imu: Imu = decode(encoding, &message.data, &channel.topic, index)?;
                     let stamp_ns = match imu.header.stamp.to_ns() {
                         Some(t) => {
                             summary.header_stamps += 1;
