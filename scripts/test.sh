@@ -62,6 +62,10 @@ python3 -m pip install --quiet "numpy>=1.21" "pytest>=7"
 python3 -m pip install --quiet --force-reinstall --no-deps ./python
 python3 -c "import liefuse; print('liefuse', liefuse.__version__, 'installed from', liefuse.__file__)"
 python3 -m pytest -q -p no:cacheprovider --import-mode=importlib python/tests
+# The hand-written stubs against the compiled module (mypy's stubtest, as pydantic-core does).
+python3 -m pip install --quiet "mypy==2.4.1"
+allowlist="$(pwd)/python/stubtest-allowlist.txt"
+(cd "$(mktemp -d)" && python3 -m mypy.stubtest liefuse._liefuse --allowlist "$allowlist")
 
 step "MCAP replay: README's main command, and its output read by the independent ROS 2 decoder (mcap-ros2-support)"
 python3 -m pip install --quiet "mcap>=1.2" "mcap-ros2-support>=0.5"

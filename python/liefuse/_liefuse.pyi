@@ -1,11 +1,12 @@
 """Type stubs of the compiled module ``liefuse._liefuse``."""
 
-from typing import Optional, TypedDict
+from typing import Optional, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
+__all__ = ["AttitudeFilter", "__version__"]
 
 class UpdateReport(TypedDict):
     """What the last update did."""
@@ -81,6 +82,7 @@ class Options(TypedDict, total=False):
     rest_bias_noise_density: float
     """Rest: noise density of the bias measurement, rad/s*sqrt(s)."""
 
+@final
 class AttitudeFilter:
     """The attitude filter at a fixed sample rate.
 
@@ -89,7 +91,7 @@ class AttitudeFilter:
         **options: see :class:`Options`; an unknown name raises TypeError, an invalid value ValueError.
     """
 
-    def __init__(self, sample_rate_hz: float, **options: object) -> None: ...
+    def __new__(cls, sample_rate_hz: float, **options: object) -> "AttitudeFilter": ...
     @staticmethod
     def default_options() -> Options:
         """The default options."""
