@@ -471,7 +471,10 @@ fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), Attitu
 ///   measurement in the limit σ₂ → ∞, whose information about the heading is zero), where the thesis's vector
 ///   selector substitutes the prediction `R̂ᵀ·r₂` and so claims heading information it never measured;
 /// - the covariance update uses the Joseph form before the `J_l` correction of Eq. (4.3.50);
-/// - every call is transactional: an error leaves the state untouched.
+/// - every call is transactional: an error leaves the state untouched;
+/// - with the default configuration, the robust preprocessing that [`AttitudeConfig`] documents field by field
+///   (accelerometer low-pass, heading-only magnetometer, rest detection, rate-proportional noise, updates at a set
+///   rate); [`AttitudeConfig::thesis`] turns it all off.
 #[derive(Clone, Debug)]
 pub struct AttitudeFilter<T: Real> {
     config: AttitudeConfig<T>,
