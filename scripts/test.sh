@@ -29,6 +29,9 @@ cargo clippy --no-default-features --features glam --target thumbv7em-none-eabih
 step "tests (unit, integration, property, doc)"
 cargo test --features std,glam,mcap
 
+step "documentation builds without warnings (broken links, missing docs)"
+RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --features std,glam,mcap
+
 step "no_std core built for thumbv7em-none-eabihf"
 cargo build --release --no-default-features --target thumbv7em-none-eabihf
 

@@ -8,7 +8,7 @@ use crate::{c, Real};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MagUpdate {
     /// The thesis's measurement: the Wahba solution from gravity and field together, a full orientation with the
-    /// covariance of Lemma 4.2 ([Kang18] Eqs. (4.3.27)–(4.3.33), (4.3.56)). A disturbed field also tilts it.
+    /// covariance of Lemma 4.2 (\[Kang18\] Eqs. (4.3.27)–(4.3.33), (4.3.56)). A disturbed field also tilts it.
     Wahba,
     /// Beyond the thesis: the gravity-direction update first, then a 1-D heading measurement from the horizontal
     /// part of the field that corrects heading and gyro bias only, so that magnetic disturbances never reach the
@@ -48,9 +48,9 @@ impl<T: Real> Default for RestDetection<T> {
 /// Tuning of [`AttitudeFilter`](super::AttitudeFilter).
 ///
 /// Noise is given as continuous densities so that one tuning serves any sample rate: with a sample interval `h`,
-/// the process noise of one step is `N_k = diag(σ_g²·h·I₃, σ_w²·h·I₃)` ([Kang18] Eq. (4.3.40), where the thesis
+/// the process noise of one step is `N_k = diag(σ_g²·h·I₃, σ_w²·h·I₃)` (\[Kang18\] Eq. (4.3.40), where the thesis
 /// leaves `N_k = diag(c·I, d·I)` as free constants), and the per-sample variance of a measured direction is
-/// `σ_i² = density²/h` ([Kang18] Sec. 4.3.5, σ₁ and σ₂).
+/// `σ_i² = density²/h` (\[Kang18\] Sec. 4.3.5, σ₁ and σ₂).
 ///
 /// Optional features are `Option`s: `None` disables them; no sentinel values. The defaults were tuned once, on the
 /// seventeen BROAD trials the project has (`python/benchmarks/broad.py`), one parameter set for all of them;
@@ -69,17 +69,17 @@ pub struct AttitudeConfig<T> {
     pub mag_direction_noise_density: T,
     /// The norm of gravity used by the accelerometer norm gate, m/s². Default 9.81.
     pub gravity_mps2: T,
-    /// Reject the accelerometer when `|‖a‖/g − 1|` exceeds this fraction ([Kang18] App. A.7, the reliability
+    /// Reject the accelerometer when `|‖a‖/g − 1|` exceeds this fraction (\[Kang18\] App. A.7, the reliability
     /// indicator with threshold γ₁). `None`: never reject on the norm. Default `Some(0.2)`.
     pub acc_norm_gate: Option<T>,
     /// Reject the magnetometer when `|‖m‖/m_ref − 1|` exceeds this fraction, `m_ref` being the field norm learnt at
-    /// the first magnetometer sample ([Kang18] App. A.7, threshold γ₂). `None`: never reject on the norm.
+    /// the first magnetometer sample (\[Kang18\] App. A.7, threshold γ₂). `None`: never reject on the norm.
     /// Default `Some(0.2)`.
     pub mag_norm_gate: Option<T>,
     /// Reject an update whose normalised innovation squared exceeds this χ² value. `None`: no gate.
     /// Default `None` (the norm gates handle disturbances; a χ² gate can lock out a filter that has been wrong).
     pub nis_gate: Option<T>,
-    /// The angle φ between the up direction and the magnetic field, rad ([Kang18] Eq. (4.3.57); π/2 plus the
+    /// The angle φ between the up direction and the magnetic field, rad (\[Kang18\] Eq. (4.3.57); π/2 plus the
     /// magnetic dip). `None`: measured from the first sample with a magnetometer. Default `None`.
     pub mag_field_angle_rad: Option<T>,
     /// Standard deviation of the initial orientation error when the filter initialises itself from a
@@ -88,11 +88,11 @@ pub struct AttitudeConfig<T> {
     /// Standard deviation of the initial gyro bias (which starts at zero), rad/s (each axis). Default 0.02.
     pub initial_bias_std_rps: T,
     /// Scaling α of the unscented transform, `0 < α ≤ 1`: the sigma points sit at `±α·√6` standard deviations
-    /// ([Kang18] App. A.5, Eqs. (A.5.13)–(A.5.14), with λ = 6(α² − 1)). Default 0.5.
+    /// (\[Kang18\] App. A.5, Eqs. (A.5.13)–(A.5.14), with λ = 6(α² − 1)). Default 0.5.
     pub ukf_alpha: T,
     /// Prior-distribution parameter β of the unscented transform (2 for a Gaussian). Default 2.
     pub ukf_beta: T,
-    /// Iterations of the weighted mean on the group ([Kang18] Algorithm 5), 1 to 10. Default 3.
+    /// Iterations of the weighted mean on the group (\[Kang18\] Algorithm 5), 1 to 10. Default 3.
     pub mean_iterations: u8,
     /// The largest accepted sample interval, s. A longer gap is an error: propagating a gyro sample over it would
     /// be meaningless; re-initialise instead. Default 1.0.

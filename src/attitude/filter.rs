@@ -1,4 +1,4 @@
-//! The intrinsic unscented Kalman filter on SO(3)×R³ ([Kang18] Sec. 4.3.4).
+//! The intrinsic unscented Kalman filter on SO(3)×R³ (\[Kang18\] Sec. 4.3.4).
 
 use core::fmt;
 
@@ -14,7 +14,7 @@ use crate::{c, Real};
 pub const THETA: core::ops::Range<usize> = 0..3;
 /// Rows/columns of the gyro-bias error `δb_g` in the error state.
 pub const BIAS: core::ops::Range<usize> = 3..6;
-/// Number of sigma points of the time update, `2·6 + 1` ([Kang18] Eqs. (4.3.34)–(4.3.37)).
+/// Number of sigma points of the time update, `2·6 + 1` (\[Kang18\] Eqs. (4.3.34)–(4.3.37)).
 pub const SIGMA_POINTS: usize = 13;
 
 /// The smallest angle between the accelerometer and magnetometer directions for the pair to fix a heading: below
@@ -36,7 +36,7 @@ pub struct ImuSample<T> {
 }
 
 /// The reference magnetic field in the world frame: its angle from the up axis and its norm. The horizontal part
-/// points north, so the reference direction is `r₂ = (0, sin φ, cos φ)` in ENU ([Kang18] Eq. (4.3.57)).
+/// points north, so the reference direction is `r₂ = (0, sin φ, cos φ)` in ENU (\[Kang18\] Eq. (4.3.57)).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MagReference<T> {
     /// Angle φ between up and the field, rad (π/2 plus the dip angle).
@@ -64,7 +64,7 @@ impl<T: Real> MagReference<T> {
 }
 
 /// The filter's estimate: the state `(R, b)` of the group 𝓜 = SO(3)×R³ and its right-invariant covariance
-/// ([Kang18] Sec. 4.3.1), plus the magnetic reference learnt at initialisation.
+/// (\[Kang18\] Sec. 4.3.1), plus the magnetic reference learnt at initialisation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AttitudeState<T: Real> {
     /// Orientation, body to world (ENU).
@@ -291,7 +291,7 @@ pub enum VectorUse {
     Used,
     /// No sample was given.
     Absent,
-    /// Its norm was outside the configured gate ([Kang18] App. A.7, the vector selector).
+    /// Its norm was outside the configured gate (\[Kang18\] App. A.7, the vector selector).
     RejectedNorm,
     /// The magnetometer was nearly parallel to the accelerometer: no heading information.
     RejectedParallel,
@@ -314,7 +314,7 @@ pub struct UpdateReport<T> {
     pub mag: VectorUse,
     /// Degrees of freedom of the measurement: 3 (Wahba, gravity and field), 2 (gravity only) or 0 (no update).
     pub dof: u8,
-    /// The innovation `δ = Log(Y·R̂ᵀ)` ([Kang18] Eq. (4.3.48)), world frame, rad. With `dof = 2` its z component is
+    /// The innovation `δ = Log(Y·R̂ᵀ)` (\[Kang18\] Eq. (4.3.48)), world frame, rad. With `dof = 2` its z component is
     /// zero (the rotation tilting the measured gravity onto the up axis).
     pub innovation: Vector3<T>,
     /// The normalised innovation squared `δᵀ·P_yy⁻¹·δ` (χ² with `dof` degrees of freedom when consistent).
@@ -327,7 +327,7 @@ impl<T: Real> UpdateReport<T> {
     }
 }
 
-/// Derived coefficients of the unscented transform ([Kang18] Eqs. (A.5.13)–(A.5.14), N_x = 6).
+/// Derived coefficients of the unscented transform (\[Kang18\] Eqs. (A.5.13)–(A.5.14), N_x = 6).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UkfWeights<T> {
     /// Sigma-point scale `γ = √(N_x + λ) = α·√6`.
@@ -358,7 +358,7 @@ impl<T: Real> UkfWeights<T> {
 pub type SigmaPoints<T> = ([UnitQuaternion<T>; SIGMA_POINTS], [Vector3<T>; SIGMA_POINTS]);
 
 /// The 13 sigma points of a state: `(R̂, b̂)`, then `(Exp(±γ·s_i^R)·R̂, b̂ ± γ·s_i^b)` for the columns `s_i` of the
-/// lower Cholesky factor of `P` ([Kang18] Eqs. (4.3.34)–(4.3.37), (4.2.3)). Fails if `P` is not positive definite.
+/// lower Cholesky factor of `P` (\[Kang18\] Eqs. (4.3.34)–(4.3.37), (4.2.3)). Fails if `P` is not positive definite.
 pub fn sigma_points<T: Real>(state: &AttitudeState<T>, gamma: T) -> Option<SigmaPoints<T>> {
     Some(sigma_points_from_factor(state, &cholesky_lower(&state.covariance)?, gamma, None))
 }
@@ -392,7 +392,7 @@ fn sigma_points_from_factor<T: Real>(
     (rot, bias)
 }
 
-/// The weighted intrinsic mean of rotations ([Kang18] Algorithm 5) and the deviations `Log(Z_i·T̂⁻¹)` of the
+/// The weighted intrinsic mean of rotations (\[Kang18\] Algorithm 5) and the deviations `Log(Z_i·T̂⁻¹)` of the
 /// points from it. Starting from `rot[0]`, it repeats `T ← Exp(s)·T` with `s = Σ w_i·Log(Z_i·T⁻¹)` at most
 /// `iterations` times. Near the mean the iteration contracts by about `σ²` per pass (`σ` the largest deviation:
 /// the next pass would move `T` by about `‖s‖·σ²`), so it stops once `‖s‖·σ < √ε`, when the mean is exact to
@@ -685,7 +685,7 @@ impl<T: Real> AttitudeFilter<T> {
         Ok((state, factor))
     }
 
-    /// The time update alone ([Kang18] Sec. 4.3.4.2): integrates the gyro reading over `dt_s`.
+    /// The time update alone (\[Kang18\] Sec. 4.3.4.2): integrates the gyro reading over `dt_s`.
     pub fn predict(&mut self, gyr_body_rps: &Vector3<T>, dt_s: T) -> Result<(), AttitudeError> {
         self.check_dt(dt_s)?;
         if !gyr_body_rps.iter().all(|x| x.is_finite()) {
@@ -698,7 +698,7 @@ impl<T: Real> AttitudeFilter<T> {
         self.commit(next)
     }
 
-    /// The measurement update alone ([Kang18] Sec. 4.3.4.3). `dt_s` is the interval the measurement stands for,
+    /// The measurement update alone (\[Kang18\] Sec. 4.3.4.3). `dt_s` is the interval the measurement stands for,
     /// which scales its noise (see [`AttitudeConfig`]). On an uninitialised filter it initialises it.
     pub fn update(
         &mut self,
@@ -754,7 +754,7 @@ impl<T: Real> AttitudeFilter<T> {
         self.config.acc_norm_gate.is_none_or(|gate| (acc_norm / self.config.gravity_mps2 - T::one()).abs() <= gate)
     }
 
-    /// Initialisation ([Kang18] Sec. 4.3.4.1): the orientation from Wahba's problem on the first measurement.
+    /// Initialisation (\[Kang18\] Sec. 4.3.4.1): the orientation from Wahba's problem on the first measurement.
     fn initialize(
         &mut self,
         acc_body_mps2: &Vector3<T>,
@@ -792,7 +792,7 @@ impl<T: Real> AttitudeFilter<T> {
         Ok(UpdateReport { initialized: true, ..UpdateReport::empty(VectorUse::Used, mag_use) })
     }
 
-    /// The unscented time update ([Kang18] Eqs. (4.3.34)–(4.3.42)): sigma points, propagation
+    /// The unscented time update (\[Kang18\] Eqs. (4.3.34)–(4.3.42)): sigma points, propagation
     /// `Υ_R = R·Exp((ω − b)·h)`, `Υ_b = b` (Eq. (4.3.38)), group mean (Algorithm 5, Eq. (4.3.39)) and covariance
     /// `Σ w_c·q·qᵀ + N_k` (Eq. (4.3.40)). Over gathered samples the increment of each sigma point is the
     /// preintegrated `ΔR̂·Exp(J·(b_i − b̂))`, exact to first order in `b_i − b̂` (below 10⁻⁹ rad at these sizes).
@@ -953,7 +953,7 @@ impl<T: Real> AttitudeFilter<T> {
         Ok(Gravity { up_body, gate_norm, resting })
     }
 
-    /// The measurement update ([Kang18] Eqs. (4.3.43)–(4.3.50)), with the preprocessing beyond the thesis that
+    /// The measurement update (\[Kang18\] Eqs. (4.3.43)–(4.3.50)), with the preprocessing beyond the thesis that
     /// the configuration enables.
     fn correct(
         &self,
@@ -1087,10 +1087,10 @@ impl<T: Real> AttitudeFilter<T> {
 
 /// The Kalman correction by a linear measurement of the error state, `δ = H·[δθ, δb] + w`, `w ~ N(0, W)`, given
 /// `P_xy = P·Hᵀ` and `S₀ = H·P·Hᵀ`. With the redrawn symmetric sigma points the unscented quantities are exactly
-/// these ([Kang18] Eqs. (4.3.46)–(4.3.47) with `H = [I₃ 0]`; a test checks them against the sigma points), so
+/// these (\[Kang18\] Eqs. (4.3.46)–(4.3.47) with `H = [I₃ 0]`; a test checks them against the sigma points), so
 /// `K = P_xy·(S₀ + W)⁻¹`, `φ = K·δ`, `R̂⁺ = Exp(φ^R)·R̂`, `b̂⁺ = b̂ + φ^b` (Eq. (4.3.49)) and
 /// `P⁺ = J_l(φ)·P_ε·J_l(φ)ᵀ` (Eq. (4.3.50)), with `P_ε = A·P·Aᵀ + K·W·Kᵀ`, `A = I − K·H`, in Joseph form
-/// ([Bucy68]), valid for any gain. The gain rows listed in `frozen` are zeroed (those states are not corrected).
+/// (\[Bucy68\]), valid for any gain. The gain rows listed in `frozen` are zeroed (those states are not corrected).
 /// Updates `state` in place and returns the NIS, or returns `None` (and leaves `state`) if a matrix lost positive
 /// definiteness.
 ///

@@ -1,4 +1,4 @@
-//! Attitude and gyro-bias estimation: the intrinsic unscented Kalman filter on SO(3)×R³ of [Kang18] Ch. 4.
+//! Attitude and gyro-bias estimation: the intrinsic unscented Kalman filter on SO(3)×R³ of \[Kang18\] Ch. 4.
 //!
 //! - [`AttitudeFilter`] is the filter; [`AttitudeConfig`] its tuning; [`AttitudeState`] its estimate.
 //! - [`metrics`] computes the error metrics of the BROAD benchmark.

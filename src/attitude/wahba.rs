@@ -1,5 +1,5 @@
 //! Wahba's problem: the rotation that best maps body-frame directions onto their world-frame counterparts, and the
-//! analytic covariance of that solution ([Kang18] Sec. 4.3.2 and 4.3.5).
+//! analytic covariance of that solution (\[Kang18\] Sec. 4.3.2 and 4.3.5).
 
 use core::fmt;
 
@@ -14,7 +14,7 @@ pub struct DirectionObservation<T> {
     pub body: Vector3<T>,
     /// The reference direction in the world frame `r_i`, a unit vector.
     pub world: Vector3<T>,
-    /// The variance `σ_i²` of `body` along any direction normal to it, rad² ([Kang18] Sec. 4.3.2).
+    /// The variance `σ_i²` of `body` along any direction normal to it, rad² (\[Kang18\] Sec. 4.3.2).
     pub variance: T,
 }
 
@@ -50,8 +50,8 @@ fn check_variances<T: Real>(observations: &[DirectionObservation<T>]) -> Result<
     }
 }
 
-/// Solves `R* = argmin_R Σ (1/σ_i²)·‖r_i − R·v_i‖²` ([Kang18] Eq. (4.3.27)) by the SVD method of Markley
-/// ([Kang18] Eq. (4.3.28)): with `F = Σ w_i·v_i·r_iᵀ = U·Σ·Vᵀ`, `R* = V·D·Uᵀ` and `D = diag(1, 1, det(V·Uᵀ))`
+/// Solves `R* = argmin_R Σ (1/σ_i²)·‖r_i − R·v_i‖²` (\[Kang18\] Eq. (4.3.27)) by the SVD method of Markley
+/// (\[Kang18\] Eq. (4.3.28)): with `F = Σ w_i·v_i·r_iᵀ = U·Σ·Vᵀ`, `R* = V·D·Uᵀ` and `D = diag(1, 1, det(V·Uᵀ))`
 /// (the sign going to the smallest singular value). Returns `world_from_body`.
 pub fn solve<T: Real>(observations: &[DirectionObservation<T>]) -> Result<UnitQuaternion<T>, WahbaError> {
     check_variances(observations)?;
@@ -93,7 +93,7 @@ pub fn solve<T: Real>(observations: &[DirectionObservation<T>]) -> Result<UnitQu
 }
 
 /// The same optimum as [`solve`] for exactly two directions, in closed form (no SVD): the optimal rotation maps
-/// the normal `v₁ × v₂` of the body pair onto the normal `r₁ × r₂` of the reference pair exactly ([Markley88],
+/// the normal `v₁ × v₂` of the body pair onto the normal `r₁ × r₂` of the reference pair exactly (\[Markley88\],
 /// and F. L. Markley, *Attitude determination using two vector measurements*, NASA CP-1999-209235), so it is the
 /// rotation `R₀` that aligns `v₁ → r₁` and the normals, followed by the rotation about `r₁ × r₂` by
 /// `ψ = arg(w₁ + w₂·e^{iΔ})`, where `Δ` is the angle left between `R₀·v₂` and `r₂` and `w_i = 1/σ_i²`: the
@@ -153,16 +153,16 @@ fn covariance_of<T: Real>(
     Ok((cov + cov.transpose()) * crate::c::<T>(0.5))
 }
 
-/// The right-invariant (world-frame) covariance of the Wahba solution, Lemma 4.2 ([Kang18] Eq. (4.3.56)):
+/// The right-invariant (world-frame) covariance of the Wahba solution, Lemma 4.2 (\[Kang18\] Eq. (4.3.56)):
 /// `W = (Σ (1/σ_i²)·(I − r_i·r_iᵀ))⁻¹`. It does not depend on the attitude. This is the `W` of the filter:
-/// the solution `Y` satisfies `Y = Exp(w)·R` with `w ~ N(0, W)` ([Kang18] Eq. (4.3.33)).
+/// the solution `Y` satisfies `Y = Exp(w)·R` with `w ~ N(0, W)` (\[Kang18\] Eq. (4.3.33)).
 pub fn covariance_world<T: Real>(observations: &[DirectionObservation<T>]) -> Result<Matrix3<T>, WahbaError> {
     covariance_of(observations, |o| o.world)
 }
 
-/// The left-invariant (body-frame) covariance of the Wahba solution, Proposition 4.1 ([Kang18] Eq. (4.3.54)), with
+/// The left-invariant (body-frame) covariance of the Wahba solution, Proposition 4.1 (\[Kang18\] Eq. (4.3.54)), with
 /// `Ā·r_i` approximated by the measured `v_i`: `(Σ (1/σ_i²)·(I − v_i·v_iᵀ))⁻¹`. For noise-free directions it
-/// equals `Rᵀ·W·R` ([Kang18] Lemma 4.2).
+/// equals `Rᵀ·W·R` (\[Kang18\] Lemma 4.2).
 pub fn covariance_body<T: Real>(observations: &[DirectionObservation<T>]) -> Result<Matrix3<T>, WahbaError> {
     covariance_of(observations, |o| o.body)
 }

@@ -1,7 +1,7 @@
 //! The rigid-motion group SE(3), represented by `nalgebra::Isometry3` (a unit quaternion and a translation).
 //!
 //! Overview: 6 degrees of freedom, acting on R³ as `p ↦ R·p + t`. The tangent vector is `ξ = (ω, v)`, rotation
-//! first ([Kang18] Eq. (2.2.6)), with the 4×4 matrix `ξ^ = [[ω], v; 0, 0]`.
+//! first (\[Kang18\] Eq. (2.2.6)), with the 4×4 matrix `ξ^ = [[ω], v; 0, 0]`.
 
 use nalgebra::{Isometry3, Matrix3, Matrix4, Matrix6, Translation3, Vector3, Vector6};
 
@@ -31,7 +31,7 @@ fn blocks<T: Real>(a: &Matrix3<T>, b: &Matrix3<T>, cc: &Matrix3<T>, d: &Matrix3<
     m
 }
 
-/// The 4×4 matrix `ξ^ = [[ω], v; 0, 0]` of a tangent vector ([Kang18] Eq. (2.2.6)).
+/// The 4×4 matrix `ξ^ = [[ω], v; 0, 0]` of a tangent vector (\[Kang18\] Eq. (2.2.6)).
 pub fn hat<T: Real>(xi: &Vector6<T>) -> Matrix4<T> {
     let (omega, v) = split(xi);
     let mut m = Matrix4::zeros();
@@ -47,7 +47,7 @@ pub fn vee<T: Real>(m: &Matrix4<T>) -> Vector6<T> {
     join(&omega, &v)
 }
 
-/// The exponential map ([Kang18] Eq. (2.2.6)): `Exp(ω, v) = [Exp(ω), G(ω)·v; 0, 1]` with `G = J_l(ω)` the left
+/// The exponential map (\[Kang18\] Eq. (2.2.6)): `Exp(ω, v) = [Exp(ω), G(ω)·v; 0, 1]` with `G = J_l(ω)` the left
 /// Jacobian of SO(3).
 pub fn exp<T: Real>(xi: &Vector6<T>) -> Isometry3<T> {
     let (omega, v) = split(xi);
@@ -55,7 +55,7 @@ pub fn exp<T: Real>(xi: &Vector6<T>) -> Isometry3<T> {
     Isometry3::from_parts(Translation3::from(t), so3::exp(&omega))
 }
 
-/// The logarithm ([Kang18] Eq. (2.2.7)): `Log[R, p; 0, 1] = (Log R, G⁻¹(Log R)·p)`.
+/// The logarithm (\[Kang18\] Eq. (2.2.7)): `Log[R, p; 0, 1] = (Log R, G⁻¹(Log R)·p)`.
 pub fn log<T: Real>(pose: &Isometry3<T>) -> Vector6<T> {
     let omega = so3::log(&pose.rotation);
     let v = so3::left_jacobian_inv(&omega) * pose.translation.vector;
@@ -63,14 +63,14 @@ pub fn log<T: Real>(pose: &Isometry3<T>) -> Vector6<T> {
 }
 
 /// The adjoint `Ad_T = [[R, 0], [[p]·R, R]]` for the tangent order `(ω, v)`: `T·Exp(ξ)·T⁻¹ = Exp(Ad_T·ξ)`
-/// ([Kang18] Eq. (2.1.2)).
+/// (\[Kang18\] Eq. (2.1.2)).
 pub fn adjoint<T: Real>(pose: &Isometry3<T>) -> Matrix6<T> {
     let r = so3::adjoint(&pose.rotation);
     let pr = so3::hat(&pose.translation.vector) * r;
     blocks(&r, &Matrix3::zeros(), &pr, &r)
 }
 
-/// The coupling block `Q(ω, v)` of the SE(3) left Jacobian ([Barfoot17] Eq. (7.86b), with ρ = v and φ = ω).
+/// The coupling block `Q(ω, v)` of the SE(3) left Jacobian (\[Barfoot17\] Eq. (7.86b), with ρ = v and φ = ω).
 fn q_block<T: Real>(omega: &Vector3<T>, v: &Vector3<T>) -> Matrix3<T> {
     let theta_sq = omega.norm_squared();
     let theta = theta_sq.sqrt();
@@ -98,14 +98,14 @@ fn q_block<T: Real>(omega: &Vector3<T>, v: &Vector3<T>) -> Matrix3<T> {
 }
 
 /// The left Jacobian `J_l(ξ) = [[J_l(ω), 0], [Q(ω, v), J_l(ω)]]`: `Exp(ξ + δ) ≈ Exp(J_l(ξ)·δ)·Exp(ξ)`
-/// ([Barfoot17] Eq. (7.85), reordered for `(ω, v)`).
+/// (\[Barfoot17\] Eq. (7.85), reordered for `(ω, v)`).
 pub fn left_jacobian<T: Real>(xi: &Vector6<T>) -> Matrix6<T> {
     let (omega, v) = split(xi);
     let j = so3::left_jacobian(&omega);
     blocks(&j, &Matrix3::zeros(), &q_block(&omega, &v), &j)
 }
 
-/// The inverse `J_l⁻¹(ξ) = [[J⁻¹, 0], [−J⁻¹·Q·J⁻¹, J⁻¹]]` of [`left_jacobian`] ([Barfoot17] Eq. (7.95)).
+/// The inverse `J_l⁻¹(ξ) = [[J⁻¹, 0], [−J⁻¹·Q·J⁻¹, J⁻¹]]` of [`left_jacobian`] (\[Barfoot17\] Eq. (7.95)).
 pub fn left_jacobian_inv<T: Real>(xi: &Vector6<T>) -> Matrix6<T> {
     let (omega, v) = split(xi);
     let j_inv = so3::left_jacobian_inv(&omega);
@@ -113,7 +113,7 @@ pub fn left_jacobian_inv<T: Real>(xi: &Vector6<T>) -> Matrix6<T> {
     blocks(&j_inv, &Matrix3::zeros(), &lower, &j_inv)
 }
 
-/// The right Jacobian `J_r(ξ) = J_l(−ξ)`: `Exp(ξ + δ) ≈ Exp(ξ)·Exp(J_r(ξ)·δ)` ([Sola18] Eq. (179)).
+/// The right Jacobian `J_r(ξ) = J_l(−ξ)`: `Exp(ξ + δ) ≈ Exp(ξ)·Exp(J_r(ξ)·δ)` (\[Sola18\] Eq. (179)).
 pub fn right_jacobian<T: Real>(xi: &Vector6<T>) -> Matrix6<T> {
     left_jacobian(&-xi)
 }

@@ -1,7 +1,7 @@
 //! The rotation group SO(3), represented by Hamilton unit quaternions (`nalgebra::UnitQuaternion`).
 //!
 //! Overview: 3 degrees of freedom, 4 parameters (w, x, y, z), acting on R³. The tangent vector `φ ∈ R³` is a
-//! rotation vector (axis × angle, rad). `exp` and `log` are the maps of [Kang18] Eqs. (2.2.4)–(2.2.5), computed on
+//! rotation vector (axis × angle, rad). `exp` and `log` are the maps of \[Kang18\] Eqs. (2.2.4)–(2.2.5), computed on
 //! the quaternion so that both stay accurate near the identity and near a half turn.
 
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
@@ -9,7 +9,7 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use crate::trig::sin_cos;
 use crate::{c, Real};
 
-/// The skew-symmetric matrix `[φ]` with `[φ]·x = φ × x` ([Kang18] Sec. 2.1, "skew operator").
+/// The skew-symmetric matrix `[φ]` with `[φ]·x = φ × x` (\[Kang18\] Sec. 2.1, "skew operator").
 #[inline]
 pub fn hat<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
     Matrix3::new(T::zero(), -phi.z, phi.y, phi.z, T::zero(), -phi.x, -phi.y, phi.x, T::zero())
@@ -22,7 +22,7 @@ pub fn vee<T: Real>(m: &Matrix3<T>) -> Vector3<T> {
     Vector3::new((m[(2, 1)] - m[(1, 2)]) * half, (m[(0, 2)] - m[(2, 0)]) * half, (m[(1, 0)] - m[(0, 1)]) * half)
 }
 
-/// The exponential map `Exp: R³ → SO(3)` ([Kang18] Eq. (2.2.4)), as the unit quaternion
+/// The exponential map `Exp: R³ → SO(3)` (\[Kang18\] Eq. (2.2.4)), as the unit quaternion
 /// `(cos(θ/2), sin(θ/2)·φ/θ)` with `θ = ‖φ‖`. Exact at `φ = 0`. Below [`Real::series_angle`] both parts come from
 /// their Taylor series (truncation below rounding), which avoids the trigonometric calls.
 #[inline]
@@ -48,7 +48,7 @@ pub fn exp<T: Real>(phi: &Vector3<T>) -> UnitQuaternion<T> {
     UnitQuaternion::new_unchecked(Quaternion::new(w, phi.x * k, phi.y * k, phi.z * k))
 }
 
-/// The logarithm `Log: SO(3) → R³` ([Kang18] Eq. (2.2.5)), returning the rotation vector with angle in `[0, π]`.
+/// The logarithm `Log: SO(3) → R³` (\[Kang18\] Eq. (2.2.5)), returning the rotation vector with angle in `[0, π]`.
 ///
 /// Computed as `2·atan2(‖v‖, w)·v/‖v‖` on the quaternion with `w ≥ 0`, which is well conditioned everywhere. At
 /// exactly a half turn (`w = 0`) the two antipodal answers `±π·axis` are equally valid; the one along the stored
@@ -77,7 +77,7 @@ pub fn log<T: Real>(q: &UnitQuaternion<T>) -> Vector3<T> {
     v * k
 }
 
-/// The adjoint of SO(3), `Ad_R = R` ([Kang18] Eq. (4.3.24)): `R·Exp(φ)·Rᵀ = Exp(Ad_R·φ)`.
+/// The adjoint of SO(3), `Ad_R = R` (\[Kang18\] Eq. (4.3.24)): `R·Exp(φ)·Rᵀ = Exp(Ad_R·φ)`.
 #[inline]
 pub fn adjoint<T: Real>(world_from_body: &UnitQuaternion<T>) -> Matrix3<T> {
     world_from_body.to_rotation_matrix().into_inner()
@@ -106,8 +106,8 @@ fn jacobian_coefficients<T: Real>(theta_sq: T) -> (T, T) {
     }
 }
 
-/// The left Jacobian `J_l(φ) = I + (1 − cos θ)/θ²·[φ] + (θ − sin θ)/θ³·[φ]²` ([Kang18] Eq. (4.3.53), the matrix
-/// `Q(a)`; [Sola18] Eq. (146)). `Exp(φ + δ) ≈ Exp(J_l(φ)·δ)·Exp(φ)`.
+/// The left Jacobian `J_l(φ) = I + (1 − cos θ)/θ²·[φ] + (θ − sin θ)/θ³·[φ]²` (\[Kang18\] Eq. (4.3.53), the matrix
+/// `Q(a)`; \[Sola18\] Eq. (146)). `Exp(φ + δ) ≈ Exp(J_l(φ)·δ)·Exp(φ)`.
 #[inline]
 pub fn left_jacobian<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
     let (a, b) = jacobian_coefficients(phi.norm_squared());
@@ -115,8 +115,8 @@ pub fn left_jacobian<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
     Matrix3::identity() + k * a + k * k * b
 }
 
-/// The inverse of the left Jacobian, `J_l⁻¹(φ) = I − ½[φ] + (1 − (θ/2)·cot(θ/2))/θ²·[φ]²` ([Sola18] Eq. (146);
-/// [Barfoot17] Eq. (7.45)). Finite for `θ < 2π`.
+/// The inverse of the left Jacobian, `J_l⁻¹(φ) = I − ½[φ] + (1 − (θ/2)·cot(θ/2))/θ²·[φ]²` (\[Sola18\] Eq. (146);
+/// \[Barfoot17\] Eq. (7.45)). Finite for `θ < 2π`.
 #[inline]
 pub fn left_jacobian_inv<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
     let theta_sq = phi.norm_squared();
@@ -136,13 +136,13 @@ pub fn left_jacobian_inv<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
     Matrix3::identity() - k * c::<T>(0.5) + k * k * e
 }
 
-/// The right Jacobian `J_r(φ) = J_l(−φ) = J_l(φ)ᵀ` ([Sola18] Eq. (143)). `Exp(φ + δ) ≈ Exp(φ)·Exp(J_r(φ)·δ)`.
+/// The right Jacobian `J_r(φ) = J_l(−φ) = J_l(φ)ᵀ` (\[Sola18\] Eq. (143)). `Exp(φ + δ) ≈ Exp(φ)·Exp(J_r(φ)·δ)`.
 #[inline]
 pub fn right_jacobian<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
     left_jacobian(&-phi)
 }
 
-/// The inverse of the right Jacobian, `J_r⁻¹(φ) = J_l⁻¹(−φ)` ([Sola18] Eq. (144)).
+/// The inverse of the right Jacobian, `J_r⁻¹(φ) = J_l⁻¹(−φ)` (\[Sola18\] Eq. (144)).
 #[inline]
 pub fn right_jacobian_inv<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
     left_jacobian_inv(&-phi)
