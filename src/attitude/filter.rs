@@ -221,8 +221,6 @@ pub enum Input {
     Magnetometer,
     /// The sample interval.
     TimeStep,
-    /// A state given to [`AttitudeFilter::set_state`].
-    State,
 }
 
 /// An error of the attitude filter. Whenever a call returns one, the filter state is exactly what it was before.
@@ -253,7 +251,6 @@ impl fmt::Display for Input {
             Self::Accelerometer => "accelerometer",
             Self::Magnetometer => "magnetometer",
             Self::TimeStep => "time step",
-            Self::State => "state",
         })
     }
 }
@@ -858,17 +855,15 @@ impl<T: Real> AttitudeFilter<T> {
         Ok(())
     }
 
-    /// The accelerometer direction the update uses, and the norm its gate tests: the raw sample, or (with
-    /// `acc_lowpass_time_s`) the sample low-passed in the strapdown frame and rotated back into the body frame.
-    fn gravity_direction(
+    /// The accelerometer sample low-passed with time constant `tau` in the strapdown frame and rotated back into
+    /// the body frame: the direction the gravity update uses and the norm its gate tests.
+    fn lowpassed_gravity(
         &self,
         aux: &mut Auxiliary<T>,
         acc_body_mps2: &Vector3<T>,
         dt_s: T,
+        tau: T,
     ) -> Result<(Vector3<T>, T), AttitudeError> {
-        let Some(tau) = self.config.acc_lowpass_time_s else {
-            return unit(acc_body_mps2, Input::Accelerometer);
-        };
         let acc_strap = aux.strap_from_body * acc_body_mps2;
         let [h, b0, a1, a2] = self.lowpass_coefficients;
         // `step` and `update` refresh the coefficients for their interval first.
@@ -944,10 +939,9 @@ impl<T: Real> AttitudeFilter<T> {
         acc: (Vector3<T>, T),
         dt_s: T,
     ) -> Result<Gravity<T>, AttitudeError> {
-        let (up_body, gate_norm) = if self.config.acc_lowpass_time_s.is_some() {
-            self.gravity_direction(aux, acc_body_mps2, dt_s)?
-        } else {
-            acc
+        let (up_body, gate_norm) = match self.config.acc_lowpass_time_s {
+            Some(tau) => self.lowpassed_gravity(aux, acc_body_mps2, dt_s, tau)?,
+            None => acc,
         };
         let resting = self.at_rest(aux, acc_body_mps2, dt_s);
         Ok(Gravity { up_body, gate_norm, resting })
