@@ -11,6 +11,8 @@
 //! - [`lie`]: the groups SO(3) and SE(3): exp, log, hat/vee, adjoints, left and right Jacobians and inverses.
 //! - [`attitude`]: the intrinsic unscented Kalman filter on SO(3)×R³ of Kang 2018 (orientation and gyro bias),
 //!   whose measurement is the solution of Wahba's problem with its analytic covariance.
+//! - [`calib`]: sensor calibration: two-frame `A_i·X = Y·B_i` calibration on SE(3) by the local geometric and
+//!   stochastic global algorithms of Kang 2018.
 //!
 //! - [`glam`] (feature `glam`): conversions to and from glam types.
 //! - [`replay`] (feature `mcap`): MCAP log replay, ROS 2 and JSON messages in, estimates out.
@@ -56,6 +58,7 @@
 extern crate std;
 
 pub mod attitude;
+pub mod calib;
 #[cfg(feature = "glam")]
 #[path = "interop_glam.rs"]
 pub mod glam;

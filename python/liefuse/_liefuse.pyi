@@ -1,12 +1,12 @@
 """Type stubs of the compiled module ``liefuse._liefuse``."""
 
-from typing import Optional, TypedDict, final
+from typing import Optional, Tuple, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
-__all__ = ["AttitudeFilter", "__version__"]
+__all__ = ["AttitudeFilter", "AxybResult", "axyb_residuals", "solve_axyb", "__version__"]
 
 class UpdateReport(TypedDict):
     """What the last update did."""
@@ -149,3 +149,69 @@ class AttitudeFilter:
         """What the last update did; None before any."""
     def reset(self) -> None:
         """Forget the state; the next sample initialises the filter again."""
+
+@final
+class AxybResult:
+    """What ``solve_axyb`` found, beside X and Y."""
+
+    @property
+    def X(self) -> npt.NDArray[np.float64]:
+        """X of A_i X = Y B_i, (4, 4)."""
+    @property
+    def Y(self) -> npt.NDArray[np.float64]:
+        """Y of A_i X = Y B_i, (4, 4)."""
+    @property
+    def cost(self) -> float:
+        """1/2 sum ||A_i X - Y B_i||^2 at the solution."""
+    @property
+    def translation_weight(self) -> float:
+        """The weight zeta of translation errors in the final solve (given, or estimated from the residuals)."""
+    @property
+    def iterations(self) -> int:
+        """Iterations of the local descent that ended at the solution."""
+    @property
+    def total_iterations(self) -> int:
+        """Iterations of all local descents."""
+    @property
+    def converged(self) -> bool:
+        """Whether that descent met its step tolerance."""
+    @property
+    def method(self) -> str:
+        """'local' or 'global'."""
+    @property
+    def samples(self) -> int:
+        """Uniform starts drawn by the global search."""
+    @property
+    def local_minima(self) -> int:
+        """Distinct local minima they reached."""
+    @property
+    def certified(self) -> bool:
+        """Whether the global search stopped by its Bayesian rules (not its sample budget)."""
+    @property
+    def initial_guess_cost(self) -> float:
+        """Cost reached by the local descent from the closed-form initial guess."""
+    @property
+    def improved_on_initial_guess(self) -> bool:
+        """Whether the global search found a lower minimum than that local descent."""
+    @property
+    def axis_spread(self) -> float:
+        """How well the motion determines the rotations (0: all about one axis; 1: isotropic)."""
+    @property
+    def hessian_eigenvalues(self) -> npt.NDArray[np.float64]:
+        """Eigenvalues of the Hessian of the reduced cost at the solution, ascending, (6,)."""
+    @property
+    def mean_rotation_residual_rad(self) -> float:
+        """Mean rotation residual on the pairs, rad (Eq. (3.6.22))."""
+    @property
+    def mean_translation_residual(self) -> float:
+        """Mean translation residual on the pairs (Eq. (3.6.23))."""
+
+def solve_axyb(
+    a: npt.ArrayLike, b: npt.ArrayLike, method: str = "global", **options: object
+) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], AxybResult]:
+    """Solves A_i X = Y B_i; see liefuse.calib.solve_axyb."""
+
+def axyb_residuals(
+    a: npt.ArrayLike, b: npt.ArrayLike, x: npt.ArrayLike, y: npt.ArrayLike
+) -> Tuple[float, float]:
+    """Validation errors (Eqs. (3.6.22)-(3.6.23)) of X and Y on pairs."""

@@ -1,4 +1,5 @@
-//! Python bindings of liefuse: a thin pyo3 + numpy layer over the Rust API (`liefuse::attitude`).
+//! Python bindings of liefuse: a thin pyo3 + numpy layer over the Rust API (`liefuse::attitude`,
+//! `liefuse::calib::axyb`).
 //!
 //! Every function validates its input and raises `ValueError` (never panics); batch calls copy the input once,
 //! release the GIL while filtering and return new numpy arrays.
@@ -12,6 +13,8 @@ use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLikeDyn};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+
+mod calib;
 
 /// A `(N, 3)` float64 array copied into vectors, with the shape checked.
 fn rows3(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vec<Vector3<f64>>> {
@@ -345,6 +348,9 @@ impl PyAttitudeFilter {
 #[pymodule]
 fn _liefuse(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyAttitudeFilter>()?;
+    m.add_class::<calib::PyAxybResult>()?;
+    m.add_function(wrap_pyfunction!(calib::solve_axyb, m)?)?;
+    m.add_function(wrap_pyfunction!(calib::axyb_residuals, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,243 @@
+//! Bindings of `liefuse::calib::axyb`: `solve_axyb` and `axyb_residuals` over (N, 4, 4) float64 arrays.
+
+use liefuse::calib::axyb::{self, AxybConfig, AxybSolution, Direction, Method};
+use liefuse::nalgebra::{Isometry3, Matrix4};
+use numpy::ndarray::Array2;
+use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLikeDyn};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// A (4, 4) matrix from an ndarray view at `[k]` (or the whole array when it is 2-D).
+fn matrix4(view: &numpy::ndarray::ArrayViewD<'_, f64>, k: Option<usize>) -> Matrix4<f64> {
+    Matrix4::from_fn(|i, j| match k {
+        Some(k) => view[[k, i, j]],
+        None => view[[i, j]],
+    })
+}
+
+/// (N, 4, 4) homogeneous matrices checked for rigidity.
+fn poses(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vec<Isometry3<f64>>> {
+    let view = array.as_array();
+    let shape = view.shape();
+    if shape.len() != 3 || shape[1] != 4 || shape[2] != 4 {
+        return Err(PyValueError::new_err(format!("{name} must have shape (N, 4, 4), got {shape:?}")));
+    }
+    (0..shape[0])
+        .map(|k| {
+            axyb::pose_from_matrix(&matrix4(&view, Some(k)))
+                .map_err(|e| PyValueError::new_err(format!("{name}[{k}] is not a rigid motion: {e}")))
+        })
+        .collect()
+}
+
+/// One (4, 4) rigid motion.
+fn pose(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Isometry3<f64>> {
+    let view = array.as_array();
+    if view.shape() != [4, 4] {
+        return Err(PyValueError::new_err(format!("{name} must have shape (4, 4), got {:?}", view.shape())));
+    }
+    axyb::pose_from_matrix(&matrix4(&view, None))
+        .map_err(|e| PyValueError::new_err(format!("{name} is not a rigid motion: {e}")))
+}
+
+fn homogeneous<'py>(py: Python<'py>, p: &Isometry3<f64>) -> Bound<'py, PyArray2<f64>> {
+    let m = p.to_homogeneous();
+    Array2::from_shape_fn((4, 4), |(i, j)| m[(i, j)]).into_pyarray(py)
+}
+
+fn apply_options(config: &mut AxybConfig<f64>, options: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
+    let Some(options) = options else { return Ok(()) };
+    for (key, value) in options.iter() {
+        let name: String = key.extract()?;
+        match name.as_str() {
+            "translation_weight" => config.translation_weight = value.extract()?,
+            "estimate_translation_weight" => config.estimate_translation_weight = value.extract()?,
+            "direction" => {
+                config.direction = match value.extract::<String>()?.as_str() {
+                    "newton" => Direction::Newton,
+                    "steepest_descent" => Direction::SteepestDescent,
+                    other => {
+                        return Err(PyValueError::new_err(format!(
+                            "direction must be 'newton' or 'steepest_descent', got {other:?}"
+                        )))
+                    }
+                }
+            }
+            "max_iterations" => config.max_iterations = value.extract()?,
+            "newton_polish" => config.newton_polish = value.extract()?,
+            "step_tolerance_rad" => config.step_tolerance_rad = value.extract()?,
+            "min_axis_spread" => config.min_axis_spread = value.extract()?,
+            "seed" => config.global.seed = value.extract()?,
+            "batch_size" => config.global.batch_size = value.extract()?,
+            "max_samples" => config.global.max_samples = value.extract()?,
+            "expected_minima_slack" => config.global.expected_minima_slack = value.extract()?,
+            "unobserved_basin_fraction" => config.global.unobserved_basin_fraction = value.extract()?,
+            "same_minimum_rad" => config.global.same_minimum_rad = value.extract()?,
+            other => {
+                return Err(PyTypeError::new_err(format!("solve_axyb() got an unexpected keyword argument '{other}'")))
+            }
+        }
+    }
+    Ok(())
+}
+
+/// What `solve_axyb` found, beside X and Y.
+#[pyclass(name = "AxybResult", module = "liefuse._liefuse", frozen)]
+pub struct PyAxybResult {
+    inner: AxybSolution<f64>,
+}
+
+#[pymethods]
+impl PyAxybResult {
+    /// X of A_i X = Y B_i, (4, 4).
+    #[getter(X)]
+    fn x<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        homogeneous(py, &self.inner.x)
+    }
+    /// Y of A_i X = Y B_i, (4, 4).
+    #[getter(Y)]
+    fn y<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        homogeneous(py, &self.inner.y)
+    }
+    /// 1/2 sum ||A_i X - Y B_i||^2 (Frobenius rotation part + translation_weight * squared translation).
+    #[getter]
+    fn cost(&self) -> f64 {
+        self.inner.cost
+    }
+    /// The weight zeta of translation errors in the final solve (given, or estimated from the residuals).
+    #[getter]
+    fn translation_weight(&self) -> f64 {
+        self.inner.translation_weight
+    }
+    /// Iterations of the local descent that ended at the solution.
+    #[getter]
+    fn iterations(&self) -> usize {
+        self.inner.iterations
+    }
+    /// Iterations of all local descents.
+    #[getter]
+    fn total_iterations(&self) -> usize {
+        self.inner.total_iterations
+    }
+    /// Whether that descent met its step tolerance.
+    #[getter]
+    fn converged(&self) -> bool {
+        self.inner.converged
+    }
+    /// 'local' or 'global'.
+    #[getter]
+    fn method(&self) -> &'static str {
+        match self.inner.method {
+            Method::Local => "local",
+            Method::Global => "global",
+        }
+    }
+    /// Uniform starts drawn by the global search.
+    #[getter]
+    fn samples(&self) -> usize {
+        self.inner.samples
+    }
+    /// Distinct local minima they reached.
+    #[getter]
+    fn local_minima(&self) -> usize {
+        self.inner.local_minima
+    }
+    /// Whether the global search stopped by its Bayesian rules (not its sample budget).
+    #[getter]
+    fn certified(&self) -> bool {
+        self.inner.certified
+    }
+    /// Cost reached by the local descent from the closed-form initial guess.
+    #[getter]
+    fn initial_guess_cost(&self) -> f64 {
+        self.inner.initial_guess_cost
+    }
+    /// Whether the global search found a lower minimum than that local descent.
+    #[getter]
+    fn improved_on_initial_guess(&self) -> bool {
+        self.inner.improved_on_initial_guess
+    }
+    /// How well the motion determines the rotations (0: all about one axis; 1: isotropic).
+    #[getter]
+    fn axis_spread(&self) -> f64 {
+        self.inner.axis_spread
+    }
+    /// Eigenvalues of the Hessian of the reduced cost at the solution, ascending, (6,).
+    #[getter]
+    fn hessian_eigenvalues<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.hessian_eigenvalues.as_slice())
+    }
+    /// Mean rotation residual on the pairs, rad (Kang 2018 Eq. (3.6.22)).
+    #[getter]
+    fn mean_rotation_residual_rad(&self) -> f64 {
+        self.inner.residuals.mean_rotation_rad
+    }
+    /// Mean translation residual on the pairs, input length unit (Eq. (3.6.23)).
+    #[getter]
+    fn mean_translation_residual(&self) -> f64 {
+        self.inner.residuals.mean_translation
+    }
+
+    fn __repr__(&self) -> String {
+        let s = &self.inner;
+        format!(
+            "AxybResult(method='{}', cost={:.6e}, certified={}, samples={}, local_minima={}, iterations={})",
+            self.method(),
+            s.cost,
+            s.certified,
+            s.samples,
+            s.local_minima,
+            s.iterations
+        )
+    }
+}
+
+/// `(X, Y, result)` as returned to Python.
+type Solved<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, PyAxybResult);
+
+/// Solves A_i X = Y B_i; see liefuse.calib.solve_axyb.
+#[pyfunction]
+#[pyo3(signature = (a, b, method="global", **options))]
+pub fn solve_axyb<'py>(
+    py: Python<'py>,
+    a: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    b: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    method: &str,
+    options: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Solved<'py>> {
+    let method = match method {
+        "global" => Method::Global,
+        "local" => Method::Local,
+        other => return Err(PyValueError::new_err(format!("method must be 'global' or 'local', got {other:?}"))),
+    };
+    let mut config = AxybConfig::default();
+    apply_options(&mut config, options)?;
+    let a = poses("A", &a)?;
+    let b = poses("B", &b)?;
+    let solution =
+        py.detach(|| axyb::solve(&a, &b, method, &config)).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok((homogeneous(py, &solution.x), homogeneous(py, &solution.y), PyAxybResult { inner: solution }))
+}
+
+/// The validation errors (Kang 2018 Eqs. (3.6.22)-(3.6.23)) of X and Y on pairs: (mean rotation error in rad,
+/// mean translation error).
+#[pyfunction]
+pub fn axyb_residuals<'py>(
+    a: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    b: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    x: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    y: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+) -> PyResult<(f64, f64)> {
+    let (a, b) = (poses("A", &a)?, poses("B", &b)?);
+    if a.len() != b.len() || a.is_empty() {
+        return Err(PyValueError::new_err(format!(
+            "A and B must hold the same number (>= 1) of poses, got {} and {}",
+            a.len(),
+            b.len()
+        )));
+    }
+    let (x, y) = (pose("X", &x)?, pose("Y", &y)?);
+    let r = axyb::residuals(&a, &b, &x, &y);
+    Ok((r.mean_rotation_rad, r.mean_translation))
+}
