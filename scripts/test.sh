@@ -42,6 +42,12 @@ echo "$out" | grep -v "^ *\(Finished\|Running\|Compiling\)"
 echo "$out" | grep -q '^samples 2285$' || { echo "firmware did not process the 2285 embedded samples"; exit 1; }
 echo "$out" | grep -q '^OK$' || { echo "firmware did not report OK"; exit 1; }
 
+step "firmware with AX = YB calibration (feature axyb): the global search in f32 on the Cortex-M4F"
+(cd examples/firmware && cargo clippy --release --features axyb -- -D warnings)
+out_axyb=$(cd examples/firmware && timeout 300 cargo run --release --features axyb 2>&1) || { echo "$out_axyb"; echo "firmware axyb run failed"; exit 1; }
+echo "$out_axyb" | grep '^axyb'
+echo "$out_axyb" | grep -q '^axyb OK$' || { echo "firmware AX = YB calibration did not report OK"; exit 1; }
+
 step "firmware f32 result against the host f64 filter on the same samples (must agree within 0.1°)"
 host=$(cargo run -q --release --features std --example broad_excerpt -- --from 6 --to 14)
 echo "$host"
@@ -61,7 +67,8 @@ PY
 step "Python wheel: build with maturin (pip install ./python), clippy, pytest"
 cargo clippy -p liefuse-python -- -D warnings
 export PIP_ROOT_USER_ACTION=ignore PIP_DISABLE_PIP_VERSION_CHECK=1
-python3 -m pip install --quiet "numpy>=1.21" "pytest>=7"
+# OpenCV (headless) is the peer of the AX = YB tests (calibrateRobotWorldHandEye).
+python3 -m pip install --quiet "numpy>=1.21" "pytest>=7" "opencv-python-headless>=4.8"
 python3 -m pip install --quiet --force-reinstall --no-deps ./python
 python3 -c "import liefuse; print('liefuse', liefuse.__version__, 'installed from', liefuse.__file__)"
 python3 -m pytest -q -p no:cacheprovider --import-mode=importlib python/tests

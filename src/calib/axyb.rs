@@ -37,7 +37,9 @@
 //! ([`AxybError::DegenerateMotion`], measured by [`AxybSolution::axis_spread`]), and the translations must be
 //! determined (Prop. 3.4's rank condition). Use [`pose_from_matrix`] to check 4×4 matrices for rigidity.
 //!
-//! The whole module is `no_std` and allocates nothing; its working set is about 12 KB of stack (f64).
+//! The whole module is `no_std` and allocates nothing. On a Cortex-M4F in f32 a global solve of 12 pairs took
+//! 38.9 million instructions and 23.6 KB of stack (`examples/firmware`, feature `axyb`); on a desktop in f64 a
+//! local solve takes 40–180 µs and a global one 0.8–3.3 ms (`cargo bench --bench axyb`).
 
 use core::fmt;
 
@@ -60,7 +62,7 @@ pub const MAX_MINIMA: usize = 32;
 pub const MAX_REWEIGHTS: usize = 4;
 
 /// Radius (rad) of the Newton polish ([`AxybConfig::newton_polish`]).
-const POLISH_RADIUS_RAD: f64 = 0.1;
+const POLISH_RADIUS_RAD: f64 = 0.3;
 
 /// Which of the two input sequences an error refers to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -223,7 +225,7 @@ pub struct AxybConfig<T> {
     pub direction: Direction,
     /// Iteration cap of one local descent. Default 2000.
     pub max_iterations: usize,
-    /// Near a strict minimum (Hessian positive definite, Newton step shorter than 0.1 rad), try the full Newton
+    /// Near a strict minimum (Hessian positive definite, Newton step shorter than 0.3 rad), try the full Newton
     /// step first and keep it when `J` does not rise and `‖∇J‖` falls; otherwise (and always when false) take
     /// the strictly descending step of (3.3.14). Default true: it reaches rounding-level accuracy in a few
     /// iterations where the bounded step converges linearly. Only with [`Direction::Newton`].
@@ -736,9 +738,9 @@ impl<T: Real> Problem<T> {
         self.local(rot_x, rot_y, true).hessian
     }
 
-    /// The bound `c ≥ |φ''(t)|` for all `t`, along `φ(t) = J(R_X·Exp(ω_X t), R_Y·Exp(ω_Y t))` (App. A.4):
-    /// `c = |λ|max(‖[ω_X]‖_F² + ‖[ω_Y]‖_F²) + √6·|λ|max·√(‖[ω_X]²‖_F² + ‖[ω_Y]²‖_F²)
-    ///   + √3·(‖P₀R_X[ω_X]²‖_F + ‖Q₀R_Y[ω_Y]²‖_F)`.
+    /// The bound `c ≥ |φ''(t)|` for all `t`, along `φ(t) = J(R_X·Exp(ω_X t), R_Y·Exp(ω_Y t))` (App. A.4), with
+    /// `W_X = [ω_X]` and `W_Y = [ω_Y]`:
+    /// `c = |λ|max·(‖W_X‖_F² + ‖W_Y‖_F²) + √6·|λ|max·√(‖W_X²‖_F² + ‖W_Y²‖_F²) + √3·(‖P₀R_X W_X²‖_F + ‖Q₀R_Y W_Y²‖_F)`.
     pub fn step_bound(&self, rot_x: &Matrix3<T>, rot_y: &Matrix3<T>, direction: &Vector6<T>) -> T {
         let wx = so3::hat(&direction.fixed_rows::<3>(0).into_owned());
         let wy = so3::hat(&direction.fixed_rows::<3>(3).into_owned());
@@ -898,12 +900,18 @@ pub fn solve<T: Real>(
 ) -> Result<AxybSolution<T>, AxybError> {
     config.validate()?;
     let mut zeta = config.translation_weight;
-    let mut solution = solve_with_weight(a, b, method, config, zeta)?;
-    if config.estimate_translation_weight {
-        let scale = a.iter().chain(b).fold(T::zero(), |m, p| m + p.translation.vector.norm()) / c((2 * a.len()) as f64);
-        let tiny = c::<T>(64.0) * T::default_epsilon();
-        let mut total_iterations = solution.total_iterations;
-        for _ in 0..MAX_REWEIGHTS {
+    if !config.estimate_translation_weight {
+        return solve_with_weight(a, b, method, config, zeta, None);
+    }
+    // The weight is found with local descents, each from the previous solution; the global search then runs
+    // once at that weight (again if it moves to another basin, whose residuals give another weight).
+    let scale = a.iter().chain(b).fold(T::zero(), |m, p| m + p.translation.vector.norm()) / c((2 * a.len()) as f64);
+    let tiny = c::<T>(64.0) * T::default_epsilon();
+    let mut solution = solve_with_weight(a, b, Method::Local, config, zeta, None)?;
+    let mut total_iterations = solution.total_iterations;
+    let mut reweights = 0;
+    for round in 0..2 {
+        while reweights < MAX_REWEIGHTS {
             let (rot, trans) = mean_squares(a, b, &solution.x, &solution.y);
             // An exact fit leaves nothing to estimate the noise from.
             if !(rot > tiny * tiny && trans > (tiny * (T::one() + scale)).powi(2)) {
@@ -914,21 +922,35 @@ pub fn solve<T: Real>(
                 break;
             }
             zeta = next;
-            solution = solve_with_weight(a, b, method, config, zeta)?;
+            reweights += 1;
+            let start = (solution.x.rotation, solution.y.rotation);
+            solution = solve_with_weight(a, b, Method::Local, config, zeta, Some(start))?;
             total_iterations += solution.total_iterations;
         }
-        solution.total_iterations = total_iterations;
+        if method == Method::Local {
+            break;
+        }
+        let start = (solution.x.rotation, solution.y.rotation);
+        solution = solve_with_weight(a, b, Method::Global, config, zeta, Some(start))?;
+        total_iterations += solution.total_iterations;
+        let moved = solution.x.rotation.angle_to(&start.0) + solution.y.rotation.angle_to(&start.1);
+        if round == 1 || moved < config.global.same_minimum_rad {
+            break;
+        }
     }
+    solution.total_iterations = total_iterations;
     Ok(solution)
 }
 
-/// [`solve`] with a fixed weight `ζ`.
+/// [`solve`] with a fixed weight `ζ`. `start`, when given, is one more start of a local descent (for
+/// [`Method::Local`] the only one; the initial guess's run is still made, for `initial_guess_cost`).
 fn solve_with_weight<T: Real>(
     a: &[Isometry3<T>],
     b: &[Isometry3<T>],
     method: Method,
     config: &AxybConfig<T>,
     zeta: T,
+    start: Option<(UnitQuaternion<T>, UnitQuaternion<T>)>,
 ) -> Result<AxybSolution<T>, AxybError> {
     let (gx, gy, axis_spread) = initial_guess(a, b)?;
     if !(axis_spread >= config.min_axis_spread && axis_spread.is_finite()) {
@@ -938,6 +960,13 @@ fn solve_with_weight<T: Real>(
     let from_guess = problem.descend(&gx, &gy, config);
     let mut total_iterations = from_guess.iterations;
     let mut best = from_guess;
+    if let Some((sx, sy)) = start {
+        let run = problem.descend(&sx, &sy, config);
+        total_iterations += run.iterations;
+        if method == Method::Local || run.cost < best.cost {
+            best = run;
+        }
+    }
     let (mut samples, mut distinct, mut certified) = (0, 0, false);
     if method == Method::Global {
         let g = &config.global;

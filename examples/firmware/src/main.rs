@@ -14,6 +14,9 @@
 //!   firmware reads SysTick around every step and reports the mean; a calibration loop of known length checks the
 //!   scale. Counts, not seconds: repeatable for the same binary.
 //!
+//! Build with `--features axyb` to also run an AX = YB calibration (the global search, f32) and print its errors,
+//! stack and instruction count.
+//!
 //! Build with `--features baseline` for the same program without the filter (a plain gyro integration), so that
 //! the difference of the two images is the filter's flash footprint (`scripts/firmware_footprint.sh`).
 //!
@@ -158,6 +161,47 @@ fn calibration_loop(syst: &SYST) -> u32 {
     ticks_between(start, SYST::get_current()) * INSTRUCTIONS_PER_TICK
 }
 
+/// AX = YB calibration in f32 (feature `axyb`): 12 exact pairs made from a fixed X and Y, solved by the global
+/// search; prints the errors, the deepest stack and the instruction count of the solve.
+#[cfg(feature = "axyb")]
+fn axyb_demo() {
+    use liefuse::calib::axyb::{self, AxybConfig, Method};
+    use liefuse::lie::so3;
+    use liefuse::nalgebra::{ComplexField, Isometry3, Translation3};
+
+    let x = Isometry3::from_parts(Translation3::new(0.05, -0.03, 0.08), so3::exp(&Vector3::new(0.3f32, -1.2, 0.7)));
+    let y = Isometry3::from_parts(Translation3::new(0.6, 0.5, -0.6), so3::exp(&Vector3::new(-2.0f32, 0.4, 1.1)));
+    let mut a = [Isometry3::identity(); 12];
+    let mut b = [Isometry3::identity(); 12];
+    for (i, (ai, bi)) in a.iter_mut().zip(b.iter_mut()).enumerate() {
+        let k = i as f32;
+        let rv = Vector3::new((1.3 * k).sin() * 2.0, (0.7 * k + 1.0).cos() * 1.5, (2.1 * k).sin());
+        let p = Vector3::new((0.9 * k).cos(), (1.7 * k).sin(), 0.5 + 0.1 * k);
+        *ai = Isometry3::from_parts(Translation3::from(p), so3::exp(&rv));
+        *bi = y.inverse() * *ai * x;
+    }
+    let (bottom, top) = paint_stack();
+    let start = SYST::get_current();
+    let result = axyb::solve(&a, &b, Method::Global, &AxybConfig::default());
+    let ticks = ticks_between(start, SYST::get_current());
+    let stack = stack_used(bottom, top);
+    let Ok(s) = result else {
+        fail("AX = YB solve failed");
+    };
+    let (ex, ey) = (s.x.rotation.angle_to(&x.rotation), s.y.rotation.angle_to(&y.rotation));
+    let tx = (s.x.translation.vector - x.translation.vector).norm();
+    let ty = (s.y.translation.vector - y.translation.vector).norm();
+    hprintln!("axyb rotation errors X {} Y {} rad, translation errors X {} Y {}", ex, ey, tx, ty);
+    hprintln!("axyb certified {} samples {} minima {}", s.certified, s.samples, s.local_minima);
+    hprintln!("axyb deepest stack {} bytes", stack);
+    hprintln!("axyb instructions {}", u64::from(ticks) * u64::from(INSTRUCTIONS_PER_TICK));
+    if ex.max(ey) < 1e-3 && tx.max(ty) < 1e-3 && s.certified {
+        hprintln!("axyb OK");
+    } else {
+        fail("AX = YB result out of tolerance");
+    }
+}
+
 #[entry]
 fn main() -> ! {
     let Some(peripherals) = cortex_m::Peripherals::take() else {
@@ -217,6 +261,8 @@ fn main() -> ! {
         ticks_total * u64::from(INSTRUCTIONS_PER_TICK) / u64::from(samples.max(1)),
         calibration
     );
+    #[cfg(feature = "axyb")]
+    axyb_demo();
     hprintln!("OK");
     debug::exit(debug::EXIT_SUCCESS);
     halt()
