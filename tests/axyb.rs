@@ -455,3 +455,31 @@ fn estimated_translation_weight_improves_y_on_the_thesis_simulation() {
     );
     assert!(m_est < 0.6 * m_fixed);
 }
+
+#[test]
+fn extreme_input_is_an_error_or_a_finite_answer_never_a_panic() {
+    let mut r = rng(37);
+    let case = thesis_case(&mut r, 15, 0.05);
+    let cfg = AxybConfig::default();
+    // All poses the same: no motion at all.
+    let same = vec![case.a[0]; 10];
+    assert!(matches!(axyb::solve(&same, &same, Method::Global, &cfg), Err(AxybError::DegenerateMotion { .. })));
+    // Translations whose squares overflow, and tiny ones.
+    for scale in [1e200, 1e-200] {
+        let scaled = |v: &[Isometry3<f64>]| -> Vec<Isometry3<f64>> {
+            v.iter().map(|p| Isometry3::from_parts(Translation3::from(p.translation.vector * scale), p.rotation)).collect()
+        };
+        match axyb::solve(&scaled(&case.a), &scaled(&case.b), Method::Global, &cfg) {
+            Ok(s) => {
+                assert!(s.x.rotation.coords.iter().chain(s.y.rotation.coords.iter()).all(|v| v.is_finite()));
+                assert!(rotation_error(&s.x, &case.x) < 0.5, "scale {scale}: a wrong answer");
+            }
+            Err(e) => assert!(!e.to_string().is_empty()),
+        }
+    }
+    // Pairs that do not belong together (B shuffled): a finite answer with a large residual, reported.
+    let mut b = case.b.clone();
+    b.rotate_left(3);
+    let s = axyb::solve(&case.a, &b, Method::Global, &cfg).unwrap();
+    assert!(s.residuals.mean_rotation_rad > 0.5, "{:?}", s.residuals);
+}
