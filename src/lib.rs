@@ -59,6 +59,7 @@ extern crate std;
 
 pub mod attitude;
 pub mod calib;
+pub mod camera;
 #[cfg(feature = "glam")]
 #[path = "interop_glam.rs"]
 pub mod glam;
@@ -67,6 +68,8 @@ mod linalg;
 #[cfg(feature = "mcap")]
 pub mod replay;
 mod trig;
+#[cfg(feature = "std")]
+pub mod vio;
 
 pub use nalgebra;
 

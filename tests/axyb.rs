@@ -467,7 +467,9 @@ fn extreme_input_is_an_error_or_a_finite_answer_never_a_panic() {
     // Translations whose squares overflow, and tiny ones.
     for scale in [1e200, 1e-200] {
         let scaled = |v: &[Isometry3<f64>]| -> Vec<Isometry3<f64>> {
-            v.iter().map(|p| Isometry3::from_parts(Translation3::from(p.translation.vector * scale), p.rotation)).collect()
+            v.iter()
+                .map(|p| Isometry3::from_parts(Translation3::from(p.translation.vector * scale), p.rotation))
+                .collect()
         };
         match axyb::solve(&scaled(&case.a), &scaled(&case.b), Method::Global, &cfg) {
             Ok(s) => {

@@ -3,6 +3,7 @@
 //! ```text
 //! liefuse replay IN.mcap -o OUT.mcap [--no-mag] [--plot PLOT.png] [--imu-topic T] [--mag-topic T] [filter options]
 //! liefuse info IN.mcap
+//! liefuse sim-vio --trajectory FILE --seed N --out DIR [--features 100] [--pixel-noise 1]
 //! ```
 //!
 //! Exit codes: 0 success; 1 the replay stopped on damaged or invalid input (the output holds every estimate made
@@ -55,6 +56,25 @@ enum Command {
     Info {
         /// The MCAP file.
         input: PathBuf,
+    },
+    /// Simulate a visual-inertial dataset on a trajectory file: imu.csv, features.csv, camera.yaml and
+    /// groundtruth.csv (IMU 400 Hz, camera 10 Hz, EuRoC cam0 and ADIS16448 noise, 100 features per frame).
+    SimVio {
+        /// Trajectory: `t px py pz qx qy qz qw` lines (as in ../shared/data/trajectories).
+        #[arg(long)]
+        trajectory: PathBuf,
+        /// Seed of the random streams (IMU noise, pixel noise, landmarks).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output folder (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Features per frame.
+        #[arg(long, default_value_t = 100)]
+        features: usize,
+        /// Pixel noise standard deviation, px.
+        #[arg(long, default_value_t = 1.0)]
+        pixel_noise: f64,
     },
 }
 
@@ -126,9 +146,60 @@ fn print_summary(s: &Summary) {
     println!("wrote {} estimates; {:.3} s, {:.0} messages/s", s.estimates_written, s.elapsed_s, s.rate_per_s());
 }
 
+/// `liefuse sim-vio`: exit code 0, or 2 when the trajectory cannot be used or the folder cannot be written.
+fn sim_vio(
+    trajectory: &std::path::Path,
+    seed: u64,
+    out: &std::path::Path,
+    features: usize,
+    pixel_noise: f64,
+) -> ExitCode {
+    use liefuse::vio::{sim, spline};
+    let poses = match spline::read_trajectory(trajectory) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let mut config = sim::SimConfig { features_per_frame: features, ..sim::SimConfig::default() };
+    config.camera.pixel_noise_px = pixel_noise;
+    if !(pixel_noise > 0.0 && pixel_noise.is_finite()) {
+        eprintln!("error: --pixel-noise must be positive");
+        return ExitCode::from(2);
+    }
+    let simulation = match sim::simulate(&poses, &config, seed) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Err(e) = simulation.dataset.write(out) {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
+    let d = &simulation.dataset;
+    let (t0, t1) = simulation.spline.time_span();
+    let observations: usize = d.frames.iter().map(|f| f.observations.len()).sum();
+    println!(
+        "{:.1} s: {} IMU samples, {} frames, {} observations of {} landmarks; wrote {}",
+        t1 - t0,
+        d.imu.len(),
+        d.frames.len(),
+        observations,
+        simulation.landmarks.len(),
+        out.display()
+    );
+    ExitCode::SUCCESS
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::SimVio { trajectory, seed, out, features, pixel_noise } => {
+            sim_vio(&trajectory, seed, &out, features, pixel_noise)
+        }
         Command::Info { input } => match replay::info(&input) {
             Err(e) => {
                 eprintln!("error: {e}");

@@ -3,7 +3,9 @@
 //! Overview: 6 degrees of freedom, acting on R³ as `p ↦ R·p + t`. The tangent vector is `ξ = (ω, v)`, rotation
 //! first (\[Kang18\] Eq. (2.2.6)), with the 4×4 matrix `ξ^ = [[ω], v; 0, 0]`.
 
-use nalgebra::{Isometry3, Matrix3, Matrix4, Matrix6, Translation3, Vector3, Vector6};
+use core::fmt;
+
+use nalgebra::{Isometry3, Matrix3, Matrix4, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
 
 use super::so3;
 use crate::{c, Real};
@@ -121,4 +123,53 @@ pub fn right_jacobian<T: Real>(xi: &Vector6<T>) -> Matrix6<T> {
 /// The inverse of [`right_jacobian`], `J_r⁻¹(ξ) = J_l⁻¹(−ξ)`.
 pub fn right_jacobian_inv<T: Real>(xi: &Vector6<T>) -> Matrix6<T> {
     left_jacobian_inv(&-xi)
+}
+
+/// Why a 4×4 matrix is not a rigid motion ([`pose_from_matrix`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RigidityError {
+    /// An entry is NaN or infinite.
+    NonFinite,
+    /// The last row is not `(0, 0, 0, 1)`.
+    BottomRow,
+    /// The rotation block is not orthonormal within the tolerance.
+    NotOrthonormal,
+    /// The rotation block is orthonormal but a reflection (`det = −1`).
+    Reflection,
+}
+
+impl fmt::Display for RigidityError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            RigidityError::NonFinite => "an entry is not finite",
+            RigidityError::BottomRow => "the last row is not (0, 0, 0, 1)",
+            RigidityError::NotOrthonormal => "the rotation block is not orthonormal",
+            RigidityError::Reflection => "the rotation block is a reflection (det = -1)",
+        })
+    }
+}
+
+/// Converts a 4×4 homogeneous matrix into a rigid motion, checking that it is one: finite, last row
+/// `(0, 0, 0, 1)` (within the tolerance), rotation block orthonormal with `‖RᵀR − I‖_max ≤ tol` where
+/// `tol = max(1e-6, 64·ε)`, and `det R = +1`. The rotation is then rounded to the nearest exact rotation.
+pub fn pose_from_matrix<T: Real>(m: &Matrix4<T>) -> Result<Isometry3<T>, RigidityError> {
+    if m.iter().any(|v| !v.is_finite()) {
+        return Err(RigidityError::NonFinite);
+    }
+    let tol = c::<T>(1e-6).max(c::<T>(64.0) * T::default_epsilon());
+    let bottom = [T::zero(), T::zero(), T::zero(), T::one()];
+    if (0..4).any(|j| (m[(3, j)] - bottom[j]).abs() > tol) {
+        return Err(RigidityError::BottomRow);
+    }
+    let r: Matrix3<T> = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let e = r.transpose() * r - Matrix3::identity();
+    if e.iter().any(|v| v.abs() > tol) {
+        return Err(RigidityError::NotOrthonormal);
+    }
+    if r.determinant() < T::zero() {
+        return Err(RigidityError::Reflection);
+    }
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    let t = Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
+    Ok(Isometry3::from_parts(Translation3::from(t), q))
 }

@@ -25,13 +25,13 @@ impl Series {
 
     /// Adds a point; kept when it falls on the current stride.
     pub fn push(&mut self, point: [f64; 7]) {
-        if self.seen % self.stride == 0 {
+        if self.seen.is_multiple_of(self.stride) {
             if self.points.len() == self.capacity {
                 let kept: Vec<[f64; 7]> = self.points.iter().step_by(2).copied().collect();
                 self.points = kept;
                 self.stride *= 2;
             }
-            if self.seen % self.stride == 0 {
+            if self.seen.is_multiple_of(self.stride) {
                 self.points.push(point);
             }
         }

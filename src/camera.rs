@@ -1,0 +1,93 @@
+//! Pinhole camera with radial–tangential distortion (OpenCV's `k1, k2, p1, p2` model; Shelley 2014 Eqs.
+//! (5.3)–(5.7) with `k3 = 0`, `t1 = p1`, `t2 = p2`).
+//!
+//! A point `p_cam = (X, Y, Z)` in the camera frame (z forward, x right, y down) has normalised coordinates
+//! `(x, y) = (X/Z, Y/Z)`, `r² = x² + y²`, and the distorted pixel
+//! `u = fx·(x·d + 2p1·xy + p2·(r² + 2x²)) + cx`, `v = fy·(y·d + p1·(r² + 2y²) + 2p2·xy) + cy` with
+//! `d = 1 + k1·r² + k2·r⁴`. The pixel origin is the centre of the top-left pixel, as in OpenCV.
+
+use nalgebra::{Matrix2, Matrix2x3, Vector2, Vector3};
+
+use crate::{c, Real};
+
+/// A pinhole camera with radial–tangential distortion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PinholeRadTan<T> {
+    /// Focal length along x, pixels.
+    pub fx: T,
+    /// Focal length along y, pixels.
+    pub fy: T,
+    /// Principal point x, pixels.
+    pub cx: T,
+    /// Principal point y, pixels.
+    pub cy: T,
+    /// Radial coefficients `k1`, `k2` and tangential `p1`, `p2` (OpenCV order).
+    pub distortion: [T; 4],
+}
+
+impl<T: Real> PinholeRadTan<T> {
+    /// The distortion of normalised coordinates and its 2×2 Jacobian (Shelley 2014 Eq. (5.20) in the closed form
+    /// `J_d` of the digest).
+    pub fn distort(&self, xy: &Vector2<T>) -> (Vector2<T>, Matrix2<T>) {
+        let [k1, k2, p1, p2] = self.distortion;
+        let (x, y) = (xy.x, xy.y);
+        let two = c::<T>(2.0);
+        let r2 = x * x + y * y;
+        let d = T::one() + k1 * r2 + k2 * r2 * r2;
+        let dd = k1 + two * k2 * r2; // ∂d/∂(r²)
+        let xd = x * d + two * p1 * x * y + p2 * (r2 + two * x * x);
+        let yd = y * d + p1 * (r2 + two * y * y) + two * p2 * x * y;
+        let cross = two * x * y * dd + two * p1 * x + two * p2 * y;
+        let j = Matrix2::new(
+            d + two * x * x * dd + two * p1 * y + c::<T>(6.0) * p2 * x,
+            cross,
+            cross,
+            d + two * y * y * dd + c::<T>(6.0) * p1 * y + two * p2 * x,
+        );
+        (Vector2::new(xd, yd), j)
+    }
+
+    /// Pixel of a point in the camera frame; `None` unless `Z > 0` and finite.
+    pub fn project(&self, p_cam: &Vector3<T>) -> Option<Vector2<T>> {
+        self.project_with_jacobian(p_cam).map(|(uv, _)| uv)
+    }
+
+    /// Pixel of a point in the camera frame and its Jacobian with respect to the point, `J_h = diag(f)·J_d·J_n`
+    /// (Shelley 2014 Eq. (5.20)); `None` unless `Z > 0` and the result is finite.
+    pub fn project_with_jacobian(&self, p_cam: &Vector3<T>) -> Option<(Vector2<T>, Matrix2x3<T>)> {
+        let z = p_cam.z;
+        if z <= T::zero() || !z.is_finite() {
+            return None;
+        }
+        let inv_z = T::one() / z;
+        let xy = Vector2::new(p_cam.x * inv_z, p_cam.y * inv_z);
+        let (d, jd) = self.distort(&xy);
+        let uv = Vector2::new(self.fx * d.x + self.cx, self.fy * d.y + self.cy);
+        let jn = Matrix2x3::new(inv_z, T::zero(), -xy.x * inv_z, T::zero(), inv_z, -xy.y * inv_z);
+        let f = Matrix2::new(self.fx, T::zero(), T::zero(), self.fy);
+        let j = f * jd * jn;
+        (uv.iter().chain(j.iter()).all(|v| v.is_finite())).then_some((uv, j))
+    }
+
+    /// The normalised coordinates `(X/Z, Y/Z)` whose distorted pixel is `uv`, by Gauss–Newton on the distortion
+    /// (at most 20 iterations, to 1e-12 of a normalised unit for f64); `None` if it does not converge (far outside
+    /// the region where the distortion is invertible).
+    pub fn undistort(&self, uv: &Vector2<T>) -> Option<Vector2<T>> {
+        let target = Vector2::new((uv.x - self.cx) / self.fx, (uv.y - self.cy) / self.fy);
+        let mut xy = target;
+        let tol = T::default_epsilon() * c(1e4);
+        for _ in 0..20 {
+            let (d, j) = self.distort(&xy);
+            let r = target - d;
+            if r.norm() < tol {
+                return Some(xy);
+            }
+            xy += j.try_inverse()? * r;
+            if !(xy.x.is_finite() && xy.y.is_finite()) {
+                return None;
+            }
+        }
+        let (d, _) = self.distort(&xy);
+        ((target - d).norm() < tol.sqrt()).then_some(xy)
+    }
+}

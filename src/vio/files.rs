@@ -1,0 +1,470 @@
+//! Readers and writers of the four dataset files (formats in the [module documentation](super)).
+//!
+//! Readers are strict: the exact header, the exact number of fields, finite numbers, increasing times, a rigid
+//! `T_imu_cam`, positive intrinsics and noise; the first violation is an error naming the file and the line.
+
+use std::collections::HashSet;
+use std::fmt;
+use std::fs::File;
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Matrix4, Quaternion, Translation3, UnitQuaternion, Vector2, Vector3};
+use serde::Deserialize;
+
+use crate::camera::PinholeRadTan;
+use crate::lie::se3::pose_from_matrix;
+
+/// Header of `imu.csv`.
+pub const IMU_HEADER: &str = "t_s,gx,gy,gz,ax,ay,az";
+/// Header of `features.csv`.
+pub const FEATURES_HEADER: &str = "t_s,feature_id,u,v";
+/// Header of `groundtruth.csv` (and of the estimator's `estimate.csv`).
+pub const GROUNDTRUTH_HEADER: &str = "t_s,px,py,pz,qw,qx,qy,qz,vx,vy,vz,bgx,bgy,bgz,bax,bay,baz";
+
+/// A file that could not be read or written, with the line (1-based) where the problem is.
+#[derive(Debug)]
+pub struct FileError {
+    /// The file.
+    pub path: PathBuf,
+    /// The line, when the problem is on one.
+    pub line: Option<usize>,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl fmt::Display for FileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(line) => write!(f, "{}:{}: {}", self.path.display(), line, self.message),
+            None => write!(f, "{}: {}", self.path.display(), self.message),
+        }
+    }
+}
+
+impl std::error::Error for FileError {}
+
+fn error(path: &Path, line: Option<usize>, message: impl Into<String>) -> FileError {
+    FileError { path: path.to_path_buf(), line, message: message.into() }
+}
+
+/// One IMU sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuRow {
+    /// Time, s (IMU clock).
+    pub t_s: f64,
+    /// Angular rate, rad/s, IMU frame.
+    pub gyr_rps: Vector3<f64>,
+    /// Specific force, m/s², IMU frame.
+    pub acc_mps2: Vector3<f64>,
+}
+
+/// One observation of a feature in an image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    /// Identifier of the feature (of its track).
+    pub feature_id: u64,
+    /// Distorted pixel coordinates `(u, v)`.
+    pub uv_px: Vector2<f64>,
+}
+
+/// The observations of one image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Time of the image, s (camera clock).
+    pub t_cam_s: f64,
+    /// Its observations, in file order.
+    pub observations: Vec<Observation>,
+}
+
+/// IMU noise densities of `camera.yaml`'s `imu:` map (continuous time, SI).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+pub struct ImuNoise {
+    /// Gyro white noise, rad/s/√Hz.
+    pub gyro_noise_density: f64,
+    /// Accelerometer white noise, m/s²/√Hz.
+    pub accel_noise_density: f64,
+    /// Gyro bias random walk, rad/s²/√Hz.
+    pub gyro_random_walk: f64,
+    /// Accelerometer bias random walk, m/s³/√Hz.
+    pub accel_random_walk: f64,
+    /// Gravity magnitude, m/s².
+    pub gravity_mps2: f64,
+}
+
+/// The contents of `camera.yaml`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraConfig {
+    /// Image width, pixels.
+    pub image_width: u32,
+    /// Image height, pixels.
+    pub image_height: u32,
+    /// Intrinsics and distortion.
+    pub camera: PinholeRadTan<f64>,
+    /// The camera's pose in the IMU frame, `p_imu = imu_from_cam · p_cam`.
+    pub imu_from_cam: Isometry3<f64>,
+    /// `t_imu = t_cam + time_offset_s`.
+    pub time_offset_s: f64,
+    /// Standard deviation of the pixel noise, pixels.
+    pub pixel_noise_px: f64,
+    /// IMU noise densities and gravity.
+    pub imu: ImuNoise,
+}
+
+#[derive(Deserialize)]
+struct CameraYaml {
+    image_width: u32,
+    image_height: u32,
+    intrinsics: Vec<f64>,
+    distortion: Vec<f64>,
+    #[serde(rename = "T_imu_cam")]
+    t_imu_cam: Vec<f64>,
+    time_offset_s: f64,
+    pixel_noise_px: f64,
+    imu: ImuNoise,
+}
+
+/// One row of `groundtruth.csv` (or `estimate.csv`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundTruthRow {
+    /// Time, s (IMU clock).
+    pub t_s: f64,
+    /// Body (IMU) pose in the world frame.
+    pub world_from_body: Isometry3<f64>,
+    /// Body velocity in the world frame, m/s.
+    pub vel_world_mps: Vector3<f64>,
+    /// Gyro bias, rad/s.
+    pub gyro_bias_rps: Vector3<f64>,
+    /// Accelerometer bias, m/s².
+    pub accel_bias_mps2: Vector3<f64>,
+}
+
+/// A dataset folder read whole.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dataset {
+    /// `imu.csv`.
+    pub imu: Vec<ImuRow>,
+    /// `features.csv`, one entry per image.
+    pub frames: Vec<Frame>,
+    /// `camera.yaml`.
+    pub camera: CameraConfig,
+    /// `groundtruth.csv`, when the folder has one.
+    pub groundtruth: Option<Vec<GroundTruthRow>>,
+}
+
+/// Reads the lines of a CSV file with the given header; calls `row` with the 1-based line number and the fields.
+fn read_csv(
+    path: &Path,
+    header: &str,
+    mut row: impl FnMut(usize, &[&str]) -> Result<(), String>,
+) -> Result<(), FileError> {
+    let file = File::open(path).map_err(|e| {
+        let gz = path.with_extension("csv.gz");
+        let hint = if gz.exists() { format!(" ({} exists: decompress it first)", gz.display()) } else { String::new() };
+        error(path, None, format!("cannot open: {e}{hint}"))
+    })?;
+    let columns = header.split(',').count();
+    let mut lines = BufReader::new(file).lines();
+    let first = match lines.next() {
+        Some(line) => line.map_err(|e| error(path, Some(1), e.to_string()))?,
+        None => return Err(error(path, None, format!("empty file; expected the header `{header}`"))),
+    };
+    if first.trim_end_matches('\r').trim() != header {
+        return Err(error(path, Some(1), format!("header is `{}`, expected `{header}`", first.trim())));
+    }
+    for (k, line) in lines.enumerate() {
+        let number = k + 2;
+        let line = line.map_err(|e| error(path, Some(number), e.to_string()))?;
+        let line = line.trim_end_matches('\r');
+        if line.trim().is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        if fields.len() != columns {
+            return Err(error(path, Some(number), format!("{} fields, expected {columns} (`{header}`)", fields.len())));
+        }
+        row(number, &fields).map_err(|m| error(path, Some(number), m))?;
+    }
+    Ok(())
+}
+
+fn number(field: &str, name: &str) -> Result<f64, String> {
+    let v: f64 = field.parse().map_err(|_| format!("{name} = `{field}` is not a number"))?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("{name} = `{field}` is not finite"))
+    }
+}
+
+fn vec3(fields: &[&str], names: [&str; 3]) -> Result<Vector3<f64>, String> {
+    Ok(Vector3::new(number(fields[0], names[0])?, number(fields[1], names[1])?, number(fields[2], names[2])?))
+}
+
+/// Reads `imu.csv`: times strictly increasing.
+pub fn read_imu(path: &Path) -> Result<Vec<ImuRow>, FileError> {
+    let mut out: Vec<ImuRow> = Vec::new();
+    read_csv(path, IMU_HEADER, |_, f| {
+        let t_s = number(f[0], "t_s")?;
+        if let Some(last) = out.last() {
+            if t_s <= last.t_s {
+                return Err(format!("t_s = {t_s} does not increase (previous {})", last.t_s));
+            }
+        }
+        out.push(ImuRow {
+            t_s,
+            gyr_rps: vec3(&f[1..4], ["gx", "gy", "gz"])?,
+            acc_mps2: vec3(&f[4..7], ["ax", "ay", "az"])?,
+        });
+        Ok(())
+    })?;
+    if out.is_empty() {
+        return Err(error(path, None, "no samples"));
+    }
+    Ok(out)
+}
+
+/// Reads `features.csv`: rows grouped by image time, images in increasing time, each feature once per image,
+/// pixel coordinates finite.
+pub fn read_features(path: &Path) -> Result<Vec<Frame>, FileError> {
+    let mut frames: Vec<Frame> = Vec::new();
+    let mut seen: HashSet<u64> = HashSet::new();
+    read_csv(path, FEATURES_HEADER, |_, f| {
+        let t = number(f[0], "t_s")?;
+        let id: u64 = f[1].parse().map_err(|_| format!("feature_id = `{}` is not a non-negative integer", f[1]))?;
+        let uv = Vector2::new(number(f[2], "u")?, number(f[3], "v")?);
+        match frames.last_mut() {
+            Some(frame) if frame.t_cam_s == t => {
+                if !seen.insert(id) {
+                    return Err(format!("feature {id} appears twice in the image at t_s = {t}"));
+                }
+                frame.observations.push(Observation { feature_id: id, uv_px: uv });
+            }
+            Some(frame) if t < frame.t_cam_s => {
+                return Err(format!(
+                    "t_s = {t} is earlier than the previous image ({}); rows must be grouped by image in time order",
+                    frame.t_cam_s
+                ));
+            }
+            _ => {
+                seen.clear();
+                seen.insert(id);
+                frames.push(Frame { t_cam_s: t, observations: vec![Observation { feature_id: id, uv_px: uv }] });
+            }
+        }
+        Ok(())
+    })?;
+    Ok(frames)
+}
+
+/// Reads `camera.yaml`.
+pub fn read_camera(path: &Path) -> Result<CameraConfig, FileError> {
+    let text = std::fs::read_to_string(path).map_err(|e| error(path, None, format!("cannot open: {e}")))?;
+    let y: CameraYaml = serde_saphyr::from_str(&text).map_err(|e| error(path, None, e.to_string()))?;
+    let bad = |m: String| Err(error(path, None, m));
+    if y.image_width == 0 || y.image_height == 0 {
+        return bad(format!("image size {}x{} must be positive", y.image_width, y.image_height));
+    }
+    if y.intrinsics.len() != 4
+        || y.intrinsics.iter().any(|v| !v.is_finite())
+        || y.intrinsics[0] <= 0.0
+        || y.intrinsics[1] <= 0.0
+    {
+        return bad(format!("intrinsics must be [fx, fy, cx, cy] with fx, fy > 0, got {:?}", y.intrinsics));
+    }
+    if y.distortion.len() != 4 || y.distortion.iter().any(|v| !v.is_finite()) {
+        return bad(format!("distortion must be 4 finite numbers [k1, k2, p1, p2], got {:?}", y.distortion));
+    }
+    if y.t_imu_cam.len() != 16 {
+        return bad(format!("T_imu_cam must have 16 numbers (row-major 4x4), got {}", y.t_imu_cam.len()));
+    }
+    let m = Matrix4::from_row_slice(&y.t_imu_cam);
+    let imu_from_cam =
+        pose_from_matrix(&m).map_err(|e| error(path, None, format!("T_imu_cam is not a rigid motion: {e}")))?;
+    if !y.time_offset_s.is_finite() {
+        return bad("time_offset_s must be finite".into());
+    }
+    if !(y.pixel_noise_px > 0.0 && y.pixel_noise_px.is_finite()) {
+        return bad(format!("pixel_noise_px must be positive, got {}", y.pixel_noise_px));
+    }
+    let n = &y.imu;
+    for (name, v) in [
+        ("gyro_noise_density", n.gyro_noise_density),
+        ("accel_noise_density", n.accel_noise_density),
+        ("gyro_random_walk", n.gyro_random_walk),
+        ("accel_random_walk", n.accel_random_walk),
+        ("gravity_mps2", n.gravity_mps2),
+    ] {
+        if !(v > 0.0 && v.is_finite()) {
+            return bad(format!("imu.{name} must be positive and finite, got {v}"));
+        }
+    }
+    let i = &y.intrinsics;
+    let d = &y.distortion;
+    Ok(CameraConfig {
+        image_width: y.image_width,
+        image_height: y.image_height,
+        camera: PinholeRadTan { fx: i[0], fy: i[1], cx: i[2], cy: i[3], distortion: [d[0], d[1], d[2], d[3]] },
+        imu_from_cam,
+        time_offset_s: y.time_offset_s,
+        pixel_noise_px: y.pixel_noise_px,
+        imu: y.imu,
+    })
+}
+
+/// Reads `groundtruth.csv` (or an `estimate.csv`): times strictly increasing, quaternions of unit norm within 1e-6
+/// (then normalised).
+pub fn read_groundtruth(path: &Path) -> Result<Vec<GroundTruthRow>, FileError> {
+    let mut out: Vec<GroundTruthRow> = Vec::new();
+    read_csv(path, GROUNDTRUTH_HEADER, |_, f| {
+        let t_s = number(f[0], "t_s")?;
+        if let Some(last) = out.last() {
+            if t_s <= last.t_s {
+                return Err(format!("t_s = {t_s} does not increase (previous {})", last.t_s));
+            }
+        }
+        let p = vec3(&f[1..4], ["px", "py", "pz"])?;
+        let q = Quaternion::new(number(f[4], "qw")?, number(f[5], "qx")?, number(f[6], "qy")?, number(f[7], "qz")?);
+        if (q.norm() - 1.0).abs() > 1e-6 {
+            return Err(format!("quaternion norm {} is not 1", q.norm()));
+        }
+        out.push(GroundTruthRow {
+            t_s,
+            world_from_body: Isometry3::from_parts(Translation3::from(p), UnitQuaternion::new_normalize(q)),
+            vel_world_mps: vec3(&f[8..11], ["vx", "vy", "vz"])?,
+            gyro_bias_rps: vec3(&f[11..14], ["bgx", "bgy", "bgz"])?,
+            accel_bias_mps2: vec3(&f[14..17], ["bax", "bay", "baz"])?,
+        });
+        Ok(())
+    })?;
+    if out.is_empty() {
+        return Err(error(path, None, "no rows"));
+    }
+    Ok(out)
+}
+
+impl Dataset {
+    /// Reads `imu.csv`, `features.csv` and `camera.yaml` from a folder, and `groundtruth.csv` when present.
+    pub fn read(dir: &Path) -> Result<Self, FileError> {
+        let gt = dir.join("groundtruth.csv");
+        Ok(Dataset {
+            imu: read_imu(&dir.join("imu.csv"))?,
+            frames: read_features(&dir.join("features.csv"))?,
+            camera: read_camera(&dir.join("camera.yaml"))?,
+            groundtruth: if gt.exists() || dir.join("groundtruth.csv.gz").exists() {
+                Some(read_groundtruth(&gt)?)
+            } else {
+                None
+            },
+        })
+    }
+
+    /// Writes the four files into a folder (created if missing).
+    pub fn write(&self, dir: &Path) -> Result<(), FileError> {
+        std::fs::create_dir_all(dir).map_err(|e| error(dir, None, format!("cannot create: {e}")))?;
+        write_imu(&dir.join("imu.csv"), &self.imu)?;
+        write_features(&dir.join("features.csv"), &self.frames)?;
+        write_camera(&dir.join("camera.yaml"), &self.camera)?;
+        if let Some(gt) = &self.groundtruth {
+            write_groundtruth(&dir.join("groundtruth.csv"), gt)?;
+        }
+        Ok(())
+    }
+}
+
+fn create(path: &Path) -> Result<BufWriter<File>, FileError> {
+    File::create(path).map(BufWriter::new).map_err(|e| error(path, None, format!("cannot create: {e}")))
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> FileError + '_ {
+    move |e| error(path, None, format!("write failed: {e}"))
+}
+
+/// Writes `imu.csv` (shortest round-trip decimal for every number).
+pub fn write_imu(path: &Path, rows: &[ImuRow]) -> Result<(), FileError> {
+    let mut w = create(path)?;
+    let run = |w: &mut BufWriter<File>| -> std::io::Result<()> {
+        writeln!(w, "{IMU_HEADER}")?;
+        for r in rows {
+            let (g, a) = (r.gyr_rps, r.acc_mps2);
+            writeln!(w, "{},{},{},{},{},{},{}", r.t_s, g.x, g.y, g.z, a.x, a.y, a.z)?;
+        }
+        w.flush()
+    };
+    run(&mut w).map_err(io(path))
+}
+
+/// Writes `features.csv`.
+pub fn write_features(path: &Path, frames: &[Frame]) -> Result<(), FileError> {
+    let mut w = create(path)?;
+    let run = |w: &mut BufWriter<File>| -> std::io::Result<()> {
+        writeln!(w, "{FEATURES_HEADER}")?;
+        for f in frames {
+            for o in &f.observations {
+                writeln!(w, "{},{},{},{}", f.t_cam_s, o.feature_id, o.uv_px.x, o.uv_px.y)?;
+            }
+        }
+        w.flush()
+    };
+    run(&mut w).map_err(io(path))
+}
+
+/// Writes `camera.yaml`.
+pub fn write_camera(path: &Path, c: &CameraConfig) -> Result<(), FileError> {
+    let m = c.imu_from_cam.to_homogeneous();
+    let t: Vec<String> =
+        (0..4).flat_map(|i| (0..4).map(move |j| (i, j))).map(|(i, j)| format!("{}", m[(i, j)])).collect();
+    let k = &c.camera;
+    let d = k.distortion;
+    let text = format!(
+        "# Camera and IMU of a liefuse VIO dataset (formats: liefuse::vio).\n\
+         image_width: {}\nimage_height: {}\n\
+         intrinsics: [{}, {}, {}, {}]  # fx, fy, cx, cy (px)\n\
+         distortion: [{}, {}, {}, {}]  # k1, k2, p1, p2 (OpenCV radtan)\n\
+         # camera pose in the IMU frame, p_imu = T_imu_cam * p_cam, row-major\n\
+         T_imu_cam: [{}]\n\
+         time_offset_s: {}  # t_imu = t_cam + time_offset_s\n\
+         pixel_noise_px: {}\n\
+         imu:  # continuous-time densities, SI\n  gyro_noise_density: {}\n  accel_noise_density: {}\n  \
+         gyro_random_walk: {}\n  accel_random_walk: {}\n  gravity_mps2: {}\n",
+        c.image_width,
+        c.image_height,
+        k.fx,
+        k.fy,
+        k.cx,
+        k.cy,
+        d[0],
+        d[1],
+        d[2],
+        d[3],
+        t.join(", "),
+        c.time_offset_s,
+        c.pixel_noise_px,
+        c.imu.gyro_noise_density,
+        c.imu.accel_noise_density,
+        c.imu.gyro_random_walk,
+        c.imu.accel_random_walk,
+        c.imu.gravity_mps2
+    );
+    std::fs::write(path, text).map_err(io(path))
+}
+
+/// Writes `groundtruth.csv` (or `estimate.csv`).
+pub fn write_groundtruth(path: &Path, rows: &[GroundTruthRow]) -> Result<(), FileError> {
+    let mut w = create(path)?;
+    let run = |w: &mut BufWriter<File>| -> std::io::Result<()> {
+        writeln!(w, "{GROUNDTRUTH_HEADER}")?;
+        for r in rows {
+            let p = r.world_from_body.translation.vector;
+            let q = r.world_from_body.rotation.quaternion();
+            let (v, bg, ba) = (r.vel_world_mps, r.gyro_bias_rps, r.accel_bias_mps2);
+            writeln!(
+                w,
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                r.t_s, p.x, p.y, p.z, q.w, q.i, q.j, q.k, v.x, v.y, v.z, bg.x, bg.y, bg.z, ba.x, ba.y, ba.z
+            )?;
+        }
+        w.flush()
+    };
+    run(&mut w).map_err(io(path))
+}

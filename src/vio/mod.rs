@@ -1,0 +1,24 @@
+//! Visual-inertial data (feature `std`): the plain file formats that the simulator writes and the estimator reads,
+//! the smooth trajectory model, and the simulator.
+//!
+//! A dataset is a folder with four files (any tool may write them; the readers accept exactly this and reject
+//! anything else with the file, line and reason):
+//!
+//! - `imu.csv`: header `t_s,gx,gy,gz,ax,ay,az`; one row per sample, times strictly increasing; angular rate
+//!   (rad/s) and specific force (m/s²) in the IMU frame.
+//! - `features.csv`: header `t_s,feature_id,u,v`; one row per observation, distorted pixel coordinates; all rows
+//!   of one image share its `t_s` (camera clock), images in increasing time, a feature at most once per image.
+//! - `camera.yaml`: `image_width`, `image_height`, `intrinsics: [fx, fy, cx, cy]`,
+//!   `distortion: [k1, k2, p1, p2]` (OpenCV radial–tangential), `T_imu_cam` (16 numbers, row-major, the camera's
+//!   pose in the IMU frame: `p_imu = T_imu_cam · p_cam`), `time_offset_s` (`t_imu = t_cam + time_offset_s`),
+//!   `pixel_noise_px`, and an `imu:` map with `gyro_noise_density`, `accel_noise_density`, `gyro_random_walk`,
+//!   `accel_random_walk` (continuous densities, SI) and `gravity_mps2`. Other keys are ignored.
+//! - `groundtruth.csv`: header `t_s,px,py,pz,qw,qx,qy,qz,vx,vy,vz,bgx,bgy,bgz,bax,bay,baz`: the body (IMU) pose
+//!   in the world frame (z up; Hamilton quaternion, w first, body-to-world), world velocity, true biases.
+//!
+//! The world frame has z up and gravity `(0, 0, −gravity_mps2)`; the accelerometer measures
+//! `R_world_from_bodyᵀ·(a_world − g_world)`.
+
+pub mod files;
+pub mod sim;
+pub mod spline;

@@ -1,0 +1,269 @@
+//! Visual-inertial simulator on a real trajectory.
+//!
+//! 1. A [`PoseSpline`] through the trajectory file gives the true pose, velocity, acceleration and angular rate at
+//!    any time.
+//! 2. IMU at `imu_rate_hz` from the start of the spline: `ω_m = ω + b_g + n_g`,
+//!    `a_m = Rᵀ(a − g) + b_a + n_a` with `g = (0, 0, −gravity)`; white noise of standard deviation
+//!    `density·√rate` per sample, biases starting at zero and walking by `walk/√rate·N(0, 1)` per sample.
+//! 3. Camera at `camera_rate_hz` from the same start: every frame projects the landmark map into the camera
+//!    (`imu_from_cam` extrinsics, pinhole with radial–tangential distortion); a landmark is visible when its depth
+//!    is within `visible_depth_m` and its true pixel inside the image. Tracks seen in the previous frame are kept
+//!    first; when fewer than `features_per_frame` are visible, new landmarks are created at uniformly random pixels
+//!    with a depth uniform in `new_depth_m` (5–7 m in front of the camera). Each observation gets Gaussian pixel
+//!    noise of `pixel_noise_px`. A feature's id is its landmark's index.
+//! 4. Three random streams from the one seed (ChaCha8, streams 1, 2, 3): IMU noise, pixel noise, landmark creation,
+//!    so that changing one leaves the others unchanged.
+//!
+//! The camera clock is `t_cam = t_imu − time_offset_s`. The ground truth is written at the IMU times.
+
+use std::fmt;
+
+use nalgebra::{Isometry3, Matrix4, Vector2, Vector3};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use super::files::{CameraConfig, Dataset, Frame, GroundTruthRow, ImuNoise, ImuRow, Observation};
+use super::spline::{PoseSpline, TimedPose, TrajectoryError};
+use crate::camera::PinholeRadTan;
+use crate::lie::se3::pose_from_matrix;
+
+/// Settings of the simulator. [`SimConfig::default`] is the EuRoC set-up of the MSCKF issue.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimConfig {
+    /// IMU rate, Hz. Default 400.
+    pub imu_rate_hz: f64,
+    /// Camera rate, Hz. Default 10.
+    pub camera_rate_hz: f64,
+    /// The camera: size, intrinsics, distortion, extrinsics, time offset, pixel noise, and the IMU noise.
+    /// Default: EuRoC cam0 (752×480, its intrinsics, distortion and `T_BS`), time offset 0, 1 px, and the EuRoC
+    /// ADIS16448 densities.
+    pub camera: CameraConfig,
+    /// Features tracked per frame (new landmarks are made to reach it). Default 100.
+    pub features_per_frame: usize,
+    /// Depth range (m) of new landmarks. Default 5–7 m.
+    pub new_depth_m: (f64, f64),
+    /// Depth range (m) in which a landmark is visible. Default 0.1–7 m, wider than the new depths, so that a
+    /// landmark approached stays visible.
+    pub visible_depth_m: (f64, f64),
+    /// Knot spacing of the spline, s (at least the file's median pose spacing). Default 0.05.
+    pub knot_spacing_s: f64,
+}
+
+/// The EuRoC MAV cam0 extrinsics `T_BS` (camera in the IMU frame), row-major.
+pub const EUROC_T_IMU_CAM0: [f64; 16] = [
+    0.0148655429818,
+    -0.999880929698,
+    0.00414029679422,
+    -0.0216401454975,
+    0.999557249008,
+    0.0149672133247,
+    0.025715529948,
+    -0.064676986768,
+    -0.0257744366974,
+    0.00375618835797,
+    0.999660727178,
+    0.00981073058949,
+    0.0,
+    0.0,
+    0.0,
+    1.0,
+];
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        let imu_from_cam =
+            pose_from_matrix(&Matrix4::from_row_slice(&EUROC_T_IMU_CAM0)).unwrap_or_else(|_| Isometry3::identity());
+        SimConfig {
+            imu_rate_hz: 400.0,
+            camera_rate_hz: 10.0,
+            camera: CameraConfig {
+                image_width: 752,
+                image_height: 480,
+                camera: PinholeRadTan {
+                    fx: 458.654,
+                    fy: 457.296,
+                    cx: 367.215,
+                    cy: 248.375,
+                    distortion: [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05],
+                },
+                imu_from_cam,
+                time_offset_s: 0.0,
+                pixel_noise_px: 1.0,
+                imu: ImuNoise {
+                    gyro_noise_density: 1.6968e-4,
+                    accel_noise_density: 2.0e-3,
+                    gyro_random_walk: 1.9393e-5,
+                    accel_random_walk: 3.0e-3,
+                    gravity_mps2: 9.81,
+                },
+            },
+            features_per_frame: 100,
+            new_depth_m: (5.0, 7.0),
+            visible_depth_m: (0.1, 7.0),
+            knot_spacing_s: 0.05,
+        }
+    }
+}
+
+/// Why a simulation could not be made.
+#[derive(Debug)]
+pub enum SimError {
+    /// The trajectory is unusable.
+    Trajectory(TrajectoryError),
+    /// A setting is out of range; the text says which.
+    Config(String),
+}
+
+impl fmt::Display for SimError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SimError::Trajectory(e) => write!(f, "trajectory: {e}"),
+            SimError::Config(m) => write!(f, "simulator settings: {m}"),
+        }
+    }
+}
+
+impl std::error::Error for SimError {}
+
+/// A simulated dataset with what the files do not hold.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    /// The four files' contents.
+    pub dataset: Dataset,
+    /// Landmark positions in the world frame; a feature's id indexes this.
+    pub landmarks: Vec<Vector3<f64>>,
+    /// The spline the data came from.
+    pub spline: PoseSpline,
+}
+
+fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    let mut n = || -> f64 { StandardNormal.sample(rng) };
+    Vector3::new(n(), n(), n())
+}
+
+/// Simulates a dataset on a trajectory (module documentation).
+pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Result<Simulation, SimError> {
+    let positive = |v: f64| v > 0.0 && v.is_finite();
+    if !positive(config.imu_rate_hz) || !positive(config.camera_rate_hz) {
+        return Err(SimError::Config("rates must be positive".into()));
+    }
+    if config.features_per_frame == 0 {
+        return Err(SimError::Config("features_per_frame must be at least 1".into()));
+    }
+    let (d0, d1) = config.new_depth_m;
+    let (v0, v1) = config.visible_depth_m;
+    if !(positive(d0) && d1 >= d0 && positive(v0) && v1 >= d1 && d0 >= v0) {
+        return Err(SimError::Config("need 0 < visible min <= new min <= new max <= visible max".into()));
+    }
+    let spline = PoseSpline::fit(trajectory, config.knot_spacing_s).map_err(SimError::Trajectory)?;
+    let (t_start, t_end) = spline.time_span();
+    let cam = &config.camera;
+    let noise = &cam.imu;
+    let g_world = Vector3::new(0.0, 0.0, -noise.gravity_mps2);
+
+    let stream = |k: u64| {
+        let mut r = ChaCha8Rng::seed_from_u64(seed);
+        r.set_stream(k);
+        r
+    };
+    let (mut rng_imu, mut rng_pix, mut rng_map) = (stream(1), stream(2), stream(3));
+
+    // IMU and ground truth.
+    let rate = config.imu_rate_hz;
+    let n_imu = ((t_end - t_start) * rate).floor() as usize;
+    let (sg, sa) = (noise.gyro_noise_density * rate.sqrt(), noise.accel_noise_density * rate.sqrt());
+    let (wg, wa) = (noise.gyro_random_walk / rate.sqrt(), noise.accel_random_walk / rate.sqrt());
+    let mut imu = Vec::with_capacity(n_imu);
+    let mut groundtruth = Vec::with_capacity(n_imu);
+    let (mut bg, mut ba) = (Vector3::zeros(), Vector3::zeros());
+    for k in 0..n_imu {
+        let t = t_start + k as f64 / rate;
+        let s = spline.evaluate(t);
+        let specific = s.world_from_body.rotation.inverse() * (s.acc_world_mps2 - g_world);
+        imu.push(ImuRow {
+            t_s: t,
+            gyr_rps: s.omega_body_rps + bg + normal3(&mut rng_imu) * sg,
+            acc_mps2: specific + ba + normal3(&mut rng_imu) * sa,
+        });
+        groundtruth.push(GroundTruthRow {
+            t_s: t,
+            world_from_body: s.world_from_body,
+            vel_world_mps: s.vel_world_mps,
+            gyro_bias_rps: bg,
+            accel_bias_mps2: ba,
+        });
+        bg += normal3(&mut rng_imu) * wg;
+        ba += normal3(&mut rng_imu) * wa;
+    }
+
+    // Camera.
+    let (w, h) = (f64::from(cam.image_width), f64::from(cam.image_height));
+    let inside = |uv: &Vector2<f64>| uv.x >= 0.0 && uv.y >= 0.0 && uv.x < w && uv.y < h;
+    let mut landmarks: Vec<Vector3<f64>> = Vec::new();
+    let mut previous: Vec<u64> = Vec::new();
+    let mut frames = Vec::new();
+    let n_cam = ((t_end - t_start) * config.camera_rate_hz).floor() as usize;
+    for k in 0..n_cam {
+        let t_capture = t_start + k as f64 / config.camera_rate_hz;
+        let world_from_cam = spline.evaluate(t_capture).world_from_body * cam.imu_from_cam;
+        let cam_from_world = world_from_cam.inverse();
+        let project = |p: &Vector3<f64>| -> Option<Vector2<f64>> {
+            let pc = cam_from_world * nalgebra::Point3::from(*p);
+            if pc.z < v0 || pc.z > v1 {
+                return None;
+            }
+            cam.camera.project(&pc.coords).filter(|uv| inside(uv))
+        };
+        let mut chosen: Vec<(u64, Vector2<f64>)> = Vec::with_capacity(config.features_per_frame);
+        let mut taken = std::collections::HashSet::new();
+        for &id in &previous {
+            if chosen.len() == config.features_per_frame {
+                break;
+            }
+            if let Some(uv) = project(&landmarks[id as usize]) {
+                chosen.push((id, uv));
+                taken.insert(id);
+            }
+        }
+        for (id, p) in landmarks.iter().enumerate() {
+            if chosen.len() == config.features_per_frame {
+                break;
+            }
+            let id = id as u64;
+            if taken.contains(&id) {
+                continue;
+            }
+            if let Some(uv) = project(p) {
+                chosen.push((id, uv));
+            }
+        }
+        let mut attempts = 0;
+        while chosen.len() < config.features_per_frame && attempts < 100 * config.features_per_frame {
+            attempts += 1;
+            let uv = Vector2::new(rng_map.random::<f64>() * w, rng_map.random::<f64>() * h);
+            let depth = d0 + (d1 - d0) * rng_map.random::<f64>();
+            let Some(xy) = cam.camera.undistort(&uv) else { continue };
+            let p_cam = nalgebra::Point3::new(xy.x * depth, xy.y * depth, depth);
+            let p_world = (world_from_cam * p_cam).coords;
+            // Keep only points whose projection lands where it was drawn (the distortion is invertible there).
+            match project(&p_world) {
+                Some(back) if (back - uv).norm() < 1e-6 => {
+                    landmarks.push(p_world);
+                    chosen.push(((landmarks.len() - 1) as u64, back));
+                }
+                _ => continue,
+            }
+        }
+        previous = chosen.iter().map(|(id, _)| *id).collect();
+        let observations = chosen
+            .iter()
+            .map(|(id, uv)| {
+                let n = Vector2::new(StandardNormal.sample(&mut rng_pix), StandardNormal.sample(&mut rng_pix));
+                Observation { feature_id: *id, uv_px: uv + n * cam.pixel_noise_px }
+            })
+            .collect();
+        frames.push(Frame { t_cam_s: t_capture - cam.time_offset_s, observations });
+    }
+    Ok(Simulation { dataset: Dataset { imu, frames, camera: *cam, groundtruth: Some(groundtruth) }, landmarks, spline })
+}

@@ -1,0 +1,271 @@
+//! The VIO simulator and file formats: the spline's derivatives, the IMU signals against the ground truth, the
+//! projections, the track structure, the files' round trip and strictness, and OpenVINS's files read as written.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use liefuse::camera::PinholeRadTan;
+use liefuse::lie::so3;
+use liefuse::nalgebra::{Point3, UnitQuaternion, Vector2, Vector3};
+use liefuse::vio::files::{self, Dataset};
+use liefuse::vio::sim::{simulate, SimConfig};
+use liefuse::vio::spline::{read_trajectory, PoseSpline};
+
+fn shared() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data")
+}
+
+fn trajectory(name: &str) -> Vec<liefuse::vio::spline::TimedPose> {
+    read_trajectory(&shared().join("trajectories").join(name)).expect("trajectory")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("liefuse-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn spline_derivatives_match_finite_differences() {
+    let traj = trajectory("sim_udel_gore.txt");
+    let spline = PoseSpline::fit(&traj, 0.05).unwrap();
+    let (t0, t1) = spline.time_span();
+    let h = 1e-4;
+    let knot = spline.knot_spacing_s();
+    let segments = ((t1 - t0) / knot) as usize;
+    for k in 0..200 {
+        // Inside a segment (jerk jumps at the knots, where the difference of the velocity is first order only).
+        let t = t0 + ((k * segments / 200) as f64 + 0.37) * knot;
+        // Absolute times (1.5e9 s) have 2.4e-7 s steps: divide by the spacing actually represented.
+        let (ta, tb) = (t - h, t + h);
+        let span = tb - ta;
+        let (a, s, b) = (spline.evaluate(ta), spline.evaluate(0.5 * (ta + tb)), spline.evaluate(tb));
+        let v_fd = (b.world_from_body.translation.vector - a.world_from_body.translation.vector) / span;
+        let a_fd = (b.vel_world_mps - a.vel_world_mps) / span;
+        let w_fd = so3::log(&(a.world_from_body.rotation.inverse() * b.world_from_body.rotation)) / span;
+        assert!((v_fd - s.vel_world_mps).norm() < 1e-6 * (1.0 + s.vel_world_mps.norm()), "t {t}: velocity");
+        assert!((a_fd - s.acc_world_mps2).norm() < 1e-4 * (1.0 + s.acc_world_mps2.norm()), "t {t}: acceleration");
+        assert!((w_fd - s.omega_body_rps).norm() < 1e-5 * (1.0 + s.omega_body_rps.norm()), "t {t}: angular rate");
+    }
+}
+
+#[test]
+fn spline_follows_the_trajectory() {
+    // It approximates the file's poses (a cubic B-spline smooths); on the 20 Hz EuRoC V1_01 the deviation is small.
+    let traj = trajectory("euroc_mav_V1_01_easy.txt");
+    let spline = PoseSpline::fit(&traj, 0.05).unwrap();
+    let (t0, t1) = spline.time_span();
+    let (mut max_p, mut max_r) = (0.0f64, 0.0f64);
+    for pose in traj.iter().filter(|p| p.t_s >= t0 && p.t_s < t1) {
+        let s = spline.evaluate(pose.t_s);
+        max_p = max_p.max((s.world_from_body.translation.vector - pose.world_from_body.translation.vector).norm());
+        max_r = max_r.max(s.world_from_body.rotation.angle_to(&pose.world_from_body.rotation));
+    }
+    println!("V1_01: largest deviation {:.4} m, {:.3} deg", max_p, max_r.to_degrees());
+    assert!(max_p < 0.02 && max_r.to_degrees() < 1.0);
+}
+
+fn quiet() -> SimConfig {
+    let mut c = SimConfig::default();
+    c.camera.imu.gyro_noise_density = 0.0;
+    c.camera.imu.accel_noise_density = 0.0;
+    c.camera.imu.gyro_random_walk = 0.0;
+    c.camera.imu.accel_random_walk = 0.0;
+    c.camera.pixel_noise_px = 0.0;
+    c
+}
+
+#[test]
+fn noise_free_imu_integrates_to_the_ground_truth() {
+    // Specific force, gravity sign and frames: strapdown integration of the noise-free IMU over 3 s from the true
+    // state stays on the ground truth.
+    let sim = simulate(&trajectory("euroc_mav_V1_02_medium.txt"), &quiet(), 1).unwrap();
+    let (imu, gt) = (&sim.dataset.imu, sim.dataset.groundtruth.as_ref().unwrap());
+    let g = Vector3::new(0.0, 0.0, -9.81);
+    for start in [0usize, 4000, 12000] {
+        let mut q = gt[start].world_from_body.rotation;
+        let mut p = gt[start].world_from_body.translation.vector;
+        let mut v = gt[start].vel_world_mps;
+        for k in start..start + 1200 {
+            let dt = imu[k + 1].t_s - imu[k].t_s;
+            let q_next = q * so3::exp(&((imu[k].gyr_rps + imu[k + 1].gyr_rps) * (0.5 * dt)));
+            let a0 = q * imu[k].acc_mps2 + g;
+            let a1 = q_next * imu[k + 1].acc_mps2 + g;
+            p += v * dt + (a0 * 2.0 + a1) * (dt * dt / 6.0);
+            v += (a0 + a1) * (0.5 * dt);
+            q = q_next;
+        }
+        let end = &gt[start + 1200];
+        let (ep, er) = ((p - end.world_from_body.translation.vector).norm(), q.angle_to(&end.world_from_body.rotation));
+        println!("start {start}: after 3 s, {ep:.2e} m, {er:.2e} rad");
+        assert!(ep < 2e-3 && er < 1e-4);
+    }
+}
+
+#[test]
+fn features_are_projections_of_the_landmarks_with_tracks_across_frames() {
+    let config = quiet();
+    let sim = simulate(&trajectory("sim_udel_gore.txt"), &config, 2).unwrap();
+    let gt = sim.dataset.groundtruth.as_ref().unwrap();
+    let cam = &config.camera;
+    let mut lengths = std::collections::HashMap::<u64, usize>::new();
+    for (k, frame) in sim.dataset.frames.iter().enumerate() {
+        assert_eq!(frame.observations.len(), 100, "frame {k}");
+        // Camera frames fall on IMU samples here (400 = 40 × 10 Hz from the same start).
+        let row = &gt[k * 40];
+        assert!((row.t_s - frame.t_cam_s).abs() < 1e-9);
+        let cam_from_world = (row.world_from_body * cam.imu_from_cam).inverse();
+        for o in &frame.observations {
+            let pc = cam_from_world * Point3::from(sim.landmarks[o.feature_id as usize]);
+            let uv = cam.camera.project(&pc.coords).unwrap();
+            assert!((uv - o.uv_px).norm() < 1e-6, "frame {k}, feature {}", o.feature_id);
+            assert!(pc.z > 0.1 && pc.z <= 7.0);
+            *lengths.entry(o.feature_id).or_default() += 1;
+        }
+    }
+    let mean = lengths.values().sum::<usize>() as f64 / lengths.len() as f64;
+    println!("{} frames, {} landmarks, mean track length {mean:.1}", sim.dataset.frames.len(), lengths.len());
+    assert!(mean > 5.0);
+}
+
+#[test]
+fn noise_has_the_configured_size_and_streams_are_independent() {
+    let traj = trajectory("sim_udel_gore.txt");
+    let noisy = simulate(&traj, &SimConfig::default(), 3).unwrap();
+    let clean = simulate(&traj, &quiet(), 3).unwrap();
+    // Pixel noise: standard deviation 1 px per axis.
+    let mut sq = 0.0;
+    let mut n = 0usize;
+    for (a, b) in noisy.dataset.frames.iter().zip(&clean.dataset.frames).take(300) {
+        for (oa, ob) in a.observations.iter().zip(&b.observations) {
+            assert_eq!(oa.feature_id, ob.feature_id, "the landmark stream does not depend on the noise");
+            sq += (oa.uv_px - ob.uv_px).norm_squared();
+            n += 2;
+        }
+    }
+    let sigma = (sq / n as f64).sqrt();
+    assert!((sigma - 1.0).abs() < 0.02, "pixel noise {sigma}");
+    // Gyro white noise: density·√400 per sample.
+    let d: Vec<f64> =
+        noisy.dataset.imu.iter().zip(&clean.dataset.imu).take(4000).map(|(a, b)| a.gyr_rps.x - b.gyr_rps.x).collect();
+    let diff: Vec<f64> = d.windows(2).map(|w| w[1] - w[0]).collect();
+    let s = (diff.iter().map(|x| x * x).sum::<f64>() / diff.len() as f64 / 2.0).sqrt();
+    let expected = 1.6968e-4 * 20.0;
+    assert!((s / expected - 1.0).abs() < 0.05, "gyro noise {s} vs {expected}");
+    // The same seed gives the same data.
+    let again = simulate(&traj, &SimConfig::default(), 3).unwrap();
+    assert!(again.dataset == noisy.dataset, "same seed, different data");
+}
+
+#[test]
+fn files_round_trip_exactly() {
+    let mut traj = trajectory("euroc_mav_V1_01_easy.txt");
+    traj.truncate(200);
+    let sim = simulate(&traj, &SimConfig::default(), 4).unwrap();
+    let dir = temp_dir("roundtrip");
+    sim.dataset.write(&dir).unwrap();
+    let back = Dataset::read(&dir).unwrap();
+    // Compared field by field (a failure would otherwise print the whole dataset).
+    let (c1, c2) = (&back.camera, &sim.dataset.camera);
+    assert_eq!(
+        (c1.camera, c1.imu, c1.time_offset_s, c1.pixel_noise_px),
+        (c2.camera, c2.imu, c2.time_offset_s, c2.pixel_noise_px)
+    );
+    // T_imu_cam goes through a rotation matrix: equal to rounding.
+    let angle = so3::log(&(c1.imu_from_cam.rotation.inverse() * c2.imu_from_cam.rotation)).norm();
+    assert!(angle < 1e-12, "{angle:e}");
+    assert!((c1.imu_from_cam.translation.vector - c2.imu_from_cam.translation.vector).norm() < 1e-15);
+    assert!(back.frames == sim.dataset.frames, "features differ");
+    assert!(back.imu == sim.dataset.imu, "imu differs");
+    let (g1, g2) = (back.groundtruth.unwrap(), sim.dataset.groundtruth.unwrap());
+    assert_eq!(g1.len(), g2.len());
+    for (a, b) in g1.iter().zip(&g2) {
+        assert!(a.t_s == b.t_s && a.vel_world_mps == b.vel_world_mps && a.gyro_bias_rps == b.gyro_bias_rps);
+        assert!(a.world_from_body.translation == b.world_from_body.translation);
+        // The reader renormalises the quaternion: equal to rounding.
+        assert!(a.world_from_body.rotation.angle_to(&b.world_from_body.rotation) < 1e-15, "t {}", a.t_s);
+    }
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn readers_reject_anything_else_with_the_line() {
+    let dir = temp_dir("strict");
+    let e = files::read_imu(&write(&dir, "a.csv", "t,gx,gy,gz,ax,ay,az\n0,0,0,0,0,0,9.8\n")).unwrap_err();
+    assert!(e.to_string().contains(":1: header"), "{e}");
+    let e =
+        files::read_imu(&write(&dir, "b.csv", "t_s,gx,gy,gz,ax,ay,az\n0,0,0,0,0,0,9.8\n1,0,0,0,0,9.8\n")).unwrap_err();
+    assert!(e.to_string().contains(":3: 6 fields"), "{e}");
+    let e = files::read_imu(&write(&dir, "c.csv", "t_s,gx,gy,gz,ax,ay,az\n0,0,0,0,0,0,9.8\n1,nan,0,0,0,0,9.8\n"))
+        .unwrap_err();
+    assert!(e.to_string().contains(":3: gx = `nan` is not finite"), "{e}");
+    let e = files::read_imu(&write(&dir, "d.csv", "t_s,gx,gy,gz,ax,ay,az\n1,0,0,0,0,0,9.8\n0.5,0,0,0,0,0,9.8\n"))
+        .unwrap_err();
+    assert!(e.to_string().contains(":3: t_s = 0.5 does not increase"), "{e}");
+    let e = files::read_features(&write(&dir, "e.csv", "t_s,feature_id,u,v\n1,4,10,10\n1,4,11,11\n")).unwrap_err();
+    assert!(e.to_string().contains(":3: feature 4 appears twice"), "{e}");
+    let e = files::read_features(&write(&dir, "f.csv", "t_s,feature_id,u,v\n1,4,10,10\n2,5,11,11\n1.5,6,1,1\n"))
+        .unwrap_err();
+    assert!(e.to_string().contains(":4: t_s = 1.5 is earlier"), "{e}");
+    let e = files::read_features(&write(&dir, "g.csv", "t_s,feature_id,u,v\n1,-4,10,10\n")).unwrap_err();
+    assert!(e.to_string().contains("not a non-negative integer"), "{e}");
+    let good = std::fs::read_to_string(shared().join("openvins-sim/udel_gore_s1/camera.yaml")).unwrap();
+    assert!(files::read_camera(&write(&dir, "ok.yaml", &good)).is_ok());
+    let bad = good.replace("T_imu_cam: [0.01486554298204861", "T_imu_cam: [0.5");
+    let e = files::read_camera(&write(&dir, "h.yaml", &bad)).unwrap_err();
+    assert!(e.to_string().contains("not a rigid motion"), "{e}");
+    let bad = good.replace("  accel_random_walk: 0.003", "");
+    let e = files::read_camera(&write(&dir, "i.yaml", &bad)).unwrap_err();
+    assert!(e.to_string().contains("accel_random_walk"), "{e}");
+    let bad = good.replace("intrinsics: [458.654,", "intrinsics: [");
+    assert!(files::read_camera(&write(&dir, "j.yaml", &bad)).unwrap_err().to_string().contains("intrinsics"));
+    let e = Dataset::read(&dir.join("missing")).unwrap_err();
+    assert!(e.to_string().contains("cannot open"), "{e}");
+}
+
+#[test]
+fn openvins_files_are_read_as_written() {
+    // The run of OpenVINS's simulator in ../shared/data/openvins-sim, decompressed with gzip.
+    let src = shared().join("openvins-sim/udel_gore_s1");
+    let dir = temp_dir("openvins");
+    for name in ["imu.csv", "features.csv", "groundtruth.csv"] {
+        let out = std::process::Command::new("gzip").arg("-dc").arg(src.join(format!("{name}.gz"))).output().unwrap();
+        assert!(out.status.success());
+        std::fs::write(dir.join(name), out.stdout).unwrap();
+    }
+    std::fs::copy(src.join("camera.yaml"), dir.join("camera.yaml")).unwrap();
+    let d = Dataset::read(&dir).unwrap();
+    assert_eq!(d.frames.len(), 1702, "camera updates of openvins_summary.txt");
+    assert_eq!((d.camera.image_width, d.camera.image_height), (752, 480));
+    assert_eq!(d.camera.camera.fx, 458.654);
+    let sim = SimConfig::default();
+    assert!(d.camera.imu_from_cam.rotation.angle_to(&sim.camera.imu_from_cam.rotation) < 1e-9);
+    assert!((d.camera.imu_from_cam.translation.vector - sim.camera.imu_from_cam.translation.vector).norm() < 1e-9);
+    assert!(d.frames.iter().all(|f| f.observations.len() <= 100));
+    // Its camera times are not on the IMU grid, and its IMU is consistent with its ground truth at the start.
+    let gt = d.groundtruth.as_ref().unwrap();
+    assert_eq!(gt.len(), d.imu.len());
+    let q0: UnitQuaternion<f64> = gt[0].world_from_body.rotation;
+    let f = q0 * d.imu[0].acc_mps2 + Vector3::new(0.0, 0.0, -9.81);
+    let a_fd = (gt[2].vel_world_mps - gt[0].vel_world_mps) / (gt[2].t_s - gt[0].t_s);
+    assert!((f - a_fd).norm() < 0.5, "specific force + gravity {f} vs acceleration {a_fd}");
+}
+
+#[test]
+fn undistort_inverts_the_distortion() {
+    let c = SimConfig::default().camera.camera;
+    let cam: PinholeRadTan<f64> = c;
+    for (u, v) in [(0.0, 0.0), (751.0, 479.0), (367.0, 248.0), (100.0, 400.0)] {
+        let uv = Vector2::new(u, v);
+        let xy = cam.undistort(&uv).unwrap();
+        let back = cam.project(&Vector3::new(xy.x, xy.y, 1.0)).unwrap();
+        assert!((back - uv).norm() < 1e-9, "{uv}: {back}");
+    }
+}
