@@ -11,11 +11,14 @@
 //! - [`lie`]: the groups SO(3) and SE(3): exp, log, hat/vee, adjoints, left and right Jacobians and inverses.
 //! - [`attitude`]: the intrinsic unscented Kalman filter on SO(3)×R³ of Kang 2018 (orientation and gyro bias),
 //!   whose measurement is the solution of Wahba's problem with its analytic covariance.
+//! - [`camera`]: the pinhole camera with radial–tangential distortion.
+//! - [`msckf`]: the parts of the MSCKF of Shelley 2014 (propagation, measurement, triangulation, null space, χ² gate).
 //! - [`calib`]: sensor calibration: two-frame `A_i·X = Y·B_i` calibration on SE(3) by the local geometric and
 //!   stochastic global algorithms of Kang 2018.
 //!
 //! - [`glam`] (feature `glam`): conversions to and from glam types.
 //! - [`replay`] (feature `mcap`): MCAP log replay, ROS 2 and JSON messages in, estimates out.
+//! - [`vio`] (feature `std`): the VIO file formats, the trajectory spline and the simulator.
 //!
 //! ## Conventions
 //!
@@ -48,6 +51,8 @@
 //!   decomposition*, J. Astronautical Sciences 36(3), 1988.
 //! - \[Shuster81\] M. D. Shuster, S. D. Oh, *Three-axis attitude determination from vector observations*,
 //!   J. Guidance and Control 4(1), 1981.
+//! - \[Shelley14\] M. A. Shelley, *Monocular Visual Inertial Odometry on a Mobile Device*, Master's thesis, TU
+//!   München, 2014. The MSCKF modules cite its equations.
 //! - \[Bucy68\] R. S. Bucy, P. D. Joseph, *Filtering for Stochastic Processes with Applications to Guidance*, 1968
 //!   (the Joseph form of the covariance update).
 #![cfg_attr(not(feature = "std"), no_std)]
@@ -65,6 +70,7 @@ pub mod camera;
 pub mod glam;
 pub mod lie;
 mod linalg;
+pub mod msckf;
 #[cfg(feature = "mcap")]
 pub mod replay;
 mod trig;

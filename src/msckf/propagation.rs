@@ -1,0 +1,159 @@
+//! IMU propagation of the MSCKF (Shelley 2014 Sec. 6.3, App. B), in the crate's conventions: Hamilton quaternion
+//! `world_from_body`, world-frame (left) orientation error `R = Exp(δθ)·R̂` (the thesis's global error, Eq. (6.31)),
+//! error order `[δθ, δp, δv, δb_g, δb_a]`.
+//!
+//! The IMU shape matrices of the thesis (`T_g`, `T_s`, `T_a`) are identity and zero here (a follow-up adds them);
+//! the estimated rates are then `ω̂ = ω_m − b̂_g` and `â = a_m − b̂_a` (Eqs. (6.8), (6.18)).
+
+use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
+
+use crate::lie::so3;
+use crate::{c, Real};
+
+/// The 15×15 error-state transition of one step.
+pub type Matrix15<T> = SMatrix<T, 15, 15>;
+
+/// The IMU part of the state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuState<T: Real> {
+    /// Time, s (IMU clock).
+    pub t_s: T,
+    /// Orientation, body to world.
+    pub world_from_body: UnitQuaternion<T>,
+    /// Position of the body (IMU) origin in the world frame, m.
+    pub pos_world_m: Vector3<T>,
+    /// Velocity in the world frame, m/s.
+    pub vel_world_mps: Vector3<T>,
+    /// Gyro bias, rad/s.
+    pub gyro_bias_rps: Vector3<T>,
+    /// Accelerometer bias, m/s².
+    pub accel_bias_mps2: Vector3<T>,
+}
+
+/// One IMU reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuReading<T: Real> {
+    /// Time, s (IMU clock).
+    pub t_s: T,
+    /// Angular rate, rad/s, body frame.
+    pub gyr_rps: Vector3<T>,
+    /// Specific force, m/s², body frame.
+    pub acc_mps2: Vector3<T>,
+}
+
+impl<T: Real> ImuReading<T> {
+    /// The reading at `t` between `self` and `next`, linearly interpolated (Shelley 2014 Sec. 7.2.2).
+    pub fn interpolate(&self, next: &Self, t_s: T) -> Self {
+        let span = next.t_s - self.t_s;
+        let s = if span > T::zero() { ((t_s - self.t_s) / span).max(T::zero()).min(T::one()) } else { T::one() };
+        ImuReading {
+            t_s,
+            gyr_rps: self.gyr_rps + (next.gyr_rps - self.gyr_rps) * s,
+            acc_mps2: self.acc_mps2 + (next.acc_mps2 - self.acc_mps2) * s,
+        }
+    }
+}
+
+/// Continuous noise densities of the IMU (SI).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuNoiseDensities<T> {
+    /// Gyro white noise, rad/s/√Hz.
+    pub gyro: T,
+    /// Accelerometer white noise, m/s²/√Hz.
+    pub accel: T,
+    /// Gyro bias random walk, rad/s²/√Hz.
+    pub gyro_walk: T,
+    /// Accelerometer bias random walk, m/s³/√Hz.
+    pub accel_walk: T,
+}
+
+/// `dq/dt = ½·q ⊗ (0, ω)`, as a quaternion.
+fn q_dot<T: Real>(q: &Quaternion<T>, omega: &Vector3<T>) -> Quaternion<T> {
+    q * Quaternion::new(T::zero(), omega.x, omega.y, omega.z) * c::<T>(0.5)
+}
+
+/// One propagation step from `a` to `b` (`dt = b.t − a.t > 0`), gravity `g_world` (e.g. `(0, 0, −9.81)`).
+///
+/// Orientation: the relative rotation by 4th-order Runge–Kutta on `dq/dt = ½ q ⊗ ω̂(t)` with `ω̂` linear between
+/// the readings (Eqs. (6.11)–(6.17), Hamilton form). Velocity and position: the trapezoidal "lever arm" terms
+/// `ŝ = Δt/2·(ΔR·â_b + â_a)`, `ŷ = Δt/2·ŝ` (Eqs. (6.29)–(6.30)), `v' = v + R·ŝ + gΔt` (6.24),
+/// `p' = p + vΔt + R·ŷ + ½gΔt²` (6.26). Returns the new state and the transition `Φ` (Eqs. (6.37)–(6.40), App. B
+/// with the signs of the rotation-induced terms corrected as in the digest: `Φ_{v,x} = D_{v,x} − Δt/2·[f_b]×·Φ_{θ,x}`,
+/// `Φ_{p,x} = Δt/2·Φ_{v,x}`).
+pub fn propagate<T: Real>(
+    state: &ImuState<T>,
+    a: &ImuReading<T>,
+    b: &ImuReading<T>,
+    g_world: &Vector3<T>,
+) -> (ImuState<T>, Matrix15<T>) {
+    let dt = b.t_s - a.t_s;
+    let half = c::<T>(0.5);
+    let (w_a, w_b) = (a.gyr_rps - state.gyro_bias_rps, b.gyr_rps - state.gyro_bias_rps);
+    let w_m = (w_a + w_b) * half;
+    // RK4 of the relative rotation from the body at a.
+    let q0 = Quaternion::identity();
+    let k1 = q_dot(&q0, &w_a);
+    let k2 = q_dot(&(q0 + k1 * (dt * half)), &w_m);
+    let k3 = q_dot(&(q0 + k2 * (dt * half)), &w_m);
+    let k4 = q_dot(&(q0 + k3 * dt), &w_b);
+    let dq = UnitQuaternion::new_normalize(q0 + (k1 + k2 * c::<T>(2.0) + k3 * c::<T>(2.0) + k4) * (dt / c::<T>(6.0)));
+    let r_a = state.world_from_body.to_rotation_matrix().into_inner();
+    let q_b = UnitQuaternion::new_normalize((state.world_from_body * dq).into_inner());
+    let r_b = q_b.to_rotation_matrix().into_inner();
+    let (acc_a, acc_b) = (a.acc_mps2 - state.accel_bias_mps2, b.acc_mps2 - state.accel_bias_mps2);
+    let dr = dq.to_rotation_matrix().into_inner();
+    let s = (dr * acc_b + acc_a) * (dt * half);
+    let y = s * (dt * half);
+    let next = ImuState {
+        t_s: b.t_s,
+        world_from_body: q_b,
+        pos_world_m: state.pos_world_m + state.vel_world_mps * dt + r_a * y + g_world * (dt * dt * half),
+        vel_world_mps: state.vel_world_mps + r_a * s + g_world * dt,
+        gyro_bias_rps: state.gyro_bias_rps,
+        accel_bias_mps2: state.accel_bias_mps2,
+    };
+    // Transition (App. B, trapezoidal, T_g = T_a = I, T_s = 0).
+    let sum = r_b + r_a;
+    let f_b = r_b * acc_b;
+    let phi_q_bg = sum * (-dt * half); // (B.49)
+    let phi_v_bg = -so3::hat(&f_b) * phi_q_bg * (dt * half); // (B.50)
+    let phi_v_ba = sum * (-dt * half); // (B.53), direct term; Φ_{θ,b_a} = 0 without T_s
+    let mut phi = Matrix15::identity();
+    let set = |m: &mut Matrix15<T>, r: usize, col: usize, block: &Matrix3<T>| {
+        m.fixed_view_mut::<3, 3>(r, col).copy_from(block);
+    };
+    set(&mut phi, 0, 9, &phi_q_bg);
+    set(&mut phi, 3, 0, &-so3::hat(&(r_a * y))); // Φ_pq (6.38)
+    set(&mut phi, 3, 6, &(Matrix3::identity() * dt));
+    set(&mut phi, 3, 9, &(phi_v_bg * (dt * half)));
+    set(&mut phi, 3, 12, &(phi_v_ba * (dt * half)));
+    set(&mut phi, 6, 0, &-so3::hat(&(r_a * s))); // Φ_vq (6.38)
+    set(&mut phi, 6, 9, &phi_v_bg);
+    set(&mut phi, 6, 12, &phi_v_ba);
+    (next, phi)
+}
+
+/// The discrete process noise of one step, `Q_d = Δt/2·(Φ·N_c·Φᵀ + N_c)` (Eq. (6.44) with its parentheses
+/// restored), `N_c = diag(σ_g²I, 0, σ_a²I, σ_wg²I, σ_wa²I)` (6.41)–(6.42).
+pub fn process_noise<T: Real>(phi: &Matrix15<T>, noise: &ImuNoiseDensities<T>, dt: T) -> Matrix15<T> {
+    let mut n = Matrix15::zeros();
+    for i in 0..3 {
+        n[(i, i)] = noise.gyro * noise.gyro;
+        n[(6 + i, 6 + i)] = noise.accel * noise.accel;
+        n[(9 + i, 9 + i)] = noise.gyro_walk * noise.gyro_walk;
+        n[(12 + i, 12 + i)] = noise.accel_walk * noise.accel_walk;
+    }
+    let q = (phi * n * phi.transpose() + n) * (dt * c::<T>(0.5));
+    (q + q.transpose()) * c::<T>(0.5)
+}
+
+/// Applies an error-state correction `[δθ, δp, δv, δb_g, δb_a]` to the IMU state (Eq. (6.97)): `R ← Exp(δθ)·R`,
+/// the rest additive.
+pub fn correct<T: Real>(state: &mut ImuState<T>, dx: &SMatrix<T, 15, 1>) {
+    let part = |i: usize| Vector3::new(dx[i], dx[i + 1], dx[i + 2]);
+    state.world_from_body = UnitQuaternion::new_normalize((so3::exp(&part(0)) * state.world_from_body).into_inner());
+    state.pos_world_m += part(3);
+    state.vel_world_mps += part(6);
+    state.gyro_bias_rps += part(9);
+    state.accel_bias_mps2 += part(12);
+}
