@@ -57,6 +57,21 @@ enum Command {
         /// The MCAP file.
         input: PathBuf,
     },
+    /// Run the MSCKF on a dataset folder (imu.csv, features.csv, camera.yaml, groundtruth.csv); print the errors
+    /// and write estimate.csv (one row per camera frame) into the folder.
+    Vio {
+        /// The dataset folder.
+        dir: PathBuf,
+        /// Also write the figures as JSON here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Clones in the window.
+        #[arg(long, default_value_t = 11)]
+        window: usize,
+        /// Do not estimate the camera-IMU extrinsics and time offset.
+        #[arg(long)]
+        no_calibration: bool,
+    },
     /// Simulate a visual-inertial dataset on a trajectory file: imu.csv, features.csv, camera.yaml and
     /// groundtruth.csv (IMU 400 Hz, camera 10 Hz, EuRoC cam0 and ADIS16448 noise, 100 features per frame).
     SimVio {
@@ -146,6 +161,62 @@ fn print_summary(s: &Summary) {
     println!("wrote {} estimates; {:.3} s, {:.0} messages/s", s.estimates_written, s.elapsed_s, s.rate_per_s());
 }
 
+/// `liefuse vio`: exit code 0; 1 when the run stopped on the data; 2 when the folder cannot be read.
+fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, window: usize, no_calibration: bool) -> ExitCode {
+    use liefuse::vio::{files, run};
+    let dataset = match files::Dataset::read(dir) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let options = run::RunOptions {
+        window,
+        estimate_extrinsics: !no_calibration,
+        estimate_time_offset: !no_calibration,
+        ..run::RunOptions::default()
+    };
+    let result = match run::run(&dataset, &options) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let s = &result.stats;
+    println!(
+        "{} frames: position RMSE {:.4} m, orientation RMSE {:.3} deg, NEES orientation {:.2}, position {:.2}",
+        result.frames,
+        result.position_rmse_m,
+        result.orientation_rmse_deg,
+        result.nees_orientation,
+        result.nees_position
+    );
+    println!(
+        "update per frame: median {:.3} ms, p99 {:.3} ms; tracks {} used {} not triangulated {} rejected {}",
+        result.update_ms_median, result.update_ms_p99, s.tracks, s.used, s.not_triangulated, s.rejected
+    );
+    println!("time offset {:.6} s", result.time_offset_s);
+    let est = dir.join("estimate.csv");
+    if let Err(e) = files::write_groundtruth(&est, &result.estimates) {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
+    if let Some(out) = out {
+        let json = format!(
+            "{{\"frames\": {}, \"position_rmse_m\": {}, \"orientation_rmse_deg\": {}, \"nees_orientation\": {}, \"nees_position\": {}, \"update_ms_median\": {}, \"update_ms_p99\": {}, \"time_offset_s\": {}}}\n",
+            result.frames, result.position_rmse_m, result.orientation_rmse_deg, result.nees_orientation,
+            result.nees_position, result.update_ms_median, result.update_ms_p99, result.time_offset_s
+        );
+        if let Err(e) = std::fs::write(out, json) {
+            eprintln!("error: {}: {e}", out.display());
+            return ExitCode::from(2);
+        }
+    }
+    ExitCode::SUCCESS
+}
+
 /// `liefuse sim-vio`: exit code 0, or 2 when the trajectory cannot be used or the folder cannot be written.
 fn sim_vio(
     trajectory: &std::path::Path,
@@ -197,6 +268,7 @@ fn sim_vio(
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::Vio { dir, out, window, no_calibration } => vio(&dir, out.as_deref(), window, no_calibration),
         Command::SimVio { trajectory, seed, out, features, pixel_noise } => {
             sim_vio(&trajectory, seed, &out, features, pixel_noise)
         }

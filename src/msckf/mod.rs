@@ -9,5 +9,6 @@
 //! (body→global in the thesis) read as our `R_wb`.
 
 pub mod chi2;
+pub mod filter;
 pub mod measurement;
 pub mod propagation;

@@ -20,5 +20,6 @@
 //! `R_world_from_bodyᵀ·(a_world − g_world)`.
 
 pub mod files;
+pub mod run;
 pub mod sim;
 pub mod spline;

@@ -1,0 +1,735 @@
+//! The MSCKF filter: state, clone window, augmentation, update and marginalisation (Shelley 2014 Secs. 6.2–6.6),
+//! with fixed-capacity storage: at most `N` clones and an error state of at most `D` entries (`D ≥ 22 + 6N`), all
+//! inline (no heap). Matrix products run on views of that storage with `gemm`, so nothing allocates.
+//!
+//! Error-state layout (0-based): `δθ 0..3, δp 3..6, δv 6..9, δb_g 9..12, δb_a 12..15`, then the optional
+//! calibration blocks in this order when enabled: extrinsic rotation `δφ` (3) and translation `δp_bc` (3), time
+//! offset `δt_d` (1); then the clones, `(δθ_i, δp_i)` each (6). A disabled block has no entries, so adding a block
+//! is a configuration change ([`Layout`]).
+//!
+//! The time offset enters as in Li and Mourikis (2014): a clone is taken at `t_cam + t_d`, and its Jacobian with
+//! respect to `t_d` is `(ω_world, v_world)` at that instant; the measurement then depends on `t_d` only through the
+//! clones' correlations.
+
+use core::fmt;
+
+use nalgebra::{Dyn, Isometry3, SMatrix, Translation3, UnitQuaternion, Vector2, Vector3};
+
+use super::chi2::chi2_95;
+use super::measurement::{nullspace_project, pixel_jacobians, triangulate, TriangulationConfig};
+use super::propagation::{process_noise, propagate, ImuNoiseDensities, ImuReading, ImuState};
+use crate::camera::PinholeRadTan;
+use crate::lie::so3;
+use crate::{c, Real};
+
+/// Where each block of the error state starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    /// Extrinsic rotation `δφ` (3), when estimated.
+    pub extrinsic_rotation: Option<usize>,
+    /// Extrinsic translation (3), when estimated.
+    pub extrinsic_translation: Option<usize>,
+    /// Time offset (1), when estimated.
+    pub time_offset: Option<usize>,
+    /// First entry of the clones.
+    pub clones: usize,
+}
+
+impl Layout {
+    /// The layout for the enabled blocks.
+    pub fn new(estimate_extrinsics: bool, estimate_time_offset: bool) -> Self {
+        let mut next = 15;
+        let mut take = |on: bool, n: usize| {
+            on.then(|| {
+                let at = next;
+                next += n;
+                at
+            })
+        };
+        let extrinsic_rotation = take(estimate_extrinsics, 3);
+        let extrinsic_translation = take(estimate_extrinsics, 3);
+        let time_offset = take(estimate_time_offset, 1);
+        Layout { extrinsic_rotation, extrinsic_translation, time_offset, clones: next }
+    }
+}
+
+/// Settings of the filter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MsckfConfig<T> {
+    /// IMU noise densities.
+    pub imu_noise: ImuNoiseDensities<T>,
+    /// Gravity, m/s² (world z up).
+    pub gravity_mps2: T,
+    /// Pixel noise standard deviation, px.
+    pub pixel_noise_px: T,
+    /// Estimate the camera–IMU rotation and translation.
+    pub estimate_extrinsics: bool,
+    /// Estimate the camera–IMU time offset.
+    pub estimate_time_offset: bool,
+    /// Reject a feature whose NIS exceeds the χ² 95% quantile (with the pixel noise, errata 3).
+    pub chi2_gate: bool,
+    /// Triangulation settings.
+    pub triangulation: TriangulationConfig<T>,
+}
+
+/// Why a call failed; the filter is unchanged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MsckfError {
+    /// `D` is too small for `N` clones with the enabled blocks.
+    Capacity,
+    /// A reading's time does not increase, or a value is not finite.
+    BadInput,
+    /// The window holds `N` clones already; marginalise first.
+    WindowFull,
+    /// A clone id is not in the window.
+    UnknownClone,
+    /// The covariance lost positive definiteness (the update was discarded).
+    Numerical,
+}
+
+impl fmt::Display for MsckfError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            MsckfError::Capacity => "the error-state capacity D is below 22 + 6N for the enabled blocks",
+            MsckfError::BadInput => "an IMU reading is not after the previous one, or not finite",
+            MsckfError::WindowFull => "the clone window is full",
+            MsckfError::UnknownClone => "an observation names a clone that is not in the window",
+            MsckfError::Numerical => "the update lost positive definiteness and was discarded",
+        })
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for MsckfError {}
+
+/// A cloned IMU pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClonedPose<T: Real> {
+    /// Identifier given at augmentation (e.g. the frame index).
+    pub id: u64,
+    /// IMU-clock time of the clone (`t_cam + t_d`), s.
+    pub t_s: T,
+    /// The IMU pose then.
+    pub world_from_body: Isometry3<T>,
+}
+
+/// One observation of a feature: the clone and the distorted pixel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackObservation<T: Real> {
+    /// The clone's id.
+    pub clone_id: u64,
+    /// The pixel.
+    pub uv_px: Vector2<T>,
+}
+
+/// What an update did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpdateStats {
+    /// Tracks offered.
+    pub tracks: usize,
+    /// Tracks used.
+    pub used: usize,
+    /// Tracks that could not be triangulated.
+    pub not_triangulated: usize,
+    /// Tracks rejected by the χ² gate.
+    pub rejected: usize,
+    /// Rows of the stacked residual before compression.
+    pub rows: usize,
+}
+
+/// The MSCKF with at most `N` clones and an error state of at most `D` entries.
+#[derive(Clone)]
+pub struct Msckf<T: Real, const N: usize, const D: usize> {
+    config: MsckfConfig<T>,
+    layout: Layout,
+    camera: PinholeRadTan<T>,
+    imu: ImuState<T>,
+    imu_from_cam: Isometry3<T>,
+    time_offset_s: T,
+    clones: [Option<ClonedPose<T>>; N],
+    n_clones: usize,
+    last_reading: ImuReading<T>,
+    cov: SMatrix<T, D, D>,
+    // Workspaces.
+    work_a: SMatrix<T, D, D>,
+    work_b: SMatrix<T, D, D>,
+    // The compressed measurement: an upper-triangular system [T_H | r] of at most D rows.
+    comp_h: SMatrix<T, D, D>,
+    comp_r: SMatrix<T, D, 1>,
+}
+
+/// Symmetric positive-definite check and Cholesky factor (lower) of the leading `n×n` block, in place.
+fn cholesky_in_place<T: Real, S: nalgebra::StorageMut<T, Dyn, Dyn>>(a: &mut nalgebra::Matrix<T, Dyn, Dyn, S>) -> bool {
+    let n = a.nrows();
+    for j in 0..n {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= a[(j, k)] * a[(j, k)];
+        }
+        if !(d > T::zero() && d.is_finite()) {
+            return false;
+        }
+        let l = d.sqrt();
+        a[(j, j)] = l;
+        for i in (j + 1)..n {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= a[(i, k)] * a[(j, k)];
+            }
+            a[(i, j)] = s / l;
+        }
+        for i in 0..j {
+            a[(i, j)] = T::zero();
+        }
+    }
+    true
+}
+
+/// `out ← α·a·bᵀ + β·out` without allocating (nalgebra's `transpose` of a dynamic view would).
+fn gemm_abt<T, S1, S2, S3>(
+    out: &mut nalgebra::Matrix<T, Dyn, Dyn, S1>,
+    alpha: T,
+    a: &nalgebra::Matrix<T, Dyn, Dyn, S2>,
+    b: &nalgebra::Matrix<T, Dyn, Dyn, S3>,
+    beta: T,
+) where
+    T: Real,
+    S1: nalgebra::StorageMut<T, Dyn, Dyn>,
+    S2: nalgebra::Storage<T, Dyn, Dyn>,
+    S3: nalgebra::Storage<T, Dyn, Dyn>,
+{
+    let (rows, cols, inner) = (a.nrows(), b.nrows(), a.ncols());
+    for j in 0..cols {
+        for i in 0..rows {
+            let mut s = T::zero();
+            for k in 0..inner {
+                s += a[(i, k)] * b[(j, k)];
+            }
+            out[(i, j)] = alpha * s + beta * out[(i, j)];
+        }
+    }
+}
+
+impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
+    /// A filter at `initial` with the diagonal covariance of the standard deviations given (orientation rad,
+    /// position m, velocity m/s, gyro bias rad/s, accelerometer bias m/s², extrinsic rotation rad and translation
+    /// m, time offset s).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        config: MsckfConfig<T>,
+        camera: PinholeRadTan<T>,
+        imu_from_cam: Isometry3<T>,
+        time_offset_s: T,
+        initial: ImuState<T>,
+        initial_reading: ImuReading<T>,
+        std_devs: [T; 8],
+    ) -> Result<Self, MsckfError> {
+        let layout = Layout::new(config.estimate_extrinsics, config.estimate_time_offset);
+        if layout.clones + 6 * N > D {
+            return Err(MsckfError::Capacity);
+        }
+        let mut cov = SMatrix::<T, D, D>::zeros();
+        let mut set = |start: usize, n: usize, s: T| {
+            for i in start..start + n {
+                cov[(i, i)] = s * s;
+            }
+        };
+        set(0, 3, std_devs[0]);
+        set(3, 3, std_devs[1]);
+        set(6, 3, std_devs[2]);
+        set(9, 3, std_devs[3]);
+        set(12, 3, std_devs[4]);
+        if let Some(i) = layout.extrinsic_rotation {
+            set(i, 3, std_devs[5]);
+        }
+        if let Some(i) = layout.extrinsic_translation {
+            set(i, 3, std_devs[6]);
+        }
+        if let Some(i) = layout.time_offset {
+            set(i, 1, std_devs[7]);
+        }
+        Ok(Msckf {
+            config,
+            layout,
+            camera,
+            imu: initial,
+            imu_from_cam,
+            time_offset_s,
+            clones: [None; N],
+            n_clones: 0,
+            last_reading: initial_reading,
+            cov,
+            work_a: SMatrix::zeros(),
+            work_b: SMatrix::zeros(),
+            comp_h: SMatrix::zeros(),
+            comp_r: SMatrix::zeros(),
+        })
+    }
+
+    /// The active error-state dimension.
+    pub fn dim(&self) -> usize {
+        self.layout.clones + 6 * self.n_clones
+    }
+
+    /// The IMU state.
+    pub fn imu_state(&self) -> &ImuState<T> {
+        &self.imu
+    }
+
+    /// The estimated camera pose in the IMU frame.
+    pub fn imu_from_cam(&self) -> &Isometry3<T> {
+        &self.imu_from_cam
+    }
+
+    /// The estimated time offset, s (`t_imu = t_cam + t_d`).
+    pub fn time_offset_s(&self) -> T {
+        self.time_offset_s
+    }
+
+    /// The covariance of the first 15 entries (IMU error state).
+    pub fn imu_covariance(&self) -> SMatrix<T, 15, 15> {
+        self.cov.fixed_view::<15, 15>(0, 0).into_owned()
+    }
+
+    /// The clones in the window, oldest first.
+    pub fn clones(&self) -> impl Iterator<Item = &ClonedPose<T>> {
+        self.clones.iter().take(self.n_clones).flatten()
+    }
+
+    /// The number of clones.
+    pub fn clone_count(&self) -> usize {
+        self.n_clones
+    }
+
+    /// Propagates to the reading's time with the previous reading (Shelley 2014 Sec. 6.3); the covariance by
+    /// blocks, `P_II ← Φ P_II Φᵀ + Q`, `P_IR ← Φ P_IR` (O(dim), not O(dim³)).
+    pub fn propagate(&mut self, reading: &ImuReading<T>) -> Result<(), MsckfError> {
+        let finite = reading.gyr_rps.iter().chain(reading.acc_mps2.iter()).all(|v| v.is_finite());
+        if reading.t_s <= self.last_reading.t_s || !reading.t_s.is_finite() || !finite {
+            return Err(MsckfError::BadInput);
+        }
+        let g = Vector3::new(T::zero(), T::zero(), -self.config.gravity_mps2);
+        let (next, phi) = propagate(&self.imu, &self.last_reading, reading, &g);
+        let dt = reading.t_s - self.last_reading.t_s;
+        let q = process_noise(&phi, &self.config.imu_noise, dt);
+        let dim = self.dim();
+        let p_ii: SMatrix<T, 15, 15> = self.cov.fixed_view::<15, 15>(0, 0).into_owned();
+        let p_ii = phi * p_ii * phi.transpose() + q;
+        self.cov.fixed_view_mut::<15, 15>(0, 0).copy_from(&((p_ii + p_ii.transpose()) * c::<T>(0.5)));
+        if dim > 15 {
+            let rest = dim - 15;
+            // work_b[0..15, 0..rest] = Φ · P_IR
+            {
+                let src = self.cov.view((0, 15), (15, rest));
+                let mut dst = self.work_b.view_mut((0, 0), (15, rest));
+                dst.gemm(T::one(), &phi, &src, T::zero());
+            }
+            for i in 0..15 {
+                for j in 0..rest {
+                    let v = self.work_b[(i, j)];
+                    self.cov[(i, 15 + j)] = v;
+                    self.cov[(15 + j, i)] = v;
+                }
+            }
+        }
+        self.imu = next;
+        self.last_reading = *reading;
+        Ok(())
+    }
+
+    /// Clones the current IMU pose (Eqs. (6.45)–(6.46)), with the time-offset column when `t_d` is estimated.
+    pub fn augment(&mut self, id: u64) -> Result<(), MsckfError> {
+        if self.n_clones == N {
+            return Err(MsckfError::WindowFull);
+        }
+        let dim = self.dim();
+        let new = dim;
+        // J: clone θ = θ, clone p = p, both + (ω_w, v)·δt_d.
+        let omega_world = self.imu.world_from_body * (self.last_reading.gyr_rps - self.imu.gyro_bias_rps);
+        let v = self.imu.vel_world_mps;
+        // Rows of the new block: J·P (6 × dim).
+        for j in 0..dim {
+            for k in 0..6 {
+                let mut s = self.cov[(k, j)];
+                if let Some(td) = self.layout.time_offset {
+                    let dj = if k < 3 { omega_world[k] } else { v[k - 3] };
+                    s += dj * self.cov[(td, j)];
+                }
+                self.work_b[(k, j)] = s;
+            }
+        }
+        for k in 0..6 {
+            for j in 0..dim {
+                self.cov[(new + k, j)] = self.work_b[(k, j)];
+                self.cov[(j, new + k)] = self.work_b[(k, j)];
+            }
+        }
+        // J·P·Jᵀ (6 × 6) = (J·P)·Jᵀ.
+        for a in 0..6 {
+            for b in 0..6 {
+                let mut s = self.work_b[(a, b)];
+                if let Some(td) = self.layout.time_offset {
+                    let db = if b < 3 { omega_world[b] } else { v[b - 3] };
+                    s += self.work_b[(a, td)] * db;
+                }
+                self.cov[(new + a, new + b)] = s;
+            }
+        }
+        for a in 0..6 {
+            for b in 0..a {
+                let m = (self.cov[(new + a, new + b)] + self.cov[(new + b, new + a)]) * c::<T>(0.5);
+                self.cov[(new + a, new + b)] = m;
+                self.cov[(new + b, new + a)] = m;
+            }
+        }
+        self.clones[self.n_clones] = Some(ClonedPose {
+            id,
+            t_s: self.imu.t_s,
+            world_from_body: Isometry3::from_parts(Translation3::from(self.imu.pos_world_m), self.imu.world_from_body),
+        });
+        self.n_clones += 1;
+        Ok(())
+    }
+
+    /// Removes the oldest clone from the state and covariance (Sec. 6.6). No-op without clones.
+    pub fn marginalize_oldest(&mut self) {
+        if self.n_clones == 0 {
+            return;
+        }
+        let dim = self.dim();
+        let start = self.layout.clones;
+        // Shift rows and columns start+6.. up by 6.
+        for i in 0..dim {
+            for j in start..dim - 6 {
+                self.cov[(i, j)] = self.cov[(i, j + 6)];
+            }
+        }
+        for i in start..dim - 6 {
+            for j in 0..dim - 6 {
+                self.cov[(i, j)] = self.cov[(i + 6, j)];
+            }
+        }
+        for i in 0..dim {
+            for j in dim - 6..dim {
+                self.cov[(i, j)] = T::zero();
+                self.cov[(j, i)] = T::zero();
+            }
+        }
+        for k in 1..self.n_clones {
+            self.clones[k - 1] = self.clones[k];
+        }
+        self.clones[self.n_clones - 1] = None;
+        self.n_clones -= 1;
+    }
+
+    fn clone_index(&self, id: u64) -> Option<usize> {
+        self.clones().position(|c| c.id == id)
+    }
+
+    /// Starts a stacked update: clears the compressed system.
+    pub fn begin_update(&mut self) {
+        let dim = self.dim();
+        for i in 0..dim {
+            for j in 0..dim {
+                self.comp_h[(i, j)] = T::zero();
+            }
+            self.comp_r[i] = T::zero();
+        }
+    }
+
+    /// Adds one row `h·x̃ = r` to the compressed system by Givens rotations (QR compression, Eqs. (6.87)–(6.92),
+    /// done row by row so that the stack is never stored): the system is an upper-triangular `dim × dim` matrix
+    /// whose empty rows have a zero diagonal; what a new row leaves after the rotations is the part `Q₂ᵀr` that
+    /// carries only noise, and is dropped.
+    fn add_row(&mut self, h: &mut [T], mut r: T) {
+        let dim = self.dim();
+        for k in 0..dim {
+            if h[k] == T::zero() {
+                continue;
+            }
+            let a = self.comp_h[(k, k)];
+            if a == T::zero() {
+                // An empty row: h[..k] is zero here.
+                for (j, hj) in h.iter().enumerate().take(dim).skip(k) {
+                    self.comp_h[(k, j)] = *hj;
+                }
+                self.comp_r[k] = r;
+                return;
+            }
+            let b = h[k];
+            let rho = (a * a + b * b).sqrt();
+            let (cs, sn) = (a / rho, b / rho);
+            for (j, hj) in h.iter_mut().enumerate().take(dim).skip(k) {
+                let (x, y) = (self.comp_h[(k, j)], *hj);
+                self.comp_h[(k, j)] = cs * x + sn * y;
+                *hj = -sn * x + cs * y;
+            }
+            let (x, y) = (self.comp_r[k], r);
+            self.comp_r[k] = cs * x + sn * y;
+            r = -sn * x + cs * y;
+        }
+    }
+
+    /// Processes one feature track into the compressed system: triangulation, the stacked Jacobians (6.66)–(6.75),
+    /// the null-space projection (6.76)–(6.78) and the χ² gate (6.80) with the pixel noise. Returns whether it was
+    /// used. `rows_buf` must hold at least `2·len·(dim + 3)` entries and `res_buf` `2·len`.
+    pub fn add_track(
+        &mut self,
+        track: &[TrackObservation<T>],
+        stats: &mut UpdateStats,
+        rows_buf: &mut [T],
+        res_buf: &mut [T],
+    ) -> Result<bool, MsckfError> {
+        stats.tracks += 1;
+        let n = track.len();
+        let dim = self.dim();
+        let rows = 2 * n;
+        if n < 2 || rows_buf.len() < rows * (dim + 3) || res_buf.len() < rows {
+            stats.not_triangulated += 1;
+            return Ok(false);
+        }
+        // Cameras of the observing clones.
+        let mut cams = [Isometry3::identity(); N];
+        let mut uvs = [Vector2::zeros(); N];
+        let mut index = [0usize; N];
+        if n > N {
+            stats.not_triangulated += 1;
+            return Ok(false);
+        }
+        for (k, o) in track.iter().enumerate() {
+            let i = self.clone_index(o.clone_id).ok_or(MsckfError::UnknownClone)?;
+            index[k] = i;
+            let clone = self.clones[i].as_ref().ok_or(MsckfError::UnknownClone)?;
+            cams[k] = clone.world_from_body * self.imu_from_cam;
+            uvs[k] = o.uv_px;
+        }
+        let Some(p_f) = triangulate(&self.camera, &cams[..n], &uvs[..n], &self.config.triangulation) else {
+            stats.not_triangulated += 1;
+            return Ok(false);
+        };
+        let (h_f_buf, h_x_buf) = rows_buf[..rows * (dim + 3)].split_at_mut(rows * 3);
+        h_x_buf.iter_mut().for_each(|v| *v = T::zero());
+        let mut h_f = nalgebra::MatrixViewMut::<T, Dyn, Dyn>::from_slice_generic(h_f_buf, Dyn(rows), Dyn(3));
+        let mut h_x = nalgebra::MatrixViewMut::<T, Dyn, Dyn>::from_slice_generic(h_x_buf, Dyn(rows), Dyn(dim));
+        let r = &mut res_buf[..rows];
+        for (k, o) in track.iter().enumerate() {
+            let clone = self.clones[index[k]].as_ref().ok_or(MsckfError::UnknownClone)?;
+            let Some(j) = pixel_jacobians(&self.camera, &clone.world_from_body, &self.imu_from_cam, &p_f) else {
+                stats.not_triangulated += 1;
+                return Ok(false);
+            };
+            let e = o.uv_px - j.uv_px;
+            let col = self.layout.clones + 6 * index[k];
+            for a in 0..2 {
+                let row = 2 * k + a;
+                r[row] = e[a];
+                for b in 0..3 {
+                    h_f[(row, b)] = j.d_feature[(a, b)];
+                    h_x[(row, col + b)] = j.d_theta[(a, b)];
+                    h_x[(row, col + 3 + b)] = j.d_pos[(a, b)];
+                    if let Some(er) = self.layout.extrinsic_rotation {
+                        h_x[(row, er + b)] = j.d_rot_extrinsic[(a, b)];
+                    }
+                    if let Some(et) = self.layout.extrinsic_translation {
+                        h_x[(row, et + b)] = j.d_pos_extrinsic[(a, b)];
+                    }
+                }
+            }
+        }
+        if !nullspace_project(&mut h_f, &mut h_x, r) {
+            stats.not_triangulated += 1;
+            return Ok(false);
+        }
+        let m = rows - 3;
+        // χ² gate: γ = r_oᵀ (H_o P H_oᵀ + σ²I)⁻¹ r_o with m degrees of freedom.
+        let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
+        if self.config.chi2_gate {
+            // work_a[0..m, 0..dim] = H_o·P; work_b[0..m, 0..m] = H_o·P·H_oᵀ + σ²I.
+            let ho = h_x.rows(3, m);
+            {
+                let p = self.cov.view((0, 0), (dim, dim));
+                let mut hp = self.work_a.view_mut((0, 0), (m, dim));
+                hp.gemm(T::one(), &ho, &p, T::zero());
+            }
+            {
+                let hp = self.work_a.view((0, 0), (m, dim));
+                let mut s = self.work_b.view_mut((0, 0), (m, m));
+                gemm_abt(&mut s, T::one(), &hp, &ho, T::zero());
+                for i in 0..m {
+                    s[(i, i)] += sigma2;
+                }
+            }
+            let mut s = self.work_b.view_mut((0, 0), (m, m));
+            if !cholesky_in_place(&mut s) {
+                stats.rejected += 1;
+                return Ok(false);
+            }
+            // Solve L y = r_o; γ = ‖y‖².
+            let mut gamma = T::zero();
+            let ro: &mut [T] = &mut r[3..];
+            for i in 0..m {
+                let mut v = ro[i];
+                for k in 0..i {
+                    v -= s[(i, k)] * ro[k];
+                }
+                ro[i] = v / s[(i, i)];
+                gamma += ro[i] * ro[i];
+            }
+            // Undo the whitening of r (needed below): r_o = L·y.
+            for i in (0..m).rev() {
+                let mut v = T::zero();
+                for k in 0..=i {
+                    v += s[(i, k)] * ro[k];
+                }
+                ro[i] = v;
+            }
+            if gamma > chi2_95::<T>(m) {
+                stats.rejected += 1;
+                return Ok(false);
+            }
+        }
+        let mut row = [T::zero(); D];
+        for i in 0..m {
+            for j in 0..dim {
+                row[j] = h_x[(3 + i, j)];
+            }
+            self.add_row(&mut row[..dim], r[3 + i]);
+        }
+        stats.used += 1;
+        stats.rows += m;
+        Ok(true)
+    }
+
+    /// Applies the compressed update (Eqs. (6.93)–(6.97)): `K = P T_Hᵀ (T_H P T_Hᵀ + σ²I)⁻¹`, the Joseph form
+    /// `P ← (I − K T_H) P (I − K T_H)ᵀ + σ² K Kᵀ`, `Δx = K r`, and the corrections of the IMU state, the
+    /// calibration and the clones. On a numerical failure nothing changes.
+    pub fn finish_update(&mut self) -> Result<(), MsckfError> {
+        let dim = self.dim();
+        // Compact the non-empty rows of the triangular system to the top.
+        let mut m = 0;
+        for k in 0..dim {
+            if self.comp_h[(k, k)] != T::zero() {
+                if m != k {
+                    for j in 0..dim {
+                        self.comp_h[(m, j)] = self.comp_h[(k, j)];
+                        self.comp_h[(k, j)] = T::zero();
+                    }
+                    self.comp_r[m] = self.comp_r[k];
+                    self.comp_r[k] = T::zero();
+                }
+                m += 1;
+            }
+        }
+        if m == 0 {
+            return Ok(());
+        }
+        let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
+        // A = T_H P (m × dim) in work_a.
+        {
+            let th = self.comp_h.view((0, 0), (m, dim));
+            let p = self.cov.view((0, 0), (dim, dim));
+            let mut a = self.work_a.view_mut((0, 0), (m, dim));
+            a.gemm(T::one(), &th, &p, T::zero());
+        }
+        // S = A T_Hᵀ + σ²I (m × m) in work_b, then its Cholesky factor.
+        {
+            let th = self.comp_h.view((0, 0), (m, dim));
+            let a = self.work_a.view((0, 0), (m, dim));
+            let mut s = self.work_b.view_mut((0, 0), (m, m));
+            gemm_abt(&mut s, T::one(), &a, &th, T::zero());
+            for i in 0..m {
+                s[(i, i)] += sigma2;
+            }
+            if !cholesky_in_place(&mut s) {
+                return Err(MsckfError::Numerical);
+            }
+        }
+        // Kᵀ = S⁻¹ A (m × dim): solve L Lᵀ X = A column by column, in place in work_a.
+        for j in 0..dim {
+            for i in 0..m {
+                let mut v = self.work_a[(i, j)];
+                for k in 0..i {
+                    v -= self.work_b[(i, k)] * self.work_a[(k, j)];
+                }
+                self.work_a[(i, j)] = v / self.work_b[(i, i)];
+            }
+            for i in (0..m).rev() {
+                let mut v = self.work_a[(i, j)];
+                for k in (i + 1)..m {
+                    v -= self.work_b[(k, i)] * self.work_a[(k, j)];
+                }
+                self.work_a[(i, j)] = v / self.work_b[(i, i)];
+            }
+        }
+        // Δx = K r = (Kᵀ)ᵀ r.
+        let mut dx = [T::zero(); D];
+        for (j, dxj) in dx.iter_mut().enumerate().take(dim) {
+            let mut s = T::zero();
+            for i in 0..m {
+                s += self.work_a[(i, j)] * self.comp_r[i];
+            }
+            *dxj = s;
+        }
+        if !dx[..dim].iter().all(|v| v.is_finite()) {
+            return Err(MsckfError::Numerical);
+        }
+        // Joseph form. B = I − K T_H (dim × dim) in work_b.
+        {
+            let kt = self.work_a.view((0, 0), (m, dim));
+            let th = self.comp_h.view((0, 0), (m, dim));
+            let mut b = self.work_b.view_mut((0, 0), (dim, dim));
+            b.fill(T::zero());
+            b.fill_diagonal(T::one());
+            b.gemm_tr(-T::one(), &kt, &th, T::one());
+        }
+        // comp_h is free now (T_H used): C = B P in comp_h; then P' = C Bᵀ + σ² K Kᵀ in cov.
+        {
+            let b = self.work_b.view((0, 0), (dim, dim));
+            let p = self.cov.view((0, 0), (dim, dim));
+            let mut cbuf = self.comp_h.view_mut((0, 0), (dim, dim));
+            cbuf.gemm(T::one(), &b, &p, T::zero());
+        }
+        {
+            let cbuf = self.comp_h.view((0, 0), (dim, dim));
+            let b = self.work_b.view((0, 0), (dim, dim));
+            let kt = self.work_a.view((0, 0), (m, dim));
+            let mut p = self.cov.view_mut((0, 0), (dim, dim));
+            gemm_abt(&mut p, T::one(), &cbuf, &b, T::zero());
+            p.gemm_tr(sigma2, &kt, &kt, T::one());
+        }
+        for i in 0..dim {
+            for j in 0..i {
+                let v = (self.cov[(i, j)] + self.cov[(j, i)]) * c::<T>(0.5);
+                self.cov[(i, j)] = v;
+                self.cov[(j, i)] = v;
+            }
+        }
+        // Corrections (6.97).
+        let v3 = |i: usize| Vector3::new(dx[i], dx[i + 1], dx[i + 2]);
+        let mut imu_dx = SMatrix::<T, 15, 1>::zeros();
+        for i in 0..15 {
+            imu_dx[i] = dx[i];
+        }
+        super::propagation::correct(&mut self.imu, &imu_dx);
+        if let Some(i) = self.layout.extrinsic_rotation {
+            let q = so3::exp(&v3(i)) * self.imu_from_cam.rotation;
+            self.imu_from_cam.rotation = UnitQuaternion::new_normalize(q.into_inner());
+        }
+        if let Some(i) = self.layout.extrinsic_translation {
+            self.imu_from_cam.translation.vector += v3(i);
+        }
+        if let Some(i) = self.layout.time_offset {
+            self.time_offset_s += dx[i];
+        }
+        let start = self.layout.clones;
+        for (k, clone) in self.clones.iter_mut().take(self.n_clones).enumerate() {
+            if let Some(cl) = clone.as_mut() {
+                let at = start + 6 * k;
+                let q = so3::exp(&v3(at)) * cl.world_from_body.rotation;
+                cl.world_from_body.rotation = UnitQuaternion::new_normalize(q.into_inner());
+                cl.world_from_body.translation.vector += v3(at + 3);
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,294 @@
+//! Running the MSCKF on a dataset folder (feature `std`): the front-end bookkeeping of feature tracks, the clone
+//! window policy, timing, and the errors against the ground truth.
+//!
+//! Policy (Shelley 2014 Sec. 6.5.1, 6.6): at each image, propagate to `t_cam + t̂_d`; if the window is full, the
+//! tracks that include the oldest clone are used in an update and then dropped (a track reaching the window length
+//! is forced), and the oldest clone is marginalised; the new clone is added; then every track not seen in this image
+//! (lost) with at least `min_track_length` observations is used in one stacked update.
+//!
+//! The filter starts at the first ground-truth row with the true state and the standard deviations of
+//! [`RunOptions::initial_std`] (as OpenVINS's simulation does), and errors are computed without alignment.
+
+use std::collections::HashMap;
+use std::fmt;
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Translation3, Vector2, Vector3};
+
+use super::files::{Dataset, GroundTruthRow};
+use crate::lie::so3;
+use crate::msckf::filter::{Msckf, MsckfConfig, MsckfError, TrackObservation, UpdateStats};
+use crate::msckf::measurement::TriangulationConfig;
+use crate::msckf::propagation::{ImuNoiseDensities, ImuReading, ImuState};
+
+/// Most clones of the desktop filter.
+pub const MAX_CLONES: usize = 11;
+/// Its error-state capacity: 22 + 6·11.
+pub const MAX_DIM: usize = 88;
+
+/// Settings of a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunOptions {
+    /// Clones in the window (at most [`MAX_CLONES`]). Default 11.
+    pub window: usize,
+    /// Shortest track used in an update. Default 3.
+    pub min_track_length: usize,
+    /// Estimate the camera–IMU extrinsics. Default true.
+    pub estimate_extrinsics: bool,
+    /// Estimate the time offset. Default true.
+    pub estimate_time_offset: bool,
+    /// Initial standard deviations: orientation rad, position m, velocity m/s, gyro bias rad/s, accel bias m/s²,
+    /// extrinsic rotation rad, extrinsic translation m, time offset s. Default OpenVINS's simulation values
+    /// (0.017, 0.05, 0.01, 0.02, 0.02) and 0.005 rad, 0.005 m, 0.005 s.
+    pub initial_std: [f64; 8],
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            window: MAX_CLONES,
+            min_track_length: 3,
+            estimate_extrinsics: true,
+            estimate_time_offset: true,
+            initial_std: [0.017, 0.05, 0.01, 0.02, 0.02, 0.005, 0.005, 0.005],
+        }
+    }
+}
+
+/// Why a run stopped.
+#[derive(Debug)]
+pub enum RunError {
+    /// The folder has no ground truth (needed for the initial state and the errors).
+    NoGroundTruth,
+    /// The data do not overlap in time.
+    NoOverlap,
+    /// A setting is out of range.
+    Options(String),
+    /// The filter refused an input.
+    Filter(MsckfError),
+}
+
+impl fmt::Display for RunError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            RunError::NoGroundTruth => f.write_str("the folder has no groundtruth.csv (the run starts from it)"),
+            RunError::NoOverlap => f.write_str("no camera frame lies within the IMU and ground-truth span"),
+            RunError::Options(m) => write!(f, "options: {m}"),
+            RunError::Filter(e) => write!(f, "filter: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for RunError {}
+
+/// The result of a run.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// The estimate at each processed camera frame (IMU-clock time `t_cam + t̂_d`).
+    pub estimates: Vec<GroundTruthRow>,
+    /// Root mean square of the position error, m (no alignment).
+    pub position_rmse_m: f64,
+    /// Root mean square of the orientation error angle, degrees.
+    pub orientation_rmse_deg: f64,
+    /// Average NEES of the orientation error (3 dof).
+    pub nees_orientation: f64,
+    /// Average NEES of the position error (3 dof).
+    pub nees_position: f64,
+    /// Median and 99th percentile of the time per camera frame (augmentation, updates, marginalisation), ms.
+    pub update_ms_median: f64,
+    /// 99th percentile, ms.
+    pub update_ms_p99: f64,
+    /// Frames processed.
+    pub frames: usize,
+    /// Sum of the update statistics.
+    pub stats: UpdateStats,
+    /// Final time offset estimate, s.
+    pub time_offset_s: f64,
+    /// Final extrinsics estimate.
+    pub imu_from_cam: Isometry3<f64>,
+}
+
+/// The ground truth at `t` (linear, slerp), from rows sorted by time.
+pub fn groundtruth_at(rows: &[GroundTruthRow], t: f64) -> Option<GroundTruthRow> {
+    if rows.is_empty() || t < rows[0].t_s || t > rows[rows.len() - 1].t_s {
+        return None;
+    }
+    let k = rows.partition_point(|r| r.t_s <= t).clamp(1, rows.len() - 1);
+    let (a, b) = (&rows[k - 1], &rows[k]);
+    let s = if b.t_s > a.t_s { (t - a.t_s) / (b.t_s - a.t_s) } else { 0.0 };
+    let lerp = |x: &Vector3<f64>, y: &Vector3<f64>| x + (y - x) * s;
+    Some(GroundTruthRow {
+        t_s: t,
+        world_from_body: Isometry3::from_parts(
+            Translation3::from(lerp(&a.world_from_body.translation.vector, &b.world_from_body.translation.vector)),
+            a.world_from_body.rotation.slerp(&b.world_from_body.rotation, s),
+        ),
+        vel_world_mps: lerp(&a.vel_world_mps, &b.vel_world_mps),
+        gyro_bias_rps: lerp(&a.gyro_bias_rps, &b.gyro_bias_rps),
+        accel_bias_mps2: lerp(&a.accel_bias_mps2, &b.accel_bias_mps2),
+    })
+}
+
+/// Runs the MSCKF on a dataset (module documentation).
+pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunError> {
+    let gt = dataset.groundtruth.as_ref().ok_or(RunError::NoGroundTruth)?;
+    if options.window < 2 || options.window > MAX_CLONES {
+        return Err(RunError::Options(format!("window must be 2..={MAX_CLONES}")));
+    }
+    if options.min_track_length < 2 {
+        return Err(RunError::Options("min_track_length must be at least 2".into()));
+    }
+    let cam = &dataset.camera;
+    let imu = &dataset.imu;
+    let t0 = gt[0].t_s.max(imu[0].t_s);
+    let mut k = imu.partition_point(|r| r.t_s < t0);
+    if k >= imu.len() {
+        return Err(RunError::NoOverlap);
+    }
+    let first = groundtruth_at(gt, imu[k].t_s).ok_or(RunError::NoOverlap)?;
+    let reading = |i: usize| ImuReading { t_s: imu[i].t_s, gyr_rps: imu[i].gyr_rps, acc_mps2: imu[i].acc_mps2 };
+    let config = MsckfConfig {
+        imu_noise: ImuNoiseDensities {
+            gyro: cam.imu.gyro_noise_density,
+            accel: cam.imu.accel_noise_density,
+            gyro_walk: cam.imu.gyro_random_walk,
+            accel_walk: cam.imu.accel_random_walk,
+        },
+        gravity_mps2: cam.imu.gravity_mps2,
+        pixel_noise_px: cam.pixel_noise_px,
+        estimate_extrinsics: options.estimate_extrinsics,
+        estimate_time_offset: options.estimate_time_offset,
+        chi2_gate: true,
+        triangulation: TriangulationConfig::default(),
+    };
+    let initial = ImuState {
+        t_s: imu[k].t_s,
+        world_from_body: first.world_from_body.rotation,
+        pos_world_m: first.world_from_body.translation.vector,
+        vel_world_mps: first.vel_world_mps,
+        gyro_bias_rps: first.gyro_bias_rps,
+        accel_bias_mps2: first.accel_bias_mps2,
+    };
+    let mut filter: Box<Msckf<f64, MAX_CLONES, MAX_DIM>> = Box::new(
+        Msckf::new(config, cam.camera, cam.imu_from_cam, cam.time_offset_s, initial, reading(k), options.initial_std)
+            .map_err(RunError::Filter)?,
+    );
+    let mut tracks: HashMap<u64, Vec<TrackObservation<f64>>> = HashMap::new();
+    let mut rows_buf = vec![0.0; 2 * MAX_CLONES * (MAX_DIM + 3)];
+    let mut res_buf = vec![0.0; 2 * MAX_CLONES];
+    let mut stats = UpdateStats::default();
+    let mut estimates = Vec::new();
+    let mut times_ms = Vec::new();
+    let (mut sq_p, mut sq_r, mut nees_r, mut nees_p) = (0.0, 0.0, 0.0, 0.0);
+    for (frame_index, frame) in dataset.frames.iter().enumerate() {
+        let t_img = frame.t_cam_s + filter.time_offset_s();
+        if t_img <= filter.imu_state().t_s {
+            continue;
+        }
+        // Propagate through the readings before t_img, then to t_img by interpolation.
+        while k + 1 < imu.len() && imu[k + 1].t_s <= t_img {
+            k += 1;
+            filter.propagate(&reading(k)).map_err(RunError::Filter)?;
+        }
+        if k + 1 >= imu.len() {
+            break;
+        }
+        if t_img > filter.imu_state().t_s {
+            let r = reading(k).interpolate(&reading(k + 1), t_img);
+            filter.propagate(&r).map_err(RunError::Filter)?;
+        }
+        let started = Instant::now();
+        let mut update = |filter: &mut Msckf<f64, MAX_CLONES, MAX_DIM>,
+                          chosen: &[Vec<TrackObservation<f64>>],
+                          stats: &mut UpdateStats|
+         -> Result<(), RunError> {
+            if chosen.is_empty() {
+                return Ok(());
+            }
+            filter.begin_update();
+            for t in chosen {
+                filter.add_track(t, stats, &mut rows_buf, &mut res_buf).map_err(RunError::Filter)?;
+            }
+            match filter.finish_update() {
+                Ok(()) | Err(MsckfError::Numerical) => Ok(()),
+                Err(e) => Err(RunError::Filter(e)),
+            }
+        };
+        if filter.clone_count() == options.window {
+            let oldest = filter.clones().next().map(|c| c.id);
+            if let Some(oldest) = oldest {
+                let ids: Vec<u64> = tracks
+                    .iter()
+                    .filter(|(_, obs)| obs.first().map(|o| o.clone_id) == Some(oldest))
+                    .map(|(id, _)| *id)
+                    .collect();
+                let chosen: Vec<_> = ids
+                    .iter()
+                    .filter_map(|id| tracks.remove(id))
+                    .filter(|obs| obs.len() >= options.min_track_length)
+                    .collect();
+                update(&mut filter, &chosen, &mut stats)?;
+            }
+            filter.marginalize_oldest();
+        }
+        let clone_id = frame_index as u64;
+        filter.augment(clone_id).map_err(RunError::Filter)?;
+        let mut seen = std::collections::HashSet::with_capacity(frame.observations.len());
+        for o in &frame.observations {
+            seen.insert(o.feature_id);
+            tracks
+                .entry(o.feature_id)
+                .or_default()
+                .push(TrackObservation { clone_id, uv_px: Vector2::new(o.uv_px.x, o.uv_px.y) });
+        }
+        let lost: Vec<u64> = tracks.keys().filter(|id| !seen.contains(id)).copied().collect();
+        let chosen: Vec<_> = lost
+            .iter()
+            .filter_map(|id| tracks.remove(id))
+            .filter(|obs| obs.len() >= options.min_track_length)
+            .collect();
+        update(&mut filter, &chosen, &mut stats)?;
+        times_ms.push(started.elapsed().as_secs_f64() * 1e3);
+        // Record and score.
+        let s = filter.imu_state();
+        let est = GroundTruthRow {
+            t_s: s.t_s,
+            world_from_body: Isometry3::from_parts(Translation3::from(s.pos_world_m), s.world_from_body),
+            vel_world_mps: s.vel_world_mps,
+            gyro_bias_rps: s.gyro_bias_rps,
+            accel_bias_mps2: s.accel_bias_mps2,
+        };
+        if let Some(truth) = groundtruth_at(gt, s.t_s) {
+            let e_p = truth.world_from_body.translation.vector - s.pos_world_m;
+            let e_r = so3::log(&(truth.world_from_body.rotation * s.world_from_body.inverse()));
+            sq_p += e_p.norm_squared();
+            sq_r += e_r.norm_squared();
+            let p = filter.imu_covariance();
+            let p_r = p.fixed_view::<3, 3>(0, 0).into_owned();
+            let p_p = p.fixed_view::<3, 3>(3, 3).into_owned();
+            nees_r += p_r.try_inverse().map_or(f64::NAN, |i| (e_r.transpose() * i * e_r)[0]);
+            nees_p += p_p.try_inverse().map_or(f64::NAN, |i| (e_p.transpose() * i * e_p)[0]);
+        }
+        estimates.push(est);
+    }
+    let n = estimates.len();
+    if n == 0 {
+        return Err(RunError::NoOverlap);
+    }
+    let mut sorted = times_ms.clone();
+    sorted.sort_by(f64::total_cmp);
+    let pick = |q: f64| sorted[((sorted.len() as f64 - 1.0) * q).round() as usize];
+    Ok(RunResult {
+        position_rmse_m: (sq_p / n as f64).sqrt(),
+        orientation_rmse_deg: (sq_r / n as f64).sqrt().to_degrees(),
+        nees_orientation: nees_r / n as f64,
+        nees_position: nees_p / n as f64,
+        update_ms_median: pick(0.5),
+        update_ms_p99: pick(0.99),
+        frames: n,
+        stats,
+        time_offset_s: filter.time_offset_s(),
+        imu_from_cam: *filter.imu_from_cam(),
+        estimates,
+    })
+}
