@@ -291,6 +291,23 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         self.cov.fixed_view::<15, 15>(0, 0).into_owned()
     }
 
+    /// The active covariance (`dim × dim`).
+    pub fn covariance(&self) -> nalgebra::MatrixView<'_, T, Dyn, Dyn, nalgebra::U1, nalgebra::Const<D>> {
+        let dim = self.dim();
+        self.cov.view((0, 0), (dim, dim))
+    }
+
+    /// Adds linearised measurement rows `r = H·x̃ + n` (`h` row-major, `r.len()` rows of `dim` entries, noise
+    /// `σ²I`) to the compressed system of the current update; `h` is used as scratch.
+    pub fn add_rows(&mut self, h: &mut [T], r: &[T]) {
+        let dim = self.dim();
+        for (i, ri) in r.iter().enumerate() {
+            if (i + 1) * dim <= h.len() {
+                self.add_row(&mut h[i * dim..(i + 1) * dim], *ri);
+            }
+        }
+    }
+
     /// The clones in the window, oldest first.
     pub fn clones(&self) -> impl Iterator<Item = &ClonedPose<T>> {
         self.clones.iter().take(self.n_clones).flatten()

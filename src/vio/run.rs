@@ -41,6 +41,10 @@ pub struct RunOptions {
     /// extrinsic rotation rad, extrinsic translation m, time offset s. Default OpenVINS's simulation values
     /// (0.017, 0.05, 0.01, 0.02, 0.02) and 0.005 rad, 0.005 m, 0.005 s.
     pub initial_std: [f64; 8],
+    /// Draw the initial error from the initial covariance with this seed (for consistency tests: a filter
+    /// started exactly at the truth with a non-zero covariance reports an unobservable error it never has).
+    /// Default `None`: start at the true state, as OpenVINS's simulation does.
+    pub initial_error_seed: Option<u64>,
 }
 
 impl Default for RunOptions {
@@ -51,6 +55,7 @@ impl Default for RunOptions {
             estimate_extrinsics: true,
             estimate_time_offset: true,
             initial_std: [0.017, 0.05, 0.01, 0.02, 0.02, 0.005, 0.005, 0.005],
+            initial_error_seed: None,
         }
     }
 }
@@ -161,7 +166,7 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
         chi2_gate: true,
         triangulation: TriangulationConfig::default(),
     };
-    let initial = ImuState {
+    let mut initial = ImuState {
         t_s: imu[k].t_s,
         world_from_body: first.world_from_body.rotation,
         pos_world_m: first.world_from_body.translation.vector,
@@ -169,6 +174,17 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
         gyro_bias_rps: first.gyro_bias_rps,
         accel_bias_mps2: first.accel_bias_mps2,
     };
+    if let Some(seed) = options.initial_error_seed {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut dx = nalgebra::SMatrix::<f64, 15, 1>::zeros();
+        for i in 0..15 {
+            let n: f64 = StandardNormal.sample(&mut rng);
+            dx[i] = n * options.initial_std[i / 3];
+        }
+        crate::msckf::propagation::correct(&mut initial, &dx);
+    }
     let mut filter: Box<Msckf<f64, MAX_CLONES, MAX_DIM>> = Box::new(
         Msckf::new(config, cam.camera, cam.imu_from_cam, cam.time_offset_s, initial, reading(k), options.initial_std)
             .map_err(RunError::Filter)?,

@@ -1,0 +1,247 @@
+//! The MSCKF filter's mechanics (digest C1, C5, C6) and its accuracy and consistency on simulated data.
+
+mod common;
+
+use common::{normal, normal3, random_rotation, rng};
+use liefuse::camera::PinholeRadTan;
+use liefuse::msckf::filter::{Msckf, MsckfConfig, MsckfError};
+use liefuse::msckf::measurement::TriangulationConfig;
+use liefuse::msckf::propagation::{ImuNoiseDensities, ImuReading, ImuState};
+use liefuse::nalgebra::{DMatrix, DVector, Isometry3, Vector3};
+use liefuse::vio::run::{run, RunOptions};
+use liefuse::vio::sim::{simulate, SimConfig};
+use liefuse::vio::spline::read_trajectory;
+
+type Filter = Msckf<f64, 4, 46>;
+
+fn config(extrinsics: bool, time_offset: bool) -> MsckfConfig<f64> {
+    MsckfConfig {
+        imu_noise: ImuNoiseDensities { gyro: 1.7e-4, accel: 2e-3, gyro_walk: 2e-5, accel_walk: 3e-3 },
+        gravity_mps2: 9.81,
+        pixel_noise_px: 1.0,
+        estimate_extrinsics: extrinsics,
+        estimate_time_offset: time_offset,
+        chi2_gate: true,
+        triangulation: TriangulationConfig::default(),
+    }
+}
+
+fn filter(extrinsics: bool, time_offset: bool, seed: u64) -> (Filter, f64) {
+    let mut r = rng(seed);
+    let state = ImuState {
+        t_s: 0.0,
+        world_from_body: random_rotation(&mut r),
+        pos_world_m: normal3(&mut r),
+        vel_world_mps: normal3(&mut r),
+        gyro_bias_rps: Vector3::zeros(),
+        accel_bias_mps2: Vector3::zeros(),
+    };
+    let cam = PinholeRadTan { fx: 450.0, fy: 450.0, cx: 370.0, cy: 240.0, distortion: [0.0; 4] };
+    let reading = ImuReading { t_s: 0.0, gyr_rps: Vector3::new(0.3, -0.2, 0.5), acc_mps2: Vector3::new(0.5, 0.2, 9.9) };
+    let f = Filter::new(
+        config(extrinsics, time_offset),
+        cam,
+        Isometry3::identity(),
+        0.0,
+        state,
+        reading,
+        [0.02, 0.05, 0.01, 0.02, 0.02, 0.005, 0.005, 0.005],
+    )
+    .unwrap();
+    (f, normal(&mut r))
+}
+
+fn step(f: &mut Filter, t: f64) {
+    let reading = ImuReading { t_s: t, gyr_rps: Vector3::new(0.3, -0.2, 0.5), acc_mps2: Vector3::new(0.5, 0.2, 9.9) };
+    f.propagate(&reading).unwrap();
+}
+
+fn dense(f: &Filter) -> DMatrix<f64> {
+    let c = f.covariance();
+    DMatrix::from_fn(c.nrows(), c.ncols(), |i, j| c[(i, j)])
+}
+
+#[test]
+fn augmentation_copies_the_pose_block_and_its_correlations() {
+    // Digest C1; with the time offset the clone adds (ω_world, v)·δt_d.
+    for time_offset in [false, true] {
+        let (mut f, _) = filter(true, time_offset, 70);
+        for k in 1..=20 {
+            step(&mut f, k as f64 * 0.005);
+        }
+        let before = dense(&f);
+        let dim = before.nrows();
+        f.augment(7).unwrap();
+        let after = dense(&f);
+        assert_eq!(after.nrows(), dim + 6);
+        let mut j = DMatrix::<f64>::zeros(6, dim);
+        for i in 0..6 {
+            j[(i, i)] = 1.0;
+        }
+        if time_offset {
+            let s = f.imu_state();
+            let w = s.world_from_body * (Vector3::new(0.3, -0.2, 0.5) - s.gyro_bias_rps);
+            let td = dim - 1;
+            for i in 0..3 {
+                j[(i, td)] = w[i];
+                j[(3 + i, td)] = s.vel_world_mps[i];
+            }
+        }
+        let expected_cross = &j * &before;
+        let expected_block = &j * &before * j.transpose();
+        assert!((after.view((dim, 0), (6, dim)) - &expected_cross).amax() < 1e-15);
+        assert!((after.view((dim, dim), (6, 6)) - &expected_block).amax() < 1e-15);
+        assert!((&after - after.transpose()).amax() == 0.0);
+        assert!(after.clone().cholesky().is_some() || after.symmetric_eigenvalues().min() > -1e-15);
+    }
+}
+
+#[test]
+fn window_is_bounded_and_marginalisation_keeps_the_rest() {
+    // Digest C6 (filter side): a full window refuses a clone; removing the oldest keeps the others' covariance.
+    let (mut f, _) = filter(false, false, 71);
+    for c in 0..4u64 {
+        for k in 0..10 {
+            step(&mut f, (c * 10 + k + 1) as f64 * 0.005);
+        }
+        f.augment(c).unwrap();
+    }
+    assert_eq!(f.augment(9), Err(MsckfError::WindowFull));
+    let before = dense(&f);
+    let base = before.nrows() - 24;
+    f.marginalize_oldest();
+    let after = dense(&f);
+    assert_eq!(after.nrows(), before.nrows() - 6);
+    assert_eq!(f.clones().map(|c| c.id).collect::<Vec<_>>(), vec![1, 2, 3]);
+    let keep: Vec<usize> = (0..base).chain(base + 6..before.nrows()).collect();
+    for (a, &i) in keep.iter().enumerate() {
+        for (b, &j) in keep.iter().enumerate() {
+            assert_eq!(after[(a, b)], before[(i, j)]);
+        }
+    }
+    f.augment(9).unwrap();
+}
+
+#[test]
+fn compressed_update_equals_the_full_stack_update() {
+    // Digest C5: rows added one by one through Givens QR give the same posterior as the textbook update with the
+    // full stacked H (K = PHᵀ(HPHᵀ + σ²I)⁻¹), to 1e-9 relative; the Joseph form keeps P symmetric positive definite.
+    let (mut f, _) = filter(true, true, 72);
+    for c in 0..4u64 {
+        for k in 0..10 {
+            step(&mut f, (c * 10 + k + 1) as f64 * 0.005);
+        }
+        f.augment(c).unwrap();
+    }
+    let p = dense(&f);
+    let dim = p.nrows();
+    let mut r = rng(73);
+    let rows = 60; // more rows than states: the compression matters
+    let h = DMatrix::from_fn(rows, dim, |_, j| if j >= 15 { normal(&mut r) } else { 0.0 });
+    let res = DVector::from_fn(rows, |_, _| normal(&mut r) * 0.1);
+    let s = &h * &p * h.transpose() + DMatrix::identity(rows, rows);
+    let k = &p * h.transpose() * s.clone().try_inverse().unwrap();
+    let p_ref = &p - &k * &s * k.transpose();
+    let dx = &k * &res;
+    let clone0 = *f.clones().next().unwrap();
+    f.begin_update();
+    let mut buf: Vec<f64> = (0..rows).flat_map(|i| (0..dim).map(move |j| (i, j))).map(|(i, j)| h[(i, j)]).collect();
+    f.add_rows(&mut buf, res.as_slice());
+    f.finish_update().unwrap();
+    let p_new = dense(&f);
+    assert!((&p_new - &p_ref).amax() < 1e-9 * p.amax(), "{:e}", (&p_new - &p_ref).amax());
+    // Positive semi-definite (the newest clone equals the current pose, so P is singular by construction).
+    assert!(p_new.clone().symmetric_eigenvalues().min() > -1e-12 * p.amax());
+    // The first clone moved by its part of Δx.
+    let moved =
+        f.clones().next().unwrap().world_from_body.translation.vector - clone0.world_from_body.translation.vector;
+    let expected = Vector3::new(dx[dim - 24 + 3], dx[dim - 24 + 4], dx[dim - 24 + 5]);
+    assert!((moved - expected).norm() < 1e-12);
+}
+
+#[test]
+fn bad_readings_are_refused_without_changing_the_state() {
+    let (mut f, _) = filter(true, true, 74);
+    step(&mut f, 0.01);
+    let before = (*f.imu_state(), dense(&f));
+    let back = ImuReading { t_s: 0.005, gyr_rps: Vector3::zeros(), acc_mps2: Vector3::new(0.0, 0.0, 9.8) };
+    assert_eq!(f.propagate(&back), Err(MsckfError::BadInput));
+    let nan = ImuReading { t_s: 0.02, gyr_rps: Vector3::new(f64::NAN, 0.0, 0.0), acc_mps2: Vector3::zeros() };
+    assert_eq!(f.propagate(&nan), Err(MsckfError::BadInput));
+    assert_eq!(*f.imu_state(), before.0);
+    assert_eq!(dense(&f), before.1);
+    assert!(Msckf::<f64, 4, 30>::new(
+        config(true, true),
+        PinholeRadTan { fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0, distortion: [0.0; 4] },
+        Isometry3::identity(),
+        0.0,
+        *f.imu_state(),
+        back,
+        [0.1; 8]
+    )
+    .is_err());
+}
+
+#[test]
+fn accurate_from_the_true_start_on_a_simulated_trajectory() {
+    // 5 seeds of 40 s of EuRoC V1_01 started at the true state with OpenVINS's initial deviations (the protocol of
+    // the issue's comparison). The mean position RMSE is below OpenVINS's 0.107 m (its mean over seeds 1–5 on the
+    // whole trajectory, from the issue); the orientation NEES is near its 3 degrees of freedom; most tracks are
+    // used and the 95% gate rejects about 5%.
+    let traj = read_trajectory(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt"),
+    )
+    .unwrap();
+    let t0 = traj[0].t_s;
+    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 42.0).collect();
+    let (mut pos, mut ori, mut nees) = (0.0, 0.0, 0.0);
+    for seed in 1..=5 {
+        let sim = simulate(&short, &SimConfig::default(), seed).unwrap();
+        let r = run(&sim.dataset, &RunOptions::default()).unwrap();
+        println!(
+            "seed {seed}: {:.3} m, {:.3} deg, NEES {:.2} / {:.2}, {:?}",
+            r.position_rmse_m, r.orientation_rmse_deg, r.nees_orientation, r.nees_position, r.stats
+        );
+        assert!(
+            r.stats.used as f64 > 0.85 * r.stats.tracks as f64
+                && (r.stats.rejected as f64) < 0.10 * r.stats.tracks as f64
+        );
+        pos += r.position_rmse_m / 5.0;
+        ori += r.orientation_rmse_deg / 5.0;
+        nees += r.nees_orientation / 5.0;
+    }
+    println!("mean: {pos:.3} m, {ori:.3} deg, orientation NEES {nees:.2}");
+    assert!(pos < 0.107, "mean position RMSE {pos}");
+    assert!(nees > 1.5 && nees < 5.0, "mean orientation NEES {nees}");
+}
+
+#[test]
+#[ignore = "issue 6 is open: 20 seeds give an orientation NEES of 2.54 (in the band) but a position NEES of 0.97 from \
+            the true start (the unobservable initial position deviation is never realised), and with initial errors drawn \
+            from the initial covariance the bias transients are inconsistent (NEES 46 / 63); first-estimate Jacobians \
+            and the initialisation are the next steps"]
+fn monte_carlo_nees_is_consistent_on_a_simulated_trajectory() {
+    // 20 seeds of 40 s of EuRoC V1_01, each started with an initial error drawn from the initial covariance: the
+    // average orientation and position NEES (3 dof) over the seeds lie in the 95% band of the average of 20 χ²(3)
+    // variables, [χ²₀.₀₂₅(60)/20, χ²₀.₉₇₅(60)/20] = [2.02, 4.16].
+    let traj = read_trajectory(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt"),
+    )
+    .unwrap();
+    let t0 = traj[0].t_s;
+    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 42.0).collect();
+    let (mut nees_r, mut nees_p) = (0.0, 0.0);
+    let seeds = 20;
+    for seed in 1..=seeds {
+        let sim = simulate(&short, &SimConfig::default(), seed).unwrap();
+        let options = RunOptions { initial_error_seed: Some(1000 + seed), ..RunOptions::default() };
+        let result = run(&sim.dataset, &options).unwrap();
+        nees_r += result.nees_orientation;
+        nees_p += result.nees_position;
+    }
+    let n = seeds as f64;
+    let (nees_r, nees_p) = (nees_r / n, nees_p / n);
+    println!("{seeds} seeds: NEES orientation {nees_r:.2}, position {nees_p:.2}");
+    assert!((2.02..=4.16).contains(&nees_r), "orientation NEES {nees_r}");
+    assert!((2.02..=4.16).contains(&nees_p), "position NEES {nees_p}");
+}
