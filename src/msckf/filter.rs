@@ -153,6 +153,7 @@ pub struct Msckf<T: Real, const N: usize, const D: usize> {
     // Workspaces.
     work_a: SMatrix<T, D, D>,
     work_b: SMatrix<T, D, D>,
+    work_c: SMatrix<T, D, D>,
     // The compressed measurement: an upper-triangular system [T_H | r] of at most D rows.
     comp_h: SMatrix<T, D, D>,
     comp_r: SMatrix<T, D, 1>,
@@ -183,31 +184,6 @@ fn cholesky_in_place<T: Real, S: nalgebra::StorageMut<T, Dyn, Dyn>>(a: &mut nalg
         }
     }
     true
-}
-
-/// `out ← α·a·bᵀ + β·out` without allocating (nalgebra's `transpose` of a dynamic view would).
-fn gemm_abt<T, S1, S2, S3>(
-    out: &mut nalgebra::Matrix<T, Dyn, Dyn, S1>,
-    alpha: T,
-    a: &nalgebra::Matrix<T, Dyn, Dyn, S2>,
-    b: &nalgebra::Matrix<T, Dyn, Dyn, S3>,
-    beta: T,
-) where
-    T: Real,
-    S1: nalgebra::StorageMut<T, Dyn, Dyn>,
-    S2: nalgebra::Storage<T, Dyn, Dyn>,
-    S3: nalgebra::Storage<T, Dyn, Dyn>,
-{
-    let (rows, cols, inner) = (a.nrows(), b.nrows(), a.ncols());
-    for j in 0..cols {
-        for i in 0..rows {
-            let mut s = T::zero();
-            for k in 0..inner {
-                s += a[(i, k)] * b[(j, k)];
-            }
-            out[(i, j)] = alpha * s + beta * out[(i, j)];
-        }
-    }
 }
 
 impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
@@ -261,6 +237,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             cov,
             work_a: SMatrix::zeros(),
             work_b: SMatrix::zeros(),
+            work_c: SMatrix::zeros(),
             comp_h: SMatrix::zeros(),
             comp_r: SMatrix::zeros(),
         })
@@ -561,17 +538,23 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         // χ² gate: γ = r_oᵀ (H_o P H_oᵀ + σ²I)⁻¹ r_o with m degrees of freedom.
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
         if self.config.chi2_gate {
-            // work_a[0..m, 0..dim] = H_o·P; work_b[0..m, 0..m] = H_o·P·H_oᵀ + σ²I.
-            let ho = h_x.rows(3, m);
-            {
-                let p = self.cov.view((0, 0), (dim, dim));
-                let mut hp = self.work_a.view_mut((0, 0), (m, dim));
-                hp.gemm(T::one(), &ho, &p, T::zero());
+            // work_c = H_oᵀ (dim × m), work_a = P·H_oᵀ (dim × m), work_b = H_o·P·H_oᵀ + σ²I (m × m).
+            for i in 0..m {
+                for j in 0..dim {
+                    self.work_c[(j, i)] = h_x[(3 + i, j)];
+                }
             }
             {
-                let hp = self.work_a.view((0, 0), (m, dim));
+                let p = self.cov.view((0, 0), (dim, dim));
+                let hot = self.work_c.view((0, 0), (dim, m));
+                let mut x = self.work_a.view_mut((0, 0), (dim, m));
+                x.gemm(T::one(), &p, &hot, T::zero());
+            }
+            {
+                let ho = h_x.rows(3, m);
+                let x = self.work_a.view((0, 0), (dim, m));
                 let mut s = self.work_b.view_mut((0, 0), (m, m));
-                gemm_abt(&mut s, T::one(), &hp, &ho, T::zero());
+                s.gemm(T::one(), &ho, &x, T::zero());
                 for i in 0..m {
                     s[(i, i)] += sigma2;
                 }
@@ -641,19 +624,23 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             return Ok(());
         }
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
-        // A = T_H P (m × dim) in work_a.
-        {
-            let th = self.comp_h.view((0, 0), (m, dim));
-            let p = self.cov.view((0, 0), (dim, dim));
-            let mut a = self.work_a.view_mut((0, 0), (m, dim));
-            a.gemm(T::one(), &th, &p, T::zero());
+        // work_c = T_Hᵀ (dim × m); work_a = X = P·T_Hᵀ (dim × m); work_b = S = T_H·X + σ²I (m × m).
+        for i in 0..m {
+            for j in 0..dim {
+                self.work_c[(j, i)] = self.comp_h[(i, j)];
+            }
         }
-        // S = A T_Hᵀ + σ²I (m × m) in work_b, then its Cholesky factor.
+        {
+            let p = self.cov.view((0, 0), (dim, dim));
+            let tht = self.work_c.view((0, 0), (dim, m));
+            let mut x = self.work_a.view_mut((0, 0), (dim, m));
+            x.gemm(T::one(), &p, &tht, T::zero());
+        }
         {
             let th = self.comp_h.view((0, 0), (m, dim));
-            let a = self.work_a.view((0, 0), (m, dim));
+            let x = self.work_a.view((0, 0), (dim, m));
             let mut s = self.work_b.view_mut((0, 0), (m, m));
-            gemm_abt(&mut s, T::one(), &a, &th, T::zero());
+            s.gemm(T::one(), &th, &x, T::zero());
             for i in 0..m {
                 s[(i, i)] += sigma2;
             }
@@ -661,58 +648,71 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 return Err(MsckfError::Numerical);
             }
         }
-        // Kᵀ = S⁻¹ A (m × dim): solve L Lᵀ X = A column by column, in place in work_a.
-        for j in 0..dim {
+        // K = X·S⁻¹ (dim × m), row by row: L·Lᵀ·kᵀ = xᵀ, in place in work_a.
+        for row in 0..dim {
             for i in 0..m {
-                let mut v = self.work_a[(i, j)];
+                let mut v = self.work_a[(row, i)];
                 for k in 0..i {
-                    v -= self.work_b[(i, k)] * self.work_a[(k, j)];
+                    v -= self.work_b[(i, k)] * self.work_a[(row, k)];
                 }
-                self.work_a[(i, j)] = v / self.work_b[(i, i)];
+                self.work_a[(row, i)] = v / self.work_b[(i, i)];
             }
             for i in (0..m).rev() {
-                let mut v = self.work_a[(i, j)];
+                let mut v = self.work_a[(row, i)];
                 for k in (i + 1)..m {
-                    v -= self.work_b[(k, i)] * self.work_a[(k, j)];
+                    v -= self.work_b[(k, i)] * self.work_a[(row, k)];
                 }
-                self.work_a[(i, j)] = v / self.work_b[(i, i)];
+                self.work_a[(row, i)] = v / self.work_b[(i, i)];
             }
         }
-        // Δx = K r = (Kᵀ)ᵀ r.
+        // Δx = K·r.
         let mut dx = [T::zero(); D];
         for (j, dxj) in dx.iter_mut().enumerate().take(dim) {
             let mut s = T::zero();
             for i in 0..m {
-                s += self.work_a[(i, j)] * self.comp_r[i];
+                s += self.work_a[(j, i)] * self.comp_r[i];
             }
             *dxj = s;
         }
         if !dx[..dim].iter().all(|v| v.is_finite()) {
             return Err(MsckfError::Numerical);
         }
-        // Joseph form. B = I − K T_H (dim × dim) in work_b.
+        // Joseph form: B = I − K·T_H (work_b), C = B·P (comp_h), P' = C·Bᵀ + σ²·K·Kᵀ (cov), with the transposes
+        // made explicit so that every product is a plain gemm.
         {
-            let kt = self.work_a.view((0, 0), (m, dim));
+            let k = self.work_a.view((0, 0), (dim, m));
             let th = self.comp_h.view((0, 0), (m, dim));
             let mut b = self.work_b.view_mut((0, 0), (dim, dim));
             b.fill(T::zero());
             b.fill_diagonal(T::one());
-            b.gemm_tr(-T::one(), &kt, &th, T::one());
+            b.gemm(-T::one(), &k, &th, T::one());
         }
-        // comp_h is free now (T_H used): C = B P in comp_h; then P' = C Bᵀ + σ² K Kᵀ in cov.
         {
             let b = self.work_b.view((0, 0), (dim, dim));
             let p = self.cov.view((0, 0), (dim, dim));
             let mut cbuf = self.comp_h.view_mut((0, 0), (dim, dim));
             cbuf.gemm(T::one(), &b, &p, T::zero());
         }
+        for i in 0..dim {
+            for j in 0..i {
+                let t = self.work_b[(i, j)];
+                self.work_b[(i, j)] = self.work_b[(j, i)];
+                self.work_b[(j, i)] = t;
+            }
+        }
+        for i in 0..dim {
+            for j in 0..m {
+                self.work_c[(j, i)] = self.work_a[(i, j)];
+            }
+        }
         {
             let cbuf = self.comp_h.view((0, 0), (dim, dim));
-            let b = self.work_b.view((0, 0), (dim, dim));
-            let kt = self.work_a.view((0, 0), (m, dim));
+            let bt = self.work_b.view((0, 0), (dim, dim));
+            let k = self.work_a.view((0, 0), (dim, m));
+            let kt = self.work_c.view((0, 0), (m, dim));
             let mut p = self.cov.view_mut((0, 0), (dim, dim));
-            gemm_abt(&mut p, T::one(), &cbuf, &b, T::zero());
-            p.gemm_tr(sigma2, &kt, &kt, T::one());
+            p.gemm(T::one(), &cbuf, &bt, T::zero());
+            p.gemm(sigma2, &k, &kt, T::one());
         }
         for i in 0..dim {
             for j in 0..i {
