@@ -93,4 +93,15 @@ print(f"mcap-ros2-support decoded {count} PoseStamped estimates")
 sys.exit(0 if count == 5715 else 1)
 PY
 
+step "VIO: README's sim-vio and vio commands, and the estimator on OpenVINS's simulator files"
+vio_dir=$(mktemp -d)
+cargo run -q --release --features mcap --bin liefuse -- sim-vio --trajectory ../shared/data/trajectories/sim_udel_gore.txt --seed 1 --out "$vio_dir/sim"
+cargo run -q --release --features mcap --bin liefuse -- vio "$vio_dir/sim" --out "$vio_dir/result.json"
+test -s "$vio_dir/sim/estimate.csv" || { echo "vio wrote no estimate.csv"; exit 1; }
+mkdir -p "$vio_dir/ov"
+for f in imu features groundtruth; do gzip -dc "../shared/data/openvins-sim/udel_gore_s1/$f.csv.gz" > "$vio_dir/ov/$f.csv"; done
+cp ../shared/data/openvins-sim/udel_gore_s1/camera.yaml "$vio_dir/ov/"
+cargo run -q --release --features mcap --bin liefuse -- vio "$vio_dir/ov"
+rm -rf "$vio_dir"
+
 step "all checks passed"

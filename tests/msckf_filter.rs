@@ -245,3 +245,14 @@ fn monte_carlo_nees_is_consistent_on_a_simulated_trajectory() {
     assert!((2.02..=4.16).contains(&nees_r), "orientation NEES {nees_r}");
     assert!((2.02..=4.16).contains(&nees_p), "position NEES {nees_p}");
 }
+
+#[test]
+fn footprint_of_the_filter() {
+    // RAM of the whole filter (state, window, covariance and workspaces), printed for BENCHMARKS.md: f32 with a
+    // window of 8 clones (D = 22 + 6·8 = 70) for a Cortex-M7-class part, and the desktop f64 filter of 11 clones.
+    let small = std::mem::size_of::<Msckf<f32, 8, 70>>();
+    let desktop = std::mem::size_of::<Msckf<f64, 11, 88>>();
+    println!("Msckf<f32, 8, 70>: {small} bytes; Msckf<f64, 11, 88>: {desktop} bytes");
+    // Five D×D matrices dominate: 5·70²·4 = 98 000 bytes.
+    assert!(small >= 5 * 70 * 70 * 4 && small < 5 * 70 * 70 * 4 + 4096);
+}
