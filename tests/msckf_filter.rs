@@ -23,6 +23,7 @@ fn config(extrinsics: bool, time_offset: bool) -> MsckfConfig<f64> {
         estimate_time_offset: time_offset,
         chi2_gate: true,
         triangulation: TriangulationConfig::default(),
+        first_estimate_jacobians: true,
     }
 }
 
@@ -212,7 +213,7 @@ fn accurate_from_the_true_start_on_a_simulated_trajectory() {
     }
     println!("mean: {pos:.3} m, {ori:.3} deg, orientation NEES {nees:.2}");
     assert!(pos < 0.107, "mean position RMSE {pos}");
-    assert!(nees > 1.5 && nees < 5.0, "mean orientation NEES {nees}");
+    assert!((1.5..5.0).contains(&nees), "mean orientation NEES {nees}");
 }
 
 #[test]
@@ -254,5 +255,5 @@ fn footprint_of_the_filter() {
     let desktop = std::mem::size_of::<Msckf<f64, 11, 88>>();
     println!("Msckf<f32, 8, 70>: {small} bytes; Msckf<f64, 11, 88>: {desktop} bytes");
     // Five D×D matrices dominate: 5·70²·4 = 98 000 bytes.
-    assert!(small >= 5 * 70 * 70 * 4 && small < 5 * 70 * 70 * 4 + 4096);
+    assert!((5 * 70 * 70 * 4..5 * 70 * 70 * 4 + 4096).contains(&small));
 }

@@ -17,7 +17,9 @@ use nalgebra::{Dyn, Isometry3, SMatrix, Translation3, UnitQuaternion, Vector2, V
 
 use super::chi2::chi2_95;
 use super::measurement::{nullspace_project, pixel_jacobians, triangulate, TriangulationConfig};
-use super::propagation::{process_noise, propagate, ImuNoiseDensities, ImuReading, ImuState};
+use super::propagation::{
+    process_noise, propagate, transition, FirstEstimate, ImuNoiseDensities, ImuReading, ImuState,
+};
 use crate::camera::PinholeRadTan;
 use crate::lie::so3;
 use crate::{c, Real};
@@ -70,6 +72,11 @@ pub struct MsckfConfig<T> {
     pub chi2_gate: bool,
     /// Triangulation settings.
     pub triangulation: TriangulationConfig<T>,
+    /// First-estimate Jacobians (Huang, Mourikis and Roumeliotis 2010; OpenVINS's default): the transition is
+    /// evaluated at the propagated values before any update, and a clone's measurement Jacobians at its pose
+    /// when it was cloned, so that the linearised system keeps the four unobservable directions (yaw and
+    /// position) and the filter does not become over-confident in them.
+    pub first_estimate_jacobians: bool,
 }
 
 /// Why a call failed; the filter is unchanged.
@@ -109,8 +116,10 @@ pub struct ClonedPose<T: Real> {
     pub id: u64,
     /// IMU-clock time of the clone (`t_cam + t_d`), s.
     pub t_s: T,
-    /// The IMU pose then.
+    /// The IMU pose then (the current estimate).
     pub world_from_body: Isometry3<T>,
+    /// The pose when it was cloned (its first estimate, for first-estimate Jacobians).
+    pub first_estimate: Isometry3<T>,
 }
 
 /// One observation of a feature: the clone and the distorted pixel.
@@ -149,6 +158,8 @@ pub struct Msckf<T: Real, const N: usize, const D: usize> {
     clones: [Option<ClonedPose<T>>; N],
     n_clones: usize,
     last_reading: ImuReading<T>,
+    /// The propagated IMU values at the current time before any update.
+    fej: FirstEstimate<T>,
     cov: SMatrix<T, D, D>,
     // Workspaces.
     work_a: SMatrix<T, D, D>,
@@ -234,6 +245,11 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             clones: [None; N],
             n_clones: 0,
             last_reading: initial_reading,
+            fej: FirstEstimate {
+                world_from_body: initial.world_from_body,
+                pos_world_m: initial.pos_world_m,
+                vel_world_mps: initial.vel_world_mps,
+            },
             cov,
             work_a: SMatrix::zeros(),
             work_b: SMatrix::zeros(),
@@ -303,8 +319,13 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             return Err(MsckfError::BadInput);
         }
         let g = Vector3::new(T::zero(), T::zero(), -self.config.gravity_mps2);
-        let (next, phi) = propagate(&self.imu, &self.last_reading, reading, &g);
+        let (next, phi_current) = propagate(&self.imu, &self.last_reading, reading, &g);
         let dt = reading.t_s - self.last_reading.t_s;
+        let phi = if self.config.first_estimate_jacobians {
+            transition(&self.fej, &next, &(reading.acc_mps2 - self.imu.accel_bias_mps2), dt, &g)
+        } else {
+            phi_current
+        };
         let q = process_noise(&phi, &self.config.imu_noise, dt);
         let dim = self.dim();
         let p_ii: SMatrix<T, 15, 15> = self.cov.fixed_view::<15, 15>(0, 0).into_owned();
@@ -327,6 +348,11 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             }
         }
         self.imu = next;
+        self.fej = FirstEstimate {
+            world_from_body: next.world_from_body,
+            pos_world_m: next.pos_world_m,
+            vel_world_mps: next.vel_world_mps,
+        };
         self.last_reading = *reading;
         Ok(())
     }
@@ -376,11 +402,9 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 self.cov[(new + b, new + a)] = m;
             }
         }
-        self.clones[self.n_clones] = Some(ClonedPose {
-            id,
-            t_s: self.imu.t_s,
-            world_from_body: Isometry3::from_parts(Translation3::from(self.imu.pos_world_m), self.imu.world_from_body),
-        });
+        let pose = Isometry3::from_parts(Translation3::from(self.imu.pos_world_m), self.imu.world_from_body);
+        self.clones[self.n_clones] =
+            Some(ClonedPose { id, t_s: self.imu.t_s, world_from_body: pose, first_estimate: pose });
         self.n_clones += 1;
         Ok(())
     }
@@ -508,11 +532,19 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         let r = &mut res_buf[..rows];
         for (k, o) in track.iter().enumerate() {
             let clone = self.clones[index[k]].as_ref().ok_or(MsckfError::UnknownClone)?;
-            let Some(j) = pixel_jacobians(&self.camera, &clone.world_from_body, &self.imu_from_cam, &p_f) else {
+            let Some(current) = pixel_jacobians(&self.camera, &clone.world_from_body, &self.imu_from_cam, &p_f) else {
                 stats.not_triangulated += 1;
                 return Ok(false);
             };
-            let e = o.uv_px - j.uv_px;
+            let j = if self.config.first_estimate_jacobians {
+                match pixel_jacobians(&self.camera, &clone.first_estimate, &self.imu_from_cam, &p_f) {
+                    Some(j) => j,
+                    None => current,
+                }
+            } else {
+                current
+            };
+            let e = o.uv_px - current.uv_px;
             let col = self.layout.clones + 6 * index[k];
             for a in 0..2 {
                 let row = 2 * k + a;

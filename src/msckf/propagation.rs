@@ -99,7 +99,6 @@ pub fn propagate<T: Real>(
     let dq = UnitQuaternion::new_normalize(q0 + (k1 + k2 * c::<T>(2.0) + k3 * c::<T>(2.0) + k4) * (dt / c::<T>(6.0)));
     let r_a = state.world_from_body.to_rotation_matrix().into_inner();
     let q_b = UnitQuaternion::new_normalize((state.world_from_body * dq).into_inner());
-    let r_b = q_b.to_rotation_matrix().into_inner();
     let (acc_a, acc_b) = (a.acc_mps2 - state.accel_bias_mps2, b.acc_mps2 - state.accel_bias_mps2);
     let dr = dq.to_rotation_matrix().into_inner();
     let s = (dr * acc_b + acc_a) * (dt * half);
@@ -112,25 +111,62 @@ pub fn propagate<T: Real>(
         gyro_bias_rps: state.gyro_bias_rps,
         accel_bias_mps2: state.accel_bias_mps2,
     };
-    // Transition (App. B, trapezoidal, T_g = T_a = I, T_s = 0).
+    let first = FirstEstimate {
+        world_from_body: state.world_from_body,
+        pos_world_m: state.pos_world_m,
+        vel_world_mps: state.vel_world_mps,
+    };
+    let phi = transition(&first, &next, &acc_b, dt, g_world);
+    (next, phi)
+}
+
+/// The values a transition is linearised at: the state before a step (orientation, position, velocity).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FirstEstimate<T: Real> {
+    /// Orientation, body to world.
+    pub world_from_body: UnitQuaternion<T>,
+    /// Position, world frame, m.
+    pub pos_world_m: Vector3<T>,
+    /// Velocity, world frame, m/s.
+    pub vel_world_mps: Vector3<T>,
+}
+
+/// The transition `Φ` of a step from `a` to `next` (Eqs. (6.37)–(6.40), App. B with the signs of the
+/// rotation-induced terms corrected: `Φ_{v,x} = D_{v,x} − Δt/2·[f_b]×·Φ_{θ,x}`, `Φ_{p,x} = Δt/2·Φ_{v,x}`), written
+/// with the velocity and position change so that it can be evaluated at first estimates (Huang, Mourikis and
+/// Roumeliotis 2010): `Φ_vq = −[v_b − v_a − gΔt]×` (`= −[R_a ŝ]×` at the propagated values),
+/// `Φ_pq = −[p_b − p_a − v_aΔt − ½gΔt²]×` (`= −[R_a ŷ]×`). `acc_b` is the bias-corrected specific force at `b`
+/// in the body frame.
+pub fn transition<T: Real>(
+    a: &FirstEstimate<T>,
+    next: &ImuState<T>,
+    acc_b: &Vector3<T>,
+    dt: T,
+    g_world: &Vector3<T>,
+) -> Matrix15<T> {
+    let half = c::<T>(0.5);
+    let r_a = a.world_from_body.to_rotation_matrix().into_inner();
+    let r_b = next.world_from_body.to_rotation_matrix().into_inner();
     let sum = r_b + r_a;
     let f_b = r_b * acc_b;
     let phi_q_bg = sum * (-dt * half); // (B.49)
     let phi_v_bg = -so3::hat(&f_b) * phi_q_bg * (dt * half); // (B.50)
     let phi_v_ba = sum * (-dt * half); // (B.53), direct term; Φ_{θ,b_a} = 0 without T_s
+    let dv = next.vel_world_mps - a.vel_world_mps - g_world * dt;
+    let dp = next.pos_world_m - a.pos_world_m - a.vel_world_mps * dt - g_world * (dt * dt * half);
     let mut phi = Matrix15::identity();
     let set = |m: &mut Matrix15<T>, r: usize, col: usize, block: &Matrix3<T>| {
         m.fixed_view_mut::<3, 3>(r, col).copy_from(block);
     };
     set(&mut phi, 0, 9, &phi_q_bg);
-    set(&mut phi, 3, 0, &-so3::hat(&(r_a * y))); // Φ_pq (6.38)
+    set(&mut phi, 3, 0, &-so3::hat(&dp)); // Φ_pq (6.38)
     set(&mut phi, 3, 6, &(Matrix3::identity() * dt));
     set(&mut phi, 3, 9, &(phi_v_bg * (dt * half)));
     set(&mut phi, 3, 12, &(phi_v_ba * (dt * half)));
-    set(&mut phi, 6, 0, &-so3::hat(&(r_a * s))); // Φ_vq (6.38)
+    set(&mut phi, 6, 0, &-so3::hat(&dv)); // Φ_vq (6.38)
     set(&mut phi, 6, 9, &phi_v_bg);
     set(&mut phi, 6, 12, &phi_v_ba);
-    (next, phi)
+    phi
 }
 
 /// The discrete process noise of one step, `Q_d = Δt/2·(Φ·N_c·Φᵀ + N_c)` (Eq. (6.44) with its parentheses

@@ -45,6 +45,9 @@ pub struct RunOptions {
     /// started exactly at the truth with a non-zero covariance reports an unobservable error it never has).
     /// Default `None`: start at the true state, as OpenVINS's simulation does.
     pub initial_error_seed: Option<u64>,
+    /// First-estimate Jacobians ([`MsckfConfig::first_estimate_jacobians`]). Default false: in the present
+    /// implementation they raise the NEES instead of lowering it (issue 6 is open on this).
+    pub first_estimate_jacobians: bool,
 }
 
 impl Default for RunOptions {
@@ -56,6 +59,7 @@ impl Default for RunOptions {
             estimate_time_offset: true,
             initial_std: [0.017, 0.05, 0.01, 0.02, 0.02, 0.005, 0.005, 0.005],
             initial_error_seed: None,
+            first_estimate_jacobians: false,
         }
     }
 }
@@ -165,6 +169,7 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
         estimate_time_offset: options.estimate_time_offset,
         chi2_gate: true,
         triangulation: TriangulationConfig::default(),
+        first_estimate_jacobians: options.first_estimate_jacobians,
     };
     let mut initial = ImuState {
         t_s: imu[k].t_s,
