@@ -16,7 +16,9 @@ use core::fmt;
 use nalgebra::{Dyn, Isometry3, SMatrix, Translation3, UnitQuaternion, Vector2, Vector3};
 
 use super::chi2::chi2_95;
-use super::measurement::{nullspace_project, pixel_jacobians, triangulate, TriangulationConfig};
+use super::measurement::{
+    nullspace_project, pixel_jacobians, pixel_jacobians_first_estimate, triangulate, TriangulationConfig,
+};
 use super::propagation::{
     process_noise, propagate, transition, FirstEstimate, ImuNoiseDensities, ImuReading, ImuState,
 };
@@ -537,7 +539,13 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 return Ok(false);
             };
             let j = if self.config.first_estimate_jacobians {
-                match pixel_jacobians(&self.camera, &clone.first_estimate, &self.imu_from_cam, &p_f) {
+                match pixel_jacobians_first_estimate(
+                    &self.camera,
+                    &clone.world_from_body,
+                    &clone.first_estimate,
+                    &self.imu_from_cam,
+                    &p_f,
+                ) {
                     Some(j) => j,
                     None => current,
                 }
