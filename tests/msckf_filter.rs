@@ -217,10 +217,9 @@ fn accurate_from_the_true_start_on_a_simulated_trajectory() {
 }
 
 #[test]
-#[ignore = "issue 6 is open: 20 seeds give an orientation NEES of 2.54 (in the band) but a position NEES of 0.97 from \
-            the true start (the unobservable initial position deviation is never realised), and with initial errors drawn \
-            from the initial covariance the bias transients are inconsistent (NEES 46 / 63); first-estimate Jacobians \
-            and the initialisation are the next steps"]
+#[ignore = "issue 6 is open: with initial errors drawn from the initial covariance, 20 seeds give an average NEES of \
+            about 12 / 23 without first-estimate Jacobians (the yaw deviation shrinks below its initial value: spurious \
+            information) and diverge in some seeds with them (yaw deviation grows as it should, but seed 2 runs away)"]
 fn monte_carlo_nees_is_consistent_on_a_simulated_trajectory() {
     // 20 seeds of 40 s of EuRoC V1_01, each started with an initial error drawn from the initial covariance: the
     // average orientation and position NEES (3 dof) over the seeds lie in the 95% band of the average of 20 χ²(3)

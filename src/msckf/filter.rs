@@ -405,8 +405,11 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             }
         }
         let pose = Isometry3::from_parts(Translation3::from(self.imu.pos_world_m), self.imu.world_from_body);
+        // The clone's first estimate is the IMU state's at this time (an update may have run since the
+        // propagation), so that both are linearised at the same point.
+        let first = Isometry3::from_parts(Translation3::from(self.fej.pos_world_m), self.fej.world_from_body);
         self.clones[self.n_clones] =
-            Some(ClonedPose { id, t_s: self.imu.t_s, world_from_body: pose, first_estimate: pose });
+            Some(ClonedPose { id, t_s: self.imu.t_s, world_from_body: pose, first_estimate: first });
         self.n_clones += 1;
         Ok(())
     }

@@ -115,6 +115,8 @@ pub struct RunResult {
     pub time_offset_s: f64,
     /// Final extrinsics estimate.
     pub imu_from_cam: Isometry3<f64>,
+    /// Final covariance of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
+    pub final_imu_covariance: nalgebra::SMatrix<f64, 15, 15>,
 }
 
 /// The ground truth at `t` (linear, slerp), from rows sorted by time.
@@ -310,6 +312,7 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
         stats,
         time_offset_s: filter.time_offset_s(),
         imu_from_cam: *filter.imu_from_cam(),
+        final_imu_covariance: filter.imu_covariance(),
         estimates,
     })
 }
