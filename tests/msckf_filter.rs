@@ -256,3 +256,35 @@ fn footprint_of_the_filter() {
     // Five D×D matrices dominate: 5·70²·4 = 98 000 bytes.
     assert!((5 * 70 * 70 * 4..5 * 70 * 70 * 4 + 4096).contains(&small));
 }
+
+#[test]
+fn online_calibration_recovers_a_time_offset_and_extrinsics_that_the_files_get_wrong() {
+    // The simulator uses the true time offset (5 ms) and extrinsics; the estimator is given camera.yaml values that
+    // are off (offset 0, rotation 0.5° off, translation 1 cm off) and must find the truth online (60 s of V1_01).
+    let traj = read_trajectory(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt")).unwrap();
+    let t0 = traj[0].t_s;
+    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 62.0).collect();
+    let mut config = SimConfig::default();
+    config.camera.time_offset_s = 0.005;
+    let sim = simulate(&short, &config, 11).unwrap();
+    let truth = sim.dataset.camera;
+    let mut given = sim.dataset.clone();
+    given.camera.time_offset_s = 0.0;
+    let wrong_rot = liefuse::lie::so3::exp(&Vector3::new(0.5f64.to_radians(), 0.0, 0.0));
+    given.camera.imu_from_cam = Isometry3::from_parts(
+        (truth.imu_from_cam.translation.vector + Vector3::new(0.01, 0.0, 0.0)).into(),
+        wrong_rot * truth.imu_from_cam.rotation,
+    );
+    let r = run(&given, &RunOptions::default()).unwrap();
+    let rot_err = r.imu_from_cam.rotation.angle_to(&truth.imu_from_cam.rotation).to_degrees();
+    let trans_err = (r.imu_from_cam.translation.vector - truth.imu_from_cam.translation.vector).norm();
+    println!(
+        "time offset {:.5} s (truth 0.005), extrinsic rotation error {rot_err:.3}° (from 0.5°), translation error {:.4} m (from 0.01); RMSE {:.3} m, {:.3}°",
+        r.time_offset_s, trans_err, r.position_rmse_m, r.orientation_rmse_deg
+    );
+    assert!((r.time_offset_s - 0.005).abs() < 1e-3);
+    assert!(rot_err < 0.25 && trans_err < 0.01);
+    let without = run(&given, &RunOptions { estimate_extrinsics: false, estimate_time_offset: false, ..RunOptions::default() }).unwrap();
+    println!("without online calibration: RMSE {:.3} m, {:.3}°", without.position_rmse_m, without.orientation_rmse_deg);
+    assert!(r.position_rmse_m < without.position_rmse_m);
+}
