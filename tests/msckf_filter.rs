@@ -288,3 +288,41 @@ fn online_calibration_recovers_a_time_offset_and_extrinsics_that_the_files_get_w
     println!("without online calibration: RMSE {:.3} m, {:.3}°", without.position_rmse_m, without.orientation_rmse_deg);
     assert!(r.position_rmse_m < without.position_rmse_m);
 }
+
+#[test]
+fn outlier_tracks_are_rejected_by_the_gate() {
+    // Digest C4 in simulation: 10 extra tracks per frame whose pixels are random at every observation (Shelley's
+    // outlier model), each 4 frames long, on 40 s of V1_01. Almost all are rejected (by the gate or the
+    // triangulation), and the accuracy stays that of the clean data.
+    use liefuse::vio::files::Observation;
+    use rand::{RngExt, SeedableRng};
+    let traj = read_trajectory(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt")).unwrap();
+    let t0 = traj[0].t_s;
+    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 42.0).collect();
+    let sim = simulate(&short, &SimConfig::default(), 12).unwrap();
+    let clean = run(&sim.dataset, &RunOptions::default()).unwrap();
+    let mut dirty = sim.dataset.clone();
+    let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(99);
+    let base = 10_000_000u64;
+    let mut outlier_tracks = 0;
+    for (k, frame) in dirty.frames.iter_mut().enumerate() {
+        for j in 0..10u64 {
+            // Track (k / 4, j): ids change every 4 frames.
+            let id = base + (k as u64 / 4) * 10 + j;
+            if k % 4 == 0 {
+                outlier_tracks += 1;
+            }
+            let uv = liefuse::nalgebra::Vector2::new(r.random::<f64>() * 752.0, r.random::<f64>() * 480.0);
+            frame.observations.push(Observation { feature_id: id, uv_px: uv });
+        }
+    }
+    let noisy = run(&dirty, &RunOptions::default()).unwrap();
+    let extra_rejected = (noisy.stats.rejected + noisy.stats.not_triangulated) as f64
+        - (clean.stats.rejected + clean.stats.not_triangulated) as f64;
+    println!(
+        "{outlier_tracks} outlier tracks: {extra_rejected} more rejected; RMSE {:.3} m / {:.3}° (clean {:.3} m / {:.3}°)",
+        noisy.position_rmse_m, noisy.orientation_rmse_deg, clean.position_rmse_m, clean.orientation_rmse_deg
+    );
+    assert!(extra_rejected > 0.95 * outlier_tracks as f64);
+    assert!(noisy.position_rmse_m < 1.5 * clean.position_rmse_m + 0.01);
+}
