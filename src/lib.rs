@@ -12,7 +12,7 @@
 //! - [`attitude`]: the intrinsic unscented Kalman filter on SO(3)×R³ of Kang 2018 (orientation and gyro bias),
 //!   whose measurement is the solution of Wahba's problem with its analytic covariance.
 //! - [`camera`]: the pinhole camera with radial–tangential distortion.
-//! - [`msckf`]: the parts of the MSCKF of Shelley 2014 (propagation, measurement, triangulation, null space, χ² gate).
+//! - [`msckf`]: the MSCKF of Shelley 2014 (monocular visual-inertial odometry with online camera–IMU calibration).
 //! - [`calib`]: sensor calibration: two-frame `A_i·X = Y·B_i` calibration on SE(3) by the local geometric and
 //!   stochastic global algorithms of Kang 2018.
 //!

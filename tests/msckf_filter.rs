@@ -217,9 +217,9 @@ fn accurate_from_the_true_start_on_a_simulated_trajectory() {
 }
 
 #[test]
-#[ignore = "issue 6 is open: with initial errors drawn from the initial covariance, 20 seeds give an average NEES of \
-            about 12 / 23 without first-estimate Jacobians (the yaw deviation shrinks below its initial value: spurious \
-            information) and diverge in some seeds with them (yaw deviation grows as it should, but seed 2 runs away)"]
+#[ignore = "issue 6 is open: from the true start the NEES is in range (tests above, BENCHMARKS.md), but with initial \
+            errors drawn from OpenVINS's initial deviations (0.017 rad, 0.05 m, 0.01 m/s, 0.02 rad/s, 0.02 m/s^2) 20 seeds \
+            average 19 / 113, dominated by runs that diverge while the large initial bias errors are learnt"]
 fn monte_carlo_nees_is_consistent_on_a_simulated_trajectory() {
     // 20 seeds of 40 s of EuRoC V1_01, each started with an initial error drawn from the initial covariance: the
     // average orientation and position NEES (3 dof) over the seeds lie in the 95% band of the average of 20 χ²(3)
@@ -261,7 +261,10 @@ fn footprint_of_the_filter() {
 fn online_calibration_recovers_a_time_offset_and_extrinsics_that_the_files_get_wrong() {
     // The simulator uses the true time offset (5 ms) and extrinsics; the estimator is given camera.yaml values that
     // are off (offset 0, rotation 0.5° off, translation 1 cm off) and must find the truth online (60 s of V1_01).
-    let traj = read_trajectory(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt")).unwrap();
+    let traj = read_trajectory(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt"),
+    )
+    .unwrap();
     let t0 = traj[0].t_s;
     let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 62.0).collect();
     let mut config = SimConfig::default();
@@ -284,7 +287,9 @@ fn online_calibration_recovers_a_time_offset_and_extrinsics_that_the_files_get_w
     );
     assert!((r.time_offset_s - 0.005).abs() < 1e-3);
     assert!(rot_err < 0.25 && trans_err < 0.01);
-    let without = run(&given, &RunOptions { estimate_extrinsics: false, estimate_time_offset: false, ..RunOptions::default() }).unwrap();
+    let without =
+        run(&given, &RunOptions { estimate_extrinsics: false, estimate_time_offset: false, ..RunOptions::default() })
+            .unwrap();
     println!("without online calibration: RMSE {:.3} m, {:.3}°", without.position_rmse_m, without.orientation_rmse_deg);
     assert!(r.position_rmse_m < without.position_rmse_m);
 }
@@ -296,7 +301,10 @@ fn outlier_tracks_are_rejected_by_the_gate() {
     // triangulation), and the accuracy stays that of the clean data.
     use liefuse::vio::files::Observation;
     use rand::{RngExt, SeedableRng};
-    let traj = read_trajectory(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt")).unwrap();
+    let traj = read_trajectory(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt"),
+    )
+    .unwrap();
     let t0 = traj[0].t_s;
     let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 42.0).collect();
     let sim = simulate(&short, &SimConfig::default(), 12).unwrap();

@@ -71,6 +71,9 @@ enum Command {
         /// Do not estimate the camera-IMU extrinsics and time offset.
         #[arg(long)]
         no_calibration: bool,
+        /// Linearise at the current estimates instead of the first estimates.
+        #[arg(long)]
+        no_fej: bool,
     },
     /// Simulate a visual-inertial dataset on a trajectory file: imu.csv, features.csv, camera.yaml and
     /// groundtruth.csv (IMU 400 Hz, camera 10 Hz, EuRoC cam0 and ADIS16448 noise, 100 features per frame).
@@ -162,7 +165,13 @@ fn print_summary(s: &Summary) {
 }
 
 /// `liefuse vio`: exit code 0; 1 when the run stopped on the data; 2 when the folder cannot be read.
-fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, window: usize, no_calibration: bool) -> ExitCode {
+fn vio(
+    dir: &std::path::Path,
+    out: Option<&std::path::Path>,
+    window: usize,
+    no_calibration: bool,
+    no_fej: bool,
+) -> ExitCode {
     use liefuse::vio::{files, run};
     let dataset = match files::Dataset::read(dir) {
         Ok(d) => d,
@@ -175,6 +184,7 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, window: usize, no_c
         window,
         estimate_extrinsics: !no_calibration,
         estimate_time_offset: !no_calibration,
+        first_estimate_jacobians: !no_fej,
         ..run::RunOptions::default()
     };
     let result = match run::run(&dataset, &options) {
@@ -268,7 +278,9 @@ fn sim_vio(
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Vio { dir, out, window, no_calibration } => vio(&dir, out.as_deref(), window, no_calibration),
+        Command::Vio { dir, out, window, no_calibration, no_fej } => {
+            vio(&dir, out.as_deref(), window, no_calibration, no_fej)
+        }
         Command::SimVio { trajectory, seed, out, features, pixel_noise } => {
             sim_vio(&trajectory, seed, &out, features, pixel_noise)
         }

@@ -1,7 +1,7 @@
 //! The Multi-State Constraint Kalman Filter (monocular visual-inertial odometry) of Shelley 2014, in the no_std
-//! core. **Under construction** (issue 6): the propagation, the measurement model, the triangulation, the
-//! null-space projection and the χ² gate are here and tested; the filter that ties them together (clone window,
-//! update, pruning) is not yet.
+//! core: [`propagation`] (IMU), [`measurement`] (projection Jacobians, triangulation, null space), [`chi2`] (the
+//! gate) and [`filter`] (state, clone window, update), with fixed capacity and no heap. `liefuse::vio::run` (feature
+//! `std`) drives it over a dataset folder.
 //!
 //! Conventions: those of the crate root (Hamilton, body-to-world, world-frame orientation error). Shelley writes
 //! JPL quaternions `^B_G q̄` with the error `^B_G R = ^B_G R̂ (I − ⌊δθ×⌋)`; with `R_wb = (^B_G R)ᵀ` that is

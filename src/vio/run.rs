@@ -45,8 +45,7 @@ pub struct RunOptions {
     /// started exactly at the truth with a non-zero covariance reports an unobservable error it never has).
     /// Default `None`: start at the true state, as OpenVINS's simulation does.
     pub initial_error_seed: Option<u64>,
-    /// First-estimate Jacobians ([`MsckfConfig::first_estimate_jacobians`]). Default false: in the present
-    /// implementation they raise the NEES instead of lowering it (issue 6 is open on this).
+    /// First-estimate Jacobians ([`MsckfConfig::first_estimate_jacobians`]). Default true.
     pub first_estimate_jacobians: bool,
 }
 
@@ -59,7 +58,7 @@ impl Default for RunOptions {
             estimate_time_offset: true,
             initial_std: [0.017, 0.05, 0.01, 0.02, 0.02, 0.005, 0.005, 0.005],
             initial_error_seed: None,
-            first_estimate_jacobians: false,
+            first_estimate_jacobians: true,
         }
     }
 }
