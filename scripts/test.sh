@@ -48,6 +48,12 @@ out_axyb=$(cd examples/firmware && timeout 300 cargo run --release --features ax
 echo "$out_axyb" | grep '^axyb'
 echo "$out_axyb" | grep -q '^axyb OK$' || { echo "firmware AX = YB calibration did not report OK"; exit 1; }
 
+step "firmware with the MSCKF (feature msckf): f32, 8 clones, on the Cortex-M4F"
+(cd examples/firmware && cargo clippy --release --features msckf -- -D warnings)
+out_msckf=$(cd examples/firmware && timeout 300 cargo run --release --features msckf 2>&1) || { echo "$out_msckf"; echo "firmware msckf run failed"; exit 1; }
+echo "$out_msckf" | grep '^msckf'
+echo "$out_msckf" | grep -q '^msckf OK$' || { echo "firmware MSCKF did not report OK"; exit 1; }
+
 step "firmware f32 result against the host f64 filter on the same samples (must agree within 0.1°)"
 host=$(cargo run -q --release --features std --example broad_excerpt -- --from 6 --to 14)
 echo "$host"

@@ -14,7 +14,8 @@
 //!   firmware reads SysTick around every step and reports the mean; a calibration loop of known length checks the
 //!   scale. Counts, not seconds: repeatable for the same binary.
 //!
-//! Build with `--features axyb` to also run an AX = YB calibration (the global search, f32) and print its errors,
+//! Build with `--features msckf` to also run the MSCKF (f32, 8 clones) on 4 s of synthetic data; with
+//! `--features axyb` to also run an AX = YB calibration (the global search, f32) and print its errors,
 //! stack and instruction count.
 //!
 //! Build with `--features baseline` for the same program without the filter (a plain gyro integration), so that
@@ -202,6 +203,130 @@ fn axyb_demo() {
     }
 }
 
+/// The MSCKF in f32 with a window of 8 clones (feature `msckf`): 4 s of exact IMU and 10 Hz pixels of 24 landmarks
+/// 4–6 m ahead, the body swaying sideways; prints the final errors, the filter's RAM, the deepest stack and the
+/// instructions per camera frame.
+#[cfg(feature = "msckf")]
+fn msckf_demo() {
+    use liefuse::camera::PinholeRadTan;
+    use liefuse::msckf::filter::{Msckf, MsckfConfig, TrackObservation, UpdateStats};
+    use liefuse::msckf::measurement::TriangulationConfig;
+    use liefuse::msckf::propagation::{ImuNoiseDensities, ImuReading, ImuState};
+    use liefuse::nalgebra::{ComplexField, Isometry3, Matrix3, Point3, Rotation3, Translation3, Vector2};
+
+    const N: usize = 8;
+    const LANDMARKS: usize = 24;
+    // Body: identity rotation, p(t) = (0.2 sin 1.3t, 0.3 sin t, 0.1 sin 0.7t).
+    let pos = |t: f32| Vector3::new(0.2 * (1.3 * t).sin(), 0.3 * t.sin(), 0.1 * (0.7 * t).sin());
+    let vel = |t: f32| Vector3::new(0.26 * (1.3 * t).cos(), 0.3 * t.cos(), 0.07 * (0.7 * t).cos());
+    let acc = |t: f32| Vector3::new(-0.338 * (1.3 * t).sin(), -0.3 * t.sin(), -0.049 * (0.7 * t).sin());
+    // Camera looking along body x (camera x right = body −y, y down = body −z, z forward = body x).
+    let r_bc = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+    let imu_from_cam = Isometry3::from_parts(
+        Translation3::new(0.05, 0.0, 0.02),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r_bc)),
+    );
+    let camera =
+        PinholeRadTan { fx: 450.0f32, fy: 450.0, cx: 376.0, cy: 240.0, distortion: [-0.28, 0.07, 0.0002, 0.00002] };
+    let mut landmarks = [Vector3::zeros(); LANDMARKS];
+    for (i, l) in landmarks.iter_mut().enumerate() {
+        let (a, b) = ((i % 6) as f32, (i / 6) as f32);
+        *l = Vector3::new(4.0 + 0.4 * ((i * 7) % 5) as f32, -1.5 + 0.6 * a, -0.9 + 0.6 * b);
+    }
+    let config = MsckfConfig {
+        imu_noise: ImuNoiseDensities { gyro: 1.7e-4, accel: 2.0e-3, gyro_walk: 2.0e-5, accel_walk: 3.0e-3 },
+        gravity_mps2: 9.81,
+        pixel_noise_px: 1.0,
+        estimate_extrinsics: true,
+        estimate_time_offset: true,
+        chi2_gate: true,
+        triangulation: TriangulationConfig::default(),
+        first_estimate_jacobians: true,
+    };
+    let reading =
+        |t: f32| ImuReading { t_s: t, gyr_rps: Vector3::zeros(), acc_mps2: acc(t) + Vector3::new(0.0, 0.0, 9.81) };
+    let initial = ImuState {
+        t_s: 0.0,
+        world_from_body: UnitQuaternion::identity(),
+        pos_world_m: pos(0.0),
+        vel_world_mps: vel(0.0),
+        gyro_bias_rps: Vector3::zeros(),
+        accel_bias_mps2: Vector3::zeros(),
+    };
+    let std = [0.017, 0.05, 0.01, 0.002, 0.02, 0.005, 0.005, 0.005];
+    let Some(filter) = cortex_m::singleton!(: Option<Msckf<f32, N, 70>> =
+        Msckf::new(config, camera, imu_from_cam, 0.0, initial, reading(0.0), std).ok())
+    else {
+        fail("singleton taken twice");
+    };
+    let Some(filter) = filter.as_mut() else { fail("MSCKF configuration rejected") };
+    let mut tracks = [[TrackObservation { clone_id: 0, uv_px: Vector2::zeros() }; N]; LANDMARKS];
+    let mut lengths = [0usize; LANDMARKS];
+    let mut rows = [0.0f32; 2 * N * (70 + 3)];
+    let mut res = [0.0f32; 2 * N];
+    let mut stats = UpdateStats::default();
+    let (bottom, top) = paint_stack();
+    let mut ticks = 0u64;
+    let frames = 40u32;
+    for frame in 1..=frames {
+        for k in 1..=20u32 {
+            let t = ((frame - 1) * 20 + k) as f32 * 0.005;
+            if filter.propagate(&reading(t)).is_err() {
+                fail("MSCKF propagation refused a reading");
+            }
+        }
+        let t = frame as f32 * 0.1;
+        let start = SYST::get_current();
+        if filter.clone_count() == N {
+            // Tracks that include the oldest clone are used (and restart), then the oldest clone goes.
+            let oldest = filter.clones().next().map_or(0, |c| c.id);
+            filter.begin_update();
+            for i in 0..LANDMARKS {
+                if lengths[i] > 0 && tracks[i][0].clone_id == oldest {
+                    if lengths[i] >= 3
+                        && filter.add_track(&tracks[i][..lengths[i]], &mut stats, &mut rows, &mut res).is_err()
+                    {
+                        fail("MSCKF track refused");
+                    }
+                    lengths[i] = 0;
+                }
+            }
+            if filter.finish_update().is_err() {
+                fail("MSCKF update failed");
+            }
+            filter.marginalize_oldest();
+        }
+        if filter.augment(u64::from(frame)).is_err() {
+            fail("MSCKF window full");
+        }
+        let world_from_cam =
+            Isometry3::from_parts(Translation3::from(pos(t)), UnitQuaternion::identity()) * imu_from_cam;
+        for (i, l) in landmarks.iter().enumerate() {
+            let p_c = world_from_cam.inverse_transform_point(&Point3::from(*l)).coords;
+            if let Some(uv) = camera.project(&p_c) {
+                tracks[i][lengths[i]] = TrackObservation { clone_id: u64::from(frame), uv_px: uv };
+                lengths[i] += 1;
+            }
+        }
+        ticks += u64::from(ticks_between(start, SYST::get_current()));
+    }
+    let stack = stack_used(bottom, top);
+    let s = filter.imu_state();
+    let t_end = frames as f32 * 0.1;
+    let e_p = (s.pos_world_m - pos(t_end)).norm();
+    let e_r = s.world_from_body.angle();
+    hprintln!("msckf position error {} m, orientation error {} rad after {} frames", e_p, e_r, frames);
+    hprintln!("msckf tracks used {} of {}", stats.used, stats.tracks);
+    hprintln!("msckf RAM {} bytes", core::mem::size_of::<Msckf<f32, N, 70>>());
+    hprintln!("msckf deepest stack {} bytes", stack);
+    hprintln!("msckf instructions per frame {}", ticks * u64::from(INSTRUCTIONS_PER_TICK) / u64::from(frames));
+    if e_p < 0.05 && e_r < 0.01 && stats.used > 0 {
+        hprintln!("msckf OK");
+    } else {
+        fail("MSCKF result out of tolerance");
+    }
+}
+
 #[entry]
 fn main() -> ! {
     let Some(peripherals) = cortex_m::Peripherals::take() else {
@@ -263,6 +388,8 @@ fn main() -> ! {
     );
     #[cfg(feature = "axyb")]
     axyb_demo();
+    #[cfg(feature = "msckf")]
+    msckf_demo();
     hprintln!("OK");
     debug::exit(debug::EXIT_SUCCESS);
     halt()
