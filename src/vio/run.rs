@@ -1,10 +1,11 @@
 //! Running the MSCKF on a dataset folder (feature `std`): the front-end bookkeeping of feature tracks, the clone
 //! window policy, timing, and the errors against the ground truth.
 //!
-//! Policy (Shelley 2014 Sec. 6.5.1, 6.6): at each image, propagate to `t_cam + t̂_d`; if the window is full, the
-//! tracks that include the oldest clone are used in an update and then dropped (a track reaching the window length
-//! is forced), and the oldest clone is marginalised; the new clone is added; then every track not seen in this image
-//! (lost) with at least `min_track_length` observations is used in one stacked update.
+//! Policy (Shelley 2014 Sec. 6.5.1, 6.6): at each image, propagate to `t_cam + t̂_d`; the tracks not seen in this
+//! image (lost) and, when the window is full, those that include the oldest clone (a track reaching the window
+//! length is forced; its new observation starts a new track) are used in one stacked update if they have at least
+//! `min_track_length` observations, and dropped; then the oldest clone is marginalised (window full) and the new
+//! clone added.
 //!
 //! The filter starts at the first ground-truth row with the true state and the standard deviations of
 //! [`RunOptions::initial_std`] (as OpenVINS's simulation does), and errors are computed without alignment.
@@ -236,40 +237,38 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
                 Err(e) => Err(RunError::Filter(e)),
             }
         };
-        if filter.clone_count() == options.window {
-            let oldest = filter.clones().next().map(|c| c.id);
-            if let Some(oldest) = oldest {
-                let ids: Vec<u64> = tracks
-                    .iter()
-                    .filter(|(_, obs)| obs.first().map(|o| o.clone_id) == Some(oldest))
-                    .map(|(id, _)| *id)
-                    .collect();
-                let chosen: Vec<_> = ids
-                    .iter()
-                    .filter_map(|id| tracks.remove(id))
-                    .filter(|obs| obs.len() >= options.min_track_length)
-                    .collect();
-                update(&mut filter, &chosen, &mut stats)?;
+        // One stacked update per frame: the tracks lost in this image, and (window full) those that include the
+        // oldest clone, which is marginalised next.
+        let seen: std::collections::HashSet<u64> = frame.observations.iter().map(|o| o.feature_id).collect();
+        let mut used: Vec<u64> = tracks.keys().filter(|id| !seen.contains(id)).copied().collect();
+        let full = filter.clone_count() == options.window;
+        if full {
+            if let Some(oldest) = filter.clones().next().map(|c| c.id) {
+                used.extend(
+                    tracks
+                        .iter()
+                        .filter(|(id, obs)| seen.contains(id) && obs.first().map(|o| o.clone_id) == Some(oldest))
+                        .map(|(id, _)| *id),
+                );
             }
-            filter.marginalize_oldest();
         }
-        let clone_id = frame_index as u64;
-        filter.augment(clone_id).map_err(RunError::Filter)?;
-        let mut seen = std::collections::HashSet::with_capacity(frame.observations.len());
-        for o in &frame.observations {
-            seen.insert(o.feature_id);
-            tracks
-                .entry(o.feature_id)
-                .or_default()
-                .push(TrackObservation { clone_id, uv_px: Vector2::new(o.uv_px.x, o.uv_px.y) });
-        }
-        let lost: Vec<u64> = tracks.keys().filter(|id| !seen.contains(id)).copied().collect();
-        let chosen: Vec<_> = lost
+        let chosen: Vec<_> = used
             .iter()
             .filter_map(|id| tracks.remove(id))
             .filter(|obs| obs.len() >= options.min_track_length)
             .collect();
         update(&mut filter, &chosen, &mut stats)?;
+        if full {
+            filter.marginalize_oldest();
+        }
+        let clone_id = frame_index as u64;
+        filter.augment(clone_id).map_err(RunError::Filter)?;
+        for o in &frame.observations {
+            tracks
+                .entry(o.feature_id)
+                .or_default()
+                .push(TrackObservation { clone_id, uv_px: Vector2::new(o.uv_px.x, o.uv_px.y) });
+        }
         times_ms.push(started.elapsed().as_secs_f64() * 1e3);
         // Record and score.
         let s = filter.imu_state();
