@@ -120,8 +120,11 @@ fn g<T: Real>(rel: &Isometry3<T>, theta: &Vector3<T>) -> Vector3<T> {
 /// inverse-depth Gauss–Newton in the first camera (Eqs. (5.17)–(5.22)): `θ = (α, β, ρ) = (X/Z, Y/Z, 1/Z)` in
 /// camera 0, `θ ← θ + (JᵀJ)⁻¹Jᵀ(z − h(g(θ)))` with `J = ∂h/∂θ` (the sign fixed, errata 4), started from the
 /// undistorted first pixel and the depth of the two-ray midpoint between the first and the last camera.
-/// Returns the world point, or `None` when it is not well determined (depth out of range in any camera, no
-/// convergence, reprojection RMS too large).
+/// An inverse depth below `1/max_depth_m` (too little parallax, or a point behind the cameras because the clones'
+/// relative rotation is off, as with a large gyro-bias error at the start) is clamped to the largest depth: such a
+/// feature then constrains mostly the rotations, and the χ² gate decides whether it is used. Returns the world
+/// point, or `None` when it is not usable (closer than `min_depth_m` to a camera, no convergence, reprojection RMS
+/// too large).
 pub fn triangulate<T: Real>(
     camera: &PinholeRadTan<T>,
     world_from_cams: &[Isometry3<T>],
@@ -171,11 +174,16 @@ pub fn triangulate<T: Real>(
             break;
         }
     }
-    if theta.z <= T::zero() || !theta.iter().all(|v| v.is_finite()) {
+    if !theta.iter().all(|v| v.is_finite()) {
         return None;
     }
+    if theta.z <= T::one() / config.max_depth_m {
+        // Too little parallax for a depth (or a depth behind the cameras, from rotation errors): the point is
+        // placed at the largest depth, where its residual constrains mostly the rotations; the χ² gate decides.
+        theta.z = T::one() / config.max_depth_m;
+    }
     let p_c0 = Vector3::new(theta.x, theta.y, T::one()) / theta.z;
-    if p_c0.z > config.max_depth_m {
+    if p_c0.z > config.max_depth_m * c(1.0001) {
         return None;
     }
     let p_world = (c0 * Point3::from(p_c0)).coords;
