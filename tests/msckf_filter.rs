@@ -218,8 +218,9 @@ fn accurate_from_the_true_start_on_a_simulated_trajectory() {
 
 #[test]
 #[ignore = "issue 6 is open: with initial errors drawn from OpenVINS's initial deviations (0.017 rad, 0.05 m, 0.01 m/s, \
-            0.02 rad/s, 0.02 m/s^2) 20 seeds average a NEES of 5.31 / 7.75 (band 2.02-4.16): no run diverges since \
-            low-parallax features are kept at the largest depth, but the filter stays over-confident after the transient"]
+            0.02 rad/s, 0.02 m/s^2) 20 seeds average a NEES of 19 / 113: in 3 runs the gyro-bias error on V1_01's slow \
+            start puts every triangulation behind the cameras and the filter is never corrected; keeping such points at \
+            the largest depth (TriangulationConfig::clamp_far) avoids the divergence (5.3 / 7.8) but costs accuracy"]
 fn monte_carlo_nees_is_consistent_on_a_simulated_trajectory() {
     // 20 seeds of 40 s of EuRoC V1_01, each started with an initial error drawn from the initial covariance: the
     // average orientation and position NEES (3 dof) over the seeds lie in the 95% band of the average of 20 χ²(3)

@@ -261,6 +261,11 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         })
     }
 
+    /// Replaces the triangulation settings (e.g. to enable [`TriangulationConfig::clamp_far`] for one update).
+    pub fn set_triangulation(&mut self, triangulation: TriangulationConfig<T>) {
+        self.config.triangulation = triangulation;
+    }
+
     /// The active error-state dimension.
     pub fn dim(&self) -> usize {
         self.layout.clones + 6 * self.n_clones

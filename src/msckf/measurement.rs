@@ -97,6 +97,12 @@ pub struct TriangulationConfig<T> {
     pub max_depth_m: T,
     /// Reject when the RMS reprojection error exceeds this, px. Default 4.
     pub max_rms_px: T,
+    /// Keep a point whose inverse depth comes out below `1/max_depth_m` (too little parallax, or behind the cameras
+    /// because the clones' relative rotation is off) at the largest depth instead of rejecting it. Default false:
+    /// it keeps a filter started with a large gyro-bias error on a slow start from starving (every triangulation
+    /// behind the cameras), but misplaces finite points seen with little parallax and costs accuracy in normal runs
+    /// (EuRoC V1_01, seeds 1–5: 0.111 m / 1.0° with it, 0.073 m / 0.39° without).
+    pub clamp_far: bool,
 }
 
 impl<T: Real> Default for TriangulationConfig<T> {
@@ -107,6 +113,7 @@ impl<T: Real> Default for TriangulationConfig<T> {
             min_depth_m: c(0.1),
             max_depth_m: c(60.0),
             max_rms_px: c(4.0),
+            clamp_far: false,
         }
     }
 }
@@ -120,11 +127,9 @@ fn g<T: Real>(rel: &Isometry3<T>, theta: &Vector3<T>) -> Vector3<T> {
 /// inverse-depth Gauss–Newton in the first camera (Eqs. (5.17)–(5.22)): `θ = (α, β, ρ) = (X/Z, Y/Z, 1/Z)` in
 /// camera 0, `θ ← θ + (JᵀJ)⁻¹Jᵀ(z − h(g(θ)))` with `J = ∂h/∂θ` (the sign fixed, errata 4), started from the
 /// undistorted first pixel and the depth of the two-ray midpoint between the first and the last camera.
-/// An inverse depth below `1/max_depth_m` (too little parallax, or a point behind the cameras because the clones'
-/// relative rotation is off, as with a large gyro-bias error at the start) is clamped to the largest depth: such a
-/// feature then constrains mostly the rotations, and the χ² gate decides whether it is used. Returns the world
-/// point, or `None` when it is not usable (closer than `min_depth_m` to a camera, no convergence, reprojection RMS
-/// too large).
+/// An inverse depth below `1/max_depth_m` is rejected, or clamped with [`TriangulationConfig::clamp_far`].
+/// Returns the world point, or `None` when it is not usable (closer than `min_depth_m` to a camera, no
+/// convergence, reprojection RMS too large).
 pub fn triangulate<T: Real>(
     camera: &PinholeRadTan<T>,
     world_from_cams: &[Isometry3<T>],
@@ -178,6 +183,9 @@ pub fn triangulate<T: Real>(
         return None;
     }
     if theta.z <= T::one() / config.max_depth_m {
+        if !config.clamp_far {
+            return None;
+        }
         // Too little parallax for a depth (or a depth behind the cameras, from rotation errors): the point is
         // placed at the largest depth, where its residual constrains mostly the rotations; the χ² gate decides.
         theta.z = T::one() / config.max_depth_m;

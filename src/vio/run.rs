@@ -232,6 +232,7 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
             for t in chosen {
                 filter.add_track(t, stats, &mut rows_buf, &mut res_buf).map_err(RunError::Filter)?;
             }
+
             match filter.finish_update() {
                 Ok(()) | Err(MsckfError::Numerical) => Ok(()),
                 Err(e) => Err(RunError::Filter(e)),
