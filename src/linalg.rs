@@ -1,36 +1,47 @@
-//! Small dense kernels for fixed sizes that the filters call every step: a Cholesky factorisation and its solve,
-//! written as plain loops over const-generic sizes so that they unroll (nalgebra's general-purpose versions cost
-//! several times more at these sizes).
+//! Small dense kernels that the filters call every step: a Cholesky factorisation (for fixed sizes, and in place on
+//! any square view) and its solve, written as plain loops that unroll at fixed sizes (nalgebra's general-purpose
+//! versions cost several times more at these sizes).
 
-use nalgebra::SMatrix;
+use nalgebra::{Dim, Matrix, SMatrix, StorageMut};
 
 use crate::Real;
 
 /// The lower Cholesky factor `L` with `A = L·Lᵀ`, reading only the lower triangle of `A`; `None` unless `A` is
 /// positive definite with finite entries.
 pub fn cholesky_lower<T: Real, const N: usize>(a: &SMatrix<T, N, N>) -> Option<SMatrix<T, N, N>> {
-    let mut l = SMatrix::<T, N, N>::zeros();
-    for j in 0..N {
+    let mut l = *a;
+    cholesky_in_place(&mut l).then_some(l)
+}
+
+/// [`cholesky_lower`] in place, for any square matrix or view (fixed or run-time size): on success the lower
+/// triangle holds `L` and the strict upper triangle is zeroed; false (and the matrix partly overwritten) unless
+/// it is positive definite with finite entries.
+pub fn cholesky_in_place<T: Real, D: Dim, S: StorageMut<T, D, D>>(a: &mut Matrix<T, D, D, S>) -> bool {
+    let n = a.nrows();
+    for j in 0..n {
         let mut d = a[(j, j)];
         for k in 0..j {
-            d -= l[(j, k)] * l[(j, k)];
+            d -= a[(j, k)] * a[(j, k)];
         }
         // Written so that NaN fails too.
         if !(d > T::zero() && d.is_finite()) {
-            return None;
+            return false;
         }
         let l_jj = d.sqrt();
-        l[(j, j)] = l_jj;
+        a[(j, j)] = l_jj;
         let inv = T::one() / l_jj;
-        for i in (j + 1)..N {
+        for i in (j + 1)..n {
             let mut s = a[(i, j)];
             for k in 0..j {
-                s -= l[(i, k)] * l[(j, k)];
+                s -= a[(i, k)] * a[(j, k)];
             }
-            l[(i, j)] = s * inv;
+            a[(i, j)] = s * inv;
+        }
+        for i in 0..j {
+            a[(i, j)] = T::zero();
         }
     }
-    Some(l)
+    true
 }
 
 /// Solves `L·Lᵀ·X = B` for `X` given the lower Cholesky factor `L`.

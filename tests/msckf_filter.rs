@@ -10,7 +10,7 @@ use liefuse::msckf::propagation::{ImuNoiseDensities, ImuReading, ImuState};
 use liefuse::nalgebra::{DMatrix, DVector, Isometry3, Vector3};
 use liefuse::vio::run::{run, RunOptions};
 use liefuse::vio::sim::{simulate, SimConfig};
-use liefuse::vio::spline::read_trajectory;
+use liefuse::vio::spline::{read_trajectory, TimedPose};
 
 type Filter = Msckf<f64, 4, 46>;
 
@@ -55,6 +55,15 @@ fn filter(extrinsics: bool, time_offset: bool, seed: u64) -> (Filter, f64) {
 fn step(f: &mut Filter, t: f64) {
     let reading = ImuReading { t_s: t, gyr_rps: Vector3::new(0.3, -0.2, 0.5), acc_mps2: Vector3::new(0.5, 0.2, 9.9) };
     f.propagate(&reading).unwrap();
+}
+
+/// The first `seconds` of the EuRoC V1_01 trajectory.
+fn v1_01_first_seconds(seconds: f64) -> Vec<TimedPose> {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt");
+    let traj = read_trajectory(&path).unwrap();
+    let t0 = traj[0].t_s;
+    traj.into_iter().filter(|p| p.t_s < t0 + seconds).collect()
 }
 
 fn dense(f: &Filter) -> DMatrix<f64> {
@@ -189,12 +198,7 @@ fn accurate_from_the_true_start_on_a_simulated_trajectory() {
     // the issue's comparison). The mean position RMSE is below OpenVINS's 0.107 m (its mean over seeds 1–5 on the
     // whole trajectory, from the issue); the orientation NEES is near its 3 degrees of freedom; most tracks are
     // used and the 95% gate rejects about 5%.
-    let traj = read_trajectory(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt"),
-    )
-    .unwrap();
-    let t0 = traj[0].t_s;
-    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 42.0).collect();
+    let short = v1_01_first_seconds(42.0);
     let (mut pos, mut ori, mut nees) = (0.0, 0.0, 0.0);
     for seed in 1..=5 {
         let sim = simulate(&short, &SimConfig::default(), seed).unwrap();
@@ -225,12 +229,7 @@ fn monte_carlo_nees_is_consistent_on_a_simulated_trajectory() {
     // 20 seeds of 40 s of EuRoC V1_01, each started with an initial error drawn from the initial covariance: the
     // average orientation and position NEES (3 dof) over the seeds lie in the 95% band of the average of 20 χ²(3)
     // variables, [χ²₀.₀₂₅(60)/20, χ²₀.₉₇₅(60)/20] = [2.02, 4.16].
-    let traj = read_trajectory(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt"),
-    )
-    .unwrap();
-    let t0 = traj[0].t_s;
-    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 42.0).collect();
+    let short = v1_01_first_seconds(42.0);
     let (mut nees_r, mut nees_p) = (0.0, 0.0);
     let seeds = 20;
     for seed in 1..=seeds {
@@ -262,12 +261,7 @@ fn footprint_of_the_filter() {
 fn online_calibration_recovers_a_time_offset_and_extrinsics_that_the_files_get_wrong() {
     // The simulator uses the true time offset (5 ms) and extrinsics; the estimator is given camera.yaml values that
     // are off (offset 0, rotation 0.5° off, translation 1 cm off) and must find the truth online (60 s of V1_01).
-    let traj = read_trajectory(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt"),
-    )
-    .unwrap();
-    let t0 = traj[0].t_s;
-    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 62.0).collect();
+    let short = v1_01_first_seconds(62.0);
     let mut config = SimConfig::default();
     config.camera.time_offset_s = 0.005;
     let sim = simulate(&short, &config, 11).unwrap();
@@ -302,12 +296,7 @@ fn outlier_tracks_are_rejected_by_the_gate() {
     // triangulation), and the accuracy stays that of the clean data.
     use liefuse::vio::files::Observation;
     use rand::{RngExt, SeedableRng};
-    let traj = read_trajectory(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt"),
-    )
-    .unwrap();
-    let t0 = traj[0].t_s;
-    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 42.0).collect();
+    let short = v1_01_first_seconds(42.0);
     let sim = simulate(&short, &SimConfig::default(), 12).unwrap();
     let clean = run(&sim.dataset, &RunOptions::default()).unwrap();
     let mut dirty = sim.dataset.clone();

@@ -59,15 +59,9 @@ pub fn solve<T: Real>(observations: &[DirectionObservation<T>]) -> Result<UnitQu
     for o in observations {
         f += o.body * o.world.transpose() / o.variance;
     }
-    let svd = f.try_svd(true, true, T::default_epsilon(), 100).ok_or(WahbaError::Numerical)?;
-    let (u, v_t) = match (svd.u, svd.v_t) {
-        (Some(u), Some(v_t)) => (u, v_t),
-        _ => return Err(WahbaError::Numerical),
-    };
-    let s = svd.singular_values;
-    if !s.iter().all(|x| x.is_finite()) {
-        return Err(WahbaError::Numerical);
-    }
+    // The maximiser of tr(R·F) is the transpose of the maximiser of tr(Rᵀ·F).
+    let (r_t, s) = crate::lie::so3::nearest_rotation(&f).ok_or(WahbaError::Numerical)?;
+    let r = r_t.transpose();
     let (mut i_min, mut i_max) = (0, 0);
     for i in 1..3 {
         if s[i] < s[i_min] {
@@ -82,13 +76,6 @@ pub fn solve<T: Real>(observations: &[DirectionObservation<T>]) -> Result<UnitQu
     if middle.partial_cmp(&(s[i_max] * T::sqrt_eps())) != Some(core::cmp::Ordering::Greater) {
         return Err(WahbaError::Degenerate);
     }
-    let mut v = v_t.transpose();
-    let det = (v * u.transpose()).determinant();
-    if det < T::zero() {
-        let mut col = v.column_mut(i_min);
-        col.neg_mut();
-    }
-    let r = v * u.transpose();
     Ok(UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)))
 }
 

@@ -39,7 +39,7 @@
 //!
 //! The whole module is `no_std` and allocates nothing. On a Cortex-M4F in f32 a global solve of 12 pairs took
 //! 38.9 million instructions and 23.6 KB of stack (`examples/firmware`, feature `axyb`); on a desktop in f64 a
-//! local solve takes 40–180 µs and a global one 0.8–3.3 ms (`cargo bench --bench axyb`).
+//! local solve takes 40–170 µs and a global one 0.8–2.9 ms (`cargo bench --bench axyb`).
 
 use core::fmt;
 
@@ -355,24 +355,15 @@ fn rotation_matrix<T: Real>(q: &UnitQuaternion<T>) -> Matrix3<T> {
     q.to_rotation_matrix().into_inner()
 }
 
-/// The rotation in SO(3) nearest to `m` in the Frobenius norm (SVD with the determinant corrected), i.e. the
-/// maximiser of `tr(Rᵀ m)`.
-fn project_to_so3<T: Real>(m: &Matrix3<T>) -> Result<Matrix3<T>, AxybError> {
-    let svd = m.try_svd(true, true, T::default_epsilon(), 10_000).ok_or(AxybError::NumericalFailure)?;
-    let (u, v_t) = (svd.u.ok_or(AxybError::NumericalFailure)?, svd.v_t.ok_or(AxybError::NumericalFailure)?);
-    let mut d = Matrix3::identity();
-    if (u * v_t).determinant() < T::zero() {
-        d[(2, 2)] = -T::one();
-    }
-    Ok(u * d * v_t)
-}
-
-/// Ratio of the second to the first singular value of a 3×3 matrix (0 for a zero matrix).
-fn spread<T: Real>(m: &Matrix3<T>) -> Result<T, AxybError> {
-    let s = m.try_svd(false, false, T::default_epsilon(), 10_000).ok_or(AxybError::NumericalFailure)?.singular_values;
+/// Ratio of the second to the first singular value (0 when all are zero).
+fn spread<T: Real>(s: &Vector3<T>) -> T {
     let mut s = [s[0], s[1], s[2]];
     s.sort_unstable_by(|x, y| y.partial_cmp(x).unwrap_or(core::cmp::Ordering::Equal));
-    Ok(if s[0] > T::zero() { s[1] / s[0] } else { T::zero() })
+    if s[0] > T::zero() {
+        s[1] / s[0]
+    } else {
+        T::zero()
+    }
 }
 
 /// Park and Martin's initial guess (Eqs. (3.3.10)–(3.3.11)) with reference pair `k = 0`, projected onto SO(3),
@@ -398,9 +389,9 @@ pub fn initial_guess<T: Real>(
     }
     // (3.3.10): R_X = (UᵀU)^(−1/2)·Uᵀ is the orthogonal polar factor of Uᵀ; projecting Uᵀ onto SO(3) gives it
     // whenever it is a rotation and the nearest rotation otherwise.
-    let rx = project_to_so3(&u.transpose())?;
-    let ry = project_to_so3(&v.transpose())?;
-    let axis_spread = spread(&u)?.min(spread(&v)?);
+    let (rx, s_u) = so3::nearest_rotation(&u.transpose()).ok_or(AxybError::NumericalFailure)?;
+    let (ry, s_v) = so3::nearest_rotation(&v.transpose()).ok_or(AxybError::NumericalFailure)?;
+    let axis_spread = spread(&s_u).min(spread(&s_v));
     let to_q = |r: Matrix3<T>| UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     Ok((to_q(rx), to_q(ry), axis_spread))
 }
@@ -851,15 +842,21 @@ pub fn solve<T: Real>(
     config: &AxybConfig<T>,
 ) -> Result<AxybSolution<T>, AxybError> {
     config.validate()?;
+    // The initial guess does not depend on ζ: computed (and the motion checked) once for every solve below.
+    let (gx, gy, axis_spread) = initial_guess(a, b)?;
+    if !(axis_spread >= config.min_axis_spread && axis_spread.is_finite()) {
+        return Err(AxybError::DegenerateMotion { axis_spread: to_f64(axis_spread) });
+    }
+    let guess = (gx, gy, axis_spread);
     let mut zeta = config.translation_weight;
     if !config.estimate_translation_weight {
-        return solve_with_weight(a, b, method, config, zeta, None);
+        return solve_with_weight(a, b, &guess, method, config, zeta, None);
     }
     // The weight is found with local descents, each from the previous solution; the global search then runs
     // once at that weight (again if it moves to another basin, whose residuals give another weight).
     let scale = a.iter().chain(b).fold(T::zero(), |m, p| m + p.translation.vector.norm()) / c((2 * a.len()) as f64);
     let tiny = c::<T>(64.0) * T::default_epsilon();
-    let mut solution = solve_with_weight(a, b, Method::Local, config, zeta, None)?;
+    let mut solution = solve_with_weight(a, b, &guess, Method::Local, config, zeta, None)?;
     let mut total_iterations = solution.total_iterations;
     let mut reweights = 0;
     for round in 0..2 {
@@ -876,14 +873,14 @@ pub fn solve<T: Real>(
             zeta = next;
             reweights += 1;
             let start = (solution.x.rotation, solution.y.rotation);
-            solution = solve_with_weight(a, b, Method::Local, config, zeta, Some(start))?;
+            solution = solve_with_weight(a, b, &guess, Method::Local, config, zeta, Some(start))?;
             total_iterations += solution.total_iterations;
         }
         if method == Method::Local {
             break;
         }
         let start = (solution.x.rotation, solution.y.rotation);
-        solution = solve_with_weight(a, b, Method::Global, config, zeta, Some(start))?;
+        solution = solve_with_weight(a, b, &guess, Method::Global, config, zeta, Some(start))?;
         total_iterations += solution.total_iterations;
         let moved = solution.x.rotation.angle_to(&start.0) + solution.y.rotation.angle_to(&start.1);
         if round == 1 || moved < config.global.same_minimum_rad {
@@ -894,20 +891,19 @@ pub fn solve<T: Real>(
     Ok(solution)
 }
 
-/// [`solve`] with a fixed weight `ζ`. `start`, when given, is one more start of a local descent (for
-/// [`Method::Local`] the only one; the initial guess's run is still made, for `initial_guess_cost`).
+/// [`solve`] with a fixed weight `ζ`, from the checked initial guess `(R_X, R_Y, axis spread)`. `start`, when
+/// given, is one more start of a local descent (for [`Method::Local`] the only one; the initial guess's run is
+/// still made, for `initial_guess_cost`).
 fn solve_with_weight<T: Real>(
     a: &[Isometry3<T>],
     b: &[Isometry3<T>],
+    guess: &(UnitQuaternion<T>, UnitQuaternion<T>, T),
     method: Method,
     config: &AxybConfig<T>,
     zeta: T,
     start: Option<(UnitQuaternion<T>, UnitQuaternion<T>)>,
 ) -> Result<AxybSolution<T>, AxybError> {
-    let (gx, gy, axis_spread) = initial_guess(a, b)?;
-    if !(axis_spread >= config.min_axis_spread && axis_spread.is_finite()) {
-        return Err(AxybError::DegenerateMotion { axis_spread: to_f64(axis_spread) });
-    }
+    let (gx, gy, axis_spread) = *guess;
     let problem = Problem::new(a, b, zeta)?;
     let from_guess = problem.descend(&gx, &gy, config);
     let mut total_iterations = from_guess.iterations;

@@ -148,6 +148,23 @@ pub fn right_jacobian_inv<T: Real>(phi: &Vector3<T>) -> Matrix3<T> {
     left_jacobian_inv(&-phi)
 }
 
+/// The rotation nearest to `m` in the Frobenius norm, i.e. the maximiser of `tr(Rᵀ·m)` over SO(3) (the orthogonal
+/// Procrustes problem with the determinant fixed: `m = U·S·Vᵀ`, `R = U·diag(1, 1, ±1)·Vᵀ` with the sign on the
+/// smallest singular value), and the singular values of `m`. `None` when the SVD does not converge or is not
+/// finite.
+pub fn nearest_rotation<T: Real>(m: &Matrix3<T>) -> Option<(Matrix3<T>, Vector3<T>)> {
+    let svd = m.try_svd(true, true, T::default_epsilon(), 10_000)?;
+    let (mut u, v_t, s) = (svd.u?, svd.v_t?, svd.singular_values);
+    if !s.iter().chain(u.iter()).chain(v_t.iter()).all(|x| x.is_finite()) {
+        return None;
+    }
+    if (u * v_t).determinant() < T::zero() {
+        let i_min = (1..3).fold(0, |k, i| if s[i] < s[k] { i } else { k });
+        u.column_mut(i_min).neg_mut();
+    }
+    Some((u * v_t, s))
+}
+
 /// The rotation taking the unit vector `from` onto the unit vector `to` about the axis `from × to`, with the
 /// smallest angle. For antiparallel inputs a half turn about an axis orthogonal to `from` is returned.
 /// Both inputs must be unit vectors.

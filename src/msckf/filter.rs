@@ -16,14 +16,13 @@ use core::fmt;
 use nalgebra::{Dyn, Isometry3, SMatrix, Translation3, UnitQuaternion, Vector2, Vector3};
 
 use super::chi2::chi2_95;
-use super::measurement::{
-    nullspace_project, pixel_jacobians, pixel_jacobians_first_estimate, triangulate, TriangulationConfig,
-};
+use super::measurement::{nullspace_project, pixel_jacobians_first_estimate, triangulate, TriangulationConfig};
 use super::propagation::{
-    process_noise, propagate, transition, FirstEstimate, ImuNoiseDensities, ImuReading, ImuState,
+    process_noise, propagate_mean, transition, FirstEstimate, ImuNoiseDensities, ImuReading, ImuState,
 };
 use crate::camera::PinholeRadTan;
 use crate::lie::so3;
+use crate::linalg::cholesky_in_place;
 use crate::{c, Real};
 
 /// Where each block of the error state starts.
@@ -172,33 +171,6 @@ pub struct Msckf<T: Real, const N: usize, const D: usize> {
     comp_r: SMatrix<T, D, 1>,
 }
 
-/// Symmetric positive-definite check and Cholesky factor (lower) of the leading `n×n` block, in place.
-fn cholesky_in_place<T: Real, S: nalgebra::StorageMut<T, Dyn, Dyn>>(a: &mut nalgebra::Matrix<T, Dyn, Dyn, S>) -> bool {
-    let n = a.nrows();
-    for j in 0..n {
-        let mut d = a[(j, j)];
-        for k in 0..j {
-            d -= a[(j, k)] * a[(j, k)];
-        }
-        if !(d > T::zero() && d.is_finite()) {
-            return false;
-        }
-        let l = d.sqrt();
-        a[(j, j)] = l;
-        for i in (j + 1)..n {
-            let mut s = a[(i, j)];
-            for k in 0..j {
-                s -= a[(i, k)] * a[(j, k)];
-            }
-            a[(i, j)] = s / l;
-        }
-        for i in 0..j {
-            a[(i, j)] = T::zero();
-        }
-    }
-    true
-}
-
 impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     /// A filter at `initial` with the diagonal covariance of the standard deviations given (orientation rad,
     /// position m, velocity m/s, gyro bias rad/s, accelerometer bias m/s², extrinsic rotation rad and translation
@@ -247,11 +219,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             clones: [None; N],
             n_clones: 0,
             last_reading: initial_reading,
-            fej: FirstEstimate {
-                world_from_body: initial.world_from_body,
-                pos_world_m: initial.pos_world_m,
-                vel_world_mps: initial.vel_world_mps,
-            },
+            fej: FirstEstimate::of(&initial),
             cov,
             work_a: SMatrix::zeros(),
             work_b: SMatrix::zeros(),
@@ -326,13 +294,10 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             return Err(MsckfError::BadInput);
         }
         let g = Vector3::new(T::zero(), T::zero(), -self.config.gravity_mps2);
-        let (next, phi_current) = propagate(&self.imu, &self.last_reading, reading, &g);
+        let next = propagate_mean(&self.imu, &self.last_reading, reading, &g);
         let dt = reading.t_s - self.last_reading.t_s;
-        let phi = if self.config.first_estimate_jacobians {
-            transition(&self.fej, &next, &(reading.acc_mps2 - self.imu.accel_bias_mps2), dt, &g)
-        } else {
-            phi_current
-        };
+        let at = if self.config.first_estimate_jacobians { self.fej } else { FirstEstimate::of(&self.imu) };
+        let phi = transition(&at, &next, &(reading.acc_mps2 - self.imu.accel_bias_mps2), dt, &g);
         let q = process_noise(&phi, &self.config.imu_noise, dt);
         let dim = self.dim();
         let p_ii: SMatrix<T, 15, 15> = self.cov.fixed_view::<15, 15>(0, 0).into_owned();
@@ -355,11 +320,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             }
         }
         self.imu = next;
-        self.fej = FirstEstimate {
-            world_from_body: next.world_from_body,
-            pos_world_m: next.pos_world_m,
-            vel_world_mps: next.vel_world_mps,
-        };
+        self.fej = FirstEstimate::of(&next);
         self.last_reading = *reading;
         Ok(())
     }
@@ -542,25 +503,19 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         let r = &mut res_buf[..rows];
         for (k, o) in track.iter().enumerate() {
             let clone = self.clones[index[k]].as_ref().ok_or(MsckfError::UnknownClone)?;
-            let Some(current) = pixel_jacobians(&self.camera, &clone.world_from_body, &self.imu_from_cam, &p_f) else {
+            let geometry =
+                if self.config.first_estimate_jacobians { &clone.first_estimate } else { &clone.world_from_body };
+            let Some(j) = pixel_jacobians_first_estimate(
+                &self.camera,
+                &clone.world_from_body,
+                geometry,
+                &self.imu_from_cam,
+                &p_f,
+            ) else {
                 stats.not_triangulated += 1;
                 return Ok(false);
             };
-            let j = if self.config.first_estimate_jacobians {
-                match pixel_jacobians_first_estimate(
-                    &self.camera,
-                    &clone.world_from_body,
-                    &clone.first_estimate,
-                    &self.imu_from_cam,
-                    &p_f,
-                ) {
-                    Some(j) => j,
-                    None => current,
-                }
-            } else {
-                current
-            };
-            let e = o.uv_px - current.uv_px;
+            let e = o.uv_px - j.uv_px;
             let col = self.layout.clones + 6 * index[k];
             for a in 0..2 {
                 let row = 2 * k + a;

@@ -41,14 +41,28 @@ pub fn pixel_jacobians<T: Real>(
     imu_from_cam: &Isometry3<T>,
     p_feature_world: &Vector3<T>,
 ) -> Option<PixelJacobians<T>> {
+    pixel_jacobians_first_estimate(camera, world_from_body, world_from_body, imu_from_cam, p_feature_world)
+}
+
+/// [`pixel_jacobians`] at the current pose, with the clone blocks and the feature block evaluated at the clone's
+/// first estimate `first_estimate` (first-estimate Jacobians, as OpenVINS does: the pixel and the projection
+/// derivative `J_h` stay at the current point, the geometry `R_wb`, `p_wb` of the clone is the first estimate).
+pub fn pixel_jacobians_first_estimate<T: Real>(
+    camera: &PinholeRadTan<T>,
+    world_from_body: &Isometry3<T>,
+    first_estimate: &Isometry3<T>,
+    imu_from_cam: &Isometry3<T>,
+    p_feature_world: &Vector3<T>,
+) -> Option<PixelJacobians<T>> {
     let r_wb = world_from_body.rotation.to_rotation_matrix().into_inner();
     let r_bc = imu_from_cam.rotation.to_rotation_matrix().into_inner();
-    let d = p_feature_world - world_from_body.translation.vector;
-    let x_b = r_wb.transpose() * d;
+    let x_b = r_wb.transpose() * (p_feature_world - world_from_body.translation.vector);
     let u = x_b - imu_from_cam.translation.vector;
     let p_c = r_bc.transpose() * u;
     let (uv, j_h) = camera.project_with_jacobian(&p_c)?;
-    let r_cw = r_bc.transpose() * r_wb.transpose();
+    let r_fe = first_estimate.rotation.to_rotation_matrix().into_inner();
+    let r_cw = r_bc.transpose() * r_fe.transpose();
+    let d = p_feature_world - first_estimate.translation.vector;
     Some(PixelJacobians {
         uv_px: uv,
         d_theta: j_h * r_cw * so3::hat(&d),
@@ -57,31 +71,6 @@ pub fn pixel_jacobians<T: Real>(
         d_pos_extrinsic: -(j_h * r_bc.transpose()),
         d_feature: j_h * r_cw,
     })
-}
-
-/// [`pixel_jacobians`] at the current pose, with the clone blocks and the feature block re-evaluated at the clone's
-/// first estimate `first_estimate` (first-estimate Jacobians, as OpenVINS does: the projection derivative `J_h`
-/// stays at the current point, the geometry `R_wb`, `p_wb` of the clone is the first estimate).
-pub fn pixel_jacobians_first_estimate<T: Real>(
-    camera: &PinholeRadTan<T>,
-    world_from_body: &Isometry3<T>,
-    first_estimate: &Isometry3<T>,
-    imu_from_cam: &Isometry3<T>,
-    p_feature_world: &Vector3<T>,
-) -> Option<PixelJacobians<T>> {
-    let mut j = pixel_jacobians(camera, world_from_body, imu_from_cam, p_feature_world)?;
-    let r_wb = world_from_body.rotation.to_rotation_matrix().into_inner();
-    let r_bc = imu_from_cam.rotation.to_rotation_matrix().into_inner();
-    let p_c = r_bc.transpose()
-        * (r_wb.transpose() * (p_feature_world - world_from_body.translation.vector) - imu_from_cam.translation.vector);
-    let (_, j_h) = camera.project_with_jacobian(&p_c)?;
-    let r_fe = first_estimate.rotation.to_rotation_matrix().into_inner();
-    let r_cw = r_bc.transpose() * r_fe.transpose();
-    let d = p_feature_world - first_estimate.translation.vector;
-    j.d_theta = j_h * r_cw * so3::hat(&d);
-    j.d_pos = -(j_h * r_cw);
-    j.d_feature = j_h * r_cw;
-    Some(j)
 }
 
 /// Settings of the triangulation.

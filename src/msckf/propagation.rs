@@ -77,15 +77,27 @@ fn q_dot<T: Real>(q: &Quaternion<T>, omega: &Vector3<T>) -> Quaternion<T> {
 /// Orientation: the relative rotation by 4th-order Runge–Kutta on `dq/dt = ½ q ⊗ ω̂(t)` with `ω̂` linear between
 /// the readings (Eqs. (6.11)–(6.17), Hamilton form). Velocity and position: the trapezoidal "lever arm" terms
 /// `ŝ = Δt/2·(ΔR·â_b + â_a)`, `ŷ = Δt/2·ŝ` (Eqs. (6.29)–(6.30)), `v' = v + R·ŝ + gΔt` (6.24),
-/// `p' = p + vΔt + R·ŷ + ½gΔt²` (6.26). Returns the new state and the transition `Φ` (Eqs. (6.37)–(6.40), App. B
-/// with the signs of the rotation-induced terms corrected as in the digest: `Φ_{v,x} = D_{v,x} − Δt/2·[f_b]×·Φ_{θ,x}`,
-/// `Φ_{p,x} = Δt/2·Φ_{v,x}`).
+/// `p' = p + vΔt + R·ŷ + ½gΔt²` (6.26). Returns the new state and the transition `Φ` at the state ([`transition`]);
+/// [`propagate_mean`] is the state alone, for a caller that linearises elsewhere (first estimates).
 pub fn propagate<T: Real>(
     state: &ImuState<T>,
     a: &ImuReading<T>,
     b: &ImuReading<T>,
     g_world: &Vector3<T>,
 ) -> (ImuState<T>, Matrix15<T>) {
+    let next = propagate_mean(state, a, b, g_world);
+    let acc_b = b.acc_mps2 - state.accel_bias_mps2;
+    let phi = transition(&FirstEstimate::of(state), &next, &acc_b, b.t_s - a.t_s, g_world);
+    (next, phi)
+}
+
+/// The state after one step of [`propagate`], without the transition.
+pub fn propagate_mean<T: Real>(
+    state: &ImuState<T>,
+    a: &ImuReading<T>,
+    b: &ImuReading<T>,
+    g_world: &Vector3<T>,
+) -> ImuState<T> {
     let dt = b.t_s - a.t_s;
     let half = c::<T>(0.5);
     let (w_a, w_b) = (a.gyr_rps - state.gyro_bias_rps, b.gyr_rps - state.gyro_bias_rps);
@@ -103,21 +115,14 @@ pub fn propagate<T: Real>(
     let dr = dq.to_rotation_matrix().into_inner();
     let s = (dr * acc_b + acc_a) * (dt * half);
     let y = s * (dt * half);
-    let next = ImuState {
+    ImuState {
         t_s: b.t_s,
         world_from_body: q_b,
         pos_world_m: state.pos_world_m + state.vel_world_mps * dt + r_a * y + g_world * (dt * dt * half),
         vel_world_mps: state.vel_world_mps + r_a * s + g_world * dt,
         gyro_bias_rps: state.gyro_bias_rps,
         accel_bias_mps2: state.accel_bias_mps2,
-    };
-    let first = FirstEstimate {
-        world_from_body: state.world_from_body,
-        pos_world_m: state.pos_world_m,
-        vel_world_mps: state.vel_world_mps,
-    };
-    let phi = transition(&first, &next, &acc_b, dt, g_world);
-    (next, phi)
+    }
 }
 
 /// The values a transition is linearised at: the state before a step (orientation, position, velocity).
@@ -129,6 +134,17 @@ pub struct FirstEstimate<T: Real> {
     pub pos_world_m: Vector3<T>,
     /// Velocity, world frame, m/s.
     pub vel_world_mps: Vector3<T>,
+}
+
+impl<T: Real> FirstEstimate<T> {
+    /// The orientation, position and velocity of a state.
+    pub fn of(state: &ImuState<T>) -> Self {
+        FirstEstimate {
+            world_from_body: state.world_from_body,
+            pos_world_m: state.pos_world_m,
+            vel_world_mps: state.vel_world_mps,
+        }
+    }
 }
 
 /// The transition `Φ` of a step from `a` to `next` (Eqs. (6.37)–(6.40), App. B with the signs of the
