@@ -38,7 +38,7 @@
 //! determined (Prop. 3.4's rank condition). Use [`pose_from_matrix`] to check 4×4 matrices for rigidity.
 //!
 //! The whole module is `no_std` and allocates nothing. On a Cortex-M4F in f32 a global solve of 12 pairs took
-//! 38.9 million instructions and 23.6 KB of stack (`examples/firmware`, feature `axyb`); on a desktop in f64 a
+//! 39.2 million instructions and 21.6 KB of stack (`examples/firmware`, feature `axyb`); on a desktop in f64 a
 //! local solve takes 40–170 µs and a global one 0.8–2.9 ms (`cargo bench --bench axyb`).
 
 use core::fmt;
