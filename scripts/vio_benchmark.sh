@@ -3,6 +3,8 @@
 # seeds 1-5, default settings (11 clones, 100 features per frame, extrinsics and time offset estimated), and
 # OpenVINS's own simulator run in ../shared/data/openvins-sim. Prints one line per run and the means.
 set -euo pipefail
+# Extra options for `liefuse vio` (e.g. VIO_OPTS=--no-iterate).
+opts=${VIO_OPTS:-}
 cd "$(dirname "$0")/.."
 cargo build -q --release --features mcap --bin liefuse
 bin=target/release/liefuse
@@ -13,7 +15,7 @@ printf '%-40s %5s %10s %9s %9s %9s %9s %9s\n' trajectory seed "pos RMSE" "ori RM
 for traj in sim_tum_corridor1_512_16_okvis.txt sim_udel_gore.txt euroc_mav_V1_01_easy.txt; do
   for seed in 1 2 3 4 5; do
     "$bin" sim-vio --trajectory "$data/trajectories/$traj" --seed "$seed" --out "$work/d" >/dev/null
-    "$bin" vio "$work/d" --out "$work/r.json" >/dev/null
+    "$bin" vio "$work/d" --out "$work/r.json" $opts >/dev/null
     python3 - "$traj" "$seed" "$work/r.json" <<'PY' | tee -a "$work/all.txt"
 import json, sys
 r = json.load(open(sys.argv[3]))
@@ -38,6 +40,6 @@ src=$data/openvins-sim/udel_gore_s1
 mkdir -p "$work/ov"
 for f in imu features groundtruth; do gzip -dc "$src/$f.csv.gz" > "$work/ov/$f.csv"; done
 cp "$src/camera.yaml" "$work/ov/"
-"$bin" vio "$work/ov"
+"$bin" vio "$work/ov" $opts
 echo "OpenVINS on the same files ($src/openvins_summary.txt):"
 cat "$src/openvins_summary.txt"

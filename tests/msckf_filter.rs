@@ -4,7 +4,7 @@ mod common;
 
 use common::{normal, normal3, random_rotation, rng};
 use liefuse::camera::PinholeRadTan;
-use liefuse::msckf::filter::{Msckf, MsckfConfig, MsckfError};
+use liefuse::msckf::filter::{IterationConfig, Msckf, MsckfConfig, MsckfError};
 use liefuse::msckf::measurement::TriangulationConfig;
 use liefuse::msckf::propagation::{ImuNoiseDensities, ImuReading, ImuState};
 use liefuse::nalgebra::{DMatrix, DVector, Isometry3, Vector3};
@@ -221,14 +221,13 @@ fn accurate_from_the_true_start_on_a_simulated_trajectory() {
 }
 
 #[test]
-#[ignore = "issue 6 is open: with initial errors drawn from OpenVINS's initial deviations (0.017 rad, 0.05 m, 0.01 m/s, \
-            0.02 rad/s, 0.02 m/s^2) 20 seeds average a NEES of 19 / 113: in 3 runs the gyro-bias error on V1_01's slow \
-            start puts every triangulation behind the cameras and the filter is never corrected; keeping such points at \
-            the largest depth (TriangulationConfig::clamp_far) avoids the divergence (5.3 / 7.8) but costs accuracy"]
 fn monte_carlo_nees_is_consistent_on_a_simulated_trajectory() {
-    // 20 seeds of 40 s of EuRoC V1_01, each started with an initial error drawn from the initial covariance: the
-    // average orientation and position NEES (3 dof) over the seeds lie in the 95% band of the average of 20 χ²(3)
-    // variables, [χ²₀.₀₂₅(60)/20, χ²₀.₉₇₅(60)/20] = [2.02, 4.16].
+    // 20 seeds of 40 s of EuRoC V1_01 (a 5 s standstill, then flight), each started with an initial error drawn
+    // from the initial covariance of OpenVINS's deviations (0.017 rad, 0.05 m, 0.01 m/s, 0.02 rad/s, 0.02 m/s²):
+    // the average orientation and position NEES (3 dof) over the seeds lie in the 95% band of the average of 20
+    // χ²(3) variables, [χ²₀.₀₂₅(60)/20, χ²₀.₉₇₅(60)/20] = [2.02, 4.16]. It takes the zero-velocity updates of the
+    // standstill (without them 3 of the 20 runs never triangulate and drift away: 19 / 113) and the iterated
+    // update (without it the run of seed 11, started 3.4° off, diverges).
     let short = v1_01_first_seconds(42.0);
     let (mut nees_r, mut nees_p) = (0.0, 0.0);
     let seeds = 20;
@@ -323,4 +322,173 @@ fn outlier_tracks_are_rejected_by_the_gate() {
     );
     assert!(extra_rejected > 0.95 * outlier_tracks as f64);
     assert!(noisy.position_rmse_m < 1.5 * clean.position_rmse_m + 0.01);
+}
+
+/// A filter at rest-like values for the zero-velocity tests: velocity `v`, gyro bias 0, diagonal covariance.
+fn resting_filter(v: Vector3<f64>) -> Filter {
+    let state = ImuState {
+        t_s: 0.0,
+        world_from_body: liefuse::nalgebra::UnitQuaternion::identity(),
+        pos_world_m: Vector3::zeros(),
+        vel_world_mps: v,
+        gyro_bias_rps: Vector3::zeros(),
+        accel_bias_mps2: Vector3::zeros(),
+    };
+    let cam = PinholeRadTan { fx: 450.0, fy: 450.0, cx: 370.0, cy: 240.0, distortion: [0.0; 4] };
+    let reading = ImuReading { t_s: 0.0, gyr_rps: Vector3::zeros(), acc_mps2: Vector3::new(0.0, 0.0, 9.81) };
+    Filter::new(
+        config(true, true),
+        cam,
+        Isometry3::identity(),
+        0.0,
+        state,
+        reading,
+        [0.02, 0.05, 0.01, 0.02, 0.02, 0.005, 0.005, 0.005],
+    )
+    .unwrap()
+}
+
+#[test]
+fn zero_velocity_update_is_the_kalman_update_of_v_and_the_gyro_bias() {
+    // With a diagonal prior the update is scalar per axis: v⁺ = v·σ_z²/(σ_v² + σ_z²), P⁺ = σ_v²σ_z²/(σ_v² + σ_z²),
+    // and likewise for the bias measured by the mean gyro reading.
+    let v = Vector3::new(0.008, -0.004, 0.002);
+    let mut f = resting_filter(v);
+    let gyro_mean = Vector3::new(0.01, -0.02, 0.005);
+    let (sz, sb) = (0.005, 0.005);
+    assert_eq!(f.zero_velocity_update(sz, Some((gyro_mean, sb))), Ok(true));
+    let (pv, pb) = (0.01f64 * 0.01, 0.02f64 * 0.02);
+    let s = f.imu_state();
+    for i in 0..3 {
+        assert!((s.vel_world_mps[i] - v[i] * sz * sz / (pv + sz * sz)).abs() < 1e-12);
+        assert!((s.gyro_bias_rps[i] - gyro_mean[i] * pb / (pb + sb * sb)).abs() < 1e-12);
+        let p = f.imu_covariance();
+        assert!((p[(6 + i, 6 + i)] - pv * sz * sz / (pv + sz * sz)).abs() < 1e-15);
+        assert!((p[(9 + i, 9 + i)] - pb * sb * sb / (pb + sb * sb)).abs() < 1e-15);
+    }
+    // Untouched blocks keep their variance.
+    assert!((f.imu_covariance()[(0, 0)] - 0.02f64.powi(2)).abs() < 1e-15);
+}
+
+#[test]
+fn zero_velocity_update_refuses_a_moving_body_and_bad_input() {
+    // A body at 0.3 m/s with σ_v = 0.01 m/s is not at rest: the gate refuses, and nothing changes.
+    let mut f = resting_filter(Vector3::new(0.3, 0.0, 0.0));
+    let before = (*f.imu_state(), dense(&f));
+    assert_eq!(f.zero_velocity_update(0.005, None), Ok(false));
+    for sigma in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert_eq!(f.zero_velocity_update(sigma, None), Err(MsckfError::BadInput));
+    }
+    assert_eq!(
+        f.zero_velocity_update(0.005, Some((Vector3::new(f64::NAN, 0.0, 0.0), 0.01))),
+        Err(MsckfError::BadInput)
+    );
+    assert_eq!(f.zero_velocity_update(0.005, Some((Vector3::zeros(), 0.0))), Err(MsckfError::BadInput));
+    assert_eq!(*f.imu_state(), before.0);
+    assert_eq!(dense(&f), before.1);
+}
+
+#[test]
+fn iterated_update_of_a_linear_measurement_stops_at_the_single_update() {
+    // For rows that do not depend on the state (z = H·x + n), the second pass, given r = z − H·x₁ at the new
+    // estimate, must reproduce the first pass's correction exactly (the offset x₁ ⊖ x̂ is booked right on every
+    // block, rotations included), so the iteration stops there with the single update's state and covariance.
+    let build = || {
+        let (mut f, _) = filter(true, true, 80);
+        for c in 0..3u64 {
+            for k in 0..10 {
+                step(&mut f, (c * 10 + k + 1) as f64 * 0.005);
+            }
+            f.augment(c).unwrap();
+        }
+        f
+    };
+    let mut single = build();
+    let mut iterated = build();
+    let dim = single.dim();
+    let mut r = rng(81);
+    let rows = 40;
+    let h = DMatrix::from_fn(rows, dim, |_, _| normal(&mut r));
+    let res = DVector::from_fn(rows, |_, _| normal(&mut r) * 3.0); // large: the first pass is > 0.03
+    let flat = |h: &DMatrix<f64>| -> Vec<f64> { (0..rows).flat_map(|i| (0..dim).map(move |j| h[(i, j)])).collect() };
+    single.begin_update();
+    single.add_rows(&mut flat(&h), res.as_slice());
+    single.finish_update().unwrap();
+    let settings = IterationConfig::default();
+    iterated.begin_update();
+    iterated.add_rows(&mut flat(&h), res.as_slice());
+    assert_eq!(iterated.finish_iteration(&settings), Ok(false), "a large first correction is relinearised");
+    // The correction the first pass applied, as the single update computed it: Δx = x_single ⊖ x̂.
+    iterated.begin_update();
+    let prior = build();
+    let dx =
+        liefuse::lie::so3::log(&(iterated.imu_state().world_from_body * prior.imu_state().world_from_body.inverse()));
+    let dx_single =
+        liefuse::lie::so3::log(&(single.imu_state().world_from_body * prior.imu_state().world_from_body.inverse()));
+    assert!((dx - dx_single).norm() < 1e-12);
+    // r at the new estimate: r₀ − H·Δx (Δx read from the single update's correction of every block).
+    let delta = correction(&prior, &single);
+    let r1 = &res - &h * &delta;
+    iterated.add_rows(&mut flat(&h), r1.as_slice());
+    assert_eq!(iterated.finish_iteration(&settings), Ok(true));
+    assert!((dense(&iterated) - dense(&single)).amax() < 1e-12 * dense(&single).amax());
+    let (a, b) = (iterated.imu_state(), single.imu_state());
+    assert!((a.pos_world_m - b.pos_world_m).norm() < 1e-12 && a.world_from_body.angle_to(&b.world_from_body) < 1e-12);
+    for (ca, cb) in iterated.clones().zip(single.clones()) {
+        assert!((ca.world_from_body.translation.vector - cb.world_from_body.translation.vector).norm() < 1e-12);
+        assert!(ca.world_from_body.rotation.angle_to(&cb.world_from_body.rotation) < 1e-12);
+    }
+}
+
+#[test]
+fn an_abandoned_iteration_returns_to_the_prior_mean() {
+    let (mut f, _) = filter(true, true, 82);
+    for k in 0..10 {
+        step(&mut f, (k + 1) as f64 * 0.005);
+    }
+    f.augment(0).unwrap();
+    let before = (*f.imu_state(), dense(&f));
+    let dim = f.dim();
+    // θ and p measured with 0.01 noise (rows of 100 against the unit noise), 0.5 away: a large correction.
+    let mut h: Vec<f64> = (0..6 * dim).map(|i| if i % (dim + 1) == 0 { 100.0 } else { 0.0 }).collect();
+    f.begin_update();
+    f.add_rows(&mut h, &[50.0; 6]);
+    assert_eq!(f.finish_iteration(&IterationConfig::default()), Ok(false));
+    assert_ne!(*f.imu_state(), before.0);
+    // Propagating instead of running the next pass drops the update: the mean is back at the prior (then
+    // propagated) and the covariance never took the half-done update.
+    let mut g = f.clone();
+    g.abandon_update();
+    assert_eq!(*g.imu_state(), before.0);
+    assert_eq!(dense(&g), before.1);
+    step(&mut f, 0.06);
+    g.propagate(&ImuReading {
+        t_s: 0.06,
+        gyr_rps: Vector3::new(0.3, -0.2, 0.5),
+        acc_mps2: Vector3::new(0.5, 0.2, 9.9),
+    })
+    .unwrap();
+    assert_eq!(*f.imu_state(), *g.imu_state());
+}
+
+/// `after ⊖ before` over the whole error state (IMU, calibration, clones), in the filter's layout.
+fn correction(before: &Filter, after: &Filter) -> DVector<f64> {
+    use liefuse::lie::so3::log;
+    let mut d = DVector::zeros(after.dim());
+    let (a, b) = (after.imu_state(), before.imu_state());
+    let mut put = |at: usize, v: Vector3<f64>| d.rows_mut(at, 3).copy_from(&v);
+    put(0, log(&(a.world_from_body * b.world_from_body.inverse())));
+    put(3, a.pos_world_m - b.pos_world_m);
+    put(6, a.vel_world_mps - b.vel_world_mps);
+    put(9, a.gyro_bias_rps - b.gyro_bias_rps);
+    put(12, a.accel_bias_mps2 - b.accel_bias_mps2);
+    // Layout with extrinsics and time offset: 15..18 rotation, 18..21 translation, 21 time offset, clones from 22.
+    put(15, log(&(after.imu_from_cam().rotation * before.imu_from_cam().rotation.inverse())));
+    put(18, after.imu_from_cam().translation.vector - before.imu_from_cam().translation.vector);
+    for (k, (ca, cb)) in after.clones().zip(before.clones()).enumerate() {
+        put(22 + 6 * k, log(&(ca.world_from_body.rotation * cb.world_from_body.rotation.inverse())));
+        put(25 + 6 * k, ca.world_from_body.translation.vector - cb.world_from_body.translation.vector);
+    }
+    d[21] = after.time_offset_s() - before.time_offset_s();
+    d
 }

@@ -269,3 +269,56 @@ fn undistort_inverts_the_distortion() {
         assert!((back - uv).norm() < 1e-9, "{uv}: {back}");
     }
 }
+
+#[test]
+fn standstill_detector_tells_rest_from_motion_and_vibration() {
+    // 60 features with 1 px noise in two frames, 40 IMU rows at 400 Hz with the ADIS16448 white noise: a still
+    // camera is detected (and the mean gyro reading returned); 3 px of image motion, a vibrating IMU or too few
+    // features are not.
+    use liefuse::vio::files::{Frame, ImuNoise, ImuRow, Observation};
+    use liefuse::vio::run::standstill;
+    use std::collections::HashMap;
+    let mut r = common::rng(90);
+    let noise = ImuNoise {
+        gyro_noise_density: 1.6968e-4,
+        accel_noise_density: 2.0e-3,
+        gyro_random_walk: 1.9393e-5,
+        accel_random_walk: 3.0e-3,
+        gravity_mps2: 9.81,
+    };
+    let bias = Vector3::new(0.003, -0.002, 0.001);
+    let imu_rows = |r: &mut _, shake: f64| -> Vec<ImuRow> {
+        (0..40)
+            .map(|i| {
+                let t = i as f64 / 400.0;
+                let (sg, sa) = (noise.gyro_noise_density * 20.0, noise.accel_noise_density * 20.0);
+                let wobble = shake * (2.0 * std::f64::consts::PI * 35.0 * t).sin();
+                ImuRow {
+                    t_s: t,
+                    gyr_rps: bias + common::normal3(r) * sg + Vector3::new(wobble, 0.0, 0.0),
+                    acc_mps2: Vector3::new(0.0, 0.0, 9.81) + common::normal3(r) * sa,
+                }
+            })
+            .collect()
+    };
+    let pixels: Vec<Vector2<f64>> = (0..60).map(|i| Vector2::new(10.0 * i as f64, 5.0 * i as f64)).collect();
+    let frame_with = |r: &mut _, shift: f64, n: usize| Frame {
+        t_cam_s: 0.1,
+        observations: (0..n)
+            .map(|i| Observation {
+                feature_id: i as u64,
+                uv_px: pixels[i] + Vector2::new(shift + common::normal(r), common::normal(r)),
+            })
+            .collect(),
+    };
+    let previous: HashMap<u64, Vector2<f64>> =
+        (0..60).map(|i| (i as u64, pixels[i] + Vector2::new(common::normal(&mut r), common::normal(&mut r)))).collect();
+    let still = imu_rows(&mut r, 0.0);
+    let found = standstill(&previous, &frame_with(&mut r, 0.0, 60), &still, 1.0, &noise).expect("a standstill");
+    assert!((found - bias).norm() < 5.0 * noise.gyro_noise_density * 20.0 / 40f64.sqrt() * 3f64.sqrt());
+    assert!(standstill(&previous, &frame_with(&mut r, 3.0, 60), &still, 1.0, &noise).is_none(), "image motion");
+    let shaking = imu_rows(&mut r, 0.02);
+    assert!(standstill(&previous, &frame_with(&mut r, 0.0, 60), &shaking, 1.0, &noise).is_none(), "vibration");
+    assert!(standstill(&previous, &frame_with(&mut r, 0.0, 8), &still, 1.0, &noise).is_none(), "too few features");
+    assert!(standstill(&previous, &frame_with(&mut r, 0.0, 60), &still[..3], 1.0, &noise).is_none(), "too few rows");
+}

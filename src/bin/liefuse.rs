@@ -74,6 +74,12 @@ enum Command {
         /// Linearise at the current estimates instead of the first estimates.
         #[arg(long)]
         no_fej: bool,
+        /// One linearisation per update, even when its correction is large (no iterated update).
+        #[arg(long)]
+        no_iterate: bool,
+        /// Do not detect standstills (no zero-velocity updates).
+        #[arg(long)]
+        no_zupt: bool,
     },
     /// Simulate a visual-inertial dataset on a trajectory file: imu.csv, features.csv, camera.yaml and
     /// groundtruth.csv (IMU 400 Hz, camera 10 Hz, EuRoC cam0 and ADIS16448 noise, 100 features per frame).
@@ -171,6 +177,8 @@ fn vio(
     window: usize,
     no_calibration: bool,
     no_fej: bool,
+    no_iterate: bool,
+    no_zupt: bool,
 ) -> ExitCode {
     use liefuse::vio::{files, run};
     let dataset = match files::Dataset::read(dir) {
@@ -185,6 +193,8 @@ fn vio(
         estimate_extrinsics: !no_calibration,
         estimate_time_offset: !no_calibration,
         first_estimate_jacobians: !no_fej,
+        iterated_update: !no_iterate,
+        zero_velocity: !no_zupt,
         ..run::RunOptions::default()
     };
     let result = match run::run(&dataset, &options) {
@@ -207,7 +217,10 @@ fn vio(
         "update per frame: median {:.3} ms, p99 {:.3} ms; tracks {} used {} not triangulated {} rejected {}",
         result.update_ms_median, result.update_ms_p99, s.tracks, s.used, s.not_triangulated, s.rejected
     );
-    println!("time offset {:.6} s", result.time_offset_s);
+    println!(
+        "time offset {:.6} s; zero-velocity updates {}; relinearised updates {}",
+        result.time_offset_s, result.zero_velocity_updates, result.iterated_updates
+    );
     let est = dir.join("estimate.csv");
     if let Err(e) = files::write_groundtruth(&est, &result.estimates) {
         eprintln!("error: {e}");
@@ -215,9 +228,10 @@ fn vio(
     }
     if let Some(out) = out {
         let json = format!(
-            "{{\"frames\": {}, \"position_rmse_m\": {}, \"orientation_rmse_deg\": {}, \"nees_orientation\": {}, \"nees_position\": {}, \"update_ms_median\": {}, \"update_ms_p99\": {}, \"time_offset_s\": {}}}\n",
+            "{{\"frames\": {}, \"position_rmse_m\": {}, \"orientation_rmse_deg\": {}, \"nees_orientation\": {}, \"nees_position\": {}, \"update_ms_median\": {}, \"update_ms_p99\": {}, \"time_offset_s\": {}, \"zero_velocity_updates\": {}, \"iterated_updates\": {}}}\n",
             result.frames, result.position_rmse_m, result.orientation_rmse_deg, result.nees_orientation,
-            result.nees_position, result.update_ms_median, result.update_ms_p99, result.time_offset_s
+            result.nees_position, result.update_ms_median, result.update_ms_p99, result.time_offset_s,
+            result.zero_velocity_updates, result.iterated_updates
         );
         if let Err(e) = std::fs::write(out, json) {
             eprintln!("error: {}: {e}", out.display());
@@ -278,8 +292,8 @@ fn sim_vio(
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Vio { dir, out, window, no_calibration, no_fej } => {
-            vio(&dir, out.as_deref(), window, no_calibration, no_fej)
+        Command::Vio { dir, out, window, no_calibration, no_fej, no_iterate, no_zupt } => {
+            vio(&dir, out.as_deref(), window, no_calibration, no_fej, no_iterate, no_zupt)
         }
         Command::SimVio { trajectory, seed, out, features, pixel_noise } => {
             sim_vio(&trajectory, seed, &out, features, pixel_noise)

@@ -132,6 +132,36 @@ pub struct TrackObservation<T: Real> {
     pub uv_px: Vector2<T>,
 }
 
+/// Settings of an iterated update ([`Msckf::finish_iteration`]): the update is relinearised (features
+/// re-triangulated, residuals and Jacobians recomputed at the new estimate) while its correction is large.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IterationConfig<T> {
+    /// Passes at most (1: the plain EKF update). Default 4.
+    pub max_iterations: usize,
+    /// A first correction whose largest entry is below this is applied at once (its linearisation error is
+    /// negligible): rad, m, m/s, rad/s, m/s², s alike. Default 0.03 (1.7°, 3 cm): on simulated EuRoC runs
+    /// started at the truth almost no update iterates, while the large corrections after an initial error of
+    /// a few degrees do (a threshold of 2e-3 doubled the update time for no gain in accuracy).
+    pub relinearize_above: T,
+    /// Stop when the correction moves by less than this between passes (largest entry). Default 1e-4.
+    pub tolerance: T,
+}
+
+impl<T: Real> Default for IterationConfig<T> {
+    fn default() -> Self {
+        IterationConfig { max_iterations: 4, relinearize_above: c(0.03), tolerance: c(1e-4) }
+    }
+}
+
+/// The estimate at the start of an update (the prior mean of an iterated update).
+#[derive(Debug, Clone, Copy)]
+struct Prior<T: Real, const N: usize> {
+    imu: ImuState<T>,
+    imu_from_cam: Isometry3<T>,
+    time_offset_s: T,
+    clones: [Option<ClonedPose<T>>; N],
+}
+
 /// What an update did.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct UpdateStats {
@@ -169,6 +199,12 @@ pub struct Msckf<T: Real, const N: usize, const D: usize> {
     // The compressed measurement: an upper-triangular system [T_H | r] of at most D rows.
     comp_h: SMatrix<T, D, D>,
     comp_r: SMatrix<T, D, 1>,
+    // Iterated update: the prior mean, the current iterate's offset from it (`x_i ⊖ x̂`), the previous
+    // correction and the pass.
+    prior: Option<Prior<T, N>>,
+    offset: SMatrix<T, D, 1>,
+    last_dx: SMatrix<T, D, 1>,
+    iteration: usize,
 }
 
 impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
@@ -226,6 +262,10 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             work_c: SMatrix::zeros(),
             comp_h: SMatrix::zeros(),
             comp_r: SMatrix::zeros(),
+            prior: None,
+            offset: SMatrix::zeros(),
+            last_dx: SMatrix::zeros(),
+            iteration: 0,
         })
     }
 
@@ -266,12 +306,15 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     }
 
     /// Adds linearised measurement rows `r = H·x̃ + n` (`h` row-major, `r.len()` rows of `dim` entries, noise
-    /// `σ²I`) to the compressed system of the current update; `h` is used as scratch.
+    /// `σ²I`) to the compressed system of the current update; `h` is used as scratch. On a later pass of an
+    /// iterated update, `r = z − h(x_i)` at the current estimate and `H` there, as for [`Msckf::add_track`].
     pub fn add_rows(&mut self, h: &mut [T], r: &[T]) {
         let dim = self.dim();
         for (i, ri) in r.iter().enumerate() {
             if (i + 1) * dim <= h.len() {
-                self.add_row(&mut h[i * dim..(i + 1) * dim], *ri);
+                let row = &mut h[i * dim..(i + 1) * dim];
+                let shifted = row.iter().zip(self.offset.iter()).fold(*ri, |acc, (hj, oj)| acc + *hj * *oj);
+                self.add_row(row, shifted);
             }
         }
     }
@@ -293,6 +336,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         if reading.t_s <= self.last_reading.t_s || !reading.t_s.is_finite() || !finite {
             return Err(MsckfError::BadInput);
         }
+        self.abandon_update();
         let g = Vector3::new(T::zero(), T::zero(), -self.config.gravity_mps2);
         let next = propagate_mean(&self.imu, &self.last_reading, reading, &g);
         let dt = reading.t_s - self.last_reading.t_s;
@@ -330,6 +374,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         if self.n_clones == N {
             return Err(MsckfError::WindowFull);
         }
+        self.abandon_update();
         let dim = self.dim();
         let new = dim;
         // J: clone θ = θ, clone p = p, both + (ω_w, v)·δt_d.
@@ -385,6 +430,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         if self.n_clones == 0 {
             return;
         }
+        self.abandon_update();
         let dim = self.dim();
         let start = self.layout.clones;
         // Shift rows and columns start+6.. up by 6.
@@ -415,7 +461,11 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         self.clones().position(|c| c.id == id)
     }
 
-    /// Starts a stacked update: clears the compressed system.
+    /// Starts a stacked update: clears the compressed system and keeps the current estimate as the prior mean.
+    /// Within an iterated update (after [`Msckf::finish_iteration`] returned `false`) it starts the next pass at
+    /// the new estimate: the tracks added then are re-triangulated and relinearised there, and their residuals
+    /// are taken about the prior, `r̃ = z − h(x_i) + H(x_i ⊖ x̂)` (the iterated EKF), without the χ² gate (the
+    /// caller passes the tracks the first pass used).
     pub fn begin_update(&mut self) {
         let dim = self.dim();
         for i in 0..dim {
@@ -424,6 +474,138 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             }
             self.comp_r[i] = T::zero();
         }
+        self.offset.fill(T::zero());
+        match self.prior {
+            None => {
+                self.prior = Some(Prior {
+                    imu: self.imu,
+                    imu_from_cam: self.imu_from_cam,
+                    time_offset_s: self.time_offset_s,
+                    clones: self.clones,
+                });
+                self.iteration = 0;
+            }
+            Some(prior) => self.offset_from(&prior),
+        }
+    }
+
+    /// The pass of the current update (0 for the first, or outside an update).
+    pub fn update_pass(&self) -> usize {
+        self.iteration
+    }
+
+    /// `offset = x ⊖ prior` in the error-state layout.
+    fn offset_from(&mut self, prior: &Prior<T, N>) {
+        let rot = |a: &UnitQuaternion<T>, b: &UnitQuaternion<T>| so3::log(&(a * b.inverse()));
+        let mut put = |at: usize, v: Vector3<T>| {
+            for k in 0..3 {
+                self.offset[at + k] = v[k];
+            }
+        };
+        put(0, rot(&self.imu.world_from_body, &prior.imu.world_from_body));
+        put(3, self.imu.pos_world_m - prior.imu.pos_world_m);
+        put(6, self.imu.vel_world_mps - prior.imu.vel_world_mps);
+        put(9, self.imu.gyro_bias_rps - prior.imu.gyro_bias_rps);
+        put(12, self.imu.accel_bias_mps2 - prior.imu.accel_bias_mps2);
+        if let Some(i) = self.layout.extrinsic_rotation {
+            put(i, rot(&self.imu_from_cam.rotation, &prior.imu_from_cam.rotation));
+        }
+        if let Some(i) = self.layout.extrinsic_translation {
+            put(i, self.imu_from_cam.translation.vector - prior.imu_from_cam.translation.vector);
+        }
+        let start = self.layout.clones;
+        for k in 0..self.n_clones {
+            if let (Some(now), Some(then)) = (self.clones[k], prior.clones[k]) {
+                put(start + 6 * k, rot(&now.world_from_body.rotation, &then.world_from_body.rotation));
+                put(
+                    start + 6 * k + 3,
+                    now.world_from_body.translation.vector - then.world_from_body.translation.vector,
+                );
+            }
+        }
+        if let Some(i) = self.layout.time_offset {
+            self.offset[i] = self.time_offset_s - prior.time_offset_s;
+        }
+    }
+
+    /// Puts the estimate back to the prior mean (the covariance is only changed when an update completes).
+    fn restore_prior_mean(&mut self) {
+        if let Some(p) = self.prior {
+            self.imu = p.imu;
+            self.imu_from_cam = p.imu_from_cam;
+            self.time_offset_s = p.time_offset_s;
+            self.clones = p.clones;
+        }
+    }
+
+    /// Drops an unfinished update: the estimate returns to its prior mean. Propagation, augmentation and
+    /// marginalisation call it, so that an iterated update left half-way never leaves a moved mean with the
+    /// old covariance.
+    pub fn abandon_update(&mut self) {
+        if self.iteration > 0 {
+            self.restore_prior_mean();
+        }
+        self.prior = None;
+        self.iteration = 0;
+        self.offset.fill(T::zero());
+    }
+
+    /// A zero-velocity update for a standstill the caller detected (images without motion and IMU readings
+    /// without rotation; Shelley 2014 has none, OpenVINS does the same): the measurement `v = 0` with
+    /// `sigma_mps` per axis and, with `gyro = Some((ω̄_m, σ))`, `ω̄_m − b_g = 0` (the mean gyro reading of the
+    /// standstill measures the bias, σ its standard deviation). Without it an MSCKF drifts when it stands
+    /// still: no track has parallax, so no feature can be triangulated and nothing is updated. Gated with the
+    /// χ² 95% quantile of the rows used; returns whether it was applied. An update in progress is dropped first.
+    pub fn zero_velocity_update(&mut self, sigma_mps: T, gyro: Option<(Vector3<T>, T)>) -> Result<bool, MsckfError> {
+        let positive = |v: T| v > T::zero() && v.is_finite();
+        if !positive(sigma_mps) || gyro.is_some_and(|(w, sg)| !positive(sg) || !w.iter().all(|v| v.is_finite())) {
+            return Err(MsckfError::BadInput);
+        }
+        self.abandon_update();
+        // Rows: (state index, residual, σ).
+        let mut rows = [(0usize, T::zero(), T::one()); 6];
+        let mut m = 0;
+        for i in 0..3 {
+            rows[m] = (6 + i, -self.imu.vel_world_mps[i], sigma_mps);
+            m += 1;
+        }
+        if let Some((w, sg)) = gyro {
+            for i in 0..3 {
+                rows[m] = (9 + i, w[i] - self.imu.gyro_bias_rps[i], sg);
+                m += 1;
+            }
+        }
+        // Gate: γ = rᵀ(H P Hᵀ + R)⁻¹ r.
+        let mut s = SMatrix::<T, 6, 6>::identity();
+        let mut r = SMatrix::<T, 6, 1>::zeros();
+        for a in 0..m {
+            r[a] = rows[a].1;
+            for b in 0..m {
+                s[(a, b)] = self.cov[(rows[a].0, rows[b].0)];
+            }
+            s[(a, a)] += rows[a].2 * rows[a].2;
+        }
+        let Some(l) = crate::linalg::cholesky_lower(&s) else {
+            return Err(MsckfError::Numerical);
+        };
+        let y = crate::linalg::cholesky_solve(&l, &r);
+        let gamma = (0..m).fold(T::zero(), |acc, a| acc + r[a] * y[a]);
+        // (A NaN γ is refused too.)
+        if !gamma.is_finite() || gamma > chi2_95::<T>(m) {
+            return Ok(false);
+        }
+        // Through the compressed update, each row scaled to the pixel noise the update assumes.
+        self.begin_update();
+        let dim = self.dim();
+        let mut h = [T::zero(); D];
+        for &(at, res, sigma) in rows.iter().take(m) {
+            let scale = self.config.pixel_noise_px / sigma;
+            h[..dim].fill(T::zero());
+            h[at] = scale;
+            self.add_row(&mut h[..dim], res * scale);
+        }
+        self.finish_update()?;
+        Ok(true)
     }
 
     /// Adds one row `h·x̃ = r` to the compressed system by Givens rotations (QR compression, Eqs. (6.87)–(6.92),
@@ -540,7 +722,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         let m = rows - 3;
         // χ² gate: γ = r_oᵀ (H_o P H_oᵀ + σ²I)⁻¹ r_o with m degrees of freedom.
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
-        if self.config.chi2_gate {
+        if self.config.chi2_gate && self.iteration == 0 {
             // work_c = H_oᵀ (dim × m), work_a = P·H_oᵀ (dim × m), work_b = H_o·P·H_oᵀ + σ²I (m × m).
             for i in 0..m {
                 for j in 0..dim {
@@ -593,10 +775,15 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         }
         let mut row = [T::zero(); D];
         for i in 0..m {
+            // r̃ = r + H·(x_i ⊖ x̂) (the offset is zero on the first pass).
+            let mut ri = r[3 + i];
             for j in 0..dim {
                 row[j] = h_x[(3 + i, j)];
             }
-            self.add_row(&mut row[..dim], r[3 + i]);
+            if self.iteration > 0 {
+                ri += (0..dim).fold(T::zero(), |acc, j| acc + row[j] * self.offset[j]);
+            }
+            self.add_row(&mut row[..dim], ri);
         }
         stats.used += 1;
         stats.rows += m;
@@ -607,6 +794,29 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     /// `P ← (I − K T_H) P (I − K T_H)ᵀ + σ² K Kᵀ`, `Δx = K r`, and the corrections of the IMU state, the
     /// calibration and the clones. On a numerical failure nothing changes.
     pub fn finish_update(&mut self) -> Result<(), MsckfError> {
+        let single = IterationConfig { max_iterations: 1, ..IterationConfig::default() };
+        self.finish_iteration(&single).map(|_| ())
+    }
+
+    /// One pass of an iterated update (Gauss–Newton on the stacked, null-space-projected residuals, as in the
+    /// iterated EKF): computes `Δx = K r̃` about the prior and moves the estimate to `x̂ ⊕ Δx`. Returns `true`
+    /// when the update is complete (the covariance then takes the Joseph form with this pass's `K`): after
+    /// `max_iterations` passes, when the first correction is below `relinearize_above`, or when the correction
+    /// moved by less than `tolerance`. On `false` the caller runs another `begin_update`, `add_track`…,
+    /// `finish_iteration` with the same tracks. On a numerical failure the estimate returns to the prior.
+    pub fn finish_iteration(&mut self, settings: &IterationConfig<T>) -> Result<bool, MsckfError> {
+        let result = self.finish_pass(settings);
+        if !matches!(result, Ok(false)) {
+            if result.is_err() {
+                self.restore_prior_mean();
+            }
+            self.prior = None;
+            self.iteration = 0;
+        }
+        result
+    }
+
+    fn finish_pass(&mut self, settings: &IterationConfig<T>) -> Result<bool, MsckfError> {
         let dim = self.dim();
         // Compact the non-empty rows of the triangular system to the top.
         let mut m = 0;
@@ -624,7 +834,9 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             }
         }
         if m == 0 {
-            return Ok(());
+            // No rows (or none left on a later pass): the update is dropped, the estimate stays at the prior.
+            self.restore_prior_mean();
+            return Ok(true);
         }
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
         // work_c = T_Hᵀ (dim × m); work_a = X = P·T_Hᵀ (dim × m); work_b = S = T_H·X + σ²I (m × m).
@@ -680,6 +892,20 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         if !dx[..dim].iter().all(|v| v.is_finite()) {
             return Err(MsckfError::Numerical);
         }
+        let largest = dx[..dim].iter().fold(T::zero(), |a, v| a.max(v.abs()));
+        let moved = (0..dim).fold(T::zero(), |a, j| a.max((dx[j] - self.last_dx[j]).abs()));
+        let done = self.iteration + 1 >= settings.max_iterations
+            || (self.iteration == 0 && largest < settings.relinearize_above)
+            || (self.iteration > 0 && moved < settings.tolerance);
+        if !done {
+            self.restore_prior_mean();
+            self.apply_correction(&dx);
+            for (j, (last, d)) in self.last_dx.iter_mut().zip(dx.iter()).enumerate() {
+                *last = if j < dim { *d } else { T::zero() };
+            }
+            self.iteration += 1;
+            return Ok(false);
+        }
         // Joseph form: B = I − K·T_H (work_b), C = B·P (comp_h), P' = C·Bᵀ + σ²·K·Kᵀ (cov), with the transposes
         // made explicit so that every product is a plain gemm.
         {
@@ -724,7 +950,13 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 self.cov[(j, i)] = v;
             }
         }
-        // Corrections (6.97).
+        self.restore_prior_mean();
+        self.apply_correction(&dx);
+        Ok(true)
+    }
+
+    /// The corrections (6.97) of the IMU state, the calibration and the clones by `dx`.
+    fn apply_correction(&mut self, dx: &[T; D]) {
         let v3 = |i: usize| Vector3::new(dx[i], dx[i + 1], dx[i + 2]);
         let mut imu_dx = SMatrix::<T, 15, 1>::zeros();
         for i in 0..15 {
@@ -750,6 +982,5 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 cl.world_from_body.translation.vector += v3(at + 3);
             }
         }
-        Ok(())
     }
 }

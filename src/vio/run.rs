@@ -5,7 +5,8 @@
 //! image (lost) and, when the window is full, those that include the oldest clone (a track reaching the window
 //! length is forced; its new observation starts a new track) are used in one stacked update if they have at least
 //! `min_track_length` observations, and dropped; then the oldest clone is marginalised (window full) and the new
-//! clone added.
+//! clone added. Before that, a frame detected as a standstill ([`standstill`]) gets a zero-velocity update, and
+//! an update whose correction is large is relinearised ([`RunOptions::iterated_update`]).
 //!
 //! The filter starts at the first ground-truth row with the true state and the standard deviations of
 //! [`RunOptions::initial_std`] (as OpenVINS's simulation does), and errors are computed without alignment.
@@ -16,9 +17,9 @@ use std::time::Instant;
 
 use nalgebra::{Isometry3, Translation3, Vector2, Vector3};
 
-use super::files::{Dataset, GroundTruthRow};
+use super::files::{Dataset, Frame, GroundTruthRow, ImuNoise, ImuRow};
 use crate::lie::so3;
-use crate::msckf::filter::{Msckf, MsckfConfig, MsckfError, TrackObservation, UpdateStats};
+use crate::msckf::filter::{IterationConfig, Msckf, MsckfConfig, MsckfError, TrackObservation, UpdateStats};
 use crate::msckf::measurement::TriangulationConfig;
 use crate::msckf::propagation::{ImuNoiseDensities, ImuReading, ImuState};
 
@@ -48,6 +49,13 @@ pub struct RunOptions {
     pub initial_error_seed: Option<u64>,
     /// First-estimate Jacobians ([`MsckfConfig::first_estimate_jacobians`]). Default true.
     pub first_estimate_jacobians: bool,
+    /// Iterated updates ([`IterationConfig`] defaults): an update whose correction is large (an entry above
+    /// 0.03) is relinearised. Default true; it runs in the transients after a large initial error, where one
+    /// linearisation can send the filter away, and almost never in steady state.
+    pub iterated_update: bool,
+    /// Zero-velocity updates at standstills ([`Msckf::zero_velocity_update`], detection in [`standstill`]).
+    /// Default true.
+    pub zero_velocity: bool,
 }
 
 impl Default for RunOptions {
@@ -60,6 +68,8 @@ impl Default for RunOptions {
             initial_std: [0.017, 0.05, 0.01, 0.02, 0.02, 0.005, 0.005, 0.005],
             initial_error_seed: None,
             first_estimate_jacobians: true,
+            iterated_update: true,
+            zero_velocity: true,
         }
     }
 }
@@ -117,6 +127,10 @@ pub struct RunResult {
     pub imu_from_cam: Isometry3<f64>,
     /// Final covariance of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
     pub final_imu_covariance: nalgebra::SMatrix<f64, 15, 15>,
+    /// Zero-velocity updates applied (frames detected as standstills and accepted by the gate).
+    pub zero_velocity_updates: usize,
+    /// Updates that were relinearised (more than one pass).
+    pub iterated_updates: usize,
 }
 
 /// The ground truth at `t` (linear, slerp), from rows sorted by time.
@@ -138,6 +152,61 @@ pub fn groundtruth_at(rows: &[GroundTruthRow], t: f64) -> Option<GroundTruthRow>
         gyro_bias_rps: lerp(&a.gyro_bias_rps, &b.gyro_bias_rps),
         accel_bias_mps2: lerp(&a.accel_bias_mps2, &b.accel_bias_mps2),
     })
+}
+
+/// The standstill detector's image threshold, in pixel-noise standard deviations: the median displacement of the
+/// features seen in two consecutive frames of a still camera is 1.67σ (a Rayleigh median with σ√2 per axis).
+pub const STANDSTILL_DISPARITY_SIGMAS: f64 = 2.5;
+/// The detector's IMU threshold: each axis's sample standard deviation between the frames, in per-sample
+/// white-noise deviations (`density·√rate`).
+pub const STANDSTILL_IMU_SIGMAS: f64 = 2.0;
+/// The standard deviation of the zero-velocity measurement, m/s (the residual motion of a standstill).
+pub const STANDSTILL_VELOCITY_STD_MPS: f64 = 0.005;
+/// The residual angular rate of a standstill, rad/s (0.3°/s): the zero-rate measurement of the gyro bias has
+/// this standard deviation besides the white noise of the mean reading.
+pub const STANDSTILL_RATE_STD_RPS: f64 = 0.005;
+
+/// Whether the camera stood still between `previous` (pixels by feature id) and `frame`, with the IMU rows
+/// `imu` between the two frames: (1) the median displacement of the features in both frames is below
+/// [`STANDSTILL_DISPARITY_SIGMAS`]·σ_px (at least 10 such features), and (2) every gyro and accelerometer axis
+/// varies by no more than [`STANDSTILL_IMU_SIGMAS`] times its white noise (at least 4 rows). A camera that
+/// moves, turns or vibrates fails one of the two; slow smooth motion can pass both, and then the filter's χ²
+/// gate on `v = 0` decides. Returns the mean gyro reading when it stood still.
+pub fn standstill(
+    previous: &HashMap<u64, Vector2<f64>>,
+    frame: &Frame,
+    imu: &[ImuRow],
+    pixel_noise_px: f64,
+    noise: &ImuNoise,
+) -> Option<Vector3<f64>> {
+    let mut shifts: Vec<f64> =
+        frame.observations.iter().filter_map(|o| previous.get(&o.feature_id).map(|p| (o.uv_px - p).norm())).collect();
+    if shifts.len() < 10 || imu.len() < 4 {
+        return None;
+    }
+    let mid = shifts.len() / 2;
+    let (_, median, _) = shifts.select_nth_unstable_by(mid, f64::total_cmp);
+    if median.is_nan() || *median >= STANDSTILL_DISPARITY_SIGMAS * pixel_noise_px {
+        return None;
+    }
+    let span = imu[imu.len() - 1].t_s - imu[0].t_s;
+    if span.is_nan() || span <= 0.0 {
+        return None;
+    }
+    let rate = (imu.len() - 1) as f64 / span;
+    let n = imu.len() as f64;
+    let mean = |f: &dyn Fn(&ImuRow) -> Vector3<f64>| imu.iter().map(f).sum::<Vector3<f64>>() / n;
+    let (gyr, acc) = (mean(&|r| r.gyr_rps), mean(&|r| r.acc_mps2));
+    let var = |f: &dyn Fn(&ImuRow) -> Vector3<f64>, m: &Vector3<f64>| {
+        imu.iter().map(|r| (f(r) - m).component_mul(&(f(r) - m))).sum::<Vector3<f64>>() / (n - 1.0)
+    };
+    let still = |v: Vector3<f64>, density: f64| {
+        let limit = STANDSTILL_IMU_SIGMAS * density * rate.sqrt();
+        v.iter().all(|x| x.sqrt() <= limit)
+    };
+    (still(var(&|r| r.gyr_rps, &gyr), noise.gyro_noise_density)
+        && still(var(&|r| r.acc_mps2, &acc), noise.accel_noise_density))
+    .then_some(gyr)
 }
 
 /// Runs the MSCKF on a dataset (module documentation).
@@ -196,6 +265,10 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
         Msckf::new(config, cam.camera, cam.imu_from_cam, cam.time_offset_s, initial, reading(k), options.initial_std)
             .map_err(RunError::Filter)?,
     );
+    let iteration = IterationConfig {
+        max_iterations: if options.iterated_update { IterationConfig::<f64>::default().max_iterations } else { 1 },
+        ..IterationConfig::default()
+    };
     let mut tracks: HashMap<u64, Vec<TrackObservation<f64>>> = HashMap::new();
     let mut rows_buf = vec![0.0; 2 * MAX_CLONES * (MAX_DIM + 3)];
     let mut res_buf = vec![0.0; 2 * MAX_CLONES];
@@ -203,11 +276,15 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
     let mut estimates = Vec::new();
     let mut times_ms = Vec::new();
     let (mut sq_p, mut sq_r, mut nees_r, mut nees_p) = (0.0, 0.0, 0.0, 0.0);
+    let mut previous_pixels: HashMap<u64, Vector2<f64>> = HashMap::new();
+    let mut zupts = 0usize;
+    let mut relinearised = 0usize;
     for (frame_index, frame) in dataset.frames.iter().enumerate() {
         let t_img = frame.t_cam_s + filter.time_offset_s();
         if t_img <= filter.imu_state().t_s {
             continue;
         }
+        let k_before = k;
         // Propagate through the readings before t_img, then to t_img by interpolation.
         while k + 1 < imu.len() && imu[k + 1].t_s <= t_img {
             k += 1;
@@ -221,21 +298,52 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
             filter.propagate(&r).map_err(RunError::Filter)?;
         }
         let started = Instant::now();
+        if options.zero_velocity {
+            let between = &imu[k_before..=k + 1];
+            if let Some(gyr) = standstill(&previous_pixels, frame, between, cam.pixel_noise_px, &cam.imu) {
+                // The mean gyro reading over the interval measures the bias (σ_g/√T and the residual rate).
+                let span = between[between.len() - 1].t_s - between[0].t_s;
+                let sigma_bias = (cam.imu.gyro_noise_density.powi(2) / span + STANDSTILL_RATE_STD_RPS.powi(2)).sqrt();
+                match filter.zero_velocity_update(STANDSTILL_VELOCITY_STD_MPS, Some((gyr, sigma_bias))) {
+                    Ok(true) => zupts += 1,
+                    Ok(false) | Err(MsckfError::Numerical) => {}
+                    Err(e) => return Err(RunError::Filter(e)),
+                }
+            }
+            previous_pixels.clear();
+            previous_pixels.extend(frame.observations.iter().map(|o| (o.feature_id, o.uv_px)));
+        }
         let mut update = |filter: &mut Msckf<f64, MAX_CLONES, MAX_DIM>,
                           chosen: &[Vec<TrackObservation<f64>>],
-                          stats: &mut UpdateStats|
+                          stats: &mut UpdateStats,
+                          relinearised: &mut usize|
          -> Result<(), RunError> {
             if chosen.is_empty() {
                 return Ok(());
             }
             filter.begin_update();
+            let mut accepted = Vec::with_capacity(chosen.len());
             for t in chosen {
-                filter.add_track(t, stats, &mut rows_buf, &mut res_buf).map_err(RunError::Filter)?;
+                accepted.push(filter.add_track(t, stats, &mut rows_buf, &mut res_buf).map_err(RunError::Filter)?);
             }
-
-            match filter.finish_update() {
-                Ok(()) | Err(MsckfError::Numerical) => Ok(()),
-                Err(e) => Err(RunError::Filter(e)),
+            loop {
+                match filter.finish_iteration(&iteration) {
+                    Ok(true) | Err(MsckfError::Numerical) => return Ok(()),
+                    Ok(false) => {
+                        if filter.update_pass() == 1 {
+                            *relinearised += 1;
+                        }
+                        // Relinearise the tracks of the first pass at the new estimate.
+                        filter.begin_update();
+                        let mut pass_stats = UpdateStats::default();
+                        for (t, _) in chosen.iter().zip(&accepted).filter(|(_, used)| **used) {
+                            filter
+                                .add_track(t, &mut pass_stats, &mut rows_buf, &mut res_buf)
+                                .map_err(RunError::Filter)?;
+                        }
+                    }
+                    Err(e) => return Err(RunError::Filter(e)),
+                }
             }
         };
         // One stacked update per frame: the tracks lost in this image, and (window full) those that include the
@@ -258,7 +366,7 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
             .filter_map(|id| tracks.remove(id))
             .filter(|obs| obs.len() >= options.min_track_length)
             .collect();
-        update(&mut filter, &chosen, &mut stats)?;
+        update(&mut filter, &chosen, &mut stats, &mut relinearised)?;
         if full {
             filter.marginalize_oldest();
         }
@@ -312,6 +420,8 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
         time_offset_s: filter.time_offset_s(),
         imu_from_cam: *filter.imu_from_cam(),
         final_imu_covariance: filter.imu_covariance(),
+        zero_velocity_updates: zupts,
+        iterated_updates: relinearised,
         estimates,
     })
 }
