@@ -27,7 +27,15 @@ fn config(extrinsics: bool, time_offset: bool) -> MsckfConfig<f64> {
     }
 }
 
-fn filter(extrinsics: bool, time_offset: bool, seed: u64) -> (Filter, f64) {
+/// A filter at `state` with OpenVINS's initial deviations and a distortion-free camera.
+fn new_filter(extrinsics: bool, time_offset: bool, state: ImuState<f64>, reading: ImuReading<f64>) -> Filter {
+    let cam = PinholeRadTan { fx: 450.0, fy: 450.0, cx: 370.0, cy: 240.0, distortion: [0.0; 4] };
+    let std_devs = [0.02, 0.05, 0.01, 0.02, 0.02, 0.005, 0.005, 0.005];
+    Filter::new(config(extrinsics, time_offset), cam, Isometry3::identity(), 0.0, state, reading, std_devs).unwrap()
+}
+
+/// A filter at a random pose and velocity (seeded), zero biases.
+fn filter(extrinsics: bool, time_offset: bool, seed: u64) -> Filter {
     let mut r = rng(seed);
     let state = ImuState {
         t_s: 0.0,
@@ -37,19 +45,20 @@ fn filter(extrinsics: bool, time_offset: bool, seed: u64) -> (Filter, f64) {
         gyro_bias_rps: Vector3::zeros(),
         accel_bias_mps2: Vector3::zeros(),
     };
-    let cam = PinholeRadTan { fx: 450.0, fy: 450.0, cx: 370.0, cy: 240.0, distortion: [0.0; 4] };
     let reading = ImuReading { t_s: 0.0, gyr_rps: Vector3::new(0.3, -0.2, 0.5), acc_mps2: Vector3::new(0.5, 0.2, 9.9) };
-    let f = Filter::new(
-        config(extrinsics, time_offset),
-        cam,
-        Isometry3::identity(),
-        0.0,
-        state,
-        reading,
-        [0.02, 0.05, 0.01, 0.02, 0.02, 0.005, 0.005, 0.005],
-    )
-    .unwrap();
-    (f, normal(&mut r))
+    new_filter(extrinsics, time_offset, state, reading)
+}
+
+/// [`filter`] propagated by 50 ms steps of 5 ms, with a clone (ids 0, 1, …) after each.
+fn filter_with_clones(extrinsics: bool, time_offset: bool, seed: u64, clones: u64) -> Filter {
+    let mut f = filter(extrinsics, time_offset, seed);
+    for c in 0..clones {
+        for k in 0..10 {
+            step(&mut f, (c * 10 + k + 1) as f64 * 0.005);
+        }
+        f.augment(c).unwrap();
+    }
+    f
 }
 
 fn step(f: &mut Filter, t: f64) {
@@ -75,7 +84,7 @@ fn dense(f: &Filter) -> DMatrix<f64> {
 fn augmentation_copies_the_pose_block_and_its_correlations() {
     // Digest C1; with the time offset the clone adds (ω_world, v)·δt_d.
     for time_offset in [false, true] {
-        let (mut f, _) = filter(true, time_offset, 70);
+        let mut f = filter(true, time_offset, 70);
         for k in 1..=20 {
             step(&mut f, k as f64 * 0.005);
         }
@@ -109,13 +118,7 @@ fn augmentation_copies_the_pose_block_and_its_correlations() {
 #[test]
 fn window_is_bounded_and_marginalisation_keeps_the_rest() {
     // Digest C6 (filter side): a full window refuses a clone; removing the oldest keeps the others' covariance.
-    let (mut f, _) = filter(false, false, 71);
-    for c in 0..4u64 {
-        for k in 0..10 {
-            step(&mut f, (c * 10 + k + 1) as f64 * 0.005);
-        }
-        f.augment(c).unwrap();
-    }
+    let mut f = filter_with_clones(false, false, 71, 4);
     assert_eq!(f.augment(9), Err(MsckfError::WindowFull));
     let before = dense(&f);
     let base = before.nrows() - 24;
@@ -136,13 +139,7 @@ fn window_is_bounded_and_marginalisation_keeps_the_rest() {
 fn compressed_update_equals_the_full_stack_update() {
     // Digest C5: rows added one by one through Givens QR give the same posterior as the textbook update with the
     // full stacked H (K = PHᵀ(HPHᵀ + σ²I)⁻¹), to 1e-9 relative; the Joseph form keeps P symmetric positive definite.
-    let (mut f, _) = filter(true, true, 72);
-    for c in 0..4u64 {
-        for k in 0..10 {
-            step(&mut f, (c * 10 + k + 1) as f64 * 0.005);
-        }
-        f.augment(c).unwrap();
-    }
+    let mut f = filter_with_clones(true, true, 72, 4);
     let p = dense(&f);
     let dim = p.nrows();
     let mut r = rng(73);
@@ -171,7 +168,7 @@ fn compressed_update_equals_the_full_stack_update() {
 
 #[test]
 fn bad_readings_are_refused_without_changing_the_state() {
-    let (mut f, _) = filter(true, true, 74);
+    let mut f = filter(true, true, 74);
     step(&mut f, 0.01);
     let before = (*f.imu_state(), dense(&f));
     let back = ImuReading { t_s: 0.005, gyr_rps: Vector3::zeros(), acc_mps2: Vector3::new(0.0, 0.0, 9.8) };
@@ -334,18 +331,8 @@ fn resting_filter(v: Vector3<f64>) -> Filter {
         gyro_bias_rps: Vector3::zeros(),
         accel_bias_mps2: Vector3::zeros(),
     };
-    let cam = PinholeRadTan { fx: 450.0, fy: 450.0, cx: 370.0, cy: 240.0, distortion: [0.0; 4] };
     let reading = ImuReading { t_s: 0.0, gyr_rps: Vector3::zeros(), acc_mps2: Vector3::new(0.0, 0.0, 9.81) };
-    Filter::new(
-        config(true, true),
-        cam,
-        Isometry3::identity(),
-        0.0,
-        state,
-        reading,
-        [0.02, 0.05, 0.01, 0.02, 0.02, 0.005, 0.005, 0.005],
-    )
-    .unwrap()
+    new_filter(true, true, state, reading)
 }
 
 #[test]
@@ -393,16 +380,7 @@ fn iterated_update_of_a_linear_measurement_stops_at_the_single_update() {
     // For rows that do not depend on the state (z = H·x + n), the second pass, given r = z − H·x₁ at the new
     // estimate, must reproduce the first pass's correction exactly (the offset x₁ ⊖ x̂ is booked right on every
     // block, rotations included), so the iteration stops there with the single update's state and covariance.
-    let build = || {
-        let (mut f, _) = filter(true, true, 80);
-        for c in 0..3u64 {
-            for k in 0..10 {
-                step(&mut f, (c * 10 + k + 1) as f64 * 0.005);
-            }
-            f.augment(c).unwrap();
-        }
-        f
-    };
+    let build = || filter_with_clones(true, true, 80, 3);
     let mut single = build();
     let mut iterated = build();
     let dim = single.dim();
@@ -442,7 +420,7 @@ fn iterated_update_of_a_linear_measurement_stops_at_the_single_update() {
 
 #[test]
 fn an_abandoned_iteration_returns_to_the_prior_mean() {
-    let (mut f, _) = filter(true, true, 82);
+    let mut f = filter(true, true, 82);
     for k in 0..10 {
         step(&mut f, (k + 1) as f64 * 0.005);
     }

@@ -192,22 +192,20 @@ def main() -> None:
     print(f"# AX = YB, Kang 2018 Sec. 3.5.1 simulation: {args.trials} trials per noise level, seed {args.seed}")
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, OpenCV {cv2.__version__},"
           f" liefuse {liefuse.__version__}")
-    print("\nMedian over trials of the rotation error, degrees (mean of the X and Y geodesic errors of a solve):")
-    print("gamma  " + "".join(f"{m:>16}" for m in METHODS))
-    for row in rows:
-        print(f"{row['gamma']:<6} " + "".join(f"{row[m]['rot']:>16.4g}" for m in METHODS))
-    print("\nMedian over trials of the translation error, metres (mean of the X and Y errors of a solve):")
-    print("gamma  " + "".join(f"{m:>16}" for m in METHODS))
-    for row in rows:
-        print(f"{row['gamma']:<6} " + "".join(f"{row[m]['trans']:>16.4g}" for m in METHODS))
-    print("\nMedian rotation error, degrees (X / Y):")
-    print("gamma  " + "".join(f"{m:>23} " for m in METHODS))
-    for row in rows:
-        print(f"{row['gamma']:<6} " + "".join(f"{row[m]['rx']:>11.4g} /{row[m]['ry']:>10.4g}" for m in METHODS))
-    print("\nMedian translation error, metres (X / Y):")
-    print("gamma  " + "".join(f"{m:>23} " for m in METHODS))
-    for row in rows:
-        print(f"{row['gamma']:<6} " + "".join(f"{row[m]['tx']:>11.4g} /{row[m]['ty']:>10.4g}" for m in METHODS))
+    def table(title, keys):
+        """One line per noise level, a column per method: one median, or two (X / Y)."""
+        print("\n" + title)
+        print("gamma  " + "".join(f"{m:>16}" if len(keys) == 1 else f"{m:>23} " for m in METHODS))
+        for row in rows:
+            cells = (f"{row[m][keys[0]]:>16.4g}" if len(keys) == 1
+                     else f"{row[m][keys[0]]:>11.4g} /{row[m][keys[1]]:>10.4g}" for m in METHODS)
+            print(f"{row['gamma']:<6} " + "".join(cells))
+
+    table("Median over trials of the rotation error, degrees (mean of the X and Y geodesic errors of a solve):",
+          ["rot"])
+    table("Median over trials of the translation error, metres (mean of the X and Y errors of a solve):", ["trans"])
+    table("Median rotation error, degrees (X / Y):", ["rx", "ry"])
+    table("Median translation error, metres (X / Y):", ["tx", "ty"])
     print("\nR_X alone, liefuse global - OpenCV Li, paired per trial: median difference (deg) [bootstrap 95%],"
           " and the fraction of trials where ours is at or below the better OpenCV method:")
     for row in rows:

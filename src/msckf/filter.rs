@@ -196,7 +196,8 @@ pub struct Msckf<T: Real, const N: usize, const D: usize> {
     work_a: SMatrix<T, D, D>,
     work_b: SMatrix<T, D, D>,
     work_c: SMatrix<T, D, D>,
-    // The compressed measurement: an upper-triangular system [T_H | r] of at most D rows.
+    // The compressed measurement: an upper-triangular system [T_H | r] of at most D rows, T_H stored transposed
+    // (column k holds row k) so that the Givens rotations of `add_row` run along contiguous memory.
     comp_h: SMatrix<T, D, D>,
     comp_r: SMatrix<T, D, 1>,
     // Iterated update: the prior mean, the current iterate's offset from it (`x_i ⊖ x̂`), the previous
@@ -312,9 +313,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         let dim = self.dim();
         for (i, ri) in r.iter().enumerate() {
             if (i + 1) * dim <= h.len() {
-                let row = &mut h[i * dim..(i + 1) * dim];
-                let shifted = row.iter().zip(self.offset.iter()).fold(*ri, |acc, (hj, oj)| acc + *hj * *oj);
-                self.add_row(row, shifted);
+                self.add_row_about_prior(&mut h[i * dim..(i + 1) * dim], *ri);
             }
         }
     }
@@ -542,6 +541,9 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     /// marginalisation call it, so that an iterated update left half-way never leaves a moved mean with the
     /// old covariance.
     pub fn abandon_update(&mut self) {
+        if self.prior.is_none() {
+            return;
+        }
         if self.iteration > 0 {
             self.restore_prior_mean();
         }
@@ -608,6 +610,17 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         Ok(true)
     }
 
+    /// [`Msckf::add_row`] for a residual `r = z − h(x_i)` taken at the current estimate: on a later pass of an
+    /// iterated update it becomes `r̃ = r + h·(x_i ⊖ x̂)`, about the prior (the offset is zero on the first pass).
+    fn add_row_about_prior(&mut self, h: &mut [T], r: T) {
+        let shifted = if self.iteration > 0 {
+            h.iter().zip(self.offset.iter()).fold(r, |acc, (hj, oj)| acc + *hj * *oj)
+        } else {
+            r
+        };
+        self.add_row(h, shifted);
+    }
+
     /// Adds one row `h·x̃ = r` to the compressed system by Givens rotations (QR compression, Eqs. (6.87)–(6.92),
     /// done row by row so that the stack is never stored): the system is an upper-triangular `dim × dim` matrix
     /// whose empty rows have a zero diagonal; what a new row leaves after the rotations is the part `Q₂ᵀr` that
@@ -622,7 +635,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             if a == T::zero() {
                 // An empty row: h[..k] is zero here.
                 for (j, hj) in h.iter().enumerate().take(dim).skip(k) {
-                    self.comp_h[(k, j)] = *hj;
+                    self.comp_h[(j, k)] = *hj;
                 }
                 self.comp_r[k] = r;
                 return;
@@ -631,8 +644,8 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             let rho = (a * a + b * b).sqrt();
             let (cs, sn) = (a / rho, b / rho);
             for (j, hj) in h.iter_mut().enumerate().take(dim).skip(k) {
-                let (x, y) = (self.comp_h[(k, j)], *hj);
-                self.comp_h[(k, j)] = cs * x + sn * y;
+                let (x, y) = (self.comp_h[(j, k)], *hj);
+                self.comp_h[(j, k)] = cs * x + sn * y;
                 *hj = -sn * x + cs * y;
             }
             let (x, y) = (self.comp_r[k], r);
@@ -775,15 +788,10 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         }
         let mut row = [T::zero(); D];
         for i in 0..m {
-            // r̃ = r + H·(x_i ⊖ x̂) (the offset is zero on the first pass).
-            let mut ri = r[3 + i];
             for j in 0..dim {
                 row[j] = h_x[(3 + i, j)];
             }
-            if self.iteration > 0 {
-                ri += (0..dim).fold(T::zero(), |acc, j| acc + row[j] * self.offset[j]);
-            }
-            self.add_row(&mut row[..dim], ri);
+            self.add_row_about_prior(&mut row[..dim], r[3 + i]);
         }
         stats.used += 1;
         stats.rows += m;
@@ -824,8 +832,8 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             if self.comp_h[(k, k)] != T::zero() {
                 if m != k {
                     for j in 0..dim {
-                        self.comp_h[(m, j)] = self.comp_h[(k, j)];
-                        self.comp_h[(k, j)] = T::zero();
+                        self.comp_h[(j, m)] = self.comp_h[(j, k)];
+                        self.comp_h[(j, k)] = T::zero();
                     }
                     self.comp_r[m] = self.comp_r[k];
                     self.comp_r[k] = T::zero();
@@ -839,20 +847,21 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             return Ok(true);
         }
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
-        // work_c = T_Hᵀ (dim × m); work_a = X = P·T_Hᵀ (dim × m); work_b = S = T_H·X + σ²I (m × m).
+        // comp_h = T_Hᵀ (dim × m) as stored; work_c = T_H (m × dim); work_a = X = P·T_Hᵀ (dim × m);
+        // work_b = S = T_H·X + σ²I (m × m).
         for i in 0..m {
             for j in 0..dim {
-                self.work_c[(j, i)] = self.comp_h[(i, j)];
+                self.work_c[(i, j)] = self.comp_h[(j, i)];
             }
         }
         {
             let p = self.cov.view((0, 0), (dim, dim));
-            let tht = self.work_c.view((0, 0), (dim, m));
+            let tht = self.comp_h.view((0, 0), (dim, m));
             let mut x = self.work_a.view_mut((0, 0), (dim, m));
             x.gemm(T::one(), &p, &tht, T::zero());
         }
         {
-            let th = self.comp_h.view((0, 0), (m, dim));
+            let th = self.work_c.view((0, 0), (m, dim));
             let x = self.work_a.view((0, 0), (dim, m));
             let mut s = self.work_b.view_mut((0, 0), (m, m));
             s.gemm(T::one(), &th, &x, T::zero());
@@ -910,7 +919,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         // made explicit so that every product is a plain gemm.
         {
             let k = self.work_a.view((0, 0), (dim, m));
-            let th = self.comp_h.view((0, 0), (m, dim));
+            let th = self.work_c.view((0, 0), (m, dim));
             let mut b = self.work_b.view_mut((0, 0), (dim, dim));
             b.fill(T::zero());
             b.fill_diagonal(T::one());

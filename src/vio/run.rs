@@ -195,18 +195,18 @@ pub fn standstill(
     }
     let rate = (imu.len() - 1) as f64 / span;
     let n = imu.len() as f64;
-    let mean = |f: &dyn Fn(&ImuRow) -> Vector3<f64>| imu.iter().map(f).sum::<Vector3<f64>>() / n;
-    let (gyr, acc) = (mean(&|r| r.gyr_rps), mean(&|r| r.acc_mps2));
-    let var = |f: &dyn Fn(&ImuRow) -> Vector3<f64>, m: &Vector3<f64>| {
-        imu.iter().map(|r| (f(r) - m).component_mul(&(f(r) - m))).sum::<Vector3<f64>>() / (n - 1.0)
+    // Mean and per-axis sample standard deviation of one sensor's readings.
+    let stats = |f: fn(&ImuRow) -> Vector3<f64>| {
+        let mean = imu.iter().map(f).sum::<Vector3<f64>>() / n;
+        let var = imu.iter().map(|r| (f(r) - mean).map(|x| x * x)).sum::<Vector3<f64>>() / (n - 1.0);
+        (mean, var.map(f64::sqrt))
     };
-    let still = |v: Vector3<f64>, density: f64| {
-        let limit = STANDSTILL_IMU_SIGMAS * density * rate.sqrt();
-        v.iter().all(|x| x.sqrt() <= limit)
-    };
-    (still(var(&|r| r.gyr_rps, &gyr), noise.gyro_noise_density)
-        && still(var(&|r| r.acc_mps2, &acc), noise.accel_noise_density))
-    .then_some(gyr)
+    // (A non-finite reading makes its deviation NaN, which is not quiet.)
+    let quiet =
+        |std: Vector3<f64>, density: f64| std.iter().all(|x| *x <= STANDSTILL_IMU_SIGMAS * density * rate.sqrt());
+    let (gyr_mean, gyr_std) = stats(|r| r.gyr_rps);
+    let (_, acc_std) = stats(|r| r.acc_mps2);
+    (quiet(gyr_std, noise.gyro_noise_density) && quiet(acc_std, noise.accel_noise_density)).then_some(gyr_mean)
 }
 
 /// Runs the MSCKF on a dataset (module documentation).
