@@ -245,10 +245,11 @@ fn monte_carlo_nees_is_consistent_on_a_simulated_trajectory() {
 #[test]
 fn footprint_of_the_filter() {
     // RAM of the whole filter (state, window, covariance and workspaces), printed for BENCHMARKS.md: f32 with a
-    // window of 8 clones (D = 22 + 6·8 = 70) for a Cortex-M7-class part, and the desktop f64 filter of 11 clones.
+    // window of 8 clones (D = 22 + 6·8 = 70) for a Cortex-M7-class part, and the desktop f64 filter (a window of
+    // 11 plus the new image's clone).
     let small = std::mem::size_of::<Msckf<f32, 8, 70>>();
-    let desktop = std::mem::size_of::<Msckf<f64, 11, 88>>();
-    println!("Msckf<f32, 8, 70>: {small} bytes; Msckf<f64, 11, 88>: {desktop} bytes");
+    let desktop = std::mem::size_of::<Msckf<f64, 12, 94>>();
+    println!("Msckf<f32, 8, 70>: {small} bytes; Msckf<f64, 12, 94>: {desktop} bytes");
     // Five D×D matrices dominate: 5·70²·4 = 98 000 bytes.
     assert!((5 * 70 * 70 * 4..5 * 70 * 70 * 4 + 4096).contains(&small));
 }

@@ -6,7 +6,7 @@ mod common;
 use common::{normal3, random_rotation, rng};
 use liefuse::camera::PinholeRadTan;
 use liefuse::lie::so3;
-use liefuse::msckf::chi2::chi2_95;
+use liefuse::msckf::chi2::{chi2_95, chi2_999};
 use liefuse::msckf::measurement::{nullspace_project, pixel_jacobians, triangulate, TriangulationConfig};
 use liefuse::msckf::propagation::{
     correct, process_noise, propagate, ImuNoiseDensities, ImuReading, ImuState, Matrix15,
@@ -338,4 +338,25 @@ fn chi_square_quantiles_are_the_95_percent_points() {
     assert!((chi2_95::<f64>(121) / 147.673530 - 1.0).abs() < 1e-4);
     assert!((chi2_95::<f64>(200) / 233.994269 - 1.0).abs() < 1e-4);
     assert_eq!(chi2_95::<f64>(0), 0.0);
+}
+
+#[test]
+fn chi_square_999_quantiles_leave_one_in_a_thousand() {
+    // The zero-velocity gate's table, checked against the closed-form survival function of even degrees of
+    // freedom, P(X > x) = e^{-x/2} Σ_{j<k/2} (x/2)^j / j!, and the normal quantile for one (Φ⁻¹(0.9995)²).
+    for dof in [2usize, 4, 6] {
+        let x = chi2_999::<f64>(dof) / 2.0;
+        let (mut term, mut sum) = (1.0, 0.0);
+        for j in 0..dof / 2 {
+            if j > 0 {
+                term *= x / j as f64;
+            }
+            sum += term;
+        }
+        assert!(((-x).exp() * sum / 1e-3 - 1.0).abs() < 1e-7, "dof {dof}");
+    }
+    assert!((chi2_999::<f64>(1) - 3.290_526_731_491_9_f64.powi(2)).abs() < 1e-6);
+    assert!(chi2_999::<f64>(3) > chi2_999::<f64>(2) && chi2_999::<f64>(5) > chi2_999::<f64>(4));
+    assert_eq!(chi2_999::<f64>(0), 0.0);
+    assert_eq!(chi2_999::<f64>(7), 0.0);
 }

@@ -1,4 +1,5 @@
-//! The 95% quantiles of the χ² distribution, for the outlier gate of the MSCKF update (Shelley 2014 Eq. (6.80)).
+//! The 95% quantiles of the χ² distribution, for the outlier gate of the MSCKF update (Shelley 2014 Eq. (6.80)),
+//! and the 99.9% quantiles of few degrees of freedom, for the gate of the zero-velocity update.
 
 use crate::{c, Real};
 
@@ -34,5 +35,16 @@ pub fn chi2_95<T: Real>(dof: usize) -> T {
             let b = T::one() - a + c::<T>(1.644_853_626_951_472_2) * a.sqrt();
             k * b * b * b
         }
+    }
+}
+
+/// `χ²_{0.999}(k)` for `k = 1..=6`, from `scipy.stats.chi2.ppf(0.999, k)` (SciPy 1.17.1), to 9 significant digits.
+const CHI2_999: [f64; 6] = [10.8275662, 13.8155106, 16.2662362, 18.466827, 20.5150057, 22.4577445];
+
+/// The 99.9% quantile of the χ² distribution with `dof` degrees of freedom, `1..=6`; 0 (refuse everything) outside.
+pub fn chi2_999<T: Real>(dof: usize) -> T {
+    match dof {
+        1..=6 => c(CHI2_999[dof - 1]),
+        _ => T::zero(),
     }
 }

@@ -15,7 +15,7 @@ use core::fmt;
 
 use nalgebra::{Dyn, Isometry3, SMatrix, Translation3, UnitQuaternion, Vector2, Vector3};
 
-use super::chi2::chi2_95;
+use super::chi2::{chi2_95, chi2_999};
 use super::measurement::{nullspace_project, pixel_jacobians_first_estimate, triangulate, TriangulationConfig};
 use super::propagation::{
     process_noise, propagate_mean, transition, FirstEstimate, ImuNoiseDensities, ImuReading, ImuState,
@@ -557,7 +557,10 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     /// `sigma_mps` per axis and, with `gyro = Some((ω̄_m, σ))`, `ω̄_m − b_g = 0` (the mean gyro reading of the
     /// standstill measures the bias, σ its standard deviation). Without it an MSCKF drifts when it stands
     /// still: no track has parallax, so no feature can be triangulated and nothing is updated. Gated with the
-    /// χ² 95% quantile of the rows used; returns whether it was applied. An update in progress is dropped first.
+    /// χ² 99.9% quantile of the rows used (the gate guards against a standstill detected in slow motion; at 95% a
+    /// filter started 3.4° off in tilt, a 3.6σ draw of the Monte-Carlo test, had every zero-velocity update of
+    /// its standstill refused, γ ≈ 14–19 on 6 rows, and its velocity ran to 1 m/s); returns whether it was
+    /// applied. An update in progress is dropped first.
     pub fn zero_velocity_update(&mut self, sigma_mps: T, gyro: Option<(Vector3<T>, T)>) -> Result<bool, MsckfError> {
         let positive = |v: T| v > T::zero() && v.is_finite();
         if !positive(sigma_mps) || gyro.is_some_and(|(w, sg)| !positive(sg) || !w.iter().all(|v| v.is_finite())) {
@@ -593,7 +596,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         let y = crate::linalg::cholesky_solve(&l, &r);
         let gamma = (0..m).fold(T::zero(), |acc, a| acc + r[a] * y[a]);
         // (A NaN γ is refused too.)
-        if !gamma.is_finite() || gamma > chi2_95::<T>(m) {
+        if !gamma.is_finite() || gamma > chi2_999::<T>(m) {
             return Ok(false);
         }
         // Through the compressed update, each row scaled to the pixel noise the update assumes.

@@ -1,12 +1,13 @@
 //! Running the MSCKF on a dataset folder (feature `std`): the front-end bookkeeping of feature tracks, the clone
 //! window policy, timing, and the errors against the ground truth.
 //!
-//! Policy (Shelley 2014 Sec. 6.5.1, 6.6): at each image, propagate to `t_cam + t̂_d`; the tracks not seen in this
-//! image (lost) and, when the window is full, those that include the oldest clone (a track reaching the window
-//! length is forced; its new observation starts a new track) are used in one stacked update if they have at least
-//! `min_track_length` observations, and dropped; then the oldest clone is marginalised (window full) and the new
-//! clone added. Before that, a frame detected as a standstill ([`standstill`]) gets a zero-velocity update, and
-//! an update whose correction is large is relinearised ([`RunOptions::iterated_update`]).
+//! Policy (Shelley 2014 Sec. 6.5.1, 6.6, in OpenVINS's order): at each image, propagate to `t_cam + t̂_d`; a frame
+//! detected as a standstill ([`standstill`]) gets a zero-velocity update; the image's clone is added and its pixels
+//! appended to their tracks. Once the window holds more than [`RunOptions::window`] clones, the tracks not seen in
+//! this image (lost) and those that include the oldest clone (a track reaching the window length is forced) are
+//! used in one stacked update if they have at least `min_track_length` observations, and dropped; then the oldest
+//! clone is marginalised. No update runs before the window is full (the tracks lost meanwhile wait for the first
+//! one). An update whose correction is large is relinearised ([`RunOptions::iterated_update`]).
 //!
 //! The filter starts at the first ground-truth row with the true state and the standard deviations of
 //! [`RunOptions::initial_std`] (as OpenVINS's simulation does), and errors are computed without alignment.
@@ -23,15 +24,19 @@ use crate::msckf::filter::{IterationConfig, Msckf, MsckfConfig, MsckfError, Trac
 use crate::msckf::measurement::TriangulationConfig;
 use crate::msckf::propagation::{ImuNoiseDensities, ImuReading, ImuState};
 
-/// Most clones of the desktop filter.
-pub const MAX_CLONES: usize = 11;
-/// Its error-state capacity: 22 + 6·11.
-pub const MAX_DIM: usize = 88;
+/// Most clones of the desktop filter: a window of up to 11, plus the newest image's clone during the update.
+/// (The filter is built on the stack before it is boxed; a debug build's copies of a larger one overflow a test
+/// thread's 2 MiB stack.)
+pub const MAX_CLONES: usize = 12;
+/// Its error-state capacity: 22 + 6·12.
+pub const MAX_DIM: usize = 94;
 
 /// Settings of a run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RunOptions {
-    /// Clones in the window (at most [`MAX_CLONES`]). Default 11.
+    /// Clones kept in the window between images (at most [`MAX_CLONES`] − 1): each image adds its clone, the
+    /// update runs over the window and the new clone, and the oldest clone then leaves, as with OpenVINS's
+    /// `max_clones`. Default 11.
     pub window: usize,
     /// Shortest track used in an update. Default 3.
     pub min_track_length: usize,
@@ -61,7 +66,7 @@ pub struct RunOptions {
 impl Default for RunOptions {
     fn default() -> Self {
         RunOptions {
-            window: MAX_CLONES,
+            window: 11,
             min_track_length: 3,
             estimate_extrinsics: true,
             estimate_time_offset: true,
@@ -212,8 +217,8 @@ pub fn standstill(
 /// Runs the MSCKF on a dataset (module documentation).
 pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunError> {
     let gt = dataset.groundtruth.as_ref().ok_or(RunError::NoGroundTruth)?;
-    if options.window < 2 || options.window > MAX_CLONES {
-        return Err(RunError::Options(format!("window must be 2..={MAX_CLONES}")));
+    if options.window < 2 || options.window >= MAX_CLONES {
+        return Err(RunError::Options(format!("window must be 2..={}", MAX_CLONES - 1)));
     }
     if options.min_track_length < 2 {
         return Err(RunError::Options("min_track_length must be at least 2".into()));
@@ -346,30 +351,8 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
                 }
             }
         };
-        // One stacked update per frame: the tracks lost in this image, and (window full) those that include the
-        // oldest clone, which is marginalised next.
-        let seen: std::collections::HashSet<u64> = frame.observations.iter().map(|o| o.feature_id).collect();
-        let mut used: Vec<u64> = tracks.keys().filter(|id| !seen.contains(id)).copied().collect();
-        let full = filter.clone_count() == options.window;
-        if full {
-            if let Some(oldest) = filter.clones().next().map(|c| c.id) {
-                used.extend(
-                    tracks
-                        .iter()
-                        .filter(|(id, obs)| seen.contains(id) && obs.first().map(|o| o.clone_id) == Some(oldest))
-                        .map(|(id, _)| *id),
-                );
-            }
-        }
-        let chosen: Vec<_> = used
-            .iter()
-            .filter_map(|id| tracks.remove(id))
-            .filter(|obs| obs.len() >= options.min_track_length)
-            .collect();
-        update(&mut filter, &chosen, &mut stats, &mut relinearised)?;
-        if full {
-            filter.marginalize_oldest();
-        }
+        // The image's clone first, then one stacked update per frame, then the oldest clone out (as OpenVINS
+        // orders it, so that a window of 11 clones updates over 12 poses and a track's newest pixel is used).
         let clone_id = frame_index as u64;
         filter.augment(clone_id).map_err(RunError::Filter)?;
         for o in &frame.observations {
@@ -377,6 +360,32 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
                 .entry(o.feature_id)
                 .or_default()
                 .push(TrackObservation { clone_id, uv_px: Vector2::new(o.uv_px.x, o.uv_px.y) });
+        }
+        // No update before the window is full: the first one then spans the whole window's motion. Earlier, a
+        // few short low-parallax tracks against a large initial covariance give weak, strongly nonlinear
+        // corrections (on the simulated `sim_udel_gore` seeds 8 and 11, two 3-frame tracks with a 2.5 cm
+        // baseline turned the gyro bias by 0.02 rad/s at 0.4 s and the runs diverged). The tracks lost meanwhile
+        // wait for it.
+        if filter.clone_count() > options.window {
+            // The tracks lost in this image, and those that include the oldest clone, which is marginalised next.
+            let oldest = filter.clones().next().map(|c| c.id);
+            let mut used: Vec<u64> = tracks
+                .iter()
+                .filter(|(_, obs)| {
+                    let lost = obs.last().map(|o| o.clone_id) != Some(clone_id);
+                    lost || obs.first().map(|o| o.clone_id) == oldest
+                })
+                .map(|(id, _)| *id)
+                .collect();
+            // In id order, so that a run does not depend on the hash map's.
+            used.sort_unstable();
+            let chosen: Vec<_> = used
+                .iter()
+                .filter_map(|id| tracks.remove(id))
+                .filter(|obs| obs.len() >= options.min_track_length)
+                .collect();
+            update(&mut filter, &chosen, &mut stats, &mut relinearised)?;
+            filter.marginalize_oldest();
         }
         times_ms.push(started.elapsed().as_secs_f64() * 1e3);
         // Record and score.
