@@ -197,7 +197,7 @@ pub struct Msckf<T: Real, const N: usize, const D: usize> {
     work_b: SMatrix<T, D, D>,
     work_c: SMatrix<T, D, D>,
     // The compressed measurement: an upper-triangular system [T_H | r] of at most D rows, T_H stored transposed
-    // (column k holds row k) so that the Givens rotations of `add_row` run along contiguous memory.
+    // (column k holds row k) so that the Householder updates of `add_block` run along contiguous memory.
     comp_h: SMatrix<T, D, D>,
     comp_r: SMatrix<T, D, 1>,
     // Iterated update: the prior mean, the current iterate's offset from it (`x_i ⊖ x̂`), the previous
@@ -311,10 +311,18 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     /// iterated update, `r = z − h(x_i)` at the current estimate and `H` there, as for [`Msckf::add_track`].
     pub fn add_rows(&mut self, h: &mut [T], r: &[T]) {
         let dim = self.dim();
-        for (i, ri) in r.iter().enumerate() {
-            if (i + 1) * dim <= h.len() {
-                self.add_row_about_prior(&mut h[i * dim..(i + 1) * dim], *ri);
+        let rows = r.len().min(h.len() / dim.max(1));
+        let mut start = 0;
+        while start < rows {
+            let p = (rows - start).min(D);
+            let mut res = [T::zero(); D];
+            for i in 0..p {
+                let src = &h[(start + i) * dim..(start + i + 1) * dim];
+                self.work_c.as_mut_slice()[i * D..i * D + dim].copy_from_slice(src);
+                res[i] = r[start + i];
             }
+            self.add_block_about_prior(&mut res[..p]);
+            start += p;
         }
     }
 
@@ -602,58 +610,91 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         // Through the compressed update, each row scaled to the pixel noise the update assumes.
         self.begin_update();
         let dim = self.dim();
-        let mut h = [T::zero(); D];
-        for &(at, res, sigma) in rows.iter().take(m) {
+        let mut res = [T::zero(); 6];
+        for (i, &(at, value, sigma)) in rows.iter().take(m).enumerate() {
             let scale = self.config.pixel_noise_px / sigma;
-            h[..dim].fill(T::zero());
-            h[at] = scale;
-            self.add_row(&mut h[..dim], res * scale);
+            let row = &mut self.work_c.as_mut_slice()[i * D..i * D + dim];
+            row.fill(T::zero());
+            row[at] = scale;
+            res[i] = value * scale;
         }
+        self.add_block(&mut res[..m]);
         self.finish_update()?;
         Ok(true)
     }
 
-    /// [`Msckf::add_row`] for a residual `r = z − h(x_i)` taken at the current estimate: on a later pass of an
-    /// iterated update it becomes `r̃ = r + h·(x_i ⊖ x̂)`, about the prior (the offset is zero on the first pass).
-    fn add_row_about_prior(&mut self, h: &mut [T], r: T) {
-        let shifted = if self.iteration > 0 {
-            h.iter().zip(self.offset.iter()).fold(r, |acc, (hj, oj)| acc + *hj * *oj)
-        } else {
-            r
-        };
-        self.add_row(h, shifted);
+    /// [`Msckf::add_block`] for residuals `r = z − h(x_i)` taken at the current estimate: on a later pass of an
+    /// iterated update they become `r̃ = r + H·(x_i ⊖ x̂)`, about the prior (the offset is zero on the first pass).
+    fn add_block_about_prior(&mut self, r: &mut [T]) {
+        if self.iteration > 0 {
+            let dim = self.dim();
+            for (i, ri) in r.iter_mut().enumerate() {
+                let row = &self.work_c.as_slice()[i * D..i * D + dim];
+                *ri = row.iter().zip(&self.offset.as_slice()[..dim]).fold(*ri, |acc, (h, o)| acc + *h * *o);
+            }
+        }
+        self.add_block(r);
     }
 
-    /// Adds one row `h·x̃ = r` to the compressed system by Givens rotations (QR compression, Eqs. (6.87)–(6.92),
-    /// done row by row so that the stack is never stored): the system is an upper-triangular `dim × dim` matrix
-    /// whose empty rows have a zero diagonal; what a new row leaves after the rotations is the part `Q₂ᵀr` that
-    /// carries only noise, and is dropped.
-    fn add_row(&mut self, h: &mut [T], mut r: T) {
+    /// Adds the rows `A·x̃ = r` (`p = r.len()` rows, row `i` held in column `i` of `work_c`, its `dim` entries
+    /// contiguous; used as scratch) to the compressed system (QR compression, Eqs. (6.87)–(6.92), done as rows
+    /// arrive so that the stack is never stored). The system is an upper-triangular `dim × dim` matrix `R` (row
+    /// `k` stored as column `k` of `comp_h`) whose empty rows have a zero diagonal. Column by column, a Householder
+    /// reflection of `[R_kk; A_·k]` zeroes the new rows' entries and is applied to the rest of row `k` of `R`, of
+    /// `A` and to the residuals: one square root per column and block (Givens rotations take one per row), and
+    /// every inner loop runs along a contiguous row. What the rows leave is `Q₂ᵀr`, which carries only noise and
+    /// is dropped.
+    fn add_block(&mut self, r: &mut [T]) {
         let dim = self.dim();
+        let p = r.len().min(D);
+        let mut v = [T::zero(); D];
+        let mut w = [T::zero(); D];
+        let a = self.work_c.as_mut_slice();
+        let rmat = self.comp_h.as_mut_slice();
         for k in 0..dim {
-            if h[k] == T::zero() {
+            let mut sigma = T::zero();
+            for (i, vi) in v.iter_mut().enumerate().take(p) {
+                *vi = a[i * D + k];
+                sigma += *vi * *vi;
+            }
+            if sigma == T::zero() {
                 continue;
             }
-            let a = self.comp_h[(k, k)];
-            if a == T::zero() {
-                // An empty row: h[..k] is zero here.
-                for (j, hj) in h.iter().enumerate().take(dim).skip(k) {
-                    self.comp_h[(j, k)] = *hj;
+            // H = I − β·u·uᵀ with u = [x₀ − α; v] maps [x₀; v] to [α; 0], α = −sign(x₀)·‖[x₀; v]‖.
+            let rk = &mut rmat[k * D..k * D + dim];
+            let x0 = rk[k];
+            let norm = (x0 * x0 + sigma).sqrt();
+            let alpha = if x0 > T::zero() { -norm } else { norm };
+            let u0 = x0 - alpha;
+            let beta = T::one() / (norm * (norm + x0.abs()));
+            for (wj, rj) in w[k + 1..dim].iter_mut().zip(&rk[k + 1..]) {
+                *wj = u0 * *rj;
+            }
+            for (i, vi) in v.iter().enumerate().take(p) {
+                if *vi != T::zero() {
+                    for (wj, aj) in w[k + 1..dim].iter_mut().zip(&a[i * D + k + 1..i * D + dim]) {
+                        *wj += *vi * *aj;
+                    }
                 }
-                self.comp_r[k] = r;
-                return;
             }
-            let b = h[k];
-            let rho = (a * a + b * b).sqrt();
-            let (cs, sn) = (a / rho, b / rho);
-            for (j, hj) in h.iter_mut().enumerate().take(dim).skip(k) {
-                let (x, y) = (self.comp_h[(j, k)], *hj);
-                self.comp_h[(j, k)] = cs * x + sn * y;
-                *hj = -sn * x + cs * y;
+            rk[k] = alpha;
+            for (wj, rj) in w[k + 1..dim].iter_mut().zip(rk[k + 1..].iter_mut()) {
+                *wj *= beta;
+                *rj -= u0 * *wj;
             }
-            let (x, y) = (self.comp_r[k], r);
-            self.comp_r[k] = cs * x + sn * y;
-            r = -sn * x + cs * y;
+            for (i, vi) in v.iter().enumerate().take(p) {
+                if *vi != T::zero() {
+                    a[i * D + k] = T::zero();
+                    for (aj, wj) in a[i * D + k + 1..i * D + dim].iter_mut().zip(&w[k + 1..dim]) {
+                        *aj -= *vi * *wj;
+                    }
+                }
+            }
+            let wr = beta * r.iter().zip(&v[..p]).fold(u0 * self.comp_r[k], |acc, (ri, vi)| acc + *ri * *vi);
+            self.comp_r[k] -= u0 * wr;
+            for (ri, vi) in r.iter_mut().zip(&v[..p]) {
+                *ri -= *vi * wr;
+            }
         }
     }
 
@@ -739,23 +780,39 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         // χ² gate: γ = r_oᵀ (H_o P H_oᵀ + σ²I)⁻¹ r_o with m degrees of freedom.
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
         if self.config.chi2_gate && self.iteration == 0 {
-            // work_c = H_oᵀ (dim × m), work_a = P·H_oᵀ (dim × m), work_b = H_o·P·H_oᵀ + σ²I (m × m).
-            for i in 0..m {
-                for j in 0..dim {
-                    self.work_c[(j, i)] = h_x[(3 + i, j)];
+            // Only the q columns where H_o has an entry count (the track's clones and the extrinsics; never the
+            // IMU block): work_c = H_q (m × q), work_a[.., 0..m] = H_qᵀ, work_b = P_qq,
+            // work_a[.., m..2m] = X = P_qq·H_qᵀ (q × m), then work_b = S = H_q·X + σ²I (m × m).
+            let mut cols = [0usize; D];
+            let mut q = 0;
+            for j in 0..dim {
+                if (0..m).any(|i| h_x[(3 + i, j)] != T::zero()) {
+                    cols[q] = j;
+                    q += 1;
+                }
+            }
+            for (a, &j) in cols[..q].iter().enumerate() {
+                for i in 0..m {
+                    let v = h_x[(3 + i, j)];
+                    self.work_c[(i, a)] = v;
+                    self.work_a[(a, i)] = v;
+                }
+                for (b, &k) in cols[..q].iter().enumerate() {
+                    self.work_b[(b, a)] = self.cov[(k, j)];
                 }
             }
             {
-                let p = self.cov.view((0, 0), (dim, dim));
-                let hot = self.work_c.view((0, 0), (dim, m));
-                let mut x = self.work_a.view_mut((0, 0), (dim, m));
-                x.gemm(T::one(), &p, &hot, T::zero());
+                let (hqt, mut x) = self.work_a.columns_range_pair_mut(0..m, m..2 * m);
+                let p = self.work_b.view((0, 0), (q, q));
+                let hqt = hqt.rows(0, q);
+                let mut x = x.rows_mut(0, q);
+                x.gemm(T::one(), &p, &hqt, T::zero());
             }
             {
-                let ho = h_x.rows(3, m);
-                let x = self.work_a.view((0, 0), (dim, m));
+                let hq = self.work_c.view((0, 0), (m, q));
+                let x = self.work_a.view((0, m), (q, m));
                 let mut s = self.work_b.view_mut((0, 0), (m, m));
-                s.gemm(T::one(), &ho, &x, T::zero());
+                s.gemm(T::one(), &hq, &x, T::zero());
                 for i in 0..m {
                     s[(i, i)] += sigma2;
                 }
@@ -789,13 +846,13 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 return Ok(false);
             }
         }
-        let mut row = [T::zero(); D];
+        // The projected rows 3.. as columns of work_c (free after the gate), added at once.
         for i in 0..m {
             for j in 0..dim {
-                row[j] = h_x[(3 + i, j)];
+                self.work_c[(j, i)] = h_x[(3 + i, j)];
             }
-            self.add_row_about_prior(&mut row[..dim], r[3 + i]);
         }
+        self.add_block_about_prior(&mut r[3..]);
         stats.used += 1;
         stats.rows += m;
         Ok(true)
@@ -850,24 +907,25 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             return Ok(true);
         }
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
-        // comp_h = T_Hᵀ (dim × m) as stored; work_c = T_H (m × dim); work_a = X = P·T_Hᵀ (dim × m);
-        // work_b = S = T_H·X + σ²I (m × m).
+        // comp_h = T_Hᵀ (dim × m) as stored, work_c = T_H (m × dim); work_a = Xᵀ = T_H·P (m × dim, P symmetric);
+        // work_b = S = Xᵀ·T_Hᵀ + σ²I (m × m). (Every operand is a unit-stride view: nalgebra's gemm without
+        // `std` indexes a view with swapped strides out of bounds.)
         for i in 0..m {
             for j in 0..dim {
                 self.work_c[(i, j)] = self.comp_h[(j, i)];
             }
         }
         {
+            let th = self.work_c.view((0, 0), (m, dim));
             let p = self.cov.view((0, 0), (dim, dim));
-            let tht = self.comp_h.view((0, 0), (dim, m));
-            let mut x = self.work_a.view_mut((0, 0), (dim, m));
-            x.gemm(T::one(), &p, &tht, T::zero());
+            let mut xt = self.work_a.view_mut((0, 0), (m, dim));
+            xt.gemm(T::one(), &th, &p, T::zero());
         }
         {
-            let th = self.work_c.view((0, 0), (m, dim));
-            let x = self.work_a.view((0, 0), (dim, m));
+            let xt = self.work_a.view((0, 0), (m, dim));
+            let tht = self.comp_h.view((0, 0), (dim, m));
             let mut s = self.work_b.view_mut((0, 0), (m, m));
-            s.gemm(T::one(), &th, &x, T::zero());
+            s.gemm(T::one(), &xt, &tht, T::zero());
             for i in 0..m {
                 s[(i, i)] += sigma2;
             }
@@ -875,31 +933,47 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 return Err(MsckfError::Numerical);
             }
         }
-        // K = X·S⁻¹ (dim × m), row by row: L·Lᵀ·kᵀ = xᵀ, in place in work_a.
-        for row in 0..dim {
-            for i in 0..m {
-                let mut v = self.work_a[(row, i)];
-                for k in 0..i {
-                    v -= self.work_b[(i, k)] * self.work_a[(row, k)];
-                }
-                self.work_a[(row, i)] = v / self.work_b[(i, i)];
+        // Kᵀ = S⁻¹·Xᵀ (m × dim) in place in work_a: column j (row j of X, contiguous) solved by L·y = x and
+        // Lᵀ·k = y as column updates (axpy, which vectorises) along contiguous memory: L's columns for the first,
+        // and for the second L's rows, copied into the free upper triangle of work_b (column i holds row i of L).
+        for i in 0..m {
+            for k in 0..i {
+                self.work_b[(k, i)] = self.work_b[(i, k)];
             }
-            for i in (0..m).rev() {
-                let mut v = self.work_a[(row, i)];
-                for k in (i + 1)..m {
-                    v -= self.work_b[(k, i)] * self.work_a[(row, k)];
+        }
+        {
+            let l = self.work_b.as_slice();
+            let kt = self.work_a.as_mut_slice();
+            for j in 0..dim {
+                let y = &mut kt[j * D..j * D + m];
+                for k in 0..m {
+                    let col = &l[k * D..k * D + m];
+                    let yk = y[k] / col[k];
+                    y[k] = yk;
+                    for (yi, li) in y[k + 1..].iter_mut().zip(&col[k + 1..]) {
+                        *yi -= *li * yk;
+                    }
                 }
-                self.work_a[(row, i)] = v / self.work_b[(i, i)];
+                for i in (0..m).rev() {
+                    let col = &l[i * D..i * D + i + 1];
+                    let zi = y[i] / col[i];
+                    y[i] = zi;
+                    for (yk, lk) in y[..i].iter_mut().zip(&col[..i]) {
+                        *yk -= *lk * zi;
+                    }
+                }
             }
         }
         // Δx = K·r.
         let mut dx = [T::zero(); D];
-        for (j, dxj) in dx.iter_mut().enumerate().take(dim) {
-            let mut s = T::zero();
-            for i in 0..m {
-                s += self.work_a[(j, i)] * self.comp_r[i];
+        {
+            let kt = self.work_a.as_slice();
+            for (j, dxj) in dx.iter_mut().enumerate().take(dim) {
+                *dxj = kt[j * D..j * D + m]
+                    .iter()
+                    .zip(&self.comp_r.as_slice()[..m])
+                    .fold(T::zero(), |a, (k, r)| a + *k * *r);
             }
-            *dxj = s;
         }
         if !dx[..dim].iter().all(|v| v.is_finite()) {
             return Err(MsckfError::Numerical);
@@ -918,10 +992,15 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             self.iteration += 1;
             return Ok(false);
         }
-        // Joseph form: B = I − K·T_H (work_b), C = B·P (comp_h), P' = C·Bᵀ + σ²·K·Kᵀ (cov), with the transposes
-        // made explicit so that every product is a plain gemm.
+        // Joseph form, every product a plain gemm: K (comp_h, dim × m, free now) from Kᵀ; B = I − K·T_H
+        // (work_b); C = B·P (work_c, T_H no longer needed); Bᵀ in place; P' = C·Bᵀ + σ²·K·Kᵀ (cov).
+        for i in 0..dim {
+            for j in 0..m {
+                self.comp_h[(i, j)] = self.work_a[(j, i)];
+            }
+        }
         {
-            let k = self.work_a.view((0, 0), (dim, m));
+            let k = self.comp_h.view((0, 0), (dim, m));
             let th = self.work_c.view((0, 0), (m, dim));
             let mut b = self.work_b.view_mut((0, 0), (dim, dim));
             b.fill(T::zero());
@@ -931,7 +1010,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         {
             let b = self.work_b.view((0, 0), (dim, dim));
             let p = self.cov.view((0, 0), (dim, dim));
-            let mut cbuf = self.comp_h.view_mut((0, 0), (dim, dim));
+            let mut cbuf = self.work_c.view_mut((0, 0), (dim, dim));
             cbuf.gemm(T::one(), &b, &p, T::zero());
         }
         for i in 0..dim {
@@ -941,16 +1020,11 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 self.work_b[(j, i)] = t;
             }
         }
-        for i in 0..dim {
-            for j in 0..m {
-                self.work_c[(j, i)] = self.work_a[(i, j)];
-            }
-        }
         {
-            let cbuf = self.comp_h.view((0, 0), (dim, dim));
+            let cbuf = self.work_c.view((0, 0), (dim, dim));
             let bt = self.work_b.view((0, 0), (dim, dim));
-            let k = self.work_a.view((0, 0), (dim, m));
-            let kt = self.work_c.view((0, 0), (m, dim));
+            let k = self.comp_h.view((0, 0), (dim, m));
+            let kt = self.work_a.view((0, 0), (m, dim));
             let mut p = self.cov.view_mut((0, 0), (dim, dim));
             p.gemm(T::one(), &cbuf, &bt, T::zero());
             p.gemm(sigma2, &k, &kt, T::one());

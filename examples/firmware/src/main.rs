@@ -320,7 +320,9 @@ fn msckf_demo() {
     hprintln!("msckf RAM {} bytes", core::mem::size_of::<Msckf<f32, N, 70>>());
     hprintln!("msckf deepest stack {} bytes", stack);
     hprintln!("msckf instructions per frame {}", ticks * u64::from(INSTRUCTIONS_PER_TICK) / u64::from(frames));
-    if e_p < 0.05 && e_r < 0.01 && stats.used > 0 {
+    // The data are exact: every track must pass the triangulation and the gate (a no_std arithmetic fault that
+    // rejects tracks leaves the pose accurate, since the IMU alone is exact too).
+    if e_p < 0.05 && e_r < 0.01 && stats.used == stats.tracks && stats.tracks == 96 {
         hprintln!("msckf OK");
     } else {
         fail("MSCKF result out of tolerance");
