@@ -218,6 +218,23 @@ fn accurate_from_the_true_start_on_a_simulated_trajectory() {
 }
 
 #[test]
+fn a_slow_start_with_short_low_parallax_tracks_does_not_diverge() {
+    // The whole simulated sim_udel_gore (172 s, started at the truth, 0.1 m/s at the start), seeds 8 and 11: when
+    // updates ran before the window was full, two 3-frame tracks with a 2.5 cm baseline on 3–9 m points moved the
+    // gyro bias by 0.02 rad/s at 0.4 s, triangulation then failed for almost every track and both runs drifted
+    // away (3 653 m and 2 616 m position RMSE). Bounded here by five times the 20-seed mean (0.18 m).
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/sim_udel_gore.txt");
+    let trajectory = read_trajectory(&path).unwrap();
+    for seed in [8, 11] {
+        let sim = simulate(&trajectory, &SimConfig::default(), seed).unwrap();
+        let r = run(&sim.dataset, &RunOptions::default()).unwrap();
+        println!("gore seed {seed}: {:.3} m, {:.3} deg, {:?}", r.position_rmse_m, r.orientation_rmse_deg, r.stats);
+        assert!(r.position_rmse_m < 0.9 && r.orientation_rmse_deg < 2.0, "seed {seed}");
+        assert!(r.stats.used as f64 > 0.85 * r.stats.tracks as f64);
+    }
+}
+
+#[test]
 fn monte_carlo_nees_is_consistent_on_a_simulated_trajectory() {
     // 20 seeds of 40 s of EuRoC V1_01 (a 5 s standstill, then flight), each started with an initial error drawn
     // from the initial covariance of OpenVINS's deviations (0.017 rad, 0.05 m, 0.01 m/s, 0.02 rad/s, 0.02 m/s²):

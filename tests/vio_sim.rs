@@ -322,3 +322,24 @@ fn standstill_detector_tells_rest_from_motion_and_vibration() {
     assert!(standstill(&previous, &frame_with(&mut r, 0.0, 8), &still, 1.0, &noise).is_none(), "too few features");
     assert!(standstill(&previous, &frame_with(&mut r, 0.0, 60), &still[..3], 1.0, &noise).is_none(), "too few rows");
 }
+
+#[test]
+fn the_first_update_waits_for_the_window_unless_told_otherwise() {
+    // 1.1 s of V1_01 at 10 Hz is 11 images: the default waits for 12 clones (the window of 11 and the new one), so
+    // no track is processed at all; with `first_update_clones = Some(5)` the tracks reach the filter from the
+    // fifth image on. Values outside 2..=window + 1 are refused.
+    use liefuse::vio::run::{run, RunOptions};
+    let traj = trajectory("euroc_mav_V1_01_easy.txt");
+    let t0 = traj[0].t_s;
+    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 1.2).collect();
+    let sim = simulate(&short, &SimConfig::default(), 3).unwrap();
+    let waited = run(&sim.dataset, &RunOptions::default()).unwrap();
+    assert_eq!(waited.stats.tracks, 0, "{:?}", waited.stats);
+    let early = run(&sim.dataset, &RunOptions { first_update_clones: Some(5), ..RunOptions::default() }).unwrap();
+    assert!(early.stats.used > 0, "{:?}", early.stats);
+    for bad in [1, 13] {
+        assert!(run(&sim.dataset, &RunOptions { first_update_clones: Some(bad), ..RunOptions::default() }).is_err());
+    }
+    let window = RunOptions { window: 6, first_update_clones: Some(7), ..RunOptions::default() };
+    assert!(run(&sim.dataset, &window).is_ok());
+}

@@ -80,6 +80,10 @@ enum Command {
         /// Do not detect standstills (no zero-velocity updates).
         #[arg(long)]
         no_zupt: bool,
+        /// Clones needed before the first update (default: the full window; OpenVINS uses 5, better for a
+        /// start in motion with a poor initial state, worse on a slow start).
+        #[arg(long)]
+        first_update_clones: Option<usize>,
     },
     /// Simulate a visual-inertial dataset on a trajectory file: imu.csv, features.csv, camera.yaml and
     /// groundtruth.csv (IMU 400 Hz, camera 10 Hz, EuRoC cam0 and ADIS16448 noise, 100 features per frame).
@@ -171,15 +175,7 @@ fn print_summary(s: &Summary) {
 }
 
 /// `liefuse vio`: exit code 0; 1 when the run stopped on the data; 2 when the folder cannot be read.
-fn vio(
-    dir: &std::path::Path,
-    out: Option<&std::path::Path>,
-    window: usize,
-    no_calibration: bool,
-    no_fej: bool,
-    no_iterate: bool,
-    no_zupt: bool,
-) -> ExitCode {
+fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::vio::run::RunOptions) -> ExitCode {
     use liefuse::vio::{files, run};
     let dataset = match files::Dataset::read(dir) {
         Ok(d) => d,
@@ -188,16 +184,7 @@ fn vio(
             return ExitCode::from(2);
         }
     };
-    let options = run::RunOptions {
-        window,
-        estimate_extrinsics: !no_calibration,
-        estimate_time_offset: !no_calibration,
-        first_estimate_jacobians: !no_fej,
-        iterated_update: !no_iterate,
-        zero_velocity: !no_zupt,
-        ..run::RunOptions::default()
-    };
-    let result = match run::run(&dataset, &options) {
+    let result = match run::run(&dataset, options) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");
@@ -292,8 +279,18 @@ fn sim_vio(
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Vio { dir, out, window, no_calibration, no_fej, no_iterate, no_zupt } => {
-            vio(&dir, out.as_deref(), window, no_calibration, no_fej, no_iterate, no_zupt)
+        Command::Vio { dir, out, window, no_calibration, no_fej, no_iterate, no_zupt, first_update_clones } => {
+            let options = liefuse::vio::run::RunOptions {
+                window,
+                estimate_extrinsics: !no_calibration,
+                estimate_time_offset: !no_calibration,
+                first_estimate_jacobians: !no_fej,
+                iterated_update: !no_iterate,
+                zero_velocity: !no_zupt,
+                first_update_clones,
+                ..liefuse::vio::run::RunOptions::default()
+            };
+            vio(&dir, out.as_deref(), &options)
         }
         Command::SimVio { trajectory, seed, out, features, pixel_noise } => {
             sim_vio(&trajectory, seed, &out, features, pixel_noise)

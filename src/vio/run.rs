@@ -6,8 +6,8 @@
 //! appended to their tracks. Once the window holds more than [`RunOptions::window`] clones, the tracks not seen in
 //! this image (lost) and those that include the oldest clone (a track reaching the window length is forced) are
 //! used in one stacked update if they have at least `min_track_length` observations, and dropped; then the oldest
-//! clone is marginalised. No update runs before the window is full (the tracks lost meanwhile wait for the first
-//! one). An update whose correction is large is relinearised ([`RunOptions::iterated_update`]).
+//! clone is marginalised. No update runs before the window is full, or [`RunOptions::first_update_clones`] (the
+//! tracks lost meanwhile wait for the first one). An update whose correction is large is relinearised ([`RunOptions::iterated_update`]).
 //!
 //! The filter starts at the first ground-truth row with the true state and the standard deviations of
 //! [`RunOptions::initial_std`] (as OpenVINS's simulation does), and errors are computed without alignment.
@@ -61,6 +61,14 @@ pub struct RunOptions {
     /// Zero-velocity updates at standstills ([`Msckf::zero_velocity_update`], detection in [`standstill`]).
     /// Default true.
     pub zero_velocity: bool,
+    /// Clones needed before the first update (the tracks lost until then wait for it), `2..=window + 1`. Default
+    /// `None`: the full window (`window + 1`), so that the first update spans the whole window's motion; on a slow
+    /// start a few short low-parallax tracks against the initial covariance give weak, strongly nonlinear
+    /// corrections (simulated `sim_udel_gore` seeds 8 and 11 diverged when updates ran from the third clone).
+    /// OpenVINS starts at 5, which suits a filter started in motion with a large error (20 runs of V1_01 from
+    /// 6 s with OpenVINS's deviations drawn: NEES 7.9 / 8.8 at 5 against 53 / 87 with the full window) but costs
+    /// accuracy on a slow start (corridor, 20 seeds from the truth: 0.187 m / 0.44° against 0.165 m / 0.35°).
+    pub first_update_clones: Option<usize>,
 }
 
 impl Default for RunOptions {
@@ -75,6 +83,7 @@ impl Default for RunOptions {
             first_estimate_jacobians: true,
             iterated_update: true,
             zero_velocity: true,
+            first_update_clones: None,
         }
     }
 }
@@ -220,6 +229,10 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
     if options.window < 2 || options.window >= MAX_CLONES {
         return Err(RunError::Options(format!("window must be 2..={}", MAX_CLONES - 1)));
     }
+    let first_update = options.first_update_clones.unwrap_or(options.window + 1);
+    if !(2..=options.window + 1).contains(&first_update) {
+        return Err(RunError::Options(format!("first_update_clones must be 2..={}", options.window + 1)));
+    }
     if options.min_track_length < 2 {
         return Err(RunError::Options("min_track_length must be at least 2".into()));
     }
@@ -361,12 +374,12 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
                 .or_default()
                 .push(TrackObservation { clone_id, uv_px: Vector2::new(o.uv_px.x, o.uv_px.y) });
         }
-        // No update before the window is full: the first one then spans the whole window's motion. Earlier, a
-        // few short low-parallax tracks against a large initial covariance give weak, strongly nonlinear
-        // corrections (on the simulated `sim_udel_gore` seeds 8 and 11, two 3-frame tracks with a 2.5 cm
-        // baseline turned the gyro bias by 0.02 rad/s at 0.4 s and the runs diverged). The tracks lost meanwhile
-        // wait for it.
-        if filter.clone_count() > options.window {
+        // No update before `first_update` clones (by default the full window: the first update then spans the
+        // whole window's motion; earlier, on the simulated `sim_udel_gore` seeds 8 and 11, two 3-frame tracks
+        // with a 2.5 cm baseline turned the gyro bias by 0.02 rad/s at 0.4 s and the runs diverged). The tracks
+        // lost meanwhile wait for it.
+        let full = filter.clone_count() > options.window;
+        if full || filter.clone_count() >= first_update {
             // The tracks lost in this image, and those that include the oldest clone, which is marginalised next.
             let oldest = filter.clones().next().map(|c| c.id);
             let mut used: Vec<u64> = tracks
@@ -385,7 +398,9 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
                 .filter(|obs| obs.len() >= options.min_track_length)
                 .collect();
             update(&mut filter, &chosen, &mut stats, &mut relinearised)?;
-            filter.marginalize_oldest();
+            if full {
+                filter.marginalize_oldest();
+            }
         }
         times_ms.push(started.elapsed().as_secs_f64() * 1e3);
         // Record and score.
