@@ -66,11 +66,15 @@ fn step(f: &mut Filter, t: f64) {
     f.propagate(&reading).unwrap();
 }
 
+/// A trajectory of `../shared/data/trajectories`.
+fn shared_trajectory(name: &str) -> Vec<TimedPose> {
+    read_trajectory(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories").join(name))
+        .unwrap()
+}
+
 /// The first `seconds` of the EuRoC V1_01 trajectory.
 fn v1_01_first_seconds(seconds: f64) -> Vec<TimedPose> {
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/euroc_mav_V1_01_easy.txt");
-    let traj = read_trajectory(&path).unwrap();
+    let traj = shared_trajectory("euroc_mav_V1_01_easy.txt");
     let t0 = traj[0].t_s;
     traj.into_iter().filter(|p| p.t_s < t0 + seconds).collect()
 }
@@ -223,8 +227,7 @@ fn a_slow_start_with_short_low_parallax_tracks_does_not_diverge() {
     // updates ran before the window was full, two 3-frame tracks with a 2.5 cm baseline on 3–9 m points moved the
     // gyro bias by 0.02 rad/s at 0.4 s, triangulation then failed for almost every track and both runs drifted
     // away (3 653 m and 2 616 m position RMSE). Bounded here by five times the 20-seed mean (0.18 m).
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories/sim_udel_gore.txt");
-    let trajectory = read_trajectory(&path).unwrap();
+    let trajectory = shared_trajectory("sim_udel_gore.txt");
     for seed in [8, 11] {
         let sim = simulate(&trajectory, &SimConfig::default(), seed).unwrap();
         let r = run(&sim.dataset, &RunOptions::default()).unwrap();

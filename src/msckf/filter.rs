@@ -270,11 +270,6 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         })
     }
 
-    /// Replaces the triangulation settings (e.g. to enable [`TriangulationConfig::clamp_far`] for one update).
-    pub fn set_triangulation(&mut self, triangulation: TriangulationConfig<T>) {
-        self.config.triangulation = triangulation;
-    }
-
     /// The active error-state dimension.
     pub fn dim(&self) -> usize {
         self.layout.clones + 6 * self.n_clones
@@ -823,23 +818,12 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 return Ok(false);
             }
             // Solve L y = r_o; γ = ‖y‖².
+            let mut y = [T::zero(); D];
             let mut gamma = T::zero();
-            let ro: &mut [T] = &mut r[3..];
             for i in 0..m {
-                let mut v = ro[i];
-                for k in 0..i {
-                    v -= s[(i, k)] * ro[k];
-                }
-                ro[i] = v / s[(i, i)];
-                gamma += ro[i] * ro[i];
-            }
-            // Undo the whitening of r (needed below): r_o = L·y.
-            for i in (0..m).rev() {
-                let mut v = T::zero();
-                for k in 0..=i {
-                    v += s[(i, k)] * ro[k];
-                }
-                ro[i] = v;
+                let v = (0..i).fold(r[3 + i], |acc, k| acc - s[(i, k)] * y[k]);
+                y[i] = v / s[(i, i)];
+                gamma += y[i] * y[i];
             }
             if gamma > chi2_95::<T>(m) {
                 stats.rejected += 1;

@@ -86,12 +86,6 @@ pub struct TriangulationConfig<T> {
     pub max_depth_m: T,
     /// Reject when the RMS reprojection error exceeds this, px. Default 4.
     pub max_rms_px: T,
-    /// Keep a point whose inverse depth comes out below `1/max_depth_m` (too little parallax, or behind the cameras
-    /// because the clones' relative rotation is off) at the largest depth instead of rejecting it. Default false:
-    /// it keeps a filter started with a large gyro-bias error on a slow start from starving (every triangulation
-    /// behind the cameras), but misplaces finite points seen with little parallax and costs accuracy in normal runs
-    /// (EuRoC V1_01, seeds 1–5: 0.111 m / 1.0° with it, 0.073 m / 0.39° without).
-    pub clamp_far: bool,
 }
 
 impl<T: Real> Default for TriangulationConfig<T> {
@@ -102,7 +96,6 @@ impl<T: Real> Default for TriangulationConfig<T> {
             min_depth_m: c(0.1),
             max_depth_m: c(60.0),
             max_rms_px: c(4.0),
-            clamp_far: false,
         }
     }
 }
@@ -116,7 +109,7 @@ fn g<T: Real>(rel: &Isometry3<T>, theta: &Vector3<T>) -> Vector3<T> {
 /// inverse-depth Gauss–Newton in the first camera (Eqs. (5.17)–(5.22)): `θ = (α, β, ρ) = (X/Z, Y/Z, 1/Z)` in
 /// camera 0, `θ ← θ + (JᵀJ)⁻¹Jᵀ(z − h(g(θ)))` with `J = ∂h/∂θ` (the sign fixed, errata 4), started from the
 /// undistorted first pixel and the depth of the two-ray midpoint between the first and the last camera.
-/// An inverse depth below `1/max_depth_m` is rejected, or clamped with [`TriangulationConfig::clamp_far`].
+/// An inverse depth below `1/max_depth_m` (too little parallax, or behind the cameras) is rejected.
 /// Returns the world point, or `None` when it is not usable (closer than `min_depth_m` to a camera, no
 /// convergence, reprojection RMS too large).
 pub fn triangulate<T: Real>(
@@ -168,21 +161,10 @@ pub fn triangulate<T: Real>(
             break;
         }
     }
-    if !theta.iter().all(|v| v.is_finite()) {
+    if !theta.iter().all(|v| v.is_finite()) || theta.z <= T::one() / config.max_depth_m {
         return None;
-    }
-    if theta.z <= T::one() / config.max_depth_m {
-        if !config.clamp_far {
-            return None;
-        }
-        // Too little parallax for a depth (or a depth behind the cameras, from rotation errors): the point is
-        // placed at the largest depth, where its residual constrains mostly the rotations; the χ² gate decides.
-        theta.z = T::one() / config.max_depth_m;
     }
     let p_c0 = Vector3::new(theta.x, theta.y, T::one()) / theta.z;
-    if p_c0.z > config.max_depth_m * c(1.0001) {
-        return None;
-    }
     let p_world = (c0 * Point3::from(p_c0)).coords;
     let mut sq = T::zero();
     for (cam, uv) in world_from_cams.iter().zip(uvs) {

@@ -7,7 +7,8 @@
 //! this image (lost) and those that include the oldest clone (a track reaching the window length is forced) are
 //! used in one stacked update if they have at least `min_track_length` observations, and dropped; then the oldest
 //! clone is marginalised. No update runs before the window is full, or [`RunOptions::first_update_clones`] (the
-//! tracks lost meanwhile wait for the first one). An update whose correction is large is relinearised ([`RunOptions::iterated_update`]).
+//! tracks lost meanwhile wait for the first one). An update whose correction is large is relinearised
+//! ([`RunOptions::iterated_update`]).
 //!
 //! The filter starts at the first ground-truth row with the true state and the standard deviations of
 //! [`RunOptions::initial_std`] (as OpenVINS's simulation does), and errors are computed without alignment.
@@ -374,10 +375,8 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
                 .or_default()
                 .push(TrackObservation { clone_id, uv_px: Vector2::new(o.uv_px.x, o.uv_px.y) });
         }
-        // No update before `first_update` clones (by default the full window: the first update then spans the
-        // whole window's motion; earlier, on the simulated `sim_udel_gore` seeds 8 and 11, two 3-frame tracks
-        // with a 2.5 cm baseline turned the gyro bias by 0.02 rad/s at 0.4 s and the runs diverged). The tracks
-        // lost meanwhile wait for it.
+        // No update before `first_update` clones ([`RunOptions::first_update_clones`]); the tracks lost meanwhile
+        // wait for it.
         let full = filter.clone_count() > options.window;
         if full || filter.clone_count() >= first_update {
             // The tracks lost in this image, and those that include the oldest clone, which is marginalised next.
