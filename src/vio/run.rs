@@ -68,7 +68,7 @@ pub struct RunOptions {
     /// corrections (simulated `sim_udel_gore` seeds 8 and 11 diverged when updates ran from the third clone).
     /// OpenVINS starts at 5, which suits a filter started in motion with a large error (20 runs of V1_01 from
     /// 6 s with OpenVINS's deviations drawn: NEES 7.9 / 8.8 at 5 against 53 / 87 with the full window) but costs
-    /// accuracy on a slow start (corridor, 20 seeds from the truth: 0.187 m / 0.44° against 0.165 m / 0.35°).
+    /// accuracy on a slow start (corridor, 20 seeds from the truth: 0.187 m / 0.44° against 0.166 m / 0.35°).
     pub first_update_clones: Option<usize>,
 }
 
