@@ -8,6 +8,7 @@
 //!
 //! ## Modules
 //!
+//! - [`imu`]: the IMU sample (integer nanosecond clock) and noise densities that every estimator shares.
 //! - [`lie`]: the groups SO(3) and SE(3): exp, log, hat/vee, adjoints, left and right Jacobians and inverses.
 //! - [`attitude`]: the intrinsic unscented Kalman filter on SO(3)×R³ of Kang 2018 (orientation and gyro bias),
 //!   whose measurement is the solution of Wahba's problem with its analytic covariance.
@@ -65,9 +66,11 @@ extern crate std;
 pub mod attitude;
 pub mod calib;
 pub mod camera;
+mod config;
 #[cfg(feature = "glam")]
 #[path = "interop_glam.rs"]
 pub mod glam;
+pub mod imu;
 pub mod lie;
 mod linalg;
 pub mod msckf;
@@ -77,6 +80,7 @@ mod trig;
 #[cfg(feature = "std")]
 pub mod vio;
 
+pub use config::ConfigError;
 pub use nalgebra;
 
 /// The scalar types the crate is generic over: `f32` and `f64`.

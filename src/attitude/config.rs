@@ -1,7 +1,5 @@
 //! Configuration of the attitude filter: tuning values with their units and defaults.
 
-use core::fmt;
-
 use crate::{c, Real};
 
 /// How the magnetometer enters the measurement update.
@@ -153,35 +151,8 @@ impl<T: Real> Default for AttitudeConfig<T> {
     }
 }
 
-/// A configuration value outside its valid range.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct ConfigError {
-    /// The name of the offending field.
-    pub field: &'static str,
-    /// What the field must satisfy.
-    pub requirement: &'static str,
-}
-
-impl fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "invalid attitude configuration: `{}` must be {}", self.field, self.requirement)
-    }
-}
-
-#[cfg(feature = "std")]
-impl std::error::Error for ConfigError {}
-
-fn positive<T: Real>(value: T, field: &'static str) -> Result<(), ConfigError> {
-    if value.is_finite() && value > T::zero() {
-        Ok(())
-    } else {
-        Err(ConfigError { field, requirement: "finite and > 0" })
-    }
-}
-
-fn optional_positive<T: Real>(value: Option<T>, field: &'static str) -> Result<(), ConfigError> {
-    value.map_or(Ok(()), |v| positive(v, field))
-}
+pub use crate::config::ConfigError;
+use crate::config::{optional_positive, positive};
 
 impl<T: Real> AttitudeConfig<T> {
     /// Checks every field; the filter constructors call it.
