@@ -12,6 +12,7 @@ use crate::{c, Real};
 
 /// A pinhole camera with radial–tangential distortion.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct PinholeRadTan<T> {
     /// Focal length along x, pixels.
     pub fx: T,
@@ -26,6 +27,19 @@ pub struct PinholeRadTan<T> {
 }
 
 impl<T: Real> PinholeRadTan<T> {
+    /// Checks that the focal lengths are finite and positive and the other parameters finite.
+    pub fn validate(&self) -> Result<(), crate::ConfigError> {
+        crate::config::positive(self.fx, "camera.fx")?;
+        crate::config::positive(self.fy, "camera.fy")?;
+        if !(self.cx.is_finite() && self.cy.is_finite()) {
+            return Err(crate::ConfigError { field: "camera.cx", requirement: "finite (cx and cy)" });
+        }
+        if !self.distortion.iter().all(|d| d.is_finite()) {
+            return Err(crate::ConfigError { field: "camera.distortion", requirement: "four finite numbers" });
+        }
+        Ok(())
+    }
+
     /// The distortion of normalised coordinates and its 2×2 Jacobian (Shelley 2014 Eq. (5.20) in the closed form
     /// `J_d` of the digest).
     pub fn distort(&self, xy: &Vector2<T>) -> (Vector2<T>, Matrix2<T>) {

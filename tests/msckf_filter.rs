@@ -4,9 +4,11 @@ mod common;
 
 use common::{normal, normal3, random_rotation, rng};
 use liefuse::camera::PinholeRadTan;
-use liefuse::msckf::filter::{IterationConfig, Msckf, MsckfConfig, MsckfError};
+use liefuse::imu::{ImuNoise, ImuSample};
+use liefuse::msckf::filter::{InitialStd, Input, IterationConfig, Msckf, MsckfConfig, MsckfError};
+use liefuse::msckf::layout;
 use liefuse::msckf::measurement::TriangulationConfig;
-use liefuse::msckf::propagation::{ImuNoiseDensities, ImuReading, ImuState};
+use liefuse::msckf::propagation::ImuState;
 use liefuse::nalgebra::{DMatrix, DVector, Isometry3, Vector3};
 use liefuse::vio::run::{run, RunOptions};
 use liefuse::vio::sim::{simulate, SimConfig};
@@ -16,7 +18,12 @@ type Filter = Msckf<f64, 4, 46>;
 
 fn config(extrinsics: bool, time_offset: bool) -> MsckfConfig<f64> {
     MsckfConfig {
-        imu_noise: ImuNoiseDensities { gyro: 1.7e-4, accel: 2e-3, gyro_walk: 2e-5, accel_walk: 3e-3 },
+        imu_noise: ImuNoise {
+            gyro_noise_density: 1.7e-4,
+            accel_noise_density: 2e-3,
+            gyro_random_walk: 2e-5,
+            accel_random_walk: 3e-3,
+        },
         gravity_mps2: 9.81,
         pixel_noise_px: 1.0,
         estimate_extrinsics: extrinsics,
@@ -28,25 +35,31 @@ fn config(extrinsics: bool, time_offset: bool) -> MsckfConfig<f64> {
 }
 
 /// A filter at `state` with OpenVINS's initial deviations and a distortion-free camera.
-fn new_filter(extrinsics: bool, time_offset: bool, state: ImuState<f64>, reading: ImuReading<f64>) -> Filter {
+fn new_filter(extrinsics: bool, time_offset: bool, state: ImuState<f64>, reading: ImuSample<f64>) -> Filter {
     let cam = PinholeRadTan { fx: 450.0, fy: 450.0, cx: 370.0, cy: 240.0, distortion: [0.0; 4] };
-    let std_devs = [0.02, 0.05, 0.01, 0.02, 0.02, 0.005, 0.005, 0.005];
-    Filter::new(config(extrinsics, time_offset), cam, Isometry3::identity(), 0.0, state, reading, std_devs).unwrap()
+    let std = InitialStd { orientation_rad: 0.02, ..InitialStd::openvins_sim() };
+    let mut f = Filter::new(config(extrinsics, time_offset), cam, Isometry3::identity(), 0.0, state, &std).unwrap();
+    f.propagate(&reading).unwrap();
+    f
+}
+
+/// The constant reading of the mechanics tests at `t_ns`.
+fn reading(t_ns: i64) -> ImuSample<f64> {
+    ImuSample { t_ns, gyr_body_rps: Vector3::new(0.3, -0.2, 0.5), acc_body_mps2: Vector3::new(0.5, 0.2, 9.9) }
 }
 
 /// A filter at a random pose and velocity (seeded), zero biases.
 fn filter(extrinsics: bool, time_offset: bool, seed: u64) -> Filter {
     let mut r = rng(seed);
     let state = ImuState {
-        t_s: 0.0,
+        t_ns: 0,
         world_from_body: random_rotation(&mut r),
         pos_world_m: normal3(&mut r),
         vel_world_mps: normal3(&mut r),
         gyro_bias_rps: Vector3::zeros(),
         accel_bias_mps2: Vector3::zeros(),
     };
-    let reading = ImuReading { t_s: 0.0, gyr_rps: Vector3::new(0.3, -0.2, 0.5), acc_mps2: Vector3::new(0.5, 0.2, 9.9) };
-    new_filter(extrinsics, time_offset, state, reading)
+    new_filter(extrinsics, time_offset, state, reading(0))
 }
 
 /// [`filter`] propagated by 50 ms steps of 5 ms, with a clone (ids 0, 1, …) after each.
@@ -54,27 +67,26 @@ fn filter_with_clones(extrinsics: bool, time_offset: bool, seed: u64, clones: u6
     let mut f = filter(extrinsics, time_offset, seed);
     for c in 0..clones {
         for k in 0..10 {
-            step(&mut f, (c * 10 + k + 1) as f64 * 0.005);
+            step(&mut f, (c as i64 * 10 + k + 1) * 5_000_000);
         }
         f.augment(c).unwrap();
     }
     f
 }
 
-fn step(f: &mut Filter, t: f64) {
-    let reading = ImuReading { t_s: t, gyr_rps: Vector3::new(0.3, -0.2, 0.5), acc_mps2: Vector3::new(0.5, 0.2, 9.9) };
-    f.propagate(&reading).unwrap();
+fn step(f: &mut Filter, t_ns: i64) {
+    f.propagate(&reading(t_ns)).unwrap();
 }
 
-/// A trajectory of `../shared/data/trajectories`.
-fn shared_trajectory(name: &str) -> Vec<TimedPose> {
-    read_trajectory(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/trajectories").join(name))
+/// A trajectory of `tests/data/trajectories` (attribution in `tests/data/README.md`).
+fn data_trajectory(name: &str) -> Vec<TimedPose> {
+    read_trajectory(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/trajectories").join(name))
         .unwrap()
 }
 
 /// The first `seconds` of the EuRoC V1_01 trajectory.
 fn v1_01_first_seconds(seconds: f64) -> Vec<TimedPose> {
-    let traj = shared_trajectory("euroc_mav_V1_01_easy.txt");
+    let traj = data_trajectory("euroc_mav_V1_01_easy.txt");
     let t0 = traj[0].t_s;
     traj.into_iter().filter(|p| p.t_s < t0 + seconds).collect()
 }
@@ -90,7 +102,7 @@ fn augmentation_copies_the_pose_block_and_its_correlations() {
     for time_offset in [false, true] {
         let mut f = filter(true, time_offset, 70);
         for k in 1..=20 {
-            step(&mut f, k as f64 * 0.005);
+            step(&mut f, k * 5_000_000);
         }
         let before = dense(&f);
         let dim = before.nrows();
@@ -123,7 +135,7 @@ fn augmentation_copies_the_pose_block_and_its_correlations() {
 fn window_is_bounded_and_marginalisation_keeps_the_rest() {
     // Digest C6 (filter side): a full window refuses a clone; removing the oldest keeps the others' covariance.
     let mut f = filter_with_clones(false, false, 71, 4);
-    assert_eq!(f.augment(9), Err(MsckfError::WindowFull));
+    assert_eq!(f.augment(9), Err(MsckfError::WindowFull { capacity: 4 }));
     let before = dense(&f);
     let base = before.nrows() - 24;
     f.marginalize_oldest();
@@ -156,8 +168,8 @@ fn compressed_update_equals_the_full_stack_update() {
     let dx = &k * &res;
     let clone0 = *f.clones().next().unwrap();
     f.begin_update();
-    let mut buf: Vec<f64> = (0..rows).flat_map(|i| (0..dim).map(move |j| (i, j))).map(|(i, j)| h[(i, j)]).collect();
-    f.add_rows(&mut buf, res.as_slice());
+    let buf: Vec<f64> = (0..rows).flat_map(|i| (0..dim).map(move |j| (i, j))).map(|(i, j)| h[(i, j)]).collect();
+    f.add_rows(&buf, res.as_slice());
     f.finish_update().unwrap();
     let p_new = dense(&f);
     assert!((&p_new - &p_ref).amax() < 1e-9 * p.amax(), "{:e}", (&p_new - &p_ref).amax());
@@ -173,24 +185,31 @@ fn compressed_update_equals_the_full_stack_update() {
 #[test]
 fn bad_readings_are_refused_without_changing_the_state() {
     let mut f = filter(true, true, 74);
-    step(&mut f, 0.01);
-    let before = (*f.imu_state(), dense(&f));
-    let back = ImuReading { t_s: 0.005, gyr_rps: Vector3::zeros(), acc_mps2: Vector3::new(0.0, 0.0, 9.8) };
-    assert_eq!(f.propagate(&back), Err(MsckfError::BadInput));
-    let nan = ImuReading { t_s: 0.02, gyr_rps: Vector3::new(f64::NAN, 0.0, 0.0), acc_mps2: Vector3::zeros() };
-    assert_eq!(f.propagate(&nan), Err(MsckfError::BadInput));
-    assert_eq!(*f.imu_state(), before.0);
-    assert_eq!(dense(&f), before.1);
-    assert!(Msckf::<f64, 4, 30>::new(
-        config(true, true),
-        PinholeRadTan { fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0, distortion: [0.0; 4] },
-        Isometry3::identity(),
-        0.0,
-        *f.imu_state(),
-        back,
-        [0.1; 8]
-    )
-    .is_err());
+    step(&mut f, 10_000_000);
+    let before = f.state().clone();
+    let back =
+        ImuSample { t_ns: 5_000_000, gyr_body_rps: Vector3::zeros(), acc_body_mps2: Vector3::new(0.0, 0.0, 9.8) };
+    assert_eq!(f.propagate(&back), Err(MsckfError::TimeNotIncreasing { previous_ns: 10_000_000, t_ns: 5_000_000 }));
+    let same = ImuSample { t_ns: 10_000_000, ..back };
+    assert_eq!(f.propagate(&same), Err(MsckfError::TimeNotIncreasing { previous_ns: 10_000_000, t_ns: 10_000_000 }));
+    let nan = ImuSample { t_ns: 20_000_000, gyr_body_rps: Vector3::new(f64::NAN, 0.0, 0.0), ..back };
+    assert_eq!(f.propagate(&nan), Err(MsckfError::NonFinite(Input::Gyroscope)));
+    let inf = ImuSample { t_ns: 20_000_000, acc_body_mps2: Vector3::new(0.0, f64::INFINITY, 0.0), ..back };
+    assert_eq!(f.propagate(&inf), Err(MsckfError::NonFinite(Input::Accelerometer)));
+    let huge = ImuSample { t_ns: 20_000_000, gyr_body_rps: Vector3::new(1e30, 0.0, 0.0), ..back };
+    // A finite but absurd rate is propagated (the filter cannot know the sensor's range), and stays finite.
+    let mut g = f.clone();
+    assert!(g.propagate(&huge).is_ok() && g.imu_state().world_from_body.coords.iter().all(|v| v.is_finite()));
+    assert_eq!(*f.state(), before);
+    // Bad settings name their field.
+    let cam = PinholeRadTan { fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0, distortion: [0.0; 4] };
+    let bad_std = InitialStd { position_m: 0.0, ..InitialStd::openvins_sim() };
+    let e = Msckf::<f64, 4, 46>::new(config(true, true), cam, Isometry3::identity(), 0.0, *f.imu_state(), &bad_std);
+    assert_eq!(e.err().map(|e| e.field), Some("initial_std.position_m"));
+    let bad_noise = MsckfConfig { pixel_noise_px: f64::NAN, ..config(true, true) };
+    let std = InitialStd::openvins_sim();
+    let e = Msckf::<f64, 4, 46>::new(bad_noise, cam, Isometry3::identity(), 0.0, *f.imu_state(), &std);
+    assert_eq!(e.err().map(|e| e.field), Some("pixel_noise_px"));
 }
 
 #[test]
@@ -226,13 +245,15 @@ fn a_slow_start_with_short_low_parallax_tracks_does_not_diverge() {
     // The whole simulated sim_udel_gore (172 s, started at the truth, 0.1 m/s at the start), seeds 8 and 11: when
     // updates ran before the window was full, two 3-frame tracks with a 2.5 cm baseline on 3–9 m points moved the
     // gyro bias by 0.02 rad/s at 0.4 s, triangulation then failed for almost every track and both runs drifted
-    // away (3 653 m and 2 616 m position RMSE). Bounded here by five times the 20-seed mean (0.18 m).
-    let trajectory = shared_trajectory("sim_udel_gore.txt");
+    // away (3 653 m and 2 616 m position RMSE). A run that has not diverged stays consistent with its own
+    // covariance: its average NEES stays below the χ²(3) 99% quantile, 11.34, where the diverged runs were
+    // thousands of times their covariance.
+    let trajectory = data_trajectory("sim_udel_gore.txt");
     for seed in [8, 11] {
         let sim = simulate(&trajectory, &SimConfig::default(), seed).unwrap();
         let r = run(&sim.dataset, &RunOptions::default()).unwrap();
         println!("gore seed {seed}: {:.3} m, {:.3} deg, {:?}", r.position_rmse_m, r.orientation_rmse_deg, r.stats);
-        assert!(r.position_rmse_m < 0.9 && r.orientation_rmse_deg < 2.0, "seed {seed}");
+        assert!(r.nees_position < 11.34 && r.nees_orientation < 11.34, "seed {seed}: NEES {r:?}");
         assert!(r.stats.used as f64 > 0.85 * r.stats.tracks as f64);
     }
 }
@@ -269,9 +290,13 @@ fn footprint_of_the_filter() {
     // 11 plus the new image's clone).
     let small = std::mem::size_of::<Msckf<f32, 8, 70>>();
     let desktop = std::mem::size_of::<Msckf<f64, 12, 94>>();
+    let vio_small = std::mem::size_of::<liefuse::msckf::vio::Vio<f32, 8, 70, 128>>();
+    let vio_desktop = std::mem::size_of::<liefuse::vio::run::DesktopVio>();
     println!("Msckf<f32, 8, 70>: {small} bytes; Msckf<f64, 12, 94>: {desktop} bytes");
-    // Five D×D matrices dominate: 5·70²·4 = 98 000 bytes.
-    assert!((5 * 70 * 70 * 4..5 * 70 * 70 * 4 + 4096).contains(&small));
+    println!("Vio<f32, 8, 70, 128>: {vio_small} bytes; DesktopVio: {vio_desktop} bytes");
+    // Six D×D matrices dominate (covariance, three workspaces, the track's rows, the compressed system):
+    // 6·70²·4 = 117 600 bytes; the rest is a few D-vectors and the clones.
+    assert!((6 * 70 * 70 * 4..6 * 70 * 70 * 4 + 8192).contains(&small), "{small}");
 }
 
 #[test]
@@ -311,7 +336,7 @@ fn outlier_tracks_are_rejected_by_the_gate() {
     // Digest C4 in simulation: 10 extra tracks per frame whose pixels are random at every observation (Shelley's
     // outlier model), each 4 frames long, on 40 s of V1_01. Almost all are rejected (by the gate or the
     // triangulation), and the accuracy stays that of the clean data.
-    use liefuse::vio::files::Observation;
+    use liefuse::msckf::vio::FeatureObservation;
     use rand::{RngExt, SeedableRng};
     let short = v1_01_first_seconds(42.0);
     let sim = simulate(&short, &SimConfig::default(), 12).unwrap();
@@ -328,7 +353,7 @@ fn outlier_tracks_are_rejected_by_the_gate() {
                 outlier_tracks += 1;
             }
             let uv = liefuse::nalgebra::Vector2::new(r.random::<f64>() * 752.0, r.random::<f64>() * 480.0);
-            frame.observations.push(Observation { feature_id: id, uv_px: uv });
+            frame.observations.push(FeatureObservation { feature_id: id, uv_px: uv });
         }
     }
     let noisy = run(&dirty, &RunOptions::default()).unwrap();
@@ -345,14 +370,14 @@ fn outlier_tracks_are_rejected_by_the_gate() {
 /// A filter at rest-like values for the zero-velocity tests: velocity `v`, gyro bias 0, diagonal covariance.
 fn resting_filter(v: Vector3<f64>) -> Filter {
     let state = ImuState {
-        t_s: 0.0,
+        t_ns: 0,
         world_from_body: liefuse::nalgebra::UnitQuaternion::identity(),
         pos_world_m: Vector3::zeros(),
         vel_world_mps: v,
         gyro_bias_rps: Vector3::zeros(),
         accel_bias_mps2: Vector3::zeros(),
     };
-    let reading = ImuReading { t_s: 0.0, gyr_rps: Vector3::zeros(), acc_mps2: Vector3::new(0.0, 0.0, 9.81) };
+    let reading = ImuSample { t_ns: 0, gyr_body_rps: Vector3::zeros(), acc_body_mps2: Vector3::new(0.0, 0.0, 9.81) };
     new_filter(true, true, state, reading)
 }
 
@@ -385,13 +410,21 @@ fn zero_velocity_update_refuses_a_moving_body_and_bad_input() {
     let before = (*f.imu_state(), dense(&f));
     assert_eq!(f.zero_velocity_update(0.005, None), Ok(false));
     for sigma in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-        assert_eq!(f.zero_velocity_update(sigma, None), Err(MsckfError::BadInput));
+        let expected = if sigma.is_finite() {
+            MsckfError::NotPositive(Input::VelocitySigma)
+        } else {
+            MsckfError::NonFinite(Input::VelocitySigma)
+        };
+        assert_eq!(f.zero_velocity_update(sigma, None), Err(expected));
     }
     assert_eq!(
         f.zero_velocity_update(0.005, Some((Vector3::new(f64::NAN, 0.0, 0.0), 0.01))),
-        Err(MsckfError::BadInput)
+        Err(MsckfError::NonFinite(Input::StandstillGyro))
     );
-    assert_eq!(f.zero_velocity_update(0.005, Some((Vector3::zeros(), 0.0))), Err(MsckfError::BadInput));
+    assert_eq!(
+        f.zero_velocity_update(0.005, Some((Vector3::zeros(), 0.0))),
+        Err(MsckfError::NotPositive(Input::StandstillGyroSigma))
+    );
     assert_eq!(*f.imu_state(), before.0);
     assert_eq!(dense(&f), before.1);
 }
@@ -443,7 +476,7 @@ fn iterated_update_of_a_linear_measurement_stops_at_the_single_update() {
 fn an_abandoned_iteration_returns_to_the_prior_mean() {
     let mut f = filter(true, true, 82);
     for k in 0..10 {
-        step(&mut f, (k + 1) as f64 * 0.005);
+        step(&mut f, (k + 1) * 5_000_000);
     }
     f.augment(0).unwrap();
     let before = (*f.imu_state(), dense(&f));
@@ -460,13 +493,8 @@ fn an_abandoned_iteration_returns_to_the_prior_mean() {
     g.abandon_update();
     assert_eq!(*g.imu_state(), before.0);
     assert_eq!(dense(&g), before.1);
-    step(&mut f, 0.06);
-    g.propagate(&ImuReading {
-        t_s: 0.06,
-        gyr_rps: Vector3::new(0.3, -0.2, 0.5),
-        acc_mps2: Vector3::new(0.5, 0.2, 9.9),
-    })
-    .unwrap();
+    step(&mut f, 60_000_000);
+    g.propagate(&reading(60_000_000)).unwrap();
     assert_eq!(*f.imu_state(), *g.imu_state());
 }
 
@@ -476,18 +504,20 @@ fn correction(before: &Filter, after: &Filter) -> DVector<f64> {
     let mut d = DVector::zeros(after.dim());
     let (a, b) = (after.imu_state(), before.imu_state());
     let mut put = |at: usize, v: Vector3<f64>| d.rows_mut(at, 3).copy_from(&v);
-    put(0, log(&(a.world_from_body * b.world_from_body.inverse())));
-    put(3, a.pos_world_m - b.pos_world_m);
-    put(6, a.vel_world_mps - b.vel_world_mps);
-    put(9, a.gyro_bias_rps - b.gyro_bias_rps);
-    put(12, a.accel_bias_mps2 - b.accel_bias_mps2);
-    // Layout with extrinsics and time offset: 15..18 rotation, 18..21 translation, 21 time offset, clones from 22.
-    put(15, log(&(after.imu_from_cam().rotation * before.imu_from_cam().rotation.inverse())));
-    put(18, after.imu_from_cam().translation.vector - before.imu_from_cam().translation.vector);
+    put(layout::THETA.start, log(&(a.world_from_body * b.world_from_body.inverse())));
+    put(layout::POS.start, a.pos_world_m - b.pos_world_m);
+    put(layout::VEL.start, a.vel_world_mps - b.vel_world_mps);
+    put(layout::GYRO_BIAS.start, a.gyro_bias_rps - b.gyro_bias_rps);
+    put(layout::ACCEL_BIAS.start, a.accel_bias_mps2 - b.accel_bias_mps2);
+    let l = after.layout().clone();
+    let (rot, trans) =
+        (l.extrinsic_rotation.clone().expect("extrinsics"), l.extrinsic_translation.clone().expect("extrinsics"));
+    put(rot.start, log(&(after.imu_from_cam().rotation * before.imu_from_cam().rotation.inverse())));
+    put(trans.start, after.imu_from_cam().translation.vector - before.imu_from_cam().translation.vector);
     for (k, (ca, cb)) in after.clones().zip(before.clones()).enumerate() {
-        put(22 + 6 * k, log(&(ca.world_from_body.rotation * cb.world_from_body.rotation.inverse())));
-        put(25 + 6 * k, ca.world_from_body.translation.vector - cb.world_from_body.translation.vector);
+        put(l.clone_theta(k).start, log(&(ca.world_from_body.rotation * cb.world_from_body.rotation.inverse())));
+        put(l.clone_pos(k).start, ca.world_from_body.translation.vector - cb.world_from_body.translation.vector);
     }
-    d[21] = after.time_offset_s() - before.time_offset_s();
+    d[l.time_offset.expect("time offset")] = after.time_offset_s() - before.time_offset_s();
     d
 }

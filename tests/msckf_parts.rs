@@ -5,12 +5,11 @@ mod common;
 
 use common::{normal3, random_rotation, rng};
 use liefuse::camera::PinholeRadTan;
+use liefuse::imu::{ImuNoise, ImuSample};
 use liefuse::lie::so3;
 use liefuse::msckf::chi2::{chi2_95, chi2_999};
 use liefuse::msckf::measurement::{nullspace_project, pixel_jacobians, triangulate, TriangulationConfig};
-use liefuse::msckf::propagation::{
-    correct, process_noise, propagate, ImuNoiseDensities, ImuReading, ImuState, Matrix15,
-};
+use liefuse::msckf::propagation::{correct, process_noise, propagate, ImuState, Matrix15};
 use liefuse::nalgebra::{
     DMatrix, Dyn, Isometry3, Matrix2x3, Point3, SMatrix, Translation3, UnitQuaternion, Vector2, Vector3,
 };
@@ -31,7 +30,7 @@ fn g() -> Vector3<f64> {
 
 fn random_state(r: &mut rand_chacha::ChaCha8Rng) -> ImuState<f64> {
     ImuState {
-        t_s: 0.0,
+        t_ns: 0,
         world_from_body: random_rotation(r),
         pos_world_m: normal3(r),
         vel_world_mps: normal3(r),
@@ -59,15 +58,15 @@ fn transition_matrix_matches_finite_differences_of_the_propagation() {
     let mut r = rng(61);
     for trial in 0..20 {
         let s = random_state(&mut r);
-        let a = ImuReading {
-            t_s: 0.0,
-            gyr_rps: normal3(&mut r) * 1.5,
-            acc_mps2: normal3(&mut r) * 3.0 + Vector3::new(0.0, 0.0, 9.81),
+        let a = ImuSample {
+            t_ns: 0,
+            gyr_body_rps: normal3(&mut r) * 1.5,
+            acc_body_mps2: normal3(&mut r) * 3.0 + Vector3::new(0.0, 0.0, 9.81),
         };
-        let b = ImuReading {
-            t_s: 0.01,
-            gyr_rps: a.gyr_rps + normal3(&mut r) * 0.1,
-            acc_mps2: a.acc_mps2 + normal3(&mut r) * 0.3,
+        let b = ImuSample {
+            t_ns: 10_000_000,
+            gyr_body_rps: a.gyr_body_rps + normal3(&mut r) * 0.1,
+            acc_body_mps2: a.acc_body_mps2 + normal3(&mut r) * 0.3,
         };
         let (next, phi) = propagate(&s, &a, &b, &g());
         let eps = 1e-6;
@@ -114,8 +113,8 @@ fn rk4_reproduces_the_exponential_for_constant_rate() {
     for _ in 0..100 {
         let w = normal3(&mut r).normalize() * (5.0 * rand::RngExt::random::<f64>(&mut r));
         let s = ImuState { gyro_bias_rps: Vector3::zeros(), ..random_state(&mut r) };
-        let a = ImuReading { t_s: 0.0, gyr_rps: w, acc_mps2: Vector3::new(0.0, 0.0, 9.81) };
-        let b = ImuReading { t_s: 0.01, ..a };
+        let a = ImuSample { t_ns: 0, gyr_body_rps: w, acc_body_mps2: Vector3::new(0.0, 0.0, 9.81) };
+        let b = ImuSample { t_ns: 10_000_000, ..a };
         let (next, _) = propagate(&s, &a, &b, &g());
         let expected = s.world_from_body * so3::exp(&(w * 0.01));
         let e = so3::log(&(next.world_from_body * expected.inverse())).norm();
@@ -133,7 +132,7 @@ fn rk4_reproduces_the_exponential_for_constant_rate() {
 fn a_level_device_at_rest_stays_put() {
     // Digest A4: specific force +g along body z, no rotation: velocity and position unchanged after 10 s.
     let mut s = ImuState {
-        t_s: 0.0,
+        t_ns: 0,
         world_from_body: UnitQuaternion::identity(),
         pos_world_m: Vector3::new(1.0, 2.0, 3.0),
         vel_world_mps: Vector3::zeros(),
@@ -141,9 +140,12 @@ fn a_level_device_at_rest_stays_put() {
         accel_bias_mps2: Vector3::zeros(),
     };
     for k in 0..4000 {
-        let a =
-            ImuReading { t_s: k as f64 * 0.0025, gyr_rps: Vector3::zeros(), acc_mps2: Vector3::new(0.0, 0.0, 9.81) };
-        let b = ImuReading { t_s: (k + 1) as f64 * 0.0025, ..a };
+        let a = ImuSample {
+            t_ns: k * 2_500_000,
+            gyr_body_rps: Vector3::zeros(),
+            acc_body_mps2: Vector3::new(0.0, 0.0, 9.81),
+        };
+        let b = ImuSample { t_ns: (k + 1) * 2_500_000, ..a };
         s = propagate(&s, &a, &b, &g()).0;
     }
     assert!(s.vel_world_mps.norm() < 1e-9 && (s.pos_world_m - Vector3::new(1.0, 2.0, 3.0)).norm() < 1e-9);
@@ -153,10 +155,15 @@ fn a_level_device_at_rest_stays_put() {
 fn process_noise_is_symmetric_positive_definite_and_scales_with_time() {
     let mut r = rng(63);
     let s = random_state(&mut r);
-    let a = ImuReading { t_s: 0.0, gyr_rps: normal3(&mut r), acc_mps2: normal3(&mut r) };
-    let b = ImuReading { t_s: 0.0025, ..a };
+    let a = ImuSample { t_ns: 0, gyr_body_rps: normal3(&mut r), acc_body_mps2: normal3(&mut r) };
+    let b = ImuSample { t_ns: 2_500_000, ..a };
     let (_, phi) = propagate(&s, &a, &b, &g());
-    let n = ImuNoiseDensities { gyro: 1.6968e-4, accel: 2.0e-3, gyro_walk: 1.9393e-5, accel_walk: 3.0e-3 };
+    let n = ImuNoise {
+        gyro_noise_density: 1.6968e-4,
+        accel_noise_density: 2.0e-3,
+        gyro_random_walk: 1.9393e-5,
+        accel_random_walk: 3.0e-3,
+    };
     let q = process_noise(&phi, &n, 0.0025);
     assert!((q - q.transpose()).amax() == 0.0);
     let eig = q.symmetric_eigenvalues();

@@ -12,12 +12,18 @@ use liefuse::vio::files::{self, Dataset};
 use liefuse::vio::sim::{simulate, SimConfig};
 use liefuse::vio::spline::{read_trajectory, PoseSpline};
 
+/// `../shared/data` (only the ignored test that reads OpenVINS's whole run needs it).
 fn shared() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data")
 }
 
+/// The test data in the repository (`tests/data`, attribution in its README).
+fn data() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data")
+}
+
 fn trajectory(name: &str) -> Vec<liefuse::vio::spline::TimedPose> {
-    read_trajectory(&shared().join("trajectories").join(name)).expect("trajectory")
+    read_trajectory(&data().join("trajectories").join(name)).expect("trajectory")
 }
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -81,7 +87,7 @@ fn quiet() -> SimConfig {
 fn noise_free_imu_integrates_to_the_ground_truth() {
     // Specific force, gravity sign and frames: strapdown integration of the noise-free IMU over 3 s from the true
     // state stays on the ground truth.
-    let sim = simulate(&trajectory("euroc_mav_V1_02_medium.txt"), &quiet(), 1).unwrap();
+    let sim = simulate(&trajectory("euroc_mav_V1_01_easy.txt"), &quiet(), 1).unwrap();
     let (imu, gt) = (&sim.dataset.imu, sim.dataset.groundtruth.as_ref().unwrap());
     let g = Vector3::new(0.0, 0.0, -9.81);
     for start in [0usize, 4000, 12000] {
@@ -89,10 +95,10 @@ fn noise_free_imu_integrates_to_the_ground_truth() {
         let mut p = gt[start].world_from_body.translation.vector;
         let mut v = gt[start].vel_world_mps;
         for k in start..start + 1200 {
-            let dt = imu[k + 1].t_s - imu[k].t_s;
-            let q_next = q * so3::exp(&((imu[k].gyr_rps + imu[k + 1].gyr_rps) * (0.5 * dt)));
-            let a0 = q * imu[k].acc_mps2 + g;
-            let a1 = q_next * imu[k + 1].acc_mps2 + g;
+            let dt = liefuse::imu::duration_s::<f64>(imu[k].t_ns, imu[k + 1].t_ns);
+            let q_next = q * so3::exp(&((imu[k].gyr_body_rps + imu[k + 1].gyr_body_rps) * (0.5 * dt)));
+            let a0 = q * imu[k].acc_body_mps2 + g;
+            let a1 = q_next * imu[k + 1].acc_body_mps2 + g;
             p += v * dt + (a0 * 2.0 + a1) * (dt * dt / 6.0);
             v += (a0 + a1) * (0.5 * dt);
             q = q_next;
@@ -115,7 +121,7 @@ fn features_are_projections_of_the_landmarks_with_tracks_across_frames() {
         assert_eq!(frame.observations.len(), 100, "frame {k}");
         // Camera frames fall on IMU samples here (400 = 40 × 10 Hz from the same start).
         let row = &gt[k * 40];
-        assert!((row.t_s - frame.t_cam_s).abs() < 1e-9);
+        assert_eq!(row.t_ns, frame.t_cam_ns);
         let cam_from_world = (row.world_from_body * cam.imu_from_cam).inverse();
         for o in &frame.observations {
             let pc = cam_from_world * Point3::from(sim.landmarks[o.feature_id as usize]);
@@ -148,8 +154,14 @@ fn noise_has_the_configured_size_and_streams_are_independent() {
     let sigma = (sq / n as f64).sqrt();
     assert!((sigma - 1.0).abs() < 0.02, "pixel noise {sigma}");
     // Gyro white noise: density·√400 per sample.
-    let d: Vec<f64> =
-        noisy.dataset.imu.iter().zip(&clean.dataset.imu).take(4000).map(|(a, b)| a.gyr_rps.x - b.gyr_rps.x).collect();
+    let d: Vec<f64> = noisy
+        .dataset
+        .imu
+        .iter()
+        .zip(&clean.dataset.imu)
+        .take(4000)
+        .map(|(a, b)| a.gyr_body_rps.x - b.gyr_body_rps.x)
+        .collect();
     let diff: Vec<f64> = d.windows(2).map(|w| w[1] - w[0]).collect();
     let s = (diff.iter().map(|x| x * x).sum::<f64>() / diff.len() as f64 / 2.0).sqrt();
     let expected = 1.6968e-4 * 20.0;
@@ -170,8 +182,8 @@ fn files_round_trip_exactly() {
     // Compared field by field (a failure would otherwise print the whole dataset).
     let (c1, c2) = (&back.camera, &sim.dataset.camera);
     assert_eq!(
-        (c1.camera, c1.imu, c1.time_offset_s, c1.pixel_noise_px),
-        (c2.camera, c2.imu, c2.time_offset_s, c2.pixel_noise_px)
+        (c1.camera, c1.imu, c1.gravity_mps2, c1.time_offset_s, c1.pixel_noise_px),
+        (c2.camera, c2.imu, c2.gravity_mps2, c2.time_offset_s, c2.pixel_noise_px)
     );
     // T_imu_cam goes through a rotation matrix: equal to rounding.
     let angle = so3::log(&(c1.imu_from_cam.rotation.inverse() * c2.imu_from_cam.rotation)).norm();
@@ -182,10 +194,10 @@ fn files_round_trip_exactly() {
     let (g1, g2) = (back.groundtruth.unwrap(), sim.dataset.groundtruth.unwrap());
     assert_eq!(g1.len(), g2.len());
     for (a, b) in g1.iter().zip(&g2) {
-        assert!(a.t_s == b.t_s && a.vel_world_mps == b.vel_world_mps && a.gyro_bias_rps == b.gyro_bias_rps);
+        assert!(a.t_ns == b.t_ns && a.vel_world_mps == b.vel_world_mps && a.gyro_bias_rps == b.gyro_bias_rps);
         assert!(a.world_from_body.translation == b.world_from_body.translation);
         // The reader renormalises the quaternion: equal to rounding.
-        assert!(a.world_from_body.rotation.angle_to(&b.world_from_body.rotation) < 1e-15, "t {}", a.t_s);
+        assert!(a.world_from_body.rotation.angle_to(&b.world_from_body.rotation) < 1e-15, "t {}", a.t_ns);
     }
 }
 
@@ -216,7 +228,7 @@ fn readers_reject_anything_else_with_the_line() {
     assert!(e.to_string().contains(":4: t_s = 1.5 is earlier"), "{e}");
     let e = files::read_features(&write(&dir, "g.csv", "t_s,feature_id,u,v\n1,-4,10,10\n")).unwrap_err();
     assert!(e.to_string().contains("not a non-negative integer"), "{e}");
-    let good = std::fs::read_to_string(shared().join("openvins-sim/udel_gore_s1/camera.yaml")).unwrap();
+    let good = std::fs::read_to_string(data().join("openvins_udel_gore_camera.yaml")).unwrap();
     assert!(files::read_camera(&write(&dir, "ok.yaml", &good)).is_ok());
     let bad = good.replace("T_imu_cam: [0.01486554298204861", "T_imu_cam: [0.5");
     let e = files::read_camera(&write(&dir, "h.yaml", &bad)).unwrap_err();
@@ -231,6 +243,7 @@ fn readers_reject_anything_else_with_the_line() {
 }
 
 #[test]
+#[ignore = "reads OpenVINS's whole simulator run in ../shared/data (the test command runs it)"]
 fn openvins_files_are_read_as_written() {
     // The run of OpenVINS's simulator in ../shared/data/openvins-sim, decompressed with gzip.
     let src = shared().join("openvins-sim/udel_gore_s1");
@@ -253,8 +266,8 @@ fn openvins_files_are_read_as_written() {
     let gt = d.groundtruth.as_ref().unwrap();
     assert_eq!(gt.len(), d.imu.len());
     let q0: UnitQuaternion<f64> = gt[0].world_from_body.rotation;
-    let f = q0 * d.imu[0].acc_mps2 + Vector3::new(0.0, 0.0, -9.81);
-    let a_fd = (gt[2].vel_world_mps - gt[0].vel_world_mps) / (gt[2].t_s - gt[0].t_s);
+    let f = q0 * d.imu[0].acc_body_mps2 + Vector3::new(0.0, 0.0, -9.81);
+    let a_fd = (gt[2].vel_world_mps - gt[0].vel_world_mps) / liefuse::imu::duration_s::<f64>(gt[0].t_ns, gt[2].t_ns);
     assert!((f - a_fd).norm() < 0.5, "specific force + gravity {f} vs acceleration {a_fd}");
 }
 
@@ -275,52 +288,57 @@ fn standstill_detector_tells_rest_from_motion_and_vibration() {
     // 60 features with 1 px noise in two frames, 40 IMU rows at 400 Hz with the ADIS16448 white noise: a still
     // camera is detected (and the mean gyro reading returned); 3 px of image motion, a vibrating IMU or too few
     // features are not.
-    use liefuse::vio::files::{Frame, ImuNoise, ImuRow, Observation};
-    use liefuse::vio::run::standstill;
-    use std::collections::HashMap;
+    use liefuse::imu::{ImuNoise, ImuSample};
+    use liefuse::msckf::vio::{detect_standstill, FeatureObservation, ZeroVelocityConfig};
     let mut r = common::rng(90);
     let noise = ImuNoise {
         gyro_noise_density: 1.6968e-4,
         accel_noise_density: 2.0e-3,
         gyro_random_walk: 1.9393e-5,
         accel_random_walk: 3.0e-3,
-        gravity_mps2: 9.81,
     };
+    let zv = ZeroVelocityConfig::default();
     let bias = Vector3::new(0.003, -0.002, 0.001);
-    let imu_rows = |r: &mut _, shake: f64| -> Vec<ImuRow> {
+    let imu_rows = |r: &mut _, shake: f64| -> Vec<ImuSample<f64>> {
         (0..40)
             .map(|i| {
                 let t = i as f64 / 400.0;
                 let (sg, sa) = (noise.gyro_noise_density * 20.0, noise.accel_noise_density * 20.0);
                 let wobble = shake * (2.0 * std::f64::consts::PI * 35.0 * t).sin();
-                ImuRow {
-                    t_s: t,
-                    gyr_rps: bias + common::normal3(r) * sg + Vector3::new(wobble, 0.0, 0.0),
-                    acc_mps2: Vector3::new(0.0, 0.0, 9.81) + common::normal3(r) * sa,
+                ImuSample {
+                    t_ns: i * 2_500_000,
+                    gyr_body_rps: bias + common::normal3(r) * sg + Vector3::new(wobble, 0.0, 0.0),
+                    acc_body_mps2: Vector3::new(0.0, 0.0, 9.81) + common::normal3(r) * sa,
                 }
             })
             .collect()
     };
     let pixels: Vec<Vector2<f64>> = (0..60).map(|i| Vector2::new(10.0 * i as f64, 5.0 * i as f64)).collect();
-    let frame_with = |r: &mut _, shift: f64, n: usize| Frame {
-        t_cam_s: 0.1,
-        observations: (0..n)
-            .map(|i| Observation {
+    let frame_with = |r: &mut _, shift: f64, n: usize| -> Vec<FeatureObservation<f64>> {
+        (0..n)
+            .map(|i| FeatureObservation {
                 feature_id: i as u64,
                 uv_px: pixels[i] + Vector2::new(shift + common::normal(r), common::normal(r)),
             })
-            .collect(),
+            .collect()
     };
-    let previous: HashMap<u64, Vector2<f64>> =
-        (0..60).map(|i| (i as u64, pixels[i] + Vector2::new(common::normal(&mut r), common::normal(&mut r)))).collect();
+    let previous: Vec<FeatureObservation<f64>> = (0..60)
+        .map(|i| FeatureObservation {
+            feature_id: i as u64,
+            uv_px: pixels[i] + Vector2::new(common::normal(&mut r), common::normal(&mut r)),
+        })
+        .collect();
+    let detect = |frame: &[FeatureObservation<f64>], imu: &[ImuSample<f64>]| {
+        detect_standstill::<f64, 128>(&previous, frame, imu, 1.0, &noise, &zv)
+    };
     let still = imu_rows(&mut r, 0.0);
-    let found = standstill(&previous, &frame_with(&mut r, 0.0, 60), &still, 1.0, &noise).expect("a standstill");
+    let found = detect(&frame_with(&mut r, 0.0, 60), &still).expect("a standstill");
     assert!((found - bias).norm() < 5.0 * noise.gyro_noise_density * 20.0 / 40f64.sqrt() * 3f64.sqrt());
-    assert!(standstill(&previous, &frame_with(&mut r, 3.0, 60), &still, 1.0, &noise).is_none(), "image motion");
+    assert!(detect(&frame_with(&mut r, 3.0, 60), &still).is_none(), "image motion");
     let shaking = imu_rows(&mut r, 0.02);
-    assert!(standstill(&previous, &frame_with(&mut r, 0.0, 60), &shaking, 1.0, &noise).is_none(), "vibration");
-    assert!(standstill(&previous, &frame_with(&mut r, 0.0, 8), &still, 1.0, &noise).is_none(), "too few features");
-    assert!(standstill(&previous, &frame_with(&mut r, 0.0, 60), &still[..3], 1.0, &noise).is_none(), "too few rows");
+    assert!(detect(&frame_with(&mut r, 0.0, 60), &shaking).is_none(), "vibration");
+    assert!(detect(&frame_with(&mut r, 0.0, 8), &still).is_none(), "too few features");
+    assert!(detect(&frame_with(&mut r, 0.0, 60), &still[..3]).is_none(), "too few rows");
 }
 
 #[test]

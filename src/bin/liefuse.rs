@@ -65,9 +65,9 @@ enum Command {
         /// Also write the figures as JSON here.
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Clones in the window.
-        #[arg(long, default_value_t = 11)]
-        window: usize,
+        /// Clones in the window (default 11).
+        #[arg(long)]
+        window: Option<usize>,
         /// Do not estimate the camera-IMU extrinsics and time offset.
         #[arg(long)]
         no_calibration: bool,
@@ -84,6 +84,13 @@ enum Command {
         /// start in motion with a poor initial state, worse on a slow start).
         #[arg(long)]
         first_update_clones: Option<usize>,
+        /// Tracks used in one update at most (the rest wait for the next image); bounds the slowest frames.
+        #[arg(long)]
+        max_tracks_per_update: Option<usize>,
+        /// Settings from a file (YAML, or JSON for a `.json` name) with the fields of `liefuse::vio::run::RunOptions`
+        /// (missing fields take their defaults, unknown ones are an error); the flags above override it.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// Simulate a visual-inertial dataset on a trajectory file: imu.csv, features.csv, camera.yaml and
     /// groundtruth.csv (IMU 400 Hz, camera 10 Hz, EuRoC cam0 and ADIS16448 noise, 100 features per frame).
@@ -174,6 +181,17 @@ fn print_summary(s: &Summary) {
     println!("wrote {} estimates; {:.3} s, {:.0} messages/s", s.estimates_written, s.elapsed_s, s.rate_per_s());
 }
 
+/// Reads `liefuse vio --config FILE`: JSON for a `.json` name, YAML otherwise.
+fn read_run_options(path: &std::path::Path) -> Result<liefuse::vio::run::RunOptions, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let parsed = if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) {
+        serde_json::from_str(&text).map_err(|e| e.to_string())
+    } else {
+        serde_saphyr::from_str(&text).map_err(|e| e.to_string())
+    };
+    parsed.map_err(|e| format!("{}: {e}", path.display()))
+}
+
 /// `liefuse vio`: exit code 0; 1 when the run stopped on the data; 2 when the folder cannot be read.
 fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::vio::run::RunOptions) -> ExitCode {
     use liefuse::vio::{files, run};
@@ -201,8 +219,14 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
         result.nees_position
     );
     println!(
-        "update per frame: median {:.3} ms, p99 {:.3} ms; tracks {} used {} not triangulated {} rejected {}",
-        result.update_ms_median, result.update_ms_p99, s.tracks, s.used, s.not_triangulated, s.rejected
+        "update per frame: median {:.3} ms, p99 {:.3} ms, max {:.3} ms; tracks {} used {} not triangulated {} rejected {}",
+        result.update_ms_median,
+        result.update_ms_p99,
+        result.update_ms_max,
+        s.tracks,
+        s.used,
+        s.not_triangulated,
+        s.rejected
     );
     println!(
         "time offset {:.6} s; zero-velocity updates {}; relinearised updates {}",
@@ -215,9 +239,9 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
     }
     if let Some(out) = out {
         let json = format!(
-            "{{\"frames\": {}, \"position_rmse_m\": {}, \"orientation_rmse_deg\": {}, \"nees_orientation\": {}, \"nees_position\": {}, \"update_ms_median\": {}, \"update_ms_p99\": {}, \"time_offset_s\": {}, \"zero_velocity_updates\": {}, \"iterated_updates\": {}}}\n",
+            "{{\"frames\": {}, \"position_rmse_m\": {}, \"orientation_rmse_deg\": {}, \"nees_orientation\": {}, \"nees_position\": {}, \"update_ms_median\": {}, \"update_ms_p99\": {}, \"update_ms_max\": {}, \"time_offset_s\": {}, \"zero_velocity_updates\": {}, \"iterated_updates\": {}}}\n",
             result.frames, result.position_rmse_m, result.orientation_rmse_deg, result.nees_orientation,
-            result.nees_position, result.update_ms_median, result.update_ms_p99, result.time_offset_s,
+            result.nees_position, result.update_ms_median, result.update_ms_p99, result.update_ms_max, result.time_offset_s,
             result.zero_velocity_updates, result.iterated_updates
         );
         if let Err(e) = std::fs::write(out, json) {
@@ -279,17 +303,35 @@ fn sim_vio(
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Vio { dir, out, window, no_calibration, no_fej, no_iterate, no_zupt, first_update_clones } => {
-            let options = liefuse::vio::run::RunOptions {
-                window,
-                estimate_extrinsics: !no_calibration,
-                estimate_time_offset: !no_calibration,
-                first_estimate_jacobians: !no_fej,
-                iterated_update: !no_iterate,
-                zero_velocity: !no_zupt,
-                first_update_clones,
-                ..liefuse::vio::run::RunOptions::default()
+        Command::Vio {
+            dir,
+            out,
+            window,
+            no_calibration,
+            no_fej,
+            no_iterate,
+            no_zupt,
+            first_update_clones,
+            max_tracks_per_update,
+            config,
+        } => {
+            let mut options = match config.as_deref().map(read_run_options).transpose() {
+                Ok(o) => o.unwrap_or_default(),
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
             };
+            options.window = window.unwrap_or(options.window);
+            if no_calibration {
+                options.estimate_extrinsics = false;
+                options.estimate_time_offset = false;
+            }
+            options.first_estimate_jacobians &= !no_fej;
+            options.iterated_update &= !no_iterate;
+            options.zero_velocity &= !no_zupt;
+            options.first_update_clones = first_update_clones.or(options.first_update_clones);
+            options.max_tracks_per_update = max_tracks_per_update.or(options.max_tracks_per_update);
             vio(&dir, out.as_deref(), &options)
         }
         Command::SimVio { trajectory, seed, out, features, pixel_noise } => {

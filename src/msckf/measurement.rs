@@ -75,6 +75,7 @@ pub fn pixel_jacobians_first_estimate<T: Real>(
 
 /// Settings of the triangulation.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct TriangulationConfig<T> {
     /// Gauss–Newton iterations at most. Default 10.
     pub max_iterations: usize,
@@ -86,6 +87,24 @@ pub struct TriangulationConfig<T> {
     pub max_depth_m: T,
     /// Reject when the RMS reprojection error exceeds this, px. Default 4.
     pub max_rms_px: T,
+}
+
+impl<T: Real> TriangulationConfig<T> {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), crate::ConfigError> {
+        if self.max_iterations == 0 {
+            return Err(crate::ConfigError { field: "triangulation.max_iterations", requirement: "at least 1" });
+        }
+        crate::config::positive(self.step_tolerance, "triangulation.step_tolerance")?;
+        crate::config::positive(self.min_depth_m, "triangulation.min_depth_m")?;
+        if !(self.max_depth_m.is_finite() && self.max_depth_m > self.min_depth_m) {
+            return Err(crate::ConfigError {
+                field: "triangulation.max_depth_m",
+                requirement: "finite and > triangulation.min_depth_m",
+            });
+        }
+        crate::config::positive(self.max_rms_px, "triangulation.max_rms_px")
+    }
 }
 
 impl<T: Real> Default for TriangulationConfig<T> {

@@ -1,7 +1,13 @@
 //! The Multi-State Constraint Kalman Filter (monocular visual-inertial odometry) of Shelley 2014, in the no_std
-//! core: [`propagation`] (IMU), [`measurement`] (projection Jacobians, triangulation, null space), [`chi2`] (the
-//! gate) and [`filter`] (state, clone window, update), with fixed capacity and no heap. `liefuse::vio::run` (feature
-//! `std`) drives it over a dataset folder.
+//! core, with fixed capacity and no heap:
+//!
+//! - [`vio`]: [`Vio`](vio::Vio), the estimator (`VioConfig → VioState → propagate / update_frame → FrameReport`),
+//!   which owns its window policy, track table, iterated and zero-velocity updates;
+//! - [`layout`] (the error-state blocks), [`state`] (mean, box-plus/minus, the filter state),
+//!   [`propagation`] (IMU), [`measurement`] (projection Jacobians, triangulation, null space), [`chi2`] (the gate),
+//!   [`filter`] (the engine: augmentation, propagation, marginalisation), `update` and `compression` (its update).
+//!
+//! `liefuse::vio::run` (feature `std`) reads a dataset folder and scores a run.
 //!
 //! Conventions: those of the crate root (Hamilton, body-to-world, world-frame orientation error). Shelley writes
 //! JPL quaternions `^B_G q̄` with the error `^B_G R = ^B_G R̂ (I − ⌊δθ×⌋)`; with `R_wb = (^B_G R)ᵀ` that is
@@ -9,6 +15,11 @@
 //! (body→global in the thesis) read as our `R_wb`.
 
 pub mod chi2;
+mod compression;
 pub mod filter;
+pub mod layout;
 pub mod measurement;
 pub mod propagation;
+pub mod state;
+mod update;
+pub mod vio;

@@ -7,6 +7,7 @@
 
 use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
 
+use crate::imu::{duration_s, ImuNoise, ImuSample};
 use crate::lie::so3;
 use crate::{c, Real};
 
@@ -15,9 +16,10 @@ pub type Matrix15<T> = SMatrix<T, 15, 15>;
 
 /// The IMU part of the state.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct ImuState<T: Real> {
-    /// Time, s (IMU clock).
-    pub t_s: T,
+    /// Time of the estimate, ns (IMU clock).
+    pub t_ns: i64,
     /// Orientation, body to world.
     pub world_from_body: UnitQuaternion<T>,
     /// Position of the body (IMU) origin in the world frame, m.
@@ -28,43 +30,6 @@ pub struct ImuState<T: Real> {
     pub gyro_bias_rps: Vector3<T>,
     /// Accelerometer bias, m/s².
     pub accel_bias_mps2: Vector3<T>,
-}
-
-/// One IMU reading.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ImuReading<T: Real> {
-    /// Time, s (IMU clock).
-    pub t_s: T,
-    /// Angular rate, rad/s, body frame.
-    pub gyr_rps: Vector3<T>,
-    /// Specific force, m/s², body frame.
-    pub acc_mps2: Vector3<T>,
-}
-
-impl<T: Real> ImuReading<T> {
-    /// The reading at `t` between `self` and `next`, linearly interpolated (Shelley 2014 Sec. 7.2.2).
-    pub fn interpolate(&self, next: &Self, t_s: T) -> Self {
-        let span = next.t_s - self.t_s;
-        let s = if span > T::zero() { ((t_s - self.t_s) / span).max(T::zero()).min(T::one()) } else { T::one() };
-        ImuReading {
-            t_s,
-            gyr_rps: self.gyr_rps + (next.gyr_rps - self.gyr_rps) * s,
-            acc_mps2: self.acc_mps2 + (next.acc_mps2 - self.acc_mps2) * s,
-        }
-    }
-}
-
-/// Continuous noise densities of the IMU (SI).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ImuNoiseDensities<T> {
-    /// Gyro white noise, rad/s/√Hz.
-    pub gyro: T,
-    /// Accelerometer white noise, m/s²/√Hz.
-    pub accel: T,
-    /// Gyro bias random walk, rad/s²/√Hz.
-    pub gyro_walk: T,
-    /// Accelerometer bias random walk, m/s³/√Hz.
-    pub accel_walk: T,
 }
 
 /// `dq/dt = ½·q ⊗ (0, ω)`, as a quaternion.
@@ -81,26 +46,26 @@ fn q_dot<T: Real>(q: &Quaternion<T>, omega: &Vector3<T>) -> Quaternion<T> {
 /// [`propagate_mean`] is the state alone, for a caller that linearises elsewhere (first estimates).
 pub fn propagate<T: Real>(
     state: &ImuState<T>,
-    a: &ImuReading<T>,
-    b: &ImuReading<T>,
+    a: &ImuSample<T>,
+    b: &ImuSample<T>,
     g_world: &Vector3<T>,
 ) -> (ImuState<T>, Matrix15<T>) {
     let next = propagate_mean(state, a, b, g_world);
-    let acc_b = b.acc_mps2 - state.accel_bias_mps2;
-    let phi = transition(&FirstEstimate::of(state), &next, &acc_b, b.t_s - a.t_s, g_world);
+    let acc_b = b.acc_body_mps2 - state.accel_bias_mps2;
+    let phi = transition(&FirstEstimate::of(state), &next, &acc_b, duration_s(a.t_ns, b.t_ns), g_world);
     (next, phi)
 }
 
 /// The state after one step of [`propagate`], without the transition.
 pub fn propagate_mean<T: Real>(
     state: &ImuState<T>,
-    a: &ImuReading<T>,
-    b: &ImuReading<T>,
+    a: &ImuSample<T>,
+    b: &ImuSample<T>,
     g_world: &Vector3<T>,
 ) -> ImuState<T> {
-    let dt = b.t_s - a.t_s;
+    let dt: T = duration_s(a.t_ns, b.t_ns);
     let half = c::<T>(0.5);
-    let (w_a, w_b) = (a.gyr_rps - state.gyro_bias_rps, b.gyr_rps - state.gyro_bias_rps);
+    let (w_a, w_b) = (a.gyr_body_rps - state.gyro_bias_rps, b.gyr_body_rps - state.gyro_bias_rps);
     let w_m = (w_a + w_b) * half;
     // RK4 of the relative rotation from the body at a.
     let q0 = Quaternion::identity();
@@ -111,12 +76,12 @@ pub fn propagate_mean<T: Real>(
     let dq = UnitQuaternion::new_normalize(q0 + (k1 + k2 * c::<T>(2.0) + k3 * c::<T>(2.0) + k4) * (dt / c::<T>(6.0)));
     let r_a = state.world_from_body.to_rotation_matrix().into_inner();
     let q_b = UnitQuaternion::new_normalize((state.world_from_body * dq).into_inner());
-    let (acc_a, acc_b) = (a.acc_mps2 - state.accel_bias_mps2, b.acc_mps2 - state.accel_bias_mps2);
+    let (acc_a, acc_b) = (a.acc_body_mps2 - state.accel_bias_mps2, b.acc_body_mps2 - state.accel_bias_mps2);
     let dr = dq.to_rotation_matrix().into_inner();
     let s = (dr * acc_b + acc_a) * (dt * half);
     let y = s * (dt * half);
     ImuState {
-        t_s: b.t_s,
+        t_ns: b.t_ns,
         world_from_body: q_b,
         pos_world_m: state.pos_world_m + state.vel_world_mps * dt + r_a * y + g_world * (dt * dt * half),
         vel_world_mps: state.vel_world_mps + r_a * s + g_world * dt,
@@ -187,13 +152,13 @@ pub fn transition<T: Real>(
 
 /// The discrete process noise of one step, `Q_d = Δt/2·(Φ·N_c·Φᵀ + N_c)` (Eq. (6.44) with its parentheses
 /// restored), `N_c = diag(σ_g²I, 0, σ_a²I, σ_wg²I, σ_wa²I)` (6.41)–(6.42).
-pub fn process_noise<T: Real>(phi: &Matrix15<T>, noise: &ImuNoiseDensities<T>, dt: T) -> Matrix15<T> {
+pub fn process_noise<T: Real>(phi: &Matrix15<T>, noise: &ImuNoise<T>, dt: T) -> Matrix15<T> {
     let mut n = Matrix15::zeros();
     for i in 0..3 {
-        n[(i, i)] = noise.gyro * noise.gyro;
-        n[(6 + i, 6 + i)] = noise.accel * noise.accel;
-        n[(9 + i, 9 + i)] = noise.gyro_walk * noise.gyro_walk;
-        n[(12 + i, 12 + i)] = noise.accel_walk * noise.accel_walk;
+        n[(i, i)] = noise.gyro_noise_density * noise.gyro_noise_density;
+        n[(6 + i, 6 + i)] = noise.accel_noise_density * noise.accel_noise_density;
+        n[(9 + i, 9 + i)] = noise.gyro_random_walk * noise.gyro_random_walk;
+        n[(12 + i, 12 + i)] = noise.accel_random_walk * noise.accel_random_walk;
     }
     let q = (phi * n * phi.transpose() + n) * (dt * c::<T>(0.5));
     (q + q.transpose()) * c::<T>(0.5)

@@ -13,7 +13,9 @@ use nalgebra::{Isometry3, Matrix4, Quaternion, Translation3, UnitQuaternion, Vec
 use serde::Deserialize;
 
 use crate::camera::PinholeRadTan;
+use crate::imu::{parse_seconds_as_ns, ImuNoise, ImuSample};
 use crate::lie::se3::pose_from_matrix;
+use crate::msckf::vio::{FeatureObservation, Frame};
 
 /// Header of `imu.csv`.
 pub const IMU_HEADER: &str = "t_s,gx,gy,gz,ax,ay,az";
@@ -48,48 +50,37 @@ fn error(path: &Path, line: Option<usize>, message: impl Into<String>) -> FileEr
     FileError { path: path.to_path_buf(), line, message: message.into() }
 }
 
-/// One IMU sample.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ImuRow {
-    /// Time, s (IMU clock).
-    pub t_s: f64,
-    /// Angular rate, rad/s, IMU frame.
-    pub gyr_rps: Vector3<f64>,
-    /// Specific force, m/s², IMU frame.
-    pub acc_mps2: Vector3<f64>,
-}
-
-/// One observation of a feature in an image.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Observation {
-    /// Identifier of the feature (of its track).
-    pub feature_id: u64,
-    /// Distorted pixel coordinates `(u, v)`.
-    pub uv_px: Vector2<f64>,
-}
-
-/// The observations of one image.
+/// The observations of one image, as a file holds them.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Frame {
-    /// Time of the image, s (camera clock).
-    pub t_cam_s: f64,
+pub struct FrameRecord {
+    /// Time of the image, ns (camera clock).
+    pub t_cam_ns: i64,
     /// Its observations, in file order.
-    pub observations: Vec<Observation>,
+    pub observations: Vec<FeatureObservation<f64>>,
 }
 
-/// IMU noise densities of `camera.yaml`'s `imu:` map (continuous time, SI).
+impl FrameRecord {
+    /// The image as the estimator takes it.
+    pub fn as_frame(&self) -> Frame<'_, f64> {
+        Frame { t_cam_ns: self.t_cam_ns, observations: &self.observations }
+    }
+}
+
+/// `camera.yaml`'s `imu:` map (continuous time, SI).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-pub struct ImuNoise {
-    /// Gyro white noise, rad/s/√Hz.
-    pub gyro_noise_density: f64,
-    /// Accelerometer white noise, m/s²/√Hz.
-    pub accel_noise_density: f64,
-    /// Gyro bias random walk, rad/s²/√Hz.
-    pub gyro_random_walk: f64,
-    /// Accelerometer bias random walk, m/s³/√Hz.
-    pub accel_random_walk: f64,
-    /// Gravity magnitude, m/s².
-    pub gravity_mps2: f64,
+struct ImuYaml {
+    gyro_noise_density: f64,
+    accel_noise_density: f64,
+    gyro_random_walk: f64,
+    accel_random_walk: f64,
+    gravity_mps2: f64,
+}
+
+/// Seconds with nine decimals, exactly, for a time in ns.
+pub fn format_ns_as_seconds(t_ns: i64) -> String {
+    let sign = if t_ns < 0 { "-" } else { "" };
+    let a = t_ns.unsigned_abs();
+    format!("{sign}{}.{:09}", a / 1_000_000_000, a % 1_000_000_000)
 }
 
 /// The contents of `camera.yaml`.
@@ -107,8 +98,10 @@ pub struct CameraConfig {
     pub time_offset_s: f64,
     /// Standard deviation of the pixel noise, pixels.
     pub pixel_noise_px: f64,
-    /// IMU noise densities and gravity.
-    pub imu: ImuNoise,
+    /// IMU noise densities.
+    pub imu: ImuNoise<f64>,
+    /// Gravity magnitude, m/s².
+    pub gravity_mps2: f64,
 }
 
 #[derive(Deserialize)]
@@ -121,14 +114,14 @@ struct CameraYaml {
     t_imu_cam: Vec<f64>,
     time_offset_s: f64,
     pixel_noise_px: f64,
-    imu: ImuNoise,
+    imu: ImuYaml,
 }
 
 /// One row of `groundtruth.csv` (or `estimate.csv`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GroundTruthRow {
-    /// Time, s (IMU clock).
-    pub t_s: f64,
+    /// Time, ns (IMU clock).
+    pub t_ns: i64,
     /// Body (IMU) pose in the world frame.
     pub world_from_body: Isometry3<f64>,
     /// Body velocity in the world frame, m/s.
@@ -143,9 +136,9 @@ pub struct GroundTruthRow {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Dataset {
     /// `imu.csv`.
-    pub imu: Vec<ImuRow>,
+    pub imu: Vec<ImuSample<f64>>,
     /// `features.csv`, one entry per image.
-    pub frames: Vec<Frame>,
+    pub frames: Vec<FrameRecord>,
     /// `camera.yaml`.
     pub camera: CameraConfig,
     /// `groundtruth.csv`, when the folder has one.
@@ -197,24 +190,28 @@ fn number(field: &str, name: &str) -> Result<f64, String> {
     }
 }
 
+fn time_ns(field: &str) -> Result<i64, String> {
+    parse_seconds_as_ns(field).ok_or_else(|| format!("t_s = `{field}` is not a finite time in seconds"))
+}
+
 fn vec3(fields: &[&str], names: [&str; 3]) -> Result<Vector3<f64>, String> {
     Ok(Vector3::new(number(fields[0], names[0])?, number(fields[1], names[1])?, number(fields[2], names[2])?))
 }
 
 /// Reads `imu.csv`: times strictly increasing.
-pub fn read_imu(path: &Path) -> Result<Vec<ImuRow>, FileError> {
-    let mut out: Vec<ImuRow> = Vec::new();
+pub fn read_imu(path: &Path) -> Result<Vec<ImuSample<f64>>, FileError> {
+    let mut out: Vec<ImuSample<f64>> = Vec::new();
     read_csv(path, IMU_HEADER, |_, f| {
-        let t_s = number(f[0], "t_s")?;
+        let t_ns = time_ns(f[0])?;
         if let Some(last) = out.last() {
-            if t_s <= last.t_s {
-                return Err(format!("t_s = {t_s} does not increase (previous {})", last.t_s));
+            if t_ns <= last.t_ns {
+                return Err(format!("t_s = {} does not increase (previous {})", f[0], format_ns_as_seconds(last.t_ns)));
             }
         }
-        out.push(ImuRow {
-            t_s,
-            gyr_rps: vec3(&f[1..4], ["gx", "gy", "gz"])?,
-            acc_mps2: vec3(&f[4..7], ["ax", "ay", "az"])?,
+        out.push(ImuSample {
+            t_ns,
+            gyr_body_rps: vec3(&f[1..4], ["gx", "gy", "gz"])?,
+            acc_body_mps2: vec3(&f[4..7], ["ax", "ay", "az"])?,
         });
         Ok(())
     })?;
@@ -226,30 +223,34 @@ pub fn read_imu(path: &Path) -> Result<Vec<ImuRow>, FileError> {
 
 /// Reads `features.csv`: rows grouped by image time, images in increasing time, each feature once per image,
 /// pixel coordinates finite.
-pub fn read_features(path: &Path) -> Result<Vec<Frame>, FileError> {
-    let mut frames: Vec<Frame> = Vec::new();
+pub fn read_features(path: &Path) -> Result<Vec<FrameRecord>, FileError> {
+    let mut frames: Vec<FrameRecord> = Vec::new();
     let mut seen: HashSet<u64> = HashSet::new();
     read_csv(path, FEATURES_HEADER, |_, f| {
-        let t = number(f[0], "t_s")?;
+        let t = time_ns(f[0])?;
         let id: u64 = f[1].parse().map_err(|_| format!("feature_id = `{}` is not a non-negative integer", f[1]))?;
         let uv = Vector2::new(number(f[2], "u")?, number(f[3], "v")?);
         match frames.last_mut() {
-            Some(frame) if frame.t_cam_s == t => {
+            Some(frame) if frame.t_cam_ns == t => {
                 if !seen.insert(id) {
-                    return Err(format!("feature {id} appears twice in the image at t_s = {t}"));
+                    return Err(format!("feature {id} appears twice in the image at t_s = {}", f[0]));
                 }
-                frame.observations.push(Observation { feature_id: id, uv_px: uv });
+                frame.observations.push(FeatureObservation { feature_id: id, uv_px: uv });
             }
-            Some(frame) if t < frame.t_cam_s => {
+            Some(frame) if t < frame.t_cam_ns => {
                 return Err(format!(
-                    "t_s = {t} is earlier than the previous image ({}); rows must be grouped by image in time order",
-                    frame.t_cam_s
+                    "t_s = {} is earlier than the previous image ({}); rows must be grouped by image in time order",
+                    f[0],
+                    format_ns_as_seconds(frame.t_cam_ns)
                 ));
             }
             _ => {
                 seen.clear();
                 seen.insert(id);
-                frames.push(Frame { t_cam_s: t, observations: vec![Observation { feature_id: id, uv_px: uv }] });
+                frames.push(FrameRecord {
+                    t_cam_ns: t,
+                    observations: vec![FeatureObservation { feature_id: id, uv_px: uv }],
+                });
             }
         }
         Ok(())
@@ -308,7 +309,13 @@ pub fn read_camera(path: &Path) -> Result<CameraConfig, FileError> {
         imu_from_cam,
         time_offset_s: y.time_offset_s,
         pixel_noise_px: y.pixel_noise_px,
-        imu: y.imu,
+        imu: ImuNoise {
+            gyro_noise_density: n.gyro_noise_density,
+            accel_noise_density: n.accel_noise_density,
+            gyro_random_walk: n.gyro_random_walk,
+            accel_random_walk: n.accel_random_walk,
+        },
+        gravity_mps2: n.gravity_mps2,
     })
 }
 
@@ -317,10 +324,10 @@ pub fn read_camera(path: &Path) -> Result<CameraConfig, FileError> {
 pub fn read_groundtruth(path: &Path) -> Result<Vec<GroundTruthRow>, FileError> {
     let mut out: Vec<GroundTruthRow> = Vec::new();
     read_csv(path, GROUNDTRUTH_HEADER, |_, f| {
-        let t_s = number(f[0], "t_s")?;
+        let t_ns = time_ns(f[0])?;
         if let Some(last) = out.last() {
-            if t_s <= last.t_s {
-                return Err(format!("t_s = {t_s} does not increase (previous {})", last.t_s));
+            if t_ns <= last.t_ns {
+                return Err(format!("t_s = {} does not increase (previous {})", f[0], format_ns_as_seconds(last.t_ns)));
             }
         }
         let p = vec3(&f[1..4], ["px", "py", "pz"])?;
@@ -329,7 +336,7 @@ pub fn read_groundtruth(path: &Path) -> Result<Vec<GroundTruthRow>, FileError> {
             return Err(format!("quaternion norm {} is not 1", q.norm()));
         }
         out.push(GroundTruthRow {
-            t_s,
+            t_ns,
             world_from_body: Isometry3::from_parts(Translation3::from(p), UnitQuaternion::new_normalize(q)),
             vel_world_mps: vec3(&f[8..11], ["vx", "vy", "vz"])?,
             gyro_bias_rps: vec3(&f[11..14], ["bgx", "bgy", "bgz"])?,
@@ -381,13 +388,13 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> FileError + '_ {
 }
 
 /// Writes `imu.csv` (shortest round-trip decimal for every number).
-pub fn write_imu(path: &Path, rows: &[ImuRow]) -> Result<(), FileError> {
+pub fn write_imu(path: &Path, rows: &[ImuSample<f64>]) -> Result<(), FileError> {
     let mut w = create(path)?;
     let run = |w: &mut BufWriter<File>| -> std::io::Result<()> {
         writeln!(w, "{IMU_HEADER}")?;
         for r in rows {
-            let (g, a) = (r.gyr_rps, r.acc_mps2);
-            writeln!(w, "{},{},{},{},{},{},{}", r.t_s, g.x, g.y, g.z, a.x, a.y, a.z)?;
+            let (g, a) = (r.gyr_body_rps, r.acc_body_mps2);
+            writeln!(w, "{},{},{},{},{},{},{}", format_ns_as_seconds(r.t_ns), g.x, g.y, g.z, a.x, a.y, a.z)?;
         }
         w.flush()
     };
@@ -395,13 +402,13 @@ pub fn write_imu(path: &Path, rows: &[ImuRow]) -> Result<(), FileError> {
 }
 
 /// Writes `features.csv`.
-pub fn write_features(path: &Path, frames: &[Frame]) -> Result<(), FileError> {
+pub fn write_features(path: &Path, frames: &[FrameRecord]) -> Result<(), FileError> {
     let mut w = create(path)?;
     let run = |w: &mut BufWriter<File>| -> std::io::Result<()> {
         writeln!(w, "{FEATURES_HEADER}")?;
         for f in frames {
             for o in &f.observations {
-                writeln!(w, "{},{},{},{}", f.t_cam_s, o.feature_id, o.uv_px.x, o.uv_px.y)?;
+                writeln!(w, "{},{},{},{}", format_ns_as_seconds(f.t_cam_ns), o.feature_id, o.uv_px.x, o.uv_px.y)?;
             }
         }
         w.flush()
@@ -444,7 +451,7 @@ pub fn write_camera(path: &Path, c: &CameraConfig) -> Result<(), FileError> {
         c.imu.accel_noise_density,
         c.imu.gyro_random_walk,
         c.imu.accel_random_walk,
-        c.imu.gravity_mps2
+        c.gravity_mps2
     );
     std::fs::write(path, text).map_err(io(path))
 }
@@ -461,7 +468,23 @@ pub fn write_groundtruth(path: &Path, rows: &[GroundTruthRow]) -> Result<(), Fil
             writeln!(
                 w,
                 "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                r.t_s, p.x, p.y, p.z, q.w, q.i, q.j, q.k, v.x, v.y, v.z, bg.x, bg.y, bg.z, ba.x, ba.y, ba.z
+                format_ns_as_seconds(r.t_ns),
+                p.x,
+                p.y,
+                p.z,
+                q.w,
+                q.i,
+                q.j,
+                q.k,
+                v.x,
+                v.y,
+                v.z,
+                bg.x,
+                bg.y,
+                bg.z,
+                ba.x,
+                ba.y,
+                ba.z
             )?;
         }
         w.flush()

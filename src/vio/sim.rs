@@ -23,10 +23,12 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use super::files::{CameraConfig, Dataset, Frame, GroundTruthRow, ImuNoise, ImuRow, Observation};
+use super::files::{CameraConfig, Dataset, FrameRecord, GroundTruthRow};
 use super::spline::{PoseSpline, TimedPose, TrajectoryError};
 use crate::camera::PinholeRadTan;
+use crate::imu::{duration_s, ns_from_s, ImuNoise, ImuSample};
 use crate::lie::se3::pose_from_matrix;
+use crate::msckf::vio::FeatureObservation;
 
 /// Settings of the simulator. [`SimConfig::default`] is the EuRoC set-up of the MSCKF issue.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -95,8 +97,8 @@ impl Default for SimConfig {
                     accel_noise_density: 2.0e-3,
                     gyro_random_walk: 1.9393e-5,
                     accel_random_walk: 3.0e-3,
-                    gravity_mps2: 9.81,
                 },
+                gravity_mps2: 9.81,
             },
             features_per_frame: 100,
             new_depth_m: (5.0, 7.0),
@@ -160,7 +162,14 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
     let (t_start, t_end) = spline.time_span();
     let cam = &config.camera;
     let noise = &cam.imu;
-    let g_world = Vector3::new(0.0, 0.0, -noise.gravity_mps2);
+    let g_world = Vector3::new(0.0, 0.0, -cam.gravity_mps2);
+    // Sample times are whole nanoseconds from the spline's start (rounded once), and the spline is evaluated there.
+    let t_start_ns =
+        ns_from_s(t_start).ok_or_else(|| SimError::Config("the trajectory's start time does not fit".into()))?;
+    let at = |k: usize, rate: f64| -> (i64, f64) {
+        let t_ns = t_start_ns + ns_from_s(k as f64 / rate).unwrap_or(i64::MAX / 2);
+        (t_ns, t_start + duration_s::<f64>(t_start_ns, t_ns))
+    };
 
     let stream = |k: u64| {
         let mut r = ChaCha8Rng::seed_from_u64(seed);
@@ -178,16 +187,16 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
     let mut groundtruth = Vec::with_capacity(n_imu);
     let (mut bg, mut ba) = (Vector3::zeros(), Vector3::zeros());
     for k in 0..n_imu {
-        let t = t_start + k as f64 / rate;
+        let (t_ns, t) = at(k, rate);
         let s = spline.evaluate(t);
         let specific = s.world_from_body.rotation.inverse() * (s.acc_world_mps2 - g_world);
-        imu.push(ImuRow {
-            t_s: t,
-            gyr_rps: s.omega_body_rps + bg + normal3(&mut rng_imu) * sg,
-            acc_mps2: specific + ba + normal3(&mut rng_imu) * sa,
+        imu.push(ImuSample {
+            t_ns,
+            gyr_body_rps: s.omega_body_rps + bg + normal3(&mut rng_imu) * sg,
+            acc_body_mps2: specific + ba + normal3(&mut rng_imu) * sa,
         });
         groundtruth.push(GroundTruthRow {
-            t_s: t,
+            t_ns,
             world_from_body: s.world_from_body,
             vel_world_mps: s.vel_world_mps,
             gyro_bias_rps: bg,
@@ -205,7 +214,7 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
     let mut frames = Vec::new();
     let n_cam = ((t_end - t_start) * config.camera_rate_hz).floor() as usize;
     for k in 0..n_cam {
-        let t_capture = t_start + k as f64 / config.camera_rate_hz;
+        let (t_capture_ns, t_capture) = at(k, config.camera_rate_hz);
         let world_from_cam = spline.evaluate(t_capture).world_from_body * cam.imu_from_cam;
         let cam_from_world = world_from_cam.inverse();
         let project = |p: &Vector3<f64>| -> Option<Vector2<f64>> {
@@ -260,10 +269,11 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
             .iter()
             .map(|(id, uv)| {
                 let n = Vector2::new(StandardNormal.sample(&mut rng_pix), StandardNormal.sample(&mut rng_pix));
-                Observation { feature_id: *id, uv_px: uv + n * cam.pixel_noise_px }
+                FeatureObservation { feature_id: *id, uv_px: uv + n * cam.pixel_noise_px }
             })
             .collect();
-        frames.push(Frame { t_cam_s: t_capture - cam.time_offset_s, observations });
+        let offset_ns = ns_from_s(cam.time_offset_s).unwrap_or(0);
+        frames.push(FrameRecord { t_cam_ns: t_capture_ns - offset_ns, observations });
     }
     Ok(Simulation { dataset: Dataset { imu, frames, camera: *cam, groundtruth: Some(groundtruth) }, landmarks, spline })
 }

@@ -14,7 +14,7 @@
 //!   firmware reads SysTick around every step and reports the mean; a calibration loop of known length checks the
 //!   scale. Counts, not seconds: repeatable for the same binary.
 //!
-//! Build with `--features msckf` to also run the MSCKF (f32, 8 clones) on 4 s of synthetic data; with
+//! Build with `--features msckf` to also run the MSCKF estimator (f32, 8 clones) on 6 s of simulated noisy data; with
 //! `--features axyb` to also run an AX = YB calibration (the global search, f32) and print its errors,
 //! stack and instruction count.
 //!
@@ -203,129 +203,182 @@ fn axyb_demo() {
     }
 }
 
-/// The MSCKF in f32 with a window of 8 clones (feature `msckf`): 4 s of exact IMU and 10 Hz pixels of 24 landmarks
-/// 4–6 m ahead, the body swaying sideways; prints the final errors, the filter's RAM, the deepest stack and the
-/// instructions per camera frame.
+/// The simulated VIO excerpt (`tests/data/vio_v1_01_excerpt`), written by `build.rs`.
+#[cfg(feature = "msckf")]
+static VIO_IMU: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/vio_imu.bin"));
+#[cfg(feature = "msckf")]
+static VIO_FRAMES: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/vio_frames.bin"));
+#[cfg(feature = "msckf")]
+static VIO_SETUP: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/vio_setup.bin"));
+
+#[cfg(feature = "msckf")]
+fn le_f32(b: &[u8]) -> f32 {
+    f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+}
+
+#[cfg(feature = "msckf")]
+fn le_i64(b: &[u8]) -> i64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[..8]);
+    i64::from_le_bytes(a)
+}
+
+/// The MSCKF estimator `Vio` in f32 with 8 clones (feature `msckf`), the same type and policy as the host's, on
+/// 6 s of simulated noisy EuRoC V1_01 (IMU 400 Hz, 10 Hz images of 100 features): prints the final estimate (the
+/// test command compares it with the host's f64 run of the same files), the tracks used, the RAM, the deepest
+/// stack and the instructions per camera frame.
 #[cfg(feature = "msckf")]
 fn msckf_demo() {
     use liefuse::camera::PinholeRadTan;
-    use liefuse::msckf::filter::{Msckf, MsckfConfig, TrackObservation, UpdateStats};
+    use liefuse::imu::{ImuNoise, ImuSample};
+    use liefuse::msckf::filter::{InitialStd, IterationConfig, MsckfConfig, UpdateStats};
     use liefuse::msckf::measurement::TriangulationConfig;
-    use liefuse::msckf::propagation::{ImuNoiseDensities, ImuReading, ImuState};
-    use liefuse::nalgebra::{ComplexField, Isometry3, Matrix3, Point3, Rotation3, Translation3, Vector2};
+    use liefuse::msckf::propagation::ImuState;
+    use liefuse::msckf::vio::{FeatureObservation, Frame, Vio, VioConfig, VioStart, ZeroVelocityConfig};
+    use liefuse::nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, Vector2};
 
     const N: usize = 8;
-    const LANDMARKS: usize = 24;
-    // Body: identity rotation, p(t) = (0.2 sin 1.3t, 0.3 sin t, 0.1 sin 0.7t).
-    let pos = |t: f32| Vector3::new(0.2 * (1.3 * t).sin(), 0.3 * t.sin(), 0.1 * (0.7 * t).sin());
-    let vel = |t: f32| Vector3::new(0.26 * (1.3 * t).cos(), 0.3 * t.cos(), 0.07 * (0.7 * t).cos());
-    let acc = |t: f32| Vector3::new(-0.338 * (1.3 * t).sin(), -0.3 * t.sin(), -0.049 * (0.7 * t).sin());
-    // Camera looking along body x (camera x right = body −y, y down = body −z, z forward = body x).
-    let r_bc = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
-    let imu_from_cam = Isometry3::from_parts(
-        Translation3::new(0.05, 0.0, 0.02),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r_bc)),
-    );
-    let camera =
-        PinholeRadTan { fx: 450.0f32, fy: 450.0, cx: 376.0, cy: 240.0, distortion: [-0.28, 0.07, 0.0002, 0.00002] };
-    let mut landmarks = [Vector3::zeros(); LANDMARKS];
-    for (i, l) in landmarks.iter_mut().enumerate() {
-        let (a, b) = ((i % 6) as f32, (i / 6) as f32);
-        *l = Vector3::new(4.0 + 0.4 * ((i * 7) % 5) as f32, -1.5 + 0.6 * a, -0.9 + 0.6 * b);
+    const D: usize = 70;
+    const M: usize = 256;
+    let t0_ns = le_i64(VIO_SETUP);
+    let mut setup = [0.0f32; 47];
+    for (v, b) in setup.iter_mut().zip(VIO_SETUP[8..].chunks_exact(4)) {
+        *v = le_f32(b);
     }
-    let config = MsckfConfig {
-        imu_noise: ImuNoiseDensities { gyro: 1.7e-4, accel: 2.0e-3, gyro_walk: 2.0e-5, accel_walk: 3.0e-3 },
-        gravity_mps2: 9.81,
-        pixel_noise_px: 1.0,
-        estimate_extrinsics: true,
-        estimate_time_offset: true,
-        chi2_gate: true,
-        triangulation: TriangulationConfig::default(),
-        first_estimate_jacobians: true,
+    let v3 = |i: usize| Vector3::new(setup[i], setup[i + 1], setup[i + 2]);
+    let imu = ImuState {
+        t_ns: t0_ns,
+        pos_world_m: v3(0),
+        world_from_body: UnitQuaternion::new_normalize(Quaternion::new(setup[3], setup[4], setup[5], setup[6])),
+        vel_world_mps: v3(7),
+        gyro_bias_rps: v3(10),
+        accel_bias_mps2: v3(13),
     };
-    let reading =
-        |t: f32| ImuReading { t_s: t, gyr_rps: Vector3::zeros(), acc_mps2: acc(t) + Vector3::new(0.0, 0.0, 9.81) };
-    let initial = ImuState {
-        t_s: 0.0,
-        world_from_body: UnitQuaternion::identity(),
-        pos_world_m: pos(0.0),
-        vel_world_mps: vel(0.0),
-        gyro_bias_rps: Vector3::zeros(),
-        accel_bias_mps2: Vector3::zeros(),
+    let camera = PinholeRadTan {
+        fx: setup[16],
+        fy: setup[17],
+        cx: setup[18],
+        cy: setup[19],
+        distortion: [setup[20], setup[21], setup[22], setup[23]],
     };
-    let std = [0.017, 0.05, 0.01, 0.002, 0.02, 0.005, 0.005, 0.005];
-    let Some(filter) = cortex_m::singleton!(: Option<Msckf<f32, N, 70>> =
-        Msckf::new(config, camera, imu_from_cam, 0.0, initial, reading(0.0), std).ok())
-    else {
+    let t = &setup[24..40];
+    let rotation = Matrix3::new(t[0], t[1], t[2], t[4], t[5], t[6], t[8], t[9], t[10]);
+    let imu_from_cam = Isometry3::from_parts(
+        Translation3::new(t[3], t[7], t[11]),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rotation)),
+    );
+    let config = VioConfig {
+        msckf: MsckfConfig {
+            imu_noise: ImuNoise {
+                gyro_noise_density: setup[42],
+                accel_noise_density: setup[43],
+                gyro_random_walk: setup[44],
+                accel_random_walk: setup[45],
+            },
+            gravity_mps2: setup[46],
+            pixel_noise_px: setup[41],
+            estimate_extrinsics: true,
+            estimate_time_offset: true,
+            chi2_gate: true,
+            triangulation: TriangulationConfig::default(),
+            first_estimate_jacobians: true,
+        },
+        camera,
+        initial_std: InitialStd::openvins_sim(),
+        window: N - 1,
+        min_track_length: 3,
+        iteration: IterationConfig::default(),
+        zero_velocity: Some(ZeroVelocityConfig::default()),
+        first_update_clones: None,
+        max_tracks_per_update: None,
+    };
+    let start = VioStart { imu, imu_from_cam, time_offset_s: setup[40] };
+    let Some(vio) = cortex_m::singleton!(: Option<Vio<f32, N, D, M>> = Vio::new(config, &start).ok()) else {
         fail("singleton taken twice");
     };
-    let Some(filter) = filter.as_mut() else { fail("MSCKF configuration rejected") };
-    let mut tracks = [[TrackObservation { clone_id: 0, uv_px: Vector2::zeros() }; N]; LANDMARKS];
-    let mut lengths = [0usize; LANDMARKS];
-    let mut rows = [0.0f32; 2 * N * (70 + 3)];
-    let mut res = [0.0f32; 2 * N];
+    let Some(vio) = vio.as_mut() else { fail("MSCKF configuration rejected") };
+    let sample = |i: usize| {
+        let r = &VIO_IMU[i * 32..(i + 1) * 32];
+        let f = |k: usize| le_f32(&r[8 + 4 * k..]);
+        ImuSample {
+            t_ns: le_i64(r),
+            gyr_body_rps: Vector3::new(f(0), f(1), f(2)),
+            acc_body_mps2: Vector3::new(f(3), f(4), f(5)),
+        }
+    };
+    let n_imu = VIO_IMU.len() / 32;
+    let mut next = 0;
+    let mut latest_ns: Option<i64> = None;
+    let mut observations = [FeatureObservation { feature_id: 0, uv_px: Vector2::zeros() }; 128];
     let mut stats = UpdateStats::default();
+    let (mut frames, mut dropped) = (0u32, 0usize);
     let (bottom, top) = paint_stack();
     let mut ticks = 0u64;
-    let frames = 40u32;
-    for frame in 1..=frames {
-        for k in 1..=20u32 {
-            let t = ((frame - 1) * 20 + k) as f32 * 0.005;
-            if filter.propagate(&reading(t)).is_err() {
-                fail("MSCKF propagation refused a reading");
-            }
+    let mut at = 0;
+    while at + 12 <= VIO_FRAMES.len() {
+        let t_cam_ns = le_i64(&VIO_FRAMES[at..]);
+        let n = u32::from_le_bytes([VIO_FRAMES[at + 8], VIO_FRAMES[at + 9], VIO_FRAMES[at + 10], VIO_FRAMES[at + 11]]);
+        let n = n as usize;
+        at += 12;
+        if n > observations.len() {
+            fail("an image with more than 128 features");
         }
-        let t = frame as f32 * 0.1;
+        for (k, o) in observations.iter_mut().take(n).enumerate() {
+            let r = &VIO_FRAMES[at + 12 * k..];
+            o.feature_id = u64::from(u32::from_le_bytes([r[0], r[1], r[2], r[3]]));
+            o.uv_px = Vector2::new(le_f32(&r[4..]), le_f32(&r[8..]));
+        }
+        at += 12 * n;
+        // As the host's runner: skip an image that is not after the estimate, feed the IMU through the first
+        // sample after it, stop when the IMU ends.
+        let t_img = vio.image_time_ns(t_cam_ns);
+        if t_img <= vio.imu_state().t_ns {
+            continue;
+        }
+        while next < n_imu && latest_ns.is_none_or(|l| l <= t_img) {
+            if vio.propagate(&sample(next)).is_err() {
+                fail("MSCKF refused an IMU sample");
+            }
+            latest_ns = Some(sample(next).t_ns);
+            next += 1;
+        }
+        if latest_ns.is_none_or(|l| l <= t_img) {
+            break;
+        }
+        if vio.propagate_to_image(t_cam_ns).is_err() {
+            fail("MSCKF could not propagate to an image");
+        }
         let start = SYST::get_current();
-        if filter.clone_count() == N {
-            // Tracks that include the oldest clone are used (and restart), then the oldest clone goes.
-            let oldest = filter.clones().next().map_or(0, |c| c.id);
-            filter.begin_update();
-            for i in 0..LANDMARKS {
-                if lengths[i] > 0 && tracks[i][0].clone_id == oldest {
-                    if lengths[i] >= 3
-                        && filter.add_track(&tracks[i][..lengths[i]], &mut stats, &mut rows, &mut res).is_err()
-                    {
-                        fail("MSCKF track refused");
-                    }
-                    lengths[i] = 0;
-                }
-            }
-            if filter.finish_update().is_err() {
-                fail("MSCKF update failed");
-            }
-            filter.marginalize_oldest();
-        }
-        if filter.augment(u64::from(frame)).is_err() {
-            fail("MSCKF window full");
-        }
-        let world_from_cam =
-            Isometry3::from_parts(Translation3::from(pos(t)), UnitQuaternion::identity()) * imu_from_cam;
-        for (i, l) in landmarks.iter().enumerate() {
-            let p_c = world_from_cam.inverse_transform_point(&Point3::from(*l)).coords;
-            if let Some(uv) = camera.project(&p_c) {
-                tracks[i][lengths[i]] = TrackObservation { clone_id: u64::from(frame), uv_px: uv };
-                lengths[i] += 1;
-            }
-        }
+        let report = match vio.update_frame(&Frame { t_cam_ns, observations: &observations[..n] }) {
+            Ok(r) => r,
+            Err(_) => fail("MSCKF refused an image"),
+        };
         ticks += u64::from(ticks_between(start, SYST::get_current()));
+        stats.tracks += report.stats.tracks;
+        stats.used += report.stats.used;
+        dropped += report.observations_dropped;
+        frames += 1;
     }
     let stack = stack_used(bottom, top);
-    let s = filter.imu_state();
-    let t_end = frames as f32 * 0.1;
-    let e_p = (s.pos_world_m - pos(t_end)).norm();
-    let e_r = s.world_from_body.angle();
-    hprintln!("msckf position error {} m, orientation error {} rad after {} frames", e_p, e_r, frames);
-    hprintln!("msckf tracks used {} of {}", stats.used, stats.tracks);
-    hprintln!("msckf RAM {} bytes", core::mem::size_of::<Msckf<f32, N, 70>>());
+    let s = vio.imu_state();
+    let p = vio.filter().imu_covariance();
+    let sigma = (p[(3, 3)] + p[(4, 4)] + p[(5, 5)]).sqrt();
+    let q = s.world_from_body.quaternion();
+    hprintln!("msckf frames {}", frames);
+    hprintln!("msckf final t_ns {}", s.t_ns);
+    hprintln!("msckf final position {} {} {}", s.pos_world_m.x, s.pos_world_m.y, s.pos_world_m.z);
+    hprintln!("msckf final world_from_body {} {} {} {}", q.w, q.i, q.j, q.k);
+    hprintln!("msckf position sigma {}", sigma);
+    hprintln!("msckf tracks used {} of {}, observations dropped {}", stats.used, stats.tracks, dropped);
+    hprintln!("msckf RAM {} bytes", core::mem::size_of::<Vio<f32, N, D, M>>());
     hprintln!("msckf deepest stack {} bytes", stack);
-    hprintln!("msckf instructions per frame {}", ticks * u64::from(INSTRUCTIONS_PER_TICK) / u64::from(frames));
-    // The data are exact: every track must pass the triangulation and the gate (a no_std arithmetic fault that
-    // rejects tracks leaves the pose accurate, since the IMU alone is exact too).
-    if e_p < 0.05 && e_r < 0.01 && stats.used == stats.tracks && stats.tracks == 96 {
+    hprintln!("msckf instructions per frame {}", ticks * u64::from(INSTRUCTIONS_PER_TICK) / u64::from(frames.max(1)));
+    // The pose is checked against the host's f64 run by the test command; here that the run went through and
+    // used its tracks as the host does (over 85% used, the gate and the triangulation taking the rest).
+    if frames >= 50 && dropped == 0 && stats.used * 100 > 85 * stats.tracks && stats.tracks > 0 {
         hprintln!("msckf OK");
     } else {
-        fail("MSCKF result out of tolerance");
+        fail("MSCKF run incomplete");
     }
 }
 

@@ -1,0 +1,102 @@
+//! QR compression of the stacked measurement (Shelley 2014 Eqs. (6.87)–(6.92)), done as rows arrive so that the
+//! stack is never stored.
+
+use super::filter::Msckf;
+use crate::Real;
+
+impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
+    /// Adds linearised measurement rows `r = H·x̃ + n` (`h` row-major, `r.len()` rows of `dim` entries, noise
+    /// `σ²I`) to the compressed system of the current update. On a later pass of an iterated update,
+    /// `r = z − h(x_i)` at the current estimate and `H` there, as for [`Msckf::add_track`].
+    pub fn add_rows(&mut self, h: &[T], r: &[T]) {
+        let dim = self.dim();
+        let rows = r.len().min(h.len() / dim.max(1));
+        let mut start = 0;
+        while start < rows {
+            let p = (rows - start).min(D);
+            let mut res = [T::zero(); D];
+            for i in 0..p {
+                let src = &h[(start + i) * dim..(start + i + 1) * dim];
+                self.ws.work_c.as_mut_slice()[i * D..i * D + dim].copy_from_slice(src);
+                res[i] = r[start + i];
+            }
+            self.add_block_about_prior(&mut res[..p]);
+            start += p;
+        }
+    }
+
+    /// [`Msckf::add_block`] for residuals `r = z − h(x_i)` taken at the current estimate: on a later pass of an
+    /// iterated update they become `r̃ = r + H·(x_i ⊖ x̂)`, about the prior (the offset is zero on the first pass).
+    pub(super) fn add_block_about_prior(&mut self, r: &mut [T]) {
+        if self.ws.iteration > 0 {
+            let dim = self.dim();
+            for (i, ri) in r.iter_mut().enumerate() {
+                let row = &self.ws.work_c.as_slice()[i * D..i * D + dim];
+                *ri = row.iter().zip(&self.ws.offset.as_slice()[..dim]).fold(*ri, |acc, (h, o)| acc + *h * *o);
+            }
+        }
+        self.add_block(r);
+    }
+
+    /// Adds the rows `A·x̃ = r` (`p = r.len()` rows, row `i` held in column `i` of `work_c`, its `dim` entries
+    /// contiguous; used as scratch) to the compressed system (QR compression, Eqs. (6.87)–(6.92), done as rows
+    /// arrive so that the stack is never stored). The system is an upper-triangular `dim × dim` matrix `R` (row
+    /// `k` stored as column `k` of `comp_h`) whose empty rows have a zero diagonal. Column by column, a Householder
+    /// reflection of `[R_kk; A_·k]` zeroes the new rows' entries and is applied to the rest of row `k` of `R`, of
+    /// `A` and to the residuals: one square root per column and block (Givens rotations take one per row), and
+    /// every inner loop runs along a contiguous row. What the rows leave is `Q₂ᵀr`, which carries only noise and
+    /// is dropped.
+    pub(super) fn add_block(&mut self, r: &mut [T]) {
+        let dim = self.dim();
+        let p = r.len().min(D);
+        let mut v = [T::zero(); D];
+        let mut w = [T::zero(); D];
+        let a = self.ws.work_c.as_mut_slice();
+        let rmat = self.ws.comp_h.as_mut_slice();
+        for k in 0..dim {
+            let mut sigma = T::zero();
+            for (i, vi) in v.iter_mut().enumerate().take(p) {
+                *vi = a[i * D + k];
+                sigma += *vi * *vi;
+            }
+            if sigma == T::zero() {
+                continue;
+            }
+            // H = I − β·u·uᵀ with u = [x₀ − α; v] maps [x₀; v] to [α; 0], α = −sign(x₀)·‖[x₀; v]‖.
+            let rk = &mut rmat[k * D..k * D + dim];
+            let x0 = rk[k];
+            let norm = (x0 * x0 + sigma).sqrt();
+            let alpha = if x0 > T::zero() { -norm } else { norm };
+            let u0 = x0 - alpha;
+            let beta = T::one() / (norm * (norm + x0.abs()));
+            for (wj, rj) in w[k + 1..dim].iter_mut().zip(&rk[k + 1..]) {
+                *wj = u0 * *rj;
+            }
+            for (i, vi) in v.iter().enumerate().take(p) {
+                if *vi != T::zero() {
+                    for (wj, aj) in w[k + 1..dim].iter_mut().zip(&a[i * D + k + 1..i * D + dim]) {
+                        *wj += *vi * *aj;
+                    }
+                }
+            }
+            rk[k] = alpha;
+            for (wj, rj) in w[k + 1..dim].iter_mut().zip(rk[k + 1..].iter_mut()) {
+                *wj *= beta;
+                *rj -= u0 * *wj;
+            }
+            for (i, vi) in v.iter().enumerate().take(p) {
+                if *vi != T::zero() {
+                    a[i * D + k] = T::zero();
+                    for (aj, wj) in a[i * D + k + 1..i * D + dim].iter_mut().zip(&w[k + 1..dim]) {
+                        *aj -= *vi * *wj;
+                    }
+                }
+            }
+            let wr = beta * r.iter().zip(&v[..p]).fold(u0 * self.ws.comp_r[k], |acc, (ri, vi)| acc + *ri * *vi);
+            self.ws.comp_r[k] -= u0 * wr;
+            for (ri, vi) in r.iter_mut().zip(&v[..p]) {
+                *ri -= *vi * wr;
+            }
+        }
+    }
+}

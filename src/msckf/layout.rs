@@ -1,0 +1,103 @@
+//! The error-state layout of the MSCKF, named once: the IMU blocks, the optional calibration blocks and the clones
+//! (the order of the crate conventions, `[δθ, δp, δv, δb_g, δb_a, calibration…, clones…]`). Every offset in the
+//! filter comes from here; none is typed by hand.
+
+use core::ops::Range;
+
+/// Orientation error `δθ` (world frame, rad).
+pub const THETA: Range<usize> = 0..3;
+/// Position error `δp` (world frame, m).
+pub const POS: Range<usize> = 3..6;
+/// Velocity error `δv` (world frame, m/s).
+pub const VEL: Range<usize> = 6..9;
+/// Gyro-bias error `δb_g` (rad/s).
+pub const GYRO_BIAS: Range<usize> = 9..12;
+/// Accelerometer-bias error `δb_a` (m/s²).
+pub const ACCEL_BIAS: Range<usize> = 12..15;
+/// The IMU error state, `[δθ, δp, δv, δb_g, δb_a]`.
+pub const IMU: Range<usize> = 0..IMU_DIM;
+/// Entries of the IMU error state.
+pub const IMU_DIM: usize = 15;
+/// Entries of one clone, `(δθ_i, δp_i)`.
+pub const CLONE_DIM: usize = 6;
+/// Entries of all calibration blocks together: extrinsic rotation (3), translation (3), time offset (1).
+pub const CALIBRATION_DIM: usize = 7;
+
+/// The error-state dimension that `N` clones need with every block enabled: `22 + 6N`. A filter's capacity `D`
+/// must be at least this (checked at compile time).
+pub const fn max_dim(clones: usize) -> usize {
+    IMU_DIM + CALIBRATION_DIM + CLONE_DIM * clones
+}
+
+/// Compile-time check of a filter's capacity: evaluating `Capacity::<N, D>::OK` fails the build when
+/// `D < 22 + 6N`.
+pub struct Capacity<const N: usize, const D: usize>;
+
+impl<const N: usize, const D: usize> Capacity<N, D> {
+    /// Evaluated in the constructors.
+    pub const OK: () = assert!(D >= max_dim(N), "MSCKF capacity: D must be at least 22 + 6N");
+}
+
+/// Where each block of the error state lies, for the enabled calibration blocks. A disabled block has no entries,
+/// so enabling one is a configuration change.
+#[derive(Debug, Clone, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Layout {
+    /// Extrinsic rotation `δφ` (3), when estimated.
+    pub extrinsic_rotation: Option<Range<usize>>,
+    /// Extrinsic translation `δp_bc` (3), when estimated.
+    pub extrinsic_translation: Option<Range<usize>>,
+    /// Time offset `δt_d` (1), when estimated.
+    pub time_offset: Option<usize>,
+    /// First entry of the clones.
+    pub clones_start: usize,
+}
+
+impl Layout {
+    /// The layout for the enabled blocks, in the order extrinsic rotation, extrinsic translation, time offset.
+    pub const fn new(estimate_extrinsics: bool, estimate_time_offset: bool) -> Self {
+        let mut next = IMU_DIM;
+        let extrinsic_rotation = if estimate_extrinsics {
+            next += 3;
+            Some(next - 3..next)
+        } else {
+            None
+        };
+        let extrinsic_translation = if estimate_extrinsics {
+            next += 3;
+            Some(next - 3..next)
+        } else {
+            None
+        };
+        let time_offset = if estimate_time_offset {
+            next += 1;
+            Some(next - 1)
+        } else {
+            None
+        };
+        Layout { extrinsic_rotation, extrinsic_translation, time_offset, clones_start: next }
+    }
+
+    /// The entries of clone `i` (0 = oldest).
+    pub const fn clone_range(&self, i: usize) -> Range<usize> {
+        let at = self.clones_start + CLONE_DIM * i;
+        at..at + CLONE_DIM
+    }
+
+    /// The orientation entries of clone `i`.
+    pub const fn clone_theta(&self, i: usize) -> Range<usize> {
+        let at = self.clones_start + CLONE_DIM * i;
+        at..at + 3
+    }
+
+    /// The position entries of clone `i`.
+    pub const fn clone_pos(&self, i: usize) -> Range<usize> {
+        let at = self.clones_start + CLONE_DIM * i + 3;
+        at..at + 3
+    }
+
+    /// The active dimension with `clones` clones.
+    pub const fn dim(&self, clones: usize) -> usize {
+        self.clones_start + CLONE_DIM * clones
+    }
+}

@@ -1,0 +1,123 @@
+//! The MSCKF's state: its mean ([`Estimate`]: IMU state, camera–IMU calibration, clones) with the one box-plus and
+//! box-minus of the error-state layout, and the filter state ([`FilterState`]: mean, covariance, the last IMU
+//! sample and the first estimates) that a caller can read and restore exactly.
+
+use nalgebra::{Isometry3, SMatrix, UnitQuaternion, Vector3};
+
+use super::layout::{Layout, ACCEL_BIAS, GYRO_BIAS, POS, THETA, VEL};
+use super::propagation::{FirstEstimate, ImuState};
+use crate::imu::ImuSample;
+use crate::lie::so3;
+use crate::Real;
+
+/// A cloned IMU pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct ClonedPose<T: Real> {
+    /// Identifier given at augmentation (e.g. the frame index).
+    pub id: u64,
+    /// IMU-clock time of the clone (`t_cam + t_d`), ns.
+    pub t_ns: i64,
+    /// The IMU pose then (the current estimate).
+    pub world_from_body: Isometry3<T>,
+    /// The pose when it was cloned (its first estimate, for first-estimate Jacobians).
+    pub first_estimate: Isometry3<T>,
+}
+
+/// The mean of the MSCKF's state: everything the error state perturbs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate<T: Real, const N: usize> {
+    /// The IMU state.
+    pub imu: ImuState<T>,
+    /// The camera's pose in the IMU frame, `p_imu = imu_from_cam · p_cam`.
+    pub imu_from_cam: Isometry3<T>,
+    /// The time offset, s: `t_imu = t_cam + time_offset_s`.
+    pub time_offset_s: T,
+    /// The clones, oldest first; the first `n` are `Some`.
+    pub clones: [Option<ClonedPose<T>>; N],
+}
+
+fn v3<T: Real>(dx: &[T], at: usize) -> Vector3<T> {
+    Vector3::new(dx[at], dx[at + 1], dx[at + 2])
+}
+
+fn rotate<T: Real>(q: &UnitQuaternion<T>, dtheta: &Vector3<T>) -> UnitQuaternion<T> {
+    UnitQuaternion::new_normalize((so3::exp(dtheta) * q).into_inner())
+}
+
+impl<T: Real, const N: usize> Estimate<T, N> {
+    /// Box-plus, `x ← x ⊞ δx` (Shelley 2014 Eq. (6.97)): rotations `R ← Exp(δθ)·R` (world-frame error, crate
+    /// conventions), the rest additive; `dx` in the layout's order, for the first `n_clones` clones.
+    pub fn plus(&mut self, layout: &Layout, n_clones: usize, dx: &[T]) {
+        let imu = &mut self.imu;
+        imu.world_from_body = rotate(&imu.world_from_body, &v3(dx, THETA.start));
+        imu.pos_world_m += v3(dx, POS.start);
+        imu.vel_world_mps += v3(dx, VEL.start);
+        imu.gyro_bias_rps += v3(dx, GYRO_BIAS.start);
+        imu.accel_bias_mps2 += v3(dx, ACCEL_BIAS.start);
+        if let Some(r) = &layout.extrinsic_rotation {
+            self.imu_from_cam.rotation = rotate(&self.imu_from_cam.rotation, &v3(dx, r.start));
+        }
+        if let Some(r) = &layout.extrinsic_translation {
+            self.imu_from_cam.translation.vector += v3(dx, r.start);
+        }
+        if let Some(i) = layout.time_offset {
+            self.time_offset_s += dx[i];
+        }
+        for (k, clone) in self.clones.iter_mut().take(n_clones).enumerate() {
+            if let Some(cl) = clone.as_mut() {
+                cl.world_from_body.rotation =
+                    rotate(&cl.world_from_body.rotation, &v3(dx, layout.clone_theta(k).start));
+                cl.world_from_body.translation.vector += v3(dx, layout.clone_pos(k).start);
+            }
+        }
+    }
+
+    /// Box-minus, `out = self ⊟ other` (the inverse of [`Estimate::plus`]: `δθ = Log(R·R_otherᵀ)`), in the
+    /// layout's order for the first `n_clones` clones; entries of disabled blocks are left as they are.
+    pub fn minus(&self, other: &Self, layout: &Layout, n_clones: usize, out: &mut [T]) {
+        let rot = |a: &UnitQuaternion<T>, b: &UnitQuaternion<T>| so3::log(&(a * b.inverse()));
+        let mut put = |at: usize, v: Vector3<T>| out[at..at + 3].copy_from_slice(v.as_slice());
+        let (a, b) = (&self.imu, &other.imu);
+        put(THETA.start, rot(&a.world_from_body, &b.world_from_body));
+        put(POS.start, a.pos_world_m - b.pos_world_m);
+        put(VEL.start, a.vel_world_mps - b.vel_world_mps);
+        put(GYRO_BIAS.start, a.gyro_bias_rps - b.gyro_bias_rps);
+        put(ACCEL_BIAS.start, a.accel_bias_mps2 - b.accel_bias_mps2);
+        if let Some(r) = &layout.extrinsic_rotation {
+            put(r.start, rot(&self.imu_from_cam.rotation, &other.imu_from_cam.rotation));
+        }
+        if let Some(r) = &layout.extrinsic_translation {
+            put(r.start, self.imu_from_cam.translation.vector - other.imu_from_cam.translation.vector);
+        }
+        for k in 0..n_clones {
+            if let (Some(now), Some(then)) = (self.clones[k], other.clones[k]) {
+                put(layout.clone_theta(k).start, rot(&now.world_from_body.rotation, &then.world_from_body.rotation));
+                put(
+                    layout.clone_pos(k).start,
+                    now.world_from_body.translation.vector - then.world_from_body.translation.vector,
+                );
+            }
+        }
+        if let Some(i) = layout.time_offset {
+            out[i] = self.time_offset_s - other.time_offset_s;
+        }
+    }
+}
+
+/// Everything the MSCKF carries from one call to the next (its workspaces aside): read it with
+/// [`Msckf::state`](super::filter::Msckf::state) and restore it exactly with
+/// [`Msckf::set_state`](super::filter::Msckf::set_state).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FilterState<T: Real, const N: usize, const D: usize> {
+    /// The mean.
+    pub mean: Estimate<T, N>,
+    /// Clones in the window.
+    pub n_clones: usize,
+    /// The last IMU sample propagated through (`None` before the first).
+    pub last_sample: Option<ImuSample<T>>,
+    /// The propagated IMU values at the current time before any update (first-estimate Jacobians).
+    pub fej: FirstEstimate<T>,
+    /// The error-state covariance; its leading `dim × dim` block is used, the rest is zero.
+    pub cov: SMatrix<T, D, D>,
+}

@@ -1,0 +1,469 @@
+//! The MSCKF update (Shelley 2014 Secs. 6.5–6.6): feature tracks into the compressed system (triangulation,
+//! stacked Jacobians, null-space projection, χ² gate), the Kalman update in Joseph form, its iterated variant, and
+//! the zero-velocity update.
+
+use nalgebra::{Dyn, Isometry3, SMatrix, Vector2, Vector3};
+
+use super::chi2::{chi2_95, chi2_999};
+use super::filter::{Input, IterationConfig, Msckf, MsckfError, TrackObservation, UpdateStats};
+use super::layout::{GYRO_BIAS, VEL};
+use super::measurement::{nullspace_project, pixel_jacobians_first_estimate, triangulate};
+use crate::linalg::cholesky_in_place;
+use crate::{c, Real};
+
+impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
+    /// Starts a stacked update: clears the compressed system and keeps the current estimate as the prior mean.
+    /// Within an iterated update (after [`Msckf::finish_iteration`] returned `false`) it starts the next pass at
+    /// the new estimate: the tracks added then are re-triangulated and relinearised there, and their residuals
+    /// are taken about the prior, `r̃ = z − h(x_i) + H(x_i ⊖ x̂)` (the iterated EKF), without the χ² gate (the
+    /// caller passes the tracks the first pass used).
+    pub fn begin_update(&mut self) {
+        let dim = self.dim();
+        for i in 0..dim {
+            for j in 0..dim {
+                self.ws.comp_h[(i, j)] = T::zero();
+            }
+            self.ws.comp_r[i] = T::zero();
+        }
+        self.ws.offset.fill(T::zero());
+        match self.ws.prior {
+            None => {
+                self.ws.prior = Some(self.state.mean);
+                self.ws.iteration = 0;
+            }
+            Some(prior) => {
+                let n = self.state.n_clones;
+                self.state.mean.minus(&prior, &self.layout, n, &mut self.ws.offset.as_mut_slice()[..dim]);
+            }
+        }
+    }
+
+    /// The pass of the current update (0 for the first, or outside an update).
+    pub fn update_pass(&self) -> usize {
+        self.ws.iteration
+    }
+
+    /// Puts the estimate back to the prior mean (the covariance is only changed when an update completes).
+    pub(super) fn restore_prior_mean(&mut self) {
+        if let Some(p) = self.ws.prior {
+            self.state.mean = p;
+        }
+    }
+
+    /// Drops an unfinished update: the estimate returns to its prior mean. Propagation, augmentation and
+    /// marginalisation call it, so that an iterated update left half-way never leaves a moved mean with the
+    /// old covariance.
+    pub fn abandon_update(&mut self) {
+        if self.ws.prior.is_none() {
+            return;
+        }
+        if self.ws.iteration > 0 {
+            self.restore_prior_mean();
+        }
+        self.ws.prior = None;
+        self.ws.iteration = 0;
+        self.ws.offset.fill(T::zero());
+    }
+
+    /// Processes one feature track into the compressed system: triangulation, the stacked Jacobians (6.66)–(6.75),
+    /// the null-space projection (6.76)–(6.78) and the χ² gate (6.80) with the pixel noise. Returns whether it was
+    /// used; an observation of a clone that is not in the window is an error (nothing is added).
+    pub fn add_track(&mut self, track: &[TrackObservation<T>], stats: &mut UpdateStats) -> Result<bool, MsckfError> {
+        stats.tracks += 1;
+        let n = track.len();
+        let dim = self.dim();
+        let rows = 2 * n;
+        // (A track longer than the window cannot have one clone per observation.)
+        if n < 2 || n > N {
+            stats.not_triangulated += 1;
+            return Ok(false);
+        }
+        // Cameras of the observing clones.
+        let mut cams = [Isometry3::identity(); N];
+        let mut uvs = [Vector2::zeros(); N];
+        let mut index = [0usize; N];
+        for (k, o) in track.iter().enumerate() {
+            let unknown = MsckfError::UnknownClone { id: o.clone_id };
+            let i = self.clone_index(o.clone_id).ok_or(unknown)?;
+            index[k] = i;
+            let clone = self.state.mean.clones[i].as_ref().ok_or(unknown)?;
+            cams[k] = clone.world_from_body * self.state.mean.imu_from_cam;
+            uvs[k] = o.uv_px;
+        }
+        let Some(p_f) = triangulate(&self.camera, &cams[..n], &uvs[..n], &self.config.triangulation) else {
+            stats.not_triangulated += 1;
+            return Ok(false);
+        };
+        // rows·(dim + 3) ≤ 2N·(D + 3) ≤ D² and rows ≤ D, since D ≥ 22 + 6N.
+        let (h_f_buf, h_x_buf) = self.ws.rows.as_mut_slice()[..rows * (dim + 3)].split_at_mut(rows * 3);
+        h_x_buf.iter_mut().for_each(|v| *v = T::zero());
+        let mut h_f = nalgebra::MatrixViewMut::<T, Dyn, Dyn>::from_slice_generic(h_f_buf, Dyn(rows), Dyn(3));
+        let mut h_x = nalgebra::MatrixViewMut::<T, Dyn, Dyn>::from_slice_generic(h_x_buf, Dyn(rows), Dyn(dim));
+        let r = &mut self.ws.res.as_mut_slice()[..rows];
+        for (k, o) in track.iter().enumerate() {
+            let clone = self.state.mean.clones[index[k]].as_ref().ok_or(MsckfError::UnknownClone { id: o.clone_id })?;
+            let geometry =
+                if self.config.first_estimate_jacobians { &clone.first_estimate } else { &clone.world_from_body };
+            let Some(j) = pixel_jacobians_first_estimate(
+                &self.camera,
+                &clone.world_from_body,
+                geometry,
+                &self.state.mean.imu_from_cam,
+                &p_f,
+            ) else {
+                stats.not_triangulated += 1;
+                return Ok(false);
+            };
+            let e = o.uv_px - j.uv_px;
+            let col = self.layout.clone_range(index[k]).start;
+            for a in 0..2 {
+                let row = 2 * k + a;
+                r[row] = e[a];
+                for b in 0..3 {
+                    h_f[(row, b)] = j.d_feature[(a, b)];
+                    h_x[(row, col + b)] = j.d_theta[(a, b)];
+                    h_x[(row, col + 3 + b)] = j.d_pos[(a, b)];
+                    if let Some(er) = self.layout.extrinsic_rotation.as_ref().map(|r| r.start) {
+                        h_x[(row, er + b)] = j.d_rot_extrinsic[(a, b)];
+                    }
+                    if let Some(et) = self.layout.extrinsic_translation.as_ref().map(|r| r.start) {
+                        h_x[(row, et + b)] = j.d_pos_extrinsic[(a, b)];
+                    }
+                }
+            }
+        }
+        if !nullspace_project(&mut h_f, &mut h_x, r) {
+            stats.not_triangulated += 1;
+            return Ok(false);
+        }
+        let m = rows - 3;
+        // χ² gate: γ = r_oᵀ (H_o P H_oᵀ + σ²I)⁻¹ r_o with m degrees of freedom.
+        let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
+        if self.config.chi2_gate && self.ws.iteration == 0 {
+            // Only the q columns where H_o has an entry count (the track's clones and the extrinsics; never the
+            // IMU block): work_c = H_q (m × q), work_a[.., 0..m] = H_qᵀ, work_b = P_qq,
+            // work_a[.., m..2m] = X = P_qq·H_qᵀ (q × m), then work_b = S = H_q·X + σ²I (m × m).
+            let mut cols = [0usize; D];
+            let mut q = 0;
+            for j in 0..dim {
+                if (0..m).any(|i| h_x[(3 + i, j)] != T::zero()) {
+                    cols[q] = j;
+                    q += 1;
+                }
+            }
+            for (a, &j) in cols[..q].iter().enumerate() {
+                for i in 0..m {
+                    let v = h_x[(3 + i, j)];
+                    self.ws.work_c[(i, a)] = v;
+                    self.ws.work_a[(a, i)] = v;
+                }
+                for (b, &k) in cols[..q].iter().enumerate() {
+                    self.ws.work_b[(b, a)] = self.state.cov[(k, j)];
+                }
+            }
+            {
+                let (hqt, mut x) = self.ws.work_a.columns_range_pair_mut(0..m, m..2 * m);
+                let p = self.ws.work_b.view((0, 0), (q, q));
+                let hqt = hqt.rows(0, q);
+                let mut x = x.rows_mut(0, q);
+                x.gemm(T::one(), &p, &hqt, T::zero());
+            }
+            {
+                let hq = self.ws.work_c.view((0, 0), (m, q));
+                let x = self.ws.work_a.view((0, m), (q, m));
+                let mut s = self.ws.work_b.view_mut((0, 0), (m, m));
+                s.gemm(T::one(), &hq, &x, T::zero());
+                for i in 0..m {
+                    s[(i, i)] += sigma2;
+                }
+            }
+            let mut s = self.ws.work_b.view_mut((0, 0), (m, m));
+            if !cholesky_in_place(&mut s) {
+                stats.rejected += 1;
+                return Ok(false);
+            }
+            // Solve L y = r_o; γ = ‖y‖².
+            let mut y = [T::zero(); D];
+            let mut gamma = T::zero();
+            for i in 0..m {
+                let v = (0..i).fold(r[3 + i], |acc, k| acc - s[(i, k)] * y[k]);
+                y[i] = v / s[(i, i)];
+                gamma += y[i] * y[i];
+            }
+            if gamma > chi2_95::<T>(m) {
+                stats.rejected += 1;
+                return Ok(false);
+            }
+        }
+        // The projected rows 3.. as columns of work_c (free after the gate), added at once.
+        for i in 0..m {
+            for j in 0..dim {
+                self.ws.work_c[(j, i)] = h_x[(3 + i, j)];
+            }
+        }
+        let mut r_o = [T::zero(); D];
+        r_o[..m].copy_from_slice(&r[3..rows]);
+        self.add_block_about_prior(&mut r_o[..m]);
+        stats.used += 1;
+        stats.rows += m;
+        Ok(true)
+    }
+
+    /// Applies the compressed update (Eqs. (6.93)–(6.97)): `K = P T_Hᵀ (T_H P T_Hᵀ + σ²I)⁻¹`, the Joseph form
+    /// `P ← (I − K T_H) P (I − K T_H)ᵀ + σ² K Kᵀ`, `Δx = K r`, and the corrections of the IMU state, the
+    /// calibration and the clones. On a numerical failure nothing changes.
+    pub fn finish_update(&mut self) -> Result<(), MsckfError> {
+        let single = IterationConfig { max_iterations: 1, ..IterationConfig::default() };
+        self.finish_iteration(&single).map(|_| ())
+    }
+
+    /// One pass of an iterated update (Gauss–Newton on the stacked, null-space-projected residuals, as in the
+    /// iterated EKF): computes `Δx = K r̃` about the prior and moves the estimate to `x̂ ⊕ Δx`. Returns `true`
+    /// when the update is complete (the covariance then takes the Joseph form with this pass's `K`): after
+    /// `max_iterations` passes, when the first correction is below `relinearize_above`, or when the correction
+    /// moved by less than `tolerance`. On `false` the caller runs another `begin_update`, `add_track`…,
+    /// `finish_iteration` with the same tracks. On a numerical failure the estimate returns to the prior.
+    pub fn finish_iteration(&mut self, settings: &IterationConfig<T>) -> Result<bool, MsckfError> {
+        let result = self.finish_pass(settings);
+        if !matches!(result, Ok(false)) {
+            if result.is_err() {
+                self.restore_prior_mean();
+            }
+            self.ws.prior = None;
+            self.ws.iteration = 0;
+        }
+        result
+    }
+
+    fn finish_pass(&mut self, settings: &IterationConfig<T>) -> Result<bool, MsckfError> {
+        let dim = self.dim();
+        // Compact the non-empty rows of the triangular system to the top.
+        let mut m = 0;
+        for k in 0..dim {
+            if self.ws.comp_h[(k, k)] != T::zero() {
+                if m != k {
+                    for j in 0..dim {
+                        self.ws.comp_h[(j, m)] = self.ws.comp_h[(j, k)];
+                        self.ws.comp_h[(j, k)] = T::zero();
+                    }
+                    self.ws.comp_r[m] = self.ws.comp_r[k];
+                    self.ws.comp_r[k] = T::zero();
+                }
+                m += 1;
+            }
+        }
+        if m == 0 {
+            // No rows (or none left on a later pass): the update is dropped, the estimate stays at the prior.
+            self.restore_prior_mean();
+            return Ok(true);
+        }
+        let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
+        // comp_h = T_Hᵀ (dim × m) as stored, work_c = T_H (m × dim); work_a = Xᵀ = T_H·P (m × dim, P symmetric);
+        // work_b = S = Xᵀ·T_Hᵀ + σ²I (m × m). (Every operand is a unit-stride view: nalgebra's gemm without
+        // `std` indexes a view with swapped strides out of bounds.)
+        for i in 0..m {
+            for j in 0..dim {
+                self.ws.work_c[(i, j)] = self.ws.comp_h[(j, i)];
+            }
+        }
+        {
+            let th = self.ws.work_c.view((0, 0), (m, dim));
+            let p = self.state.cov.view((0, 0), (dim, dim));
+            let mut xt = self.ws.work_a.view_mut((0, 0), (m, dim));
+            xt.gemm(T::one(), &th, &p, T::zero());
+        }
+        {
+            let xt = self.ws.work_a.view((0, 0), (m, dim));
+            let tht = self.ws.comp_h.view((0, 0), (dim, m));
+            let mut s = self.ws.work_b.view_mut((0, 0), (m, m));
+            s.gemm(T::one(), &xt, &tht, T::zero());
+            for i in 0..m {
+                s[(i, i)] += sigma2;
+            }
+            if !cholesky_in_place(&mut s) {
+                return Err(MsckfError::Numerical);
+            }
+        }
+        // Kᵀ = S⁻¹·Xᵀ (m × dim) in place in work_a: column j (row j of X, contiguous) solved by L·y = x and
+        // Lᵀ·k = y as column updates (axpy, which vectorises) along contiguous memory: L's columns for the first,
+        // and for the second L's rows, copied into the free upper triangle of work_b (column i holds row i of L).
+        for i in 0..m {
+            for k in 0..i {
+                self.ws.work_b[(k, i)] = self.ws.work_b[(i, k)];
+            }
+        }
+        {
+            let l = self.ws.work_b.as_slice();
+            let kt = self.ws.work_a.as_mut_slice();
+            for j in 0..dim {
+                let y = &mut kt[j * D..j * D + m];
+                for k in 0..m {
+                    let col = &l[k * D..k * D + m];
+                    let yk = y[k] / col[k];
+                    y[k] = yk;
+                    for (yi, li) in y[k + 1..].iter_mut().zip(&col[k + 1..]) {
+                        *yi -= *li * yk;
+                    }
+                }
+                for i in (0..m).rev() {
+                    let col = &l[i * D..i * D + i + 1];
+                    let zi = y[i] / col[i];
+                    y[i] = zi;
+                    for (yk, lk) in y[..i].iter_mut().zip(&col[..i]) {
+                        *yk -= *lk * zi;
+                    }
+                }
+            }
+        }
+        // Δx = K·r.
+        let mut dx = [T::zero(); D];
+        {
+            let kt = self.ws.work_a.as_slice();
+            for (j, dxj) in dx.iter_mut().enumerate().take(dim) {
+                *dxj = kt[j * D..j * D + m]
+                    .iter()
+                    .zip(&self.ws.comp_r.as_slice()[..m])
+                    .fold(T::zero(), |a, (k, r)| a + *k * *r);
+            }
+        }
+        if !dx[..dim].iter().all(|v| v.is_finite()) {
+            return Err(MsckfError::Numerical);
+        }
+        let largest = dx[..dim].iter().fold(T::zero(), |a, v| a.max(v.abs()));
+        let moved = (0..dim).fold(T::zero(), |a, j| a.max((dx[j] - self.ws.last_dx[j]).abs()));
+        let done = self.ws.iteration + 1 >= settings.max_iterations
+            || (self.ws.iteration == 0 && largest < settings.relinearize_above)
+            || (self.ws.iteration > 0 && moved < settings.tolerance);
+        if !done {
+            self.restore_prior_mean();
+            self.state.mean.plus(&self.layout, self.state.n_clones, &dx[..dim]);
+            for (j, (last, d)) in self.ws.last_dx.iter_mut().zip(dx.iter()).enumerate() {
+                *last = if j < dim { *d } else { T::zero() };
+            }
+            self.ws.iteration += 1;
+            return Ok(false);
+        }
+        // Joseph form, every product a plain gemm: K (comp_h, dim × m, free now) from Kᵀ; B = I − K·T_H
+        // (work_b); C = B·P (work_c, T_H no longer needed); Bᵀ in place; P' = C·Bᵀ + σ²·K·Kᵀ (cov).
+        for i in 0..dim {
+            for j in 0..m {
+                self.ws.comp_h[(i, j)] = self.ws.work_a[(j, i)];
+            }
+        }
+        {
+            let k = self.ws.comp_h.view((0, 0), (dim, m));
+            let th = self.ws.work_c.view((0, 0), (m, dim));
+            let mut b = self.ws.work_b.view_mut((0, 0), (dim, dim));
+            b.fill(T::zero());
+            b.fill_diagonal(T::one());
+            b.gemm(-T::one(), &k, &th, T::one());
+        }
+        {
+            let b = self.ws.work_b.view((0, 0), (dim, dim));
+            let p = self.state.cov.view((0, 0), (dim, dim));
+            let mut cbuf = self.ws.work_c.view_mut((0, 0), (dim, dim));
+            cbuf.gemm(T::one(), &b, &p, T::zero());
+        }
+        for i in 0..dim {
+            for j in 0..i {
+                let t = self.ws.work_b[(i, j)];
+                self.ws.work_b[(i, j)] = self.ws.work_b[(j, i)];
+                self.ws.work_b[(j, i)] = t;
+            }
+        }
+        {
+            let cbuf = self.ws.work_c.view((0, 0), (dim, dim));
+            let bt = self.ws.work_b.view((0, 0), (dim, dim));
+            let k = self.ws.comp_h.view((0, 0), (dim, m));
+            let kt = self.ws.work_a.view((0, 0), (m, dim));
+            let mut p = self.state.cov.view_mut((0, 0), (dim, dim));
+            p.gemm(T::one(), &cbuf, &bt, T::zero());
+            p.gemm(sigma2, &k, &kt, T::one());
+        }
+        for i in 0..dim {
+            for j in 0..i {
+                let v = (self.state.cov[(i, j)] + self.state.cov[(j, i)]) * c::<T>(0.5);
+                self.state.cov[(i, j)] = v;
+                self.state.cov[(j, i)] = v;
+            }
+        }
+        self.restore_prior_mean();
+        self.state.mean.plus(&self.layout, self.state.n_clones, &dx[..dim]);
+        Ok(true)
+    }
+
+    /// A zero-velocity update for a standstill the caller detected (images without motion and IMU readings
+    /// without rotation; Shelley 2014 has none, OpenVINS does the same): the measurement `v = 0` with
+    /// `sigma_mps` per axis and, with `gyro = Some((ω̄_m, σ))`, `ω̄_m − b_g = 0` (the mean gyro reading of the
+    /// standstill measures the bias, σ its standard deviation). Without it an MSCKF drifts when it stands
+    /// still: no track has parallax, so no feature can be triangulated and nothing is updated. Gated with the
+    /// χ² 99.9% quantile of the rows used (the gate guards against a standstill detected in slow motion; at 95% a
+    /// filter started 3.4° off in tilt, a 3.6σ draw of the Monte-Carlo test, had every zero-velocity update of
+    /// its standstill refused, γ ≈ 14–19 on 6 rows, and its velocity ran to 1 m/s); returns whether it was
+    /// applied. An update in progress is dropped first.
+    pub fn zero_velocity_update(&mut self, sigma_mps: T, gyro: Option<(Vector3<T>, T)>) -> Result<bool, MsckfError> {
+        let check = |v: T, input: Input| {
+            if !v.is_finite() {
+                Err(MsckfError::NonFinite(input))
+            } else if v <= T::zero() {
+                Err(MsckfError::NotPositive(input))
+            } else {
+                Ok(())
+            }
+        };
+        check(sigma_mps, Input::VelocitySigma)?;
+        if let Some((w, sg)) = gyro {
+            check(sg, Input::StandstillGyroSigma)?;
+            if !w.iter().all(|v| v.is_finite()) {
+                return Err(MsckfError::NonFinite(Input::StandstillGyro));
+            }
+        }
+        self.abandon_update();
+        // Rows: (state index, residual, σ).
+        let mut rows = [(0usize, T::zero(), T::one()); 6];
+        let mut m = 0;
+        for i in 0..3 {
+            rows[m] = (VEL.start + i, -self.state.mean.imu.vel_world_mps[i], sigma_mps);
+            m += 1;
+        }
+        if let Some((w, sg)) = gyro {
+            for i in 0..3 {
+                rows[m] = (GYRO_BIAS.start + i, w[i] - self.state.mean.imu.gyro_bias_rps[i], sg);
+                m += 1;
+            }
+        }
+        // Gate: γ = rᵀ(H P Hᵀ + R)⁻¹ r.
+        let mut s = SMatrix::<T, 6, 6>::identity();
+        let mut r = SMatrix::<T, 6, 1>::zeros();
+        for a in 0..m {
+            r[a] = rows[a].1;
+            for b in 0..m {
+                s[(a, b)] = self.state.cov[(rows[a].0, rows[b].0)];
+            }
+            s[(a, a)] += rows[a].2 * rows[a].2;
+        }
+        let Some(l) = crate::linalg::cholesky_lower(&s) else {
+            return Err(MsckfError::Numerical);
+        };
+        let y = crate::linalg::cholesky_solve(&l, &r);
+        let gamma = (0..m).fold(T::zero(), |acc, a| acc + r[a] * y[a]);
+        // (A NaN γ is refused too.)
+        if !gamma.is_finite() || gamma > chi2_999::<T>(m) {
+            return Ok(false);
+        }
+        // Through the compressed update, each row scaled to the pixel noise the update assumes.
+        self.begin_update();
+        let dim = self.dim();
+        let mut res = [T::zero(); 6];
+        for (i, &(at, value, sigma)) in rows.iter().take(m).enumerate() {
+            let scale = self.config.pixel_noise_px / sigma;
+            let row = &mut self.ws.work_c.as_mut_slice()[i * D..i * D + dim];
+            row.fill(T::zero());
+            row[at] = scale;
+            res[i] = value * scale;
+        }
+        self.add_block(&mut res[..m]);
+        self.finish_update()?;
+        Ok(true)
+    }
+}

@@ -1,0 +1,867 @@
+//! [`Vio`]: the MSCKF as one estimator, `VioConfig → VioState → propagate / update_frame → FrameReport`, no_std,
+//! fixed capacity (`N` clones, error state `D ≥ 22 + 6N`, `M` feature tracks), no allocation. It owns what a
+//! caller used to drive by hand: the IMU buffer, the window policy, the track table, the iterated update, the
+//! zero-velocity update and all scratch. The firmware, the CLI and Python run this same type.
+//!
+//! Policy (Shelley 2014 Sec. 6.5.1, 6.6, in OpenVINS's order), at each image:
+//! 1. propagate through the buffered IMU samples to `t_img = t_cam + t̂_d` (the last step interpolated);
+//! 2. a frame detected as a standstill ([`ZeroVelocityConfig`]) gets a zero-velocity update;
+//! 3. the image's clone is added and its pixels appended to their tracks;
+//! 4. once the window holds more than [`VioConfig::window`] clones (or [`VioConfig::first_update_clones`]), the
+//!    tracks not seen in this image (lost) and those that include the oldest clone (forced) are used in one stacked
+//!    update if they have at least [`VioConfig::min_track_length`] observations, at most
+//!    [`VioConfig::max_tracks_per_update`] of them (the rest carried to the next image, forced ones losing their
+//!    oldest observation), and an update whose correction is large is relinearised ([`VioConfig::iteration`]);
+//! 5. the oldest clone is marginalised when the window is over-full.
+//!
+//! Transactional: a call that returns an error has changed nothing (inputs are checked before anything moves).
+
+use core::fmt;
+
+use nalgebra::{Isometry3, Vector2, Vector3};
+
+use super::filter::{
+    InitialStd, Input, IterationConfig, Msckf, MsckfConfig, MsckfError, TrackObservation, UpdateStats,
+};
+use super::layout::Capacity;
+use super::measurement::TriangulationConfig;
+use super::propagation::ImuState;
+use super::state::FilterState;
+use crate::camera::PinholeRadTan;
+use crate::config::positive;
+use crate::imu::{duration_s, ns_from_s, ImuNoise, ImuSample};
+use crate::{c, ConfigError, Real};
+
+/// IMU samples the estimator buffers (those not yet propagated, and those since the last image for the standstill
+/// detector): 1.28 s at 400 Hz. When it is full the oldest sample is propagated through at once.
+pub const IMU_BUFFER: usize = 512;
+
+/// One observation of a feature in an image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct FeatureObservation<T: Real> {
+    /// Identifier of the feature (of its track).
+    pub feature_id: u64,
+    /// Distorted pixel coordinates `(u, v)`.
+    pub uv_px: Vector2<T>,
+}
+
+/// The observations of one image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frame<'a, T: Real> {
+    /// Time of the image, ns (camera clock: `t_imu = t_cam + t_d`).
+    pub t_cam_ns: i64,
+    /// Its observations, each feature at most once.
+    pub observations: &'a [FeatureObservation<T>],
+}
+
+/// The standstill detector and its zero-velocity update (beyond Shelley 2014; OpenVINS has the same). A frame is a
+/// standstill when (1) the median displacement of the features seen in it and in the previous image is below
+/// `disparity_sigmas`·σ_px (at least `min_features` such features), and (2) every gyro and accelerometer axis of
+/// the IMU samples between the two images varies by no more than `imu_sigmas` times its white noise (at least
+/// `min_imu_samples`). Then `v = 0` (σ `velocity_std_mps`) and the mean gyro reading as a bias measurement
+/// (σ² = σ_g²/T + `rate_std_rps`²) are applied, gated at χ² 99.9%.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct ZeroVelocityConfig<T> {
+    /// Image threshold in pixel-noise standard deviations. Default 2.5: the median displacement of a still
+    /// camera's features between two frames is 1.67σ (a Rayleigh median with σ√2 per axis).
+    pub disparity_sigmas: T,
+    /// IMU threshold: each axis's sample standard deviation in per-sample white-noise deviations
+    /// (`density·√rate`). Default 2.
+    pub imu_sigmas: T,
+    /// Standard deviation of the zero-velocity measurement, m/s (the residual motion of a standstill). Default
+    /// 0.005.
+    pub velocity_std_mps: T,
+    /// The residual angular rate of a standstill, rad/s. Default 0.005 (0.3°/s).
+    pub rate_std_rps: T,
+    /// Features seen in both images at least. Default 10.
+    pub min_features: usize,
+    /// IMU samples between the images at least. Default 4.
+    pub min_imu_samples: usize,
+}
+
+impl<T: Real> Default for ZeroVelocityConfig<T> {
+    fn default() -> Self {
+        ZeroVelocityConfig {
+            disparity_sigmas: c(2.5),
+            imu_sigmas: c(2.0),
+            velocity_std_mps: c(0.005),
+            rate_std_rps: c(0.005),
+            min_features: 10,
+            min_imu_samples: 4,
+        }
+    }
+}
+
+/// Settings of the estimator: the filter's, the camera model and the window policy.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct VioConfig<T> {
+    /// The filter: noise, gravity, calibration blocks, gate, triangulation, first-estimate Jacobians.
+    pub msckf: MsckfConfig<T>,
+    /// The camera's intrinsics and distortion.
+    pub camera: PinholeRadTan<T>,
+    /// Initial standard deviations. Default [`InitialStd::openvins_sim`].
+    pub initial_std: InitialStd<T>,
+    /// Clones kept in the window between images (at most `N − 1`): each image adds its clone, the update runs
+    /// over the window and the new clone, and the oldest clone then leaves, as with OpenVINS's `max_clones`.
+    /// Default 11.
+    pub window: usize,
+    /// Shortest track used in an update. Default 3.
+    pub min_track_length: usize,
+    /// The iterated update (`max_iterations = 1`: the plain EKF update). Default [`IterationConfig::default`]:
+    /// it runs in the transients after a large initial error, where one linearisation can send the filter away,
+    /// and almost never in steady state.
+    pub iteration: IterationConfig<T>,
+    /// Zero-velocity updates at detected standstills; `None` for none. Default on.
+    pub zero_velocity: Option<ZeroVelocityConfig<T>>,
+    /// Clones needed before the first update (the tracks lost until then wait for it), `2..=window + 1`. Default
+    /// `None`: the full window (`window + 1`), so that the first update spans the whole window's motion; on a slow
+    /// start a few short low-parallax tracks against the initial covariance give weak, strongly nonlinear
+    /// corrections (simulated `sim_udel_gore` seeds 8 and 11 diverged when updates ran from the third clone).
+    /// OpenVINS starts at 5, which suits a filter started in motion with a large error (20 runs of V1_01 from
+    /// 6 s with OpenVINS's deviations drawn: NEES 7.9 / 8.8 at 5 against 53 / 87 with the full window) but costs
+    /// accuracy on a slow start (corridor, 20 seeds from the truth: 0.187 m / 0.44° against 0.166 m / 0.35°).
+    pub first_update_clones: Option<usize>,
+    /// Tracks used in one update at most; `None` for all. The rest are carried to the next image (a lost track
+    /// keeps its observations; one that includes the oldest clone loses that observation). Longest tracks go
+    /// first, forced ones before lost ones. It bounds the time of the frames where many tracks end at once.
+    pub max_tracks_per_update: Option<usize>,
+}
+
+impl<T: Real> Default for VioConfig<T> {
+    /// The EuRoC MAV set-up: ADIS16448 noise densities, cam0 intrinsics and distortion, 1 px.
+    fn default() -> Self {
+        VioConfig {
+            msckf: MsckfConfig {
+                imu_noise: ImuNoise {
+                    gyro_noise_density: c(1.6968e-4),
+                    accel_noise_density: c(2.0e-3),
+                    gyro_random_walk: c(1.9393e-5),
+                    accel_random_walk: c(3.0e-3),
+                },
+                gravity_mps2: c(9.81),
+                pixel_noise_px: c(1.0),
+                estimate_extrinsics: true,
+                estimate_time_offset: true,
+                chi2_gate: true,
+                triangulation: TriangulationConfig::default(),
+                first_estimate_jacobians: true,
+            },
+            camera: PinholeRadTan {
+                fx: c(458.654),
+                fy: c(457.296),
+                cx: c(367.215),
+                cy: c(248.375),
+                distortion: [c(-0.28340811), c(0.07395907), c(0.00019359), c(1.76187114e-05)],
+            },
+            initial_std: InitialStd::openvins_sim(),
+            window: 11,
+            min_track_length: 3,
+            iteration: IterationConfig::default(),
+            zero_velocity: Some(ZeroVelocityConfig::default()),
+            first_update_clones: None,
+            max_tracks_per_update: None,
+        }
+    }
+}
+
+impl<T: Real> VioConfig<T> {
+    /// Checks every field for an estimator with `clone_capacity` clones.
+    pub fn validate(&self, clone_capacity: usize) -> Result<(), ConfigError> {
+        self.msckf.validate()?;
+        self.camera.validate()?;
+        self.initial_std.validate()?;
+        self.iteration.validate()?;
+        if self.window < 2 || self.window >= clone_capacity {
+            return Err(ConfigError { field: "window", requirement: "at least 2 and below the clone capacity N" });
+        }
+        if self.min_track_length < 2 {
+            return Err(ConfigError { field: "min_track_length", requirement: "at least 2" });
+        }
+        if let Some(k) = self.first_update_clones {
+            if !(2..=self.window + 1).contains(&k) {
+                return Err(ConfigError { field: "first_update_clones", requirement: "in 2..=window + 1" });
+            }
+        }
+        if self.max_tracks_per_update == Some(0) {
+            return Err(ConfigError { field: "max_tracks_per_update", requirement: "at least 1 (None for all)" });
+        }
+        if let Some(z) = &self.zero_velocity {
+            positive(z.disparity_sigmas, "zero_velocity.disparity_sigmas")?;
+            positive(z.imu_sigmas, "zero_velocity.imu_sigmas")?;
+            positive(z.velocity_std_mps, "zero_velocity.velocity_std_mps")?;
+            positive(z.rate_std_rps, "zero_velocity.rate_std_rps")?;
+            if z.min_features == 0 || z.min_imu_samples < 2 {
+                return Err(ConfigError {
+                    field: "zero_velocity.min_features",
+                    requirement: "min_features ≥ 1 and min_imu_samples ≥ 2",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Where the estimator starts: the IMU state (its time is the start) and the camera–IMU calibration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct VioStart<T: Real> {
+    /// The IMU state at the start.
+    pub imu: ImuState<T>,
+    /// The camera's pose in the IMU frame, `p_imu = imu_from_cam · p_cam`.
+    pub imu_from_cam: Isometry3<T>,
+    /// The time offset, s: `t_imu = t_cam + time_offset_s`.
+    pub time_offset_s: T,
+}
+
+/// Why a call was refused; the estimator is unchanged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VioError {
+    /// A setting is out of range.
+    Config(ConfigError),
+    /// The filter refused an input (time order, a non-finite reading).
+    Filter(MsckfError),
+    /// An IMU sample is not after the previous one.
+    ImuTimeNotIncreasing {
+        /// The previous sample's time, ns.
+        previous_ns: i64,
+        /// This sample's time, ns.
+        t_ns: i64,
+    },
+    /// The image's IMU-clock time is not after the estimate's: the image is too old.
+    FrameNotAfterState {
+        /// The image's time on the IMU clock, ns.
+        t_img_ns: i64,
+        /// The estimate's time, ns.
+        state_ns: i64,
+    },
+    /// No IMU sample after the image has been given yet (needed to interpolate to it): give the IMU first.
+    ImuNotAhead {
+        /// The image's time on the IMU clock, ns.
+        t_img_ns: i64,
+        /// The newest IMU sample's time, ns (`None` when there is none).
+        latest_ns: Option<i64>,
+    },
+    /// A feature appears twice in one image.
+    DuplicateFeature {
+        /// Its id.
+        feature_id: u64,
+    },
+    /// A pixel is NaN or infinite.
+    NonFinitePixel {
+        /// The feature's id.
+        feature_id: u64,
+    },
+}
+
+impl fmt::Display for VioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            VioError::Config(e) => write!(f, "{e}"),
+            VioError::Filter(e) => write!(f, "filter: {e}"),
+            VioError::ImuTimeNotIncreasing { previous_ns, t_ns } => {
+                write!(f, "an IMU sample at {t_ns} ns is not after the previous one at {previous_ns} ns")
+            }
+            VioError::FrameNotAfterState { t_img_ns, state_ns } => {
+                write!(f, "an image at {t_img_ns} ns (IMU clock) is not after the estimate at {state_ns} ns")
+            }
+            VioError::ImuNotAhead { t_img_ns, latest_ns: Some(l) } => {
+                write!(f, "no IMU sample after the image at {t_img_ns} ns yet (newest {l} ns)")
+            }
+            VioError::ImuNotAhead { t_img_ns, latest_ns: None } => {
+                write!(f, "no IMU sample after the image at {t_img_ns} ns yet (none given)")
+            }
+            VioError::DuplicateFeature { feature_id } => write!(f, "feature {feature_id} appears twice in one image"),
+            VioError::NonFinitePixel { feature_id } => write!(f, "the pixel of feature {feature_id} is not finite"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for VioError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            VioError::Config(e) => Some(e),
+            VioError::Filter(e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
+impl From<ConfigError> for VioError {
+    fn from(e: ConfigError) -> Self {
+        VioError::Config(e)
+    }
+}
+
+/// What the standstill detector decided for a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum Standstill {
+    /// Zero-velocity updates are off, or this is the first image.
+    #[default]
+    NotTested,
+    /// The camera or the IMU moved.
+    Moving,
+    /// A standstill, and its zero-velocity update was applied.
+    Applied,
+    /// A standstill by the detector, but the χ² gate refused `v = 0` (or the update failed numerically).
+    Refused,
+}
+
+/// What one image did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct FrameReport {
+    /// The image's time on the IMU clock (its clone's), ns.
+    pub t_img_ns: i64,
+    /// The id of its clone.
+    pub clone_id: u64,
+    /// The update's track counts (zero when none ran).
+    pub stats: UpdateStats,
+    /// Passes of the update (0: none ran; above 1: relinearised).
+    pub passes: usize,
+    /// Whether the update was discarded because the covariance lost positive definiteness.
+    pub update_discarded: bool,
+    /// The standstill detector's decision.
+    pub standstill: Standstill,
+    /// Tracks left for a later update by [`VioConfig::max_tracks_per_update`].
+    pub tracks_carried: usize,
+    /// Of those, tracks that lost their oldest observation.
+    pub tracks_truncated: usize,
+    /// Observations not stored because the track table (capacity `M`) was full.
+    pub observations_dropped: usize,
+    /// Whether the oldest clone was marginalised.
+    pub marginalized: bool,
+}
+
+/// A feature track in the table.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Track<T: Real, const N: usize> {
+    /// The feature's id.
+    pub feature_id: u64,
+    /// Not seen in the last image (kept for a later update): a new observation of the same id starts a new track.
+    pub closed: bool,
+    /// Observations held.
+    pub len: usize,
+    /// Its observations, oldest first (the first `len`).
+    pub observations: [TrackObservation<T>; N],
+}
+
+/// The fixed-capacity track table and the other state of the window policy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyState<T: Real, const N: usize, const M: usize> {
+    /// Tracks; the first `n_tracks` are live.
+    pub tracks: [Track<T, N>; M],
+    /// Live tracks.
+    pub n_tracks: usize,
+    /// The previous image's pixels by feature id, sorted by id (the first `n_previous`).
+    pub previous: [FeatureObservation<T>; M],
+    /// Entries of `previous`.
+    pub n_previous: usize,
+    /// Buffered IMU samples, oldest first (the first `n_imu`): the first `imu_applied` are propagated through
+    /// already (kept for the standstill detector), the rest are not.
+    pub imu: [ImuSample<T>; IMU_BUFFER],
+    /// Entries of `imu`.
+    pub n_imu: usize,
+    /// Entries at the front of `imu` already propagated through.
+    pub imu_applied: usize,
+    /// The id of the next clone.
+    pub next_clone_id: u64,
+    /// The IMU-clock time of the image that [`Vio::propagate_to_image`] propagated to, until it is processed.
+    pub propagated_to_ns: Option<i64>,
+}
+
+/// Everything the estimator carries from one call to the next: read with [`Vio::state`], restored with
+/// [`Vio::with_state`] or [`Vio::set_state`], after which it continues exactly as the one it was read from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VioState<T: Real, const N: usize, const D: usize, const M: usize> {
+    /// The filter's mean and covariance.
+    pub filter: FilterState<T, N, D>,
+    /// The window policy's tracks and buffers.
+    pub policy: PolicyState<T, N, M>,
+}
+
+/// The MSCKF estimator with at most `N` clones, an error state of at most `D ≥ 22 + 6N` entries and `M` tracks.
+#[derive(Clone)]
+pub struct Vio<T: Real, const N: usize, const D: usize, const M: usize> {
+    config: VioConfig<T>,
+    msckf: Msckf<T, N, D>,
+    policy: PolicyState<T, N, M>,
+}
+
+impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
+    /// An estimator at `start` with the configured initial covariance.
+    pub fn new(config: VioConfig<T>, start: &VioStart<T>) -> Result<Self, VioError> {
+        let () = Capacity::<N, D>::OK;
+        config.validate(N)?;
+        let msckf = Msckf::new(
+            config.msckf,
+            config.camera,
+            start.imu_from_cam,
+            start.time_offset_s,
+            start.imu,
+            &config.initial_std,
+        )?;
+        let empty_obs = TrackObservation { clone_id: 0, uv_px: Vector2::zeros() };
+        let policy = PolicyState {
+            tracks: [Track { feature_id: 0, closed: false, len: 0, observations: [empty_obs; N] }; M],
+            n_tracks: 0,
+            previous: [FeatureObservation { feature_id: 0, uv_px: Vector2::zeros() }; M],
+            n_previous: 0,
+            imu: [ImuSample { t_ns: 0, gyr_body_rps: Vector3::zeros(), acc_body_mps2: Vector3::zeros() }; IMU_BUFFER],
+            n_imu: 0,
+            imu_applied: 0,
+            next_clone_id: 0,
+            propagated_to_ns: None,
+        };
+        Ok(Vio { config, msckf, policy })
+    }
+
+    /// An estimator that continues from `state` (read with [`Vio::state`]).
+    pub fn with_state(config: VioConfig<T>, state: VioState<T, N, D, M>) -> Result<Self, VioError> {
+        let start = VioStart {
+            imu: state.filter.mean.imu,
+            imu_from_cam: state.filter.mean.imu_from_cam,
+            time_offset_s: state.filter.mean.time_offset_s,
+        };
+        let mut vio = Self::new(config, &start)?;
+        vio.set_state(state);
+        Ok(vio)
+    }
+
+    /// The state (a copy: it is large).
+    pub fn state(&self) -> VioState<T, N, D, M> {
+        VioState { filter: self.msckf.state().clone(), policy: self.policy.clone() }
+    }
+
+    /// Restores a state read with [`Vio::state`].
+    pub fn set_state(&mut self, state: VioState<T, N, D, M>) {
+        self.msckf.set_state(state.filter);
+        self.policy = state.policy;
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &VioConfig<T> {
+        &self.config
+    }
+
+    /// The filter underneath (read-only: estimates, covariance, clones).
+    pub fn filter(&self) -> &Msckf<T, N, D> {
+        &self.msckf
+    }
+
+    /// The IMU state at the last image (or the start).
+    pub fn imu_state(&self) -> &ImuState<T> {
+        self.msckf.imu_state()
+    }
+
+    /// The estimated camera pose in the IMU frame.
+    pub fn imu_from_cam(&self) -> &Isometry3<T> {
+        self.msckf.imu_from_cam()
+    }
+
+    /// The estimated time offset, s.
+    pub fn time_offset_s(&self) -> T {
+        self.msckf.time_offset_s()
+    }
+
+    /// The image's time on the IMU clock with the current time-offset estimate, ns.
+    pub fn image_time_ns(&self, t_cam_ns: i64) -> i64 {
+        let offset = ns_from_s(nalgebra::try_convert::<T, f64>(self.time_offset_s()).unwrap_or(0.0)).unwrap_or(0);
+        t_cam_ns.saturating_add(offset)
+    }
+
+    /// Buffers one IMU sample (time strictly after the previous one, readings finite). Samples are propagated
+    /// through when an image needs them, or at once when the buffer is full.
+    pub fn propagate(&mut self, sample: &ImuSample<T>) -> Result<(), VioError> {
+        if !sample.gyr_body_rps.iter().all(|v| v.is_finite()) {
+            return Err(VioError::Filter(MsckfError::NonFinite(Input::Gyroscope)));
+        }
+        if !sample.acc_body_mps2.iter().all(|v| v.is_finite()) {
+            return Err(VioError::Filter(MsckfError::NonFinite(Input::Accelerometer)));
+        }
+        let p = &self.policy;
+        let previous_ns = if p.n_imu > 0 {
+            p.imu[p.n_imu - 1].t_ns
+        } else {
+            self.msckf.state().last_sample.map_or(self.msckf.imu_state().t_ns - 1, |s| s.t_ns)
+        };
+        if sample.t_ns <= previous_ns {
+            return Err(VioError::ImuTimeNotIncreasing { previous_ns, t_ns: sample.t_ns });
+        }
+        if self.policy.n_imu == IMU_BUFFER {
+            if self.policy.imu_applied == 0 {
+                let oldest = self.policy.imu[0];
+                self.msckf.propagate(&oldest).map_err(VioError::Filter)?;
+            } else {
+                self.policy.imu_applied -= 1;
+            }
+            self.policy.imu.copy_within(1..IMU_BUFFER, 0);
+            self.policy.n_imu -= 1;
+        }
+        let p = &mut self.policy;
+        p.imu[p.n_imu] = *sample;
+        p.n_imu += 1;
+        Ok(())
+    }
+
+    /// Processes one image (module documentation): propagation to it, the standstill check, its clone, the
+    /// update and the marginalisation. The IMU samples up to the first one after the image must have been given.
+    pub fn update_frame(&mut self, frame: &Frame<'_, T>) -> Result<FrameReport, VioError> {
+        self.check_pixels(frame)?;
+        let t_img_ns = self.image_time_ns(frame.t_cam_ns);
+        if self.policy.propagated_to_ns != Some(t_img_ns) {
+            self.check_time(t_img_ns)?;
+        }
+        let mut report = FrameReport { t_img_ns, ..FrameReport::default() };
+        report.standstill = self.standstill(frame);
+        self.propagate_to(t_img_ns)?;
+        self.policy.propagated_to_ns = None;
+        if report.standstill == Standstill::Applied {
+            let zv = self.config.zero_velocity.unwrap_or_default();
+            let gyro = self.standstill_gyro(&zv);
+            report.standstill = match self.msckf.zero_velocity_update(zv.velocity_std_mps, gyro) {
+                Ok(true) => Standstill::Applied,
+                Ok(false) | Err(MsckfError::Numerical) => Standstill::Refused,
+                Err(e) => return Err(VioError::Filter(e)),
+            };
+        }
+        self.keep_pixels(frame);
+        // The image's clone first, then one stacked update, then the oldest clone out (as OpenVINS orders it, so
+        // that a window of 11 clones updates over 12 poses and a track's newest pixel is used).
+        let clone_id = self.policy.next_clone_id;
+        self.policy.next_clone_id += 1;
+        report.clone_id = clone_id;
+        self.msckf.augment(clone_id).map_err(VioError::Filter)?;
+        report.observations_dropped = self.append(frame, clone_id);
+        let full = self.msckf.clone_count() > self.config.window;
+        let first_update = self.config.first_update_clones.unwrap_or(self.config.window + 1);
+        if full || self.msckf.clone_count() >= first_update {
+            self.select(clone_id, &mut report);
+            self.update(&mut report)?;
+            if full {
+                self.msckf.marginalize_oldest();
+                report.marginalized = true;
+            }
+        }
+        self.trim_imu();
+        Ok(report)
+    }
+
+    /// Propagates through the buffered IMU samples to the image taken at `t_cam_ns` (camera clock), as
+    /// [`Vio::update_frame`] does first; a caller that times the update alone calls it before. Returns the image's
+    /// IMU-clock time.
+    pub fn propagate_to_image(&mut self, t_cam_ns: i64) -> Result<i64, VioError> {
+        let t_img_ns = self.image_time_ns(t_cam_ns);
+        if self.policy.propagated_to_ns == Some(t_img_ns) {
+            return Ok(t_img_ns);
+        }
+        self.check_time(t_img_ns)?;
+        self.propagate_to(t_img_ns)?;
+        self.policy.propagated_to_ns = Some(t_img_ns);
+        Ok(t_img_ns)
+    }
+
+    /// Checks an image's pixels before anything changes.
+    fn check_pixels(&self, frame: &Frame<'_, T>) -> Result<(), VioError> {
+        for (i, o) in frame.observations.iter().enumerate() {
+            if !o.uv_px.iter().all(|v| v.is_finite()) {
+                return Err(VioError::NonFinitePixel { feature_id: o.feature_id });
+            }
+            if frame.observations[..i].iter().any(|p| p.feature_id == o.feature_id) {
+                return Err(VioError::DuplicateFeature { feature_id: o.feature_id });
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks that an image at `t_img_ns` (IMU clock) is after the estimate and that the IMU is ahead of it.
+    fn check_time(&self, t_img_ns: i64) -> Result<(), VioError> {
+        let state_ns = self.msckf.imu_state().t_ns;
+        if t_img_ns <= state_ns {
+            return Err(VioError::FrameNotAfterState { t_img_ns, state_ns });
+        }
+        let p = &self.policy;
+        let latest_ns = (p.n_imu > 0).then(|| p.imu[p.n_imu - 1].t_ns);
+        if latest_ns.is_none_or(|l| l <= t_img_ns) {
+            return Err(VioError::ImuNotAhead { t_img_ns, latest_ns });
+        }
+        Ok(())
+    }
+
+    /// Propagates through the buffered samples up to `t_img_ns`, the last step to it by interpolation.
+    fn propagate_to(&mut self, t_img_ns: i64) -> Result<(), VioError> {
+        let p = &mut self.policy;
+        while p.imu_applied < p.n_imu && p.imu[p.imu_applied].t_ns <= t_img_ns {
+            self.msckf.propagate(&p.imu[p.imu_applied]).map_err(VioError::Filter)?;
+            p.imu_applied += 1;
+        }
+        if self.msckf.imu_state().t_ns < t_img_ns && p.imu_applied < p.n_imu {
+            let next = p.imu[p.imu_applied];
+            let last = self.msckf.state().last_sample.unwrap_or(next);
+            self.msckf.propagate(&last.interpolate(&next, t_img_ns)).map_err(VioError::Filter)?;
+        }
+        Ok(())
+    }
+
+    /// After an image: keeps, of the samples propagated through, only the last (the standstill detector of the
+    /// next image starts from it).
+    fn trim_imu(&mut self) {
+        let p = &mut self.policy;
+        if p.imu_applied > 1 {
+            let drop = p.imu_applied - 1;
+            p.imu.copy_within(drop..p.n_imu, 0);
+            p.n_imu -= drop;
+            p.imu_applied = 1;
+        }
+    }
+
+    /// The IMU samples of the standstill test: from the last one before the previous image through the first one
+    /// after this image (`t_img` on the IMU clock).
+    fn standstill_samples(&self, t_img_ns: i64) -> &[ImuSample<T>] {
+        let p = &self.policy;
+        let after = p.imu[..p.n_imu].iter().position(|s| s.t_ns > t_img_ns).unwrap_or(p.n_imu.saturating_sub(1));
+        &p.imu[..(after + 1).min(p.n_imu)]
+    }
+
+    /// The standstill detector (see [`ZeroVelocityConfig`]); `Applied` here means "detected".
+    fn standstill(&self, frame: &Frame<'_, T>) -> Standstill {
+        let Some(zv) = self.config.zero_velocity else { return Standstill::NotTested };
+        if self.policy.n_previous == 0 {
+            return Standstill::NotTested;
+        }
+        let previous = &self.policy.previous[..self.policy.n_previous];
+        let imu = self.standstill_samples(self.image_time_ns(frame.t_cam_ns));
+        let m = &self.config.msckf;
+        match detect_standstill::<T, M>(previous, frame.observations, imu, m.pixel_noise_px, &m.imu_noise, &zv) {
+            Some(_) => Standstill::Applied,
+            None => Standstill::Moving,
+        }
+    }
+
+    /// The standstill's gyro-bias measurement: the mean reading and its σ (`σ_g²/T` and the residual rate), over
+    /// the samples of the test (taken before the propagation consumed them: the front of the buffer up to the
+    /// first sample after the image).
+    fn standstill_gyro(&self, zv: &ZeroVelocityConfig<T>) -> Option<(Vector3<T>, T)> {
+        let t_img_ns = self.msckf.imu_state().t_ns;
+        let imu = self.standstill_samples(t_img_ns);
+        if imu.len() < 2 {
+            return None;
+        }
+        let (mean, _) = mean_and_std(imu, |s| s.gyr_body_rps);
+        let span: T = duration_s(imu[0].t_ns, imu[imu.len() - 1].t_ns);
+        let g = self.config.msckf.imu_noise.gyro_noise_density;
+        Some((mean, (g * g / span + zv.rate_std_rps * zv.rate_std_rps).sqrt()))
+    }
+
+    /// Keeps the image's pixels, sorted by feature id, for the next standstill test.
+    fn keep_pixels(&mut self, frame: &Frame<'_, T>) {
+        if self.config.zero_velocity.is_none() {
+            return;
+        }
+        let p = &mut self.policy;
+        let n = frame.observations.len().min(M);
+        p.previous[..n].copy_from_slice(&frame.observations[..n]);
+        p.previous[..n].sort_unstable_by_key(|o| o.feature_id);
+        p.n_previous = n;
+    }
+
+    /// Appends the image's pixels to their open tracks (a new track for a new id); returns the observations that
+    /// found no room.
+    fn append(&mut self, frame: &Frame<'_, T>, clone_id: u64) -> usize {
+        let p = &mut self.policy;
+        let mut dropped = 0;
+        for o in frame.observations {
+            let obs = TrackObservation { clone_id, uv_px: o.uv_px };
+            let live = &mut p.tracks[..p.n_tracks];
+            if let Some(t) = live.iter_mut().find(|t| !t.closed && t.feature_id == o.feature_id) {
+                if t.len < N {
+                    t.observations[t.len] = obs;
+                    t.len += 1;
+                } else {
+                    dropped += 1;
+                }
+            } else if p.n_tracks < M {
+                let t = &mut p.tracks[p.n_tracks];
+                t.feature_id = o.feature_id;
+                t.closed = false;
+                t.len = 1;
+                t.observations[0] = obs;
+                p.n_tracks += 1;
+            } else {
+                dropped += 1;
+            }
+        }
+        dropped
+    }
+
+    /// Chooses the tracks of this image's update and moves them to the front of the table, in feature-id order;
+    /// `report.stats.tracks` is set to their number. Tracks shorter than `min_track_length` that are lost or
+    /// forced are dropped; the tracks over `max_tracks_per_update` are carried.
+    fn select(&mut self, clone_id: u64, report: &mut FrameReport) {
+        let oldest = self.msckf.clones().next().map(|c| c.id);
+        let min_len = self.config.min_track_length;
+        let p = &mut self.policy;
+        // Lost (not seen in this image) and forced (includes the oldest clone) tracks are due.
+        let due = |t: &Track<T, N>| {
+            let lost = t.observations[t.len - 1].clone_id != clone_id;
+            lost || Some(t.observations[0].clone_id) == oldest
+        };
+        // Drop the due tracks that are too short; close the lost ones.
+        let mut k = 0;
+        while k < p.n_tracks {
+            let t = &mut p.tracks[k];
+            if t.observations[t.len - 1].clone_id != clone_id {
+                t.closed = true;
+            }
+            if due(&p.tracks[k]) && p.tracks[k].len < min_len {
+                p.n_tracks -= 1;
+                p.tracks.swap(k, p.n_tracks);
+            } else {
+                k += 1;
+            }
+        }
+        // Due tracks to the front.
+        let mut n_due = 0;
+        for k in 0..p.n_tracks {
+            if due(&p.tracks[k]) {
+                p.tracks.swap(k, n_due);
+                n_due += 1;
+            }
+        }
+        let mut n_used = n_due;
+        if let Some(limit) = self.config.max_tracks_per_update.filter(|l| *l < n_due) {
+            // Forced before lost, longer before shorter, then by id.
+            let forced = |t: &Track<T, N>| Some(t.observations[0].clone_id) == oldest;
+            p.tracks[..n_due].sort_unstable_by_key(|t| (!forced(t), usize::MAX - t.len, t.feature_id));
+            n_used = limit;
+            for t in &mut p.tracks[limit..n_due] {
+                if forced(t) {
+                    t.observations.copy_within(1..t.len, 0);
+                    t.len -= 1;
+                    report.tracks_truncated += 1;
+                }
+            }
+            report.tracks_carried = n_due - limit;
+        }
+        p.tracks[..n_used].sort_unstable_by_key(|t| t.feature_id);
+        report.stats.tracks = n_used;
+    }
+
+    /// The stacked update over the first `report.stats.tracks` tracks (iterated while its correction is large),
+    /// which then leave the table.
+    fn update(&mut self, report: &mut FrameReport) -> Result<(), VioError> {
+        let n_used = core::mem::take(&mut report.stats.tracks);
+        if n_used == 0 {
+            return Ok(());
+        }
+        let mut accepted = [false; M];
+        let mut stats = UpdateStats::default();
+        self.msckf.begin_update();
+        let mut result = Ok(());
+        for (k, t) in self.policy.tracks[..n_used].iter().enumerate() {
+            match self.msckf.add_track(&t.observations[..t.len], &mut stats) {
+                Ok(used) => accepted[k] = used,
+                Err(e) => {
+                    result = Err(VioError::Filter(e));
+                    break;
+                }
+            }
+        }
+        if result.is_ok() {
+            loop {
+                report.passes = self.msckf.update_pass() + 1;
+                match self.msckf.finish_iteration(&self.config.iteration) {
+                    Ok(true) => break,
+                    Err(MsckfError::Numerical) => {
+                        report.update_discarded = true;
+                        break;
+                    }
+                    Ok(false) => {
+                        // Relinearise the tracks of the first pass at the new estimate.
+                        self.msckf.begin_update();
+                        let mut pass_stats = UpdateStats::default();
+                        for (k, t) in self.policy.tracks[..n_used].iter().enumerate() {
+                            if accepted[k] {
+                                if let Err(e) = self.msckf.add_track(&t.observations[..t.len], &mut pass_stats) {
+                                    result = Err(VioError::Filter(e));
+                                    break;
+                                }
+                            }
+                        }
+                        if result.is_err() {
+                            break;
+                        }
+                    }
+                    Err(e) => {
+                        result = Err(VioError::Filter(e));
+                        break;
+                    }
+                }
+            }
+        }
+        if result.is_err() {
+            self.msckf.abandon_update();
+        }
+        report.stats = stats;
+        // The used tracks leave the table.
+        let p = &mut self.policy;
+        p.tracks.copy_within(n_used..p.n_tracks, 0);
+        p.n_tracks -= n_used;
+        result
+    }
+}
+
+/// Whether the camera stood still between the previous image (`previous`, sorted by feature id) and this one
+/// (`observations`), with the IMU samples `imu` between them (see [`ZeroVelocityConfig`]): returns the mean gyro
+/// reading when it did. A camera that moves, turns or vibrates fails one of the two tests; slow smooth motion can
+/// pass both, and then the filter's χ² gate on `v = 0` decides. At most `M` common features are compared.
+pub fn detect_standstill<T: Real, const M: usize>(
+    previous: &[FeatureObservation<T>],
+    observations: &[FeatureObservation<T>],
+    imu: &[ImuSample<T>],
+    pixel_noise_px: T,
+    noise: &ImuNoise<T>,
+    zv: &ZeroVelocityConfig<T>,
+) -> Option<Vector3<T>> {
+    let mut shifts = [T::zero(); M];
+    let mut n = 0;
+    for o in observations {
+        if let Ok(i) = previous.binary_search_by_key(&o.feature_id, |p| p.feature_id) {
+            if n < M {
+                shifts[n] = (o.uv_px - previous[i].uv_px).norm();
+                n += 1;
+            }
+        }
+    }
+    if n < zv.min_features.max(1) || imu.len() < zv.min_imu_samples.max(2) {
+        return None;
+    }
+    let shifts = &mut shifts[..n];
+    shifts.sort_unstable_by(|a, b| a.partial_cmp(b).unwrap_or(core::cmp::Ordering::Equal));
+    let median = shifts[n / 2];
+    if !median.is_finite() || median >= zv.disparity_sigmas * pixel_noise_px {
+        return None;
+    }
+    let span: T = duration_s(imu[0].t_ns, imu[imu.len() - 1].t_ns);
+    if span <= T::zero() {
+        return None;
+    }
+    let rate = c::<T>((imu.len() - 1) as f64) / span;
+    let (gyr_mean, gyr_std) = mean_and_std(imu, |s| s.gyr_body_rps);
+    let (_, acc_std) = mean_and_std(imu, |s| s.acc_body_mps2);
+    // (A NaN deviation is not quiet.)
+    let quiet = |std: Vector3<T>, density: T| std.iter().all(|x| *x <= zv.imu_sigmas * density * rate.sqrt());
+    (quiet(gyr_std, noise.gyro_noise_density) && quiet(acc_std, noise.accel_noise_density)).then_some(gyr_mean)
+}
+
+/// Mean and per-axis sample standard deviation of one reading over samples (at least 2).
+fn mean_and_std<T: Real>(imu: &[ImuSample<T>], f: fn(&ImuSample<T>) -> Vector3<T>) -> (Vector3<T>, Vector3<T>) {
+    let n = c::<T>(imu.len() as f64);
+    let mean = imu.iter().map(f).fold(Vector3::zeros(), |a, v| a + v) / n;
+    let var = imu.iter().map(|s| (f(s) - mean).map(|x| x * x)).fold(Vector3::zeros(), |a, v| a + v) / (n - T::one());
+    (mean, var.map(|x| x.sqrt()))
+}

@@ -1,0 +1,255 @@
+//! The MSCKF estimator `Vio` as a user holds it: its state read and restored exactly, every refused input leaving
+//! it unchanged, its settings checked, the bounded update, and f32 against f64 on the same noisy data.
+
+use liefuse::imu::ImuSample;
+use liefuse::msckf::filter::{Input, MsckfError};
+use liefuse::msckf::vio::{FeatureObservation, Frame, Vio, VioConfig, VioError, VioStart};
+use liefuse::nalgebra::{Isometry3, Vector2, Vector3};
+use liefuse::vio::files::Dataset;
+use liefuse::vio::run::{groundtruth_at, run, RunOptions};
+use liefuse::vio::sim::{simulate, SimConfig};
+use liefuse::vio::spline::read_trajectory;
+
+type SmallVio = Vio<f64, 8, 70, 256>;
+
+/// `seconds` of simulated EuRoC V1_01 (tests/data/trajectories), seeded.
+fn dataset(seconds: f64, seed: u64) -> Dataset {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/trajectories/euroc_mav_V1_01_easy.txt");
+    let traj = read_trajectory(&path).unwrap();
+    let t0 = traj[0].t_s;
+    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + seconds).collect();
+    simulate(&short, &SimConfig::default(), seed).unwrap().dataset
+}
+
+/// The settings `run` would use for a window of 7 (8 clones), and the start at the first ground-truth row.
+fn setup(d: &Dataset) -> (VioConfig<f64>, VioStart<f64>, usize) {
+    let options = RunOptions { window: 7, ..RunOptions::default() };
+    let config = options.vio_config(d);
+    let gt = d.groundtruth.as_ref().unwrap();
+    let k = d.imu.partition_point(|s| s.t_ns < gt[0].t_ns);
+    let first = groundtruth_at(gt, d.imu[k].t_ns).unwrap();
+    let imu = liefuse::msckf::propagation::ImuState {
+        t_ns: d.imu[k].t_ns,
+        world_from_body: first.world_from_body.rotation,
+        pos_world_m: first.world_from_body.translation.vector,
+        vel_world_mps: first.vel_world_mps,
+        gyro_bias_rps: first.gyro_bias_rps,
+        accel_bias_mps2: first.accel_bias_mps2,
+    };
+    let start = VioStart { imu, imu_from_cam: d.camera.imu_from_cam, time_offset_s: d.camera.time_offset_s };
+    (config, start, k)
+}
+
+/// Feeds frames `frames` of `d` (and the IMU up to the first sample after each); `next` is the next IMU sample.
+fn feed<const N: usize, const D: usize, const M: usize>(
+    vio: &mut Vio<f64, N, D, M>,
+    d: &Dataset,
+    frames: std::ops::Range<usize>,
+    next: &mut usize,
+) -> Vec<(i64, Isometry3<f64>)> {
+    let mut out = Vec::new();
+    for frame in &d.frames[frames] {
+        let t_img = vio.image_time_ns(frame.t_cam_ns);
+        if t_img <= vio.imu_state().t_ns {
+            continue;
+        }
+        while *next < d.imu.len() && (*next == 0 || d.imu[*next - 1].t_ns <= t_img) {
+            vio.propagate(&d.imu[*next]).unwrap();
+            *next += 1;
+        }
+        vio.update_frame(&frame.as_frame()).unwrap();
+        let s = vio.imu_state();
+        out.push((s.t_ns, Isometry3::from_parts(s.pos_world_m.into(), s.world_from_body)));
+    }
+    out
+}
+
+#[test]
+fn a_restored_state_continues_exactly() {
+    // VQF's test_setState for the MSCKF: split a run in two, read the state in the middle, build a new estimator
+    // from it, and both halves continue bit for bit alike (window, tracks, IMU buffer, standstill memory).
+    let d = dataset(8.0, 5);
+    let (config, start, k) = setup(&d);
+    let mut a: Box<SmallVio> = Box::new(Vio::new(config, &start).unwrap());
+    let mut next_a = k;
+    let half = d.frames.len() / 2;
+    feed(&mut a, &d, 0..half, &mut next_a);
+    let mut b: Box<SmallVio> = Box::new(Vio::with_state(config, a.state()).unwrap());
+    let mut next_b = next_a;
+    assert_eq!(b.state(), a.state());
+    let rest_a = feed(&mut a, &d, half..d.frames.len(), &mut next_a);
+    let rest_b = feed(&mut b, &d, half..d.frames.len(), &mut next_b);
+    assert!(rest_a.len() > 20);
+    assert_eq!(rest_a, rest_b);
+    assert_eq!(a.state(), b.state());
+}
+
+#[test]
+fn refused_inputs_leave_the_estimator_unchanged() {
+    let d = dataset(3.0, 6);
+    let (config, start, k) = setup(&d);
+    let mut vio: Box<SmallVio> = Box::new(Vio::new(config, &start).unwrap());
+    let mut next = k;
+    feed(&mut vio, &d, 0..15, &mut next);
+    let before = vio.state();
+    let last = d.imu[next - 1];
+    // IMU: time going backwards or standing still, NaN and infinite readings.
+    let back = ImuSample { t_ns: last.t_ns - 1, ..last };
+    assert_eq!(
+        vio.propagate(&back),
+        Err(VioError::ImuTimeNotIncreasing { previous_ns: last.t_ns, t_ns: last.t_ns - 1 })
+    );
+    assert!(matches!(vio.propagate(&last), Err(VioError::ImuTimeNotIncreasing { .. })));
+    let nan = ImuSample { t_ns: last.t_ns + 1, gyr_body_rps: Vector3::new(f64::NAN, 0.0, 0.0), ..last };
+    assert_eq!(vio.propagate(&nan), Err(VioError::Filter(MsckfError::NonFinite(Input::Gyroscope))));
+    let inf = ImuSample { t_ns: last.t_ns + 1, acc_body_mps2: Vector3::new(0.0, 0.0, f64::INFINITY), ..last };
+    assert_eq!(vio.propagate(&inf), Err(VioError::Filter(MsckfError::NonFinite(Input::Accelerometer))));
+    // Images: a NaN pixel, a feature twice, an image older than the estimate, an image ahead of the IMU.
+    let obs = |id: u64, u: f64| FeatureObservation { feature_id: id, uv_px: Vector2::new(u, 100.0) };
+    let t_cam = d.frames[15].t_cam_ns;
+    let pixels = [obs(1, 10.0), obs(2, f64::NAN)];
+    let frame = Frame { t_cam_ns: t_cam, observations: &pixels };
+    assert_eq!(vio.update_frame(&frame), Err(VioError::NonFinitePixel { feature_id: 2 }));
+    let twice = [obs(3, 10.0), obs(4, 20.0), obs(3, 30.0)];
+    let frame = Frame { t_cam_ns: t_cam, observations: &twice };
+    assert_eq!(vio.update_frame(&frame), Err(VioError::DuplicateFeature { feature_id: 3 }));
+    let good = [obs(5, 10.0)];
+    let old = Frame { t_cam_ns: d.frames[3].t_cam_ns, observations: &good };
+    assert!(matches!(vio.update_frame(&old), Err(VioError::FrameNotAfterState { .. })));
+    let ahead = Frame { t_cam_ns: last.t_ns + 1_000_000_000, observations: &good };
+    assert!(matches!(vio.update_frame(&ahead), Err(VioError::ImuNotAhead { latest_ns: Some(_), .. })));
+    assert_eq!(vio.state(), before);
+    // And it goes on as if nothing had been offered.
+    assert!(!feed(&mut vio, &d, 15..d.frames.len(), &mut next).is_empty());
+}
+
+#[test]
+fn settings_out_of_range_name_their_field() {
+    let d = dataset(1.0, 7);
+    let (config, start, _) = setup(&d);
+    let field = |c: VioConfig<f64>| match SmallVio::new(c, &start) {
+        Err(VioError::Config(e)) => e.field,
+        other => panic!("expected a configuration error, got {:?}", other.err()),
+    };
+    assert_eq!(field(VioConfig { window: 8, ..config }), "window");
+    assert_eq!(field(VioConfig { window: 1, ..config }), "window");
+    assert_eq!(field(VioConfig { min_track_length: 1, ..config }), "min_track_length");
+    assert_eq!(field(VioConfig { first_update_clones: Some(9), ..config }), "first_update_clones");
+    assert_eq!(field(VioConfig { max_tracks_per_update: Some(0), ..config }), "max_tracks_per_update");
+    let mut c = config;
+    c.msckf.imu_noise.gyro_noise_density = -1.0;
+    assert_eq!(field(c), "gyro_noise_density");
+    let mut c = config;
+    c.camera.fx = f64::NAN;
+    assert_eq!(field(c), "camera.fx");
+    let mut c = config;
+    c.initial_std.time_offset_s = 0.0;
+    assert_eq!(field(c), "initial_std.time_offset_s");
+}
+
+#[test]
+fn a_bounded_update_uses_at_most_its_tracks_and_carries_the_rest() {
+    // 20 s of V1_01 with at most 20 tracks per update (an image ends about 10 tracks, and more after a turn): no
+    // update takes more, the rest are carried (forced ones losing their oldest pixel), and the run stays
+    // consistent with its covariance (average NEES below the χ²(3) 99% quantile, 11.34).
+    let d = dataset(20.0, 8);
+    let options = RunOptions { max_tracks_per_update: Some(20), ..RunOptions::default() };
+    let bounded = run(&d, &options).unwrap();
+    let carried: usize = bounded.reports.iter().map(|r| r.tracks_carried).sum();
+    assert!(bounded.reports.iter().all(|r| r.stats.tracks <= 20));
+    assert!(carried > 0, "the bound never bit");
+    assert!(bounded.nees_position < 11.34 && bounded.nees_orientation < 11.34, "{bounded:?}");
+    let all = run(&d, &RunOptions::default()).unwrap();
+    assert!(all.reports.iter().any(|r| r.stats.tracks > 20));
+    println!(
+        "bounded: {:.3} m / {:.3}°, carried {carried}; unbounded {:.3} m / {:.3}°",
+        bounded.position_rmse_m, bounded.orientation_rmse_deg, all.position_rmse_m, all.orientation_rmse_deg
+    );
+}
+
+#[test]
+fn f32_follows_f64_on_noisy_data() {
+    // The firmware's configuration (f32, 8 clones) against f64 on the same noisy simulated data: the f32 estimate
+    // stays within a tenth of the f64 filter's own position standard deviation (rounding of 1e-7 relative in the
+    // update perturbs the estimate far less than the noise that the covariance describes; a tenth of σ is where a
+    // difference would start to matter to a user of the estimate).
+    let d = dataset(6.0, 9);
+    let (config, start, k) = setup(&d);
+    let mut f64_vio: Box<SmallVio> = Box::new(Vio::new(config, &start).unwrap());
+    let mut next = k;
+    let est64 = feed(&mut f64_vio, &d, 0..d.frames.len(), &mut next);
+    let cast = |c: VioConfig<f64>| -> VioConfig<f32> {
+        let to = |x: f64| x as f32;
+        let m = c.msckf;
+        VioConfig {
+            msckf: liefuse::msckf::filter::MsckfConfig {
+                imu_noise: m.imu_noise.cast(),
+                gravity_mps2: to(m.gravity_mps2),
+                pixel_noise_px: to(m.pixel_noise_px),
+                estimate_extrinsics: m.estimate_extrinsics,
+                estimate_time_offset: m.estimate_time_offset,
+                chi2_gate: m.chi2_gate,
+                triangulation: liefuse::msckf::measurement::TriangulationConfig::default(),
+                first_estimate_jacobians: m.first_estimate_jacobians,
+            },
+            camera: liefuse::camera::PinholeRadTan {
+                fx: to(c.camera.fx),
+                fy: to(c.camera.fy),
+                cx: to(c.camera.cx),
+                cy: to(c.camera.cy),
+                distortion: c.camera.distortion.map(to),
+            },
+            initial_std: liefuse::msckf::filter::InitialStd::openvins_sim(),
+            window: c.window,
+            min_track_length: c.min_track_length,
+            iteration: liefuse::msckf::filter::IterationConfig::default(),
+            zero_velocity: Some(liefuse::msckf::vio::ZeroVelocityConfig::default()),
+            first_update_clones: c.first_update_clones,
+            max_tracks_per_update: c.max_tracks_per_update,
+        }
+    };
+    let s = start.imu;
+    let v3 = |v: Vector3<f64>| v.cast::<f32>();
+    let start32 = VioStart {
+        imu: liefuse::msckf::propagation::ImuState {
+            t_ns: s.t_ns,
+            world_from_body: s.world_from_body.cast(),
+            pos_world_m: v3(s.pos_world_m),
+            vel_world_mps: v3(s.vel_world_mps),
+            gyro_bias_rps: v3(s.gyro_bias_rps),
+            accel_bias_mps2: v3(s.accel_bias_mps2),
+        },
+        imu_from_cam: start.imu_from_cam.cast(),
+        time_offset_s: start.time_offset_s as f32,
+    };
+    let mut vio32: Box<Vio<f32, 8, 70, 256>> = Box::new(Vio::new(cast(config), &start32).unwrap());
+    let mut next = k;
+    let mut last_err = 0.0;
+    let mut obs = Vec::new();
+    for frame in &d.frames {
+        let t_img = vio32.image_time_ns(frame.t_cam_ns);
+        if t_img <= vio32.imu_state().t_ns {
+            continue;
+        }
+        while next < d.imu.len() && (next == 0 || d.imu[next - 1].t_ns <= t_img) {
+            let r = d.imu[next];
+            let sample =
+                ImuSample { t_ns: r.t_ns, gyr_body_rps: v3(r.gyr_body_rps), acc_body_mps2: v3(r.acc_body_mps2) };
+            vio32.propagate(&sample).unwrap();
+            next += 1;
+        }
+        obs.clear();
+        obs.extend(
+            frame.observations.iter().map(|o| FeatureObservation { feature_id: o.feature_id, uv_px: o.uv_px.cast() }),
+        );
+        vio32.update_frame(&Frame { t_cam_ns: frame.t_cam_ns, observations: &obs }).unwrap();
+        let s = vio32.imu_state();
+        last_err = (s.pos_world_m.cast::<f64>() - est64.last().unwrap().1.translation.vector).norm();
+        let _ = s;
+    }
+    let p = f64_vio.filter().imu_covariance();
+    let sigma = (p[(3, 3)] + p[(4, 4)] + p[(5, 5)]).sqrt();
+    println!("f32 vs f64 final position: {last_err:.2e} m; f64 position σ {sigma:.3e} m");
+    assert!(last_err < 0.1 * sigma, "{last_err} vs σ {sigma}");
+}
