@@ -259,6 +259,7 @@ fn a_slow_start_with_short_low_parallax_tracks_does_not_diverge() {
 }
 
 #[test]
+#[ignore = "Monte-Carlo, about 30 s in release: the test command runs it explicitly"]
 fn monte_carlo_nees_is_consistent_on_a_simulated_trajectory() {
     // 20 seeds of 40 s of EuRoC V1_01 (a 5 s standstill, then flight), each started with an initial error drawn
     // from the initial covariance of OpenVINS's deviations (0.017 rad, 0.05 m, 0.01 m/s, 0.02 rad/s, 0.02 m/s²):
@@ -444,11 +445,11 @@ fn iterated_update_of_a_linear_measurement_stops_at_the_single_update() {
     let res = DVector::from_fn(rows, |_, _| normal(&mut r) * 3.0); // large: the first pass is > 0.03
     let flat = |h: &DMatrix<f64>| -> Vec<f64> { (0..rows).flat_map(|i| (0..dim).map(move |j| h[(i, j)])).collect() };
     single.begin_update();
-    single.add_rows(&mut flat(&h), res.as_slice());
+    single.add_rows(&flat(&h), res.as_slice());
     single.finish_update().unwrap();
     let settings = IterationConfig::default();
     iterated.begin_update();
-    iterated.add_rows(&mut flat(&h), res.as_slice());
+    iterated.add_rows(&flat(&h), res.as_slice());
     assert_eq!(iterated.finish_iteration(&settings), Ok(false), "a large first correction is relinearised");
     // The correction the first pass applied, as the single update computed it: Δx = x_single ⊖ x̂.
     iterated.begin_update();
@@ -461,7 +462,7 @@ fn iterated_update_of_a_linear_measurement_stops_at_the_single_update() {
     // r at the new estimate: r₀ − H·Δx (Δx read from the single update's correction of every block).
     let delta = correction(&prior, &single);
     let r1 = &res - &h * &delta;
-    iterated.add_rows(&mut flat(&h), r1.as_slice());
+    iterated.add_rows(&flat(&h), r1.as_slice());
     assert_eq!(iterated.finish_iteration(&settings), Ok(true));
     assert!((dense(&iterated) - dense(&single)).amax() < 1e-12 * dense(&single).amax());
     let (a, b) = (iterated.imu_state(), single.imu_state());
@@ -482,9 +483,9 @@ fn an_abandoned_iteration_returns_to_the_prior_mean() {
     let before = (*f.imu_state(), dense(&f));
     let dim = f.dim();
     // θ and p measured with 0.01 noise (rows of 100 against the unit noise), 0.5 away: a large correction.
-    let mut h: Vec<f64> = (0..6 * dim).map(|i| if i % (dim + 1) == 0 { 100.0 } else { 0.0 }).collect();
+    let h: Vec<f64> = (0..6 * dim).map(|i| if i % (dim + 1) == 0 { 100.0 } else { 0.0 }).collect();
     f.begin_update();
-    f.add_rows(&mut h, &[50.0; 6]);
+    f.add_rows(&h, &[50.0; 6]);
     assert_eq!(f.finish_iteration(&IterationConfig::default()), Ok(false));
     assert_ne!(*f.imu_state(), before.0);
     // Propagating instead of running the next pass drops the update: the mean is back at the prior (then

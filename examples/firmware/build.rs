@@ -78,7 +78,9 @@ fn vio_excerpt(out: &std::path::Path) {
     }
     fs::write(out.join("vio_imu.bin"), bytes).unwrap();
     let features = csv_rows(&format!("{dir}/features.csv"));
-    let mut frames: Vec<(i64, Vec<(u32, f32, f32)>)> = Vec::new();
+    // (time, [(feature id, u, v)]) per image.
+    type Image = (i64, Vec<(u32, f32, f32)>);
+    let mut frames: Vec<Image> = Vec::new();
     for r in &features {
         let t = parse_ns(&r[0]);
         let obs = (r[1].parse::<u32>().unwrap(), r[2].parse::<f32>().unwrap(), r[3].parse::<f32>().unwrap());

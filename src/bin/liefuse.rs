@@ -238,12 +238,33 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
         return ExitCode::from(2);
     }
     if let Some(out) = out {
-        let json = format!(
-            "{{\"frames\": {}, \"position_rmse_m\": {}, \"orientation_rmse_deg\": {}, \"nees_orientation\": {}, \"nees_position\": {}, \"update_ms_median\": {}, \"update_ms_p99\": {}, \"update_ms_max\": {}, \"time_offset_s\": {}, \"zero_velocity_updates\": {}, \"iterated_updates\": {}}}\n",
-            result.frames, result.position_rmse_m, result.orientation_rmse_deg, result.nees_orientation,
-            result.nees_position, result.update_ms_median, result.update_ms_p99, result.update_ms_max, result.time_offset_s,
-            result.zero_velocity_updates, result.iterated_updates
-        );
+        let p = &result.final_imu_covariance;
+        let last = result.estimates.last().map(|e| (e.t_ns, e.world_from_body));
+        let json = serde_json::json!({
+            "frames": result.frames,
+            "position_rmse_m": result.position_rmse_m,
+            "orientation_rmse_deg": result.orientation_rmse_deg,
+            "nees_orientation": result.nees_orientation,
+            "nees_position": result.nees_position,
+            "update_ms_median": result.update_ms_median,
+            "update_ms_p99": result.update_ms_p99,
+            "update_ms_max": result.update_ms_max,
+            "time_offset_s": result.time_offset_s,
+            "zero_velocity_updates": result.zero_velocity_updates,
+            "iterated_updates": result.iterated_updates,
+            "tracks": s.tracks,
+            "tracks_used": s.used,
+            "final_t_ns": last.map(|l| l.0),
+            "final_position_m": last.map(|l| l.1.translation.vector.as_slice().to_vec()),
+            "final_world_from_body_wxyz": last.map(|l| {
+                let q = l.1.rotation.quaternion();
+                vec![q.w, q.i, q.j, q.k]
+            }),
+            "final_position_std_m": (p[(3, 3)] + p[(4, 4)] + p[(5, 5)]).sqrt(),
+            "final_orientation_std_rad": (p[(0, 0)] + p[(1, 1)] + p[(2, 2)]).sqrt(),
+        })
+        .to_string()
+            + "\n";
         if let Err(e) = std::fs::write(out, json) {
             eprintln!("error: {}: {e}", out.display());
             return ExitCode::from(2);

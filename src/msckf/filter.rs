@@ -1,6 +1,6 @@
 //! The MSCKF engine (Shelley 2014 Secs. 6.2–6.6): state, clone window, augmentation, propagation and
-//! marginalisation here; the update in [`update`](super::update), the QR compression in
-//! [`compression`](super::compression). At most `N` clones and an error state of at most `D ≥ 22 + 6N` entries
+//! marginalisation here; the update (`msckf/update.rs`) and the QR compression (`msckf/compression.rs`) are
+//! further `impl` blocks of [`Msckf`]. At most `N` clones and an error state of at most `D ≥ 22 + 6N` entries
 //! (checked at compile time), all inline (no heap). Matrix products run on views of that storage with `gemm`, so
 //! nothing allocates. [`Vio`](super::vio::Vio) drives it with a window policy; this is the toolkit underneath.
 //!

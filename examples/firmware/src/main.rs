@@ -235,7 +235,7 @@ fn msckf_demo() {
     use liefuse::msckf::measurement::TriangulationConfig;
     use liefuse::msckf::propagation::ImuState;
     use liefuse::msckf::vio::{FeatureObservation, Frame, Vio, VioConfig, VioStart, ZeroVelocityConfig};
-    use liefuse::nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, Vector2};
+    use liefuse::nalgebra::{ComplexField, Isometry3, Matrix3, Rotation3, Translation3, Vector2};
 
     const N: usize = 8;
     const D: usize = 70;
