@@ -15,6 +15,37 @@
 //! 5. the oldest clone is marginalised when the window is over-full.
 //!
 //! Transactional: a call that returns an error has changed nothing (inputs are checked before anything moves).
+//!
+//! ```
+//! use liefuse::imu::ImuSample;
+//! use liefuse::msckf::propagation::ImuState;
+//! use liefuse::msckf::vio::{FeatureObservation, Frame, Vio, VioConfig, VioError, VioStart};
+//! use liefuse::nalgebra::{Isometry3, UnitQuaternion, Vector2, Vector3};
+//!
+//! // 8 clones (a window of 7), error state 22 + 6·8 = 70, 64 tracks; f32 works the same way.
+//! let config = VioConfig::<f64> { window: 7, ..VioConfig::default() };
+//! let imu = ImuState {
+//!     t_ns: 0,
+//!     world_from_body: UnitQuaternion::identity(),
+//!     pos_world_m: Vector3::zeros(),
+//!     vel_world_mps: Vector3::zeros(),
+//!     gyro_bias_rps: Vector3::zeros(),
+//!     accel_bias_mps2: Vector3::zeros(),
+//! };
+//! let start = VioStart { imu, imu_from_cam: Isometry3::identity(), time_offset_s: 0.0 };
+//! let mut vio = Box::new(Vio::<f64, 8, 70, 64>::new(config, &start)?);
+//! let at_rest = |t_ns| ImuSample { t_ns, gyr_body_rps: Vector3::zeros(), acc_body_mps2: Vector3::new(0.0, 0.0, 9.81) };
+//! let pixels = [FeatureObservation { feature_id: 7, uv_px: Vector2::new(320.0, 240.0) }];
+//! for k in 0..=50 {
+//!     vio.propagate(&at_rest(k * 2_500_000))?; // 400 Hz
+//! }
+//! let report = vio.update_frame(&Frame { t_cam_ns: 100_000_000, observations: &pixels })?;
+//! assert_eq!(report.clone_id, 0);
+//! assert_eq!(vio.imu_state().t_ns, 100_000_000);
+//! // Time going backwards is refused, and nothing changes.
+//! assert!(matches!(vio.propagate(&at_rest(0)), Err(VioError::ImuTimeNotIncreasing { .. })));
+//! # Ok::<(), VioError>(())
+//! ```
 
 use core::fmt;
 
