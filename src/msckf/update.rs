@@ -237,6 +237,38 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
 
     fn finish_pass(&mut self, settings: &IterationConfig<T>) -> Result<bool, MsckfError> {
         let dim = self.dim();
+        let m = self.compact_rows();
+        if m == 0 {
+            // No rows (or none left on a later pass): the update is dropped, the estimate stays at the prior.
+            self.restore_prior_mean();
+            return Ok(true);
+        }
+        self.innovation_covariance(m, dim)?;
+        self.gain_transposed(m, dim);
+        let dx = self.correction(m, dim)?;
+        let largest = dx[..dim].iter().fold(T::zero(), |a, v| a.max(v.abs()));
+        let moved = (0..dim).fold(T::zero(), |a, j| a.max((dx[j] - self.ws.last_dx[j]).abs()));
+        let done = self.ws.iteration + 1 >= settings.max_iterations
+            || (self.ws.iteration == 0 && largest < settings.relinearize_above)
+            || (self.ws.iteration > 0 && moved < settings.tolerance);
+        if !done {
+            self.restore_prior_mean();
+            self.state.mean.plus(&self.layout, self.state.n_clones, &dx[..dim]);
+            for (j, (last, d)) in self.ws.last_dx.iter_mut().zip(dx.iter()).enumerate() {
+                *last = if j < dim { *d } else { T::zero() };
+            }
+            self.ws.iteration += 1;
+            return Ok(false);
+        }
+        self.joseph(m, dim);
+        self.restore_prior_mean();
+        self.state.mean.plus(&self.layout, self.state.n_clones, &dx[..dim]);
+        Ok(true)
+    }
+
+    /// Moves the non-empty rows of the triangular system to the top; returns their number `m`.
+    fn compact_rows(&mut self) -> usize {
+        let dim = self.dim();
         // Compact the non-empty rows of the triangular system to the top.
         let mut m = 0;
         for k in 0..dim {
@@ -252,11 +284,12 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 m += 1;
             }
         }
-        if m == 0 {
-            // No rows (or none left on a later pass): the update is dropped, the estimate stays at the prior.
-            self.restore_prior_mean();
-            return Ok(true);
-        }
+        m
+    }
+
+    /// `work_c = T_H` (m × dim), `work_a = Xᵀ = T_H·P` and the Cholesky factor of `S = T_H P T_Hᵀ + σ²I` in
+    /// `work_b` (Eq. (6.94)).
+    fn innovation_covariance(&mut self, m: usize, dim: usize) -> Result<(), MsckfError> {
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
         // comp_h = T_Hᵀ (dim × m) as stored, work_c = T_H (m × dim); work_a = Xᵀ = T_H·P (m × dim, P symmetric);
         // work_b = S = Xᵀ·T_Hᵀ + σ²I (m × m). (Every operand is a unit-stride view: nalgebra's gemm without
@@ -284,6 +317,11 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 return Err(MsckfError::Numerical);
             }
         }
+        Ok(())
+    }
+
+    /// `Kᵀ = S⁻¹·Xᵀ` in place in `work_a` (Eq. (6.95)).
+    fn gain_transposed(&mut self, m: usize, dim: usize) {
         // Kᵀ = S⁻¹·Xᵀ (m × dim) in place in work_a: column j (row j of X, contiguous) solved by L·y = x and
         // Lᵀ·k = y as column updates (axpy, which vectorises) along contiguous memory: L's columns for the first,
         // and for the second L's rows, copied into the free upper triangle of work_b (column i holds row i of L).
@@ -315,6 +353,10 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 }
             }
         }
+    }
+
+    /// `Δx = K·r` (Eq. (6.96)), finite.
+    fn correction(&self, m: usize, dim: usize) -> Result<[T; D], MsckfError> {
         // Δx = K·r.
         let mut dx = [T::zero(); D];
         {
@@ -329,20 +371,12 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         if !dx[..dim].iter().all(|v| v.is_finite()) {
             return Err(MsckfError::Numerical);
         }
-        let largest = dx[..dim].iter().fold(T::zero(), |a, v| a.max(v.abs()));
-        let moved = (0..dim).fold(T::zero(), |a, j| a.max((dx[j] - self.ws.last_dx[j]).abs()));
-        let done = self.ws.iteration + 1 >= settings.max_iterations
-            || (self.ws.iteration == 0 && largest < settings.relinearize_above)
-            || (self.ws.iteration > 0 && moved < settings.tolerance);
-        if !done {
-            self.restore_prior_mean();
-            self.state.mean.plus(&self.layout, self.state.n_clones, &dx[..dim]);
-            for (j, (last, d)) in self.ws.last_dx.iter_mut().zip(dx.iter()).enumerate() {
-                *last = if j < dim { *d } else { T::zero() };
-            }
-            self.ws.iteration += 1;
-            return Ok(false);
-        }
+        Ok(dx)
+    }
+
+    /// The covariance update in Joseph form, `P ← (I − K T_H) P (I − K T_H)ᵀ + σ² K Kᵀ` (Eq. (6.97)).
+    fn joseph(&mut self, m: usize, dim: usize) {
+        let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
         // Joseph form, every product a plain gemm: K (comp_h, dim × m, free now) from Kᵀ; B = I − K·T_H
         // (work_b); C = B·P (work_c, T_H no longer needed); Bᵀ in place; P' = C·Bᵀ + σ²·K·Kᵀ (cov).
         for i in 0..dim {
@@ -387,9 +421,6 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 self.state.cov[(j, i)] = v;
             }
         }
-        self.restore_prior_mean();
-        self.state.mean.plus(&self.layout, self.state.n_clones, &dx[..dim]);
-        Ok(true)
     }
 
     /// A zero-velocity update for a standstill the caller detected (images without motion and IMU readings
