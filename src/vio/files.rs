@@ -33,6 +33,8 @@ pub struct FileError {
     pub line: Option<usize>,
     /// What is wrong.
     pub message: String,
+    /// The operating system's error, when reading or writing failed.
+    pub io: Option<std::io::Error>,
 }
 
 impl fmt::Display for FileError {
@@ -44,10 +46,19 @@ impl fmt::Display for FileError {
     }
 }
 
-impl std::error::Error for FileError {}
+impl std::error::Error for FileError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.io.as_ref().map(|e| e as _)
+    }
+}
 
 fn error(path: &Path, line: Option<usize>, message: impl Into<String>) -> FileError {
-    FileError { path: path.to_path_buf(), line, message: message.into() }
+    FileError { path: path.to_path_buf(), line, message: message.into(), io: None }
+}
+
+/// An I/O failure: `what` (e.g. "cannot open") with the operating system's error kept as the source.
+fn io_error(path: &Path, line: Option<usize>, what: &str, e: std::io::Error) -> FileError {
+    FileError { path: path.to_path_buf(), line, message: format!("{what}: {e}"), io: Some(e) }
 }
 
 /// The observations of one image, as a file holds them.
@@ -153,13 +164,17 @@ fn read_csv(
 ) -> Result<(), FileError> {
     let file = File::open(path).map_err(|e| {
         let gz = path.with_extension("csv.gz");
-        let hint = if gz.exists() { format!(" ({} exists: decompress it first)", gz.display()) } else { String::new() };
-        error(path, None, format!("cannot open: {e}{hint}"))
+        let what = if gz.exists() {
+            format!("cannot open ({} exists: decompress it first)", gz.display())
+        } else {
+            "cannot open".to_string()
+        };
+        io_error(path, None, &what, e)
     })?;
     let columns = header.split(',').count();
     let mut lines = BufReader::new(file).lines();
     let first = match lines.next() {
-        Some(line) => line.map_err(|e| error(path, Some(1), e.to_string()))?,
+        Some(line) => line.map_err(|e| io_error(path, Some(1), "cannot read", e))?,
         None => return Err(error(path, None, format!("empty file; expected the header `{header}`"))),
     };
     if first.trim_end_matches('\r').trim() != header {
@@ -167,7 +182,7 @@ fn read_csv(
     }
     for (k, line) in lines.enumerate() {
         let number = k + 2;
-        let line = line.map_err(|e| error(path, Some(number), e.to_string()))?;
+        let line = line.map_err(|e| io_error(path, Some(number), "cannot read", e))?;
         let line = line.trim_end_matches('\r');
         if line.trim().is_empty() {
             continue;
@@ -260,7 +275,7 @@ pub fn read_features(path: &Path) -> Result<Vec<FrameRecord>, FileError> {
 
 /// Reads `camera.yaml`.
 pub fn read_camera(path: &Path) -> Result<CameraConfig, FileError> {
-    let text = std::fs::read_to_string(path).map_err(|e| error(path, None, format!("cannot open: {e}")))?;
+    let text = std::fs::read_to_string(path).map_err(|e| io_error(path, None, "cannot open", e))?;
     let y: CameraYaml = serde_saphyr::from_str(&text).map_err(|e| error(path, None, e.to_string()))?;
     let bad = |m: String| Err(error(path, None, m));
     if y.image_width == 0 || y.image_height == 0 {
@@ -368,7 +383,7 @@ impl Dataset {
 
     /// Writes the four files into a folder (created if missing).
     pub fn write(&self, dir: &Path) -> Result<(), FileError> {
-        std::fs::create_dir_all(dir).map_err(|e| error(dir, None, format!("cannot create: {e}")))?;
+        std::fs::create_dir_all(dir).map_err(|e| io_error(dir, None, "cannot create", e))?;
         write_imu(&dir.join("imu.csv"), &self.imu)?;
         write_features(&dir.join("features.csv"), &self.frames)?;
         write_camera(&dir.join("camera.yaml"), &self.camera)?;
@@ -380,11 +395,11 @@ impl Dataset {
 }
 
 fn create(path: &Path) -> Result<BufWriter<File>, FileError> {
-    File::create(path).map(BufWriter::new).map_err(|e| error(path, None, format!("cannot create: {e}")))
+    File::create(path).map(BufWriter::new).map_err(|e| io_error(path, None, "cannot create", e))
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> FileError + '_ {
-    move |e| error(path, None, format!("write failed: {e}"))
+    move |e| io_error(path, None, "write failed", e)
 }
 
 /// Writes `imu.csv` (shortest round-trip decimal for every number).

@@ -113,20 +113,27 @@ impl Default for SimConfig {
 pub enum SimError {
     /// The trajectory is unusable.
     Trajectory(TrajectoryError),
-    /// A setting is out of range; the text says which.
-    Config(String),
+    /// A setting is out of range.
+    Config(crate::ConfigError),
 }
 
 impl fmt::Display for SimError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             SimError::Trajectory(e) => write!(f, "trajectory: {e}"),
-            SimError::Config(m) => write!(f, "simulator settings: {m}"),
+            SimError::Config(e) => write!(f, "simulator settings: {e}"),
         }
     }
 }
 
-impl std::error::Error for SimError {}
+impl std::error::Error for SimError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            SimError::Trajectory(e) => Some(e),
+            SimError::Config(e) => Some(e),
+        }
+    }
+}
 
 /// A simulated dataset with what the files do not hold.
 #[derive(Debug, Clone)]
@@ -147,16 +154,20 @@ fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
 /// Simulates a dataset on a trajectory (module documentation).
 pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Result<Simulation, SimError> {
     let positive = |v: f64| v > 0.0 && v.is_finite();
-    if !positive(config.imu_rate_hz) || !positive(config.camera_rate_hz) {
-        return Err(SimError::Config("rates must be positive".into()));
+    let bad = |field, requirement| Err(SimError::Config(crate::ConfigError { field, requirement }));
+    if !positive(config.imu_rate_hz) {
+        return bad("imu_rate_hz", "finite and > 0");
+    }
+    if !positive(config.camera_rate_hz) {
+        return bad("camera_rate_hz", "finite and > 0");
     }
     if config.features_per_frame == 0 {
-        return Err(SimError::Config("features_per_frame must be at least 1".into()));
+        return bad("features_per_frame", "at least 1");
     }
     let (d0, d1) = config.new_depth_m;
     let (v0, v1) = config.visible_depth_m;
     if !(positive(d0) && d1 >= d0 && positive(v0) && v1 >= d1 && d0 >= v0) {
-        return Err(SimError::Config("need 0 < visible min <= new min <= new max <= visible max".into()));
+        return bad("new_depth_m", "0 < visible_depth_m.0 <= new_depth_m.0 <= new_depth_m.1 <= visible_depth_m.1");
     }
     let spline = PoseSpline::fit(trajectory, config.knot_spacing_s).map_err(SimError::Trajectory)?;
     let (t_start, t_end) = spline.time_span();
@@ -164,8 +175,10 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
     let noise = &cam.imu;
     let g_world = Vector3::new(0.0, 0.0, -cam.gravity_mps2);
     // Sample times are whole nanoseconds from the spline's start (rounded once), and the spline is evaluated there.
-    let t_start_ns =
-        ns_from_s(t_start).ok_or_else(|| SimError::Config("the trajectory's start time does not fit".into()))?;
+    let t_start_ns = ns_from_s(t_start).ok_or(SimError::Config(crate::ConfigError {
+        field: "trajectory",
+        requirement: "a start time within ±292 years of zero (nanoseconds in an i64)",
+    }))?;
     let at = |k: usize, rate: f64| -> (i64, f64) {
         let t_ns = t_start_ns + ns_from_s(k as f64 / rate).unwrap_or(i64::MAX / 2);
         (t_ns, t_start + duration_s::<f64>(t_start_ns, t_ns))
