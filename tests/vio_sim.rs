@@ -199,6 +199,38 @@ fn files_round_trip_exactly() {
         // The reader renormalises the quaternion: equal to rounding.
         assert!(a.world_from_body.rotation.angle_to(&b.world_from_body.rotation) < 1e-15, "t {}", a.t_ns);
     }
+    // The estimator's output: the state's columns and the standard deviations.
+    let estimates: Vec<files::EstimateRow> = g2
+        .iter()
+        .take(50)
+        .enumerate()
+        .map(|(k, g)| files::EstimateRow {
+            state: *g,
+            orientation_std_rad: Vector3::new(1e-3, 2e-3, 3e-3) * k as f64,
+            position_std_m: Vector3::new(0.1, 0.2, 0.3 + k as f64),
+        })
+        .collect();
+    files::write_estimates(&dir.join("estimate.csv"), &estimates).unwrap();
+    let back = files::read_estimates(&dir.join("estimate.csv")).unwrap();
+    assert_eq!(back.len(), estimates.len());
+    for (a, b) in back.iter().zip(&estimates) {
+        assert_eq!(
+            (a.state.t_ns, a.orientation_std_rad, a.position_std_m),
+            (b.state.t_ns, b.orientation_std_rad, b.position_std_m)
+        );
+        assert!(a.state.world_from_body.rotation.angle_to(&b.state.world_from_body.rotation) < 1e-15);
+    }
+    // A time that is not a number of seconds, or that repeats, names its line.
+    let e = files::read_estimates(&write(
+        &dir,
+        "est.csv",
+        &format!(
+            "{}\n1,0,0,0,1,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0\n1,0,0,0,1,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0\n",
+            files::ESTIMATE_HEADER
+        ),
+    ))
+    .unwrap_err();
+    assert!(e.to_string().contains(":3: t_s = 1 does not increase"), "{e}");
 }
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {

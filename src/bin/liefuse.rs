@@ -233,13 +233,13 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
         result.time_offset_s, result.zero_velocity_updates, result.iterated_updates
     );
     let est = dir.join("estimate.csv");
-    if let Err(e) = files::write_groundtruth(&est, &result.estimates) {
+    if let Err(e) = files::write_estimates(&est, &result.estimates) {
         eprintln!("error: {e}");
         return ExitCode::from(2);
     }
     if let Some(out) = out {
         let p = &result.final_imu_covariance;
-        let last = result.estimates.last().map(|e| (e.t_ns, e.world_from_body));
+        let last = result.estimates.last().map(|e| (e.state.t_ns, e.state.world_from_body));
         let json = serde_json::json!({
             "frames": result.frames,
             "position_rmse_m": result.position_rmse_m,

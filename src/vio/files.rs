@@ -21,8 +21,12 @@ use crate::msckf::vio::{FeatureObservation, Frame};
 pub const IMU_HEADER: &str = "t_s,gx,gy,gz,ax,ay,az";
 /// Header of `features.csv`.
 pub const FEATURES_HEADER: &str = "t_s,feature_id,u,v";
-/// Header of `groundtruth.csv` (and of the estimator's `estimate.csv`).
+/// Header of `groundtruth.csv`.
 pub const GROUNDTRUTH_HEADER: &str = "t_s,px,py,pz,qw,qx,qy,qz,vx,vy,vz,bgx,bgy,bgz,bax,bay,baz";
+/// Header of the estimator's `estimate.csv`: the ground truth's columns, then the standard deviations of the
+/// orientation error (world frame, rad) and of the position (m) from the filter's covariance.
+pub const ESTIMATE_HEADER: &str =
+    "t_s,px,py,pz,qw,qx,qy,qz,vx,vy,vz,bgx,bgy,bgz,bax,bay,baz,std_rx,std_ry,std_rz,std_px,std_py,std_pz";
 
 /// A file that could not be read or written, with the line (1-based) where the problem is.
 #[derive(Debug)]
@@ -141,6 +145,17 @@ pub struct GroundTruthRow {
     pub gyro_bias_rps: Vector3<f64>,
     /// Accelerometer bias, m/s².
     pub accel_bias_mps2: Vector3<f64>,
+}
+
+/// One row of the estimator's `estimate.csv`: the estimated state at an image and its uncertainty.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimateRow {
+    /// The state (same fields as the ground truth).
+    pub state: GroundTruthRow,
+    /// Standard deviations of the orientation error `δθ` (world frame), rad.
+    pub orientation_std_rad: Vector3<f64>,
+    /// Standard deviations of the position, m.
+    pub position_std_m: Vector3<f64>,
 }
 
 /// A dataset folder read whole.
@@ -334,35 +349,58 @@ pub fn read_camera(path: &Path) -> Result<CameraConfig, FileError> {
     })
 }
 
-/// Reads `groundtruth.csv` (or an `estimate.csv`): times strictly increasing, quaternions of unit norm within 1e-6
+/// Reads `groundtruth.csv`: times strictly increasing, quaternions of unit norm within 1e-6
 /// (then normalised).
 pub fn read_groundtruth(path: &Path) -> Result<Vec<GroundTruthRow>, FileError> {
     let mut out: Vec<GroundTruthRow> = Vec::new();
     read_csv(path, GROUNDTRUTH_HEADER, |_, f| {
-        let t_ns = time_ns(f[0])?;
-        if let Some(last) = out.last() {
-            if t_ns <= last.t_ns {
-                return Err(format!("t_s = {} does not increase (previous {})", f[0], format_ns_as_seconds(last.t_ns)));
-            }
-        }
-        let p = vec3(&f[1..4], ["px", "py", "pz"])?;
-        let q = Quaternion::new(number(f[4], "qw")?, number(f[5], "qx")?, number(f[6], "qy")?, number(f[7], "qz")?);
-        if (q.norm() - 1.0).abs() > 1e-6 {
-            return Err(format!("quaternion norm {} is not 1", q.norm()));
-        }
-        out.push(GroundTruthRow {
-            t_ns,
-            world_from_body: Isometry3::from_parts(Translation3::from(p), UnitQuaternion::new_normalize(q)),
-            vel_world_mps: vec3(&f[8..11], ["vx", "vy", "vz"])?,
-            gyro_bias_rps: vec3(&f[11..14], ["bgx", "bgy", "bgz"])?,
-            accel_bias_mps2: vec3(&f[14..17], ["bax", "bay", "baz"])?,
-        });
+        out.push(state_row(f, out.last().map(|r| r.t_ns))?);
         Ok(())
     })?;
     if out.is_empty() {
         return Err(error(path, None, "no rows"));
     }
     Ok(out)
+}
+
+/// Reads an `estimate.csv` (as [`read_groundtruth`], and positive finite standard deviations).
+pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRow>, FileError> {
+    let mut out: Vec<EstimateRow> = Vec::new();
+    read_csv(path, ESTIMATE_HEADER, |_, f| {
+        let state = state_row(f, out.last().map(|r| r.state.t_ns))?;
+        let orientation_std_rad = vec3(&f[17..20], ["std_rx", "std_ry", "std_rz"])?;
+        let position_std_m = vec3(&f[20..23], ["std_px", "std_py", "std_pz"])?;
+        if orientation_std_rad.iter().chain(position_std_m.iter()).any(|s| *s < 0.0) {
+            return Err("a standard deviation is negative".into());
+        }
+        out.push(EstimateRow { state, orientation_std_rad, position_std_m });
+        Ok(())
+    })?;
+    if out.is_empty() {
+        return Err(error(path, None, "no rows"));
+    }
+    Ok(out)
+}
+
+/// The 17 state columns of a ground-truth or estimate row; times strictly after `previous_ns`, quaternions of unit
+/// norm within 1e-6 (then normalised).
+fn state_row(f: &[&str], previous_ns: Option<i64>) -> Result<GroundTruthRow, String> {
+    let t_ns = time_ns(f[0])?;
+    if let Some(last) = previous_ns.filter(|last| t_ns <= *last) {
+        return Err(format!("t_s = {} does not increase (previous {})", f[0], format_ns_as_seconds(last)));
+    }
+    let p = vec3(&f[1..4], ["px", "py", "pz"])?;
+    let q = Quaternion::new(number(f[4], "qw")?, number(f[5], "qx")?, number(f[6], "qy")?, number(f[7], "qz")?);
+    if (q.norm() - 1.0).abs() > 1e-6 {
+        return Err(format!("quaternion norm {} is not 1", q.norm()));
+    }
+    Ok(GroundTruthRow {
+        t_ns,
+        world_from_body: Isometry3::from_parts(Translation3::from(p), UnitQuaternion::new_normalize(q)),
+        vel_world_mps: vec3(&f[8..11], ["vx", "vy", "vz"])?,
+        gyro_bias_rps: vec3(&f[11..14], ["bgx", "bgy", "bgz"])?,
+        accel_bias_mps2: vec3(&f[14..17], ["bax", "bay", "baz"])?,
+    })
 }
 
 impl Dataset {
@@ -471,36 +509,41 @@ pub fn write_camera(path: &Path, c: &CameraConfig) -> Result<(), FileError> {
     std::fs::write(path, text).map_err(io(path))
 }
 
-/// Writes `groundtruth.csv` (or `estimate.csv`).
+/// The 17 state columns of a row, comma-separated (shortest round-trip decimals, the time exact in ns).
+fn state_columns(r: &GroundTruthRow) -> String {
+    let p = r.world_from_body.translation.vector;
+    let q = r.world_from_body.rotation.quaternion();
+    let (v, bg, ba) = (r.vel_world_mps, r.gyro_bias_rps, r.accel_bias_mps2);
+    let values = [p.x, p.y, p.z, q.w, q.i, q.j, q.k, v.x, v.y, v.z, bg.x, bg.y, bg.z, ba.x, ba.y, ba.z];
+    let mut line = format_ns_as_seconds(r.t_ns);
+    for x in values {
+        line.push(',');
+        line.push_str(&x.to_string());
+    }
+    line
+}
+
+/// Writes `groundtruth.csv`.
 pub fn write_groundtruth(path: &Path, rows: &[GroundTruthRow]) -> Result<(), FileError> {
     let mut w = create(path)?;
     let run = |w: &mut BufWriter<File>| -> std::io::Result<()> {
         writeln!(w, "{GROUNDTRUTH_HEADER}")?;
         for r in rows {
-            let p = r.world_from_body.translation.vector;
-            let q = r.world_from_body.rotation.quaternion();
-            let (v, bg, ba) = (r.vel_world_mps, r.gyro_bias_rps, r.accel_bias_mps2);
-            writeln!(
-                w,
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                format_ns_as_seconds(r.t_ns),
-                p.x,
-                p.y,
-                p.z,
-                q.w,
-                q.i,
-                q.j,
-                q.k,
-                v.x,
-                v.y,
-                v.z,
-                bg.x,
-                bg.y,
-                bg.z,
-                ba.x,
-                ba.y,
-                ba.z
-            )?;
+            writeln!(w, "{}", state_columns(r))?;
+        }
+        w.flush()
+    };
+    run(&mut w).map_err(io(path))
+}
+
+/// Writes the estimator's `estimate.csv`.
+pub fn write_estimates(path: &Path, rows: &[EstimateRow]) -> Result<(), FileError> {
+    let mut w = create(path)?;
+    let run = |w: &mut BufWriter<File>| -> std::io::Result<()> {
+        writeln!(w, "{ESTIMATE_HEADER}")?;
+        for r in rows {
+            let (sr, sp) = (r.orientation_std_rad, r.position_std_m);
+            writeln!(w, "{},{},{},{},{},{},{}", state_columns(&r.state), sr.x, sr.y, sr.z, sp.x, sp.y, sp.z)?;
         }
         w.flush()
     };

@@ -15,6 +15,10 @@
 //!   `accel_random_walk` (continuous densities, SI) and `gravity_mps2`. Other keys are ignored.
 //! - `groundtruth.csv`: header `t_s,px,py,pz,qw,qx,qy,qz,vx,vy,vz,bgx,bgy,bgz,bax,bay,baz`: the body (IMU) pose
 //!   in the world frame (z up; Hamilton quaternion, w first, body-to-world), world velocity, true biases.
+//! - `estimate.csv` (written by the estimator): the ground truth's columns and `std_rx,std_ry,std_rz,std_px,std_py,std_pz`,
+//!   the standard deviations of the orientation error (rad) and the position (m).
+//!
+//! Times are decimal seconds, read exactly to the nanosecond and written with nine decimals.
 //!
 //! The world frame has z up and gravity `(0, 0, −gravity_mps2)`; the accelerometer measures
 //! `R_world_from_bodyᵀ·(a_world − g_world)`.

@@ -10,10 +10,11 @@ use std::time::Instant;
 
 use nalgebra::{Isometry3, Translation3, Vector3};
 
-use super::files::{Dataset, GroundTruthRow};
+use super::files::{Dataset, EstimateRow, GroundTruthRow};
 use crate::imu::duration_s;
 use crate::lie::so3;
 use crate::msckf::filter::{InitialStd, IterationConfig, MsckfConfig, UpdateStats};
+use crate::msckf::layout::{POS, THETA};
 use crate::msckf::measurement::TriangulationConfig;
 use crate::msckf::propagation::ImuState;
 use crate::msckf::vio::{FrameReport, Standstill, Vio, VioConfig, VioError, VioStart, ZeroVelocityConfig};
@@ -159,8 +160,8 @@ impl From<VioError> for RunError {
 /// The result of a run.
 #[derive(Debug, Clone)]
 pub struct RunResult {
-    /// The estimate at each processed camera frame (IMU-clock time `t_cam + t̂_d`).
-    pub estimates: Vec<GroundTruthRow>,
+    /// The estimate at each processed camera frame (IMU-clock time `t_cam + t̂_d`) with its standard deviations.
+    pub estimates: Vec<EstimateRow>,
     /// What each processed frame did.
     pub reports: Vec<FrameReport>,
     /// Root mean square of the position error, m (no alignment).
@@ -304,21 +305,26 @@ fn run_here(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErr
         reports.push(report);
         // Record and score.
         let s = vio.imu_state();
-        let est = GroundTruthRow {
-            t_ns: s.t_ns,
-            world_from_body: Isometry3::from_parts(Translation3::from(s.pos_world_m), s.world_from_body),
-            vel_world_mps: s.vel_world_mps,
-            gyro_bias_rps: s.gyro_bias_rps,
-            accel_bias_mps2: s.accel_bias_mps2,
+        let p = vio.filter().imu_covariance();
+        let std = |at: usize| Vector3::new(p[(at, at)].sqrt(), p[(at + 1, at + 1)].sqrt(), p[(at + 2, at + 2)].sqrt());
+        let est = EstimateRow {
+            state: GroundTruthRow {
+                t_ns: s.t_ns,
+                world_from_body: Isometry3::from_parts(Translation3::from(s.pos_world_m), s.world_from_body),
+                vel_world_mps: s.vel_world_mps,
+                gyro_bias_rps: s.gyro_bias_rps,
+                accel_bias_mps2: s.accel_bias_mps2,
+            },
+            orientation_std_rad: std(THETA.start),
+            position_std_m: std(POS.start),
         };
         if let Some(truth) = groundtruth_at(gt, s.t_ns) {
             let e_p: Vector3<f64> = truth.world_from_body.translation.vector - s.pos_world_m;
             let e_r = so3::log(&(truth.world_from_body.rotation * s.world_from_body.inverse()));
             sq_p += e_p.norm_squared();
             sq_r += e_r.norm_squared();
-            let p = vio.filter().imu_covariance();
-            let p_r = p.fixed_view::<3, 3>(0, 0).into_owned();
-            let p_p = p.fixed_view::<3, 3>(3, 3).into_owned();
+            let p_r = p.fixed_view::<3, 3>(THETA.start, THETA.start).into_owned();
+            let p_p = p.fixed_view::<3, 3>(POS.start, POS.start).into_owned();
             nees_r += p_r.try_inverse().map_or(f64::NAN, |i| (e_r.transpose() * i * e_r)[0]);
             nees_p += p_p.try_inverse().map_or(f64::NAN, |i| (e_p.transpose() * i * e_p)[0]);
         }
