@@ -24,6 +24,13 @@ pub struct ImuSample<T: Real> {
     pub acc_body_mps2: Vector3<T>,
 }
 
+impl<T: Real> Default for ImuSample<T> {
+    /// Time 0, zero readings.
+    fn default() -> Self {
+        ImuSample { t_ns: 0, gyr_body_rps: Vector3::zeros(), acc_body_mps2: Vector3::zeros() }
+    }
+}
+
 impl<T: Real> ImuSample<T> {
     /// Whether both readings are finite.
     pub fn is_finite(&self) -> bool {

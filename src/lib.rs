@@ -76,6 +76,8 @@ mod linalg;
 pub mod msckf;
 #[cfg(feature = "mcap")]
 pub mod replay;
+#[cfg(feature = "serde")]
+mod serde_array;
 mod trig;
 #[cfg(feature = "std")]
 pub mod vio;

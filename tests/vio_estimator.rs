@@ -77,12 +77,40 @@ fn a_restored_state_continues_exactly() {
     feed(&mut a, &d, 0..half, &mut next_a);
     let mut b: Box<SmallVio> = Box::new(Vio::with_state(config, a.state()).unwrap());
     let mut next_b = next_a;
-    assert_eq!(b.state(), a.state());
+    assert!(b.state() == a.state(), "the restored state differs");
     let rest_a = feed(&mut a, &d, half..d.frames.len(), &mut next_a);
     let rest_b = feed(&mut b, &d, half..d.frames.len(), &mut next_b);
     assert!(rest_a.len() > 20);
     assert_eq!(rest_a, rest_b);
-    assert_eq!(a.state(), b.state());
+    assert!(a.state() == b.state(), "the states diverged");
+}
+
+#[test]
+fn a_state_survives_serialization_and_continues_exactly() {
+    // The state through serde (JSON here; any format): written mid-run, read back, and the estimator built from it
+    // continues bit for bit as the original (f64 values round-trip exactly through serde_json).
+    let d = dataset(5.0, 4);
+    let (config, start, k) = setup(&d);
+    let mut a: Box<SmallVio> = Box::new(Vio::new(config, &start).unwrap());
+    let mut next_a = k;
+    let half = d.frames.len() / 2;
+    feed(&mut a, &d, 0..half, &mut next_a);
+    let json = serde_json::to_string(&a.state()).unwrap();
+    let state: liefuse::msckf::vio::VioState<f64, 8, 70, 256> = serde_json::from_str(&json).unwrap();
+    assert!(state == a.state(), "the state read back differs");
+    let config_json = serde_json::to_string(&config).unwrap();
+    let config_back: VioConfig<f64> = serde_json::from_str(&config_json).unwrap();
+    assert_eq!(config_back, config);
+    let mut b: Box<SmallVio> = Box::new(Vio::with_state(config_back, state).unwrap());
+    let mut next_b = next_a;
+    assert_eq!(
+        feed(&mut a, &d, half..d.frames.len(), &mut next_a),
+        feed(&mut b, &d, half..d.frames.len(), &mut next_b)
+    );
+    // A truncated or altered state is an error, not a panic.
+    assert!(serde_json::from_str::<liefuse::msckf::vio::VioState<f64, 8, 70, 256>>(&json[..json.len() / 2]).is_err());
+    let fewer_clones = json.replacen("\"clones\":[", "\"clones\":[null,", 1);
+    assert!(serde_json::from_str::<liefuse::msckf::vio::VioState<f64, 8, 70, 256>>(&fewer_clones).is_err());
 }
 
 #[test]
@@ -119,7 +147,7 @@ fn refused_inputs_leave_the_estimator_unchanged() {
     assert!(matches!(vio.update_frame(&old), Err(VioError::FrameNotAfterState { .. })));
     let ahead = Frame { t_cam_ns: last.t_ns + 1_000_000_000, observations: &good };
     assert!(matches!(vio.update_frame(&ahead), Err(VioError::ImuNotAhead { latest_ns: Some(_), .. })));
-    assert_eq!(vio.state(), before);
+    assert!(vio.state() == before, "a refused input changed the state");
     // And it goes on as if nothing had been offered.
     assert!(!feed(&mut vio, &d, 15..d.frames.len(), &mut next).is_empty());
 }

@@ -197,6 +197,12 @@ pub struct TrackObservation<T: Real> {
     pub uv_px: Vector2<T>,
 }
 
+impl<T: Real> Default for TrackObservation<T> {
+    fn default() -> Self {
+        TrackObservation { clone_id: 0, uv_px: Vector2::zeros() }
+    }
+}
+
 /// Settings of an iterated update ([`Msckf::finish_iteration`]): the update is relinearised (features
 /// re-triangulated, residuals and Jacobians recomputed at the new estimate) while its correction is large.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -92,6 +92,7 @@ pub fn propagate_mean<T: Real>(
 
 /// The values a transition is linearised at: the state before a step (orientation, position, velocity).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct FirstEstimate<T: Real> {
     /// Orientation, body to world.
     pub world_from_body: UnitQuaternion<T>,

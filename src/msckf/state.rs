@@ -26,6 +26,11 @@ pub struct ClonedPose<T: Real> {
 
 /// The mean of the MSCKF's state: everything the error state perturbs.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(bound(serialize = "T: serde::Serialize", deserialize = "T: serde::Deserialize<'de>"))
+)]
 pub struct Estimate<T: Real, const N: usize> {
     /// The IMU state.
     pub imu: ImuState<T>,
@@ -34,6 +39,7 @@ pub struct Estimate<T: Real, const N: usize> {
     /// The time offset, s: `t_imu = t_cam + time_offset_s`.
     pub time_offset_s: T,
     /// The clones, oldest first; the first `n` are `Some`.
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_array"))]
     pub clones: [Option<ClonedPose<T>>; N],
 }
 
@@ -109,6 +115,11 @@ impl<T: Real, const N: usize> Estimate<T, N> {
 /// [`Msckf::state`](super::filter::Msckf::state) and restore it exactly with
 /// [`Msckf::set_state`](super::filter::Msckf::set_state).
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(bound(serialize = "T: serde::Serialize", deserialize = "T: serde::Deserialize<'de>"))
+)]
 pub struct FilterState<T: Real, const N: usize, const D: usize> {
     /// The mean.
     pub mean: Estimate<T, N>,

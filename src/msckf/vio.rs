@@ -77,6 +77,18 @@ pub struct FeatureObservation<T: Real> {
     pub uv_px: Vector2<T>,
 }
 
+impl<T: Real> Default for FeatureObservation<T> {
+    fn default() -> Self {
+        FeatureObservation { feature_id: 0, uv_px: Vector2::zeros() }
+    }
+}
+
+impl<T: Real, const N: usize> Default for Track<T, N> {
+    fn default() -> Self {
+        Track { feature_id: 0, closed: false, len: 0, observations: [TrackObservation::default(); N] }
+    }
+}
+
 /// The observations of one image.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Frame<'a, T: Real> {
@@ -370,6 +382,11 @@ pub struct FrameReport {
 
 /// A feature track in the table.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(bound(serialize = "T: serde::Serialize", deserialize = "T: serde::Deserialize<'de>"))
+)]
 pub struct Track<T: Real, const N: usize> {
     /// The feature's id.
     pub feature_id: u64,
@@ -378,22 +395,31 @@ pub struct Track<T: Real, const N: usize> {
     /// Observations held.
     pub len: usize,
     /// Its observations, oldest first (the first `len`).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_array"))]
     pub observations: [TrackObservation<T>; N],
 }
 
 /// The fixed-capacity track table and the other state of the window policy.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(bound(serialize = "T: serde::Serialize", deserialize = "T: serde::Deserialize<'de>"))
+)]
 pub struct PolicyState<T: Real, const N: usize, const M: usize> {
     /// Tracks; the first `n_tracks` are live.
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_array"))]
     pub tracks: [Track<T, N>; M],
     /// Live tracks.
     pub n_tracks: usize,
     /// The previous image's pixels by feature id, sorted by id (the first `n_previous`).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_array"))]
     pub previous: [FeatureObservation<T>; M],
     /// Entries of `previous`.
     pub n_previous: usize,
     /// Buffered IMU samples, oldest first (the first `n_imu`): the first `imu_applied` are propagated through
     /// already (kept for the standstill detector), the rest are not.
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_array"))]
     pub imu: [ImuSample<T>; IMU_BUFFER],
     /// Entries of `imu`.
     pub n_imu: usize,
@@ -408,6 +434,11 @@ pub struct PolicyState<T: Real, const N: usize, const M: usize> {
 /// Everything the estimator carries from one call to the next: read with [`Vio::state`], restored with
 /// [`Vio::with_state`] or [`Vio::set_state`], after which it continues exactly as the one it was read from.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(bound(serialize = "T: serde::Serialize", deserialize = "T: serde::Deserialize<'de>"))
+)]
 pub struct VioState<T: Real, const N: usize, const D: usize, const M: usize> {
     /// The filter's mean and covariance.
     pub filter: FilterState<T, N, D>,
