@@ -25,6 +25,7 @@ step "clippy (warnings denied): host with std, and the no_std core for thumbv7em
 cargo clippy --all-targets --features std,glam,mcap -- -D warnings
 cargo clippy --no-default-features --target thumbv7em-none-eabihf -- -D warnings
 cargo clippy --no-default-features --features glam --target thumbv7em-none-eabihf -- -D warnings
+cargo clippy --no-default-features --features serde --target thumbv7em-none-eabihf -- -D warnings
 
 step "tests (unit, integration, property, doc)"
 cargo test --features std,glam,mcap
