@@ -735,11 +735,24 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
     /// found no room.
     fn append(&mut self, frame: &Frame<'_, T>, clone_id: u64) -> usize {
         let p = &mut self.policy;
+        // The open tracks by feature id, for a binary search per observation (the tracks are scattered in memory;
+        // a linear scan per observation touched every one of them). A new track needs no entry: an image names a
+        // feature once.
+        let mut open = [(0u64, 0u32); M];
+        let mut n_open = 0;
+        for (k, t) in p.tracks[..p.n_tracks].iter().enumerate() {
+            if !t.closed {
+                open[n_open] = (t.feature_id, k as u32);
+                n_open += 1;
+            }
+        }
+        let open = &mut open[..n_open];
+        open.sort_unstable_by_key(|e| e.0);
         let mut dropped = 0;
         for o in frame.observations {
             let obs = TrackObservation { clone_id, uv_px: o.uv_px };
-            let live = &mut p.tracks[..p.n_tracks];
-            if let Some(t) = live.iter_mut().find(|t| !t.closed && t.feature_id == o.feature_id) {
+            let found = open.binary_search_by_key(&o.feature_id, |e| e.0).ok().map(|i| open[i].1 as usize);
+            if let Some(t) = found.map(|k| &mut p.tracks[k]) {
                 if t.len < N {
                     t.observations[t.len] = obs;
                     t.len += 1;
