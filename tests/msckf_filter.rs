@@ -197,7 +197,8 @@ fn bad_readings_are_refused_without_changing_the_state() {
     let inf = ImuSample { t_ns: 20_000_000, acc_body_mps2: Vector3::new(0.0, f64::INFINITY, 0.0), ..back };
     assert_eq!(f.propagate(&inf), Err(MsckfError::NonFinite(Input::Accelerometer)));
     let huge = ImuSample { t_ns: 20_000_000, gyr_body_rps: Vector3::new(1e30, 0.0, 0.0), ..back };
-    // A finite but absurd rate is propagated (the filter cannot know the sensor's range), and stays finite.
+    // The engine propagates a finite reading whose step stays finite, however absurd (the estimator, `Vio`, refuses
+    // readings beyond the sensor's range).
     let mut g = f.clone();
     assert!(g.propagate(&huge).is_ok() && g.imu_state().world_from_body.coords.iter().all(|v| v.is_finite()));
     assert_eq!(*f.state(), before);

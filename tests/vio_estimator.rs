@@ -133,6 +133,13 @@ fn refused_inputs_leave_the_estimator_unchanged() {
     assert_eq!(vio.propagate(&nan), Err(VioError::Filter(MsckfError::NonFinite(Input::Gyroscope))));
     let inf = ImuSample { t_ns: last.t_ns + 1, acc_body_mps2: Vector3::new(0.0, 0.0, f64::INFINITY), ..last };
     assert_eq!(vio.propagate(&inf), Err(VioError::Filter(MsckfError::NonFinite(Input::Accelerometer))));
+    // Beyond the sensor's range (a gyro reading of 1e30 rad/s is not a rate), and a gap.
+    let huge = ImuSample { t_ns: last.t_ns + 1, gyr_body_rps: Vector3::new(1e30, 0.0, 0.0), ..last };
+    assert_eq!(vio.propagate(&huge), Err(VioError::Saturated(Input::Gyroscope)));
+    let hard = ImuSample { t_ns: last.t_ns + 1, acc_body_mps2: Vector3::new(0.0, -200.0, 0.0), ..last };
+    assert_eq!(vio.propagate(&hard), Err(VioError::Saturated(Input::Accelerometer)));
+    let late = ImuSample { t_ns: last.t_ns + 100_000_001, ..last };
+    assert_eq!(vio.propagate(&late), Err(VioError::ImuGap { previous_ns: last.t_ns, t_ns: last.t_ns + 100_000_001 }));
     // Images: a NaN pixel, a feature twice, an image older than the estimate, an image ahead of the IMU.
     let obs = |id: u64, u: f64| FeatureObservation { feature_id: id, uv_px: Vector2::new(u, 100.0) };
     let t_cam = d.frames[15].t_cam_ns;
@@ -237,6 +244,9 @@ fn f32_follows_f64_on_the_firmware_data() {
             iteration: liefuse::msckf::filter::IterationConfig::default(),
             zero_velocity: Some(liefuse::msckf::vio::ZeroVelocityConfig::default()),
             first_update_clones: c.first_update_clones,
+            max_gyro_rps: to(c.max_gyro_rps),
+            max_acc_mps2: to(c.max_acc_mps2),
+            max_imu_interval_s: to(c.max_imu_interval_s),
             max_tracks_per_update: c.max_tracks_per_update,
         }
     };
@@ -286,4 +296,95 @@ fn f32_follows_f64_on_the_firmware_data() {
         "f32 vs f64: position {e_pos:.2e} m (σ {sigma_pos:.3e} m), orientation {e_rot:.2e} rad (σ {sigma_rot:.3e})"
     );
     assert!(e_pos < 0.5 * sigma_pos && e_rot < 0.5 * sigma_rot);
+}
+
+mod hostile_calls {
+    //! Arbitrary call sequences: times anywhere (backwards, equal, huge gaps), readings of any bit pattern, images
+    //! with NaN, duplicate or unknown features, at any time. Each call either errs and leaves the state exactly as
+    //! it was, or succeeds with a finite state, a unit quaternion and a symmetric covariance with a non-negative
+    //! diagonal.
+    use super::*;
+    use proptest::prelude::*;
+
+    type Tiny = Vio<f64, 4, 46, 16>;
+
+    #[derive(Debug, Clone)]
+    enum Call {
+        Imu { dt_ns: i64, gyr: [f64; 3], acc: [f64; 3] },
+        Image { dt_ns: i64, pixels: Vec<(u64, f64, f64)> },
+    }
+
+    fn value() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            8 => -20.0..20.0f64,
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(1e30),
+            1 => any::<f64>(),
+        ]
+    }
+
+    fn call() -> impl Strategy<Value = Call> {
+        prop_oneof![
+            6 => (-1_000_000i64..20_000_000, [value(), value(), value()], [value(), value(), value()])
+                .prop_map(|(dt_ns, gyr, acc)| Call::Imu { dt_ns, gyr, acc }),
+            1 => (-50_000_000i64..200_000_000, proptest::collection::vec((0u64..24, 0.0..752.0f64, value()), 0..24))
+                .prop_map(|(dt_ns, pixels)| Call::Image { dt_ns, pixels }),
+        ]
+    }
+
+    fn healthy(vio: &Tiny) -> bool {
+        let s = vio.imu_state();
+        let q = s.world_from_body.quaternion();
+        let p = vio.filter().covariance();
+        let symmetric = (0..p.nrows()).all(|i| (0..i).all(|j| p[(i, j)] == p[(j, i)]));
+        let finite = s.pos_world_m.iter().chain(s.vel_world_mps.iter()).chain(p.iter()).all(|v| v.is_finite());
+        finite && (q.norm() - 1.0).abs() < 1e-9 && symmetric && (0..p.nrows()).all(|i| p[(i, i)] >= 0.0)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(0x5eed_0013),
+            cases: 64,
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
+        #[test]
+        fn every_call_errs_without_a_trace_or_leaves_a_healthy_state(calls in proptest::collection::vec(call(), 1..120)) {
+            let config = VioConfig::<f64> { window: 3, ..VioConfig::default() };
+            let imu = liefuse::msckf::propagation::ImuState {
+                t_ns: 0,
+                world_from_body: liefuse::nalgebra::UnitQuaternion::identity(),
+                pos_world_m: Vector3::zeros(),
+                vel_world_mps: Vector3::zeros(),
+                gyro_bias_rps: Vector3::zeros(),
+                accel_bias_mps2: Vector3::zeros(),
+            };
+            let start = VioStart { imu, imu_from_cam: Isometry3::identity(), time_offset_s: 0.0 };
+            let mut vio: Box<Tiny> = Box::new(Vio::new(config, &start).unwrap());
+            let (mut t_imu, mut t_cam) = (0i64, 0i64);
+            for c in calls {
+                let before = vio.state();
+                let result = match c {
+                    Call::Imu { dt_ns, gyr, acc } => {
+                        t_imu = t_imu.saturating_add(dt_ns);
+                        let sample = ImuSample { t_ns: t_imu, gyr_body_rps: Vector3::from(gyr), acc_body_mps2: Vector3::from(acc) };
+                        vio.propagate(&sample).map(|_| ())
+                    }
+                    Call::Image { dt_ns, pixels } => {
+                        t_cam = t_cam.saturating_add(dt_ns);
+                        let obs: Vec<_> = pixels
+                            .iter()
+                            .map(|&(id, u, v)| FeatureObservation { feature_id: id, uv_px: Vector2::new(u, v) })
+                            .collect();
+                        vio.update_frame(&Frame { t_cam_ns: t_cam, observations: &obs }).map(|_| ())
+                    }
+                };
+                match result {
+                    Err(_) => prop_assert!(vio.state() == before, "an error changed the state"),
+                    Ok(()) => prop_assert!(healthy(&vio), "an accepted call left an unhealthy state"),
+                }
+            }
+        }
+    }
 }

@@ -457,6 +457,15 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         let cov = &mut self.state.cov;
         let p_ii: SMatrix<T, IMU_DIM, IMU_DIM> = cov.fixed_view::<IMU_DIM, IMU_DIM>(0, 0).into_owned();
         let p_ii = phi * p_ii * phi.transpose() + q;
+        let finite = |v: &Vector3<T>| v.iter().all(|x| x.is_finite());
+        if !(p_ii.iter().all(|x| x.is_finite())
+            && next.world_from_body.coords.iter().all(|x| x.is_finite())
+            && finite(&next.pos_world_m)
+            && finite(&next.vel_world_mps))
+        {
+            // (Readings of extreme magnitude overflow the step; nothing has changed yet.)
+            return Err(MsckfError::Numerical);
+        }
         cov.fixed_view_mut::<IMU_DIM, IMU_DIM>(0, 0).copy_from(&((p_ii + p_ii.transpose()) * c::<T>(0.5)));
         if dim > IMU_DIM {
             let rest = dim - IMU_DIM;

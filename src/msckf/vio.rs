@@ -167,6 +167,14 @@ pub struct VioConfig<T> {
     /// 6 s with OpenVINS's deviations drawn: NEES 7.9 / 8.8 at 5 against 53 / 87 with the full window) but costs
     /// accuracy on a slow start (corridor, 20 seeds from the truth: 0.187 m / 0.44° against 0.166 m / 0.35°).
     pub first_update_clones: Option<usize>,
+    /// The gyroscope's range, rad/s: a sample with a larger reading on an axis is refused as saturated (the reading
+    /// is clipped, so it is not a measurement of the rate). Default 35 (2000°/s, the largest common MEMS range).
+    pub max_gyro_rps: T,
+    /// The accelerometer's range, m/s²; likewise. Default 160 (16 g).
+    pub max_acc_mps2: T,
+    /// The longest interval between two IMU samples, s: a later sample is refused as a gap, after which the estimator
+    /// must be started again (propagating through a gap integrates an unknown motion). Default 0.1.
+    pub max_imu_interval_s: T,
     /// Tracks used in one update at most; `None` for all. The rest are carried to the next image (a lost track
     /// keeps its observations; one that includes the oldest clone loses that observation). Longest tracks go
     /// first, forced ones before lost ones. It bounds the time of the frames where many tracks end at once.
@@ -205,6 +213,9 @@ impl<T: Real> Default for VioConfig<T> {
             iteration: IterationConfig::default(),
             zero_velocity: Some(ZeroVelocityConfig::default()),
             first_update_clones: None,
+            max_gyro_rps: c(35.0),
+            max_acc_mps2: c(160.0),
+            max_imu_interval_s: c(0.1),
             max_tracks_per_update: None,
         }
     }
@@ -228,6 +239,9 @@ impl<T: Real> VioConfig<T> {
                 return Err(ConfigError { field: "first_update_clones", requirement: "in 2..=window + 1" });
             }
         }
+        positive(self.max_gyro_rps, "max_gyro_rps")?;
+        positive(self.max_acc_mps2, "max_acc_mps2")?;
+        positive(self.max_imu_interval_s, "max_imu_interval_s")?;
         if self.max_tracks_per_update == Some(0) {
             return Err(ConfigError { field: "max_tracks_per_update", requirement: "at least 1 (None for all)" });
         }
@@ -273,6 +287,15 @@ pub enum VioError {
         /// This sample's time, ns.
         t_ns: i64,
     },
+    /// A reading is beyond the sensor's range ([`VioConfig::max_gyro_rps`], [`VioConfig::max_acc_mps2`]).
+    Saturated(Input),
+    /// An IMU sample comes more than [`VioConfig::max_imu_interval_s`] after the previous one.
+    ImuGap {
+        /// The previous sample's time, ns.
+        previous_ns: i64,
+        /// This sample's time, ns.
+        t_ns: i64,
+    },
     /// The image's IMU-clock time is not after the estimate's: the image is too old.
     FrameNotAfterState {
         /// The image's time on the IMU clock, ns.
@@ -307,6 +330,12 @@ impl fmt::Display for VioError {
             VioError::ImuTimeNotIncreasing { previous_ns, t_ns } => {
                 write!(f, "an IMU sample at {t_ns} ns is not after the previous one at {previous_ns} ns")
             }
+            VioError::Saturated(i) => write!(f, "the {i} is beyond the sensor's range (saturated)"),
+            VioError::ImuGap { previous_ns, t_ns } => write!(
+                f,
+                "an IMU sample at {t_ns} ns comes {} ns after the previous one: a gap; start the estimator again",
+                t_ns.saturating_sub(*previous_ns)
+            ),
             VioError::FrameNotAfterState { t_img_ns, state_ns } => {
                 write!(f, "an image at {t_img_ns} ns (IMU clock) is not after the estimate at {state_ns} ns")
             }
@@ -553,6 +582,17 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
         };
         if sample.t_ns <= previous_ns {
             return Err(VioError::ImuTimeNotIncreasing { previous_ns, t_ns: sample.t_ns });
+        }
+        let c = &self.config;
+        if sample.gyr_body_rps.iter().any(|v| v.abs() > c.max_gyro_rps) {
+            return Err(VioError::Saturated(Input::Gyroscope));
+        }
+        if sample.acc_body_mps2.iter().any(|v| v.abs() > c.max_acc_mps2) {
+            return Err(VioError::Saturated(Input::Accelerometer));
+        }
+        let interval_ns = ns_from_s(nalgebra::try_convert::<T, f64>(c.max_imu_interval_s).unwrap_or(0.0)).unwrap_or(0);
+        if sample.t_ns.saturating_sub(previous_ns) > interval_ns {
+            return Err(VioError::ImuGap { previous_ns, t_ns: sample.t_ns });
         }
         if self.policy.n_imu == IMU_BUFFER {
             if self.policy.imu_applied == 0 {

@@ -106,6 +106,7 @@ impl RunOptions {
             zero_velocity: self.zero_velocity.then(ZeroVelocityConfig::default),
             first_update_clones: self.first_update_clones,
             max_tracks_per_update: self.max_tracks_per_update,
+            ..VioConfig::default()
         }
     }
 }

@@ -290,6 +290,9 @@ fn msckf_demo() {
         iteration: IterationConfig::default(),
         zero_velocity: Some(ZeroVelocityConfig::default()),
         first_update_clones: None,
+        max_gyro_rps: 35.0,
+        max_acc_mps2: 160.0,
+        max_imu_interval_s: 0.1,
         max_tracks_per_update: None,
     };
     let start = VioStart { imu, imu_from_cam, time_offset_s: setup[40] };
