@@ -14,7 +14,7 @@ use super::files::{Dataset, EstimateRow, GroundTruthRow};
 use crate::imu::duration_s;
 use crate::lie::so3;
 use crate::msckf::filter::{InitialStd, IterationConfig, MsckfConfig, UpdateStats};
-use crate::msckf::layout::{POS, THETA};
+use crate::msckf::layout::{ACCEL_BIAS, GYRO_BIAS, IMU_DIM, POS, THETA, VEL};
 use crate::msckf::measurement::TriangulationConfig;
 use crate::msckf::propagation::ImuState;
 use crate::msckf::vio::{FrameReport, Standstill, Vio, VioConfig, VioError, VioStart, ZeroVelocityConfig};
@@ -257,11 +257,19 @@ fn run_here(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErr
         use rand_distr::{Distribution, StandardNormal};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let s = &options.initial_std;
-        let std = [s.orientation_rad, s.position_m, s.velocity_mps, s.gyro_bias_rps, s.accel_bias_mps2];
-        let mut dx = [0.0; 15];
-        for (i, d) in dx.iter_mut().enumerate() {
-            let n: f64 = StandardNormal.sample(&mut rng);
-            *d = n * std[i / 3];
+        let blocks = [
+            (THETA, s.orientation_rad),
+            (POS, s.position_m),
+            (VEL, s.velocity_mps),
+            (GYRO_BIAS, s.gyro_bias_rps),
+            (ACCEL_BIAS, s.accel_bias_mps2),
+        ];
+        let mut dx = [0.0; IMU_DIM];
+        for (range, std) in blocks {
+            for d in &mut dx[range] {
+                let n: f64 = StandardNormal.sample(&mut rng);
+                *d = n * std;
+            }
         }
         let mut mean = crate::msckf::state::Estimate::<f64, 1> {
             imu: initial,
