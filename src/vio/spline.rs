@@ -21,17 +21,32 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 use crate::lie::so3;
 
-/// A trajectory file that could not be read.
+/// A trajectory that could not be read or fitted.
 #[derive(Debug)]
-pub struct TrajectoryError(pub String);
+pub struct TrajectoryError {
+    /// What is wrong, with the file and line when there is one.
+    pub message: String,
+    /// The operating system's error, when the file could not be read.
+    pub io: Option<std::io::Error>,
+}
 
-impl fmt::Display for TrajectoryError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
+impl TrajectoryError {
+    fn new(message: String) -> Self {
+        TrajectoryError { message, io: None }
     }
 }
 
-impl std::error::Error for TrajectoryError {}
+impl fmt::Display for TrajectoryError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for TrajectoryError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.io.as_ref().map(|e| e as _)
+    }
+}
 
 /// A timed pose of a trajectory file.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,15 +60,15 @@ pub struct TimedPose {
 /// Reads a trajectory file: times strictly increasing, at least 4 poses, quaternions normalised (a norm off 1 by
 /// more than 1e-3 is an error).
 pub fn read_trajectory(path: &Path) -> Result<Vec<TimedPose>, TrajectoryError> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| TrajectoryError(format!("{}: cannot open: {e}", path.display())))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| TrajectoryError { message: format!("{}: cannot open: {e}", path.display()), io: Some(e) })?;
     let mut out: Vec<TimedPose> = Vec::new();
     for (k, line) in text.lines().enumerate() {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        let err = |m: String| TrajectoryError(format!("{}:{}: {m}", path.display(), k + 1));
+        let err = |m: String| TrajectoryError::new(format!("{}:{}: {m}", path.display(), k + 1));
         let v: Vec<f64> = line
             .split_whitespace()
             .take(8)
@@ -83,7 +98,7 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<TimedPose>, TrajectoryError> {
         });
     }
     if out.len() < 4 {
-        return Err(TrajectoryError(format!("{}: {} poses; need at least 4", path.display(), out.len())));
+        return Err(TrajectoryError::new(format!("{}: {} poses; need at least 4", path.display(), out.len())));
     }
     Ok(out)
 }
@@ -124,18 +139,21 @@ impl PoseSpline {
     /// Fits the spline with control poses every `knot_spacing_s` seconds (at least the file's median spacing).
     pub fn fit(poses: &[TimedPose], knot_spacing_s: f64) -> Result<Self, TrajectoryError> {
         if poses.len() < 4 {
-            return Err(TrajectoryError(format!("{} poses; need at least 4", poses.len())));
+            return Err(TrajectoryError::new(format!("{} poses; need at least 4", poses.len())));
         }
         let mut gaps: Vec<f64> = poses.windows(2).map(|w| w[1].t_s - w[0].t_s).collect();
         gaps.sort_by(f64::total_cmp);
         let dt_s = knot_spacing_s.max(gaps[gaps.len() / 2]);
         if !(dt_s > 0.0 && dt_s.is_finite()) {
-            return Err(TrajectoryError(format!("invalid knot spacing {dt_s}")));
+            return Err(TrajectoryError::new(format!("invalid knot spacing {dt_s}")));
         }
         let (t0, t1) = (poses[0].t_s, poses[poses.len() - 1].t_s);
         let count = ((t1 - t0) / dt_s).floor() as usize + 1;
         if count < 4 {
-            return Err(TrajectoryError(format!("the trajectory lasts {:.3} s: too short for the spline", t1 - t0)));
+            return Err(TrajectoryError::new(format!(
+                "the trajectory lasts {:.3} s: too short for the spline",
+                t1 - t0
+            )));
         }
         let mut rotations: Vec<UnitQuaternion<f64>> = Vec::with_capacity(count);
         let mut positions = Vec::with_capacity(count);
