@@ -4,23 +4,27 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample};
+use liefuse::attitude::{AttitudeConfig, AttitudeFilter};
+use liefuse::imu::ImuSample;
 use liefuse::nalgebra::Vector3;
 use liefuse::Real;
 
-/// A slowly rotating sample stream, so that each step does real work.
-fn samples<T: Real>(with_mag: bool) -> Vec<ImuSample<T>> {
-    (0..1024)
+/// The sample interval, ns (200 Hz).
+const DT_NS: i64 = 5_000_000;
+
+/// A slowly rotating sample stream, so that each step does real work: samples and magnetometer readings.
+fn samples<T: Real>(with_mag: bool) -> Vec<(ImuSample<T>, Option<Vector3<T>>)> {
+    (0..1024_i64)
         .map(|k| {
             let t = k as f64 * 0.005;
             let (s, c) = (t.sin(), t.cos());
             let cast = |x: f64| -> T { liefuse::nalgebra::convert(x) };
-            ImuSample {
-                dt_s: cast(0.005),
+            let sample = ImuSample {
+                t_ns: k * DT_NS,
                 gyr_body_rps: Vector3::new(cast(0.3 * s), cast(-0.2), cast(0.1 * c)),
                 acc_body_mps2: Vector3::new(cast(0.3 * s), cast(0.2 * c), cast(9.8)),
-                mag_body: with_mag.then(|| Vector3::new(cast(20.0 * c), cast(20.0 * s), cast(-40.0))),
-            }
+            };
+            (sample, with_mag.then(|| Vector3::new(cast(20.0 * c), cast(20.0 * s), cast(-40.0))))
         })
         .collect()
 }
@@ -28,14 +32,17 @@ fn samples<T: Real>(with_mag: bool) -> Vec<ImuSample<T>> {
 fn bench_step<T: Real>(c: &mut Criterion, name: &str, with_mag: bool, config: AttitudeConfig<T>) {
     let data = samples::<T>(with_mag);
     let mut filter = AttitudeFilter::<T>::new(config).unwrap();
-    for s in &data {
-        filter.step(s).unwrap();
+    for (s, m) in &data {
+        filter.step(s, m.as_ref()).unwrap();
     }
-    let mut i = 0;
+    // The stream repeats with its clock running on.
+    let mut k = data.len() as i64;
     c.bench_function(name, |b| {
         b.iter(|| {
-            i = (i + 1) % data.len();
-            black_box(filter.step(black_box(&data[i])).unwrap());
+            let (mut s, m) = data[k as usize % data.len()];
+            s.t_ns = k * DT_NS;
+            k += 1;
+            black_box(filter.step(black_box(&s), m.as_ref()).unwrap());
         })
     });
 }

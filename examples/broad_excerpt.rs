@@ -16,7 +16,8 @@ use std::error::Error;
 use std::process::ExitCode;
 
 use liefuse::attitude::metrics::{orientation_error, RmsAccumulator};
-use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample, VectorUse};
+use liefuse::attitude::{AttitudeConfig, AttitudeFilter, VectorUse};
+use liefuse::imu::{parse_seconds_as_ns, ImuSample};
 use liefuse::nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 const DEFAULT_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/broad_06_fast_rotation_excerpt.csv");
@@ -47,7 +48,6 @@ fn run() -> Result<(), Box<dyn Error>> {
     let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default())?;
     let mut rms = RmsAccumulator::default();
     let (mut samples, mut updates, mut acc_rejected, mut mag_rejected) = (0usize, 0usize, 0usize, 0usize);
-    let mut last_t: Option<f64> = None;
     let mut last_q = UnitQuaternion::identity();
     let started = std::time::Instant::now();
     for (line, record) in reader.records().enumerate() {
@@ -57,21 +57,18 @@ fn run() -> Result<(), Box<dyn Error>> {
         if v.len() != expected.len() {
             return Err(format!("row {}: {} columns, expected {}", line + 1, v.len(), expected.len()).into());
         }
-        let dt_s = match last_t {
-            Some(t) => v[0] - t,
-            None => 1.0 / 285.714,
-        };
-        last_t = Some(v[0]);
         if v[0] < from_s || v[0] >= to_s {
             continue;
         }
+        // The clock in integer nanoseconds, parsed from the decimal text exactly.
+        let t_ns = parse_seconds_as_ns(&record[0]).ok_or(format!("row {}: bad time {}", line + 1, &record[0]))?;
         let sample = ImuSample {
-            dt_s,
+            t_ns,
             gyr_body_rps: Vector3::new(v[1], v[2], v[3]),
             acc_body_mps2: Vector3::new(v[4], v[5], v[6]),
-            mag_body: use_mag.then(|| Vector3::new(v[7], v[8], v[9])),
         };
-        let report = filter.step(&sample).map_err(|e| format!("row {}: {e}", line + 1))?;
+        let mag_body = use_mag.then(|| Vector3::new(v[7], v[8], v[9]));
+        let report = filter.step(&sample, mag_body.as_ref()).map_err(|e| format!("row {}: {e}", line + 1))?;
         samples += 1;
         let rejected = |u: VectorUse| !matches!(u, VectorUse::Used | VectorUse::Pending | VectorUse::Absent);
         updates += usize::from(report.acc == VectorUse::Used);

@@ -99,8 +99,7 @@ pub fn duration_s<T: Real>(from_ns: i64, to_ns: i64) -> T {
 #[inline]
 pub fn ns_from_s(seconds: f64) -> Option<i64> {
     let ns = seconds * 1e9;
-    // (A NaN fails the comparison.)
-    if !(ns.abs() < 9.2e18) {
+    if ns.is_nan() || ns.abs() >= 9.2e18 {
         return None;
     }
     Some(if ns >= 0.0 { (ns + 0.5) as i64 } else { (ns - 0.5) as i64 })

@@ -5,11 +5,13 @@ mod common;
 
 use common::*;
 use liefuse::attitude::{
-    rotation_mean, sigma_points, wahba, AttitudeConfig, AttitudeError, AttitudeFilter, AttitudeState, ImuSample, Input,
-    VectorUse, SIGMA_POINTS,
+    rotation_mean, sigma_points, wahba, AttitudeConfig, AttitudeError, AttitudeFilter, AttitudeState, Input, VectorUse,
+    SIGMA_POINTS,
 };
+use liefuse::imu::ImuSample;
 use liefuse::lie::so3;
 use liefuse::nalgebra::{Matrix3, Matrix6, SMatrix, UnitQuaternion, Vector3, Vector6};
+use liefuse::ConfigError;
 use proptest::prelude::*;
 
 const G: f64 = 9.81;
@@ -22,7 +24,7 @@ fn random_spd(r: &mut rand_chacha::ChaCha8Rng, scale: f64) -> Matrix6<f64> {
 fn random_state(r: &mut rand_chacha::ChaCha8Rng) -> AttitudeState<f64> {
     let q = random_rotation(r);
     let b = normal3(r) * 0.01;
-    AttitudeState::new(q, b, random_spd(r, 0.1))
+    AttitudeState::new(0, q, b, random_spd(r, 0.1))
 }
 
 /// Body-frame accelerometer and magnetometer readings for a true orientation (ENU references, dip ~ 60°).
@@ -69,6 +71,7 @@ fn measurement_update_equals_the_unscented_quantities_of_the_thesis() {
     let mut r = rng(32);
     let config = AttitudeConfig { acc_norm_gate: None, mag_norm_gate: None, ..AttitudeConfig::thesis() };
     let dt = 0.01;
+    let dt_ns = 10_000_000;
     for _ in 0..50 {
         let mut state = random_state(&mut r);
         state.covariance = random_spd(&mut r, 0.02);
@@ -76,12 +79,12 @@ fn measurement_update_equals_the_unscented_quantities_of_the_thesis() {
         let truth = so3::exp(&(normal3(&mut r) * 0.05)) * state.world_from_body;
         let (acc, mag) = readings(&truth);
         // The first magnetometer sample defines the reference; use it, then compare a second update.
-        filter.update(&acc, Some(&mag), dt).unwrap();
+        filter.update(&acc, Some(&mag), dt_ns).unwrap();
         let before = *filter.state().unwrap();
         let truth2 = so3::exp(&(normal3(&mut r) * 0.05)) * before.world_from_body;
         let (acc2, mag2) = readings(&truth2);
         let (acc2, mag2) = (acc2 + normal3(&mut r) * 0.05, mag2 + normal3(&mut r) * 0.5);
-        let report = filter.update(&acc2, Some(&mag2), dt).unwrap();
+        let report = filter.update(&acc2, Some(&mag2), 2 * dt_ns).unwrap();
         assert_eq!((report.acc, report.mag, report.dof), (VectorUse::Used, VectorUse::Used, 3));
         let after = *filter.state().unwrap();
 
@@ -137,19 +140,23 @@ fn noise_free_prediction_is_exact_gyro_integration() {
     let config =
         AttitudeConfig { gyro_noise_density: 1e-15, gyro_bias_random_walk: 1e-15, ..AttitudeConfig::default() };
     for _ in 0..100 {
-        let start = AttitudeState::new(random_rotation(&mut r), Vector3::zeros(), Matrix6::identity() * 1e-24);
+        let start = AttitudeState::new(0, random_rotation(&mut r), Vector3::zeros(), Matrix6::identity() * 1e-24);
         let mut filter = AttitudeFilter::with_state(config, start).unwrap();
         let omega = normal3(&mut r);
-        let h = 0.005 + 0.01 * normal(&mut r).abs();
-        filter.predict(&omega, h).unwrap();
+        let h_ns = 5_000_000 + (1e7 * normal(&mut r).abs()).round() as i64;
+        let h = h_ns as f64 * 1e-9;
+        filter.predict(&omega, h_ns).unwrap();
         let expected = start.world_from_body * so3::exp(&(omega * h));
         assert!(angle_between(&filter.world_from_body().unwrap(), &expected) < 1e-12);
         assert_eq!(filter.gyro_bias_rps().unwrap(), Vector3::zeros());
     }
 }
 
+/// A sample of the simulation and its magnetometer reading.
+type Sample = (ImuSample<f64>, Option<Vector3<f64>>);
+
 /// Samples of the moving simulation of the thesis (60 Hz) as a generator, for long runs.
-fn moving_samples(seed: u64, n: usize) -> impl Iterator<Item = (UnitQuaternion<f64>, ImuSample<f64>)> {
+fn moving_samples(seed: u64, n: usize) -> impl Iterator<Item = (UnitQuaternion<f64>, Sample)> {
     let mut r = rng(seed);
     let mut truth = random_rotation(&mut r);
     let h = 1.0 / 60.0;
@@ -159,13 +166,9 @@ fn moving_samples(seed: u64, n: usize) -> impl Iterator<Item = (UnitQuaternion<f
         let gyr = omega + Vector3::new(-0.06, 0.3, 0.3) + normal3(&mut r) * 0.12;
         truth *= so3::exp(&(omega * h));
         let (acc, mag) = readings(&truth);
-        let sample = ImuSample {
-            dt_s: h,
-            gyr_body_rps: gyr,
-            acc_body_mps2: acc + normal3(&mut r) * 0.1,
-            mag_body: if k % 7 == 3 { None } else { Some(mag + normal3(&mut r) * 0.7) },
-        };
-        (truth, sample)
+        let sample = ImuSample { t_ns: t_ns(k + 1, h), gyr_body_rps: gyr, acc_body_mps2: acc + normal3(&mut r) * 0.1 };
+        let mag = if k % 7 == 3 { None } else { Some(mag + normal3(&mut r) * 0.7) };
+        (truth, (sample, mag))
     })
 }
 
@@ -180,8 +183,8 @@ fn covariance_stays_symmetric_positive_definite_over_a_million_steps() {
     let config = AttitudeConfig { gyro_noise_density: 0.12 / 60f64.sqrt(), ..AttitudeConfig::thesis() };
     let mut filter = AttitudeFilter::<f64>::new(config).unwrap();
     let mut worst: f64 = 0.0;
-    for (k, (truth, sample)) in moving_samples(34, 1_000_000).enumerate() {
-        filter.step(&sample).unwrap();
+    for (k, (truth, (sample, mag))) in moving_samples(34, 1_000_000).enumerate() {
+        filter.step(&sample, mag.as_ref()).unwrap();
         let s = filter.state().unwrap();
         assert!(is_spd(&s.covariance), "step {k}: covariance not SPD");
         if k > 600 {
@@ -201,15 +204,14 @@ fn f32_filter_tracks_the_f64_filter() {
         AttitudeConfig::<f32> { gyro_noise_density: (0.12 / 60f64.sqrt()) as f32, ..AttitudeConfig::thesis() };
     let mut f32_filter = AttitudeFilter::<f32>::new(config32).unwrap();
     let mut worst: f64 = 0.0;
-    for (k, (_, s)) in moving_samples(35, 20_000).enumerate() {
-        f64_filter.step(&s).unwrap();
+    for (k, (_, (s, mag))) in moving_samples(35, 20_000).enumerate() {
+        f64_filter.step(&s, mag.as_ref()).unwrap();
         let s32 = ImuSample {
-            dt_s: s.dt_s as f32,
+            t_ns: s.t_ns,
             gyr_body_rps: s.gyr_body_rps.cast::<f32>(),
-            acc_body_mps2: s.acc_body_mps2.cast::<f32>(),
-            mag_body: s.mag_body.map(|m| m.cast::<f32>()),
+            acc_body_mps2: s.acc_body_mps2.cast(),
         };
-        f32_filter.step(&s32).unwrap();
+        f32_filter.step(&s32, mag.map(|m| m.cast::<f32>()).as_ref()).unwrap();
         let c32 = f32_filter.state().unwrap().covariance;
         assert!(c32.cholesky().is_some() && c32.iter().all(|x| x.is_finite()), "f32 step {k}: covariance not SPD");
         let q32 = f32_filter.world_from_body().unwrap().cast::<f64>();
@@ -226,7 +228,7 @@ fn initialisation_from_the_first_sample() {
         let truth = random_rotation(&mut r);
         let (acc, mag) = readings(&truth);
         let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
-        let report = filter.update(&acc, Some(&mag), 0.01).unwrap();
+        let report = filter.update(&acc, Some(&mag), 0).unwrap();
         assert!(report.initialized);
         assert!(angle_between(&filter.world_from_body().unwrap(), &truth) < 1e-9, "9D: the full orientation");
         let wxyz = filter.state().unwrap().world_from_body_wxyz();
@@ -236,7 +238,7 @@ fn initialisation_from_the_first_sample() {
         assert!((reference.field_angle_rad - (20f64.atan2(-40.0))).abs() < 1e-9);
 
         let mut six = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
-        six.update(&acc, None, 0.01).unwrap();
+        six.update(&acc, None, 0).unwrap();
         let q = six.world_from_body().unwrap();
         assert!((q * acc.normalize() - Vector3::z()).norm() < 1e-9, "6D: gravity aligned with up");
     }
@@ -247,9 +249,8 @@ fn six_axis_mode_leaves_heading_unobserved_and_fixes_inclination() {
     let config = AttitudeConfig { gyro_noise_density: 0.12 / 60f64.sqrt(), ..AttitudeConfig::thesis() };
     let mut filter = AttitudeFilter::<f64>::new(config).unwrap();
     let mut last = None;
-    for (truth, mut sample) in moving_samples(37, 6000) {
-        sample.mag_body = None;
-        let report = filter.step(&sample).unwrap();
+    for (truth, (sample, _)) in moving_samples(37, 6000) {
+        let report = filter.step(&sample, None).unwrap();
         if !report.initialized {
             assert_eq!((report.dof, report.mag), (2, VectorUse::Absent));
             assert_eq!(report.innovation.z, 0.0);
@@ -274,75 +275,119 @@ fn disturbed_vectors_are_rejected_by_the_norm_gates() {
     let (acc, mag) = readings(&truth);
     // The thesis's vector selector on raw samples (no low-pass, which would average the disturbance away).
     let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::thesis()).unwrap();
-    filter.update(&acc, Some(&mag), 0.01).unwrap();
-    let report = filter.update(&(acc * 1.5), Some(&mag), 0.01).unwrap();
+    filter.update(&acc, Some(&mag), 0).unwrap();
+    let report = filter.update(&(acc * 1.5), Some(&mag), 10_000_000).unwrap();
     assert_eq!((report.acc, report.mag, report.dof), (VectorUse::RejectedNorm, VectorUse::NotUsable, 0));
-    let report = filter.update(&acc, Some(&(mag * 2.0)), 0.01).unwrap();
+    let report = filter.update(&acc, Some(&(mag * 2.0)), 20_000_000).unwrap();
     assert_eq!((report.acc, report.mag, report.dof), (VectorUse::Used, VectorUse::RejectedNorm, 2));
-    let report = filter.update(&acc, Some(&(acc.normalize() * mag.norm())), 0.01).unwrap();
+    let report = filter.update(&acc, Some(&(acc.normalize() * mag.norm())), 30_000_000).unwrap();
     assert_eq!(report.mag, VectorUse::RejectedParallel);
     let gated = AttitudeConfig { nis_gate: Some(16.0), ..AttitudeConfig::thesis() };
     let mut filter = AttitudeFilter::with_state(gated, *filter.state().unwrap()).unwrap();
     let before = *filter.state().unwrap();
     let wrong = so3::exp(&Vector3::new(0.0, 1.0, 0.0)) * truth;
     let (acc_w, mag_w) = readings(&wrong);
-    let report = filter.update(&acc_w, Some(&mag_w), 0.01).unwrap();
+    let report = filter.update(&acc_w, Some(&mag_w), 40_000_000).unwrap();
     assert_eq!(report.acc, VectorUse::RejectedInnovation);
-    assert_eq!(*filter.state().unwrap(), before, "a gated update leaves the state");
+    // The rejected sample still took its interval: only the clocks move on.
+    let clocks_moved = AttitudeState { t_ns: 40_000_000, measurement_t_ns: 40_000_000, ..before };
+    assert_eq!(*filter.state().unwrap(), clocks_moved, "a gated update leaves the estimate");
 }
 
 #[test]
 fn bad_input_is_an_error_and_leaves_the_state_untouched() {
     let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
     let mut samples = moving_samples(39, 100);
-    for (_, s) in samples.by_ref().take(50) {
-        filter.step(&s).unwrap();
+    for (_, (s, mag)) in samples.by_ref().take(50) {
+        filter.step(&s, mag.as_ref()).unwrap();
     }
-    let (_, good) = samples.next().unwrap();
+    let (_, (good, _)) = samples.next().unwrap();
+    let mag = Some(readings(&UnitQuaternion::identity()).1);
+    let now = filter.state().unwrap().t_ns;
     let before = filter.clone();
     let nan = Vector3::new(f64::NAN, 0.0, 0.0);
     let inf = Vector3::new(0.0, f64::INFINITY, 0.0);
-    let cases: Vec<(ImuSample<f64>, AttitudeError)> = vec![
-        (ImuSample { gyr_body_rps: nan, ..good }, AttitudeError::NonFinite(Input::Gyroscope)),
-        (ImuSample { gyr_body_rps: inf, ..good }, AttitudeError::NonFinite(Input::Gyroscope)),
-        (ImuSample { acc_body_mps2: nan, ..good }, AttitudeError::NonFinite(Input::Accelerometer)),
-        (ImuSample { acc_body_mps2: Vector3::zeros(), ..good }, AttitudeError::ZeroNorm(Input::Accelerometer)),
-        (ImuSample { mag_body: Some(inf), ..good }, AttitudeError::NonFinite(Input::Magnetometer)),
-        (ImuSample { mag_body: Some(Vector3::zeros()), ..good }, AttitudeError::ZeroNorm(Input::Magnetometer)),
-        (ImuSample { dt_s: 0.0, ..good }, AttitudeError::NonPositiveTimeStep),
-        (ImuSample { dt_s: -0.01, ..good }, AttitudeError::NonPositiveTimeStep),
-        (ImuSample { dt_s: f64::NAN, ..good }, AttitudeError::NonFinite(Input::TimeStep)),
-        (ImuSample { dt_s: 1e6, ..good }, AttitudeError::TimeStepTooLarge),
+    let max_dt_ns = (AttitudeConfig::<f64>::default().max_dt_s * 1e9) as i64;
+    let cases: Vec<(ImuSample<f64>, Option<Vector3<f64>>, AttitudeError)> = vec![
+        (ImuSample { gyr_body_rps: nan, ..good }, mag, AttitudeError::NonFinite(Input::Gyroscope)),
+        (ImuSample { gyr_body_rps: inf, ..good }, mag, AttitudeError::NonFinite(Input::Gyroscope)),
+        (ImuSample { acc_body_mps2: nan, ..good }, mag, AttitudeError::NonFinite(Input::Accelerometer)),
+        (ImuSample { acc_body_mps2: Vector3::zeros(), ..good }, mag, AttitudeError::ZeroNorm(Input::Accelerometer)),
+        (good, Some(inf), AttitudeError::NonFinite(Input::Magnetometer)),
+        (good, Some(Vector3::zeros()), AttitudeError::ZeroNorm(Input::Magnetometer)),
+        (ImuSample { t_ns: now, ..good }, mag, AttitudeError::NonPositiveTimeStep { previous_ns: now, t_ns: now }),
+        (
+            ImuSample { t_ns: now - 10_000_000, ..good },
+            mag,
+            AttitudeError::NonPositiveTimeStep { previous_ns: now, t_ns: now - 10_000_000 },
+        ),
+        (
+            ImuSample { t_ns: now + max_dt_ns + 1, ..good },
+            mag,
+            AttitudeError::TimeStepTooLarge { previous_ns: now, t_ns: now + max_dt_ns + 1 },
+        ),
+        // The extremes of the clock: no wrapped-around interval.
+        (
+            ImuSample { t_ns: i64::MIN, ..good },
+            mag,
+            AttitudeError::NonPositiveTimeStep { previous_ns: now, t_ns: i64::MIN },
+        ),
+        (
+            ImuSample { t_ns: i64::MAX, ..good },
+            mag,
+            AttitudeError::TimeStepTooLarge { previous_ns: now, t_ns: i64::MAX },
+        ),
     ];
-    for (sample, expected) in cases {
-        assert_eq!(filter.step(&sample), Err(expected), "{sample:?}");
+    for (sample, mag, expected) in cases {
+        assert_eq!(filter.step(&sample, mag.as_ref()), Err(expected), "{sample:?} {mag:?}");
         assert_eq!(filter, before, "state changed by a rejected sample {sample:?}");
     }
-    assert_eq!(filter.predict(&nan, 0.01), Err(AttitudeError::NonFinite(Input::Gyroscope)));
-    assert_eq!(filter.update(&Vector3::zeros(), None, 0.01), Err(AttitudeError::ZeroNorm(Input::Accelerometer)));
+    let later = now + 10_000_000;
+    assert_eq!(filter.predict(&nan, later), Err(AttitudeError::NonFinite(Input::Gyroscope)));
+    assert_eq!(filter.update(&Vector3::zeros(), None, later), Err(AttitudeError::ZeroNorm(Input::Accelerometer)));
+    // A measurement older than the estimate.
+    let acc = good.acc_body_mps2;
+    assert_eq!(
+        filter.update(&acc, None, now - 1),
+        Err(AttitudeError::NonPositiveTimeStep { previous_ns: now, t_ns: now - 1 })
+    );
     assert_eq!(filter, before);
-    // The filter carries on normally afterwards.
-    filter.step(&good).unwrap();
+    // The filter carries on normally afterwards: up to the boundary of max_dt_s, which is accepted.
+    filter.step(&good, mag.as_ref()).unwrap();
+    let t = filter.state().unwrap().t_ns;
+    filter.step(&ImuSample { t_ns: t + max_dt_ns, ..good }, mag.as_ref()).unwrap();
     // An uninitialised filter cannot predict.
     let mut fresh = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
-    assert_eq!(fresh.predict(&Vector3::zeros(), 0.01), Err(AttitudeError::NotInitialized));
+    assert_eq!(fresh.predict(&Vector3::zeros(), 0), Err(AttitudeError::NotInitialized));
 }
 
 #[test]
 fn invalid_configuration_and_state_are_rejected() {
+    let positive = "finite and > 0";
     let bad = [
-        AttitudeConfig { gyro_noise_density: f64::NAN, ..AttitudeConfig::default() },
-        AttitudeConfig { gyro_bias_random_walk: -1.0, ..AttitudeConfig::default() },
-        AttitudeConfig { acc_direction_noise_density: f64::INFINITY, ..AttitudeConfig::default() },
-        AttitudeConfig { acc_norm_gate: Some(0.0), ..AttitudeConfig::default() },
-        AttitudeConfig { mag_field_angle_rad: Some(0.0), ..AttitudeConfig::default() },
-        AttitudeConfig { ukf_alpha: 1.5, ..AttitudeConfig::default() },
-        AttitudeConfig { mean_iterations: 0, ..AttitudeConfig::default() },
-        AttitudeConfig { max_dt_s: 0.0, ..AttitudeConfig::default() },
+        (AttitudeConfig { gyro_noise_density: f64::NAN, ..AttitudeConfig::default() }, "gyro_noise_density", positive),
+        (
+            AttitudeConfig { gyro_bias_random_walk: -1.0, ..AttitudeConfig::default() },
+            "gyro_bias_random_walk",
+            positive,
+        ),
+        (
+            AttitudeConfig { acc_direction_noise_density: f64::INFINITY, ..AttitudeConfig::default() },
+            "acc_direction_noise_density",
+            positive,
+        ),
+        (AttitudeConfig { acc_norm_gate: Some(0.0), ..AttitudeConfig::default() }, "acc_norm_gate", positive),
+        (
+            AttitudeConfig { mag_field_angle_rad: Some(0.0), ..AttitudeConfig::default() },
+            "mag_field_angle_rad",
+            "finite and strictly between 0 and π (field not parallel to gravity)",
+        ),
+        (AttitudeConfig { ukf_alpha: 1.5, ..AttitudeConfig::default() }, "ukf_alpha", "finite, > 0 and ≤ 1"),
+        (AttitudeConfig { mean_iterations: 0, ..AttitudeConfig::default() }, "mean_iterations", "between 1 and 10"),
+        (AttitudeConfig { max_dt_s: 0.0, ..AttitudeConfig::default() }, "max_dt_s", positive),
     ];
-    for config in bad {
-        let e = AttitudeFilter::<f64>::new(config).unwrap_err();
-        assert!(!format!("{e}").is_empty());
+    for (config, field, requirement) in bad {
+        assert_eq!(AttitudeFilter::<f64>::new(config).unwrap_err(), ConfigError { field, requirement });
     }
     let mut r = rng(40);
     let good = random_state(&mut r);
@@ -350,8 +395,9 @@ fn invalid_configuration_and_state_are_rejected() {
     not_spd.covariance[(0, 0)] = -1.0;
     let mut nan_bias = good;
     nan_bias.gyro_bias_rps.x = f64::NAN;
+    let measured_later = AttitudeState { measurement_t_ns: good.t_ns + 1, ..good };
     let mut filter = AttitudeFilter::with_state(AttitudeConfig::default(), good).unwrap();
-    for s in [not_spd, nan_bias] {
+    for s in [not_spd, nan_bias, measured_later] {
         assert_eq!(filter.set_state(s), Err(AttitudeError::InvalidState));
     }
     assert_eq!(
@@ -365,13 +411,13 @@ fn state_round_trip_mid_sequence_gives_identical_results() {
     // Like VQF's test_setState: save the state mid-run, restore it into a new filter, continue identically.
     let samples: Vec<_> = moving_samples(41, 2000).map(|(_, s)| s).collect();
     let mut a = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
-    for s in &samples[..1000] {
-        a.step(s).unwrap();
+    for (s, m) in &samples[..1000] {
+        a.step(s, m.as_ref()).unwrap();
     }
     let mut b = AttitudeFilter::with_state(AttitudeConfig::default(), *a.state().unwrap()).unwrap();
-    for s in &samples[1000..] {
-        a.step(s).unwrap();
-        b.step(s).unwrap();
+    for (s, m) in &samples[1000..] {
+        a.step(s, m.as_ref()).unwrap();
+        b.step(s, m.as_ref()).unwrap();
         assert_eq!(a.state(), b.state());
     }
 }
@@ -383,13 +429,17 @@ fn variable_rate_and_gaps_are_handled() {
     let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
     let mut truth = UnitQuaternion::identity();
     let mut t = 0.0f64;
+    let mut t_now_ns = 0i64;
     for k in 0..20_000 {
-        let dt = if k == 10_000 { 0.5 } else { 0.002 + 0.008 * normal(&mut r).abs().min(1.0) };
+        // Whole nanoseconds, so that the truth and the filter share the intervals.
+        let dt_ns = if k == 10_000 { 500_000_000 } else { (2e6 + 8e6 * normal(&mut r).abs().min(1.0)).round() as i64 };
+        let dt = dt_ns as f64 * 1e-9;
         let omega = Vector3::new((0.7 * t).sin(), 0.5 * (0.3 * t).cos(), 0.3);
         truth *= so3::exp(&(omega * dt));
         t += dt;
         let (acc, mag) = readings(&truth);
-        filter.step(&ImuSample { dt_s: dt, gyr_body_rps: omega, acc_body_mps2: acc, mag_body: Some(mag) }).unwrap();
+        t_now_ns += dt_ns;
+        filter.step(&ImuSample { t_ns: t_now_ns, gyr_body_rps: omega, acc_body_mps2: acc }, Some(&mag)).unwrap();
         if k > 500 {
             let e = angle_between(&filter.world_from_body().unwrap(), &truth).to_degrees();
             assert!(e < 2.0, "step {k}: error {e}°");
@@ -406,18 +456,21 @@ proptest! {
     #[test]
     fn any_sequence_of_valid_calls_keeps_the_covariance_spd(
         steps in proptest::collection::vec(
-            (1e-4f64..0.2, proptest::array::uniform3(-20.0f64..20.0), proptest::array::uniform3(-30.0f64..30.0),
+            (-20_000_000i64..200_000_000, proptest::array::uniform3(-20.0f64..20.0), proptest::array::uniform3(-30.0f64..30.0),
              proptest::option::of(proptest::array::uniform3(-60.0f64..60.0)), 0u8..3),
             1..200)
     ) {
         let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
-        for (dt, gyr, acc, mag, kind) in steps {
+        // The clock advances by the drawn steps, some zero or negative (rejected), from wherever it is.
+        let mut t_ns = 0i64;
+        for (dt_ns, gyr, acc, mag, kind) in steps {
             let (gyr, acc, mag) = (Vector3::from(gyr), Vector3::from(acc), mag.map(Vector3::from));
+            t_ns = filter.state().map_or(t_ns, |s| s.t_ns) + dt_ns;
             let before = filter.clone();
             let result = match kind {
-                0 => filter.step(&ImuSample { dt_s: dt, gyr_body_rps: gyr, acc_body_mps2: acc, mag_body: mag }).map(|_| ()),
-                1 => filter.predict(&gyr, dt),
-                _ => filter.update(&acc, mag.as_ref(), dt).map(|_| ()),
+                0 => filter.step(&ImuSample { t_ns, gyr_body_rps: gyr, acc_body_mps2: acc }, mag.as_ref()).map(|_| ()),
+                1 => filter.predict(&gyr, t_ns),
+                _ => filter.update(&acc, mag.as_ref(), t_ns).map(|_| ()),
             };
             if result.is_err() {
                 prop_assert_eq!(&filter, &before);

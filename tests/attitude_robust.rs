@@ -6,7 +6,8 @@ mod common;
 
 use common::*;
 use liefuse::attitude::metrics::orientation_error;
-use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample, VectorUse};
+use liefuse::attitude::{AttitudeConfig, AttitudeFilter, VectorUse};
+use liefuse::imu::ImuSample;
 use liefuse::lie::so3;
 use liefuse::nalgebra::{UnitQuaternion, Vector3};
 
@@ -22,13 +23,15 @@ struct Sim {
     truth: UnitQuaternion<f64>,
     bias: Vector3<f64>,
     t: f64,
+    /// Samples taken.
+    k: usize,
 }
 
 impl Sim {
     fn new(seed: u64) -> Self {
         let mut rng = rng(seed);
         let truth = random_rotation(&mut rng);
-        Self { rng, truth, bias: Vector3::new(0.01, -0.008, 0.005), t: 0.0 }
+        Self { rng, truth, bias: Vector3::new(0.01, -0.008, 0.005), t: 0.0, k: 0 }
     }
 
     fn step(
@@ -37,14 +40,15 @@ impl Sim {
         accel_world: Vector3<f64>,
         field_world: Vector3<f64>,
         with_mag: bool,
-    ) -> ImuSample<f64> {
+    ) -> (ImuSample<f64>, Option<Vector3<f64>>) {
         self.truth *= so3::exp(&(omega * H));
         self.t += H;
+        self.k += 1;
         let r = &mut self.rng;
         let gyr = omega + self.bias + normal3(r) * (GYRO_NOISE_DENSITY / H.sqrt());
         let acc = self.truth.inverse() * (Vector3::new(0.0, 0.0, 9.81) + accel_world) + normal3(r) * 0.05;
         let mag = self.truth.inverse() * field_world + normal3(r) * 0.3;
-        ImuSample { dt_s: H, gyr_body_rps: gyr, acc_body_mps2: acc, mag_body: with_mag.then_some(mag) }
+        (ImuSample { t_ns: t_ns(self.k, H), gyr_body_rps: gyr, acc_body_mps2: acc }, with_mag.then_some(mag))
     }
 }
 
@@ -85,8 +89,8 @@ fn compare(
         let (mut inc, mut head, mut n) = (0.0, 0.0, 0usize);
         while sim.t < seconds {
             let t = sim.t;
-            let sample = sim.step(rate(t), accel(t), field_at(t), with_mag);
-            filter.step(&sample).unwrap();
+            let (sample, mag) = sim.step(rate(t), accel(t), field_at(t), with_mag);
+            filter.step(&sample, mag.as_ref()).unwrap();
             if sim.t > 20.0 {
                 let e = orientation_error(&filter.world_from_body().unwrap(), &sim.truth);
                 inc += e.inclination_rad.powi(2);
@@ -139,7 +143,8 @@ fn a_new_persistent_field_is_accepted_after_the_configured_time() {
     while sim.t < 60.0 {
         let t = sim.t;
         let f = if t < 10.0 { field() } else { field() * 1.5 };
-        let report = filter.step(&sim.step(Vector3::zeros(), Vector3::zeros(), f, true)).unwrap();
+        let (sample, mag) = sim.step(Vector3::zeros(), Vector3::zeros(), f, true);
+        let report = filter.step(&sample, mag.as_ref()).unwrap();
         if t >= 10.0 {
             match report.mag {
                 VectorUse::RejectedNorm if rejected_since.is_none() => rejected_since = Some(t),
@@ -172,7 +177,8 @@ fn rest_detection_measures_the_bias() {
         while sim.t < 20.0 {
             let t = sim.t;
             let omega = if t < 10.0 { rate(t) } else { Vector3::zeros() };
-            filter.step(&sim.step(omega, Vector3::zeros(), field(), false)).unwrap();
+            let (sample, mag) = sim.step(omega, Vector3::zeros(), field(), false);
+            filter.step(&sample, mag.as_ref()).unwrap();
         }
         errors[i] = (filter.gyro_bias_rps().unwrap() - sim.bias).norm();
     }

@@ -4,7 +4,8 @@
 mod common;
 
 use common::*;
-use liefuse::attitude::{AttitudeConfig, AttitudeFilter, AttitudeState, ImuSample};
+use liefuse::attitude::{AttitudeConfig, AttitudeFilter, AttitudeState};
+use liefuse::imu::ImuSample;
 use liefuse::lie::so3;
 use liefuse::nalgebra::{Matrix6, UnitQuaternion, Vector3, Vector6};
 
@@ -37,7 +38,8 @@ fn thesis_config() -> AttitudeConfig<f64> {
 /// directions at k, so that the filter predicts with ω_k and then measures Y_{k+1} (Eqs. (4.3.31), (4.3.33)).
 struct Run {
     truth: Vec<UnitQuaternion<f64>>,
-    samples: Vec<ImuSample<f64>>,
+    /// The samples with their magnetometer readings.
+    samples: Vec<(ImuSample<f64>, Vector3<f64>)>,
     bias: Vector3<f64>,
 }
 
@@ -61,7 +63,7 @@ fn simulate(seed: u64, moving: bool) -> Run {
         let v1 = (next.inverse() * up + normal3(&mut r) * SIGMA1).normalize();
         let v2 = (next.inverse() * field + normal3(&mut r) * SIGMA2).normalize();
         truth.push(next);
-        samples.push(ImuSample { dt_s: H, gyr_body_rps: gyr, acc_body_mps2: v1 * 9.81, mag_body: Some(v2 * 50.0) });
+        samples.push((ImuSample { t_ns: t_ns(k + 1, H), gyr_body_rps: gyr, acc_body_mps2: v1 * 9.81 }, v2 * 50.0));
     }
     Run { truth, samples, bias }
 }
@@ -76,7 +78,7 @@ struct Outcome {
 /// Initial estimate of the thesis: R̂₁ = Ř₁·Exp(a₁), a₁ = (3.13/√3)(1, 1, 1) (179.34°), b̂₁ = 0.
 fn initial_state(truth0: &UnitQuaternion<f64>, p0: Matrix6<f64>) -> AttitudeState<f64> {
     let a1 = Vector3::new(1.0, 1.0, 1.0) * (3.13 / 3f64.sqrt());
-    AttitudeState::new(truth0 * so3::exp(&a1), Vector3::zeros(), p0)
+    AttitudeState::new(0, truth0 * so3::exp(&a1), Vector3::zeros(), p0)
 }
 
 fn thesis_p0() -> Matrix6<f64> {
@@ -89,8 +91,8 @@ fn run_filter(run: &Run, config: AttitudeConfig<f64>) -> Outcome {
     let mut filter = AttitudeFilter::with_state(config, init).unwrap();
     let (mut sum_att, mut sum_bias, mut count) = (0.0, 0.0, 0usize);
     let (mut below5, mut bias_below) = (None, None);
-    for (k, sample) in run.samples.iter().enumerate() {
-        filter.step(sample).unwrap();
+    for (k, (sample, mag)) in run.samples.iter().enumerate() {
+        filter.step(sample, Some(mag)).unwrap();
         let t = (k + 1) as f64 * H;
         let s = angle_between(&filter.world_from_body().unwrap(), &run.truth[k + 1]).to_degrees();
         let d = (filter.gyro_bias_rps().unwrap() - run.bias).norm();
@@ -174,6 +176,7 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
                 normal(&mut r),
             );
         let init = AttitudeState::new(
+            0,
             so3::exp(&-Vector3::new(e0[0], e0[1], e0[2])) * truth,
             bias - Vector3::new(e0[3], e0[4], e0[5]),
             p0,
@@ -189,9 +192,8 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
             bias += normal3(&mut r) * (config.gyro_bias_random_walk * H.sqrt());
             let v1 = (truth.inverse() * up + normal3(&mut r) * SIGMA1).normalize();
             let v2 = (truth.inverse() * field + normal3(&mut r) * SIGMA2).normalize();
-            let report = filter
-                .step(&ImuSample { dt_s: H, gyr_body_rps: gyr, acc_body_mps2: v1 * 9.81, mag_body: Some(v2 * 50.0) })
-                .unwrap();
+            let sample = ImuSample { t_ns: t_ns(k + 1, H), gyr_body_rps: gyr, acc_body_mps2: v1 * 9.81 };
+            let report = filter.step(&sample, Some(&(v2 * 50.0))).unwrap();
             if (10.0..=44.0).contains(&((k + 1) as f64 * H)) {
                 let s = filter.state().unwrap();
                 let e_rot = so3::log(&(truth * s.world_from_body.inverse()));
@@ -233,20 +235,20 @@ fn the_f32_filter_also_beats_table_4_2() {
         };
         let init = initial_state(&run.truth[0], thesis_p0());
         let init32 = AttitudeState::new(
+            0,
             init.world_from_body.cast::<f32>(),
             init.gyro_bias_rps.cast::<f32>(),
             init.covariance.cast::<f32>(),
         );
         let mut filter = AttitudeFilter::with_state(config, init32).unwrap();
         let (mut sum_att, mut sum_bias, mut count) = (0.0, 0.0, 0usize);
-        for (k, s) in run.samples.iter().enumerate() {
+        for (k, (s, mag)) in run.samples.iter().enumerate() {
             let s32 = ImuSample {
-                dt_s: s.dt_s as f32,
+                t_ns: s.t_ns,
                 gyr_body_rps: s.gyr_body_rps.cast::<f32>(),
-                acc_body_mps2: s.acc_body_mps2.cast::<f32>(),
-                mag_body: s.mag_body.map(|m| m.cast::<f32>()),
+                acc_body_mps2: s.acc_body_mps2.cast(),
             };
-            filter.step(&s32).unwrap();
+            filter.step(&s32, Some(&mag.cast::<f32>())).unwrap();
             if (10.0..=44.0).contains(&((k + 1) as f64 * H)) {
                 let q = filter.world_from_body().unwrap().cast::<f64>();
                 sum_att += angle_between(&q, &run.truth[k + 1]).to_degrees();

@@ -9,7 +9,8 @@ use std::io::BufReader;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample};
+use liefuse::attitude::{AttitudeConfig, AttitudeFilter};
+use liefuse::imu::ImuSample;
 use liefuse::nalgebra::Vector3;
 use liefuse::replay::messages::{self, Encoding, Header, Imu, PoseStamped, Quaternion, Time, Vector3 as RosVector3};
 use liefuse::replay::{replay, ReplayError, ReplayOptions, POSE_TOPIC};
@@ -53,22 +54,18 @@ fn library_orientations(seconds: f64) -> Vec<[f64; 4]> {
     let t0: u64 = 1_700_000_000_000_000_000;
     let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
     let mut out = Vec::new();
-    let mut previous: Option<u64> = None;
     for (k, v) in rows.iter().enumerate() {
-        let t_ns = t0 + (v[0] * 1e9).round() as u64;
-        let dt_s = previous.map_or(0.01, |p| (t_ns - p) as f64 * 1e-9);
-        previous = Some(t_ns);
+        let t_ns = (t0 + (v[0] * 1e9).round() as u64) as i64;
         let mag = (k > 0).then(|| {
             let m = &rows[k - 1];
             Vector3::new(m[7] * 1e-6, m[8] * 1e-6, m[9] * 1e-6)
         });
         let s = ImuSample {
-            dt_s,
+            t_ns,
             gyr_body_rps: Vector3::new(v[1], v[2], v[3]),
             acc_body_mps2: Vector3::new(v[4], v[5], v[6]),
-            mag_body: mag,
         };
-        filter.step(&s).unwrap();
+        filter.step(&s, mag.as_ref()).unwrap();
         out.push(filter.state().unwrap().world_from_body_wxyz());
     }
     out

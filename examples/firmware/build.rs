@@ -1,5 +1,6 @@
-//! Puts `memory.x` on the linker path and embeds a window of the BROAD excerpt as little-endian f32 records:
-//! `dt_s, gyr[3] (rad/s), acc[3] (m/s²), mag[3] (µT), reference quaternion [w, x, y, z]` (14 × 4 bytes).
+//! Puts `memory.x` on the linker path and embeds a window of the BROAD excerpt as little-endian records: the time
+//! `t_ns` (i64, 8 bytes), then as f32 `gyr[3] (rad/s), acc[3] (m/s²), mag[3] (µT), reference quaternion
+//! [w, x, y, z]` (13 × 4 bytes).
 
 use std::env;
 use std::fs;
@@ -19,19 +20,25 @@ fn main() {
     println!("cargo:rerun-if-changed={csv}");
     let text = fs::read_to_string(csv).expect("the BROAD excerpt in tests/data");
     let mut bytes = Vec::new();
-    let mut last_t: Option<f64> = None;
     for line in text.lines().filter(|l| !l.starts_with('#')).skip(1) {
         let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
         let t = v[0];
-        let dt = last_t.map_or(0.0035, |p| t - p);
-        last_t = Some(t);
         if t < WINDOW_S.0 || t >= WINDOW_S.1 {
             continue;
         }
-        let record = [dt, v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13]];
-        for x in record {
-            bytes.write_all(&(x as f32).to_le_bytes()).unwrap();
+        bytes.write_all(&ns_from_decimal(line.split(',').next().unwrap()).to_le_bytes()).unwrap();
+        for x in &v[1..14] {
+            bytes.write_all(&(*x as f32).to_le_bytes()).unwrap();
         }
     }
     fs::write(out.join("excerpt.bin"), bytes).unwrap();
+}
+
+/// A non-negative decimal time in seconds with up to nine fractional digits (`6.003500`) as whole nanoseconds,
+/// exactly (the digits, not a binary float).
+fn ns_from_decimal(text: &str) -> i64 {
+    let (int, frac) = text.split_once('.').unwrap_or((text, ""));
+    assert!(frac.len() <= 9, "time {text} has more than nine fractional digits");
+    let frac_ns: i64 = format!("{frac:0<9}").parse().unwrap();
+    int.parse::<i64>().unwrap() * 1_000_000_000 + frac_ns
 }

@@ -79,9 +79,11 @@ def load(path: pathlib.Path) -> dict[str, np.ndarray]:
 
 
 def run_liefuse(t: dict, use_mag: bool) -> tuple[np.ndarray, float]:
-    f = liefuse.AttitudeFilter(t["rate"])
+    f = liefuse.AttitudeFilter()
+    # BROAD gives a sample rate, not times: sample k at k/rate s, rounded to the ns clock.
+    t_ns = np.round(np.arange(len(t["gyr"])) * (1e9 / t["rate"])).astype(np.int64)
     start = time.perf_counter()
-    q = f.update_batch(t["gyr"], t["acc"], t["mag"] if use_mag else None)
+    q = f.update_batch(t_ns, t["gyr"], t["acc"], t["mag"] if use_mag else None)
     return q, time.perf_counter() - start
 
 

@@ -84,14 +84,18 @@ class Options(TypedDict, total=False):
 
 @final
 class AttitudeFilter:
-    """The attitude filter at a fixed sample rate.
+    """The attitude filter on the IMU's integer nanosecond clock.
+
+    Each sample carries its time ``t_ns`` (int64 nanoseconds on the IMU clock, any epoch): the filter integrates
+    the gyro over the interval since the previous sample, so irregular rates and short gaps (up to ``max_dt_s``)
+    are handled. Times from float seconds: ``t_ns = np.round(t_s * 1e9).astype(np.int64)`` (a float64 holds
+    seconds to about 0.1 us over a day; integers keep the nanosecond).
 
     Args:
-        sample_rate_hz: the IMU sample rate, Hz (each sample stands for 1/sample_rate_hz s).
         **options: see :class:`Options`; an unknown name raises TypeError, an invalid value ValueError.
     """
 
-    def __new__(cls, sample_rate_hz: float, **options: object) -> "AttitudeFilter": ...
+    def __new__(cls, **options: object) -> "AttitudeFilter": ...
     @staticmethod
     def default_options() -> Options:
         """The default options."""
@@ -99,27 +103,35 @@ class AttitudeFilter:
     def options(self) -> Options:
         """The options in force."""
     @property
-    def sample_rate_hz(self) -> float:
-        """The sample rate, Hz."""
+    def t_ns(self) -> Optional[int]:
+        """The time of the estimate on the IMU clock, ns; None before initialisation."""
     def update(
-        self, gyr: npt.ArrayLike, acc: npt.ArrayLike, mag: Optional[npt.ArrayLike] = None
+        self, t_ns: int, gyr: npt.ArrayLike, acc: npt.ArrayLike, mag: Optional[npt.ArrayLike] = None
     ) -> None:
         """Process one sample.
 
         Args:
+            t_ns: time of the sample on the IMU clock, ns; later than the previous sample.
             gyr: angular rate, rad/s, body frame, shape (3,).
             acc: specific force, m/s^2, body frame, shape (3,).
             mag: magnetic field, any unit, body frame, shape (3,), or None (6-axis).
 
         Raises:
-            ValueError: wrong shape, a non-finite value or a zero vector; the state is unchanged.
+            ValueError: wrong shape, a non-finite value, a zero vector, a time not after the previous sample or a
+                gap above max_dt_s; the state is unchanged.
         """
     def update_batch(
-        self, gyr: npt.ArrayLike, acc: npt.ArrayLike, mag: Optional[npt.ArrayLike] = None
+        self,
+        t_ns: npt.NDArray[np.int64],
+        gyr: npt.ArrayLike,
+        acc: npt.ArrayLike,
+        mag: Optional[npt.ArrayLike] = None,
     ) -> npt.NDArray[np.float64]:
         """Process N samples (releases the GIL); equal to N calls of :meth:`update`.
 
         Args:
+            t_ns: times of the samples on the IMU clock, ns, shape (N,), int64 (a float array is a TypeError, not
+                truncated), strictly increasing.
             gyr: angular rates, rad/s, shape (N, 3), any float dtype, C or F order.
             acc: specific forces, m/s^2, shape (N, 3).
             mag: magnetic field, any unit, shape (N, 3), or None (6-axis).
@@ -129,8 +141,9 @@ class AttitudeFilter:
             filter initialised.
 
         Raises:
-            ValueError: wrong shapes or lengths, a non-finite value or a zero vector (checked before any sample
-                is processed, so the state is unchanged).
+            ValueError: wrong shapes or lengths, times not increasing, a non-finite value or a zero vector (checked
+                before any sample is processed, so the state is unchanged); a sample the filter rejects (a gap above
+                max_dt_s, or a first time not after the filter's) stops the batch there, keeping the state before it.
         """
     @property
     def initialized(self) -> bool:

@@ -5,11 +5,12 @@
 //! release the GIL while filtering and return new numpy arrays.
 
 use liefuse::attitude::{
-    AttitudeConfig, AttitudeError, AttitudeFilter, ImuSample, MagUpdate, RestDetection, UpdateReport, VectorUse,
+    AttitudeConfig, AttitudeError, AttitudeFilter, MagUpdate, RestDetection, UpdateReport, VectorUse,
 };
+use liefuse::imu::ImuSample;
 use liefuse::nalgebra::{Matrix6, Vector3};
 use numpy::ndarray::Array2;
-use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLikeDyn};
+use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLike1, PyArrayLikeDyn, TypeMustMatch};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -152,29 +153,31 @@ fn options_dict<'py>(py: Python<'py>, c: &AttitudeConfig<f64>) -> PyResult<Bound
     Ok(d)
 }
 
-/// The attitude filter (intrinsic UKF on SO(3)×R³, Kang 2018) at a fixed sample rate.
+/// The attitude filter (intrinsic UKF on SO(3)×R³, Kang 2018) on the IMU's integer nanosecond clock.
 #[pyclass(name = "AttitudeFilter", module = "liefuse._liefuse")]
 struct PyAttitudeFilter {
     inner: AttitudeFilter<f64>,
-    dt_s: f64,
     last_report: Option<UpdateReport<f64>>,
 }
 
-impl PyAttitudeFilter {
-    fn sample(&self, gyr: Vector3<f64>, acc: Vector3<f64>, mag: Option<Vector3<f64>>) -> ImuSample<f64> {
-        ImuSample { dt_s: self.dt_s, gyr_body_rps: gyr, acc_body_mps2: acc, mag_body: mag }
-    }
-}
-
-/// Checks a batch before any sample is processed, so that a bad value changes nothing: every value finite, and the
-/// accelerometer and magnetometer rows non-zero.
-fn check_batch(gyr: &[Vector3<f64>], acc: &[Vector3<f64>], mag: Option<&[Vector3<f64>]>) -> PyResult<()> {
-    if acc.len() != gyr.len() || mag.is_some_and(|m| m.len() != gyr.len()) {
+/// Checks a batch before any sample is processed, so that a bad value changes nothing: times strictly increasing,
+/// every value finite, and the accelerometer and magnetometer rows non-zero.
+fn check_batch(t_ns: &[i64], gyr: &[Vector3<f64>], acc: &[Vector3<f64>], mag: Option<&[Vector3<f64>]>) -> PyResult<()> {
+    if t_ns.len() != gyr.len() || acc.len() != gyr.len() || mag.is_some_and(|m| m.len() != gyr.len()) {
         return Err(PyValueError::new_err(format!(
-            "gyr, acc and mag must have the same number of rows, got {}, {} and {}",
+            "t_ns, gyr, acc and mag must have the same number of rows, got {}, {}, {} and {}",
+            t_ns.len(),
             gyr.len(),
             acc.len(),
             mag.map_or("None".to_owned(), |m| m.len().to_string())
+        )));
+    }
+    if let Some(k) = t_ns.windows(2).position(|w| w[1] <= w[0]) {
+        return Err(PyValueError::new_err(format!(
+            "t_ns must increase strictly: t_ns[{}] = {} follows t_ns[{k}] = {}",
+            k + 1,
+            t_ns[k + 1],
+            t_ns[k]
         )));
     }
     let check = |name: &str, rows: &[Vector3<f64>], nonzero: bool| -> PyResult<()> {
@@ -199,15 +202,12 @@ fn check_batch(gyr: &[Vector3<f64>], acc: &[Vector3<f64>], mag: Option<&[Vector3
 #[pymethods]
 impl PyAttitudeFilter {
     #[new]
-    #[pyo3(signature = (sample_rate_hz, **options))]
-    fn new(sample_rate_hz: f64, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0) {
-            return Err(PyValueError::new_err(format!("sample_rate_hz must be finite and > 0, got {sample_rate_hz}")));
-        }
+    #[pyo3(signature = (**options))]
+    fn new(options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let mut config = AttitudeConfig::default();
         apply_options(&mut config, options)?;
         let inner = AttitudeFilter::new(config).map_err(|e| PyValueError::new_err(e.to_string()))?;
-        Ok(Self { inner, dt_s: 1.0 / sample_rate_hz, last_report: None })
+        Ok(Self { inner, last_report: None })
     }
 
     /// The default options, as a dict.
@@ -222,16 +222,17 @@ impl PyAttitudeFilter {
         options_dict(py, self.inner.config())
     }
 
-    /// The sample rate, Hz.
+    /// The time of the estimate on the IMU clock, ns; None before initialisation.
     #[getter]
-    fn sample_rate_hz(&self) -> f64 {
-        1.0 / self.dt_s
+    fn t_ns(&self) -> Option<i64> {
+        self.inner.state().map(|s| s.t_ns)
     }
 
-    /// One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) any unit or None.
-    #[pyo3(signature = (gyr, acc, mag=None))]
+    /// One sample: t_ns (int, ns), gyr (3,) rad/s, acc (3,) m/s², mag (3,) any unit or None.
+    #[pyo3(signature = (t_ns, gyr, acc, mag=None))]
     fn update(
         &mut self,
+        t_ns: i64,
         gyr: PyArrayLikeDyn<'_, f64, AllowTypeChange>,
         acc: PyArrayLikeDyn<'_, f64, AllowTypeChange>,
         mag: Option<PyArrayLikeDyn<'_, f64, AllowTypeChange>>,
@@ -239,18 +240,20 @@ impl PyAttitudeFilter {
         let gyr = vec3("gyr", &gyr)?;
         let acc = vec3("acc", &acc)?;
         let mag = mag.map(|m| vec3("mag", &m)).transpose()?;
-        let sample = self.sample(gyr, acc, mag);
-        let report = self.inner.step(&sample).map_err(value_error)?;
+        let sample = ImuSample { t_ns, gyr_body_rps: gyr, acc_body_mps2: acc };
+        let report = self.inner.step(&sample, mag.as_ref()).map_err(value_error)?;
         self.last_report = Some(report);
         Ok(())
     }
 
-    /// Many samples: gyr and acc (N, 3), mag (N, 3) or None; returns the orientation after each sample as (N, 4)
-    /// float64, w x y z (NaN rows before the filter initialised). Releases the GIL while filtering.
-    #[pyo3(signature = (gyr, acc, mag=None))]
+    /// Many samples: t_ns (N,) int64, gyr and acc (N, 3), mag (N, 3) or None; returns the orientation after each
+    /// sample as (N, 4) float64, w x y z (NaN rows before the filter initialised). Releases the GIL while
+    /// filtering.
+    #[pyo3(signature = (t_ns, gyr, acc, mag=None))]
     fn update_batch<'py>(
         &mut self,
         py: Python<'py>,
+        t_ns: PyArrayLike1<'py, i64, TypeMustMatch>,
         gyr: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
         acc: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
         mag: Option<PyArrayLikeDyn<'py, f64, AllowTypeChange>>,
@@ -258,20 +261,15 @@ impl PyAttitudeFilter {
         let gyr = rows3("gyr", &gyr)?;
         let acc = rows3("acc", &acc)?;
         let mag = mag.map(|m| rows3("mag", &m)).transpose()?;
-        check_batch(&gyr, &acc, mag.as_deref())?;
-        let dt_s = self.dt_s;
+        let t_ns: Vec<i64> = t_ns.as_array().to_vec();
+        check_batch(&t_ns, &gyr, &acc, mag.as_deref())?;
         let filter = &mut self.inner;
         let (out, last, failure) = py.detach(|| {
             let mut out = vec![f64::NAN; gyr.len() * 4];
             let mut last = None;
             for (k, row) in out.chunks_exact_mut(4).enumerate() {
-                let sample = ImuSample {
-                    dt_s,
-                    gyr_body_rps: gyr[k],
-                    acc_body_mps2: acc[k],
-                    mag_body: mag.as_ref().map(|m| m[k]),
-                };
-                match filter.step(&sample) {
+                let sample = ImuSample { t_ns: t_ns[k], gyr_body_rps: gyr[k], acc_body_mps2: acc[k] };
+                match filter.step(&sample, mag.as_ref().map(|m| &m[k])) {
                     Ok(report) => last = Some(report),
                     Err(e) => return (out, last, Some((k, e))),
                 }
@@ -340,7 +338,7 @@ impl PyAttitudeFilter {
     }
 
     fn __repr__(&self) -> String {
-        format!("AttitudeFilter(sample_rate_hz={}, initialized={})", 1.0 / self.dt_s, self.inner.is_initialized())
+        format!("AttitudeFilter(t_ns={:?}, initialized={})", self.t_ns(), self.inner.is_initialized())
     }
 }
 

@@ -6,6 +6,7 @@ use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vect
 
 use super::config::{AttitudeConfig, ConfigError, MagUpdate};
 use super::wahba::{self, DirectionObservation};
+use crate::imu::{duration_s, ImuSample};
 use crate::lie::so3;
 use crate::linalg::{cholesky_lower, cholesky_solve};
 use crate::{c, Real};
@@ -20,20 +21,6 @@ pub const SIGMA_POINTS: usize = 13;
 /// The smallest angle between the accelerometer and magnetometer directions for the pair to fix a heading: below
 /// it (about 3°) the magnetometer is rejected as parallel.
 const MIN_SIN_ACC_MAG: f64 = 0.05;
-
-/// One IMU sample. Each sample carries the time elapsed since the previous one, so rates may vary and gaps
-/// (up to [`AttitudeConfig::max_dt_s`]) are allowed.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ImuSample<T> {
-    /// Time since the previous sample, s. The gyro reading is held over this interval.
-    pub dt_s: T,
-    /// Angular rate in the body frame, rad/s.
-    pub gyr_body_rps: Vector3<T>,
-    /// Specific force in the body frame, m/s² (about `+g` on the up axis at rest).
-    pub acc_body_mps2: Vector3<T>,
-    /// Magnetic field in the body frame, any unit; `None` for a 6-axis IMU or a missing sample.
-    pub mag_body: Option<Vector3<T>>,
-}
 
 /// The reference magnetic field in the world frame: its angle from the up axis and its norm. The horizontal part
 /// points north, so the reference direction is `r₂ = (0, sin φ, cos φ)` in ENU (\[Kang18\] Eq. (4.3.57)).
@@ -67,6 +54,11 @@ impl<T: Real> MagReference<T> {
 /// (\[Kang18\] Sec. 4.3.1), plus the magnetic reference learnt at initialisation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AttitudeState<T: Real> {
+    /// Time of the estimate on the IMU clock, ns: the last sample integrated or measured.
+    pub t_ns: i64,
+    /// Time of the last measurement update (accelerometer sample), ns: the next measurement stands for the
+    /// interval since, which scales its noise (see [`AttitudeConfig`]).
+    pub measurement_t_ns: i64,
     /// Orientation, body to world (ENU).
     pub world_from_body: UnitQuaternion<T>,
     /// Gyroscope bias, rad/s, body frame: the true rate is `gyr − bias`.
@@ -83,9 +75,17 @@ pub struct AttitudeState<T: Real> {
 }
 
 impl<T: Real> AttitudeState<T> {
-    /// A state with the given estimate and covariance, no magnetic reference and fresh preprocessing.
-    pub fn new(world_from_body: UnitQuaternion<T>, gyro_bias_rps: Vector3<T>, covariance: Matrix6<T>) -> Self {
+    /// A state at time `t_ns` (its estimate and its last measurement) with the given estimate and covariance, no
+    /// magnetic reference and fresh preprocessing.
+    pub fn new(
+        t_ns: i64,
+        world_from_body: UnitQuaternion<T>,
+        gyro_bias_rps: Vector3<T>,
+        covariance: Matrix6<T>,
+    ) -> Self {
         Self {
+            t_ns,
+            measurement_t_ns: t_ns,
             world_from_body,
             gyro_bias_rps,
             covariance,
@@ -219,8 +219,6 @@ pub enum Input {
     Accelerometer,
     /// The magnetometer sample.
     Magnetometer,
-    /// The sample interval.
-    TimeStep,
 }
 
 /// An error of the attitude filter. Whenever a call returns one, the filter state is exactly what it was before.
@@ -232,10 +230,23 @@ pub enum AttitudeError {
     NonFinite(Input),
     /// A vector input has zero norm (or too small to normalise).
     ZeroNorm(Input),
-    /// The sample interval is not strictly positive (time went backwards or stood still).
-    NonPositiveTimeStep,
-    /// The sample interval exceeds [`AttitudeConfig::max_dt_s`]; re-initialise after such a gap.
-    TimeStepTooLarge,
+    /// Time did not advance: the sample at `t_ns` is not later than the time `previous_ns` it continues from (the
+    /// estimate's, or for a measurement its previous measurement's; a measurement may also not precede the
+    /// estimate).
+    NonPositiveTimeStep {
+        /// The time the interval starts at, ns.
+        previous_ns: i64,
+        /// The time of the rejected sample, ns.
+        t_ns: i64,
+    },
+    /// The interval from `previous_ns` to `t_ns` exceeds [`AttitudeConfig::max_dt_s`]; re-initialise after such
+    /// a gap.
+    TimeStepTooLarge {
+        /// The time the interval starts at, ns.
+        previous_ns: i64,
+        /// The time of the rejected sample, ns.
+        t_ns: i64,
+    },
     /// A state's covariance is not symmetric positive definite, or its quaternion is not a unit quaternion.
     InvalidState,
     /// The call needs an initialised filter (give it a measurement first, or a state).
@@ -250,7 +261,6 @@ impl fmt::Display for Input {
             Self::Gyroscope => "gyroscope",
             Self::Accelerometer => "accelerometer",
             Self::Magnetometer => "magnetometer",
-            Self::TimeStep => "time step",
         })
     }
 }
@@ -261,8 +271,12 @@ impl fmt::Display for AttitudeError {
             Self::Config(e) => e.fmt(f),
             Self::NonFinite(i) => write!(f, "the {i} input is not finite (NaN or infinity)"),
             Self::ZeroNorm(i) => write!(f, "the {i} vector has zero norm and gives no direction"),
-            Self::NonPositiveTimeStep => f.write_str("the sample interval is not positive (time went backwards?)"),
-            Self::TimeStepTooLarge => f.write_str("the sample interval exceeds max_dt_s; re-initialise after a gap"),
+            Self::NonPositiveTimeStep { previous_ns, t_ns } => {
+                write!(f, "time did not advance: sample at {t_ns} ns after {previous_ns} ns")
+            }
+            Self::TimeStepTooLarge { previous_ns, t_ns } => {
+                write!(f, "the interval from {previous_ns} ns to {t_ns} ns exceeds max_dt_s; re-initialise after a gap")
+            }
             Self::InvalidState => {
                 f.write_str("the state is invalid: non-finite, non-unit quaternion or covariance not SPD")
             }
@@ -543,14 +557,14 @@ impl<T: Real> AttitudeFilter<T> {
         self.state.map(|s| s.gyro_bias_rps)
     }
 
-    /// Replaces the state after checking it: finite values, a unit quaternion (renormalised when its norm is
+    /// Replaces the state after checking it: a last measurement no later than the estimate, finite values, a unit quaternion (renormalised when its norm is
     /// within 1e-3 of one), a magnetic reference with a positive norm and an angle in (0, π), and a covariance
     /// that is symmetric positive definite (it is symmetrised).
     pub fn set_state(&mut self, state: AttitudeState<T>) -> Result<(), AttitudeError> {
         let q = state.world_from_body.quaternion();
         let q_norm = q.norm();
         let finite = q.coords.iter().all(|x| x.is_finite()) && state.gyro_bias_rps.iter().all(|x| x.is_finite());
-        if !finite || (q_norm - T::one()).abs() > c(1e-3) {
+        if !finite || (q_norm - T::one()).abs() > c(1e-3) || state.measurement_t_ns > state.t_ns {
             return Err(AttitudeError::InvalidState);
         }
         if let Some(m) = state.mag_reference {
@@ -589,58 +603,70 @@ impl<T: Real> AttitudeFilter<T> {
         self.state = None;
     }
 
-    fn check_dt(&self, dt_s: T) -> Result<(), AttitudeError> {
-        if !dt_s.is_finite() {
-            Err(AttitudeError::NonFinite(Input::TimeStep))
-        } else if dt_s <= T::zero() {
-            Err(AttitudeError::NonPositiveTimeStep)
-        } else if dt_s > self.config.max_dt_s {
-            Err(AttitudeError::TimeStepTooLarge)
-        } else {
-            Ok(())
+    /// The interval from `previous_ns` to `t_ns`, s, which must be positive and at most
+    /// [`AttitudeConfig::max_dt_s`]. The difference is taken in integers (`crate::imu::duration_s`).
+    fn interval_s(&self, previous_ns: i64, t_ns: i64) -> Result<T, AttitudeError> {
+        match t_ns.checked_sub(previous_ns) {
+            _ if t_ns <= previous_ns => Err(AttitudeError::NonPositiveTimeStep { previous_ns, t_ns }),
+            // (An interval that does not fit an i64 is too large.)
+            Some(_) if duration_s::<T>(previous_ns, t_ns) <= self.config.max_dt_s => Ok(duration_s(previous_ns, t_ns)),
+            _ => Err(AttitudeError::TimeStepTooLarge { previous_ns, t_ns }),
         }
     }
 
-    /// Processes one sample: the time update with its gyro reading, then the measurement update with its
-    /// accelerometer (and magnetometer). On an uninitialised filter the sample initialises it instead. With
-    /// [`AttitudeConfig::update_rate_hz`] the unscented updates run at that rate and the samples in between are
-    /// gathered (the returned report then says [`VectorUse::Pending`]).
-    pub fn step(&mut self, sample: &ImuSample<T>) -> Result<UpdateReport<T>, AttitudeError> {
-        self.check_dt(sample.dt_s)?;
-        self.refresh_lowpass(sample.dt_s);
+    /// Processes one sample: the time update with its gyro reading over the interval since the estimate's time
+    /// (the reading is held over it), then the measurement update with its accelerometer and `mag_body` (the
+    /// magnetometer, any unit; `None` for a 6-axis IMU or a missing sample). On an uninitialised filter the sample
+    /// initialises it at its time instead. With [`AttitudeConfig::update_rate_hz`] the unscented updates run at
+    /// that rate and the samples in between are gathered (the returned report then says [`VectorUse::Pending`]).
+    pub fn step(
+        &mut self,
+        sample: &ImuSample<T>,
+        mag_body: Option<&Vector3<T>>,
+    ) -> Result<UpdateReport<T>, AttitudeError> {
+        let Some(state) = self.state.as_ref() else {
+            if !sample.gyr_body_rps.iter().all(|x| x.is_finite()) {
+                return Err(AttitudeError::NonFinite(Input::Gyroscope));
+            }
+            return self.initialize(&sample.acc_body_mps2, mag_body, sample.t_ns);
+        };
+        let dt_s = self.interval_s(state.t_ns, sample.t_ns)?;
+        // The measurement stands for the interval since the last one (the same as `dt_s` unless `predict` ran).
+        let measurement_dt_s = self.interval_s(state.measurement_t_ns, sample.t_ns)?;
         if !sample.gyr_body_rps.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::NonFinite(Input::Gyroscope));
         }
-        let Some(state) = self.state.as_ref() else {
-            return self.initialize(&sample.acc_body_mps2, sample.mag_body.as_ref());
-        };
+        self.refresh_lowpass(measurement_dt_s);
+        let state = self.state.as_ref().ok_or(AttitudeError::NotInitialized)?;
         let Some(rate) = self.config.update_rate_hz else {
             let mut next = *state;
             let bias = next.gyro_bias_rps;
-            self.propagate(&mut next, &self.factor, &Increment::Sample(&sample.gyr_body_rps, sample.dt_s))?;
-            self.advance_aux(&mut next.aux, &bias, &sample.gyr_body_rps, sample.dt_s);
-            let report = self.correct(&mut next, &sample.acc_body_mps2, sample.mag_body.as_ref(), sample.dt_s)?;
+            self.propagate(&mut next, &self.factor, &Increment::Sample(&sample.gyr_body_rps, dt_s))?;
+            self.advance_aux(&mut next.aux, &bias, &sample.gyr_body_rps, dt_s);
+            let report = self.correct(&mut next, &sample.acc_body_mps2, mag_body, measurement_dt_s)?;
+            next.t_ns = sample.t_ns;
+            next.measurement_t_ns = sample.t_ns;
             self.commit(next)?;
             return Ok(report);
         };
         let acc = unit(&sample.acc_body_mps2, Input::Accelerometer)?;
-        let mag = sample.mag_body.map(|m| unit(&m, Input::Magnetometer)).transpose()?;
+        let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
         // Gather the sample into copies of the small parts of the state: gyro preintegration, strapdown frame,
         // low-passes, magnetometer sum.
         let (mut pending, mut aux) = (state.pending, state.aux);
-        let u = (sample.gyr_body_rps - state.gyro_bias_rps) * sample.dt_s;
+        let u = (sample.gyr_body_rps - state.gyro_bias_rps) * dt_s;
         let e = so3::exp(&u);
-        pending.d_delta_d_bias = e.to_rotation_matrix().into_inner().transpose() * pending.d_delta_d_bias
-            - so3::right_jacobian(&u) * sample.dt_s;
+        pending.d_delta_d_bias =
+            e.to_rotation_matrix().into_inner().transpose() * pending.d_delta_d_bias - so3::right_jacobian(&u) * dt_s;
         pending.delta = renormalized_fast(pending.delta * e);
-        pending.dt_s += sample.dt_s;
-        pending.rate_sq_dt += u.norm_squared() / sample.dt_s;
-        self.advance_aux_by(&mut aux, &e, &sample.gyr_body_rps, sample.dt_s);
-        if let Some(m) = &sample.mag_body {
+        pending.dt_s += dt_s;
+        pending.rate_sq_dt += u.norm_squared() / dt_s;
+        self.advance_aux_by(&mut aux, &e, &sample.gyr_body_rps, dt_s);
+        if let Some(m) = mag_body {
             pending.mag_sum_strap += aux.strap_from_body * m;
             pending.mag_samples += 1;
         }
-        let gravity = self.preprocess(&mut aux, &sample.acc_body_mps2, acc, sample.dt_s)?;
+        let gravity = self.preprocess(&mut aux, &sample.acc_body_mps2, acc, measurement_dt_s)?;
         let finite = pending.delta.coords.iter().chain(pending.d_delta_d_bias.iter()).all(|x| x.is_finite())
             && aux.strap_from_body.coords.iter().all(|x| x.is_finite());
         if !finite {
@@ -648,16 +674,18 @@ impl<T: Real> AttitudeFilter<T> {
         }
         // Due when the next sample would overshoot the update interval by more than it undershoots now.
         let interval = T::one() / rate;
-        if pending.dt_s + sample.dt_s * c(0.5) < interval {
-            // The covariance is unchanged, so is its factor: only the gathered parts are written.
+        if pending.dt_s + dt_s * c(0.5) < interval {
+            // The covariance is unchanged, so is its factor: only the gathered parts and the times are written.
             if let Some(s) = self.state.as_mut() {
                 s.pending = pending;
                 s.aux = aux;
+                s.t_ns = sample.t_ns;
+                s.measurement_t_ns = sample.t_ns;
             }
             let mag_use = if mag.is_some() { VectorUse::Pending } else { VectorUse::Absent };
             return Ok(UpdateReport::empty(VectorUse::Pending, mag_use));
         }
-        let mut next = AttitudeState { pending, aux, ..*state };
+        let mut next = AttitudeState { pending, aux, t_ns: sample.t_ns, measurement_t_ns: sample.t_ns, ..*state };
         let dt_update = next.pending.dt_s;
         let mag_mean = (next.pending.mag_samples > 0).then(|| {
             next.aux.strap_from_body.inverse() * (next.pending.mag_sum_strap / c::<T>(next.pending.mag_samples as f64))
@@ -682,9 +710,11 @@ impl<T: Real> AttitudeFilter<T> {
         Ok((state, factor))
     }
 
-    /// The time update alone (\[Kang18\] Sec. 4.3.4.2): integrates the gyro reading over `dt_s`.
-    pub fn predict(&mut self, gyr_body_rps: &Vector3<T>, dt_s: T) -> Result<(), AttitudeError> {
-        self.check_dt(dt_s)?;
+    /// The time update alone (\[Kang18\] Sec. 4.3.4.2): integrates the gyro reading, held, from the estimate's
+    /// time to `t_ns`, which becomes the estimate's time.
+    pub fn predict(&mut self, gyr_body_rps: &Vector3<T>, t_ns: i64) -> Result<(), AttitudeError> {
+        let state = self.state.as_ref().ok_or(AttitudeError::NotInitialized)?;
+        let dt_s = self.interval_s(state.t_ns, t_ns)?;
         if !gyr_body_rps.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::NonFinite(Input::Gyroscope));
         }
@@ -692,24 +722,34 @@ impl<T: Real> AttitudeFilter<T> {
         let bias = next.gyro_bias_rps;
         self.propagate(&mut next, &factor, &Increment::Sample(gyr_body_rps, dt_s))?;
         self.advance_aux(&mut next.aux, &bias, gyr_body_rps, dt_s);
+        next.t_ns = t_ns;
         self.commit(next)
     }
 
-    /// The measurement update alone (\[Kang18\] Sec. 4.3.4.3). `dt_s` is the interval the measurement stands for,
-    /// which scales its noise (see [`AttitudeConfig`]). On an uninitialised filter it initialises it.
+    /// The measurement update alone (\[Kang18\] Sec. 4.3.4.3) by an accelerometer (and magnetometer) sample taken
+    /// at `t_ns`. It stands for the interval since the previous measurement, which scales its noise (see
+    /// [`AttitudeConfig`]) and must be positive and at most [`AttitudeConfig::max_dt_s`]. `t_ns` may not precede
+    /// the estimate's time; a later `t_ns` becomes the estimate's time without a time update (the orientation is
+    /// held: call [`predict`](Self::predict) first to integrate the gyro). On an uninitialised filter the sample
+    /// initialises it at `t_ns`.
     pub fn update(
         &mut self,
         acc_body_mps2: &Vector3<T>,
         mag_body: Option<&Vector3<T>>,
-        dt_s: T,
+        t_ns: i64,
     ) -> Result<UpdateReport<T>, AttitudeError> {
-        self.check_dt(dt_s)?;
-        self.refresh_lowpass(dt_s);
-        if self.state.is_none() {
-            return self.initialize(acc_body_mps2, mag_body);
+        let Some(state) = self.state.as_ref() else {
+            return self.initialize(acc_body_mps2, mag_body, t_ns);
+        };
+        if t_ns < state.t_ns {
+            return Err(AttitudeError::NonPositiveTimeStep { previous_ns: state.t_ns, t_ns });
         }
+        let dt_s = self.interval_s(state.measurement_t_ns, t_ns)?;
+        self.refresh_lowpass(dt_s);
         let (mut next, _) = self.flushed()?;
         let report = self.correct(&mut next, acc_body_mps2, mag_body, dt_s)?;
+        next.t_ns = t_ns;
+        next.measurement_t_ns = t_ns;
         self.commit(next)?;
         Ok(report)
     }
@@ -751,11 +791,13 @@ impl<T: Real> AttitudeFilter<T> {
         self.config.acc_norm_gate.is_none_or(|gate| (acc_norm / self.config.gravity_mps2 - T::one()).abs() <= gate)
     }
 
-    /// Initialisation (\[Kang18\] Sec. 4.3.4.1): the orientation from Wahba's problem on the first measurement.
+    /// Initialisation (\[Kang18\] Sec. 4.3.4.1): the orientation from Wahba's problem on the first measurement,
+    /// taken at `t_ns`.
     fn initialize(
         &mut self,
         acc_body_mps2: &Vector3<T>,
         mag_body: Option<&Vector3<T>>,
+        t_ns: i64,
     ) -> Result<UpdateReport<T>, AttitudeError> {
         let (up_body, acc_norm) = unit(acc_body_mps2, Input::Accelerometer)?;
         let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
@@ -783,7 +825,7 @@ impl<T: Real> AttitudeFilter<T> {
         let a2 = self.config.initial_attitude_std_rad * self.config.initial_attitude_std_rad;
         let b2 = self.config.initial_bias_std_rps * self.config.initial_bias_std_rps;
         let covariance = Matrix6::from_diagonal(&Vector6::new(a2, a2, a2, b2, b2, b2));
-        let mut state = AttitudeState::new(world_from_body, Vector3::zeros(), covariance);
+        let mut state = AttitudeState::new(t_ns, world_from_body, Vector3::zeros(), covariance);
         state.mag_reference = mag_reference;
         self.commit(state)?;
         Ok(UpdateReport { initialized: true, ..UpdateReport::empty(VectorUse::Used, mag_use) })

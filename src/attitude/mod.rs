@@ -6,18 +6,19 @@
 //!   measurement and measurement noise).
 //!
 //! ```
-//! use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample};
+//! use liefuse::attitude::{AttitudeConfig, AttitudeFilter};
+//! use liefuse::imu::ImuSample;
 //! use liefuse::nalgebra::Vector3;
 //!
 //! let mut filter = AttitudeFilter::<f32>::new(AttitudeConfig::default()).unwrap();
-//! let sample = ImuSample {
-//!     dt_s: 0.01,
-//!     gyr_body_rps: Vector3::new(0.0, 0.0, 0.0),
-//!     acc_body_mps2: Vector3::new(0.0, 0.0, 9.81),
-//!     mag_body: Some(Vector3::new(0.0, 20.0, -40.0)),
-//! };
-//! for _ in 0..100 {
-//!     filter.step(&sample).unwrap();
+//! let mag_body = Vector3::new(0.0, 20.0, -40.0);
+//! for k in 0..100 {
+//!     let sample = ImuSample {
+//!         t_ns: k * 10_000_000, // 100 Hz on the IMU clock
+//!         gyr_body_rps: Vector3::new(0.0, 0.0, 0.0),
+//!         acc_body_mps2: Vector3::new(0.0, 0.0, 9.81),
+//!     };
+//!     filter.step(&sample, Some(&mag_body)).unwrap();
 //! }
 //! let world_from_body = filter.world_from_body().unwrap();
 //! assert!(world_from_body.angle() < 0.05);
@@ -30,6 +31,6 @@ pub mod wahba;
 
 pub use config::{AttitudeConfig, ConfigError, MagUpdate, RestDetection};
 pub use filter::{
-    rotation_mean, sigma_points, AttitudeError, AttitudeFilter, AttitudeState, Auxiliary, ImuSample, Input,
-    MagReference, Preintegration, SigmaPoints, UkfWeights, UpdateReport, VectorUse, BIAS, SIGMA_POINTS, THETA,
+    rotation_mean, sigma_points, AttitudeError, AttitudeFilter, AttitudeState, Auxiliary, Input, MagReference,
+    Preintegration, SigmaPoints, UkfWeights, UpdateReport, VectorUse, BIAS, SIGMA_POINTS, THETA,
 };

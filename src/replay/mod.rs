@@ -27,7 +27,8 @@ use std::time::Instant;
 
 use nalgebra::Vector3 as NVector3;
 
-use crate::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, ImuSample, VectorUse};
+use crate::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, VectorUse};
+use crate::imu::ImuSample;
 use messages::{Encoding, Header, Imu, MagneticField, Pose, PoseStamped, Quaternion, Time, Vector3, Vector3Stamped};
 
 /// Schema names recognised as IMU messages.
@@ -105,6 +106,13 @@ pub enum ReplayError {
         /// This stamp, ns.
         stamp_ns: u64,
     },
+    /// An IMU stamp beyond the filter's clock (`i64` nanoseconds, the year 2262).
+    StampOutOfRange {
+        /// Index of the IMU message.
+        index: u64,
+        /// The stamp, ns.
+        stamp_ns: u64,
+    },
     /// The filter rejected a sample (non-finite value, zero vector, gap).
     Filter {
         /// Index of the IMU message.
@@ -138,6 +146,9 @@ impl fmt::Display for ReplayError {
                 "IMU message {index}: stamp {stamp_ns} ns does not come after the previous {previous_ns} ns \
                  (out of order or duplicate)"
             ),
+            Self::StampOutOfRange { index, stamp_ns } => {
+                write!(f, "IMU message {index}: stamp {stamp_ns} ns is beyond the i64 nanosecond clock")
+            }
             Self::Filter { index, error } => write!(f, "IMU message {index} rejected by the filter: {error}"),
         }
     }
@@ -380,18 +391,17 @@ pub fn replay(
                             return Err(ReplayError::TimeNotIncreasing { index, previous_ns: p, stamp_ns });
                         }
                     }
-                    let dt_s = previous_ns.map_or(0.01, |p| (stamp_ns - p) as f64 * 1e-9);
                     let mag =
                         latest_mag.take().and_then(|(t, m)| (t.abs_diff(stamp_ns) <= MAG_PAIRING_NS).then_some(m));
                     summary.mag_used += u64::from(mag.is_some());
                     let (g, a) = (imu.angular_velocity, imu.linear_acceleration);
                     let sample = ImuSample {
-                        dt_s,
+                        t_ns: i64::try_from(stamp_ns).map_err(|_| ReplayError::StampOutOfRange { index, stamp_ns })?,
                         gyr_body_rps: NVector3::new(g.x, g.y, g.z),
                         acc_body_mps2: NVector3::new(a.x, a.y, a.z),
-                        mag_body: mag,
                     };
-                    let report = filter.step(&sample).map_err(|error| ReplayError::Filter { index, error })?;
+                    let report =
+                        filter.step(&sample, mag.as_ref()).map_err(|error| ReplayError::Filter { index, error })?;
                     previous_ns = Some(stamp_ns);
                     summary.span_ns = Some((summary.span_ns.map_or(stamp_ns, |s| s.0), stamp_ns));
                     *summary.acc_use.entry(vector_use_name(report.acc)).or_default() += 1;

@@ -83,3 +83,9 @@ pub fn rotation_test_points(seed: u64) -> Vec<Vector3<f64>> {
     assert!(points.len() >= 5, "the test-point list must not be vacuous");
     points
 }
+
+/// The time of sample `k` at the interval `h_s`, on the nanosecond clock (rounded to the nearest ns: rates such as
+/// 60 Hz have no whole-ns period, so the intervals the filter sees alternate within 1 ns of `h_s`).
+pub fn t_ns(k: usize, h_s: f64) -> i64 {
+    (k as f64 * h_s * 1e9).round() as i64
+}

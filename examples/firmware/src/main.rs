@@ -35,21 +35,25 @@ use cortex_m_semihosting::{debug, hprintln};
 use liefuse::attitude::metrics::orientation_error;
 use liefuse::nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-/// Records of 14 little-endian f32 values, written by `build.rs`.
+/// Records of a little-endian i64 time (ns) and 13 little-endian f32 values, written by `build.rs`.
 static EXCERPT: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/excerpt.bin"));
-const RECORD_BYTES: usize = 14 * 4;
+const RECORD_BYTES: usize = 8 + 13 * 4;
 /// Guest instructions per SysTick tick under `-icount shift=0` on mps2-an386 (1 ns per instruction, 25 MHz clock).
 const INSTRUCTIONS_PER_TICK: u32 = 40;
 /// Bytes of stack painted below the stack pointer at entry.
 const PAINT_BYTES: u32 = 32 * 1024;
 const PAINT: u32 = 0xA5A5_5A5A;
 
-fn record(chunk: &[u8]) -> [f32; 14] {
-    let mut values = [0.0f32; 14];
-    for (v, b) in values.iter_mut().zip(chunk.chunks_exact(4)) {
+/// The time of a record, ns, and its 13 values.
+fn record(chunk: &[u8]) -> (i64, [f32; 13]) {
+    let (time, rest) = chunk.split_at(8);
+    let mut t = [0u8; 8];
+    t.copy_from_slice(time);
+    let mut values = [0.0f32; 13];
+    for (v, b) in values.iter_mut().zip(rest.chunks_exact(4)) {
         *v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
     }
-    values
+    (i64::from_le_bytes(t), values)
 }
 
 /// Waits for the debugger after semihosting exit (never reached under qemu).
@@ -95,7 +99,8 @@ fn ticks_between(start: u32, end: u32) -> u32 {
 
 #[cfg(not(feature = "baseline"))]
 mod estimator {
-    use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample};
+    use liefuse::attitude::{AttitudeConfig, AttitudeFilter};
+    use liefuse::imu::ImuSample;
     use liefuse::nalgebra::{UnitQuaternion, Vector3};
 
     pub struct Estimator(AttitudeFilter<f32>);
@@ -105,9 +110,9 @@ mod estimator {
             AttitudeFilter::new(AttitudeConfig::default()).ok().map(Self)
         }
         #[inline(never)]
-        pub fn step(&mut self, dt: f32, gyr: Vector3<f32>, acc: Vector3<f32>, mag: Vector3<f32>) -> bool {
-            let sample = ImuSample { dt_s: dt, gyr_body_rps: gyr, acc_body_mps2: acc, mag_body: Some(mag) };
-            self.0.step(&sample).is_ok()
+        pub fn step(&mut self, t_ns: i64, gyr: Vector3<f32>, acc: Vector3<f32>, mag: Vector3<f32>) -> bool {
+            let sample = ImuSample { t_ns, gyr_body_rps: gyr, acc_body_mps2: acc };
+            self.0.step(&sample, Some(&mag)).is_ok()
         }
         pub fn world_from_body(&self) -> Option<UnitQuaternion<f32>> {
             self.0.world_from_body()
@@ -126,14 +131,17 @@ mod estimator {
     //! The same program without the filter: plain gyro integration, for the flash-footprint difference.
     use liefuse::nalgebra::{UnitQuaternion, Vector3};
 
-    pub struct Estimator(UnitQuaternion<f32>);
+    /// The orientation and the time of the last sample, ns.
+    pub struct Estimator(UnitQuaternion<f32>, Option<i64>);
 
     impl Estimator {
         pub fn new() -> Option<Self> {
-            Some(Self(UnitQuaternion::identity()))
+            Some(Self(UnitQuaternion::identity(), None))
         }
         #[inline(never)]
-        pub fn step(&mut self, dt: f32, gyr: Vector3<f32>, _acc: Vector3<f32>, _mag: Vector3<f32>) -> bool {
+        pub fn step(&mut self, t_ns: i64, gyr: Vector3<f32>, _acc: Vector3<f32>, _mag: Vector3<f32>) -> bool {
+            let dt = self.1.map_or(0.0, |p| liefuse::imu::duration_s::<f32>(p, t_ns));
+            self.1 = Some(t_ns);
             let h = gyr * (0.5 * dt);
             let dq = liefuse::nalgebra::Quaternion::new(1.0, h.x, h.y, h.z);
             self.0 = UnitQuaternion::new_normalize(self.0.into_inner() * dq);
@@ -348,19 +356,19 @@ fn main() -> ! {
     let mut ticks_total = 0u64;
     let mut reference = UnitQuaternion::identity();
     for chunk in EXCERPT.chunks_exact(RECORD_BYTES) {
-        let v = record(chunk);
+        let (t_ns, v) = record(chunk);
         let start = SYST::get_current();
         let ok = estimator.step(
-            v[0],
-            Vector3::new(v[1], v[2], v[3]),
-            Vector3::new(v[4], v[5], v[6]),
-            Vector3::new(v[7], v[8], v[9]),
+            t_ns,
+            Vector3::new(v[0], v[1], v[2]),
+            Vector3::new(v[3], v[4], v[5]),
+            Vector3::new(v[6], v[7], v[8]),
         );
         ticks_total += u64::from(ticks_between(start, SYST::get_current()));
         if !ok {
             fail("the filter rejected a sample");
         }
-        let q_ref = Quaternion::new(v[10], v[11], v[12], v[13]);
+        let q_ref = Quaternion::new(v[9], v[10], v[11], v[12]);
         if q_ref.coords.iter().all(|x| x.is_finite()) {
             reference = UnitQuaternion::new_normalize(q_ref);
         }
