@@ -89,6 +89,11 @@ impl<T: Real> ImuNoise<T> {
 #[inline]
 pub fn duration_s<T: Real>(from_ns: i64, to_ns: i64) -> T {
     let d = to_ns.wrapping_sub(from_ns);
+    if d > -NS_PER_S && d < NS_PER_S {
+        // The usual case, a sample interval: the same value as below (whole seconds zero), without the 64-bit
+        // division, a library call on 32-bit targets.
+        return c::<T>(d as f64 * 1e-9);
+    }
     // Whole seconds and the rest separately: exact in f64 for any i64, one rounding to T.
     let (s, ns) = (d / NS_PER_S, d % NS_PER_S);
     c::<T>(s as f64 + ns as f64 * 1e-9)

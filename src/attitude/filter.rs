@@ -606,10 +606,13 @@ impl<T: Real> AttitudeFilter<T> {
     /// The interval from `previous_ns` to `t_ns`, s, which must be positive and at most
     /// [`AttitudeConfig::max_dt_s`]. The difference is taken in integers (`crate::imu::duration_s`).
     fn interval_s(&self, previous_ns: i64, t_ns: i64) -> Result<T, AttitudeError> {
-        match t_ns.checked_sub(previous_ns) {
-            _ if t_ns <= previous_ns => Err(AttitudeError::NonPositiveTimeStep { previous_ns, t_ns }),
-            // (An interval that does not fit an i64 is too large.)
-            Some(_) if duration_s::<T>(previous_ns, t_ns) <= self.config.max_dt_s => Ok(duration_s(previous_ns, t_ns)),
+        if t_ns <= previous_ns {
+            return Err(AttitudeError::NonPositiveTimeStep { previous_ns, t_ns });
+        }
+        // (An interval that does not fit an i64 is too large.)
+        let dt_s = t_ns.checked_sub(previous_ns).map(|_| duration_s::<T>(previous_ns, t_ns));
+        match dt_s {
+            Some(dt_s) if dt_s <= self.config.max_dt_s => Ok(dt_s),
             _ => Err(AttitudeError::TimeStepTooLarge { previous_ns, t_ns }),
         }
     }
@@ -632,7 +635,11 @@ impl<T: Real> AttitudeFilter<T> {
         };
         let dt_s = self.interval_s(state.t_ns, sample.t_ns)?;
         // The measurement stands for the interval since the last one (the same as `dt_s` unless `predict` ran).
-        let measurement_dt_s = self.interval_s(state.measurement_t_ns, sample.t_ns)?;
+        let measurement_dt_s = if state.measurement_t_ns == state.t_ns {
+            dt_s
+        } else {
+            self.interval_s(state.measurement_t_ns, sample.t_ns)?
+        };
         if !sample.gyr_body_rps.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::NonFinite(Input::Gyroscope));
         }
