@@ -2,25 +2,21 @@
 
 use core::fmt;
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3, Vector6};
 
-use super::config::{AttitudeConfig, ConfigError, MagUpdate};
+use super::config::{AttitudeConfig, ConfigError};
+use super::preprocess::MIN_SIN_ACC_MAG;
+use super::unscented::{rotation_mean, sigma_points_from_factor, UkfWeights, SIGMA_POINTS};
 use super::wahba::{self, DirectionObservation};
 use crate::imu::{duration_s, ImuSample};
 use crate::lie::so3;
-use crate::linalg::{cholesky_lower, cholesky_solve};
+use crate::linalg::cholesky_lower;
 use crate::{c, Real};
 
 /// Rows/columns of the orientation error `δθ` in the 6-D error state `[δθ, δb_g]` (crate conventions).
 pub const THETA: core::ops::Range<usize> = 0..3;
 /// Rows/columns of the gyro-bias error `δb_g` in the error state.
 pub const BIAS: core::ops::Range<usize> = 3..6;
-/// Number of sigma points of the time update, `2·6 + 1` (\[Kang18\] Eqs. (4.3.34)–(4.3.37)).
-pub const SIGMA_POINTS: usize = 13;
-
-/// The smallest angle between the accelerometer and magnetometer directions for the pair to fix a heading: below
-/// it (about 3°) the magnetometer is rejected as parallel.
-const MIN_SIN_ACC_MAG: f64 = 0.05;
 
 /// The reference magnetic field in the world frame: its angle from the up axis and its norm. The horizontal part
 /// points north, so the reference direction is `r₂ = (0, sin φ, cos φ)` in ENU (\[Kang18\] Eq. (4.3.57)).
@@ -183,33 +179,6 @@ enum Increment<'a, T: Real> {
     Preintegrated,
 }
 
-/// A preprocessed accelerometer sample: the direction of up in the body frame, the norm the gate tests, and
-/// whether the sensor rests.
-#[derive(Clone, Copy)]
-struct Gravity<T> {
-    up_body: Vector3<T>,
-    gate_norm: T,
-    resting: bool,
-}
-
-/// Coefficients `(b₀, a₁, a₂)` of the second-order Butterworth low-pass filter with cutoff `f_c = √2/(2πτ)`
-/// (VQF's definition of the time constant `τ`), discretised at interval `h` by the bilinear transform; `b₁ = 2b₀`,
-/// `b₂ = b₀` (S. Butterworth 1930; the bilinear transform as in any DSP text).
-fn butterworth2<T: Real>(dt_s: T, tau_s: T) -> (T, T, T) {
-    let sqrt2 = c::<T>(core::f64::consts::SQRT_2);
-    let fc = sqrt2 / (c::<T>(2.0) * T::pi() * tau_s);
-    let (s, co) = crate::trig::sin_cos(T::pi() * fc * dt_s);
-    let k = s / co;
-    let d = k * k + sqrt2 * k + T::one();
-    let b0 = k * k / d;
-    (b0, c::<T>(2.0) * (k * k - T::one()) / d, (T::one() - sqrt2 * k + k * k) / d)
-}
-
-/// One step `x ← x + (u − x)·h/(τ + h)` of a first-order low-pass filter with time constant `τ`.
-fn lowpass<T: Real>(x: &Vector3<T>, u: &Vector3<T>, dt_s: T, tau_s: T) -> Vector3<T> {
-    x + (u - x) * (dt_s / (tau_s + dt_s))
-}
-
 /// Which input an error or rejection is about.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Input {
@@ -333,132 +302,29 @@ pub struct UpdateReport<T> {
 }
 
 impl<T: Real> UpdateReport<T> {
-    fn empty(acc: VectorUse, mag: VectorUse) -> Self {
+    pub(super) fn empty(acc: VectorUse, mag: VectorUse) -> Self {
         Self { initialized: false, acc, mag, dof: 0, innovation: Vector3::zeros(), nis: T::zero() }
     }
 }
 
-/// Derived coefficients of the unscented transform (\[Kang18\] Eqs. (A.5.13)–(A.5.14), N_x = 6).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct UkfWeights<T> {
-    /// Sigma-point scale `γ = √(N_x + λ) = α·√6`.
-    pub gamma: T,
-    /// Mean weight of the centre point, `w_m⁰ = 1 − 1/α²`.
-    pub mean_center: T,
-    /// Covariance weight of the centre point, `w_c⁰ = w_m⁰ + 1 − α² + β`.
-    pub cov_center: T,
-    /// Weight of each of the 12 other points, `1/(12·α²)` for mean and covariance.
-    pub other: T,
-}
-
-impl<T: Real> UkfWeights<T> {
-    /// The weights for scaling `alpha` and prior parameter `beta`.
-    pub fn new(alpha: T, beta: T) -> Self {
-        let a2 = alpha * alpha;
-        let mean_center = T::one() - T::one() / a2;
-        Self {
-            gamma: alpha * c::<T>(6.0).sqrt(),
-            mean_center,
-            cov_center: mean_center + T::one() - a2 + beta,
-            other: T::one() / (c::<T>(12.0) * a2),
-        }
-    }
-}
-
-/// The rotation and bias parts of the 13 sigma points.
-pub type SigmaPoints<T> = ([UnitQuaternion<T>; SIGMA_POINTS], [Vector3<T>; SIGMA_POINTS]);
-
-/// The 13 sigma points of a state: `(R̂, b̂)`, then `(Exp(±γ·s_i^R)·R̂, b̂ ± γ·s_i^b)` for the columns `s_i` of the
-/// lower Cholesky factor of `P` (\[Kang18\] Eqs. (4.3.34)–(4.3.37), (4.2.3)). Fails if `P` is not positive definite.
-pub fn sigma_points<T: Real>(state: &AttitudeState<T>, gamma: T) -> Option<SigmaPoints<T>> {
-    Some(sigma_points_from_factor(state, &cholesky_lower(&state.covariance)?, gamma, None))
-}
-
-/// [`sigma_points`] from a known lower Cholesky factor `l` of the covariance.
-/// The rotations are right-multiplied by `then` (`Exp(±γ·s)·R̂·then`), which saves a product per point when the
-/// time update composes them with the same increment next.
-fn sigma_points_from_factor<T: Real>(
-    state: &AttitudeState<T>,
-    l: &Matrix6<T>,
-    gamma: T,
-    then: Option<&UnitQuaternion<T>>,
-) -> SigmaPoints<T> {
-    let base = then.map_or(state.world_from_body, |t| state.world_from_body * t);
-    let mut rot = [base; SIGMA_POINTS];
-    let mut bias = [state.gyro_bias_rps; SIGMA_POINTS];
-    for i in 0..6 {
-        let s = l.column(i) * gamma;
-        let s_rot = Vector3::new(s[0], s[1], s[2]);
-        let s_bias = Vector3::new(s[3], s[4], s[5]);
-        // Columns 3–5 of the lower-triangular factor have no rotation part: those points keep R̂.
-        if s_rot != Vector3::zeros() {
-            // Exp(−a) is the conjugate of Exp(a), bit for bit.
-            let e = so3::exp(&s_rot);
-            rot[1 + i] = e * base;
-            rot[7 + i] = e.conjugate() * base;
-        }
-        bias[1 + i] = state.gyro_bias_rps + s_bias;
-        bias[7 + i] = state.gyro_bias_rps - s_bias;
-    }
-    (rot, bias)
-}
-
-/// The weighted intrinsic mean of rotations (\[Kang18\] Algorithm 5) and the deviations `Log(Z_i·T̂⁻¹)` of the
-/// points from it. Starting from `rot[0]`, it repeats `T ← Exp(s)·T` with `s = Σ w_i·Log(Z_i·T⁻¹)` at most
-/// `iterations` times. Near the mean the iteration contracts by about `σ²` per pass (`σ` the largest deviation:
-/// the next pass would move `T` by about `‖s‖·σ²`), so it stops once `‖s‖·σ < √ε`, when the mean is exact to
-/// `√ε·σ` and the deviations of that pass, re-centred by `s`, are those of the new mean to first order in `s`.
-pub fn rotation_mean<T: Real>(
-    rot: &[UnitQuaternion<T>; SIGMA_POINTS],
-    weights: &UkfWeights<T>,
-    iterations: u8,
-) -> (UnitQuaternion<T>, [Vector3<T>; SIGMA_POINTS]) {
-    let mut mean = rot[0];
-    let mut deviations = [Vector3::zeros(); SIGMA_POINTS];
-    let tolerance_sq = T::sqrt_eps() * T::sqrt_eps();
-    for _ in 0..iterations {
-        let inv = mean.inverse();
-        for (d, z) in deviations.iter_mut().zip(rot.iter()) {
-            *d = so3::log(&(z * inv));
-        }
-        let mut step = deviations[0] * weights.mean_center;
-        for d in &deviations[1..] {
-            step += d * weights.other;
-        }
-        mean = so3::exp(&step) * mean;
-        let spread_sq = deviations.iter().map(|d| d.norm_squared()).fold(T::zero(), |a, b| a.max(b));
-        if step.norm_squared() * spread_sq < tolerance_sq {
-            for d in deviations.iter_mut() {
-                *d -= step;
-            }
-            return (mean, deviations);
-        }
-    }
-    let inv = mean.inverse();
-    for (d, z) in deviations.iter_mut().zip(rot.iter()) {
-        *d = so3::log(&(z * inv));
-    }
-    (mean, deviations)
-}
-
 /// Removes the rounding drift of a product of unit quaternions.
-fn renormalized<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
+pub(super) fn renormalized<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
     UnitQuaternion::new_normalize(q.into_inner())
 }
 
 /// The same to first order, `q·(3 − ‖q‖²)/2`, without a square root or division: for the per-sample products,
 /// whose norm drifts from one by a few ε per step, it brings the norm back to one within rounding.
-fn renormalized_fast<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
+pub(super) fn renormalized_fast<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
     let q = q.into_inner();
     UnitQuaternion::new_unchecked(q * ((c::<T>(3.0) - q.norm_squared()) * c(0.5)))
 }
 
 /// The symmetric part of a covariance (rounding makes the products of an update slightly asymmetric).
-fn symmetrized<T: Real>(p: Matrix6<T>) -> Matrix6<T> {
+pub(super) fn symmetrized<T: Real>(p: Matrix6<T>) -> Matrix6<T> {
     (p + p.transpose()) * c::<T>(0.5)
 }
 
-fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), AttitudeError> {
+pub(super) fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), AttitudeError> {
     if !v.iter().all(|x| x.is_finite()) {
         return Err(AttitudeError::NonFinite(input));
     }
@@ -488,7 +354,7 @@ fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), Attitu
 ///   rate); [`AttitudeConfig::thesis`] turns it all off.
 #[derive(Clone, Debug)]
 pub struct AttitudeFilter<T: Real> {
-    config: AttitudeConfig<T>,
+    pub(super) config: AttitudeConfig<T>,
     weights: UkfWeights<T>,
     state: Option<AttitudeState<T>>,
     /// The lower Cholesky factor of the state's covariance: the proof that it is positive definite, and the
@@ -496,7 +362,7 @@ pub struct AttitudeFilter<T: Real> {
     factor: Matrix6<T>,
     /// The accelerometer low-pass coefficients `[h, b₀, a₁, a₂]` for the last sample interval `h` (derived from
     /// the configuration and `h`, so equality ignores it).
-    lowpass_coefficients: [T; 4],
+    pub(super) lowpass_coefficients: [T; 4],
 }
 
 /// Two filters are equal when their configurations and states are (the derived values follow from those).
@@ -761,43 +627,6 @@ impl<T: Real> AttitudeFilter<T> {
         Ok(report)
     }
 
-    /// Advances the strapdown frame and the gyro low-pass of the rest detector by one gyro sample, with the bias
-    /// estimate `bias` of the last update.
-    fn advance_aux(&self, aux: &mut Auxiliary<T>, bias: &Vector3<T>, gyr_body_rps: &Vector3<T>, dt_s: T) {
-        self.advance_aux_by(aux, &so3::exp(&((gyr_body_rps - bias) * dt_s)), gyr_body_rps, dt_s);
-    }
-
-    /// [`advance_aux`](Self::advance_aux) with the increment `Exp((ω − b̂)·h)` already computed.
-    fn advance_aux_by(
-        &self,
-        aux: &mut Auxiliary<T>,
-        increment: &UnitQuaternion<T>,
-        gyr_body_rps: &Vector3<T>,
-        dt_s: T,
-    ) {
-        aux.strap_from_body = renormalized_fast(aux.strap_from_body * increment);
-        if let Some(rest) = &self.config.rest_detection {
-            let deviation = (gyr_body_rps - aux.gyr_lowpass_rps).norm();
-            aux.gyr_lowpass_rps = lowpass(&aux.gyr_lowpass_rps, gyr_body_rps, dt_s, rest.lowpass_time_s);
-            aux.gyro_quiet =
-                deviation < rest.gyro_threshold_rps && aux.gyr_lowpass_rps.norm() < rest.gyro_threshold_rps;
-        }
-    }
-
-    /// Recomputes the low-pass coefficients when the sample interval changed.
-    fn refresh_lowpass(&mut self, dt_s: T) {
-        if let Some(tau) = self.config.acc_lowpass_time_s {
-            if self.lowpass_coefficients[0] != dt_s {
-                let (b0, a1, a2) = butterworth2(dt_s, tau);
-                self.lowpass_coefficients = [dt_s, b0, a1, a2];
-            }
-        }
-    }
-
-    fn acc_passes_gate(&self, acc_norm: T) -> bool {
-        self.config.acc_norm_gate.is_none_or(|gate| (acc_norm / self.config.gravity_mps2 - T::one()).abs() <= gate)
-    }
-
     /// Initialisation (\[Kang18\] Sec. 4.3.4.1): the orientation from Wahba's problem on the first measurement,
     /// taken at `t_ns`.
     fn initialize(
@@ -903,298 +732,4 @@ impl<T: Real> AttitudeFilter<T> {
         state.pending = Preintegration::empty();
         Ok(())
     }
-
-    /// The accelerometer sample low-passed with time constant `tau` in the strapdown frame and rotated back into
-    /// the body frame: the direction the gravity update uses and the norm its gate tests.
-    fn lowpassed_gravity(
-        &self,
-        aux: &mut Auxiliary<T>,
-        acc_body_mps2: &Vector3<T>,
-        dt_s: T,
-        tau: T,
-    ) -> Result<(Vector3<T>, T), AttitudeError> {
-        let acc_strap = aux.strap_from_body * acc_body_mps2;
-        let [h, b0, a1, a2] = self.lowpass_coefficients;
-        // `step` and `update` refresh the coefficients for their interval first.
-        let (b0, a1, a2) = if h == dt_s { (b0, a1, a2) } else { butterworth2(dt_s, tau) };
-        let (b1, b2) = (b0 * c(2.0), b0);
-        // Start as if the first sample had always been there (the steady state of the filter).
-        let [s1, s2] = aux.acc_lowpass_strap.unwrap_or([acc_strap * (T::one() - b0), acc_strap * (b2 - a2)]);
-        let filtered = acc_strap * b0 + s1;
-        aux.acc_lowpass_strap = Some([acc_strap * b1 - filtered * a1 + s2, acc_strap * b2 - filtered * a2]);
-        unit(&(aux.strap_from_body.inverse() * filtered), Input::Accelerometer)
-    }
-
-    /// Updates the rest detector with an accelerometer sample; returns whether the sensor is at rest long enough.
-    fn at_rest(&self, aux: &mut Auxiliary<T>, acc_body_mps2: &Vector3<T>, dt_s: T) -> bool {
-        let Some(rest) = &self.config.rest_detection else { return false };
-        let previous = aux.acc_lowpass_body.unwrap_or(*acc_body_mps2);
-        let quiet = aux.gyro_quiet && (acc_body_mps2 - previous).norm() < rest.acc_threshold_mps2;
-        aux.acc_lowpass_body = Some(lowpass(&previous, acc_body_mps2, dt_s, rest.lowpass_time_s));
-        aux.rest_duration_s = if quiet { aux.rest_duration_s + dt_s } else { T::zero() };
-        aux.rest_duration_s >= rest.min_duration_s
-    }
-
-    /// Decides whether a magnetometer sample is usable: the parallel test, the norm and dip gates against the
-    /// reference, and the acceptance of a new field that has persisted (`mag_new_field_time_s`). May set or
-    /// replace the reference.
-    fn check_mag(
-        &self,
-        state: &mut AttitudeState<T>,
-        up_body: &Vector3<T>,
-        dir: &Vector3<T>,
-        norm: T,
-        dt_s: T,
-    ) -> VectorUse {
-        if up_body.cross(dir).norm() < c(MIN_SIN_ACC_MAG) {
-            return VectorUse::RejectedParallel;
-        }
-        let angle = up_body.dot(dir).acos();
-        let measured = MagReference { field_angle_rad: self.config.mag_field_angle_rad.unwrap_or(angle), norm };
-        let Some(reference) = state.mag_reference else {
-            // The first magnetometer sample (after a gravity-only start) defines the reference.
-            state.mag_reference = Some(measured);
-            return VectorUse::Used;
-        };
-        let agrees = |r: &MagReference<T>| {
-            self.config.mag_norm_gate.is_none_or(|gate| (norm / r.norm - T::one()).abs() <= gate)
-                && self.config.mag_dip_gate_rad.is_none_or(|gate| (angle - r.field_angle_rad).abs() <= gate)
-        };
-        if agrees(&reference) {
-            state.aux.mag_candidate = None;
-            return VectorUse::Used;
-        }
-        let Some(new_field_time) = self.config.mag_new_field_time_s else { return VectorUse::RejectedNorm };
-        let candidate = match state.aux.mag_candidate {
-            Some((c_ref, duration)) if agrees(&c_ref) => (c_ref, duration + dt_s),
-            _ => (MagReference { field_angle_rad: angle, norm }, T::zero()),
-        };
-        if candidate.1 >= new_field_time {
-            state.mag_reference = Some(MagReference { field_angle_rad: angle, norm });
-            state.aux.mag_candidate = None;
-            VectorUse::Used
-        } else {
-            state.aux.mag_candidate = Some(candidate);
-            VectorUse::RejectedNorm
-        }
-    }
-
-    /// The per-sample preprocessing of an accelerometer sample (whose direction and norm `acc` holds): the
-    /// direction the gravity update will use, the norm its gate tests, and whether the sensor rests.
-    fn preprocess(
-        &self,
-        aux: &mut Auxiliary<T>,
-        acc_body_mps2: &Vector3<T>,
-        acc: (Vector3<T>, T),
-        dt_s: T,
-    ) -> Result<Gravity<T>, AttitudeError> {
-        let (up_body, gate_norm) = match self.config.acc_lowpass_time_s {
-            Some(tau) => self.lowpassed_gravity(aux, acc_body_mps2, dt_s, tau)?,
-            None => acc,
-        };
-        let resting = self.at_rest(aux, acc_body_mps2, dt_s);
-        Ok(Gravity { up_body, gate_norm, resting })
-    }
-
-    /// The measurement update (\[Kang18\] Eqs. (4.3.43)–(4.3.50)), with the preprocessing beyond the thesis that
-    /// the configuration enables.
-    fn correct(
-        &self,
-        state: &mut AttitudeState<T>,
-        acc_body_mps2: &Vector3<T>,
-        mag_body: Option<&Vector3<T>>,
-        dt_s: T,
-    ) -> Result<UpdateReport<T>, AttitudeError> {
-        let acc = unit(acc_body_mps2, Input::Accelerometer)?;
-        let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
-        let gravity = self.preprocess(&mut state.aux, acc_body_mps2, acc, dt_s)?;
-        self.measure(state, gravity, mag, dt_s)
-    }
-
-    /// The updates from a preprocessed gravity direction and magnetometer (direction, norm), standing for the
-    /// interval `dt_s`: the bias at rest, then gravity and the field (Wahba or gravity-then-heading). Works in
-    /// place on the caller's working copy (the caller discards it on an error).
-    #[inline(never)]
-    fn measure(
-        &self,
-        next: &mut AttitudeState<T>,
-        gravity: Gravity<T>,
-        mag: Option<(Vector3<T>, T)>,
-        dt_s: T,
-    ) -> Result<UpdateReport<T>, AttitudeError> {
-        let Gravity { up_body, gate_norm, resting } = gravity;
-        if resting {
-            if let Some(rest) = &self.config.rest_detection {
-                // At rest the low-passed gyro reading measures the bias: z = b + w, H = [0 I₃].
-                let var = rest.bias_noise_density * rest.bias_noise_density / dt_s;
-                let p = next.covariance;
-                let innovation = next.aux.gyr_lowpass_rps - next.gyro_bias_rps;
-                let p_xy: SMatrix<T, 6, 3> = p.fixed_view::<6, 3>(0, 3).into_owned();
-                let s0: SMatrix<T, 3, 3> = p.fixed_view::<3, 3>(3, 3).into_owned();
-                let noise = nalgebra::Matrix3::identity() * var;
-                kalman_update(next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
-            }
-        }
-        if !self.acc_passes_gate(gate_norm) {
-            let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
-            return Ok(UpdateReport::empty(VectorUse::RejectedNorm, mag_use));
-        }
-        let (mag_dir, mag_use) = match mag {
-            None => (None, VectorUse::Absent),
-            Some((dir, norm)) => match self.check_mag(next, &up_body, &dir, norm, dt_s) {
-                VectorUse::Used => (Some(dir), VectorUse::Used),
-                other => (None, other),
-            },
-        };
-        let acc_var = self.config.acc_direction_noise_density * self.config.acc_direction_noise_density / dt_s;
-        let mag_var = self.config.mag_direction_noise_density * self.config.mag_direction_noise_density / dt_s;
-        let p = next.covariance;
-        // What a χ² gate restores if it rejects the update.
-        let before = self.config.nis_gate.map(|_| (next.world_from_body, next.gyro_bias_rps, next.covariance));
-        let (nis, dof, innovation) = match (mag_dir, next.mag_reference, self.config.mag_update) {
-            (Some(mag_dir), Some(reference), MagUpdate::Wahba) => {
-                let obs = [
-                    DirectionObservation { body: up_body, world: Vector3::z(), variance: acc_var },
-                    DirectionObservation { body: mag_dir, world: reference.direction_world(), variance: mag_var },
-                ];
-                // Y from Wahba (Eq. (4.3.27), in the closed form of `solve_two`, equal to the SVD of Eq. (4.3.28)),
-                // W from Lemma 4.2 (Eq. (4.3.56)), δ = Log(Y·R̂ᵀ) (Eq. (4.3.48)); H = [I₃ 0].
-                let y = wahba::solve_two(&obs[0], &obs[1]).map_err(|_| AttitudeError::Numerical)?;
-                let noise = wahba::covariance_world(&obs).map_err(|_| AttitudeError::Numerical)?;
-                let innovation = so3::log(&(y * next.world_from_body.inverse()));
-                let p_xy: SMatrix<T, 6, 3> = p.fixed_view::<6, 3>(0, 0).into_owned();
-                let s0: SMatrix<T, 3, 3> = p.fixed_view::<3, 3>(0, 0).into_owned();
-                let nis = kalman_update(next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
-                (nis, 3, innovation)
-            }
-            (mag_dir, _, _) => {
-                // Gravity: δ tilts the predicted up direction R̂·v₁ onto e_z; δ_z = 0; H = [I₂ 0] for the raw sample.
-                // The low-passed sample lags: it measures the error of τ seconds ago (the DC group delay of the
-                // filter), δθ(t − τ) ≈ δθ(t) + τ·R̂·δb, so H = [E, τ·E·R̂] with E the first two rows of I₃; without
-                // the bias term a bias error would hide in a steady tilt of about τ·δb.
-                let up_world = next.world_from_body * up_body;
-                let tilt = so3::rotation_between_unit(&up_world, &Vector3::z());
-                let delta = nalgebra::Vector2::new(tilt.x, tilt.y);
-                let (p_xy, s0): (SMatrix<T, 6, 2>, SMatrix<T, 2, 2>) = match self.config.acc_lowpass_time_s {
-                    None => (p.fixed_view::<6, 2>(0, 0).into_owned(), p.fixed_view::<2, 2>(0, 0).into_owned()),
-                    Some(tau) => {
-                        let mut h = SMatrix::<T, 2, 6>::zeros();
-                        h[(0, 0)] = T::one();
-                        h[(1, 1)] = T::one();
-                        let r = next.world_from_body.to_rotation_matrix().into_inner() * tau;
-                        h.fixed_view_mut::<2, 3>(0, 3).copy_from(&r.fixed_view::<2, 3>(0, 0));
-                        let p_xy = p * h.transpose();
-                        (p_xy, h * p_xy)
-                    }
-                };
-                let noise = nalgebra::Matrix2::identity() * acc_var;
-                let mut nis = kalman_update(next, &p_xy, &s0, &delta, &noise, &[]).ok_or(AttitudeError::Numerical)?;
-                let mut innovation = tilt;
-                let mut dof = 2;
-                if let Some(mag_dir) = mag_dir {
-                    // Heading: the rotation ψ about the vertical that brings the horizontal part of R̂·m̂ onto north,
-                    // H = [0 0 1 0 0 0], the tilt rows of the gain frozen so that the field cannot tilt the estimate.
-                    let m_world = next.world_from_body * mag_dir;
-                    let horizontal = (m_world.x * m_world.x + m_world.y * m_world.y).sqrt();
-                    if horizontal > c(0.05) {
-                        let psi = m_world.x.atan2(m_world.y);
-                        let pc = next.covariance;
-                        let p_xy: SMatrix<T, 6, 1> = pc.fixed_view::<6, 1>(0, 2).into_owned();
-                        let s0 = SMatrix::<T, 1, 1>::new(pc[(2, 2)]);
-                        let noise = SMatrix::<T, 1, 1>::new(mag_var / (horizontal * horizontal));
-                        nis += kalman_update(next, &p_xy, &s0, &SVector::<T, 1>::new(psi), &noise, &[0, 1, 3, 4, 5])
-                            .ok_or(AttitudeError::Numerical)?;
-                        innovation.z = psi;
-                        dof = 3;
-                    }
-                }
-                (nis, dof, innovation)
-            }
-        };
-        let mut report = UpdateReport { initialized: false, acc: VectorUse::Used, mag: mag_use, dof, innovation, nis };
-        if self.config.nis_gate.is_some_and(|gate| nis > gate) {
-            report.acc = VectorUse::RejectedInnovation;
-            if report.mag == VectorUse::Used {
-                report.mag = VectorUse::RejectedInnovation;
-            }
-            report.dof = 0;
-            if let Some((q, b, p)) = before {
-                next.world_from_body = q;
-                next.gyro_bias_rps = b;
-                next.covariance = p;
-            }
-        }
-        Ok(report)
-    }
-}
-
-/// The Kalman correction by a linear measurement of the error state, `δ = H·[δθ, δb] + w`, `w ~ N(0, W)`, given
-/// `P_xy = P·Hᵀ` and `S₀ = H·P·Hᵀ`. With the redrawn symmetric sigma points the unscented quantities are exactly
-/// these (\[Kang18\] Eqs. (4.3.46)–(4.3.47) with `H = [I₃ 0]`; a test checks them against the sigma points), so
-/// `K = P_xy·(S₀ + W)⁻¹`, `φ = K·δ`, `R̂⁺ = Exp(φ^R)·R̂`, `b̂⁺ = b̂ + φ^b` (Eq. (4.3.49)) and
-/// `P⁺ = J_l(φ)·P_ε·J_l(φ)ᵀ` (Eq. (4.3.50)), with `P_ε = A·P·Aᵀ + K·W·Kᵀ`, `A = I − K·H`, in Joseph form
-/// (\[Bucy68\]), valid for any gain. The gain rows listed in `frozen` are zeroed (those states are not corrected).
-/// Updates `state` in place and returns the NIS, or returns `None` (and leaves `state`) if a matrix lost positive
-/// definiteness.
-///
-/// A measurement of `M < 3` components is padded to three with zero cross-covariance, zero innovation and unit
-/// noise, which leaves the gain of the padding zero: one compiled instance serves every size (a firmware image
-/// then holds one copy of the 6×6 algebra instead of three).
-fn kalman_update<T: Real, const M: usize>(
-    state: &mut AttitudeState<T>,
-    p_xy: &SMatrix<T, 6, M>,
-    s0: &SMatrix<T, M, M>,
-    innovation: &SVector<T, M>,
-    noise: &SMatrix<T, M, M>,
-    frozen: &[usize],
-) -> Option<T> {
-    let mut p_xy3 = SMatrix::<T, 6, 3>::zeros();
-    let mut s03 = nalgebra::Matrix3::zeros();
-    let mut noise3 = nalgebra::Matrix3::identity();
-    let mut innovation3 = Vector3::zeros();
-    p_xy3.fixed_view_mut::<6, M>(0, 0).copy_from(p_xy);
-    s03.fixed_view_mut::<M, M>(0, 0).copy_from(s0);
-    noise3.fixed_view_mut::<M, M>(0, 0).copy_from(noise);
-    innovation3.fixed_rows_mut::<M>(0).copy_from(innovation);
-    kalman_update3(state, &p_xy3, &s03, &innovation3, &noise3, frozen)
-}
-
-// Not inlined: one copy, called from several places (the call costs nothing next to the 6×6 algebra).
-#[inline(never)]
-fn kalman_update3<T: Real>(
-    state: &mut AttitudeState<T>,
-    p_xy: &SMatrix<T, 6, 3>,
-    s0: &nalgebra::Matrix3<T>,
-    innovation: &Vector3<T>,
-    noise: &nalgebra::Matrix3<T>,
-    frozen: &[usize],
-) -> Option<T> {
-    let p = state.covariance;
-    let l = cholesky_lower(&(s0 + noise))?;
-    let mut gain = cholesky_solve(&l, &p_xy.transpose()).transpose();
-    for &row in frozen {
-        gain.row_mut(row).fill(T::zero());
-    }
-    let nis = innovation.dot(&cholesky_solve(&l, innovation));
-    let phi = gain * innovation;
-    let phi_rot = Vector3::new(phi[0], phi[1], phi[2]);
-    // A·P = P − K·H·P = P − K·P_xyᵀ, and A·P·Aᵀ = A·P − (A·P·Hᵀ)·Kᵀ with A·P·Hᵀ = P_xy − K·S₀.
-    let ap = p - gain * p_xy.transpose();
-    let p_eps = ap - (p_xy - gain * s0) * gain.transpose() + gain * noise * gain.transpose();
-    // J_l(φ) = diag(Q(φ^R), I₃) (Eq. (4.3.53)) acts on the rotation rows and columns only.
-    let q = so3::left_jacobian(&phi_rot);
-    let mut p_post = p_eps;
-    let rr = q * p_eps.fixed_view::<3, 3>(0, 0) * q.transpose();
-    let rb = q * p_eps.fixed_view::<3, 3>(0, 3);
-    p_post.fixed_view_mut::<3, 3>(0, 0).copy_from(&rr);
-    p_post.fixed_view_mut::<3, 3>(0, 3).copy_from(&rb);
-    p_post.fixed_view_mut::<3, 3>(3, 0).copy_from(&rb.transpose());
-    let covariance = symmetrized(p_post);
-    if !nis.is_finite() {
-        return None;
-    }
-    state.world_from_body = renormalized(so3::exp(&phi_rot) * state.world_from_body);
-    state.gyro_bias_rps += Vector3::new(phi[3], phi[4], phi[5]);
-    state.covariance = covariance;
-    Some(nis)
 }

@@ -27,10 +27,14 @@
 mod config;
 mod filter;
 pub mod metrics;
+mod preprocess;
+mod unscented;
+mod update;
 pub mod wahba;
 
 pub use config::{AttitudeConfig, ConfigError, MagUpdate, RestDetection};
 pub use filter::{
-    rotation_mean, sigma_points, AttitudeError, AttitudeFilter, AttitudeState, Auxiliary, Input, MagReference,
-    Preintegration, SigmaPoints, UkfWeights, UpdateReport, VectorUse, BIAS, SIGMA_POINTS, THETA,
+    AttitudeError, AttitudeFilter, AttitudeState, Auxiliary, Input, MagReference, Preintegration, UpdateReport,
+    VectorUse, BIAS, THETA,
 };
+pub use unscented::{rotation_mean, sigma_points, SigmaPoints, UkfWeights, SIGMA_POINTS};

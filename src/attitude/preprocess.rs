@@ -1,0 +1,172 @@
+//! The preprocessing beyond the thesis: the accelerometer low-pass in the strapdown frame, rest detection, the
+//! magnetometer gates and the acceptance of a new field (see [`AttitudeConfig`](super::AttitudeConfig)).
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::filter::{
+    renormalized_fast, unit, AttitudeError, AttitudeFilter, AttitudeState, Auxiliary, Input, MagReference, VectorUse,
+};
+use crate::lie::so3;
+use crate::{c, Real};
+
+/// The smallest angle between the accelerometer and magnetometer directions for the pair to fix a heading: below
+/// it (about 3°) the magnetometer is rejected as parallel.
+pub(super) const MIN_SIN_ACC_MAG: f64 = 0.05;
+
+/// A preprocessed accelerometer sample: the direction of up in the body frame, the norm the gate tests, and
+/// whether the sensor rests.
+#[derive(Clone, Copy)]
+pub(super) struct Gravity<T> {
+    pub(super) up_body: Vector3<T>,
+    pub(super) gate_norm: T,
+    pub(super) resting: bool,
+}
+
+/// Coefficients `(b₀, a₁, a₂)` of the second-order Butterworth low-pass filter with cutoff `f_c = √2/(2πτ)`
+/// (VQF's definition of the time constant `τ`), discretised at interval `h` by the bilinear transform; `b₁ = 2b₀`,
+/// `b₂ = b₀` (S. Butterworth 1930; the bilinear transform as in any DSP text).
+pub(super) fn butterworth2<T: Real>(dt_s: T, tau_s: T) -> (T, T, T) {
+    let sqrt2 = c::<T>(core::f64::consts::SQRT_2);
+    let fc = sqrt2 / (c::<T>(2.0) * T::pi() * tau_s);
+    let (s, co) = crate::trig::sin_cos(T::pi() * fc * dt_s);
+    let k = s / co;
+    let d = k * k + sqrt2 * k + T::one();
+    let b0 = k * k / d;
+    (b0, c::<T>(2.0) * (k * k - T::one()) / d, (T::one() - sqrt2 * k + k * k) / d)
+}
+
+/// One step `x ← x + (u − x)·h/(τ + h)` of a first-order low-pass filter with time constant `τ`.
+pub(super) fn lowpass<T: Real>(x: &Vector3<T>, u: &Vector3<T>, dt_s: T, tau_s: T) -> Vector3<T> {
+    x + (u - x) * (dt_s / (tau_s + dt_s))
+}
+
+impl<T: Real> AttitudeFilter<T> {
+    /// Advances the strapdown frame and the gyro low-pass of the rest detector by one gyro sample, with the bias
+    /// estimate `bias` of the last update.
+    pub(super) fn advance_aux(&self, aux: &mut Auxiliary<T>, bias: &Vector3<T>, gyr_body_rps: &Vector3<T>, dt_s: T) {
+        self.advance_aux_by(aux, &so3::exp(&((gyr_body_rps - bias) * dt_s)), gyr_body_rps, dt_s);
+    }
+
+    /// [`advance_aux`](Self::advance_aux) with the increment `Exp((ω − b̂)·h)` already computed.
+    pub(super) fn advance_aux_by(
+        &self,
+        aux: &mut Auxiliary<T>,
+        increment: &UnitQuaternion<T>,
+        gyr_body_rps: &Vector3<T>,
+        dt_s: T,
+    ) {
+        aux.strap_from_body = renormalized_fast(aux.strap_from_body * increment);
+        if let Some(rest) = &self.config.rest_detection {
+            let deviation = (gyr_body_rps - aux.gyr_lowpass_rps).norm();
+            aux.gyr_lowpass_rps = lowpass(&aux.gyr_lowpass_rps, gyr_body_rps, dt_s, rest.lowpass_time_s);
+            aux.gyro_quiet =
+                deviation < rest.gyro_threshold_rps && aux.gyr_lowpass_rps.norm() < rest.gyro_threshold_rps;
+        }
+    }
+
+    /// Recomputes the low-pass coefficients when the sample interval changed.
+    pub(super) fn refresh_lowpass(&mut self, dt_s: T) {
+        if let Some(tau) = self.config.acc_lowpass_time_s {
+            if self.lowpass_coefficients[0] != dt_s {
+                let (b0, a1, a2) = butterworth2(dt_s, tau);
+                self.lowpass_coefficients = [dt_s, b0, a1, a2];
+            }
+        }
+    }
+
+    pub(super) fn acc_passes_gate(&self, acc_norm: T) -> bool {
+        self.config.acc_norm_gate.is_none_or(|gate| (acc_norm / self.config.gravity_mps2 - T::one()).abs() <= gate)
+    }
+
+    /// The accelerometer sample low-passed with time constant `tau` in the strapdown frame and rotated back into
+    /// the body frame: the direction the gravity update uses and the norm its gate tests.
+    pub(super) fn lowpassed_gravity(
+        &self,
+        aux: &mut Auxiliary<T>,
+        acc_body_mps2: &Vector3<T>,
+        dt_s: T,
+        tau: T,
+    ) -> Result<(Vector3<T>, T), AttitudeError> {
+        let acc_strap = aux.strap_from_body * acc_body_mps2;
+        let [h, b0, a1, a2] = self.lowpass_coefficients;
+        // `step` and `update` refresh the coefficients for their interval first.
+        let (b0, a1, a2) = if h == dt_s { (b0, a1, a2) } else { butterworth2(dt_s, tau) };
+        let (b1, b2) = (b0 * c(2.0), b0);
+        // Start as if the first sample had always been there (the steady state of the filter).
+        let [s1, s2] = aux.acc_lowpass_strap.unwrap_or([acc_strap * (T::one() - b0), acc_strap * (b2 - a2)]);
+        let filtered = acc_strap * b0 + s1;
+        aux.acc_lowpass_strap = Some([acc_strap * b1 - filtered * a1 + s2, acc_strap * b2 - filtered * a2]);
+        unit(&(aux.strap_from_body.inverse() * filtered), Input::Accelerometer)
+    }
+
+    /// Updates the rest detector with an accelerometer sample; returns whether the sensor is at rest long enough.
+    pub(super) fn at_rest(&self, aux: &mut Auxiliary<T>, acc_body_mps2: &Vector3<T>, dt_s: T) -> bool {
+        let Some(rest) = &self.config.rest_detection else { return false };
+        let previous = aux.acc_lowpass_body.unwrap_or(*acc_body_mps2);
+        let quiet = aux.gyro_quiet && (acc_body_mps2 - previous).norm() < rest.acc_threshold_mps2;
+        aux.acc_lowpass_body = Some(lowpass(&previous, acc_body_mps2, dt_s, rest.lowpass_time_s));
+        aux.rest_duration_s = if quiet { aux.rest_duration_s + dt_s } else { T::zero() };
+        aux.rest_duration_s >= rest.min_duration_s
+    }
+
+    /// Decides whether a magnetometer sample is usable: the parallel test, the norm and dip gates against the
+    /// reference, and the acceptance of a new field that has persisted (`mag_new_field_time_s`). May set or
+    /// replace the reference.
+    pub(super) fn check_mag(
+        &self,
+        state: &mut AttitudeState<T>,
+        up_body: &Vector3<T>,
+        dir: &Vector3<T>,
+        norm: T,
+        dt_s: T,
+    ) -> VectorUse {
+        if up_body.cross(dir).norm() < c(MIN_SIN_ACC_MAG) {
+            return VectorUse::RejectedParallel;
+        }
+        let angle = up_body.dot(dir).acos();
+        let measured = MagReference { field_angle_rad: self.config.mag_field_angle_rad.unwrap_or(angle), norm };
+        let Some(reference) = state.mag_reference else {
+            // The first magnetometer sample (after a gravity-only start) defines the reference.
+            state.mag_reference = Some(measured);
+            return VectorUse::Used;
+        };
+        let agrees = |r: &MagReference<T>| {
+            self.config.mag_norm_gate.is_none_or(|gate| (norm / r.norm - T::one()).abs() <= gate)
+                && self.config.mag_dip_gate_rad.is_none_or(|gate| (angle - r.field_angle_rad).abs() <= gate)
+        };
+        if agrees(&reference) {
+            state.aux.mag_candidate = None;
+            return VectorUse::Used;
+        }
+        let Some(new_field_time) = self.config.mag_new_field_time_s else { return VectorUse::RejectedNorm };
+        let candidate = match state.aux.mag_candidate {
+            Some((c_ref, duration)) if agrees(&c_ref) => (c_ref, duration + dt_s),
+            _ => (MagReference { field_angle_rad: angle, norm }, T::zero()),
+        };
+        if candidate.1 >= new_field_time {
+            state.mag_reference = Some(MagReference { field_angle_rad: angle, norm });
+            state.aux.mag_candidate = None;
+            VectorUse::Used
+        } else {
+            state.aux.mag_candidate = Some(candidate);
+            VectorUse::RejectedNorm
+        }
+    }
+
+    /// The per-sample preprocessing of an accelerometer sample (whose direction and norm `acc` holds): the
+    /// direction the gravity update will use, the norm its gate tests, and whether the sensor rests.
+    pub(super) fn preprocess(
+        &self,
+        aux: &mut Auxiliary<T>,
+        acc_body_mps2: &Vector3<T>,
+        acc: (Vector3<T>, T),
+        dt_s: T,
+    ) -> Result<Gravity<T>, AttitudeError> {
+        let (up_body, gate_norm) = match self.config.acc_lowpass_time_s {
+            Some(tau) => self.lowpassed_gravity(aux, acc_body_mps2, dt_s, tau)?,
+            None => acc,
+        };
+        let resting = self.at_rest(aux, acc_body_mps2, dt_s);
+        Ok(Gravity { up_body, gate_norm, resting })
+    }
+}
