@@ -8,6 +8,7 @@ use common::{normal, normal3, rng};
 use liefuse::calib::axyb::{self, AxybConfig, AxybError, Direction, Method, Problem, RigidityError, Side};
 use liefuse::lie::so3;
 use liefuse::nalgebra::{Isometry3, Matrix3, Matrix4, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use liefuse::ConfigError;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
@@ -278,9 +279,18 @@ fn bad_input_is_a_clear_error() {
     b[0].translation.vector.x = f64::INFINITY;
     assert_eq!(solve(&case.a, &b).unwrap_err(), AxybError::NonFinite { side: Side::B, index: 0 });
     let bad = AxybConfig { translation_weight: -1.0, ..cfg };
-    assert!(matches!(axyb::solve(&case.a, &case.b, Method::Local, &bad), Err(AxybError::InvalidConfig(_))));
+    assert_eq!(
+        axyb::solve(&case.a, &case.b, Method::Local, &bad).unwrap_err(),
+        AxybError::Config(ConfigError { field: "translation_weight", requirement: "finite and > 0" })
+    );
     let bad = AxybConfig { global: liefuse::calib::axyb::GlobalSearch { batch_size: 0, ..cfg.global }, ..cfg };
-    assert!(matches!(axyb::solve(&case.a, &case.b, Method::Global, &bad), Err(AxybError::InvalidConfig(_))));
+    assert_eq!(
+        axyb::solve(&case.a, &case.b, Method::Global, &bad).unwrap_err(),
+        AxybError::Config(ConfigError {
+            field: "global.batch_size",
+            requirement: "at least 1 and at most global.max_samples"
+        })
+    );
     // Every message names the problem.
     assert!(AxybError::NonFinite { side: Side::A, index: 4 }.to_string().contains("A[4]"));
 }
@@ -310,6 +320,32 @@ fn motion_about_one_axis_is_rejected_as_degenerate() {
         );
         assert!(err.to_string().contains("degenerate"));
     }
+}
+
+#[test]
+fn translations_of_motion_about_one_axis_are_undetermined() {
+    // Prop. 3.4: the translations are determined iff no (u, v) has R_Ai·u = v for every i; with every relative
+    // rotation about one axis u there is one. With the axis-spread check switched off (min_axis_spread 0) the
+    // reduced problem itself reports it, with its pivot.
+    let mut r = rng(38);
+    let x = Isometry3::from_parts(Translation3::new(0.05, 0.02, 0.1), uniform(&mut r));
+    let y = Isometry3::from_parts(Translation3::new(0.3, -0.2, 0.9), uniform(&mut r));
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for _ in 0..20 {
+        let yaw = so3::exp(&Vector3::new(0.0, 0.0, 3.0 * normal(&mut r)));
+        let ai = Isometry3::from_parts(Translation3::from(normal3(&mut r)), yaw);
+        b.push(y.inverse() * ai * x);
+        a.push(ai);
+    }
+    let cfg = AxybConfig { min_axis_spread: 0.0, ..AxybConfig::default() };
+    match axyb::solve(&a, &b, Method::Local, &cfg).unwrap_err() {
+        AxybError::UndeterminedTranslation { relative_pivot, threshold } => {
+            assert_eq!(threshold, f64::EPSILON.sqrt());
+            assert!((0.0..threshold).contains(&relative_pivot), "pivot {relative_pivot}");
+        }
+        e => panic!("expected UndeterminedTranslation, got {e:?}"),
+    }
+    assert!(matches!(axyb::Problem::new(&a, &b, 1.0), Err(AxybError::UndeterminedTranslation { .. })));
 }
 
 #[test]
@@ -463,8 +499,12 @@ fn extreme_input_is_an_error_or_a_finite_answer_never_a_panic() {
     let cfg = AxybConfig::default();
     // All poses the same: no motion at all.
     let same = vec![case.a[0]; 10];
-    assert!(matches!(axyb::solve(&same, &same, Method::Global, &cfg), Err(AxybError::DegenerateMotion { .. })));
-    // Translations whose squares overflow, and tiny ones.
+    assert_eq!(
+        axyb::solve(&same, &same, Method::Global, &cfg).unwrap_err(),
+        AxybError::DegenerateMotion { axis_spread: 0.0 }
+    );
+    // Translations whose squares overflow, and tiny ones: the translation weight is re-estimated from the
+    // residuals, so the scale cancels and both give the answer (an error here would name its cause, not panic).
     for scale in [1e200, 1e-200] {
         let scaled = |v: &[Isometry3<f64>]| -> Vec<Isometry3<f64>> {
             v.iter()
@@ -476,7 +516,7 @@ fn extreme_input_is_an_error_or_a_finite_answer_never_a_panic() {
                 assert!(s.x.rotation.coords.iter().chain(s.y.rotation.coords.iter()).all(|v| v.is_finite()));
                 assert!(rotation_error(&s.x, &case.x) < 0.5, "scale {scale}: a wrong answer");
             }
-            Err(e) => assert!(!e.to_string().is_empty()),
+            Err(e) => panic!("scale {scale}: {e:?}"),
         }
     }
     // Pairs that do not belong together (B shuffled): a finite answer with a large residual, reported.

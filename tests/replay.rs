@@ -259,3 +259,32 @@ fn the_plot_is_a_png_and_its_series_stays_bounded() {
     assert!(points.windows(2).all(|w| w[1][0] > w[0][0]), "in time order");
     assert!(points[points.len() - 1][0] > 60_000.0, "spans the whole replay");
 }
+
+#[test]
+fn errors_keep_their_cause() {
+    use std::error::Error;
+    let missing = temp("no_such_input.mcap");
+    let _ = fs::remove_file(&missing);
+    let e = replay(&missing, &temp("unused_out.mcap"), &ReplayOptions::default(), |_| {}).unwrap_err();
+    match &e {
+        ReplayError::Open { path, source } => {
+            assert_eq!(path, &missing);
+            assert_eq!(source.kind(), std::io::ErrorKind::NotFound);
+        }
+        other => panic!("expected Open, got {other:?}"),
+    }
+    let source = e.source().expect("the io::Error is the source");
+    assert!(source.downcast_ref::<std::io::Error>().is_some());
+    // A damaged file: the reader's error is the source, not a string.
+    let bytes = fs::read(data("broad_06_excerpt_ros2.mcap")).unwrap();
+    let truncated = temp("truncated_source_in.mcap");
+    fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let summary = replay(&truncated, &temp("truncated_source_out.mcap"), &ReplayOptions::default(), |_| {}).unwrap();
+    let failure = summary.failure.expect("a truncated file fails");
+    assert!(failure.source().and_then(|s| s.downcast_ref::<mcap::McapError>()).is_some(), "{failure:?}");
+    // An invalid configuration is the configuration error, not an I/O one.
+    let options =
+        ReplayOptions { config: AttitudeConfig { max_dt_s: -1.0, ..AttitudeConfig::default() }, ..Default::default() };
+    let e = replay(&data("broad_06_excerpt_ros2.mcap"), &temp("config_out.mcap"), &options, |_| {}).unwrap_err();
+    assert!(matches!(e, ReplayError::Config(liefuse::ConfigError { field: "max_dt_s", .. })), "{e:?}");
+}

@@ -181,6 +181,6 @@ impl Encoding {
 }
 
 /// Encodes a message as little-endian CDR with its encapsulation header.
-pub fn encode_cdr<T: Serialize>(message: &T) -> Result<Vec<u8>, String> {
-    cdr::serialize::<_, _, cdr::CdrLe>(message, cdr::Infinite).map_err(|e| format!("CDR: {e}"))
+pub fn encode_cdr<T: Serialize>(message: &T) -> Result<Vec<u8>, cdr::Error> {
+    cdr::serialize::<_, _, cdr::CdrLe>(message, cdr::Infinite)
 }

@@ -22,13 +22,14 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::fs::File;
 use std::io::{BufReader, BufWriter};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use nalgebra::Vector3 as NVector3;
 
 use crate::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, VectorUse};
 use crate::imu::ImuSample;
+use crate::ConfigError;
 use messages::{Encoding, Header, Imu, MagneticField, Pose, PoseStamped, Quaternion, Time, Vector3, Vector3Stamped};
 
 /// Schema names recognised as IMU messages.
@@ -66,14 +67,25 @@ impl Default for ReplayOptions {
 /// Why a replay stopped early or could not start.
 #[derive(Debug)]
 pub enum ReplayError {
-    /// The input or output file could not be opened or written.
-    Io(String),
+    /// The input or output file could not be opened or created.
+    Open {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// The output MCAP file could not be written.
+    Write(mcap::McapError),
+    /// An estimate could not be encoded as CDR.
+    Encode(cdr::Error),
+    /// The filter configuration is invalid.
+    Config(ConfigError),
     /// The MCAP reader failed: a truncated or corrupt file (after `messages` messages).
     Mcap {
         /// Messages read before the failure.
         messages: u64,
-        /// The reader's message.
-        error: String,
+        /// The reader's error.
+        source: mcap::McapError,
     },
     /// No channel with an IMU schema (the channels seen are listed).
     NoImuTopic(Vec<String>),
@@ -125,9 +137,12 @@ pub enum ReplayError {
 impl fmt::Display for ReplayError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::Io(e) => write!(f, "I/O error: {e}"),
-            Self::Mcap { messages, error } => {
-                write!(f, "the MCAP file is truncated or corrupt after {messages} messages: {error}")
+            Self::Open { path, source } => write!(f, "{}: {source}", path.display()),
+            Self::Write(e) => write!(f, "writing the output MCAP file: {e}"),
+            Self::Encode(e) => write!(f, "encoding an estimate as CDR: {e}"),
+            Self::Config(e) => e.fmt(f),
+            Self::Mcap { messages, source } => {
+                write!(f, "the MCAP file is truncated or corrupt after {messages} messages: {source}")
             }
             Self::NoImuTopic(topics) => write!(
                 f,
@@ -154,7 +169,18 @@ impl fmt::Display for ReplayError {
     }
 }
 
-impl std::error::Error for ReplayError {}
+impl std::error::Error for ReplayError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Self::Open { source, .. } => Some(source),
+            Self::Write(e) | Self::Mcap { source: e, .. } => Some(e),
+            Self::Encode(e) => Some(e),
+            Self::Config(e) => Some(e),
+            Self::Filter { error, .. } => Some(error),
+            _ => None,
+        }
+    }
+}
 
 /// What a replay did.
 #[derive(Debug, Default)]
@@ -210,8 +236,8 @@ fn vector_use_name(u: VectorUse) -> &'static str {
     }
 }
 
-fn io_error(e: impl fmt::Display) -> ReplayError {
-    ReplayError::Io(e.to_string())
+fn open_error(path: &Path) -> impl FnOnce(std::io::Error) -> ReplayError + '_ {
+    move |source| ReplayError::Open { path: path.to_owned(), source }
 }
 
 /// The output MCAP file: two channels of estimates.
@@ -224,16 +250,18 @@ struct Output {
 
 impl Output {
     fn create(path: &Path) -> Result<Self, ReplayError> {
-        let file = File::create(path).map_err(|e| ReplayError::Io(format!("{}: {e}", path.display())))?;
-        let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(io_error)?;
+        let file = File::create(path).map_err(open_error(path))?;
+        let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(ReplayError::Write)?;
         let pose_schema = writer
             .add_schema("geometry_msgs/msg/PoseStamped", "ros2msg", messages::schemas::pose_stamped().as_bytes())
-            .map_err(io_error)?;
+            .map_err(ReplayError::Write)?;
         let bias_schema = writer
             .add_schema("geometry_msgs/msg/Vector3Stamped", "ros2msg", messages::schemas::vector3_stamped().as_bytes())
-            .map_err(io_error)?;
-        let pose_channel = writer.add_channel(pose_schema, POSE_TOPIC, "cdr", &BTreeMap::new()).map_err(io_error)?;
-        let bias_channel = writer.add_channel(bias_schema, BIAS_TOPIC, "cdr", &BTreeMap::new()).map_err(io_error)?;
+            .map_err(ReplayError::Write)?;
+        let pose_channel =
+            writer.add_channel(pose_schema, POSE_TOPIC, "cdr", &BTreeMap::new()).map_err(ReplayError::Write)?;
+        let bias_channel =
+            writer.add_channel(bias_schema, BIAS_TOPIC, "cdr", &BTreeMap::new()).map_err(ReplayError::Write)?;
         Ok(Self { writer, pose_channel, bias_channel, sequence: 0 })
     }
 
@@ -249,8 +277,8 @@ impl Output {
         let bias = Vector3Stamped { header, vector: Vector3 { x: bias[0], y: bias[1], z: bias[2] } };
         self.sequence = self.sequence.wrapping_add(1);
         for (channel_id, data) in [
-            (self.pose_channel, messages::encode_cdr(&pose).map_err(ReplayError::Io)?),
-            (self.bias_channel, messages::encode_cdr(&bias).map_err(ReplayError::Io)?),
+            (self.pose_channel, messages::encode_cdr(&pose).map_err(ReplayError::Encode)?),
+            (self.bias_channel, messages::encode_cdr(&bias).map_err(ReplayError::Encode)?),
         ] {
             let header = mcap::records::MessageHeader {
                 channel_id,
@@ -258,13 +286,13 @@ impl Output {
                 log_time: log_ns,
                 publish_time: log_ns,
             };
-            self.writer.write_to_known_channel(&header, &data).map_err(io_error)?;
+            self.writer.write_to_known_channel(&header, &data).map_err(ReplayError::Write)?;
         }
         Ok(())
     }
 
     fn finish(mut self) -> Result<(), ReplayError> {
-        self.writer.finish().map_err(io_error)?;
+        self.writer.finish().map_err(ReplayError::Write)?;
         Ok(())
     }
 }
@@ -324,9 +352,9 @@ pub fn replay(
     mut progress: impl FnMut(u64),
 ) -> Result<Summary, ReplayError> {
     let started = Instant::now();
-    let file = File::open(input).map_err(|e| ReplayError::Io(format!("{}: {e}", input.display())))?;
+    let file = File::open(input).map_err(open_error(input))?;
     let mut out = Output::create(output)?;
-    let mut filter = AttitudeFilter::new(options.config).map_err(|e| ReplayError::Io(e.to_string()))?;
+    let mut filter = AttitudeFilter::new(options.config).map_err(ReplayError::Config)?;
     let mut summary = Summary::default();
     let mut roles: BTreeMap<u16, Role> = BTreeMap::new();
     let mut topics_seen: Vec<String> = Vec::new();
@@ -335,8 +363,7 @@ pub fn replay(
     let mut series = plot::Series::new(4000);
     let failure = (|| -> Result<(), ReplayError> {
         for message in mcap::io::MessageReader::new(BufReader::new(file)) {
-            let message =
-                message.map_err(|e| ReplayError::Mcap { messages: summary.messages_read, error: e.to_string() })?;
+            let message = message.map_err(|source| ReplayError::Mcap { messages: summary.messages_read, source })?;
             summary.messages_read += 1;
             if summary.messages_read % 4096 == 0 {
                 progress(summary.messages_read);
@@ -472,13 +499,13 @@ pub struct ChannelInfo {
 
 /// What is in an MCAP file: its channels, and the error that stopped the reading if the file is damaged.
 pub fn info(input: &Path) -> Result<(Vec<ChannelInfo>, Option<ReplayError>), ReplayError> {
-    let file = File::open(input).map_err(|e| ReplayError::Io(format!("{}: {e}", input.display())))?;
+    let file = File::open(input).map_err(open_error(input))?;
     let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
     for (read, message) in mcap::io::MessageReader::new(BufReader::new(file)).enumerate() {
         let message = match message {
             Ok(m) => m,
             Err(e) => {
-                let error = ReplayError::Mcap { messages: read as u64, error: e.to_string() };
+                let error = ReplayError::Mcap { messages: read as u64, source: e };
                 return Ok((channels.into_values().collect(), Some(error)));
             }
         };

@@ -48,6 +48,7 @@ use nalgebra::{
 };
 
 pub use crate::lie::se3::{pose_from_matrix, RigidityError};
+pub use crate::ConfigError;
 
 mod global_search;
 mod problem;
@@ -122,16 +123,24 @@ pub enum AxybError {
         /// Index of the pose.
         index: usize,
     },
-    /// The relative rotations (nearly) share one axis, so a rotation about it is undetermined (Prop. 3.1), or the
-    /// translations are undetermined (rank condition of Prop. 3.4). `axis_spread` is
-    /// [`AxybSolution::axis_spread`]; [`AxybConfig::min_axis_spread`] is the threshold.
+    /// The relative rotations (nearly) share one axis, so a rotation about it is undetermined (Prop. 3.1).
+    /// `axis_spread` is [`AxybSolution::axis_spread`]; [`AxybConfig::min_axis_spread`] is the threshold.
     DegenerateMotion {
         /// Ratio of the second to the first singular value of the relative-rotation scatter (0 when every motion
         /// is about one axis, 1 for an isotropic spread).
         axis_spread: f64,
     },
-    /// A configuration value is out of its range; the name says which.
-    InvalidConfig(&'static str),
+    /// The translations are undetermined: the rank condition of Prop. 3.4 fails, the block `H₂₂ = ζ·Σ [R_A, −I]ᵀ
+    /// [R_A, −I]` of the quadratic form is (numerically) singular.
+    UndeterminedTranslation {
+        /// The smallest squared pivot of the Cholesky factor of `H₂₂` relative to its scale `N·ζ` (0 when the
+        /// factorisation fails).
+        relative_pivot: f64,
+        /// The threshold it must reach, `√ε` of the scalar type.
+        threshold: f64,
+    },
+    /// A configuration value is out of its range.
+    Config(ConfigError),
     /// An eigen- or singular-value decomposition did not converge (does not happen for finite input).
     NumericalFailure,
 }
@@ -150,7 +159,12 @@ impl fmt::Display for AxybError {
                 "degenerate motion: the relative rotations nearly share one axis (axis spread {axis_spread:.3e}), \
                  so X and Y are not determined; add motions about other axes"
             ),
-            AxybError::InvalidConfig(what) => write!(f, "invalid configuration: {what}"),
+            AxybError::UndeterminedTranslation { relative_pivot, threshold } => write!(
+                f,
+                "the translations are undetermined (Prop. 3.4): relative pivot {relative_pivot:.3e} below \
+                 {threshold:.3e}; the rotations of A must not all be the same"
+            ),
+            AxybError::Config(e) => e.fmt(f),
             AxybError::NumericalFailure => f.write_str("a matrix decomposition did not converge"),
         }
     }
@@ -254,29 +268,41 @@ impl<T: Real> AxybConfig<T> {
     pub fn validate(&self) -> Result<(), AxybError> {
         let positive = |x: T| x > T::zero() && x.is_finite();
         if !positive(self.translation_weight) {
-            return Err(AxybError::InvalidConfig("translation_weight must be positive and finite"));
+            return Err(AxybError::Config(ConfigError { field: "translation_weight", requirement: "finite and > 0" }));
         }
         if self.max_iterations == 0 {
-            return Err(AxybError::InvalidConfig("max_iterations must be at least 1"));
+            return Err(AxybError::Config(ConfigError { field: "max_iterations", requirement: "at least 1" }));
         }
         if !positive(self.step_tolerance_rad) {
-            return Err(AxybError::InvalidConfig("step_tolerance_rad must be positive and finite"));
+            return Err(AxybError::Config(ConfigError { field: "step_tolerance_rad", requirement: "finite and > 0" }));
         }
         if !(self.min_axis_spread >= T::zero() && self.min_axis_spread < T::one()) {
-            return Err(AxybError::InvalidConfig("min_axis_spread must be in [0, 1)"));
+            return Err(AxybError::Config(ConfigError { field: "min_axis_spread", requirement: "in [0, 1)" }));
         }
         let g = &self.global;
         if g.batch_size == 0 || g.max_samples < g.batch_size {
-            return Err(AxybError::InvalidConfig("global: need 1 <= batch_size <= max_samples"));
+            return Err(AxybError::Config(ConfigError {
+                field: "global.batch_size",
+                requirement: "at least 1 and at most global.max_samples",
+            }));
         }
         if !positive(g.expected_minima_slack) {
-            return Err(AxybError::InvalidConfig("global: expected_minima_slack must be positive"));
+            return Err(AxybError::Config(ConfigError {
+                field: "global.expected_minima_slack",
+                requirement: "finite and > 0",
+            }));
         }
         if !(g.unobserved_basin_fraction > T::zero() && g.unobserved_basin_fraction < T::one()) {
-            return Err(AxybError::InvalidConfig("global: unobserved_basin_fraction must be in (0, 1)"));
+            return Err(AxybError::Config(ConfigError {
+                field: "global.unobserved_basin_fraction",
+                requirement: "in (0, 1)",
+            }));
         }
         if !positive(g.same_minimum_rad) {
-            return Err(AxybError::InvalidConfig("global: same_minimum_rad must be positive"));
+            return Err(AxybError::Config(ConfigError {
+                field: "global.same_minimum_rad",
+                requirement: "finite and > 0",
+            }));
         }
         Ok(())
     }

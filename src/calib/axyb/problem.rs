@@ -57,7 +57,7 @@ impl<T: Real> Problem<T> {
     pub fn new(a: &[Isometry3<T>], b: &[Isometry3<T>], zeta: T) -> Result<Self, AxybError> {
         check_pairs(a, b)?;
         if !(zeta > T::zero() && zeta.is_finite()) {
-            return Err(AxybError::InvalidConfig("translation_weight must be positive and finite"));
+            return Err(AxybError::Config(ConfigError { field: "translation_weight", requirement: "finite and > 0" }));
         }
         let n: T = c(a.len() as f64);
         let mut h = SMatrix::<T, 24, 24>::zeros();
@@ -103,11 +103,15 @@ impl<T: Real> Problem<T> {
         let f2: Vector6<T> = f.fixed_rows::<6>(18).into_owned();
         // H₂₂ = ζ·Σ [R_A, −I]ᵀ[R_A, −I] is positive definite iff the translations are determined (Prop. 3.4).
         // Relative to its scale, a pivot below √ε means they are not.
-        let l22 = cholesky_lower(&h22).ok_or(AxybError::DegenerateMotion { axis_spread: 0.0 })?;
+        let undetermined = |relative_pivot: f64| AxybError::UndeterminedTranslation {
+            relative_pivot,
+            threshold: to_f64(T::sqrt_eps()),
+        };
+        let l22 = cholesky_lower(&h22).ok_or(undetermined(0.0))?;
         let diag_min =
             (0..6).map(|i| l22[(i, i)] * l22[(i, i)]).fold(T::max_value().unwrap_or(T::one()), |m, v| m.min(v));
         if diag_min < T::sqrt_eps() * n * zeta {
-            return Err(AxybError::DegenerateMotion { axis_spread: 0.0 });
+            return Err(undetermined(to_f64(diag_min / (n * zeta))));
         }
         let trans_gain = cholesky_solve(&l22, &h12.transpose());
         let trans_offset = cholesky_solve(&l22, &f2);
