@@ -186,7 +186,13 @@ fn rest_detection_measures_the_bias() {
         "bias error after 10 s of rest: without rest detection {:.5} rad/s, with {:.5} rad/s",
         errors[0], errors[1]
     );
-    assert!(errors[1] < 0.002, "bias error {} rad/s", errors[1]);
+    // The bound from the rest update's own noise model: after `min_duration_s` the bias is measured for the rest
+    // of the 10 s with density `bias_noise_density`, a per-axis σ of density/√(measured time) (the mean of white
+    // noise over that time), so the 3-D error stays below 5·√3·σ except with negligible probability.
+    let rest = AttitudeConfig::<f64>::default().rest_detection.unwrap();
+    let sigma = rest.bias_noise_density / (10.0 - rest.min_duration_s).sqrt();
+    let bound = 5.0 * 3f64.sqrt() * sigma;
+    assert!(errors[1] < bound, "bias error {} rad/s above {bound} rad/s", errors[1]);
     assert!(errors[1] < 0.3 * errors[0]);
 }
 

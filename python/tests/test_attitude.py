@@ -114,14 +114,15 @@ def test_updates_run_at_the_configured_rate(excerpt):
         kinds.append(f.last_report["acc"])
     used = kinds.count("used")
     assert 55 <= used <= 66 and kinds.count("pending") == n - used  # the first "used" is the initialisation
-    # Over the whole excerpt, the decimated updates and updates at every sample agree to a small fraction of the
-    # error against the reference (about 3 degrees; measured 0.011° RMS): nothing of the low-passed gravity is lost.
+    # Over the whole excerpt, the decimated updates and updates at every sample are two computations of the same
+    # estimate: they must agree within the project's criterion for that, 0.1° (the firmware's f32 filter against
+    # the host's f64 one, scripts/test.sh), far below the filter's error against the reference (about 3°).
     t, g, a, m = excerpt["t_ns"], excerpt["gyr"], excerpt["acc"], excerpt["mag"]
     q_dec = liefuse.AttitudeFilter().update_batch(t, g, a, m)
     q_all = liefuse.AttitudeFilter(update_rate_hz=None).update_batch(t, g, a, m)
     dot = np.abs(np.sum(q_dec[1:] * q_all[1:], axis=1))
     angle_deg = np.degrees(2 * np.arccos(np.clip(dot, None, 1.0)))
-    assert np.sqrt(np.mean(angle_deg**2)) < 0.05
+    assert np.sqrt(np.mean(angle_deg**2)) < 0.1
 
 
 @pytest.mark.parametrize(
