@@ -25,7 +25,8 @@ class UpdateReport(TypedDict):
     """Normalised innovation squared."""
 
 class Options(TypedDict, total=False):
-    """Filter options; they mirror the Rust ``AttitudeConfig`` (units in the names or below)."""
+    """Filter options: the serde form of the Rust ``AttitudeConfig`` (units in the names or below); a key left out
+    keeps its default. A test checks that these keys are the config's fields."""
 
     gyro_noise_density: float
     """Gyroscope white-noise density, rad/s/sqrt(Hz)."""
@@ -69,18 +70,23 @@ class Options(TypedDict, total=False):
     """Rate-proportional process noise (gyro scale and misalignment errors), sqrt(s); None disables."""
     update_rate_hz: Optional[float]
     """Rate of the unscented and measurement updates, Hz; samples in between are gathered. None: every sample."""
-    rest_detection: bool
-    """Rest detection with a gyro-bias measurement at rest."""
-    rest_gyro_threshold_rps: float
-    """Rest: largest gyro deviation from its low-passed value (and low-passed rate), rad/s."""
-    rest_acc_threshold_mps2: float
-    """Rest: largest accelerometer deviation from its low-passed value, m/s^2."""
-    rest_min_duration_s: float
-    """Rest: how long the thresholds must hold, s."""
-    rest_lowpass_time_s: float
-    """Rest: time constant of the low-pass filters, s."""
-    rest_bias_noise_density: float
-    """Rest: noise density of the bias measurement, rad/s*sqrt(s)."""
+    rest_detection: Optional[RestDetection]
+    """Rest detection with a gyro-bias measurement at rest; None disables it. A partial dict keeps the defaults of
+    the keys it leaves out."""
+
+class RestDetection(TypedDict, total=False):
+    """Rest detection settings; they mirror the Rust ``RestDetection``."""
+
+    gyro_threshold_rps: float
+    """Largest gyro deviation from its low-passed value (and low-passed rate), rad/s."""
+    acc_threshold_mps2: float
+    """Largest accelerometer deviation from its low-passed value, m/s^2."""
+    min_duration_s: float
+    """How long the thresholds must hold, s."""
+    lowpass_time_s: float
+    """Time constant of the low-pass filters, s."""
+    bias_noise_density: float
+    """Noise density of the bias measurement, rad/s*sqrt(s)."""
 
 @final
 class AttitudeFilter:

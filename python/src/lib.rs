@@ -4,9 +4,7 @@
 //! Every function validates its input and raises `ValueError` (never panics); batch calls copy the input once,
 //! release the GIL while filtering and return new numpy arrays.
 
-use liefuse::attitude::{
-    AttitudeConfig, AttitudeError, AttitudeFilter, MagUpdate, RestDetection, UpdateReport, VectorUse,
-};
+use liefuse::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, UpdateReport, VectorUse};
 use liefuse::imu::ImuSample;
 use liefuse::nalgebra::{Matrix6, Vector3};
 use numpy::ndarray::Array2;
@@ -52,105 +50,28 @@ fn vector_use(u: VectorUse) -> &'static str {
     }
 }
 
-/// Reads an optional float option: absent keeps the default, `None` disables it.
-fn optional_float(value: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
-    if value.is_none() {
-        Ok(None)
-    } else {
-        Ok(Some(value.extract::<f64>()?))
-    }
+/// The options as a dict: the serde form of [`AttitudeConfig`] (so that its fields are listed only in the Rust
+/// definition), with `rest_detection` a dict of its own or None and `mag_update` 'heading' or 'wahba'.
+fn options_dict<'py>(py: Python<'py>, config: &AttitudeConfig<f64>) -> PyResult<Bound<'py, PyDict>> {
+    let any = pythonize::pythonize(py, config).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(any.cast_into::<PyDict>()?)
 }
 
-/// The rest-detection settings to modify; an error when rest detection was switched off.
-fn rest(config: &mut AttitudeConfig<f64>) -> PyResult<&mut RestDetection<f64>> {
-    config.rest_detection.as_mut().ok_or_else(|| PyValueError::new_err("rest_* options need rest_detection=True"))
-}
-
-/// Applies keyword options to a configuration; an unknown name is a `TypeError`, as for any Python call.
-fn apply_options(config: &mut AttitudeConfig<f64>, options: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
-    let Some(options) = options else { return Ok(()) };
-    for (key, value) in options.iter() {
-        let name: String = key.extract()?;
-        match name.as_str() {
-            "gyro_noise_density" => config.gyro_noise_density = value.extract()?,
-            "gyro_bias_random_walk" => config.gyro_bias_random_walk = value.extract()?,
-            "acc_direction_noise_density" => config.acc_direction_noise_density = value.extract()?,
-            "mag_direction_noise_density" => config.mag_direction_noise_density = value.extract()?,
-            "gravity_mps2" => config.gravity_mps2 = value.extract()?,
-            "acc_norm_gate" => config.acc_norm_gate = optional_float(&value)?,
-            "mag_norm_gate" => config.mag_norm_gate = optional_float(&value)?,
-            "nis_gate" => config.nis_gate = optional_float(&value)?,
-            "mag_field_angle_rad" => config.mag_field_angle_rad = optional_float(&value)?,
-            "initial_attitude_std_rad" => config.initial_attitude_std_rad = value.extract()?,
-            "initial_bias_std_rps" => config.initial_bias_std_rps = value.extract()?,
-            "ukf_alpha" => config.ukf_alpha = value.extract()?,
-            "ukf_beta" => config.ukf_beta = value.extract()?,
-            "mean_iterations" => config.mean_iterations = value.extract()?,
-            "max_dt_s" => config.max_dt_s = value.extract()?,
-            "acc_lowpass_time_s" => config.acc_lowpass_time_s = optional_float(&value)?,
-            "mag_update" => {
-                let v: String = value.extract()?;
-                config.mag_update = match v.as_str() {
-                    "heading" => MagUpdate::Heading,
-                    "wahba" => MagUpdate::Wahba,
-                    _ => {
-                        return Err(PyValueError::new_err(format!(
-                            "mag_update must be 'heading' or 'wahba', got '{v}'"
-                        )))
-                    }
-                }
-            }
-            "mag_dip_gate_rad" => config.mag_dip_gate_rad = optional_float(&value)?,
-            "mag_new_field_time_s" => config.mag_new_field_time_s = optional_float(&value)?,
-            "gyro_scale_noise" => config.gyro_scale_noise = optional_float(&value)?,
-            "update_rate_hz" => config.update_rate_hz = optional_float(&value)?,
-            "rest_detection" => {
-                let on: bool = value.extract()?;
-                config.rest_detection = if on { Some(config.rest_detection.unwrap_or_default()) } else { None };
-            }
-            "rest_gyro_threshold_rps" => rest(config)?.gyro_threshold_rps = value.extract()?,
-            "rest_acc_threshold_mps2" => rest(config)?.acc_threshold_mps2 = value.extract()?,
-            "rest_min_duration_s" => rest(config)?.min_duration_s = value.extract()?,
-            "rest_lowpass_time_s" => rest(config)?.lowpass_time_s = value.extract()?,
-            "rest_bias_noise_density" => rest(config)?.bias_noise_density = value.extract()?,
-            other => return Err(PyTypeError::new_err(format!("AttitudeFilter got an unexpected option '{other}'"))),
+/// The configuration from keyword options: every field the options leave out keeps its default (serde's
+/// `default`), so does every field of a partial `rest_detection` dict. An unknown name is a `TypeError`, as for any
+/// Python call; a value of the wrong type or out of range a `ValueError`.
+fn config_from_options(options: Option<&Bound<'_, PyDict>>) -> PyResult<AttitudeConfig<f64>> {
+    let Some(options) = options else { return Ok(AttitudeConfig::default()) };
+    let known = options_dict(options.py(), &AttitudeConfig::default())?;
+    for key in options.keys() {
+        if !known.contains(&key)? {
+            return Err(PyTypeError::new_err(format!("AttitudeFilter got an unexpected option '{key}'")));
         }
     }
-    Ok(())
-}
-
-fn options_dict<'py>(py: Python<'py>, c: &AttitudeConfig<f64>) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("gyro_noise_density", c.gyro_noise_density)?;
-    d.set_item("gyro_bias_random_walk", c.gyro_bias_random_walk)?;
-    d.set_item("acc_direction_noise_density", c.acc_direction_noise_density)?;
-    d.set_item("mag_direction_noise_density", c.mag_direction_noise_density)?;
-    d.set_item("gravity_mps2", c.gravity_mps2)?;
-    d.set_item("acc_norm_gate", c.acc_norm_gate)?;
-    d.set_item("mag_norm_gate", c.mag_norm_gate)?;
-    d.set_item("nis_gate", c.nis_gate)?;
-    d.set_item("mag_field_angle_rad", c.mag_field_angle_rad)?;
-    d.set_item("initial_attitude_std_rad", c.initial_attitude_std_rad)?;
-    d.set_item("initial_bias_std_rps", c.initial_bias_std_rps)?;
-    d.set_item("ukf_alpha", c.ukf_alpha)?;
-    d.set_item("ukf_beta", c.ukf_beta)?;
-    d.set_item("mean_iterations", c.mean_iterations)?;
-    d.set_item("max_dt_s", c.max_dt_s)?;
-    d.set_item("acc_lowpass_time_s", c.acc_lowpass_time_s)?;
-    d.set_item("mag_update", if c.mag_update == MagUpdate::Heading { "heading" } else { "wahba" })?;
-    d.set_item("mag_dip_gate_rad", c.mag_dip_gate_rad)?;
-    d.set_item("mag_new_field_time_s", c.mag_new_field_time_s)?;
-    d.set_item("gyro_scale_noise", c.gyro_scale_noise)?;
-    d.set_item("update_rate_hz", c.update_rate_hz)?;
-    d.set_item("rest_detection", c.rest_detection.is_some())?;
-    if let Some(r) = &c.rest_detection {
-        d.set_item("rest_gyro_threshold_rps", r.gyro_threshold_rps)?;
-        d.set_item("rest_acc_threshold_mps2", r.acc_threshold_mps2)?;
-        d.set_item("rest_min_duration_s", r.min_duration_s)?;
-        d.set_item("rest_lowpass_time_s", r.lowpass_time_s)?;
-        d.set_item("rest_bias_noise_density", r.bias_noise_density)?;
-    }
-    Ok(d)
+    let config: AttitudeConfig<f64> =
+        pythonize::depythonize(options.as_any()).map_err(|e| PyValueError::new_err(format!("invalid option: {e}")))?;
+    config.validate().map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(config)
 }
 
 /// The attitude filter (intrinsic UKF on SO(3)×R³, Kang 2018) on the IMU's integer nanosecond clock.
@@ -204,8 +125,7 @@ impl PyAttitudeFilter {
     #[new]
     #[pyo3(signature = (**options))]
     fn new(options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        let mut config = AttitudeConfig::default();
-        apply_options(&mut config, options)?;
+        let config = config_from_options(options)?;
         let inner = AttitudeFilter::new(config).map_err(|e| PyValueError::new_err(e.to_string()))?;
         Ok(Self { inner, last_report: None })
     }

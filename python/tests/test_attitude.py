@@ -1,5 +1,6 @@
 """pytest tests of the liefuse Python wheel: the batch API, input handling and errors."""
 
+import ast
 import math
 import pathlib
 import threading
@@ -181,6 +182,45 @@ def test_options_mirror_the_rust_config():
         liefuse.AttitudeFilter(no_such_option=1.0)
     with pytest.raises(ValueError, match="gyro_noise_density"):
         liefuse.AttitudeFilter(gyro_noise_density=-1.0)
+
+
+def _stub_keys(name):
+    """The keys of a TypedDict in the hand-written stubs."""
+    tree = ast.parse((REPO / "python" / "liefuse" / "_liefuse.pyi").read_text())
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef) and node.name == name:
+            return {n.target.id for n in node.body if isinstance(n, ast.AnnAssign)}
+    raise AssertionError(f"no class {name} in the stubs")
+
+
+def test_the_stubs_list_exactly_the_config_fields():
+    # default_options() is the serde form of AttitudeConfig, so these are the Rust fields; the stubs cannot drift.
+    defaults = liefuse.AttitudeFilter.default_options()
+    assert _stub_keys("Options") == set(defaults.keys())
+    assert _stub_keys("RestDetection") == set(defaults["rest_detection"].keys())
+    f = liefuse.AttitudeFilter()
+    f.update(0, [0, 0, 0], [0, 0, 9.81])
+    assert _stub_keys("UpdateReport") == set(f.last_report.keys())
+
+
+def test_options_round_trip_and_nested_defaults():
+    defaults = liefuse.AttitudeFilter.default_options()
+    assert liefuse.AttitudeFilter(**defaults).options == defaults
+    assert defaults["mag_update"] == "heading"
+    f = liefuse.AttitudeFilter(rest_detection={"min_duration_s": 3.0}, mag_update="wahba")
+    rest = f.options["rest_detection"]
+    assert rest["min_duration_s"] == 3.0
+    assert rest["gyro_threshold_rps"] == defaults["rest_detection"]["gyro_threshold_rps"]
+    assert f.options["mag_update"] == "wahba"
+    assert liefuse.AttitudeFilter(rest_detection=None).options["rest_detection"] is None
+    with pytest.raises(ValueError, match="invalid option"):
+        liefuse.AttitudeFilter(rest_detection={"no_such_field": 1.0})
+    with pytest.raises(ValueError, match="invalid option"):
+        liefuse.AttitudeFilter(mag_update="compass")
+    with pytest.raises(ValueError, match="invalid option"):
+        liefuse.AttitudeFilter(gyro_noise_density="small")
+    with pytest.raises(ValueError, match="rest_detection.min_duration_s"):
+        liefuse.AttitudeFilter(rest_detection={"min_duration_s": -1.0})
 
 
 def test_two_threads_give_the_sequential_results(excerpt):

@@ -4,6 +4,8 @@ use crate::{c, Real};
 
 /// How the magnetometer enters the measurement update.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum MagUpdate {
     /// The thesis's measurement: the Wahba solution from gravity and field together, a full orientation with the
     /// covariance of Lemma 4.2 (\[Kang18\] Eqs. (4.3.27)–(4.3.33), (4.3.56)). A disturbed field also tilts it.
@@ -17,6 +19,11 @@ pub enum MagUpdate {
 /// Rest detection (beyond the thesis): while the gyro and accelerometer stay within thresholds of their low-passed
 /// values for long enough, the low-passed gyro reading is a direct measurement of the gyro bias.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(default, deny_unknown_fields, bound(deserialize = "T: Real + serde::Deserialize<'de>"))
+)]
 pub struct RestDetection<T> {
     /// Largest deviation of the gyro from its low-passed value, and largest low-passed rate, rad/s. Default 0.035
     /// (2°/s).
@@ -54,6 +61,11 @@ impl<T: Real> Default for RestDetection<T> {
 /// seventeen BROAD trials the project has (`python/benchmarks/broad.py`), one parameter set for all of them;
 /// [`AttitudeConfig::thesis`] gives the filter of the thesis.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(default, deny_unknown_fields, bound(deserialize = "T: Real + serde::Deserialize<'de>"))
+)]
 pub struct AttitudeConfig<T> {
     /// Gyroscope white-noise density σ_g, rad/s/√Hz. It also absorbs unmodelled gyro errors (scale, misalignment).
     /// Default 5·10⁻³.

@@ -21,6 +21,7 @@ pub const BIAS: core::ops::Range<usize> = 3..6;
 /// The reference magnetic field in the world frame: its angle from the up axis and its norm. The horizontal part
 /// points north, so the reference direction is `r₂ = (0, sin φ, cos φ)` in ENU (\[Kang18\] Eq. (4.3.57)).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct MagReference<T> {
     /// Angle φ between up and the field, rad (π/2 plus the dip angle).
     pub field_angle_rad: T,
@@ -49,6 +50,7 @@ impl<T: Real> MagReference<T> {
 /// The filter's estimate: the state `(R, b)` of the group 𝓜 = SO(3)×R³ and its right-invariant covariance
 /// (\[Kang18\] Sec. 4.3.1), plus the magnetic reference learnt at initialisation.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct AttitudeState<T: Real> {
     /// Time of the estimate on the IMU clock, ns: the last sample integrated or measured.
     pub t_ns: i64,
@@ -107,6 +109,7 @@ impl<T: Real> AttitudeState<T> {
 /// preintegration (C. Forster et al., *On-manifold preintegration for real-time visual-inertial odometry*, IEEE
 /// T-RO 33(1), 2017, Eqs. (35), (44)): `ΔR(b̂ + δ) ≈ ΔR̂·Exp(J·δ)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Preintegration<T: Real> {
     /// `ΔR̂ = Π Exp((ω_k − b̂)·h_k)`.
     pub delta: UnitQuaternion<T>,
@@ -139,6 +142,7 @@ impl<T: Real> Preintegration<T> {
 /// The preprocessing state of the filter beyond the thesis. It is part of [`AttitudeState`] so that a saved state
 /// restores the filter exactly.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Auxiliary<T: Real> {
     /// The strapdown frame: the orientation integrated from the gyro alone (bias estimate removed), never
     /// corrected. Linear accelerations average out in it, gravity does not.
@@ -266,6 +270,8 @@ impl From<ConfigError> for AttitudeError {
 
 /// How a direction sensor was used by an update.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum VectorUse {
     /// It entered the measurement.
     Used,
@@ -285,6 +291,11 @@ pub enum VectorUse {
 
 /// What one measurement update did: a value returned by every update (diagnostics, no logging in the core).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(bound(serialize = "T: Real + serde::Serialize", deserialize = "T: Real + serde::Deserialize<'de>"))
+)]
 pub struct UpdateReport<T> {
     /// This call initialised the filter from its measurement (the gyro sample was not integrated).
     pub initialized: bool,

@@ -175,6 +175,8 @@ impl std::error::Error for AxybError {}
 
 /// Search direction of the local descent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum Direction {
     /// Newton's direction (3.3.18) where the Hessian is positive definite, steepest descent elsewhere.
     Newton,
@@ -184,6 +186,8 @@ pub enum Direction {
 
 /// Which algorithm [`solve`] runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum Method {
     /// Algorithm 1: one local descent from the initial guess (3.3.10)–(3.3.11).
     Local,
@@ -193,6 +197,11 @@ pub enum Method {
 
 /// Settings of the global search (Sec. 3.4). The thesis gives none of these values; the defaults are ours.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(default, deny_unknown_fields, bound(deserialize = "T: Real + serde::Deserialize<'de>"))
+)]
 pub struct GlobalSearch<T> {
     /// Seed of the sampler (SplitMix64): equal seeds give equal results.
     pub seed: u64,
@@ -211,8 +220,20 @@ pub struct GlobalSearch<T> {
     pub same_minimum_rad: T,
 }
 
+/// The defaults of [`AxybConfig::default`]'s global search.
+impl<T: Real> Default for GlobalSearch<T> {
+    fn default() -> Self {
+        AxybConfig::default().global
+    }
+}
+
 /// Settings of the solver.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(default, deny_unknown_fields, bound(deserialize = "T: Real + serde::Deserialize<'de>"))
+)]
 pub struct AxybConfig<T> {
     /// `ζ` of Eq. (3.3.7), the weight of squared translation errors against squared rotation (Frobenius)
     /// errors; 1 in the thesis with metres. Default 1. With `estimate_translation_weight` it is the first
@@ -310,6 +331,7 @@ impl<T: Real> AxybConfig<T> {
 
 /// Validation errors of a calibration on a set of pairs (Eqs. (3.6.22)–(3.6.23)).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Residuals<T> {
     /// `E_geod = (1/N)·Σ ‖Log(R_A R_X (R_Y R_B)⁻¹)‖`, rad (3.6.22).
     pub mean_rotation_rad: T,
@@ -319,6 +341,7 @@ pub struct Residuals<T> {
 
 /// The result of [`solve`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct AxybSolution<T: Real> {
     /// `X` of `A_i·X = Y·B_i`.
     pub x: Isometry3<T>,
