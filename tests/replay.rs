@@ -288,3 +288,55 @@ fn errors_keep_their_cause() {
     let e = replay(&data("broad_06_excerpt_ros2.mcap"), &temp("config_out.mcap"), &options, |_| {}).unwrap_err();
     assert!(matches!(e, ReplayError::Config(liefuse::ConfigError { field: "max_dt_s", .. })), "{e:?}");
 }
+
+#[test]
+fn configuration_files_in_yaml_and_json() {
+    use liefuse::attitude::{MagUpdate, RestDetection};
+    use liefuse::replay::{load_config, ConfigFileError};
+    let expected = AttitudeConfig {
+        mag_update: MagUpdate::Wahba,
+        update_rate_hz: None,
+        rest_detection: Some(RestDetection { min_duration_s: 3.0, ..RestDetection::default() }),
+        gyro_noise_density: 1e-3,
+        ..AttitudeConfig::default()
+    };
+    let yaml = temp("config.yaml");
+    fs::write(
+        &yaml,
+        "# every field left out keeps its default\nmag_update: wahba\nupdate_rate_hz: null\n\
+         rest_detection:\n  min_duration_s: 3.0\ngyro_noise_density: 1.0e-3\n",
+    )
+    .unwrap();
+    assert_eq!(load_config(&yaml).unwrap(), expected);
+    let json = temp("config.json");
+    fs::write(
+        &json,
+        r#"{"mag_update": "wahba", "update_rate_hz": null, "rest_detection": {"min_duration_s": 3.0},
+            "gyro_noise_density": 0.001}"#,
+    )
+    .unwrap();
+    assert_eq!(load_config(&json).unwrap(), expected);
+    // The serde form written out reads back to the same configuration.
+    let round = temp("round.json");
+    fs::write(&round, serde_json::to_string(&AttitudeConfig::<f64>::thesis()).unwrap()).unwrap();
+    assert_eq!(load_config(&round).unwrap(), AttitudeConfig::thesis());
+
+    let unknown = temp("unknown.yaml");
+    fs::write(&unknown, "gyro_noise_densty: 1.0e-3\n").unwrap();
+    assert!(matches!(load_config(&unknown), Err(ReplayError::ConfigFile { error: ConfigFileError::Yaml(_), .. })));
+    let invalid = temp("invalid.json");
+    fs::write(&invalid, r#"{"max_dt_s": -1.0}"#).unwrap();
+    assert!(matches!(load_config(&invalid), Err(ReplayError::Config(liefuse::ConfigError { field: "max_dt_s", .. }))));
+    let toml = temp("config.toml");
+    fs::write(&toml, "").unwrap();
+    assert!(matches!(load_config(&toml), Err(ReplayError::ConfigFile { error: ConfigFileError::Extension, .. })));
+    let missing = temp("missing_config.yaml");
+    let _ = fs::remove_file(&missing);
+    match load_config(&missing) {
+        Err(ReplayError::ConfigFile { path, error: ConfigFileError::Read(e) }) => {
+            assert_eq!(path, missing);
+            assert_eq!(e.kind(), std::io::ErrorKind::NotFound);
+        }
+        other => panic!("expected a read error, got {other:?}"),
+    }
+}

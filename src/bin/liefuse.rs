@@ -1,7 +1,8 @@
 //! The `liefuse` command-line tool (feature `mcap`): replay MCAP logs through the attitude filter.
 //!
 //! ```text
-//! liefuse replay IN.mcap -o OUT.mcap [--no-mag] [--plot PLOT.png] [--imu-topic T] [--mag-topic T] [filter options]
+//! liefuse replay IN.mcap -o OUT.mcap [--no-mag] [--plot PLOT.png] [--imu-topic T] [--mag-topic T]
+//!     [--config FILE.yaml|FILE.json] [filter options]
 //! liefuse info IN.mcap
 //! liefuse sim-vio --trajectory FILE --seed N --out DIR [--features 100] [--pixel-noise 1]
 //! ```
@@ -106,9 +107,13 @@ enum Command {
     },
 }
 
-/// Filter options (defaults: `AttitudeConfig::default()`; units as in its documentation).
+/// Filter options (defaults: `AttitudeConfig::default()`, or the `--config` file; units as in its documentation).
 #[derive(Args)]
 struct FilterOptions {
+    /// The attitude configuration as YAML (.yaml, .yml) or JSON (.json): AttitudeConfig's fields, each left out
+    /// keeping its default. The options below override it.
+    #[arg(long, conflicts_with = "thesis")]
+    config: Option<PathBuf>,
     /// Gyroscope noise density, rad/s/√Hz.
     #[arg(long)]
     gyro_noise_density: Option<f64>,
@@ -130,8 +135,12 @@ struct FilterOptions {
 }
 
 impl FilterOptions {
-    fn config(&self) -> AttitudeConfig<f64> {
-        let mut c = if self.thesis { AttitudeConfig::thesis() } else { AttitudeConfig::default() };
+    fn config(&self) -> Result<AttitudeConfig<f64>, replay::ReplayError> {
+        let mut c = match &self.config {
+            Some(path) => replay::load_config(path)?,
+            None if self.thesis => AttitudeConfig::thesis(),
+            None => AttitudeConfig::default(),
+        };
         if let Some(v) = self.gyro_noise_density {
             c.gyro_noise_density = v;
         }
@@ -147,7 +156,7 @@ impl FilterOptions {
         if let Some(v) = self.update_rate_hz {
             c.update_rate_hz = (v > 0.0).then_some(v);
         }
-        c
+        Ok(c)
     }
 }
 
@@ -326,7 +335,14 @@ fn main() -> ExitCode {
             }
         },
         Command::Replay { input, output, no_mag, plot, imu_topic, mag_topic, filter } => {
-            let options = ReplayOptions { imu_topic, mag_topic, use_mag: !no_mag, config: filter.config(), plot };
+            let config = match filter.config() {
+                Ok(config) => config,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let options = ReplayOptions { imu_topic, mag_topic, use_mag: !no_mag, config, plot };
             if let Err(e) = options.config.validate() {
                 eprintln!("error: {e}");
                 return ExitCode::from(2);

@@ -80,6 +80,13 @@ pub enum ReplayError {
     Encode(cdr::Error),
     /// The filter configuration is invalid.
     Config(ConfigError),
+    /// A configuration file could not be read ([`load_config`]).
+    ConfigFile {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        error: ConfigFileError,
+    },
     /// The MCAP reader failed: a truncated or corrupt file (after `messages` messages).
     Mcap {
         /// Messages read before the failure.
@@ -141,6 +148,7 @@ impl fmt::Display for ReplayError {
             Self::Write(e) => write!(f, "writing the output MCAP file: {e}"),
             Self::Encode(e) => write!(f, "encoding an estimate as CDR: {e}"),
             Self::Config(e) => e.fmt(f),
+            Self::ConfigFile { path, error } => write!(f, "{}: {error}", path.display()),
             Self::Mcap { messages, source } => {
                 write!(f, "the MCAP file is truncated or corrupt after {messages} messages: {source}")
             }
@@ -176,10 +184,67 @@ impl std::error::Error for ReplayError {
             Self::Write(e) | Self::Mcap { source: e, .. } => Some(e),
             Self::Encode(e) => Some(e),
             Self::Config(e) => Some(e),
+            Self::ConfigFile { error, .. } => Some(error),
             Self::Filter { error, .. } => Some(error),
             _ => None,
         }
     }
+}
+
+/// Why a configuration file could not be read.
+#[derive(Debug)]
+pub enum ConfigFileError {
+    /// The file could not be read.
+    Read(std::io::Error),
+    /// The YAML (`.yaml`, `.yml`) is not a valid configuration.
+    Yaml(serde_saphyr::Error),
+    /// The JSON (`.json`) is not a valid configuration.
+    Json(serde_json::Error),
+    /// The extension is none of `.yaml`, `.yml`, `.json`.
+    Extension,
+}
+
+impl fmt::Display for ConfigFileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Read(e) => e.fmt(f),
+            Self::Yaml(e) => write!(f, "not a valid attitude configuration (YAML): {e}"),
+            Self::Json(e) => write!(f, "not a valid attitude configuration (JSON): {e}"),
+            Self::Extension => f.write_str("a configuration file must end in .yaml, .yml or .json"),
+        }
+    }
+}
+
+impl std::error::Error for ConfigFileError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Self::Read(e) => Some(e),
+            Self::Yaml(e) => Some(e),
+            Self::Json(e) => Some(e),
+            Self::Extension => None,
+        }
+    }
+}
+
+/// Reads an attitude configuration from a YAML (`.yaml`, `.yml`) or JSON (`.json`) file: the serde form of
+/// [`AttitudeConfig`], its field names; a field left out keeps its default, an unknown one is an error. The
+/// result is validated.
+pub fn load_config(path: &Path) -> Result<AttitudeConfig<f64>, ReplayError> {
+    let fail = |error| ReplayError::ConfigFile { path: path.to_owned(), error };
+    let extension = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let yaml = match extension.as_deref() {
+        Some("yaml" | "yml") => true,
+        Some("json") => false,
+        _ => return Err(fail(ConfigFileError::Extension)),
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| fail(ConfigFileError::Read(e)))?;
+    let config: AttitudeConfig<f64> = if yaml {
+        serde_saphyr::from_str(&text).map_err(|e| fail(ConfigFileError::Yaml(e)))?
+    } else {
+        serde_json::from_str(&text).map_err(|e| fail(ConfigFileError::Json(e)))?
+    };
+    config.validate().map_err(ReplayError::Config)?;
+    Ok(config)
 }
 
 /// What a replay did.
