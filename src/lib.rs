@@ -38,7 +38,8 @@
 //! - **Units** are SI: seconds, rad, rad/s, m/s², and the magnetometer in any unit (only its direction and the
 //!   ratio of its norm to the reference norm are used). Noise is given as densities (per √Hz) so that a tuning does
 //!   not depend on the sample rate.
-//! - **Names** carry frames and clocks: `world_from_body`, `gyr_body_rps`, `dt_s`.
+//! - **Names** carry frames and clocks: `world_from_body`, `gyr_body_rps`, `t_ns`, `dt_s`.
+//! - **Clocks** are integer nanoseconds (`t_ns: i64`, [`imu`]); intervals are scalars from consecutive times.
 //! - **Scalars**: everything is generic over [`Real`], implemented for `f32` and `f64`.
 //!
 //! ## References

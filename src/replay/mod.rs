@@ -196,8 +196,8 @@ impl std::error::Error for ReplayError {
 pub enum ConfigFileError {
     /// The file could not be read.
     Read(std::io::Error),
-    /// The YAML (`.yaml`, `.yml`) is not a valid configuration.
-    Yaml(serde_saphyr::Error),
+    /// The YAML (`.yaml`, `.yml`) is not a valid configuration (boxed: the parser's error is large).
+    Yaml(Box<serde_saphyr::Error>),
     /// The JSON (`.json`) is not a valid configuration.
     Json(serde_json::Error),
     /// The extension is none of `.yaml`, `.yml`, `.json`.
@@ -219,7 +219,7 @@ impl std::error::Error for ConfigFileError {
     fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
         match self {
             Self::Read(e) => Some(e),
-            Self::Yaml(e) => Some(e),
+            Self::Yaml(e) => Some(&**e),
             Self::Json(e) => Some(e),
             Self::Extension => None,
         }
@@ -239,7 +239,7 @@ pub fn load_config(path: &Path) -> Result<AttitudeConfig<f64>, ReplayError> {
     };
     let text = std::fs::read_to_string(path).map_err(|e| fail(ConfigFileError::Read(e)))?;
     let config: AttitudeConfig<f64> = if yaml {
-        serde_saphyr::from_str(&text).map_err(|e| fail(ConfigFileError::Yaml(e)))?
+        serde_saphyr::from_str(&text).map_err(|e| fail(ConfigFileError::Yaml(Box::new(e))))?
     } else {
         serde_json::from_str(&text).map_err(|e| fail(ConfigFileError::Json(e)))?
     };
