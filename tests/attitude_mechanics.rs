@@ -482,3 +482,26 @@ proptest! {
         }
     }
 }
+
+#[cfg(feature = "mcap")]
+#[test]
+fn state_and_report_survive_a_serde_round_trip_exactly() {
+    // The saved state (serde, here JSON) restores the filter bit for bit, like the in-memory round trip above.
+    let samples: Vec<_> = moving_samples(43, 1500).map(|(_, s)| s).collect();
+    let mut a = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
+    let mut report = None;
+    for (s, m) in &samples[..1000] {
+        report = Some(a.step(s, m.as_ref()).unwrap());
+    }
+    let json = serde_json::to_string(a.state().unwrap()).unwrap();
+    let state: AttitudeState<f64> = serde_json::from_str(&json).unwrap();
+    assert_eq!(&state, a.state().unwrap());
+    let report_json = serde_json::to_string(&report.unwrap()).unwrap();
+    assert_eq!(serde_json::from_str::<liefuse::attitude::UpdateReport<f64>>(&report_json).unwrap(), report.unwrap());
+    let mut b = AttitudeFilter::with_state(AttitudeConfig::default(), state).unwrap();
+    for (s, m) in &samples[1000..] {
+        a.step(s, m.as_ref()).unwrap();
+        b.step(s, m.as_ref()).unwrap();
+        assert_eq!(a.state(), b.state());
+    }
+}

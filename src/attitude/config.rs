@@ -104,8 +104,9 @@ pub struct AttitudeConfig<T> {
     pub ukf_beta: T,
     /// Iterations of the weighted mean on the group (\[Kang18\] Algorithm 5), 1 to 10. Default 3.
     pub mean_iterations: u8,
-    /// The largest accepted sample interval, s. A longer gap is an error: propagating a gyro sample over it would
-    /// be meaningless; re-initialise instead. Default 1.0.
+    /// The largest accepted interval, s, between consecutive samples (and, for
+    /// [`update`](super::AttitudeFilter::update) alone, between consecutive measurements). A longer gap is an
+    /// error: propagating a gyro sample over it would be meaningless; re-initialise instead. Default 1.0.
     pub max_dt_s: T,
     /// Beyond the thesis: the time constant, s, of a low-pass filter applied to the accelerometer in a strapdown
     /// (gyro-integrated) frame before it measures gravity, which averages out the accelerations of motion (VQF's
