@@ -155,8 +155,12 @@ fn a_new_persistent_field_is_accepted_after_the_configured_time() {
     }
     let (since, at) = (rejected_since.unwrap(), accepted_at.expect("the new field was never accepted"));
     println!("new field rejected from {since:.2} s, accepted at {at:.2} s");
-    assert!(since < 10.1);
-    assert!((at - since - new_field_time).abs() < 0.1, "accepted after {} s", at - since);
+    // Both are seen at update instants (the samples in between report "pending"), which come every
+    // 1/update_rate_hz, each at a sample: the rejection starts within one update interval and a sample of the
+    // change, and the candidate field's time, counted per update, reaches new_field_time within one more.
+    let slack = 1.0 / config.update_rate_hz.unwrap() + H;
+    assert!((10.0..10.0 + slack).contains(&since), "rejected from {since} s");
+    assert!((at - since - new_field_time).abs() < slack, "accepted after {} s", at - since);
     let reference = filter.state().unwrap().mag_reference.unwrap();
     assert!((reference.norm / (field().norm() * 1.5) - 1.0).abs() < 0.05);
 }
