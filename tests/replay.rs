@@ -9,7 +9,8 @@ use std::io::BufReader;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use liefuse::attitude::{AttitudeConfig, AttitudeFilter, ImuSample};
+use liefuse::attitude::{AttitudeConfig, AttitudeFilter};
+use liefuse::imu::ImuSample;
 use liefuse::nalgebra::Vector3;
 use liefuse::replay::messages::{self, Encoding, Header, Imu, PoseStamped, Quaternion, Time, Vector3 as RosVector3};
 use liefuse::replay::{replay, ReplayError, ReplayOptions, POSE_TOPIC};
@@ -53,22 +54,18 @@ fn library_orientations(seconds: f64) -> Vec<[f64; 4]> {
     let t0: u64 = 1_700_000_000_000_000_000;
     let mut filter = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
     let mut out = Vec::new();
-    let mut previous: Option<u64> = None;
     for (k, v) in rows.iter().enumerate() {
-        let t_ns = t0 + (v[0] * 1e9).round() as u64;
-        let dt_s = previous.map_or(0.01, |p| (t_ns - p) as f64 * 1e-9);
-        previous = Some(t_ns);
+        let t_ns = (t0 + (v[0] * 1e9).round() as u64) as i64;
         let mag = (k > 0).then(|| {
             let m = &rows[k - 1];
             Vector3::new(m[7] * 1e-6, m[8] * 1e-6, m[9] * 1e-6)
         });
         let s = ImuSample {
-            dt_s,
+            t_ns,
             gyr_body_rps: Vector3::new(v[1], v[2], v[3]),
             acc_body_mps2: Vector3::new(v[4], v[5], v[6]),
-            mag_body: mag,
         };
-        filter.step(&s).unwrap();
+        filter.step(&s, mag.as_ref()).unwrap();
         out.push(filter.state().unwrap().world_from_body_wxyz());
     }
     out
@@ -261,4 +258,85 @@ fn the_plot_is_a_png_and_its_series_stays_bounded() {
     assert!(points.len() <= 100 && points.len() >= 50, "{}", points.len());
     assert!(points.windows(2).all(|w| w[1][0] > w[0][0]), "in time order");
     assert!(points[points.len() - 1][0] > 60_000.0, "spans the whole replay");
+}
+
+#[test]
+fn errors_keep_their_cause() {
+    use std::error::Error;
+    let missing = temp("no_such_input.mcap");
+    let _ = fs::remove_file(&missing);
+    let e = replay(&missing, &temp("unused_out.mcap"), &ReplayOptions::default(), |_| {}).unwrap_err();
+    match &e {
+        ReplayError::Open { path, source } => {
+            assert_eq!(path, &missing);
+            assert_eq!(source.kind(), std::io::ErrorKind::NotFound);
+        }
+        other => panic!("expected Open, got {other:?}"),
+    }
+    let source = e.source().expect("the io::Error is the source");
+    assert!(source.downcast_ref::<std::io::Error>().is_some());
+    // A damaged file: the reader's error is the source, not a string.
+    let bytes = fs::read(data("broad_06_excerpt_ros2.mcap")).unwrap();
+    let truncated = temp("truncated_source_in.mcap");
+    fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let summary = replay(&truncated, &temp("truncated_source_out.mcap"), &ReplayOptions::default(), |_| {}).unwrap();
+    let failure = summary.failure.expect("a truncated file fails");
+    assert!(failure.source().and_then(|s| s.downcast_ref::<mcap::McapError>()).is_some(), "{failure:?}");
+    // An invalid configuration is the configuration error, not an I/O one.
+    let options =
+        ReplayOptions { config: AttitudeConfig { max_dt_s: -1.0, ..AttitudeConfig::default() }, ..Default::default() };
+    let e = replay(&data("broad_06_excerpt_ros2.mcap"), &temp("config_out.mcap"), &options, |_| {}).unwrap_err();
+    assert!(matches!(e, ReplayError::Config(liefuse::ConfigError { field: "max_dt_s", .. })), "{e:?}");
+}
+
+#[test]
+fn configuration_files_in_yaml_and_json() {
+    use liefuse::attitude::{MagUpdate, RestDetection};
+    use liefuse::replay::{load_config, ConfigFileError};
+    let expected = AttitudeConfig {
+        mag_update: MagUpdate::Wahba,
+        update_rate_hz: None,
+        rest_detection: Some(RestDetection { min_duration_s: 3.0, ..RestDetection::default() }),
+        gyro_noise_density: 1e-3,
+        ..AttitudeConfig::default()
+    };
+    let yaml = temp("config.yaml");
+    fs::write(
+        &yaml,
+        "# every field left out keeps its default\nmag_update: wahba\nupdate_rate_hz: null\n\
+         rest_detection:\n  min_duration_s: 3.0\ngyro_noise_density: 1.0e-3\n",
+    )
+    .unwrap();
+    assert_eq!(load_config(&yaml).unwrap(), expected);
+    let json = temp("config.json");
+    fs::write(
+        &json,
+        r#"{"mag_update": "wahba", "update_rate_hz": null, "rest_detection": {"min_duration_s": 3.0},
+            "gyro_noise_density": 0.001}"#,
+    )
+    .unwrap();
+    assert_eq!(load_config(&json).unwrap(), expected);
+    // The serde form written out reads back to the same configuration.
+    let round = temp("round.json");
+    fs::write(&round, serde_json::to_string(&AttitudeConfig::<f64>::thesis()).unwrap()).unwrap();
+    assert_eq!(load_config(&round).unwrap(), AttitudeConfig::thesis());
+
+    let unknown = temp("unknown.yaml");
+    fs::write(&unknown, "gyro_noise_densty: 1.0e-3\n").unwrap();
+    assert!(matches!(load_config(&unknown), Err(ReplayError::ConfigFile { error: ConfigFileError::Yaml(_), .. })));
+    let invalid = temp("invalid.json");
+    fs::write(&invalid, r#"{"max_dt_s": -1.0}"#).unwrap();
+    assert!(matches!(load_config(&invalid), Err(ReplayError::Config(liefuse::ConfigError { field: "max_dt_s", .. }))));
+    let toml = temp("config.toml");
+    fs::write(&toml, "").unwrap();
+    assert!(matches!(load_config(&toml), Err(ReplayError::ConfigFile { error: ConfigFileError::Extension, .. })));
+    let missing = temp("missing_config.yaml");
+    let _ = fs::remove_file(&missing);
+    match load_config(&missing) {
+        Err(ReplayError::ConfigFile { path, error: ConfigFileError::Read(e) }) => {
+            assert_eq!(path, missing);
+            assert_eq!(e.kind(), std::io::ErrorKind::NotFound);
+        }
+        other => panic!("expected a read error, got {other:?}"),
+    }
 }

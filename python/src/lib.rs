@@ -4,12 +4,11 @@
 //! Every function validates its input and raises `ValueError` (never panics); batch calls copy the input once,
 //! release the GIL while filtering and return new numpy arrays.
 
-use liefuse::attitude::{
-    AttitudeConfig, AttitudeError, AttitudeFilter, ImuSample, MagUpdate, RestDetection, UpdateReport, VectorUse,
-};
+use liefuse::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, UpdateReport, VectorUse};
+use liefuse::imu::ImuSample;
 use liefuse::nalgebra::{Matrix6, Vector3};
 use numpy::ndarray::Array2;
-use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLikeDyn};
+use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLike1, PyArrayLikeDyn, TypeMustMatch};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -51,130 +50,55 @@ fn vector_use(u: VectorUse) -> &'static str {
     }
 }
 
-/// Reads an optional float option: absent keeps the default, `None` disables it.
-fn optional_float(value: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
-    if value.is_none() {
-        Ok(None)
-    } else {
-        Ok(Some(value.extract::<f64>()?))
-    }
+/// The options as a dict: the serde form of [`AttitudeConfig`] (so that its fields are listed only in the Rust
+/// definition), with `rest_detection` a dict of its own or None and `mag_update` 'heading' or 'wahba'.
+fn options_dict<'py>(py: Python<'py>, config: &AttitudeConfig<f64>) -> PyResult<Bound<'py, PyDict>> {
+    let any = pythonize::pythonize(py, config).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(any.cast_into::<PyDict>()?)
 }
 
-/// The rest-detection settings to modify; an error when rest detection was switched off.
-fn rest(config: &mut AttitudeConfig<f64>) -> PyResult<&mut RestDetection<f64>> {
-    config.rest_detection.as_mut().ok_or_else(|| PyValueError::new_err("rest_* options need rest_detection=True"))
-}
-
-/// Applies keyword options to a configuration; an unknown name is a `TypeError`, as for any Python call.
-fn apply_options(config: &mut AttitudeConfig<f64>, options: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
-    let Some(options) = options else { return Ok(()) };
-    for (key, value) in options.iter() {
-        let name: String = key.extract()?;
-        match name.as_str() {
-            "gyro_noise_density" => config.gyro_noise_density = value.extract()?,
-            "gyro_bias_random_walk" => config.gyro_bias_random_walk = value.extract()?,
-            "acc_direction_noise_density" => config.acc_direction_noise_density = value.extract()?,
-            "mag_direction_noise_density" => config.mag_direction_noise_density = value.extract()?,
-            "gravity_mps2" => config.gravity_mps2 = value.extract()?,
-            "acc_norm_gate" => config.acc_norm_gate = optional_float(&value)?,
-            "mag_norm_gate" => config.mag_norm_gate = optional_float(&value)?,
-            "nis_gate" => config.nis_gate = optional_float(&value)?,
-            "mag_field_angle_rad" => config.mag_field_angle_rad = optional_float(&value)?,
-            "initial_attitude_std_rad" => config.initial_attitude_std_rad = value.extract()?,
-            "initial_bias_std_rps" => config.initial_bias_std_rps = value.extract()?,
-            "ukf_alpha" => config.ukf_alpha = value.extract()?,
-            "ukf_beta" => config.ukf_beta = value.extract()?,
-            "mean_iterations" => config.mean_iterations = value.extract()?,
-            "max_dt_s" => config.max_dt_s = value.extract()?,
-            "acc_lowpass_time_s" => config.acc_lowpass_time_s = optional_float(&value)?,
-            "mag_update" => {
-                let v: String = value.extract()?;
-                config.mag_update = match v.as_str() {
-                    "heading" => MagUpdate::Heading,
-                    "wahba" => MagUpdate::Wahba,
-                    _ => {
-                        return Err(PyValueError::new_err(format!(
-                            "mag_update must be 'heading' or 'wahba', got '{v}'"
-                        )))
-                    }
-                }
-            }
-            "mag_dip_gate_rad" => config.mag_dip_gate_rad = optional_float(&value)?,
-            "mag_new_field_time_s" => config.mag_new_field_time_s = optional_float(&value)?,
-            "gyro_scale_noise" => config.gyro_scale_noise = optional_float(&value)?,
-            "update_rate_hz" => config.update_rate_hz = optional_float(&value)?,
-            "rest_detection" => {
-                let on: bool = value.extract()?;
-                config.rest_detection = if on { Some(config.rest_detection.unwrap_or_default()) } else { None };
-            }
-            "rest_gyro_threshold_rps" => rest(config)?.gyro_threshold_rps = value.extract()?,
-            "rest_acc_threshold_mps2" => rest(config)?.acc_threshold_mps2 = value.extract()?,
-            "rest_min_duration_s" => rest(config)?.min_duration_s = value.extract()?,
-            "rest_lowpass_time_s" => rest(config)?.lowpass_time_s = value.extract()?,
-            "rest_bias_noise_density" => rest(config)?.bias_noise_density = value.extract()?,
-            other => return Err(PyTypeError::new_err(format!("AttitudeFilter got an unexpected option '{other}'"))),
+/// The configuration from keyword options: every field the options leave out keeps its default (serde's
+/// `default`), so does every field of a partial `rest_detection` dict. An unknown name is a `TypeError`, as for any
+/// Python call; a value of the wrong type or out of range a `ValueError`.
+fn config_from_options(options: Option<&Bound<'_, PyDict>>) -> PyResult<AttitudeConfig<f64>> {
+    let Some(options) = options else { return Ok(AttitudeConfig::default()) };
+    let known = options_dict(options.py(), &AttitudeConfig::default())?;
+    for key in options.keys() {
+        if !known.contains(&key)? {
+            return Err(PyTypeError::new_err(format!("AttitudeFilter got an unexpected option '{key}'")));
         }
     }
-    Ok(())
+    let config: AttitudeConfig<f64> =
+        pythonize::depythonize(options.as_any()).map_err(|e| PyValueError::new_err(format!("invalid option: {e}")))?;
+    config.validate().map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(config)
 }
 
-fn options_dict<'py>(py: Python<'py>, c: &AttitudeConfig<f64>) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("gyro_noise_density", c.gyro_noise_density)?;
-    d.set_item("gyro_bias_random_walk", c.gyro_bias_random_walk)?;
-    d.set_item("acc_direction_noise_density", c.acc_direction_noise_density)?;
-    d.set_item("mag_direction_noise_density", c.mag_direction_noise_density)?;
-    d.set_item("gravity_mps2", c.gravity_mps2)?;
-    d.set_item("acc_norm_gate", c.acc_norm_gate)?;
-    d.set_item("mag_norm_gate", c.mag_norm_gate)?;
-    d.set_item("nis_gate", c.nis_gate)?;
-    d.set_item("mag_field_angle_rad", c.mag_field_angle_rad)?;
-    d.set_item("initial_attitude_std_rad", c.initial_attitude_std_rad)?;
-    d.set_item("initial_bias_std_rps", c.initial_bias_std_rps)?;
-    d.set_item("ukf_alpha", c.ukf_alpha)?;
-    d.set_item("ukf_beta", c.ukf_beta)?;
-    d.set_item("mean_iterations", c.mean_iterations)?;
-    d.set_item("max_dt_s", c.max_dt_s)?;
-    d.set_item("acc_lowpass_time_s", c.acc_lowpass_time_s)?;
-    d.set_item("mag_update", if c.mag_update == MagUpdate::Heading { "heading" } else { "wahba" })?;
-    d.set_item("mag_dip_gate_rad", c.mag_dip_gate_rad)?;
-    d.set_item("mag_new_field_time_s", c.mag_new_field_time_s)?;
-    d.set_item("gyro_scale_noise", c.gyro_scale_noise)?;
-    d.set_item("update_rate_hz", c.update_rate_hz)?;
-    d.set_item("rest_detection", c.rest_detection.is_some())?;
-    if let Some(r) = &c.rest_detection {
-        d.set_item("rest_gyro_threshold_rps", r.gyro_threshold_rps)?;
-        d.set_item("rest_acc_threshold_mps2", r.acc_threshold_mps2)?;
-        d.set_item("rest_min_duration_s", r.min_duration_s)?;
-        d.set_item("rest_lowpass_time_s", r.lowpass_time_s)?;
-        d.set_item("rest_bias_noise_density", r.bias_noise_density)?;
-    }
-    Ok(d)
-}
-
-/// The attitude filter (intrinsic UKF on SO(3)×R³, Kang 2018) at a fixed sample rate.
+/// The attitude filter (intrinsic UKF on SO(3)×R³, Kang 2018) on the IMU's integer nanosecond clock.
 #[pyclass(name = "AttitudeFilter", module = "liefuse._liefuse")]
 struct PyAttitudeFilter {
     inner: AttitudeFilter<f64>,
-    dt_s: f64,
     last_report: Option<UpdateReport<f64>>,
 }
 
-impl PyAttitudeFilter {
-    fn sample(&self, gyr: Vector3<f64>, acc: Vector3<f64>, mag: Option<Vector3<f64>>) -> ImuSample<f64> {
-        ImuSample { dt_s: self.dt_s, gyr_body_rps: gyr, acc_body_mps2: acc, mag_body: mag }
-    }
-}
-
-/// Checks a batch before any sample is processed, so that a bad value changes nothing: every value finite, and the
-/// accelerometer and magnetometer rows non-zero.
-fn check_batch(gyr: &[Vector3<f64>], acc: &[Vector3<f64>], mag: Option<&[Vector3<f64>]>) -> PyResult<()> {
-    if acc.len() != gyr.len() || mag.is_some_and(|m| m.len() != gyr.len()) {
+/// Checks a batch before any sample is processed, so that a bad value changes nothing: times strictly increasing,
+/// every value finite, and the accelerometer and magnetometer rows non-zero.
+fn check_batch(t_ns: &[i64], gyr: &[Vector3<f64>], acc: &[Vector3<f64>], mag: Option<&[Vector3<f64>]>) -> PyResult<()> {
+    if t_ns.len() != gyr.len() || acc.len() != gyr.len() || mag.is_some_and(|m| m.len() != gyr.len()) {
         return Err(PyValueError::new_err(format!(
-            "gyr, acc and mag must have the same number of rows, got {}, {} and {}",
+            "t_ns, gyr, acc and mag must have the same number of rows, got {}, {}, {} and {}",
+            t_ns.len(),
             gyr.len(),
             acc.len(),
             mag.map_or("None".to_owned(), |m| m.len().to_string())
+        )));
+    }
+    if let Some(k) = t_ns.windows(2).position(|w| w[1] <= w[0]) {
+        return Err(PyValueError::new_err(format!(
+            "t_ns must increase strictly: t_ns[{}] = {} follows t_ns[{k}] = {}",
+            k + 1,
+            t_ns[k + 1],
+            t_ns[k]
         )));
     }
     let check = |name: &str, rows: &[Vector3<f64>], nonzero: bool| -> PyResult<()> {
@@ -199,15 +123,11 @@ fn check_batch(gyr: &[Vector3<f64>], acc: &[Vector3<f64>], mag: Option<&[Vector3
 #[pymethods]
 impl PyAttitudeFilter {
     #[new]
-    #[pyo3(signature = (sample_rate_hz, **options))]
-    fn new(sample_rate_hz: f64, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0) {
-            return Err(PyValueError::new_err(format!("sample_rate_hz must be finite and > 0, got {sample_rate_hz}")));
-        }
-        let mut config = AttitudeConfig::default();
-        apply_options(&mut config, options)?;
+    #[pyo3(signature = (**options))]
+    fn new(options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let config = config_from_options(options)?;
         let inner = AttitudeFilter::new(config).map_err(|e| PyValueError::new_err(e.to_string()))?;
-        Ok(Self { inner, dt_s: 1.0 / sample_rate_hz, last_report: None })
+        Ok(Self { inner, last_report: None })
     }
 
     /// The default options, as a dict.
@@ -222,16 +142,17 @@ impl PyAttitudeFilter {
         options_dict(py, self.inner.config())
     }
 
-    /// The sample rate, Hz.
+    /// The time of the estimate on the IMU clock, ns; None before initialisation.
     #[getter]
-    fn sample_rate_hz(&self) -> f64 {
-        1.0 / self.dt_s
+    fn t_ns(&self) -> Option<i64> {
+        self.inner.state().map(|s| s.t_ns)
     }
 
-    /// One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) any unit or None.
-    #[pyo3(signature = (gyr, acc, mag=None))]
+    /// One sample: t_ns (int, ns), gyr (3,) rad/s, acc (3,) m/s², mag (3,) any unit or None.
+    #[pyo3(signature = (t_ns, gyr, acc, mag=None))]
     fn update(
         &mut self,
+        t_ns: i64,
         gyr: PyArrayLikeDyn<'_, f64, AllowTypeChange>,
         acc: PyArrayLikeDyn<'_, f64, AllowTypeChange>,
         mag: Option<PyArrayLikeDyn<'_, f64, AllowTypeChange>>,
@@ -239,18 +160,20 @@ impl PyAttitudeFilter {
         let gyr = vec3("gyr", &gyr)?;
         let acc = vec3("acc", &acc)?;
         let mag = mag.map(|m| vec3("mag", &m)).transpose()?;
-        let sample = self.sample(gyr, acc, mag);
-        let report = self.inner.step(&sample).map_err(value_error)?;
+        let sample = ImuSample { t_ns, gyr_body_rps: gyr, acc_body_mps2: acc };
+        let report = self.inner.step(&sample, mag.as_ref()).map_err(value_error)?;
         self.last_report = Some(report);
         Ok(())
     }
 
-    /// Many samples: gyr and acc (N, 3), mag (N, 3) or None; returns the orientation after each sample as (N, 4)
-    /// float64, w x y z (NaN rows before the filter initialised). Releases the GIL while filtering.
-    #[pyo3(signature = (gyr, acc, mag=None))]
+    /// Many samples: t_ns (N,) int64, gyr and acc (N, 3), mag (N, 3) or None; returns the orientation after each
+    /// sample as (N, 4) float64, w x y z (NaN rows before the filter initialised). Releases the GIL while
+    /// filtering.
+    #[pyo3(signature = (t_ns, gyr, acc, mag=None))]
     fn update_batch<'py>(
         &mut self,
         py: Python<'py>,
+        t_ns: PyArrayLike1<'py, i64, TypeMustMatch>,
         gyr: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
         acc: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
         mag: Option<PyArrayLikeDyn<'py, f64, AllowTypeChange>>,
@@ -258,20 +181,15 @@ impl PyAttitudeFilter {
         let gyr = rows3("gyr", &gyr)?;
         let acc = rows3("acc", &acc)?;
         let mag = mag.map(|m| rows3("mag", &m)).transpose()?;
-        check_batch(&gyr, &acc, mag.as_deref())?;
-        let dt_s = self.dt_s;
+        let t_ns: Vec<i64> = t_ns.as_array().to_vec();
+        check_batch(&t_ns, &gyr, &acc, mag.as_deref())?;
         let filter = &mut self.inner;
         let (out, last, failure) = py.detach(|| {
             let mut out = vec![f64::NAN; gyr.len() * 4];
             let mut last = None;
             for (k, row) in out.chunks_exact_mut(4).enumerate() {
-                let sample = ImuSample {
-                    dt_s,
-                    gyr_body_rps: gyr[k],
-                    acc_body_mps2: acc[k],
-                    mag_body: mag.as_ref().map(|m| m[k]),
-                };
-                match filter.step(&sample) {
+                let sample = ImuSample { t_ns: t_ns[k], gyr_body_rps: gyr[k], acc_body_mps2: acc[k] };
+                match filter.step(&sample, mag.as_ref().map(|m| &m[k])) {
                     Ok(report) => last = Some(report),
                     Err(e) => return (out, last, Some((k, e))),
                 }
@@ -340,7 +258,7 @@ impl PyAttitudeFilter {
     }
 
     fn __repr__(&self) -> String {
-        format!("AttitudeFilter(sample_rate_hz={}, initialized={})", 1.0 / self.dt_s, self.inner.is_initialized())
+        format!("AttitudeFilter(t_ns={:?}, initialized={})", self.t_ns(), self.inner.is_initialized())
     }
 }
 

@@ -4,6 +4,8 @@ use crate::{c, Real};
 
 /// How the magnetometer enters the measurement update.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum MagUpdate {
     /// The thesis's measurement: the Wahba solution from gravity and field together, a full orientation with the
     /// covariance of Lemma 4.2 (\[Kang18\] Eqs. (4.3.27)–(4.3.33), (4.3.56)). A disturbed field also tilts it.
@@ -17,6 +19,11 @@ pub enum MagUpdate {
 /// Rest detection (beyond the thesis): while the gyro and accelerometer stay within thresholds of their low-passed
 /// values for long enough, the low-passed gyro reading is a direct measurement of the gyro bias.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(default, deny_unknown_fields, bound(deserialize = "T: Real + serde::Deserialize<'de>"))
+)]
 pub struct RestDetection<T> {
     /// Largest deviation of the gyro from its low-passed value, and largest low-passed rate, rad/s. Default 0.035
     /// (2°/s).
@@ -54,6 +61,11 @@ impl<T: Real> Default for RestDetection<T> {
 /// seventeen BROAD trials the project has (`python/benchmarks/broad.py`), one parameter set for all of them;
 /// [`AttitudeConfig::thesis`] gives the filter of the thesis.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(default, deny_unknown_fields, bound(deserialize = "T: Real + serde::Deserialize<'de>"))
+)]
 pub struct AttitudeConfig<T> {
     /// Gyroscope white-noise density σ_g, rad/s/√Hz. It also absorbs unmodelled gyro errors (scale, misalignment).
     /// Default 5·10⁻³.
@@ -92,8 +104,9 @@ pub struct AttitudeConfig<T> {
     pub ukf_beta: T,
     /// Iterations of the weighted mean on the group (\[Kang18\] Algorithm 5), 1 to 10. Default 3.
     pub mean_iterations: u8,
-    /// The largest accepted sample interval, s. A longer gap is an error: propagating a gyro sample over it would
-    /// be meaningless; re-initialise instead. Default 1.0.
+    /// The largest accepted interval, s, between consecutive samples (and, for
+    /// [`update`](super::AttitudeFilter::update) alone, between consecutive measurements). A longer gap is an
+    /// error: propagating a gyro sample over it would be meaningless; re-initialise instead. Default 1.0.
     pub max_dt_s: T,
     /// Beyond the thesis: the time constant, s, of a low-pass filter applied to the accelerometer in a strapdown
     /// (gyro-integrated) frame before it measures gravity, which averages out the accelerations of motion (VQF's

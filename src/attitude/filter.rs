@@ -2,42 +2,26 @@
 
 use core::fmt;
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3, Vector6};
 
-use super::config::{AttitudeConfig, ConfigError, MagUpdate};
+use super::config::{AttitudeConfig, ConfigError};
+use super::preprocess::MIN_SIN_ACC_MAG;
+use super::unscented::{rotation_mean, sigma_points_from_factor, UkfWeights, SIGMA_POINTS};
 use super::wahba::{self, DirectionObservation};
+use crate::imu::{duration_s, ImuSample};
 use crate::lie::so3;
-use crate::linalg::{cholesky_lower, cholesky_solve};
+use crate::linalg::cholesky_lower;
 use crate::{c, Real};
 
 /// Rows/columns of the orientation error `δθ` in the 6-D error state `[δθ, δb_g]` (crate conventions).
 pub const THETA: core::ops::Range<usize> = 0..3;
 /// Rows/columns of the gyro-bias error `δb_g` in the error state.
 pub const BIAS: core::ops::Range<usize> = 3..6;
-/// Number of sigma points of the time update, `2·6 + 1` (\[Kang18\] Eqs. (4.3.34)–(4.3.37)).
-pub const SIGMA_POINTS: usize = 13;
-
-/// The smallest angle between the accelerometer and magnetometer directions for the pair to fix a heading: below
-/// it (about 3°) the magnetometer is rejected as parallel.
-const MIN_SIN_ACC_MAG: f64 = 0.05;
-
-/// One IMU sample. Each sample carries the time elapsed since the previous one, so rates may vary and gaps
-/// (up to [`AttitudeConfig::max_dt_s`]) are allowed.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ImuSample<T> {
-    /// Time since the previous sample, s. The gyro reading is held over this interval.
-    pub dt_s: T,
-    /// Angular rate in the body frame, rad/s.
-    pub gyr_body_rps: Vector3<T>,
-    /// Specific force in the body frame, m/s² (about `+g` on the up axis at rest).
-    pub acc_body_mps2: Vector3<T>,
-    /// Magnetic field in the body frame, any unit; `None` for a 6-axis IMU or a missing sample.
-    pub mag_body: Option<Vector3<T>>,
-}
 
 /// The reference magnetic field in the world frame: its angle from the up axis and its norm. The horizontal part
 /// points north, so the reference direction is `r₂ = (0, sin φ, cos φ)` in ENU (\[Kang18\] Eq. (4.3.57)).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct MagReference<T> {
     /// Angle φ between up and the field, rad (π/2 plus the dip angle).
     pub field_angle_rad: T,
@@ -66,7 +50,13 @@ impl<T: Real> MagReference<T> {
 /// The filter's estimate: the state `(R, b)` of the group 𝓜 = SO(3)×R³ and its right-invariant covariance
 /// (\[Kang18\] Sec. 4.3.1), plus the magnetic reference learnt at initialisation.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct AttitudeState<T: Real> {
+    /// Time of the estimate on the IMU clock, ns: the last sample integrated or measured.
+    pub t_ns: i64,
+    /// Time of the last measurement update (accelerometer sample), ns: the next measurement stands for the
+    /// interval since, which scales its noise (see [`AttitudeConfig`]).
+    pub measurement_t_ns: i64,
     /// Orientation, body to world (ENU).
     pub world_from_body: UnitQuaternion<T>,
     /// Gyroscope bias, rad/s, body frame: the true rate is `gyr − bias`.
@@ -83,9 +73,17 @@ pub struct AttitudeState<T: Real> {
 }
 
 impl<T: Real> AttitudeState<T> {
-    /// A state with the given estimate and covariance, no magnetic reference and fresh preprocessing.
-    pub fn new(world_from_body: UnitQuaternion<T>, gyro_bias_rps: Vector3<T>, covariance: Matrix6<T>) -> Self {
+    /// A state at time `t_ns` (its estimate and its last measurement) with the given estimate and covariance, no
+    /// magnetic reference and fresh preprocessing.
+    pub fn new(
+        t_ns: i64,
+        world_from_body: UnitQuaternion<T>,
+        gyro_bias_rps: Vector3<T>,
+        covariance: Matrix6<T>,
+    ) -> Self {
         Self {
+            t_ns,
+            measurement_t_ns: t_ns,
             world_from_body,
             gyro_bias_rps,
             covariance,
@@ -111,6 +109,7 @@ impl<T: Real> AttitudeState<T> {
 /// preintegration (C. Forster et al., *On-manifold preintegration for real-time visual-inertial odometry*, IEEE
 /// T-RO 33(1), 2017, Eqs. (35), (44)): `ΔR(b̂ + δ) ≈ ΔR̂·Exp(J·δ)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Preintegration<T: Real> {
     /// `ΔR̂ = Π Exp((ω_k − b̂)·h_k)`.
     pub delta: UnitQuaternion<T>,
@@ -143,6 +142,7 @@ impl<T: Real> Preintegration<T> {
 /// The preprocessing state of the filter beyond the thesis. It is part of [`AttitudeState`] so that a saved state
 /// restores the filter exactly.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Auxiliary<T: Real> {
     /// The strapdown frame: the orientation integrated from the gyro alone (bias estimate removed), never
     /// corrected. Linear accelerations average out in it, gravity does not.
@@ -183,33 +183,6 @@ enum Increment<'a, T: Real> {
     Preintegrated,
 }
 
-/// A preprocessed accelerometer sample: the direction of up in the body frame, the norm the gate tests, and
-/// whether the sensor rests.
-#[derive(Clone, Copy)]
-struct Gravity<T> {
-    up_body: Vector3<T>,
-    gate_norm: T,
-    resting: bool,
-}
-
-/// Coefficients `(b₀, a₁, a₂)` of the second-order Butterworth low-pass filter with cutoff `f_c = √2/(2πτ)`
-/// (VQF's definition of the time constant `τ`), discretised at interval `h` by the bilinear transform; `b₁ = 2b₀`,
-/// `b₂ = b₀` (S. Butterworth 1930; the bilinear transform as in any DSP text).
-fn butterworth2<T: Real>(dt_s: T, tau_s: T) -> (T, T, T) {
-    let sqrt2 = c::<T>(core::f64::consts::SQRT_2);
-    let fc = sqrt2 / (c::<T>(2.0) * T::pi() * tau_s);
-    let (s, co) = crate::trig::sin_cos(T::pi() * fc * dt_s);
-    let k = s / co;
-    let d = k * k + sqrt2 * k + T::one();
-    let b0 = k * k / d;
-    (b0, c::<T>(2.0) * (k * k - T::one()) / d, (T::one() - sqrt2 * k + k * k) / d)
-}
-
-/// One step `x ← x + (u − x)·h/(τ + h)` of a first-order low-pass filter with time constant `τ`.
-fn lowpass<T: Real>(x: &Vector3<T>, u: &Vector3<T>, dt_s: T, tau_s: T) -> Vector3<T> {
-    x + (u - x) * (dt_s / (tau_s + dt_s))
-}
-
 /// Which input an error or rejection is about.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Input {
@@ -219,8 +192,6 @@ pub enum Input {
     Accelerometer,
     /// The magnetometer sample.
     Magnetometer,
-    /// The sample interval.
-    TimeStep,
 }
 
 /// An error of the attitude filter. Whenever a call returns one, the filter state is exactly what it was before.
@@ -232,10 +203,23 @@ pub enum AttitudeError {
     NonFinite(Input),
     /// A vector input has zero norm (or too small to normalise).
     ZeroNorm(Input),
-    /// The sample interval is not strictly positive (time went backwards or stood still).
-    NonPositiveTimeStep,
-    /// The sample interval exceeds [`AttitudeConfig::max_dt_s`]; re-initialise after such a gap.
-    TimeStepTooLarge,
+    /// Time did not advance: the sample at `t_ns` is not later than the time `previous_ns` it continues from (the
+    /// estimate's, or for a measurement its previous measurement's; a measurement may also not precede the
+    /// estimate).
+    NonPositiveTimeStep {
+        /// The time the interval starts at, ns.
+        previous_ns: i64,
+        /// The time of the rejected sample, ns.
+        t_ns: i64,
+    },
+    /// The interval from `previous_ns` to `t_ns` exceeds [`AttitudeConfig::max_dt_s`]; re-initialise after such
+    /// a gap.
+    TimeStepTooLarge {
+        /// The time the interval starts at, ns.
+        previous_ns: i64,
+        /// The time of the rejected sample, ns.
+        t_ns: i64,
+    },
     /// A state's covariance is not symmetric positive definite, or its quaternion is not a unit quaternion.
     InvalidState,
     /// The call needs an initialised filter (give it a measurement first, or a state).
@@ -250,7 +234,6 @@ impl fmt::Display for Input {
             Self::Gyroscope => "gyroscope",
             Self::Accelerometer => "accelerometer",
             Self::Magnetometer => "magnetometer",
-            Self::TimeStep => "time step",
         })
     }
 }
@@ -261,8 +244,12 @@ impl fmt::Display for AttitudeError {
             Self::Config(e) => e.fmt(f),
             Self::NonFinite(i) => write!(f, "the {i} input is not finite (NaN or infinity)"),
             Self::ZeroNorm(i) => write!(f, "the {i} vector has zero norm and gives no direction"),
-            Self::NonPositiveTimeStep => f.write_str("the sample interval is not positive (time went backwards?)"),
-            Self::TimeStepTooLarge => f.write_str("the sample interval exceeds max_dt_s; re-initialise after a gap"),
+            Self::NonPositiveTimeStep { previous_ns, t_ns } => {
+                write!(f, "time did not advance: sample at {t_ns} ns after {previous_ns} ns")
+            }
+            Self::TimeStepTooLarge { previous_ns, t_ns } => {
+                write!(f, "the interval from {previous_ns} ns to {t_ns} ns exceeds max_dt_s; re-initialise after a gap")
+            }
             Self::InvalidState => {
                 f.write_str("the state is invalid: non-finite, non-unit quaternion or covariance not SPD")
             }
@@ -283,6 +270,8 @@ impl From<ConfigError> for AttitudeError {
 
 /// How a direction sensor was used by an update.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum VectorUse {
     /// It entered the measurement.
     Used,
@@ -302,6 +291,11 @@ pub enum VectorUse {
 
 /// What one measurement update did: a value returned by every update (diagnostics, no logging in the core).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(bound(serialize = "T: Real + serde::Serialize", deserialize = "T: Real + serde::Deserialize<'de>"))
+)]
 pub struct UpdateReport<T> {
     /// This call initialised the filter from its measurement (the gyro sample was not integrated).
     pub initialized: bool,
@@ -319,132 +313,29 @@ pub struct UpdateReport<T> {
 }
 
 impl<T: Real> UpdateReport<T> {
-    fn empty(acc: VectorUse, mag: VectorUse) -> Self {
+    pub(super) fn empty(acc: VectorUse, mag: VectorUse) -> Self {
         Self { initialized: false, acc, mag, dof: 0, innovation: Vector3::zeros(), nis: T::zero() }
     }
 }
 
-/// Derived coefficients of the unscented transform (\[Kang18\] Eqs. (A.5.13)–(A.5.14), N_x = 6).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct UkfWeights<T> {
-    /// Sigma-point scale `γ = √(N_x + λ) = α·√6`.
-    pub gamma: T,
-    /// Mean weight of the centre point, `w_m⁰ = 1 − 1/α²`.
-    pub mean_center: T,
-    /// Covariance weight of the centre point, `w_c⁰ = w_m⁰ + 1 − α² + β`.
-    pub cov_center: T,
-    /// Weight of each of the 12 other points, `1/(12·α²)` for mean and covariance.
-    pub other: T,
-}
-
-impl<T: Real> UkfWeights<T> {
-    /// The weights for scaling `alpha` and prior parameter `beta`.
-    pub fn new(alpha: T, beta: T) -> Self {
-        let a2 = alpha * alpha;
-        let mean_center = T::one() - T::one() / a2;
-        Self {
-            gamma: alpha * c::<T>(6.0).sqrt(),
-            mean_center,
-            cov_center: mean_center + T::one() - a2 + beta,
-            other: T::one() / (c::<T>(12.0) * a2),
-        }
-    }
-}
-
-/// The rotation and bias parts of the 13 sigma points.
-pub type SigmaPoints<T> = ([UnitQuaternion<T>; SIGMA_POINTS], [Vector3<T>; SIGMA_POINTS]);
-
-/// The 13 sigma points of a state: `(R̂, b̂)`, then `(Exp(±γ·s_i^R)·R̂, b̂ ± γ·s_i^b)` for the columns `s_i` of the
-/// lower Cholesky factor of `P` (\[Kang18\] Eqs. (4.3.34)–(4.3.37), (4.2.3)). Fails if `P` is not positive definite.
-pub fn sigma_points<T: Real>(state: &AttitudeState<T>, gamma: T) -> Option<SigmaPoints<T>> {
-    Some(sigma_points_from_factor(state, &cholesky_lower(&state.covariance)?, gamma, None))
-}
-
-/// [`sigma_points`] from a known lower Cholesky factor `l` of the covariance.
-/// The rotations are right-multiplied by `then` (`Exp(±γ·s)·R̂·then`), which saves a product per point when the
-/// time update composes them with the same increment next.
-fn sigma_points_from_factor<T: Real>(
-    state: &AttitudeState<T>,
-    l: &Matrix6<T>,
-    gamma: T,
-    then: Option<&UnitQuaternion<T>>,
-) -> SigmaPoints<T> {
-    let base = then.map_or(state.world_from_body, |t| state.world_from_body * t);
-    let mut rot = [base; SIGMA_POINTS];
-    let mut bias = [state.gyro_bias_rps; SIGMA_POINTS];
-    for i in 0..6 {
-        let s = l.column(i) * gamma;
-        let s_rot = Vector3::new(s[0], s[1], s[2]);
-        let s_bias = Vector3::new(s[3], s[4], s[5]);
-        // Columns 3–5 of the lower-triangular factor have no rotation part: those points keep R̂.
-        if s_rot != Vector3::zeros() {
-            // Exp(−a) is the conjugate of Exp(a), bit for bit.
-            let e = so3::exp(&s_rot);
-            rot[1 + i] = e * base;
-            rot[7 + i] = e.conjugate() * base;
-        }
-        bias[1 + i] = state.gyro_bias_rps + s_bias;
-        bias[7 + i] = state.gyro_bias_rps - s_bias;
-    }
-    (rot, bias)
-}
-
-/// The weighted intrinsic mean of rotations (\[Kang18\] Algorithm 5) and the deviations `Log(Z_i·T̂⁻¹)` of the
-/// points from it. Starting from `rot[0]`, it repeats `T ← Exp(s)·T` with `s = Σ w_i·Log(Z_i·T⁻¹)` at most
-/// `iterations` times. Near the mean the iteration contracts by about `σ²` per pass (`σ` the largest deviation:
-/// the next pass would move `T` by about `‖s‖·σ²`), so it stops once `‖s‖·σ < √ε`, when the mean is exact to
-/// `√ε·σ` and the deviations of that pass, re-centred by `s`, are those of the new mean to first order in `s`.
-pub fn rotation_mean<T: Real>(
-    rot: &[UnitQuaternion<T>; SIGMA_POINTS],
-    weights: &UkfWeights<T>,
-    iterations: u8,
-) -> (UnitQuaternion<T>, [Vector3<T>; SIGMA_POINTS]) {
-    let mut mean = rot[0];
-    let mut deviations = [Vector3::zeros(); SIGMA_POINTS];
-    let tolerance_sq = T::sqrt_eps() * T::sqrt_eps();
-    for _ in 0..iterations {
-        let inv = mean.inverse();
-        for (d, z) in deviations.iter_mut().zip(rot.iter()) {
-            *d = so3::log(&(z * inv));
-        }
-        let mut step = deviations[0] * weights.mean_center;
-        for d in &deviations[1..] {
-            step += d * weights.other;
-        }
-        mean = so3::exp(&step) * mean;
-        let spread_sq = deviations.iter().map(|d| d.norm_squared()).fold(T::zero(), |a, b| a.max(b));
-        if step.norm_squared() * spread_sq < tolerance_sq {
-            for d in deviations.iter_mut() {
-                *d -= step;
-            }
-            return (mean, deviations);
-        }
-    }
-    let inv = mean.inverse();
-    for (d, z) in deviations.iter_mut().zip(rot.iter()) {
-        *d = so3::log(&(z * inv));
-    }
-    (mean, deviations)
-}
-
 /// Removes the rounding drift of a product of unit quaternions.
-fn renormalized<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
+pub(super) fn renormalized<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
     UnitQuaternion::new_normalize(q.into_inner())
 }
 
 /// The same to first order, `q·(3 − ‖q‖²)/2`, without a square root or division: for the per-sample products,
 /// whose norm drifts from one by a few ε per step, it brings the norm back to one within rounding.
-fn renormalized_fast<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
+pub(super) fn renormalized_fast<T: Real>(q: UnitQuaternion<T>) -> UnitQuaternion<T> {
     let q = q.into_inner();
     UnitQuaternion::new_unchecked(q * ((c::<T>(3.0) - q.norm_squared()) * c(0.5)))
 }
 
 /// The symmetric part of a covariance (rounding makes the products of an update slightly asymmetric).
-fn symmetrized<T: Real>(p: Matrix6<T>) -> Matrix6<T> {
+pub(super) fn symmetrized<T: Real>(p: Matrix6<T>) -> Matrix6<T> {
     (p + p.transpose()) * c::<T>(0.5)
 }
 
-fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), AttitudeError> {
+pub(super) fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), AttitudeError> {
     if !v.iter().all(|x| x.is_finite()) {
         return Err(AttitudeError::NonFinite(input));
     }
@@ -474,7 +365,7 @@ fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>, T), Attitu
 ///   rate); [`AttitudeConfig::thesis`] turns it all off.
 #[derive(Clone, Debug)]
 pub struct AttitudeFilter<T: Real> {
-    config: AttitudeConfig<T>,
+    pub(super) config: AttitudeConfig<T>,
     weights: UkfWeights<T>,
     state: Option<AttitudeState<T>>,
     /// The lower Cholesky factor of the state's covariance: the proof that it is positive definite, and the
@@ -482,7 +373,7 @@ pub struct AttitudeFilter<T: Real> {
     factor: Matrix6<T>,
     /// The accelerometer low-pass coefficients `[h, b₀, a₁, a₂]` for the last sample interval `h` (derived from
     /// the configuration and `h`, so equality ignores it).
-    lowpass_coefficients: [T; 4],
+    pub(super) lowpass_coefficients: [T; 4],
 }
 
 /// Two filters are equal when their configurations and states are (the derived values follow from those).
@@ -543,14 +434,14 @@ impl<T: Real> AttitudeFilter<T> {
         self.state.map(|s| s.gyro_bias_rps)
     }
 
-    /// Replaces the state after checking it: finite values, a unit quaternion (renormalised when its norm is
+    /// Replaces the state after checking it: a last measurement no later than the estimate, finite values, a unit quaternion (renormalised when its norm is
     /// within 1e-3 of one), a magnetic reference with a positive norm and an angle in (0, π), and a covariance
     /// that is symmetric positive definite (it is symmetrised).
     pub fn set_state(&mut self, state: AttitudeState<T>) -> Result<(), AttitudeError> {
         let q = state.world_from_body.quaternion();
         let q_norm = q.norm();
         let finite = q.coords.iter().all(|x| x.is_finite()) && state.gyro_bias_rps.iter().all(|x| x.is_finite());
-        if !finite || (q_norm - T::one()).abs() > c(1e-3) {
+        if !finite || (q_norm - T::one()).abs() > c(1e-3) || state.measurement_t_ns > state.t_ns {
             return Err(AttitudeError::InvalidState);
         }
         if let Some(m) = state.mag_reference {
@@ -589,58 +480,77 @@ impl<T: Real> AttitudeFilter<T> {
         self.state = None;
     }
 
-    fn check_dt(&self, dt_s: T) -> Result<(), AttitudeError> {
-        if !dt_s.is_finite() {
-            Err(AttitudeError::NonFinite(Input::TimeStep))
-        } else if dt_s <= T::zero() {
-            Err(AttitudeError::NonPositiveTimeStep)
-        } else if dt_s > self.config.max_dt_s {
-            Err(AttitudeError::TimeStepTooLarge)
-        } else {
-            Ok(())
+    /// The interval from `previous_ns` to `t_ns`, s, which must be positive and at most
+    /// [`AttitudeConfig::max_dt_s`]. The difference is taken in integers (`crate::imu::duration_s`).
+    fn interval_s(&self, previous_ns: i64, t_ns: i64) -> Result<T, AttitudeError> {
+        if t_ns <= previous_ns {
+            return Err(AttitudeError::NonPositiveTimeStep { previous_ns, t_ns });
+        }
+        // (An interval that does not fit an i64 is too large.)
+        let dt_s = t_ns.checked_sub(previous_ns).map(|_| duration_s::<T>(previous_ns, t_ns));
+        match dt_s {
+            Some(dt_s) if dt_s <= self.config.max_dt_s => Ok(dt_s),
+            _ => Err(AttitudeError::TimeStepTooLarge { previous_ns, t_ns }),
         }
     }
 
-    /// Processes one sample: the time update with its gyro reading, then the measurement update with its
-    /// accelerometer (and magnetometer). On an uninitialised filter the sample initialises it instead. With
-    /// [`AttitudeConfig::update_rate_hz`] the unscented updates run at that rate and the samples in between are
-    /// gathered (the returned report then says [`VectorUse::Pending`]).
-    pub fn step(&mut self, sample: &ImuSample<T>) -> Result<UpdateReport<T>, AttitudeError> {
-        self.check_dt(sample.dt_s)?;
-        self.refresh_lowpass(sample.dt_s);
+    /// Processes one sample: the time update with its gyro reading over the interval since the estimate's time
+    /// (the reading is held over it), then the measurement update with its accelerometer and `mag_body` (the
+    /// magnetometer, any unit; `None` for a 6-axis IMU or a missing sample). On an uninitialised filter the sample
+    /// initialises it at its time instead. With [`AttitudeConfig::update_rate_hz`] the unscented updates run at
+    /// that rate and the samples in between are gathered (the returned report then says [`VectorUse::Pending`]).
+    pub fn step(
+        &mut self,
+        sample: &ImuSample<T>,
+        mag_body: Option<&Vector3<T>>,
+    ) -> Result<UpdateReport<T>, AttitudeError> {
+        let Some(state) = self.state.as_ref() else {
+            if !sample.gyr_body_rps.iter().all(|x| x.is_finite()) {
+                return Err(AttitudeError::NonFinite(Input::Gyroscope));
+            }
+            return self.initialize(&sample.acc_body_mps2, mag_body, sample.t_ns);
+        };
+        let dt_s = self.interval_s(state.t_ns, sample.t_ns)?;
+        // The measurement stands for the interval since the last one (the same as `dt_s` unless `predict` ran).
+        let measurement_dt_s = if state.measurement_t_ns == state.t_ns {
+            dt_s
+        } else {
+            self.interval_s(state.measurement_t_ns, sample.t_ns)?
+        };
         if !sample.gyr_body_rps.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::NonFinite(Input::Gyroscope));
         }
-        let Some(state) = self.state.as_ref() else {
-            return self.initialize(&sample.acc_body_mps2, sample.mag_body.as_ref());
-        };
+        self.refresh_lowpass(measurement_dt_s);
+        let state = self.state.as_ref().ok_or(AttitudeError::NotInitialized)?;
         let Some(rate) = self.config.update_rate_hz else {
             let mut next = *state;
             let bias = next.gyro_bias_rps;
-            self.propagate(&mut next, &self.factor, &Increment::Sample(&sample.gyr_body_rps, sample.dt_s))?;
-            self.advance_aux(&mut next.aux, &bias, &sample.gyr_body_rps, sample.dt_s);
-            let report = self.correct(&mut next, &sample.acc_body_mps2, sample.mag_body.as_ref(), sample.dt_s)?;
+            self.propagate(&mut next, &self.factor, &Increment::Sample(&sample.gyr_body_rps, dt_s))?;
+            self.advance_aux(&mut next.aux, &bias, &sample.gyr_body_rps, dt_s);
+            let report = self.correct(&mut next, &sample.acc_body_mps2, mag_body, measurement_dt_s)?;
+            next.t_ns = sample.t_ns;
+            next.measurement_t_ns = sample.t_ns;
             self.commit(next)?;
             return Ok(report);
         };
         let acc = unit(&sample.acc_body_mps2, Input::Accelerometer)?;
-        let mag = sample.mag_body.map(|m| unit(&m, Input::Magnetometer)).transpose()?;
+        let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
         // Gather the sample into copies of the small parts of the state: gyro preintegration, strapdown frame,
         // low-passes, magnetometer sum.
         let (mut pending, mut aux) = (state.pending, state.aux);
-        let u = (sample.gyr_body_rps - state.gyro_bias_rps) * sample.dt_s;
+        let u = (sample.gyr_body_rps - state.gyro_bias_rps) * dt_s;
         let e = so3::exp(&u);
-        pending.d_delta_d_bias = e.to_rotation_matrix().into_inner().transpose() * pending.d_delta_d_bias
-            - so3::right_jacobian(&u) * sample.dt_s;
+        pending.d_delta_d_bias =
+            e.to_rotation_matrix().into_inner().transpose() * pending.d_delta_d_bias - so3::right_jacobian(&u) * dt_s;
         pending.delta = renormalized_fast(pending.delta * e);
-        pending.dt_s += sample.dt_s;
-        pending.rate_sq_dt += u.norm_squared() / sample.dt_s;
-        self.advance_aux_by(&mut aux, &e, &sample.gyr_body_rps, sample.dt_s);
-        if let Some(m) = &sample.mag_body {
+        pending.dt_s += dt_s;
+        pending.rate_sq_dt += u.norm_squared() / dt_s;
+        self.advance_aux_by(&mut aux, &e, &sample.gyr_body_rps, dt_s);
+        if let Some(m) = mag_body {
             pending.mag_sum_strap += aux.strap_from_body * m;
             pending.mag_samples += 1;
         }
-        let gravity = self.preprocess(&mut aux, &sample.acc_body_mps2, acc, sample.dt_s)?;
+        let gravity = self.preprocess(&mut aux, &sample.acc_body_mps2, acc, measurement_dt_s)?;
         let finite = pending.delta.coords.iter().chain(pending.d_delta_d_bias.iter()).all(|x| x.is_finite())
             && aux.strap_from_body.coords.iter().all(|x| x.is_finite());
         if !finite {
@@ -648,16 +558,18 @@ impl<T: Real> AttitudeFilter<T> {
         }
         // Due when the next sample would overshoot the update interval by more than it undershoots now.
         let interval = T::one() / rate;
-        if pending.dt_s + sample.dt_s * c(0.5) < interval {
-            // The covariance is unchanged, so is its factor: only the gathered parts are written.
+        if pending.dt_s + dt_s * c(0.5) < interval {
+            // The covariance is unchanged, so is its factor: only the gathered parts and the times are written.
             if let Some(s) = self.state.as_mut() {
                 s.pending = pending;
                 s.aux = aux;
+                s.t_ns = sample.t_ns;
+                s.measurement_t_ns = sample.t_ns;
             }
             let mag_use = if mag.is_some() { VectorUse::Pending } else { VectorUse::Absent };
             return Ok(UpdateReport::empty(VectorUse::Pending, mag_use));
         }
-        let mut next = AttitudeState { pending, aux, ..*state };
+        let mut next = AttitudeState { pending, aux, t_ns: sample.t_ns, measurement_t_ns: sample.t_ns, ..*state };
         let dt_update = next.pending.dt_s;
         let mag_mean = (next.pending.mag_samples > 0).then(|| {
             next.aux.strap_from_body.inverse() * (next.pending.mag_sum_strap / c::<T>(next.pending.mag_samples as f64))
@@ -682,9 +594,11 @@ impl<T: Real> AttitudeFilter<T> {
         Ok((state, factor))
     }
 
-    /// The time update alone (\[Kang18\] Sec. 4.3.4.2): integrates the gyro reading over `dt_s`.
-    pub fn predict(&mut self, gyr_body_rps: &Vector3<T>, dt_s: T) -> Result<(), AttitudeError> {
-        self.check_dt(dt_s)?;
+    /// The time update alone (\[Kang18\] Sec. 4.3.4.2): integrates the gyro reading, held, from the estimate's
+    /// time to `t_ns`, which becomes the estimate's time.
+    pub fn predict(&mut self, gyr_body_rps: &Vector3<T>, t_ns: i64) -> Result<(), AttitudeError> {
+        let state = self.state.as_ref().ok_or(AttitudeError::NotInitialized)?;
+        let dt_s = self.interval_s(state.t_ns, t_ns)?;
         if !gyr_body_rps.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::NonFinite(Input::Gyroscope));
         }
@@ -692,70 +606,45 @@ impl<T: Real> AttitudeFilter<T> {
         let bias = next.gyro_bias_rps;
         self.propagate(&mut next, &factor, &Increment::Sample(gyr_body_rps, dt_s))?;
         self.advance_aux(&mut next.aux, &bias, gyr_body_rps, dt_s);
+        next.t_ns = t_ns;
         self.commit(next)
     }
 
-    /// The measurement update alone (\[Kang18\] Sec. 4.3.4.3). `dt_s` is the interval the measurement stands for,
-    /// which scales its noise (see [`AttitudeConfig`]). On an uninitialised filter it initialises it.
+    /// The measurement update alone (\[Kang18\] Sec. 4.3.4.3) by an accelerometer (and magnetometer) sample taken
+    /// at `t_ns`. It stands for the interval since the previous measurement, which scales its noise (see
+    /// [`AttitudeConfig`]) and must be positive and at most [`AttitudeConfig::max_dt_s`]. `t_ns` may not precede
+    /// the estimate's time; a later `t_ns` becomes the estimate's time without a time update (the orientation is
+    /// held: call [`predict`](Self::predict) first to integrate the gyro). On an uninitialised filter the sample
+    /// initialises it at `t_ns`.
     pub fn update(
         &mut self,
         acc_body_mps2: &Vector3<T>,
         mag_body: Option<&Vector3<T>>,
-        dt_s: T,
+        t_ns: i64,
     ) -> Result<UpdateReport<T>, AttitudeError> {
-        self.check_dt(dt_s)?;
-        self.refresh_lowpass(dt_s);
-        if self.state.is_none() {
-            return self.initialize(acc_body_mps2, mag_body);
+        let Some(state) = self.state.as_ref() else {
+            return self.initialize(acc_body_mps2, mag_body, t_ns);
+        };
+        if t_ns < state.t_ns {
+            return Err(AttitudeError::NonPositiveTimeStep { previous_ns: state.t_ns, t_ns });
         }
+        let dt_s = self.interval_s(state.measurement_t_ns, t_ns)?;
+        self.refresh_lowpass(dt_s);
         let (mut next, _) = self.flushed()?;
         let report = self.correct(&mut next, acc_body_mps2, mag_body, dt_s)?;
+        next.t_ns = t_ns;
+        next.measurement_t_ns = t_ns;
         self.commit(next)?;
         Ok(report)
     }
 
-    /// Advances the strapdown frame and the gyro low-pass of the rest detector by one gyro sample, with the bias
-    /// estimate `bias` of the last update.
-    fn advance_aux(&self, aux: &mut Auxiliary<T>, bias: &Vector3<T>, gyr_body_rps: &Vector3<T>, dt_s: T) {
-        self.advance_aux_by(aux, &so3::exp(&((gyr_body_rps - bias) * dt_s)), gyr_body_rps, dt_s);
-    }
-
-    /// [`advance_aux`](Self::advance_aux) with the increment `Exp((ω − b̂)·h)` already computed.
-    fn advance_aux_by(
-        &self,
-        aux: &mut Auxiliary<T>,
-        increment: &UnitQuaternion<T>,
-        gyr_body_rps: &Vector3<T>,
-        dt_s: T,
-    ) {
-        aux.strap_from_body = renormalized_fast(aux.strap_from_body * increment);
-        if let Some(rest) = &self.config.rest_detection {
-            let deviation = (gyr_body_rps - aux.gyr_lowpass_rps).norm();
-            aux.gyr_lowpass_rps = lowpass(&aux.gyr_lowpass_rps, gyr_body_rps, dt_s, rest.lowpass_time_s);
-            aux.gyro_quiet =
-                deviation < rest.gyro_threshold_rps && aux.gyr_lowpass_rps.norm() < rest.gyro_threshold_rps;
-        }
-    }
-
-    /// Recomputes the low-pass coefficients when the sample interval changed.
-    fn refresh_lowpass(&mut self, dt_s: T) {
-        if let Some(tau) = self.config.acc_lowpass_time_s {
-            if self.lowpass_coefficients[0] != dt_s {
-                let (b0, a1, a2) = butterworth2(dt_s, tau);
-                self.lowpass_coefficients = [dt_s, b0, a1, a2];
-            }
-        }
-    }
-
-    fn acc_passes_gate(&self, acc_norm: T) -> bool {
-        self.config.acc_norm_gate.is_none_or(|gate| (acc_norm / self.config.gravity_mps2 - T::one()).abs() <= gate)
-    }
-
-    /// Initialisation (\[Kang18\] Sec. 4.3.4.1): the orientation from Wahba's problem on the first measurement.
+    /// Initialisation (\[Kang18\] Sec. 4.3.4.1): the orientation from Wahba's problem on the first measurement,
+    /// taken at `t_ns`.
     fn initialize(
         &mut self,
         acc_body_mps2: &Vector3<T>,
         mag_body: Option<&Vector3<T>>,
+        t_ns: i64,
     ) -> Result<UpdateReport<T>, AttitudeError> {
         let (up_body, acc_norm) = unit(acc_body_mps2, Input::Accelerometer)?;
         let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
@@ -783,7 +672,7 @@ impl<T: Real> AttitudeFilter<T> {
         let a2 = self.config.initial_attitude_std_rad * self.config.initial_attitude_std_rad;
         let b2 = self.config.initial_bias_std_rps * self.config.initial_bias_std_rps;
         let covariance = Matrix6::from_diagonal(&Vector6::new(a2, a2, a2, b2, b2, b2));
-        let mut state = AttitudeState::new(world_from_body, Vector3::zeros(), covariance);
+        let mut state = AttitudeState::new(t_ns, world_from_body, Vector3::zeros(), covariance);
         state.mag_reference = mag_reference;
         self.commit(state)?;
         Ok(UpdateReport { initialized: true, ..UpdateReport::empty(VectorUse::Used, mag_use) })
@@ -854,298 +743,4 @@ impl<T: Real> AttitudeFilter<T> {
         state.pending = Preintegration::empty();
         Ok(())
     }
-
-    /// The accelerometer sample low-passed with time constant `tau` in the strapdown frame and rotated back into
-    /// the body frame: the direction the gravity update uses and the norm its gate tests.
-    fn lowpassed_gravity(
-        &self,
-        aux: &mut Auxiliary<T>,
-        acc_body_mps2: &Vector3<T>,
-        dt_s: T,
-        tau: T,
-    ) -> Result<(Vector3<T>, T), AttitudeError> {
-        let acc_strap = aux.strap_from_body * acc_body_mps2;
-        let [h, b0, a1, a2] = self.lowpass_coefficients;
-        // `step` and `update` refresh the coefficients for their interval first.
-        let (b0, a1, a2) = if h == dt_s { (b0, a1, a2) } else { butterworth2(dt_s, tau) };
-        let (b1, b2) = (b0 * c(2.0), b0);
-        // Start as if the first sample had always been there (the steady state of the filter).
-        let [s1, s2] = aux.acc_lowpass_strap.unwrap_or([acc_strap * (T::one() - b0), acc_strap * (b2 - a2)]);
-        let filtered = acc_strap * b0 + s1;
-        aux.acc_lowpass_strap = Some([acc_strap * b1 - filtered * a1 + s2, acc_strap * b2 - filtered * a2]);
-        unit(&(aux.strap_from_body.inverse() * filtered), Input::Accelerometer)
-    }
-
-    /// Updates the rest detector with an accelerometer sample; returns whether the sensor is at rest long enough.
-    fn at_rest(&self, aux: &mut Auxiliary<T>, acc_body_mps2: &Vector3<T>, dt_s: T) -> bool {
-        let Some(rest) = &self.config.rest_detection else { return false };
-        let previous = aux.acc_lowpass_body.unwrap_or(*acc_body_mps2);
-        let quiet = aux.gyro_quiet && (acc_body_mps2 - previous).norm() < rest.acc_threshold_mps2;
-        aux.acc_lowpass_body = Some(lowpass(&previous, acc_body_mps2, dt_s, rest.lowpass_time_s));
-        aux.rest_duration_s = if quiet { aux.rest_duration_s + dt_s } else { T::zero() };
-        aux.rest_duration_s >= rest.min_duration_s
-    }
-
-    /// Decides whether a magnetometer sample is usable: the parallel test, the norm and dip gates against the
-    /// reference, and the acceptance of a new field that has persisted (`mag_new_field_time_s`). May set or
-    /// replace the reference.
-    fn check_mag(
-        &self,
-        state: &mut AttitudeState<T>,
-        up_body: &Vector3<T>,
-        dir: &Vector3<T>,
-        norm: T,
-        dt_s: T,
-    ) -> VectorUse {
-        if up_body.cross(dir).norm() < c(MIN_SIN_ACC_MAG) {
-            return VectorUse::RejectedParallel;
-        }
-        let angle = up_body.dot(dir).acos();
-        let measured = MagReference { field_angle_rad: self.config.mag_field_angle_rad.unwrap_or(angle), norm };
-        let Some(reference) = state.mag_reference else {
-            // The first magnetometer sample (after a gravity-only start) defines the reference.
-            state.mag_reference = Some(measured);
-            return VectorUse::Used;
-        };
-        let agrees = |r: &MagReference<T>| {
-            self.config.mag_norm_gate.is_none_or(|gate| (norm / r.norm - T::one()).abs() <= gate)
-                && self.config.mag_dip_gate_rad.is_none_or(|gate| (angle - r.field_angle_rad).abs() <= gate)
-        };
-        if agrees(&reference) {
-            state.aux.mag_candidate = None;
-            return VectorUse::Used;
-        }
-        let Some(new_field_time) = self.config.mag_new_field_time_s else { return VectorUse::RejectedNorm };
-        let candidate = match state.aux.mag_candidate {
-            Some((c_ref, duration)) if agrees(&c_ref) => (c_ref, duration + dt_s),
-            _ => (MagReference { field_angle_rad: angle, norm }, T::zero()),
-        };
-        if candidate.1 >= new_field_time {
-            state.mag_reference = Some(MagReference { field_angle_rad: angle, norm });
-            state.aux.mag_candidate = None;
-            VectorUse::Used
-        } else {
-            state.aux.mag_candidate = Some(candidate);
-            VectorUse::RejectedNorm
-        }
-    }
-
-    /// The per-sample preprocessing of an accelerometer sample (whose direction and norm `acc` holds): the
-    /// direction the gravity update will use, the norm its gate tests, and whether the sensor rests.
-    fn preprocess(
-        &self,
-        aux: &mut Auxiliary<T>,
-        acc_body_mps2: &Vector3<T>,
-        acc: (Vector3<T>, T),
-        dt_s: T,
-    ) -> Result<Gravity<T>, AttitudeError> {
-        let (up_body, gate_norm) = match self.config.acc_lowpass_time_s {
-            Some(tau) => self.lowpassed_gravity(aux, acc_body_mps2, dt_s, tau)?,
-            None => acc,
-        };
-        let resting = self.at_rest(aux, acc_body_mps2, dt_s);
-        Ok(Gravity { up_body, gate_norm, resting })
-    }
-
-    /// The measurement update (\[Kang18\] Eqs. (4.3.43)–(4.3.50)), with the preprocessing beyond the thesis that
-    /// the configuration enables.
-    fn correct(
-        &self,
-        state: &mut AttitudeState<T>,
-        acc_body_mps2: &Vector3<T>,
-        mag_body: Option<&Vector3<T>>,
-        dt_s: T,
-    ) -> Result<UpdateReport<T>, AttitudeError> {
-        let acc = unit(acc_body_mps2, Input::Accelerometer)?;
-        let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
-        let gravity = self.preprocess(&mut state.aux, acc_body_mps2, acc, dt_s)?;
-        self.measure(state, gravity, mag, dt_s)
-    }
-
-    /// The updates from a preprocessed gravity direction and magnetometer (direction, norm), standing for the
-    /// interval `dt_s`: the bias at rest, then gravity and the field (Wahba or gravity-then-heading). Works in
-    /// place on the caller's working copy (the caller discards it on an error).
-    #[inline(never)]
-    fn measure(
-        &self,
-        next: &mut AttitudeState<T>,
-        gravity: Gravity<T>,
-        mag: Option<(Vector3<T>, T)>,
-        dt_s: T,
-    ) -> Result<UpdateReport<T>, AttitudeError> {
-        let Gravity { up_body, gate_norm, resting } = gravity;
-        if resting {
-            if let Some(rest) = &self.config.rest_detection {
-                // At rest the low-passed gyro reading measures the bias: z = b + w, H = [0 I₃].
-                let var = rest.bias_noise_density * rest.bias_noise_density / dt_s;
-                let p = next.covariance;
-                let innovation = next.aux.gyr_lowpass_rps - next.gyro_bias_rps;
-                let p_xy: SMatrix<T, 6, 3> = p.fixed_view::<6, 3>(0, 3).into_owned();
-                let s0: SMatrix<T, 3, 3> = p.fixed_view::<3, 3>(3, 3).into_owned();
-                let noise = nalgebra::Matrix3::identity() * var;
-                kalman_update(next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
-            }
-        }
-        if !self.acc_passes_gate(gate_norm) {
-            let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
-            return Ok(UpdateReport::empty(VectorUse::RejectedNorm, mag_use));
-        }
-        let (mag_dir, mag_use) = match mag {
-            None => (None, VectorUse::Absent),
-            Some((dir, norm)) => match self.check_mag(next, &up_body, &dir, norm, dt_s) {
-                VectorUse::Used => (Some(dir), VectorUse::Used),
-                other => (None, other),
-            },
-        };
-        let acc_var = self.config.acc_direction_noise_density * self.config.acc_direction_noise_density / dt_s;
-        let mag_var = self.config.mag_direction_noise_density * self.config.mag_direction_noise_density / dt_s;
-        let p = next.covariance;
-        // What a χ² gate restores if it rejects the update.
-        let before = self.config.nis_gate.map(|_| (next.world_from_body, next.gyro_bias_rps, next.covariance));
-        let (nis, dof, innovation) = match (mag_dir, next.mag_reference, self.config.mag_update) {
-            (Some(mag_dir), Some(reference), MagUpdate::Wahba) => {
-                let obs = [
-                    DirectionObservation { body: up_body, world: Vector3::z(), variance: acc_var },
-                    DirectionObservation { body: mag_dir, world: reference.direction_world(), variance: mag_var },
-                ];
-                // Y from Wahba (Eq. (4.3.27), in the closed form of `solve_two`, equal to the SVD of Eq. (4.3.28)),
-                // W from Lemma 4.2 (Eq. (4.3.56)), δ = Log(Y·R̂ᵀ) (Eq. (4.3.48)); H = [I₃ 0].
-                let y = wahba::solve_two(&obs[0], &obs[1]).map_err(|_| AttitudeError::Numerical)?;
-                let noise = wahba::covariance_world(&obs).map_err(|_| AttitudeError::Numerical)?;
-                let innovation = so3::log(&(y * next.world_from_body.inverse()));
-                let p_xy: SMatrix<T, 6, 3> = p.fixed_view::<6, 3>(0, 0).into_owned();
-                let s0: SMatrix<T, 3, 3> = p.fixed_view::<3, 3>(0, 0).into_owned();
-                let nis = kalman_update(next, &p_xy, &s0, &innovation, &noise, &[]).ok_or(AttitudeError::Numerical)?;
-                (nis, 3, innovation)
-            }
-            (mag_dir, _, _) => {
-                // Gravity: δ tilts the predicted up direction R̂·v₁ onto e_z; δ_z = 0; H = [I₂ 0] for the raw sample.
-                // The low-passed sample lags: it measures the error of τ seconds ago (the DC group delay of the
-                // filter), δθ(t − τ) ≈ δθ(t) + τ·R̂·δb, so H = [E, τ·E·R̂] with E the first two rows of I₃; without
-                // the bias term a bias error would hide in a steady tilt of about τ·δb.
-                let up_world = next.world_from_body * up_body;
-                let tilt = so3::rotation_between_unit(&up_world, &Vector3::z());
-                let delta = nalgebra::Vector2::new(tilt.x, tilt.y);
-                let (p_xy, s0): (SMatrix<T, 6, 2>, SMatrix<T, 2, 2>) = match self.config.acc_lowpass_time_s {
-                    None => (p.fixed_view::<6, 2>(0, 0).into_owned(), p.fixed_view::<2, 2>(0, 0).into_owned()),
-                    Some(tau) => {
-                        let mut h = SMatrix::<T, 2, 6>::zeros();
-                        h[(0, 0)] = T::one();
-                        h[(1, 1)] = T::one();
-                        let r = next.world_from_body.to_rotation_matrix().into_inner() * tau;
-                        h.fixed_view_mut::<2, 3>(0, 3).copy_from(&r.fixed_view::<2, 3>(0, 0));
-                        let p_xy = p * h.transpose();
-                        (p_xy, h * p_xy)
-                    }
-                };
-                let noise = nalgebra::Matrix2::identity() * acc_var;
-                let mut nis = kalman_update(next, &p_xy, &s0, &delta, &noise, &[]).ok_or(AttitudeError::Numerical)?;
-                let mut innovation = tilt;
-                let mut dof = 2;
-                if let Some(mag_dir) = mag_dir {
-                    // Heading: the rotation ψ about the vertical that brings the horizontal part of R̂·m̂ onto north,
-                    // H = [0 0 1 0 0 0], the tilt rows of the gain frozen so that the field cannot tilt the estimate.
-                    let m_world = next.world_from_body * mag_dir;
-                    let horizontal = (m_world.x * m_world.x + m_world.y * m_world.y).sqrt();
-                    if horizontal > c(0.05) {
-                        let psi = m_world.x.atan2(m_world.y);
-                        let pc = next.covariance;
-                        let p_xy: SMatrix<T, 6, 1> = pc.fixed_view::<6, 1>(0, 2).into_owned();
-                        let s0 = SMatrix::<T, 1, 1>::new(pc[(2, 2)]);
-                        let noise = SMatrix::<T, 1, 1>::new(mag_var / (horizontal * horizontal));
-                        nis += kalman_update(next, &p_xy, &s0, &SVector::<T, 1>::new(psi), &noise, &[0, 1, 3, 4, 5])
-                            .ok_or(AttitudeError::Numerical)?;
-                        innovation.z = psi;
-                        dof = 3;
-                    }
-                }
-                (nis, dof, innovation)
-            }
-        };
-        let mut report = UpdateReport { initialized: false, acc: VectorUse::Used, mag: mag_use, dof, innovation, nis };
-        if self.config.nis_gate.is_some_and(|gate| nis > gate) {
-            report.acc = VectorUse::RejectedInnovation;
-            if report.mag == VectorUse::Used {
-                report.mag = VectorUse::RejectedInnovation;
-            }
-            report.dof = 0;
-            if let Some((q, b, p)) = before {
-                next.world_from_body = q;
-                next.gyro_bias_rps = b;
-                next.covariance = p;
-            }
-        }
-        Ok(report)
-    }
-}
-
-/// The Kalman correction by a linear measurement of the error state, `δ = H·[δθ, δb] + w`, `w ~ N(0, W)`, given
-/// `P_xy = P·Hᵀ` and `S₀ = H·P·Hᵀ`. With the redrawn symmetric sigma points the unscented quantities are exactly
-/// these (\[Kang18\] Eqs. (4.3.46)–(4.3.47) with `H = [I₃ 0]`; a test checks them against the sigma points), so
-/// `K = P_xy·(S₀ + W)⁻¹`, `φ = K·δ`, `R̂⁺ = Exp(φ^R)·R̂`, `b̂⁺ = b̂ + φ^b` (Eq. (4.3.49)) and
-/// `P⁺ = J_l(φ)·P_ε·J_l(φ)ᵀ` (Eq. (4.3.50)), with `P_ε = A·P·Aᵀ + K·W·Kᵀ`, `A = I − K·H`, in Joseph form
-/// (\[Bucy68\]), valid for any gain. The gain rows listed in `frozen` are zeroed (those states are not corrected).
-/// Updates `state` in place and returns the NIS, or returns `None` (and leaves `state`) if a matrix lost positive
-/// definiteness.
-///
-/// A measurement of `M < 3` components is padded to three with zero cross-covariance, zero innovation and unit
-/// noise, which leaves the gain of the padding zero: one compiled instance serves every size (a firmware image
-/// then holds one copy of the 6×6 algebra instead of three).
-fn kalman_update<T: Real, const M: usize>(
-    state: &mut AttitudeState<T>,
-    p_xy: &SMatrix<T, 6, M>,
-    s0: &SMatrix<T, M, M>,
-    innovation: &SVector<T, M>,
-    noise: &SMatrix<T, M, M>,
-    frozen: &[usize],
-) -> Option<T> {
-    let mut p_xy3 = SMatrix::<T, 6, 3>::zeros();
-    let mut s03 = nalgebra::Matrix3::zeros();
-    let mut noise3 = nalgebra::Matrix3::identity();
-    let mut innovation3 = Vector3::zeros();
-    p_xy3.fixed_view_mut::<6, M>(0, 0).copy_from(p_xy);
-    s03.fixed_view_mut::<M, M>(0, 0).copy_from(s0);
-    noise3.fixed_view_mut::<M, M>(0, 0).copy_from(noise);
-    innovation3.fixed_rows_mut::<M>(0).copy_from(innovation);
-    kalman_update3(state, &p_xy3, &s03, &innovation3, &noise3, frozen)
-}
-
-// Not inlined: one copy, called from several places (the call costs nothing next to the 6×6 algebra).
-#[inline(never)]
-fn kalman_update3<T: Real>(
-    state: &mut AttitudeState<T>,
-    p_xy: &SMatrix<T, 6, 3>,
-    s0: &nalgebra::Matrix3<T>,
-    innovation: &Vector3<T>,
-    noise: &nalgebra::Matrix3<T>,
-    frozen: &[usize],
-) -> Option<T> {
-    let p = state.covariance;
-    let l = cholesky_lower(&(s0 + noise))?;
-    let mut gain = cholesky_solve(&l, &p_xy.transpose()).transpose();
-    for &row in frozen {
-        gain.row_mut(row).fill(T::zero());
-    }
-    let nis = innovation.dot(&cholesky_solve(&l, innovation));
-    let phi = gain * innovation;
-    let phi_rot = Vector3::new(phi[0], phi[1], phi[2]);
-    // A·P = P − K·H·P = P − K·P_xyᵀ, and A·P·Aᵀ = A·P − (A·P·Hᵀ)·Kᵀ with A·P·Hᵀ = P_xy − K·S₀.
-    let ap = p - gain * p_xy.transpose();
-    let p_eps = ap - (p_xy - gain * s0) * gain.transpose() + gain * noise * gain.transpose();
-    // J_l(φ) = diag(Q(φ^R), I₃) (Eq. (4.3.53)) acts on the rotation rows and columns only.
-    let q = so3::left_jacobian(&phi_rot);
-    let mut p_post = p_eps;
-    let rr = q * p_eps.fixed_view::<3, 3>(0, 0) * q.transpose();
-    let rb = q * p_eps.fixed_view::<3, 3>(0, 3);
-    p_post.fixed_view_mut::<3, 3>(0, 0).copy_from(&rr);
-    p_post.fixed_view_mut::<3, 3>(0, 3).copy_from(&rb);
-    p_post.fixed_view_mut::<3, 3>(3, 0).copy_from(&rb.transpose());
-    let covariance = symmetrized(p_post);
-    if !nis.is_finite() {
-        return None;
-    }
-    state.world_from_body = renormalized(so3::exp(&phi_rot) * state.world_from_body);
-    state.gyro_bias_rps += Vector3::new(phi[3], phi[4], phi[5]);
-    state.covariance = covariance;
-    Some(nis)
 }

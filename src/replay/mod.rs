@@ -22,12 +22,14 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::fs::File;
 use std::io::{BufReader, BufWriter};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use nalgebra::Vector3 as NVector3;
 
-use crate::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, ImuSample, VectorUse};
+use crate::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, VectorUse};
+use crate::imu::ImuSample;
+use crate::ConfigError;
 use messages::{Encoding, Header, Imu, MagneticField, Pose, PoseStamped, Quaternion, Time, Vector3, Vector3Stamped};
 
 /// Schema names recognised as IMU messages.
@@ -65,14 +67,32 @@ impl Default for ReplayOptions {
 /// Why a replay stopped early or could not start.
 #[derive(Debug)]
 pub enum ReplayError {
-    /// The input or output file could not be opened or written.
-    Io(String),
+    /// The input or output file could not be opened or created.
+    Open {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// The output MCAP file could not be written.
+    Write(mcap::McapError),
+    /// An estimate could not be encoded as CDR.
+    Encode(cdr::Error),
+    /// The filter configuration is invalid.
+    Config(ConfigError),
+    /// A configuration file could not be read ([`load_config`]).
+    ConfigFile {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        error: ConfigFileError,
+    },
     /// The MCAP reader failed: a truncated or corrupt file (after `messages` messages).
     Mcap {
         /// Messages read before the failure.
         messages: u64,
-        /// The reader's message.
-        error: String,
+        /// The reader's error.
+        source: mcap::McapError,
     },
     /// No channel with an IMU schema (the channels seen are listed).
     NoImuTopic(Vec<String>),
@@ -105,6 +125,13 @@ pub enum ReplayError {
         /// This stamp, ns.
         stamp_ns: u64,
     },
+    /// An IMU stamp beyond the filter's clock (`i64` nanoseconds, the year 2262).
+    StampOutOfRange {
+        /// Index of the IMU message.
+        index: u64,
+        /// The stamp, ns.
+        stamp_ns: u64,
+    },
     /// The filter rejected a sample (non-finite value, zero vector, gap).
     Filter {
         /// Index of the IMU message.
@@ -117,9 +144,13 @@ pub enum ReplayError {
 impl fmt::Display for ReplayError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::Io(e) => write!(f, "I/O error: {e}"),
-            Self::Mcap { messages, error } => {
-                write!(f, "the MCAP file is truncated or corrupt after {messages} messages: {error}")
+            Self::Open { path, source } => write!(f, "{}: {source}", path.display()),
+            Self::Write(e) => write!(f, "writing the output MCAP file: {e}"),
+            Self::Encode(e) => write!(f, "encoding an estimate as CDR: {e}"),
+            Self::Config(e) => e.fmt(f),
+            Self::ConfigFile { path, error } => write!(f, "{}: {error}", path.display()),
+            Self::Mcap { messages, source } => {
+                write!(f, "the MCAP file is truncated or corrupt after {messages} messages: {source}")
             }
             Self::NoImuTopic(topics) => write!(
                 f,
@@ -138,12 +169,83 @@ impl fmt::Display for ReplayError {
                 "IMU message {index}: stamp {stamp_ns} ns does not come after the previous {previous_ns} ns \
                  (out of order or duplicate)"
             ),
+            Self::StampOutOfRange { index, stamp_ns } => {
+                write!(f, "IMU message {index}: stamp {stamp_ns} ns is beyond the i64 nanosecond clock")
+            }
             Self::Filter { index, error } => write!(f, "IMU message {index} rejected by the filter: {error}"),
         }
     }
 }
 
-impl std::error::Error for ReplayError {}
+impl std::error::Error for ReplayError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Self::Open { source, .. } => Some(source),
+            Self::Write(e) | Self::Mcap { source: e, .. } => Some(e),
+            Self::Encode(e) => Some(e),
+            Self::Config(e) => Some(e),
+            Self::ConfigFile { error, .. } => Some(error),
+            Self::Filter { error, .. } => Some(error),
+            _ => None,
+        }
+    }
+}
+
+/// Why a configuration file could not be read.
+#[derive(Debug)]
+pub enum ConfigFileError {
+    /// The file could not be read.
+    Read(std::io::Error),
+    /// The YAML (`.yaml`, `.yml`) is not a valid configuration (boxed: the parser's error is large).
+    Yaml(Box<serde_saphyr::Error>),
+    /// The JSON (`.json`) is not a valid configuration.
+    Json(serde_json::Error),
+    /// The extension is none of `.yaml`, `.yml`, `.json`.
+    Extension,
+}
+
+impl fmt::Display for ConfigFileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Read(e) => e.fmt(f),
+            Self::Yaml(e) => write!(f, "not a valid attitude configuration (YAML): {e}"),
+            Self::Json(e) => write!(f, "not a valid attitude configuration (JSON): {e}"),
+            Self::Extension => f.write_str("a configuration file must end in .yaml, .yml or .json"),
+        }
+    }
+}
+
+impl std::error::Error for ConfigFileError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Self::Read(e) => Some(e),
+            Self::Yaml(e) => Some(&**e),
+            Self::Json(e) => Some(e),
+            Self::Extension => None,
+        }
+    }
+}
+
+/// Reads an attitude configuration from a YAML (`.yaml`, `.yml`) or JSON (`.json`) file: the serde form of
+/// [`AttitudeConfig`], its field names; a field left out keeps its default, an unknown one is an error. The
+/// result is validated.
+pub fn load_config(path: &Path) -> Result<AttitudeConfig<f64>, ReplayError> {
+    let fail = |error| ReplayError::ConfigFile { path: path.to_owned(), error };
+    let extension = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let yaml = match extension.as_deref() {
+        Some("yaml" | "yml") => true,
+        Some("json") => false,
+        _ => return Err(fail(ConfigFileError::Extension)),
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| fail(ConfigFileError::Read(e)))?;
+    let config: AttitudeConfig<f64> = if yaml {
+        serde_saphyr::from_str(&text).map_err(|e| fail(ConfigFileError::Yaml(Box::new(e))))?
+    } else {
+        serde_json::from_str(&text).map_err(|e| fail(ConfigFileError::Json(e)))?
+    };
+    config.validate().map_err(ReplayError::Config)?;
+    Ok(config)
+}
 
 /// What a replay did.
 #[derive(Debug, Default)]
@@ -199,8 +301,8 @@ fn vector_use_name(u: VectorUse) -> &'static str {
     }
 }
 
-fn io_error(e: impl fmt::Display) -> ReplayError {
-    ReplayError::Io(e.to_string())
+fn open_error(path: &Path) -> impl FnOnce(std::io::Error) -> ReplayError + '_ {
+    move |source| ReplayError::Open { path: path.to_owned(), source }
 }
 
 /// The output MCAP file: two channels of estimates.
@@ -213,16 +315,18 @@ struct Output {
 
 impl Output {
     fn create(path: &Path) -> Result<Self, ReplayError> {
-        let file = File::create(path).map_err(|e| ReplayError::Io(format!("{}: {e}", path.display())))?;
-        let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(io_error)?;
+        let file = File::create(path).map_err(open_error(path))?;
+        let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(ReplayError::Write)?;
         let pose_schema = writer
             .add_schema("geometry_msgs/msg/PoseStamped", "ros2msg", messages::schemas::pose_stamped().as_bytes())
-            .map_err(io_error)?;
+            .map_err(ReplayError::Write)?;
         let bias_schema = writer
             .add_schema("geometry_msgs/msg/Vector3Stamped", "ros2msg", messages::schemas::vector3_stamped().as_bytes())
-            .map_err(io_error)?;
-        let pose_channel = writer.add_channel(pose_schema, POSE_TOPIC, "cdr", &BTreeMap::new()).map_err(io_error)?;
-        let bias_channel = writer.add_channel(bias_schema, BIAS_TOPIC, "cdr", &BTreeMap::new()).map_err(io_error)?;
+            .map_err(ReplayError::Write)?;
+        let pose_channel =
+            writer.add_channel(pose_schema, POSE_TOPIC, "cdr", &BTreeMap::new()).map_err(ReplayError::Write)?;
+        let bias_channel =
+            writer.add_channel(bias_schema, BIAS_TOPIC, "cdr", &BTreeMap::new()).map_err(ReplayError::Write)?;
         Ok(Self { writer, pose_channel, bias_channel, sequence: 0 })
     }
 
@@ -238,8 +342,8 @@ impl Output {
         let bias = Vector3Stamped { header, vector: Vector3 { x: bias[0], y: bias[1], z: bias[2] } };
         self.sequence = self.sequence.wrapping_add(1);
         for (channel_id, data) in [
-            (self.pose_channel, messages::encode_cdr(&pose).map_err(ReplayError::Io)?),
-            (self.bias_channel, messages::encode_cdr(&bias).map_err(ReplayError::Io)?),
+            (self.pose_channel, messages::encode_cdr(&pose).map_err(ReplayError::Encode)?),
+            (self.bias_channel, messages::encode_cdr(&bias).map_err(ReplayError::Encode)?),
         ] {
             let header = mcap::records::MessageHeader {
                 channel_id,
@@ -247,13 +351,13 @@ impl Output {
                 log_time: log_ns,
                 publish_time: log_ns,
             };
-            self.writer.write_to_known_channel(&header, &data).map_err(io_error)?;
+            self.writer.write_to_known_channel(&header, &data).map_err(ReplayError::Write)?;
         }
         Ok(())
     }
 
     fn finish(mut self) -> Result<(), ReplayError> {
-        self.writer.finish().map_err(io_error)?;
+        self.writer.finish().map_err(ReplayError::Write)?;
         Ok(())
     }
 }
@@ -313,9 +417,9 @@ pub fn replay(
     mut progress: impl FnMut(u64),
 ) -> Result<Summary, ReplayError> {
     let started = Instant::now();
-    let file = File::open(input).map_err(|e| ReplayError::Io(format!("{}: {e}", input.display())))?;
+    let file = File::open(input).map_err(open_error(input))?;
     let mut out = Output::create(output)?;
-    let mut filter = AttitudeFilter::new(options.config).map_err(|e| ReplayError::Io(e.to_string()))?;
+    let mut filter = AttitudeFilter::new(options.config).map_err(ReplayError::Config)?;
     let mut summary = Summary::default();
     let mut roles: BTreeMap<u16, Role> = BTreeMap::new();
     let mut topics_seen: Vec<String> = Vec::new();
@@ -324,8 +428,7 @@ pub fn replay(
     let mut series = plot::Series::new(4000);
     let failure = (|| -> Result<(), ReplayError> {
         for message in mcap::io::MessageReader::new(BufReader::new(file)) {
-            let message =
-                message.map_err(|e| ReplayError::Mcap { messages: summary.messages_read, error: e.to_string() })?;
+            let message = message.map_err(|source| ReplayError::Mcap { messages: summary.messages_read, source })?;
             summary.messages_read += 1;
             if summary.messages_read % 4096 == 0 {
                 progress(summary.messages_read);
@@ -380,18 +483,17 @@ pub fn replay(
                             return Err(ReplayError::TimeNotIncreasing { index, previous_ns: p, stamp_ns });
                         }
                     }
-                    let dt_s = previous_ns.map_or(0.01, |p| (stamp_ns - p) as f64 * 1e-9);
                     let mag =
                         latest_mag.take().and_then(|(t, m)| (t.abs_diff(stamp_ns) <= MAG_PAIRING_NS).then_some(m));
                     summary.mag_used += u64::from(mag.is_some());
                     let (g, a) = (imu.angular_velocity, imu.linear_acceleration);
                     let sample = ImuSample {
-                        dt_s,
+                        t_ns: i64::try_from(stamp_ns).map_err(|_| ReplayError::StampOutOfRange { index, stamp_ns })?,
                         gyr_body_rps: NVector3::new(g.x, g.y, g.z),
                         acc_body_mps2: NVector3::new(a.x, a.y, a.z),
-                        mag_body: mag,
                     };
-                    let report = filter.step(&sample).map_err(|error| ReplayError::Filter { index, error })?;
+                    let report =
+                        filter.step(&sample, mag.as_ref()).map_err(|error| ReplayError::Filter { index, error })?;
                     previous_ns = Some(stamp_ns);
                     summary.span_ns = Some((summary.span_ns.map_or(stamp_ns, |s| s.0), stamp_ns));
                     *summary.acc_use.entry(vector_use_name(report.acc)).or_default() += 1;
@@ -462,13 +564,13 @@ pub struct ChannelInfo {
 
 /// What is in an MCAP file: its channels, and the error that stopped the reading if the file is damaged.
 pub fn info(input: &Path) -> Result<(Vec<ChannelInfo>, Option<ReplayError>), ReplayError> {
-    let file = File::open(input).map_err(|e| ReplayError::Io(format!("{}: {e}", input.display())))?;
+    let file = File::open(input).map_err(open_error(input))?;
     let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
     for (read, message) in mcap::io::MessageReader::new(BufReader::new(file)).enumerate() {
         let message = match message {
             Ok(m) => m,
             Err(e) => {
-                let error = ReplayError::Mcap { messages: read as u64, error: e.to_string() };
+                let error = ReplayError::Mcap { messages: read as u64, source: e };
                 return Ok((channels.into_values().collect(), Some(error)));
             }
         };
