@@ -31,7 +31,7 @@ step "tests (unit, integration, property, doc)"
 cargo test --features std,glam,mcap
 
 step "slow and ../shared tests (ignored in the quick run): the MSCKF Monte-Carlo NEES, OpenVINS's simulator files"
-cargo test --release --features std,glam,mcap --test msckf_filter --test vio_sim -- --ignored
+cargo test --features std,glam,mcap --test msckf_filter --test vio_sim -- --ignored
 
 step "documentation builds without warnings (broken links, missing docs)"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --features std,glam,mcap
