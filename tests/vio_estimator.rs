@@ -67,6 +67,10 @@ fn feed<const N: usize, const D: usize, const M: usize>(
 
 #[test]
 fn a_restored_state_continues_exactly() {
+    on_a_large_stack(restored_state_continues);
+}
+
+fn restored_state_continues() {
     // VQF's test_setState for the MSCKF: split a run in two, read the state in the middle, build a new estimator
     // from it, and both halves continue bit for bit alike (window, tracks, IMU buffer, standstill memory).
     let d = dataset(8.0, 5);
@@ -75,7 +79,7 @@ fn a_restored_state_continues_exactly() {
     let mut next_a = k;
     let half = d.frames.len() / 2;
     feed(&mut a, &d, 0..half, &mut next_a);
-    let mut b: Box<SmallVio> = Box::new(Vio::with_state(config, a.state()).unwrap());
+    let mut b: Box<SmallVio> = Box::new(Vio::with_state(config, &a.state()).unwrap());
     let mut next_b = next_a;
     assert!(b.state() == a.state(), "the restored state differs");
     let rest_a = feed(&mut a, &d, half..d.frames.len(), &mut next_a);
@@ -85,8 +89,21 @@ fn a_restored_state_continues_exactly() {
     assert!(a.state() == b.state(), "the states diverged");
 }
 
+/// Runs `f` on a thread with a 64 MiB stack: states of a few hundred KB are built and copied on the stack when they
+/// are deserialized and restored, more than a test thread's 2 MiB holds in a debug build.
+fn on_a_large_stack(f: impl FnOnce() + Send) {
+    std::thread::scope(|s| {
+        let t = std::thread::Builder::new().stack_size(64 << 20).spawn_scoped(s, f).unwrap();
+        t.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+    });
+}
+
 #[test]
 fn a_state_survives_serialization_and_continues_exactly() {
+    on_a_large_stack(state_through_json);
+}
+
+fn state_through_json() {
     // The state through serde (JSON here; any format): written mid-run, read back, and the estimator built from it
     // continues bit for bit as the original (f64 values round-trip exactly through serde_json).
     let d = dataset(5.0, 4);
@@ -101,7 +118,7 @@ fn a_state_survives_serialization_and_continues_exactly() {
     let config_json = serde_json::to_string(&config).unwrap();
     let config_back: VioConfig<f64> = serde_json::from_str(&config_json).unwrap();
     assert_eq!(config_back, config);
-    let mut b: Box<SmallVio> = Box::new(Vio::with_state(config_back, state).unwrap());
+    let mut b: Box<SmallVio> = Box::new(Vio::with_state(config_back, &state).unwrap());
     let mut next_b = next_a;
     assert_eq!(
         feed(&mut a, &d, half..d.frames.len(), &mut next_a),
@@ -111,6 +128,41 @@ fn a_state_survives_serialization_and_continues_exactly() {
     assert!(serde_json::from_str::<liefuse::msckf::vio::VioState<f64, 8, 70, 256>>(&json[..json.len() / 2]).is_err());
     let fewer_clones = json.replacen("\"clones\":[", "\"clones\":[null,", 1);
     assert!(serde_json::from_str::<liefuse::msckf::vio::VioState<f64, 8, 70, 256>>(&fewer_clones).is_err());
+    // A state that parses but could not have come from this estimator is refused, whatever field is off.
+    type State = liefuse::msckf::vio::VioState<f64, 8, 70, 256>;
+    let refused = |edit: &dyn Fn(&mut State)| {
+        let mut bad: State = serde_json::from_str(&json).unwrap();
+        edit(&mut bad);
+        match SmallVio::with_state(config, &bad).map(|_| ()) {
+            Err(VioError::InvalidState(what)) => what,
+            Err(e) => panic!("unexpected error {e}"),
+            Ok(_) => panic!("an invalid state was accepted"),
+        }
+    };
+    assert_eq!(refused(&|s| s.policy.n_tracks = 100_000), "a count exceeds its capacity");
+    assert_eq!(refused(&|s| s.policy.n_imu = 100_000), "a count exceeds its capacity");
+    assert_eq!(refused(&|s| s.policy.imu_applied = s.policy.n_imu + 1), "a count exceeds its capacity");
+    assert_eq!(
+        refused(&|s| s.policy.tracks[0].len = 0),
+        "a track has no observations, too many, a future clone or a non-finite pixel"
+    );
+    assert_eq!(refused(&|s| s.filter.n_clones = 8), "the clones present do not match n_clones");
+    assert_eq!(
+        refused(&|s| s.filter.cov[(0, 1)] += 1e-9),
+        "the covariance is not finite, symmetric and zero outside its used block"
+    );
+    assert_eq!(
+        refused(&|s| s.filter.cov[(69, 69)] = 1.0),
+        "the covariance is not finite, symmetric and zero outside its used block"
+    );
+    assert_eq!(
+        refused(&|s| s.filter.mean.imu.pos_world_m.x = f64::NAN),
+        "the mean is not finite or a quaternion is not of unit norm"
+    );
+    assert_eq!(
+        refused(&|s| s.policy.next_clone_id = 0),
+        "a track has no observations, too many, a future clone or a non-finite pixel"
+    );
 }
 
 #[test]

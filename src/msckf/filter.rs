@@ -373,11 +373,15 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     }
 
     /// Restores a state read with [`Msckf::state`]; the filter then continues exactly as the one it was read
-    /// from. An update in progress is dropped.
-    pub fn set_state(&mut self, state: FilterState<T, N, D>) {
+    /// from. An update in progress is dropped. A state that could not have come from this filter (see
+    /// [`FilterState::check`]) is refused with what is wrong, and nothing changes.
+    pub fn set_state(&mut self, state: &FilterState<T, N, D>) -> Result<(), &'static str> {
+        let layout = &self.layout;
+        state.check(|n| layout.dim(n))?;
         self.ws.prior = None;
         self.ws.iteration = 0;
-        self.state = state;
+        self.state.clone_from(state);
+        Ok(())
     }
 
     /// The active error-state dimension.

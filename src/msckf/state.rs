@@ -111,6 +111,54 @@ impl<T: Real, const N: usize> Estimate<T, N> {
     }
 }
 
+impl<T: Real, const N: usize, const D: usize> FilterState<T, N, D> {
+    /// Checks what the filter relies on, for a state that comes from outside (e.g. deserialized): at most `N`
+    /// clones, the first `n_clones` present and the rest absent, a finite mean with unit quaternions, a finite
+    /// symmetric covariance with a non-negative diagonal in its used block (`dim` entries, given by the layout) and
+    /// zeros outside it. Returns what is wrong.
+    pub fn check(&self, dim_of: impl Fn(usize) -> usize) -> Result<(), &'static str> {
+        if self.n_clones > N {
+            return Err("more clones than the capacity N");
+        }
+        let clones = &self.mean.clones;
+        if clones[..self.n_clones].iter().any(Option::is_none) || clones[self.n_clones..].iter().any(Option::is_some) {
+            return Err("the clones present do not match n_clones");
+        }
+        let finite3 = |v: &Vector3<T>| v.iter().all(|x| x.is_finite());
+        let unit = |q: &UnitQuaternion<T>| {
+            let n = q.coords.norm();
+            n.is_finite() && (n - T::one()).abs() < crate::c(1e-3)
+        };
+        let pose_ok = |p: &Isometry3<T>| unit(&p.rotation) && finite3(&p.translation.vector);
+        let imu = &self.mean.imu;
+        let imu_ok = unit(&imu.world_from_body)
+            && [imu.pos_world_m, imu.vel_world_mps, imu.gyro_bias_rps, imu.accel_bias_mps2].iter().all(finite3);
+        let clones_ok = clones.iter().flatten().all(|c| pose_ok(&c.world_from_body) && pose_ok(&c.first_estimate));
+        let fej_ok =
+            unit(&self.fej.world_from_body) && finite3(&self.fej.pos_world_m) && finite3(&self.fej.vel_world_mps);
+        if !(imu_ok && clones_ok && fej_ok && pose_ok(&self.mean.imu_from_cam) && self.mean.time_offset_s.is_finite()) {
+            return Err("the mean is not finite or a quaternion is not of unit norm");
+        }
+        if self.last_sample.is_some_and(|s| !s.is_finite()) {
+            return Err("the last IMU sample is not finite");
+        }
+        let dim = dim_of(self.n_clones);
+        if dim > D {
+            return Err("the state's dimension exceeds the capacity D");
+        }
+        for i in 0..D {
+            for j in 0..=i {
+                let (a, b) = (self.cov[(i, j)], self.cov[(j, i)]);
+                let used = i < dim && j < dim;
+                if !(a.is_finite() && a == b) || (!used && a != T::zero()) || (i == j && a < T::zero()) {
+                    return Err("the covariance is not finite, symmetric and zero outside its used block");
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Everything the MSCKF carries from one call to the next (its workspaces aside): read it with
 /// [`Msckf::state`](super::filter::Msckf::state) and restore it exactly with
 /// [`Msckf::set_state`](super::filter::Msckf::set_state).

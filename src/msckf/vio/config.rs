@@ -229,6 +229,8 @@ pub enum VioError {
         /// Its id.
         feature_id: u64,
     },
+    /// A state given to [`Vio::set_state`](super::Vio::set_state) could not have come from this estimator.
+    InvalidState(&'static str),
     /// A pixel is NaN or infinite.
     NonFinitePixel {
         /// The feature's id.
@@ -260,6 +262,7 @@ impl fmt::Display for VioError {
                 write!(f, "no IMU sample after the image at {t_img_ns} ns yet (none given)")
             }
             VioError::DuplicateFeature { feature_id } => write!(f, "feature {feature_id} appears twice in one image"),
+            VioError::InvalidState(what) => write!(f, "invalid estimator state: {what}"),
             VioError::NonFinitePixel { feature_id } => write!(f, "the pixel of feature {feature_id} is not finite"),
         }
     }

@@ -105,14 +105,14 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
     }
 
     /// An estimator that continues from `state` (read with [`Vio::state`]).
-    pub fn with_state(config: VioConfig<T>, state: VioState<T, N, D, M>) -> Result<Self, VioError> {
+    pub fn with_state(config: VioConfig<T>, state: &VioState<T, N, D, M>) -> Result<Self, VioError> {
         let start = VioStart {
             imu: state.filter.mean.imu,
             imu_from_cam: state.filter.mean.imu_from_cam,
             time_offset_s: state.filter.mean.time_offset_s,
         };
         let mut vio = Self::new(config, &start)?;
-        vio.set_state(state);
+        vio.set_state(state)?;
         Ok(vio)
     }
 
@@ -121,10 +121,20 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
         VioState { filter: self.msckf.state().clone(), policy: self.policy.clone() }
     }
 
-    /// Restores a state read with [`Vio::state`].
-    pub fn set_state(&mut self, state: VioState<T, N, D, M>) {
-        self.msckf.set_state(state.filter);
-        self.policy = state.policy;
+    /// Restores a state read with [`Vio::state`]. A state that could not have come from this estimator (counts
+    /// beyond the capacities, a non-finite value, a covariance that is not symmetric…: see
+    /// [`FilterState::check`](super::state::FilterState::check) and [`PolicyState::check`]) is refused with
+    /// [`VioError::InvalidState`], and nothing changes.
+    pub fn set_state(&mut self, state: &VioState<T, N, D, M>) -> Result<(), VioError> {
+        state.policy.check().map_err(VioError::InvalidState)?;
+        let layout = self.msckf.layout().clone();
+        state.filter.check(|n| layout.dim(n)).map_err(VioError::InvalidState)?;
+        if state.filter.mean.clones.iter().flatten().any(|c| c.id >= state.policy.next_clone_id) {
+            return Err(VioError::InvalidState("a clone's id is not below next_clone_id"));
+        }
+        self.msckf.set_state(&state.filter).map_err(VioError::InvalidState)?;
+        self.policy.clone_from(&state.policy);
+        Ok(())
     }
 
     /// The settings.

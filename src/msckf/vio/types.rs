@@ -131,6 +131,37 @@ pub struct PolicyState<T: Real, const N: usize, const M: usize> {
     pub propagated_to_ns: Option<i64>,
 }
 
+impl<T: Real, const N: usize, const M: usize> PolicyState<T, N, M> {
+    /// Checks what the window policy relies on, for a state that comes from outside: counts within the
+    /// capacities, live tracks of 1..=N observations of clones older than `next_clone_id`, the previous image's
+    /// pixels sorted by id, buffered IMU samples in increasing time with the propagated ones first, all finite.
+    pub fn check(&self) -> Result<(), &'static str> {
+        if self.n_tracks > M || self.n_previous > M || self.n_imu > IMU_BUFFER || self.imu_applied > self.n_imu {
+            return Err("a count exceeds its capacity");
+        }
+        let tracks_ok = self.tracks[..self.n_tracks].iter().all(|t| {
+            (1..=N).contains(&t.len)
+                && t.observations[..t.len]
+                    .iter()
+                    .all(|o| o.clone_id < self.next_clone_id && o.uv_px.iter().all(|v| v.is_finite()))
+        });
+        if !tracks_ok {
+            return Err("a track has no observations, too many, a future clone or a non-finite pixel");
+        }
+        let previous = &self.previous[..self.n_previous];
+        if previous.windows(2).any(|w| w[0].feature_id >= w[1].feature_id)
+            || previous.iter().any(|o| !o.uv_px.iter().all(|v| v.is_finite()))
+        {
+            return Err("the previous image's pixels are not sorted by id, or not finite");
+        }
+        let imu = &self.imu[..self.n_imu];
+        if imu.windows(2).any(|w| w[0].t_ns >= w[1].t_ns) || imu.iter().any(|s| !s.is_finite()) {
+            return Err("the buffered IMU samples are not in increasing time, or not finite");
+        }
+        Ok(())
+    }
+}
+
 /// Everything the estimator carries from one call to the next: read with [`Vio::state`](super::Vio::state), restored with
 /// [`Vio::with_state`](super::Vio::with_state) or [`Vio::set_state`](super::Vio::set_state), after which it continues exactly as the one it was read from.
 #[derive(Debug, Clone, PartialEq)]
