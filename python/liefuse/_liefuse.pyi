@@ -168,6 +168,10 @@ class AttitudeFilter:
         """What the last update did; None before any."""
     def reset(self) -> None:
         """Forget the state; the next sample initialises the filter again."""
+    def __getstate__(self) -> dict[str, object]:
+        """For pickle and copy: the options, the state and the last report as plain Python objects."""
+    def __setstate__(self, state: dict[str, object], /) -> None:
+        """Restore what ``__getstate__`` gave (a state the filter would not accept raises ``ValueError``)."""
 
 @final
 class AxybResult:

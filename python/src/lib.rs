@@ -260,6 +260,39 @@ impl PyAttitudeFilter {
     fn __repr__(&self) -> String {
         format!("AttitudeFilter(t_ns={:?}, initialized={})", self.t_ns(), self.inner.is_initialized())
     }
+
+    /// For pickle and copy: the options, the state and the last report as plain Python objects (their serde form),
+    /// so that a filter shipped to another process (multiprocessing, concurrent.futures, Dask) continues there
+    /// exactly as it would have here.
+    fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let py_value = |e: pythonize::PythonizeError| PyValueError::new_err(e.to_string());
+        d.set_item("options", options_dict(py, self.inner.config())?)?;
+        d.set_item("state", pythonize::pythonize(py, &self.inner.state().copied()).map_err(py_value)?)?;
+        d.set_item("last_report", pythonize::pythonize(py, &self.last_report).map_err(py_value)?)?;
+        Ok(d)
+    }
+
+    /// Restores what [`__getstate__`] gave; a state that the filter would not accept is a `ValueError` and changes
+    /// nothing.
+    fn __setstate__(&mut self, state: &Bound<'_, PyDict>) -> PyResult<()> {
+        let item = |key: &str| -> PyResult<Bound<'_, PyAny>> {
+            state.get_item(key)?.ok_or_else(|| PyValueError::new_err(format!("the pickled filter has no '{key}'")))
+        };
+        let options = item("options")?;
+        let config = config_from_options(Some(options.cast::<PyDict>()?))?;
+        let invalid = |e: pythonize::PythonizeError| PyValueError::new_err(format!("invalid pickled filter: {e}"));
+        let filter_state: Option<liefuse::attitude::AttitudeState<f64>> =
+            pythonize::depythonize(&item("state")?).map_err(invalid)?;
+        let last_report: Option<UpdateReport<f64>> = pythonize::depythonize(&item("last_report")?).map_err(invalid)?;
+        let inner = match filter_state {
+            Some(s) => AttitudeFilter::with_state(config, s).map_err(value_error)?,
+            None => AttitudeFilter::new(config).map_err(|e| PyValueError::new_err(e.to_string()))?,
+        };
+        self.inner = inner;
+        self.last_report = last_report;
+        Ok(())
+    }
 }
 
 /// The compiled core of the `liefuse` package.

@@ -1,7 +1,9 @@
 """pytest tests of the liefuse Python wheel: the batch API, input handling and errors."""
 
 import ast
+import copy
 import math
+import pickle
 import pathlib
 import threading
 import time
@@ -272,3 +274,28 @@ def test_update_batch_releases_the_gil(excerpt):
     assert span > 0.05, f"the batch took {span * 1e3:.1f} ms, too short to tell"
     middle = [s for s in stamps if start + 0.25 * span < s < end - 0.25 * span]
     assert len(middle) > 0, f"no count during the middle of a {span * 1e3:.0f} ms batch: the GIL was held"
+
+
+def test_a_pickled_filter_continues_exactly(excerpt):
+    # Shipped mid-stream (pickle, as multiprocessing and Dask do; and copy.deepcopy), the filter continues on the
+    # rest of the samples exactly as the original: the same orientations, bit for bit, and the same report.
+    t, g, a, m = excerpt["t_ns"], excerpt["gyr"], excerpt["acc"], excerpt["mag"]
+    half = len(t) // 2
+    original = liefuse.AttitudeFilter()  # the default gathers samples between updates: that is state too
+    original.update_batch(t[:half], g[:half], a[:half], m[:half])
+    shipped = pickle.loads(pickle.dumps(original))
+    copied = copy.deepcopy(original)
+    assert shipped.options == original.options and shipped.t_ns == original.t_ns
+    rest = original.update_batch(t[half:], g[half:], a[half:], m[half:])
+    for other in (shipped, copied):
+        assert np.array_equal(other.update_batch(t[half:], g[half:], a[half:], m[half:]), rest)
+        assert np.array_equal(other.covariance, original.covariance)
+        assert other.last_report["nis"] == original.last_report["nis"]
+    # An uninitialised filter round-trips too, and a damaged state is refused.
+    fresh = pickle.loads(pickle.dumps(liefuse.AttitudeFilter()))
+    assert not fresh.initialized
+    state = original.__getstate__()
+    covariance = state["state"]["covariance"]
+    state["state"]["covariance"] = [float("nan")] * len(covariance)
+    with pytest.raises(ValueError):
+        liefuse.AttitudeFilter().__setstate__(state)
