@@ -96,18 +96,28 @@ print(f"firmware f32 vs host f64: {angle:.5f} deg")
 sys.exit(0 if angle < 0.1 else 1)
 PY
 
-step "Python wheel: build with maturin (pip install ./python), clippy, pytest"
+step "Python wheel: built by maturin for the stable ABI (abi3), installed into a fresh virtual environment, pytest there"
 cargo clippy -p liefuse-python -- -D warnings
 export PIP_ROOT_USER_ACTION=ignore PIP_DISABLE_PIP_VERSION_CHECK=1
-# OpenCV (headless) is the peer of the AX = YB tests (calibrateRobotWorldHandEye).
-python3 -m pip install --quiet "numpy>=1.21" "pytest>=7" "opencv-python-headless>=4.8"
-python3 -m pip install --quiet --force-reinstall --no-deps ./python
-python3 -c "import liefuse; print('liefuse', liefuse.__version__, 'installed from', liefuse.__file__)"
-python3 -m pytest -q -p no:cacheprovider --import-mode=importlib python/tests
-# The hand-written stubs against the compiled module (mypy's stubtest, as pydantic-core does).
-python3 -m pip install --quiet "mypy==2.4.1"
-allowlist="$(pwd)/python/stubtest-allowlist.txt"
-(cd "$(mktemp -d)" && python3 -m mypy.stubtest liefuse._liefuse --allowlist "$allowlist")
+wheel_dir=$(mktemp -d)
+python3 -m pip wheel --quiet --no-deps -w "$wheel_dir" ./python
+wheel=$(ls "$wheel_dir"/liefuse-*.whl)
+echo "built $(basename "$wheel")"
+case "$(basename "$wheel")" in *-abi3-*) ;; *) echo "the wheel is not tagged for the stable ABI (abi3)"; exit 1 ;; esac
+venv=$(mktemp -d)/venv
+python3 -m venv "$venv"
+# OpenCV (headless) is the peer of the AX = YB tests (calibrateRobotWorldHandEye); mypy checks the stubs.
+"$venv/bin/python" -m pip install --quiet "$wheel" "pytest>=7" "opencv-python-headless>=4.8" "mypy==2.4.1"
+repo=$(pwd)
+allowlist="$repo/python/stubtest-allowlist.txt"
+# Outside the source tree, so that `import liefuse` can only find the installed wheel.
+(
+  cd "$(mktemp -d)"
+  "$venv/bin/python" -c "import liefuse, sys; print('liefuse', liefuse.__version__, 'from', liefuse.__file__); sys.exit(0 if liefuse.__file__.startswith('$venv') else 1)"
+  "$venv/bin/python" -m pytest -q -p no:cacheprovider --import-mode=importlib "$repo/python/tests"
+  # The hand-written stubs against the compiled module (mypy's stubtest, as pydantic-core does).
+  "$venv/bin/python" -m mypy.stubtest liefuse._liefuse --allowlist "$allowlist"
+)
 
 step "MCAP replay: README's main command, and its output read by the independent ROS 2 decoder (mcap-ros2-support)"
 python3 -m pip install --quiet "mcap>=1.2" "mcap-ros2-support>=0.5"
