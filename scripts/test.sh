@@ -30,8 +30,8 @@ cargo clippy --no-default-features --features serde --target thumbv7em-none-eabi
 step "tests (unit, integration, property, doc)"
 cargo test --features std,glam,mcap
 
-step "slow and ../shared tests (ignored in the quick run): the MSCKF Monte-Carlo NEES, OpenVINS's simulator files"
-cargo test --features std,glam,mcap --test msckf_filter --test vio_sim -- --ignored
+step "the slow test, ignored in the quick run: the MSCKF Monte-Carlo NEES"
+cargo test --features std,glam,mcap --test msckf_filter -- --ignored
 
 step "documentation builds without warnings (broken links, missing docs)"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --features std,glam,mcap

@@ -12,11 +12,6 @@ use liefuse::vio::files::{self, Dataset};
 use liefuse::vio::sim::{simulate, SimConfig};
 use liefuse::vio::spline::{read_trajectory, PoseSpline};
 
-/// `../shared/data` (only the ignored test that reads OpenVINS's whole run needs it).
-fn shared() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data")
-}
-
 /// The test data in the repository (`tests/data`, attribution in its README).
 fn data() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data")
@@ -260,7 +255,7 @@ fn readers_reject_anything_else_with_the_line() {
     assert!(e.to_string().contains(":4: t_s = 1.5 is earlier"), "{e}");
     let e = files::read_features(&write(&dir, "g.csv", "t_s,feature_id,u,v\n1,-4,10,10\n")).unwrap_err();
     assert!(e.to_string().contains("not a non-negative integer"), "{e}");
-    let good = std::fs::read_to_string(data().join("openvins_udel_gore_camera.yaml")).unwrap();
+    let good = std::fs::read_to_string(data().join("openvins_udel_gore_excerpt/camera.yaml")).unwrap();
     assert!(files::read_camera(&write(&dir, "ok.yaml", &good)).is_ok());
     let bad = good.replace("T_imu_cam: [0.01486554298204861", "T_imu_cam: [0.5");
     let e = files::read_camera(&write(&dir, "h.yaml", &bad)).unwrap_err();
@@ -275,19 +270,12 @@ fn readers_reject_anything_else_with_the_line() {
 }
 
 #[test]
-#[ignore = "reads OpenVINS's whole simulator run in ../shared/data (the test command runs it)"]
 fn openvins_files_are_read_as_written() {
-    // The run of OpenVINS's simulator in ../shared/data/openvins-sim, decompressed with gzip.
-    let src = shared().join("openvins-sim/udel_gore_s1");
-    let dir = temp_dir("openvins");
-    for name in ["imu.csv", "features.csv", "groundtruth.csv"] {
-        let out = std::process::Command::new("gzip").arg("-dc").arg(src.join(format!("{name}.gz"))).output().unwrap();
-        assert!(out.status.success());
-        std::fs::write(dir.join(name), out.stdout).unwrap();
-    }
-    std::fs::copy(src.join("camera.yaml"), dir.join("camera.yaml")).unwrap();
-    let d = Dataset::read(&dir).unwrap();
-    assert_eq!(d.frames.len(), 1702, "camera updates of openvins_summary.txt");
+    // The first 2 s of the run of OpenVINS's simulator (tests/data/openvins_udel_gore_excerpt, cut from
+    // ../shared/data/openvins-sim/udel_gore_s1 as it was written): 10 Hz images, 400 Hz IMU.
+    let d = Dataset::read(&data().join("openvins_udel_gore_excerpt")).unwrap();
+    assert_eq!(d.frames.len(), 20, "2 s of 10 Hz images");
+    assert_eq!(d.imu.len(), 800, "2 s at 400 Hz");
     assert_eq!((d.camera.image_width, d.camera.image_height), (752, 480));
     assert_eq!(d.camera.camera.fx, 458.654);
     let sim = SimConfig::default();
