@@ -70,15 +70,22 @@ fn a_restored_state_continues_exactly() {
     on_a_large_stack(restored_state_continues);
 }
 
+/// `seconds` of simulated V1_01 (seeded) with an estimator fed its first half: the data, the settings, the
+/// estimator, its next IMU sample and the first frame of the second half.
+fn half_way(seconds: f64, seed: u64) -> (Dataset, VioConfig<f64>, Box<SmallVio>, usize, usize) {
+    let d = dataset(seconds, seed);
+    let (config, start, k) = setup(&d);
+    let mut a: Box<SmallVio> = Box::new(Vio::new(config, &start).unwrap());
+    let mut next = k;
+    let half = d.frames.len() / 2;
+    feed(&mut a, &d, 0..half, &mut next);
+    (d, config, a, next, half)
+}
+
 fn restored_state_continues() {
     // VQF's test_setState for the MSCKF: split a run in two, read the state in the middle, build a new estimator
     // from it, and both halves continue bit for bit alike (window, tracks, IMU buffer, standstill memory).
-    let d = dataset(8.0, 5);
-    let (config, start, k) = setup(&d);
-    let mut a: Box<SmallVio> = Box::new(Vio::new(config, &start).unwrap());
-    let mut next_a = k;
-    let half = d.frames.len() / 2;
-    feed(&mut a, &d, 0..half, &mut next_a);
+    let (d, config, mut a, mut next_a, half) = half_way(8.0, 5);
     let mut b: Box<SmallVio> = Box::new(Vio::with_state(config, &a.state()).unwrap());
     let mut next_b = next_a;
     assert!(b.state() == a.state(), "the restored state differs");
@@ -106,12 +113,7 @@ fn a_state_survives_serialization_and_continues_exactly() {
 fn state_through_json() {
     // The state through serde (JSON here; any format): written mid-run, read back, and the estimator built from it
     // continues bit for bit as the original (f64 values round-trip exactly through serde_json).
-    let d = dataset(5.0, 4);
-    let (config, start, k) = setup(&d);
-    let mut a: Box<SmallVio> = Box::new(Vio::new(config, &start).unwrap());
-    let mut next_a = k;
-    let half = d.frames.len() / 2;
-    feed(&mut a, &d, 0..half, &mut next_a);
+    let (d, config, mut a, mut next_a, half) = half_way(5.0, 4);
     let json = serde_json::to_string(&a.state()).unwrap();
     let state: liefuse::msckf::vio::VioState<f64, 8, 70, 256> = serde_json::from_str(&json).unwrap();
     assert!(state == a.state(), "the state read back differs");

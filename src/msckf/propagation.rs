@@ -168,10 +168,12 @@ pub fn process_noise<T: Real>(phi: &Matrix15<T>, noise: &ImuNoise<T>, dt: T) -> 
 /// Applies an error-state correction `[δθ, δp, δv, δb_g, δb_a]` to the IMU state (Eq. (6.97)): `R ← Exp(δθ)·R`,
 /// the rest additive.
 pub fn correct<T: Real>(state: &mut ImuState<T>, dx: &SMatrix<T, 15, 1>) {
-    let part = |i: usize| Vector3::new(dx[i], dx[i + 1], dx[i + 2]);
-    state.world_from_body = UnitQuaternion::new_normalize((so3::exp(&part(0)) * state.world_from_body).into_inner());
-    state.pos_world_m += part(3);
-    state.vel_world_mps += part(6);
-    state.gyro_bias_rps += part(9);
-    state.accel_bias_mps2 += part(12);
+    use super::layout::{ACCEL_BIAS, GYRO_BIAS, POS, THETA, VEL};
+    let part = |r: core::ops::Range<usize>| Vector3::new(dx[r.start], dx[r.start + 1], dx[r.start + 2]);
+    let rotated = so3::exp(&part(THETA)) * state.world_from_body;
+    state.world_from_body = UnitQuaternion::new_normalize(rotated.into_inner());
+    state.pos_world_m += part(POS);
+    state.vel_world_mps += part(VEL);
+    state.gyro_bias_rps += part(GYRO_BIAS);
+    state.accel_bias_mps2 += part(ACCEL_BIAS);
 }

@@ -4,8 +4,8 @@
 
 use nalgebra::{Isometry3, SMatrix, UnitQuaternion, Vector3};
 
-use super::layout::{Layout, ACCEL_BIAS, GYRO_BIAS, POS, THETA, VEL};
-use super::propagation::{FirstEstimate, ImuState};
+use super::layout::{Layout, ACCEL_BIAS, GYRO_BIAS, IMU, IMU_DIM, POS, THETA, VEL};
+use super::propagation::{correct, FirstEstimate, ImuState};
 use crate::imu::ImuSample;
 use crate::lie::so3;
 use crate::Real;
@@ -55,12 +55,7 @@ impl<T: Real, const N: usize> Estimate<T, N> {
     /// Box-plus, `x ← x ⊞ δx` (Shelley 2014 Eq. (6.97)): rotations `R ← Exp(δθ)·R` (world-frame error, crate
     /// conventions), the rest additive; `dx` in the layout's order, for the first `n_clones` clones.
     pub fn plus(&mut self, layout: &Layout, n_clones: usize, dx: &[T]) {
-        let imu = &mut self.imu;
-        imu.world_from_body = rotate(&imu.world_from_body, &v3(dx, THETA.start));
-        imu.pos_world_m += v3(dx, POS.start);
-        imu.vel_world_mps += v3(dx, VEL.start);
-        imu.gyro_bias_rps += v3(dx, GYRO_BIAS.start);
-        imu.accel_bias_mps2 += v3(dx, ACCEL_BIAS.start);
+        correct(&mut self.imu, &SMatrix::<T, IMU_DIM, 1>::from_column_slice(&dx[IMU]));
         if let Some(r) = &layout.extrinsic_rotation {
             self.imu_from_cam.rotation = rotate(&self.imu_from_cam.rotation, &v3(dx, r.start));
         }

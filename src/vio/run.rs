@@ -236,7 +236,6 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
 fn run_here(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunError> {
     let gt = dataset.groundtruth.as_ref().ok_or(RunError::NoGroundTruth)?;
     let config = options.vio_config(dataset);
-    config.validate(MAX_CLONES).map_err(RunError::Config)?;
     let imu = &dataset.imu;
     let t0 = gt[0].t_ns.max(imu[0].t_ns);
     let mut next = imu.partition_point(|r| r.t_ns < t0);
@@ -271,14 +270,7 @@ fn run_here(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErr
                 *d = n * std;
             }
         }
-        let mut mean = crate::msckf::state::Estimate::<f64, 1> {
-            imu: initial,
-            imu_from_cam: Isometry3::identity(),
-            time_offset_s: 0.0,
-            clones: [None],
-        };
-        mean.plus(&crate::msckf::layout::Layout::new(false, false), 0, &dx);
-        initial = mean.imu;
+        crate::msckf::propagation::correct(&mut initial, &nalgebra::SMatrix::<f64, IMU_DIM, 1>::from_column_slice(&dx));
     }
     let cam = &dataset.camera;
     let start = VioStart { imu: initial, imu_from_cam: cam.imu_from_cam, time_offset_s: cam.time_offset_s };

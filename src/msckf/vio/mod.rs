@@ -53,10 +53,9 @@ mod types;
 
 pub use config::{VioConfig, VioError, VioStart, ZeroVelocityConfig};
 pub use standstill::detect_standstill;
-use standstill::mean_and_std;
 pub use types::{FeatureObservation, Frame, FrameReport, PolicyState, Standstill, Track, VioState};
 
-use nalgebra::{Isometry3, Vector2, Vector3};
+use nalgebra::{Isometry3, Vector3};
 
 use super::filter::{Input, Msckf, MsckfError, TrackObservation, UpdateStats};
 use super::layout::Capacity;
@@ -74,6 +73,8 @@ pub struct Vio<T: Real, const N: usize, const D: usize, const M: usize> {
     config: VioConfig<T>,
     msckf: Msckf<T, N, D>,
     policy: PolicyState<T, N, M>,
+    /// [`VioConfig::max_imu_interval_s`] in ns (derived once).
+    max_imu_interval_ns: i64,
 }
 
 impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
@@ -89,19 +90,9 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
             start.imu,
             &config.initial_std,
         )?;
-        let empty_obs = TrackObservation { clone_id: 0, uv_px: Vector2::zeros() };
-        let policy = PolicyState {
-            tracks: [Track { feature_id: 0, closed: false, len: 0, observations: [empty_obs; N] }; M],
-            n_tracks: 0,
-            previous: [FeatureObservation { feature_id: 0, uv_px: Vector2::zeros() }; M],
-            n_previous: 0,
-            imu: [ImuSample { t_ns: 0, gyr_body_rps: Vector3::zeros(), acc_body_mps2: Vector3::zeros() }; IMU_BUFFER],
-            n_imu: 0,
-            imu_applied: 0,
-            next_clone_id: 0,
-            propagated_to_ns: None,
-        };
-        Ok(Vio { config, msckf, policy })
+        let seconds = nalgebra::try_convert::<T, f64>(config.max_imu_interval_s).unwrap_or(0.0);
+        let max_imu_interval_ns = ns_from_s(seconds).unwrap_or(0);
+        Ok(Vio { config, msckf, policy: PolicyState::default(), max_imu_interval_ns })
     }
 
     /// An estimator that continues from `state` (read with [`Vio::state`]).
@@ -193,8 +184,7 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
         if sample.acc_body_mps2.iter().any(|v| v.abs() > c.max_acc_mps2) {
             return Err(VioError::Saturated(Input::Accelerometer));
         }
-        let interval_ns = ns_from_s(nalgebra::try_convert::<T, f64>(c.max_imu_interval_s).unwrap_or(0.0)).unwrap_or(0);
-        if sample.t_ns.saturating_sub(previous_ns) > interval_ns {
+        if sample.t_ns.saturating_sub(previous_ns) > self.max_imu_interval_ns {
             return Err(VioError::ImuGap { previous_ns, t_ns: sample.t_ns });
         }
         if self.policy.n_imu == IMU_BUFFER {
@@ -222,18 +212,19 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
             self.check_time(t_img_ns)?;
         }
         let mut report = FrameReport { t_img_ns, ..FrameReport::default() };
-        report.standstill = self.standstill(frame);
+        let still = self.standstill(frame, t_img_ns);
         self.propagate_to(t_img_ns)?;
         self.policy.propagated_to_ns = None;
-        if report.standstill == Standstill::Applied {
-            let zv = self.config.zero_velocity.unwrap_or_default();
-            let gyro = self.standstill_gyro(&zv);
-            report.standstill = match self.msckf.zero_velocity_update(zv.velocity_std_mps, gyro) {
+        report.standstill = match (self.config.zero_velocity, still) {
+            (None, _) => Standstill::NotTested,
+            (Some(_), None) if self.policy.n_previous == 0 => Standstill::NotTested,
+            (Some(_), None) => Standstill::Moving,
+            (Some(zv), Some(gyro)) => match self.msckf.zero_velocity_update(zv.velocity_std_mps, Some(gyro)) {
                 Ok(true) => Standstill::Applied,
                 Ok(false) | Err(MsckfError::Numerical) => Standstill::Refused,
                 Err(e) => return Err(VioError::Filter(e)),
-            };
-        }
+            },
+        };
         self.keep_pixels(frame);
         // The image's clone first, then one stacked update, then the oldest clone out (as OpenVINS orders it, so
         // that a window of 11 clones updates over 12 poses and a track's newest pixel is used).
@@ -332,33 +323,21 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
         &p.imu[..(after + 1).min(p.n_imu)]
     }
 
-    /// The standstill detector (see [`ZeroVelocityConfig`]); `Applied` here means "detected".
-    fn standstill(&self, frame: &Frame<'_, T>) -> Standstill {
-        let Some(zv) = self.config.zero_velocity else { return Standstill::NotTested };
+    /// The standstill detector (see [`ZeroVelocityConfig`]) over the IMU samples of the test (the front of the
+    /// buffer through the first sample after the image: the last one before the previous image on), and for a
+    /// standstill its gyro-bias measurement: the mean reading and its σ (`σ_g²/T` and the residual rate).
+    fn standstill(&self, frame: &Frame<'_, T>, t_img_ns: i64) -> Option<(Vector3<T>, T)> {
+        let zv = self.config.zero_velocity?;
         if self.policy.n_previous == 0 {
-            return Standstill::NotTested;
-        }
-        let previous = &self.policy.previous[..self.policy.n_previous];
-        let imu = self.standstill_samples(self.image_time_ns(frame.t_cam_ns));
-        let m = &self.config.msckf;
-        match detect_standstill::<T, M>(previous, frame.observations, imu, m.pixel_noise_px, &m.imu_noise, &zv) {
-            Some(_) => Standstill::Applied,
-            None => Standstill::Moving,
-        }
-    }
-
-    /// The standstill's gyro-bias measurement: the mean reading and its σ (`σ_g²/T` and the residual rate), over
-    /// the samples of the test (taken before the propagation consumed them: the front of the buffer up to the
-    /// first sample after the image).
-    fn standstill_gyro(&self, zv: &ZeroVelocityConfig<T>) -> Option<(Vector3<T>, T)> {
-        let t_img_ns = self.msckf.imu_state().t_ns;
-        let imu = self.standstill_samples(t_img_ns);
-        if imu.len() < 2 {
             return None;
         }
-        let (mean, _) = mean_and_std(imu, |s| s.gyr_body_rps);
+        let previous = &self.policy.previous[..self.policy.n_previous];
+        let imu = self.standstill_samples(t_img_ns);
+        let m = &self.config.msckf;
+        let mean = detect_standstill::<T, M>(previous, frame.observations, imu, m.pixel_noise_px, &m.imu_noise, &zv)?;
+        // (The detector needs at least two samples spanning a positive time.)
         let span: T = duration_s(imu[0].t_ns, imu[imu.len() - 1].t_ns);
-        let g = self.config.msckf.imu_noise.gyro_noise_density;
+        let g = m.imu_noise.gyro_noise_density;
         Some((mean, (g * g / span + zv.rate_std_rps * zv.rate_std_rps).sqrt()))
     }
 

@@ -50,10 +50,7 @@ pub fn detect_standstill<T: Real, const M: usize>(
 }
 
 /// Mean and per-axis sample standard deviation of one reading over samples (at least 2).
-pub(super) fn mean_and_std<T: Real>(
-    imu: &[ImuSample<T>],
-    f: fn(&ImuSample<T>) -> Vector3<T>,
-) -> (Vector3<T>, Vector3<T>) {
+fn mean_and_std<T: Real>(imu: &[ImuSample<T>], f: fn(&ImuSample<T>) -> Vector3<T>) -> (Vector3<T>, Vector3<T>) {
     let n = c::<T>(imu.len() as f64);
     let mean = imu.iter().map(f).fold(Vector3::zeros(), |a, v| a + v) / n;
     let var = imu.iter().map(|s| (f(s) - mean).map(|x| x * x)).fold(Vector3::zeros(), |a, v| a + v) / (n - T::one());

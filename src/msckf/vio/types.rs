@@ -131,6 +131,23 @@ pub struct PolicyState<T: Real, const N: usize, const M: usize> {
     pub propagated_to_ns: Option<i64>,
 }
 
+impl<T: Real, const N: usize, const M: usize> Default for PolicyState<T, N, M> {
+    /// No tracks, no previous image, an empty IMU buffer.
+    fn default() -> Self {
+        PolicyState {
+            tracks: [Track::default(); M],
+            n_tracks: 0,
+            previous: [FeatureObservation::default(); M],
+            n_previous: 0,
+            imu: [ImuSample::default(); IMU_BUFFER],
+            n_imu: 0,
+            imu_applied: 0,
+            next_clone_id: 0,
+            propagated_to_ns: None,
+        }
+    }
+}
+
 impl<T: Real, const N: usize, const M: usize> PolicyState<T, N, M> {
     /// Checks what the window policy relies on, for a state that comes from outside: counts within the
     /// capacities, live tracks of 1..=N observations of clones older than `next_clone_id`, the previous image's
