@@ -40,9 +40,10 @@ fn poses(path: &Path) -> Vec<[f64; 4]> {
     out
 }
 
-/// The library API on the samples the generator wrote: stamps rounded to ns as it did, the magnetometer in tesla,
-/// and the replay's pairing (each IMU message takes the magnetometer message before it).
-fn library_orientations(seconds: f64) -> Vec<[f64; 4]> {
+/// The library API on the samples the generator wrote: stamps rounded to ns as it did, the magnetometer in tesla.
+/// The generator writes each magnetometer message after the IMU message of the same stamp: the replay's reorder
+/// window pairs them (`lag` 0); in strict mode, in file order, each IMU message takes the field before it (`lag` 1).
+fn library_orientations(seconds: f64, lag: usize) -> Vec<[f64; 4]> {
     let text = fs::read_to_string(data("broad_06_fast_rotation_excerpt.csv")).unwrap();
     let rows: Vec<Vec<f64>> = text
         .lines()
@@ -56,8 +57,8 @@ fn library_orientations(seconds: f64) -> Vec<[f64; 4]> {
     let mut out = Vec::new();
     for (k, v) in rows.iter().enumerate() {
         let t_ns = (t0 + (v[0] * 1e9).round() as u64) as i64;
-        let mag = (k > 0).then(|| {
-            let m = &rows[k - 1];
+        let mag = (k >= lag).then(|| {
+            let m = &rows[k - lag];
             Vector3::new(m[7] * 1e-6, m[8] * 1e-6, m[9] * 1e-6)
         });
         let s = ImuSample {
@@ -73,11 +74,17 @@ fn library_orientations(seconds: f64) -> Vec<[f64; 4]> {
 
 #[test]
 fn replayed_orientations_equal_the_library_api_for_cdr_and_json() {
-    let expected = library_orientations(20.0);
-    for (input, name) in [("broad_06_excerpt_ros2.mcap", "cdr.mcap"), ("broad_06_excerpt_json.mcap", "json.mcap")] {
+    for (input, name, strict) in [
+        ("broad_06_excerpt_ros2.mcap", "cdr.mcap", false),
+        ("broad_06_excerpt_json.mcap", "json.mcap", false),
+        ("broad_06_excerpt_ros2.mcap", "cdr_strict.mcap", true),
+    ] {
+        let expected = library_orientations(20.0, usize::from(strict));
         let out = temp(name);
-        let summary = replay(&data(input), &out, &ReplayOptions::default(), |_| {}).unwrap();
+        let summary = replay(&data(input), &out, &ReplayOptions { strict, ..Default::default() }, |_| {}).unwrap();
         assert!(summary.failure.is_none(), "{input}: {:?}", summary.failure);
+        assert!(summary.skipped.is_empty(), "{:?}", summary.skipped);
+        assert_eq!(summary.mag_used, summary.imu_messages - u64::from(strict), "every field paired");
         assert_eq!(summary.imu_messages as usize, expected.len());
         assert_eq!(summary.header_stamps, summary.imu_messages, "stamps come from the headers");
         let got = poses(&out);
@@ -146,9 +153,14 @@ fn wrong_schemas_and_missing_topics_are_clear_errors() {
 }
 
 #[test]
-fn time_going_backwards_stops_the_replay_with_the_estimates_before_it() {
+fn time_going_backwards_is_reordered_or_in_strict_mode_stops_the_replay_with_the_estimates_before_it() {
+    // Two IMU stamps exchanged (3.5 ms apart): the reorder window puts them back in order.
     let out = temp("order_out.mcap");
     let s = replay(&data("imu_out_of_order.mcap"), &out, &ReplayOptions::default(), |_| {}).unwrap();
+    assert!(s.failure.is_none() && s.skipped.is_empty(), "{:?} {:?}", s.failure, s.skipped);
+    assert_eq!(poses(&out).len(), 600);
+    let strict = ReplayOptions { strict: true, ..Default::default() };
+    let s = replay(&data("imu_out_of_order.mcap"), &out, &strict, |_| {}).unwrap();
     match s.failure {
         Some(ReplayError::TimeNotIncreasing { index, previous_ns, stamp_ns }) => {
             assert_eq!(index, 401);
@@ -185,7 +197,7 @@ fn write_log(path: &Path, tamper: impl Fn(u64, &mut u64, &mut f64)) {
 }
 
 #[test]
-fn non_finite_values_stop_the_replay_with_the_estimates_before_it() {
+fn non_finite_values_are_skipped_or_in_strict_mode_stop_the_replay_with_the_estimates_before_it() {
     let input = temp("nan_in.mcap");
     write_log(&input, |k, _, z| {
         if k == 50 {
@@ -194,12 +206,18 @@ fn non_finite_values_stop_the_replay_with_the_estimates_before_it() {
     });
     let out = temp("nan_out.mcap");
     let s = replay(&input, &out, &ReplayOptions::default(), |_| {}).unwrap();
+    assert!(s.failure.is_none(), "{:?}", s.failure);
+    assert_eq!(s.skipped.get("accelerometer reading not finite"), Some(&1), "{:?}", s.skipped);
+    assert!(matches!(s.skip_examples[..], [ReplayError::Filter { index: 50, .. }]), "{:?}", s.skip_examples);
+    assert_eq!(poses(&out).len(), 99);
+    let strict = ReplayOptions { strict: true, ..Default::default() };
+    let s = replay(&input, &out, &strict, |_| {}).unwrap();
     assert!(matches!(s.failure, Some(ReplayError::Filter { index: 50, .. })), "{:?}", s.failure);
     assert_eq!(poses(&out).len(), 50);
 }
 
 #[test]
-fn a_duplicate_stamp_stops_the_replay_with_the_estimates_before_it() {
+fn a_duplicate_stamp_is_skipped_or_in_strict_mode_stops_the_replay_with_the_estimates_before_it() {
     let input = temp("dup_in.mcap");
     write_log(&input, |k, t, _| {
         if k == 30 {
@@ -208,6 +226,11 @@ fn a_duplicate_stamp_stops_the_replay_with_the_estimates_before_it() {
     });
     let out = temp("dup_out.mcap");
     let s = replay(&input, &out, &ReplayOptions::default(), |_| {}).unwrap();
+    assert!(s.failure.is_none(), "{:?}", s.failure);
+    assert_eq!(s.skipped.get("duplicate IMU stamp"), Some(&1), "{:?}", s.skipped);
+    assert_eq!(poses(&out).len(), 99);
+    let strict = ReplayOptions { strict: true, ..Default::default() };
+    let s = replay(&input, &out, &strict, |_| {}).unwrap();
     match s.failure {
         Some(ReplayError::TimeNotIncreasing { index: 30, previous_ns, stamp_ns }) => assert_eq!(previous_ns, stamp_ns),
         other => panic!("{other:?}"),
@@ -226,8 +249,13 @@ fn the_command_line_tool_reports_and_exits_with_the_right_codes() {
     let stdout = String::from_utf8_lossy(&ok.stdout);
     assert!(ok.status.success(), "{stdout}{}", String::from_utf8_lossy(&ok.stderr));
     assert!(stdout.contains("5715 IMU on /imu") && stdout.contains("wrote 5715 estimates"), "{stdout}");
-    let damaged = Command::new(exe)
+    let reordered = Command::new(exe)
         .args(["replay", data("imu_out_of_order.mcap").to_str().unwrap(), "-o", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(reordered.status.code(), Some(0), "{}", String::from_utf8_lossy(&reordered.stderr));
+    let damaged = Command::new(exe)
+        .args(["replay", data("imu_out_of_order.mcap").to_str().unwrap(), "-o", out.to_str().unwrap(), "--strict"])
         .output()
         .unwrap();
     assert_eq!(damaged.status.code(), Some(1));

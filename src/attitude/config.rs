@@ -50,6 +50,60 @@ impl<T: Real> Default for RestDetection<T> {
     }
 }
 
+/// Sensor-fault handling (beyond the thesis): clipped and stuck sensors, and the reset of a filter whose innovations
+/// stay inconsistent. Every detection is reported in [`UpdateReport`](super::UpdateReport).
+///
+/// - **Clipped gyro axis**: a reading at the known range (`gyro_range_rps`), or pinned, bit for bit, at a value of at
+///   least `pinned_min_rate_rps` for `pinned_samples` samples in a row. The true rate on that axis is unknown (at
+///   least the reading): the orientation variance about that axis grows by `ω_i²·h·τ` per sample (τ = 1 s, a rate
+///   error as large as the reading, correlated over a second), so gravity and the field take over, and the
+///   accelerometer low-pass, whose strapdown frame the clipped rate corrupts, restarts.
+/// - **Stuck sensor**: all three axes bit-identical for `stuck_time_s` while the other sensor shows that the body
+///   turns. A stuck gyro (the accelerometer direction moved by more than 0.1 rad since it froze) is handled like
+///   three clipped axes; a stuck accelerometer (the gyro turns the body about a horizontal axis faster than 0.1 rad/s)
+///   is not used ([`VectorUse::RejectedStuck`](super::VectorUse::RejectedStuck)): the gyro holds the orientation.
+/// - **Reset**: when every update for `reset_after_s` has a normalised innovation squared above `reset_nis` (far
+///   outside the χ² band, as after a long clipping), the orientation is set again from the measurement (tilt from
+///   gravity, heading kept, or the full Wahba solution with a field), its covariance to the initial one, and the
+///   report says `reset` (as PX4's EKF2 resets its yaw on inconsistent innovations).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(default, deny_unknown_fields, bound(deserialize = "T: Real + serde::Deserialize<'de>"))
+)]
+pub struct FaultDetection<T> {
+    /// The gyro's measurement range, rad/s, when known: a reading of at least 99.9% of it is clipped. `None`:
+    /// clipping is detected as a pinned reading only. Default `None`.
+    pub gyro_range_rps: Option<T>,
+    /// Samples in a row with a bit-identical reading on an axis that mark it clipped. Default 3.
+    pub pinned_samples: u32,
+    /// The smallest rate, rad/s, that a pinned reading must have to be taken as clipping (a gyro at rest may repeat
+    /// a small reading at coarse resolution). Default 2.0.
+    pub pinned_min_rate_rps: T,
+    /// How long all three axes must stay bit-identical, while the other sensor shows motion, to call a sensor
+    /// stuck, s. Default 0.5.
+    pub stuck_time_s: T,
+    /// The normalised innovation squared above which an update counts as inconsistent. Default 25 (a probability
+    /// below 10⁻⁵ for 2 and 3 degrees of freedom).
+    pub reset_nis: T,
+    /// How long updates must stay inconsistent before the orientation is reset, s. Default 1.0.
+    pub reset_after_s: T,
+}
+
+impl<T: Real> Default for FaultDetection<T> {
+    fn default() -> Self {
+        Self {
+            gyro_range_rps: None,
+            pinned_samples: 3,
+            pinned_min_rate_rps: c(2.0),
+            stuck_time_s: c(0.5),
+            reset_nis: c(25.0),
+            reset_after_s: c(1.0),
+        }
+    }
+}
+
 /// Tuning of [`AttitudeFilter`](super::AttitudeFilter).
 ///
 /// Noise is given as continuous densities so that one tuning serves any sample rate: with a sample interval `h`,
@@ -133,6 +187,15 @@ pub struct AttitudeConfig<T> {
     /// update's noise stands for the time it gathered, so the tuning does not change. The thesis ran its filter
     /// at 60 Hz. `None`: every sample. Default `Some(60.0)`.
     pub update_rate_hz: Option<T>,
+    /// The largest plausible gyro reading, rad/s: a larger one is an error
+    /// ([`AttitudeError::OutOfRange`](super::AttitudeError::OutOfRange)), not a rate (it is garbage, or beyond any
+    /// MEMS gyro's range). Default 70 (4000°/s).
+    pub max_gyro_rps: T,
+    /// The largest plausible accelerometer reading, m/s²: a larger one is an error. Default 400 (about 40 g).
+    pub max_acc_mps2: T,
+    /// Clipped and stuck sensors and the reset on inconsistent innovations. `None`: off, as in the thesis.
+    /// Default on ([`FaultDetection::default`]).
+    pub faults: Option<FaultDetection<T>>,
 }
 
 impl<T: Real> Default for AttitudeConfig<T> {
@@ -160,6 +223,9 @@ impl<T: Real> Default for AttitudeConfig<T> {
             rest_detection: Some(RestDetection::default()),
             gyro_scale_noise: Some(c(0.01)),
             update_rate_hz: Some(c(60.0)),
+            max_gyro_rps: c(70.0),
+            max_acc_mps2: c(400.0),
+            faults: Some(FaultDetection::default()),
         }
     }
 }
@@ -210,6 +276,18 @@ impl<T: Real> AttitudeConfig<T> {
             positive(r.lowpass_time_s, "rest_detection.lowpass_time_s")?;
             positive(r.bias_noise_density, "rest_detection.bias_noise_density")?;
         }
+        positive(self.max_gyro_rps, "max_gyro_rps")?;
+        positive(self.max_acc_mps2, "max_acc_mps2")?;
+        if let Some(f) = &self.faults {
+            optional_positive(f.gyro_range_rps, "faults.gyro_range_rps")?;
+            if f.pinned_samples < 2 {
+                return Err(ConfigError { field: "faults.pinned_samples", requirement: "at least 2" });
+            }
+            positive(f.pinned_min_rate_rps, "faults.pinned_min_rate_rps")?;
+            positive(f.stuck_time_s, "faults.stuck_time_s")?;
+            positive(f.reset_nis, "faults.reset_nis")?;
+            positive(f.reset_after_s, "faults.reset_after_s")?;
+        }
         Ok(())
     }
 
@@ -224,6 +302,7 @@ impl<T: Real> AttitudeConfig<T> {
             rest_detection: None,
             gyro_scale_noise: None,
             update_rate_hz: None,
+            faults: None,
             ..Self::default()
         }
     }

@@ -123,6 +123,8 @@ pub struct Preintegration<T: Real> {
     pub mag_sum_strap: Vector3<T>,
     /// How many magnetometer samples the sum holds.
     pub mag_samples: u32,
+    /// Orientation variance added for clipped or stuck gyro axes ([`FaultDetection`](super::FaultDetection)), world frame, rad².
+    pub fault_cov_world: Matrix3<T>,
 }
 
 impl<T: Real> Preintegration<T> {
@@ -135,6 +137,7 @@ impl<T: Real> Preintegration<T> {
             rate_sq_dt: T::zero(),
             mag_sum_strap: Vector3::zeros(),
             mag_samples: 0,
+            fault_cov_world: Matrix3::zeros(),
         }
     }
 }
@@ -160,6 +163,45 @@ pub struct Auxiliary<T: Real> {
     pub rest_duration_s: T,
     /// A field that differs from the reference but agrees with itself, and for how long, s.
     pub mag_candidate: Option<(MagReference<T>, T)>,
+    /// The fault detectors' memory ([`FaultDetection`](super::FaultDetection)).
+    pub faults: FaultState<T>,
+}
+
+/// What the fault detectors ([`FaultDetection`](super::FaultDetection)) remember between samples.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct FaultState<T: Real> {
+    /// The previous gyro and accelerometer readings; `None` before the first sample.
+    pub previous: Option<(Vector3<T>, Vector3<T>)>,
+    /// Per gyro axis, how many samples in a row repeated the previous reading bit for bit.
+    pub gyro_repeats: [u32; 3],
+    /// How long all gyro axes have repeated, s, and the accelerometer direction when they froze.
+    pub gyro_frozen: (T, Vector3<T>),
+    /// How long all accelerometer axes have repeated, s.
+    pub acc_frozen_s: T,
+    /// How long the updates have been inconsistent (NIS above [`FaultDetection::reset_nis`]), s.
+    pub inconsistent_s: T,
+}
+
+impl<T: Real> Default for FaultState<T> {
+    fn default() -> Self {
+        Self {
+            previous: None,
+            gyro_repeats: [0; 3],
+            gyro_frozen: (T::zero(), Vector3::zeros()),
+            acc_frozen_s: T::zero(),
+            inconsistent_s: T::zero(),
+        }
+    }
+}
+
+/// The faults found in one sample ([`FaultDetection`](super::FaultDetection)).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(super) struct Faults {
+    /// Bit `i` set: gyro axis `i` is clipped (or the gyro is stuck: all three).
+    pub(super) clipped_axes: u8,
+    pub(super) gyro_stuck: bool,
+    pub(super) acc_stuck: bool,
 }
 
 impl<T: Real> Auxiliary<T> {
@@ -173,6 +215,7 @@ impl<T: Real> Auxiliary<T> {
             gyro_quiet: false,
             rest_duration_s: T::zero(),
             mag_candidate: None,
+            faults: FaultState::default(),
         }
     }
 }
@@ -203,6 +246,8 @@ pub enum AttitudeError {
     NonFinite(Input),
     /// A vector input has zero norm (or too small to normalise).
     ZeroNorm(Input),
+    /// A reading beyond the plausible range ([`AttitudeConfig::max_gyro_rps`], [`AttitudeConfig::max_acc_mps2`]).
+    OutOfRange(Input),
     /// Time did not advance: the sample at `t_ns` is not later than the time `previous_ns` it continues from (the
     /// estimate's, or for a measurement its previous measurement's; a measurement may also not precede the
     /// estimate).
@@ -244,6 +289,9 @@ impl fmt::Display for AttitudeError {
             Self::Config(e) => e.fmt(f),
             Self::NonFinite(i) => write!(f, "the {i} input is not finite (NaN or infinity)"),
             Self::ZeroNorm(i) => write!(f, "the {i} vector has zero norm and gives no direction"),
+            Self::OutOfRange(i) => {
+                write!(f, "the {i} reading is beyond its plausible range (max_gyro_rps, max_acc_mps2)")
+            }
             Self::NonPositiveTimeStep { previous_ns, t_ns } => {
                 write!(f, "time did not advance: sample at {t_ns} ns after {previous_ns} ns")
             }
@@ -287,6 +335,8 @@ pub enum VectorUse {
     NotUsable,
     /// Gathered for the next update ([`AttitudeConfig::update_rate_hz`]).
     Pending,
+    /// The accelerometer is stuck (bit-identical readings while the body turns; [`FaultDetection`](super::FaultDetection)).
+    RejectedStuck,
 }
 
 /// What one measurement update did: a value returned by every update (diagnostics, no logging in the core).
@@ -310,11 +360,32 @@ pub struct UpdateReport<T> {
     pub innovation: Vector3<T>,
     /// The normalised innovation squared `δᵀ·P_yy⁻¹·δ` (χ² with `dof` degrees of freedom when consistent).
     pub nis: T,
+    /// Bit `i` set: gyro axis `i` was clipped at this sample (all three for a stuck gyro; [`FaultDetection`](super::FaultDetection)).
+    pub gyro_clipped_axes: u8,
+    /// The gyro is stuck at this sample ([`FaultDetection`](super::FaultDetection)).
+    pub gyro_stuck: bool,
+    /// The orientation was reset from the measurement after inconsistent innovations ([`FaultDetection`](super::FaultDetection)).
+    pub reset: bool,
 }
 
 impl<T: Real> UpdateReport<T> {
+    /// The report with the faults of its sample.
+    pub(super) fn with_faults(self, faults: Faults) -> Self {
+        Self { gyro_clipped_axes: faults.clipped_axes, gyro_stuck: faults.gyro_stuck, ..self }
+    }
+
     pub(super) fn empty(acc: VectorUse, mag: VectorUse) -> Self {
-        Self { initialized: false, acc, mag, dof: 0, innovation: Vector3::zeros(), nis: T::zero() }
+        Self {
+            initialized: false,
+            acc,
+            mag,
+            dof: 0,
+            innovation: Vector3::zeros(),
+            nis: T::zero(),
+            gyro_clipped_axes: 0,
+            gyro_stuck: false,
+            reset: false,
+        }
     }
 }
 
@@ -505,9 +576,7 @@ impl<T: Real> AttitudeFilter<T> {
         mag_body: Option<&Vector3<T>>,
     ) -> Result<UpdateReport<T>, AttitudeError> {
         let Some(state) = self.state.as_ref() else {
-            if !sample.gyr_body_rps.iter().all(|x| x.is_finite()) {
-                return Err(AttitudeError::NonFinite(Input::Gyroscope));
-            }
+            self.check_sample(sample)?;
             return self.initialize(&sample.acc_body_mps2, mag_body, sample.t_ns);
         };
         let dt_s = self.interval_s(state.t_ns, sample.t_ns)?;
@@ -517,27 +586,36 @@ impl<T: Real> AttitudeFilter<T> {
         } else {
             self.interval_s(state.measurement_t_ns, sample.t_ns)?
         };
-        if !sample.gyr_body_rps.iter().all(|x| x.is_finite()) {
-            return Err(AttitudeError::NonFinite(Input::Gyroscope));
-        }
+        self.check_sample(sample)?;
         self.refresh_lowpass(measurement_dt_s);
         let state = self.state.as_ref().ok_or(AttitudeError::NotInitialized)?;
         let Some(rate) = self.config.update_rate_hz else {
             let mut next = *state;
             let bias = next.gyro_bias_rps;
+            let faults =
+                self.detect_faults(&mut next.aux, &mut next.pending, &state.world_from_body, &bias, sample, dt_s);
             self.propagate(&mut next, &self.factor, &Increment::Sample(&sample.gyr_body_rps, dt_s))?;
             self.advance_aux(&mut next.aux, &bias, &sample.gyr_body_rps, dt_s);
-            let report = self.correct(&mut next, &sample.acc_body_mps2, mag_body, measurement_dt_s)?;
+            let report =
+                self.correct(&mut next, &sample.acc_body_mps2, mag_body, measurement_dt_s, faults.acc_stuck)?;
             next.t_ns = sample.t_ns;
             next.measurement_t_ns = sample.t_ns;
             self.commit(next)?;
-            return Ok(report);
+            return Ok(report.with_faults(faults));
         };
         let acc = unit(&sample.acc_body_mps2, Input::Accelerometer)?;
         let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
         // Gather the sample into copies of the small parts of the state: gyro preintegration, strapdown frame,
         // low-passes, magnetometer sum.
         let (mut pending, mut aux) = (state.pending, state.aux);
+        let faults = self.detect_faults(
+            &mut aux,
+            &mut pending,
+            &state.current_world_from_body(),
+            &state.gyro_bias_rps,
+            sample,
+            dt_s,
+        );
         let u = (sample.gyr_body_rps - state.gyro_bias_rps) * dt_s;
         let e = so3::exp(&u);
         pending.d_delta_d_bias =
@@ -550,7 +628,8 @@ impl<T: Real> AttitudeFilter<T> {
             pending.mag_sum_strap += aux.strap_from_body * m;
             pending.mag_samples += 1;
         }
-        let gravity = self.preprocess(&mut aux, &sample.acc_body_mps2, acc, measurement_dt_s)?;
+        let mut gravity = self.preprocess(&mut aux, &sample.acc_body_mps2, acc, measurement_dt_s)?;
+        gravity.stuck = faults.acc_stuck;
         let finite = pending.delta.coords.iter().chain(pending.d_delta_d_bias.iter()).all(|x| x.is_finite())
             && aux.strap_from_body.coords.iter().all(|x| x.is_finite());
         if !finite {
@@ -567,7 +646,7 @@ impl<T: Real> AttitudeFilter<T> {
                 s.measurement_t_ns = sample.t_ns;
             }
             let mag_use = if mag.is_some() { VectorUse::Pending } else { VectorUse::Absent };
-            return Ok(UpdateReport::empty(VectorUse::Pending, mag_use));
+            return Ok(UpdateReport::empty(VectorUse::Pending, mag_use).with_faults(faults));
         }
         let mut next = AttitudeState { pending, aux, t_ns: sample.t_ns, measurement_t_ns: sample.t_ns, ..*state };
         let dt_update = next.pending.dt_s;
@@ -578,7 +657,7 @@ impl<T: Real> AttitudeFilter<T> {
         self.propagate(&mut next, &self.factor, &Increment::Preintegrated)?;
         let report = self.measure(&mut next, gravity, mag_mean, dt_update)?;
         self.commit(next)?;
-        Ok(report)
+        Ok(report.with_faults(faults))
     }
 
     /// A working copy of the state with the unscented time update run over the samples gathered by
@@ -599,9 +678,7 @@ impl<T: Real> AttitudeFilter<T> {
     pub fn predict(&mut self, gyr_body_rps: &Vector3<T>, t_ns: i64) -> Result<(), AttitudeError> {
         let state = self.state.as_ref().ok_or(AttitudeError::NotInitialized)?;
         let dt_s = self.interval_s(state.t_ns, t_ns)?;
-        if !gyr_body_rps.iter().all(|x| x.is_finite()) {
-            return Err(AttitudeError::NonFinite(Input::Gyroscope));
-        }
+        super::faults::check_reading(gyr_body_rps, Input::Gyroscope, self.config.max_gyro_rps)?;
         let (mut next, factor) = self.flushed()?;
         let bias = next.gyro_bias_rps;
         self.propagate(&mut next, &factor, &Increment::Sample(gyr_body_rps, dt_s))?;
@@ -622,6 +699,7 @@ impl<T: Real> AttitudeFilter<T> {
         mag_body: Option<&Vector3<T>>,
         t_ns: i64,
     ) -> Result<UpdateReport<T>, AttitudeError> {
+        super::faults::check_reading(acc_body_mps2, Input::Accelerometer, self.config.max_acc_mps2)?;
         let Some(state) = self.state.as_ref() else {
             return self.initialize(acc_body_mps2, mag_body, t_ns);
         };
@@ -631,7 +709,7 @@ impl<T: Real> AttitudeFilter<T> {
         let dt_s = self.interval_s(state.measurement_t_ns, t_ns)?;
         self.refresh_lowpass(dt_s);
         let (mut next, _) = self.flushed()?;
-        let report = self.correct(&mut next, acc_body_mps2, mag_body, dt_s)?;
+        let report = self.correct(&mut next, acc_body_mps2, mag_body, dt_s, false)?;
         next.t_ns = t_ns;
         next.measurement_t_ns = t_ns;
         self.commit(next)?;
@@ -734,6 +812,9 @@ impl<T: Real> AttitudeFilter<T> {
         let s2 = self.config.gyro_scale_noise.map_or(T::zero(), |k| rate_sq_dt * k * k);
         let w2 = self.config.gyro_bias_random_walk * self.config.gyro_bias_random_walk * dt_s;
         covariance += Matrix6::from_diagonal(&Vector6::new(g2 + s2, g2 + s2, g2, w2, w2, w2));
+        let fault = state.pending.fault_cov_world;
+        let mut rr = covariance.fixed_view_mut::<3, 3>(0, 0);
+        rr += fault;
         if !covariance.iter().all(|x| x.is_finite()) {
             return Err(AttitudeError::Numerical);
         }

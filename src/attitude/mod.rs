@@ -25,6 +25,7 @@
 //! ```
 
 mod config;
+mod faults;
 mod filter;
 pub mod metrics;
 mod preprocess;
@@ -32,9 +33,9 @@ mod unscented;
 mod update;
 pub mod wahba;
 
-pub use config::{AttitudeConfig, ConfigError, MagUpdate, RestDetection};
+pub use config::{AttitudeConfig, ConfigError, FaultDetection, MagUpdate, RestDetection};
 pub use filter::{
-    AttitudeError, AttitudeFilter, AttitudeState, Auxiliary, Input, MagReference, Preintegration, UpdateReport,
-    VectorUse, BIAS, THETA,
+    AttitudeError, AttitudeFilter, AttitudeState, Auxiliary, FaultState, Input, MagReference, Preintegration,
+    UpdateReport, VectorUse, BIAS, THETA,
 };
 pub use unscented::{rotation_mean, sigma_points, SigmaPoints, UkfWeights, SIGMA_POINTS};

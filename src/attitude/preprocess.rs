@@ -20,6 +20,8 @@ pub(super) struct Gravity<T> {
     pub(super) up_body: Vector3<T>,
     pub(super) gate_norm: T,
     pub(super) resting: bool,
+    /// The accelerometer is stuck ([`FaultDetection`](super::FaultDetection)): not used.
+    pub(super) stuck: bool,
 }
 
 /// Coefficients `(b₀, a₁, a₂)` of the second-order Butterworth low-pass filter with cutoff `f_c = √2/(2πτ)`
@@ -167,6 +169,6 @@ impl<T: Real> AttitudeFilter<T> {
             None => acc,
         };
         let resting = self.at_rest(aux, acc_body_mps2, dt_s);
-        Ok(Gravity { up_body, gate_norm, resting })
+        Ok(Gravity { up_body, gate_norm, resting, stuck: false })
     }
 }

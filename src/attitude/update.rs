@@ -24,10 +24,12 @@ impl<T: Real> AttitudeFilter<T> {
         acc_body_mps2: &Vector3<T>,
         mag_body: Option<&Vector3<T>>,
         dt_s: T,
+        acc_stuck: bool,
     ) -> Result<UpdateReport<T>, AttitudeError> {
         let acc = unit(acc_body_mps2, Input::Accelerometer)?;
         let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
-        let gravity = self.preprocess(&mut state.aux, acc_body_mps2, acc, dt_s)?;
+        let mut gravity = self.preprocess(&mut state.aux, acc_body_mps2, acc, dt_s)?;
+        gravity.stuck = acc_stuck;
         self.measure(state, gravity, mag, dt_s)
     }
 
@@ -42,9 +44,13 @@ impl<T: Real> AttitudeFilter<T> {
         mag: Option<(Vector3<T>, T)>,
         dt_s: T,
     ) -> Result<UpdateReport<T>, AttitudeError> {
-        let Gravity { up_body, gate_norm, resting } = gravity;
+        let Gravity { up_body, gate_norm, resting, stuck } = gravity;
         if resting {
             self.rest_bias_update(next, dt_s)?;
+        }
+        if stuck {
+            let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
+            return Ok(UpdateReport::empty(VectorUse::RejectedStuck, mag_use));
         }
         if !self.acc_passes_gate(gate_norm) {
             let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
@@ -79,7 +85,7 @@ impl<T: Real> AttitudeFilter<T> {
                 (nis, dof, innovation)
             }
         };
-        let mut report = UpdateReport { initialized: false, acc: VectorUse::Used, mag: mag_use, dof, innovation, nis };
+        let mut report = UpdateReport { dof, innovation, nis, ..UpdateReport::empty(VectorUse::Used, mag_use) };
         if self.config.nis_gate.is_some_and(|gate| nis > gate) {
             report.acc = VectorUse::RejectedInnovation;
             if report.mag == VectorUse::Used {
@@ -92,6 +98,7 @@ impl<T: Real> AttitudeFilter<T> {
                 next.covariance = p;
             }
         }
+        report.reset = self.maybe_reset(next, &up_body, mag_dir.as_ref(), nis, dof, dt_s)?;
         Ok(report)
     }
 

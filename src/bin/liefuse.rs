@@ -1,13 +1,14 @@
 //! The `liefuse` command-line tool (feature `mcap`): replay MCAP logs through the attitude filter.
 //!
 //! ```text
-//! liefuse replay IN.mcap -o OUT.mcap [--no-mag] [--plot PLOT.png] [--imu-topic T] [--mag-topic T]
+//! liefuse replay IN.mcap -o OUT.mcap [--no-mag] [--plot PLOT.png] [--imu-topic T] [--mag-topic T] [--strict]
 //!     [--config FILE.yaml|FILE.json] [filter options]
 //! liefuse info IN.mcap
 //! liefuse sim-vio --trajectory FILE --seed N --out DIR [--features 100] [--pixel-noise 1]
 //! ```
 //!
-//! Exit codes: 0 success; 1 the replay stopped on damaged or invalid input (the output holds every estimate made
+//! Exit codes: 0 success (messages it could not use skipped and counted); 1 the replay stopped on damaged or invalid
+//! input (a damaged file, or with `--strict` the first unusable message) (the output holds every estimate made
 //! before it); 2 the command could not start (bad arguments, files that cannot be opened).
 
 use std::path::PathBuf;
@@ -50,6 +51,9 @@ enum Command {
         /// The magnetometer topic (default: found by schema).
         #[arg(long)]
         mag_topic: Option<String>,
+        /// Stop at the first message that cannot be used (default: skip it, count it and go on).
+        #[arg(long)]
+        strict: bool,
         #[command(flatten)]
         filter: FilterOptions,
     },
@@ -186,6 +190,22 @@ fn print_summary(s: &Summary) {
             let parts: Vec<String> = uses.iter().map(|(k, v)| format!("{v} {k}")).collect();
             println!("{name}: {}", parts.join(", "));
         }
+    }
+    if !s.skipped.is_empty() {
+        let parts: Vec<String> = s.skipped.iter().map(|(k, v)| format!("{v} {k}")).collect();
+        println!("skipped {} messages: {}", s.skipped_total(), parts.join(", "));
+        for e in &s.skip_examples {
+            println!("  e.g. {e}");
+        }
+    }
+    if s.reinitialised > 0 {
+        println!("the filter was initialised again {} times (a gap or a clock jump)", s.reinitialised);
+    }
+    if s.filter_resets > 0 || s.gyro_clipped > 0 {
+        println!(
+            "faults: {} samples with a clipped gyro axis, {} orientation resets on inconsistent innovations",
+            s.gyro_clipped, s.filter_resets
+        );
     }
     println!("wrote {} estimates; {:.3} s, {:.0} messages/s", s.estimates_written, s.elapsed_s, s.rate_per_s());
 }
@@ -397,7 +417,7 @@ fn main() -> ExitCode {
                 }
             }
         },
-        Command::Replay { input, output, no_mag, plot, imu_topic, mag_topic, filter } => {
+        Command::Replay { input, output, no_mag, plot, imu_topic, mag_topic, strict, filter } => {
             let config = match filter.config() {
                 Ok(config) => config,
                 Err(e) => {
@@ -405,7 +425,8 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            let options = ReplayOptions { imu_topic, mag_topic, use_mag: !no_mag, config, plot };
+            let options =
+                ReplayOptions { imu_topic, mag_topic, use_mag: !no_mag, config, plot, strict, ..Default::default() };
             if let Err(e) = options.config.validate() {
                 eprintln!("error: {e}");
                 return ExitCode::from(2);

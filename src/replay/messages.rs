@@ -171,13 +171,34 @@ impl Encoding {
         }
     }
 
-    /// Decodes one message.
+    /// Decodes one message (every message the replay reads starts with a `std_msgs/msg/Header`).
     pub fn decode<T: for<'de> Deserialize<'de>>(self, data: &[u8]) -> Result<T, String> {
         match self {
-            Self::Cdr => cdr::deserialize(data).map_err(|e| format!("CDR: {e}")),
+            Self::Cdr => {
+                check_cdr_header_string(data)?;
+                cdr::deserialize(data).map_err(|e| format!("CDR: {e}"))
+            }
             Self::Json => serde_json::from_slice(data).map_err(|e| format!("JSON: {e}")),
         }
     }
+}
+
+/// The CDR decoder allocates a string's claimed length before it reads it: a corrupt length would ask for up to
+/// 4 GiB. So the header's `frame_id` length (after the 4-byte encapsulation and the 8-byte stamp) is checked
+/// against the message's size first.
+fn check_cdr_header_string(data: &[u8]) -> Result<(), String> {
+    const LENGTH_AT: usize = 12;
+    let Some(bytes) = data.get(LENGTH_AT..LENGTH_AT + 4) else {
+        return Err(format!("CDR: {} bytes is too short for a message with a header", data.len()));
+    };
+    let bytes = [bytes[0], bytes[1], bytes[2], bytes[3]];
+    // The encapsulation's second byte: 0 big-endian, 1 little-endian (CDR_BE, CDR_LE).
+    let length = if data[1] == 0 { u32::from_be_bytes(bytes) } else { u32::from_le_bytes(bytes) };
+    let room = data.len() - (LENGTH_AT + 4);
+    if length as usize > room {
+        return Err(format!("CDR: the header's frame_id claims {length} bytes, the message has {room} left"));
+    }
+    Ok(())
 }
 
 /// Encodes a message as little-endian CDR with its encapsulation header.

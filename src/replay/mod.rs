@@ -4,16 +4,28 @@
 //! Input channels: `sensor_msgs/msg/Imu` and `sensor_msgs/msg/MagneticField`, CDR-encoded with `ros2msg` schemas
 //! (ROS 2 bags) or JSON-encoded with the same field names. Topics are found by schema name unless given. Each IMU
 //! message is one filter step; its time is the header stamp (the log time when the stamp is zero, and the summary
-//! says which was used); the latest magnetometer message within 0.1 s is paired with it, once.
+//! says which was used). Messages are put in stamp order within a reorder window (default 50 ms, a magnetometer
+//! message before an IMU message of the same stamp), so a field written after its IMU message at the same stamp
+//! still pairs with it; the latest magnetometer message within 0.1 s is paired with the next IMU sample, once.
 //!
 //! Output channels (CDR, `ros2msg`): `geometry_msgs/msg/PoseStamped` on `/liefuse/pose` (orientation body-to-ENU,
 //! position zero) and `geometry_msgs/msg/Vector3Stamped` on `/liefuse/gyro_bias` (rad/s), one message each per IMU
 //! sample once the filter is initialised, with the input's stamps.
 //!
-//! The input is read as a stream (memory scales with the largest chunk, not with the file). Damage stops the
-//! replay with an error in the summary: a truncated or corrupt file, an undecodable message, a stamp that does not
-//! increase, a non-finite value. The output file is finished properly in every case and holds every estimate
-//! produced before the damage.
+//! **Damage.** By default the replay skips what it cannot use, counts it per cause in [`Summary::skipped`] and goes
+//! on: undecodable messages, duplicate stamps, stamps out of order beyond the window, readings the filter refuses
+//! (non-finite, beyond the plausible range, zero vectors; an unusable magnetometer sample is dropped and the IMU
+//! sample kept). A gap longer than `max_dt_s` or a clock that jumps backwards is taken as a new epoch once
+//! [`JUMP_CONFIRM`] IMU messages in a row agree with it: the filter is initialised again there (counted in
+//! [`Summary::reinitialised`]); a single wild stamp is skipped. [`ReplayOptions::strict`] stops at the first such
+//! message instead. A truncated or corrupt file always stops the reading (the MCAP framing cannot be resynchronised).
+//! The output file is finished properly in every case and holds every estimate produced before the damage.
+//!
+//! **Memory** is bounded whatever the file claims: no record larger than [`ReplayOptions::max_record_bytes`] is
+//! read or decompressed (a larger one is an error), a CDR string longer than its message is refused before any
+//! allocation, JSON nests at most 128 levels (serde_json's limit), and the reorder window holds at most
+//! [`MAX_REORDER_EVENTS`] messages. The resident memory of a replay is then below about 3 × `max_record_bytes` plus
+//! 10 MB.
 
 pub mod messages;
 pub mod plot;
@@ -27,7 +39,7 @@ use std::time::Instant;
 
 use nalgebra::Vector3 as NVector3;
 
-use crate::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, VectorUse};
+use crate::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, Input, VectorUse};
 use crate::imu::ImuSample;
 use crate::ConfigError;
 use messages::{Encoding, Header, Imu, MagneticField, Pose, PoseStamped, Quaternion, Time, Vector3, Vector3Stamped};
@@ -42,6 +54,13 @@ const MAG_PAIRING_NS: u64 = 100_000_000;
 pub const POSE_TOPIC: &str = "/liefuse/pose";
 /// Topic of the gyro-bias estimates.
 pub const BIAS_TOPIC: &str = "/liefuse/gyro_bias";
+/// IMU messages in a row that must agree with a new epoch (after a gap or a backward clock jump) before the
+/// filter is initialised there.
+pub const JUMP_CONFIRM: u32 = 5;
+/// The most messages the reorder window holds; beyond it the oldest is released whatever its stamp.
+pub const MAX_REORDER_EVENTS: usize = 4096;
+/// How many skipped messages the summary describes one by one (all are counted).
+const SKIP_EXAMPLES: usize = 5;
 
 /// What to replay and how.
 #[derive(Clone, Debug)]
@@ -56,11 +75,27 @@ pub struct ReplayOptions {
     pub config: AttitudeConfig<f64>,
     /// Draw orientation and gyro bias over time into this PNG file (also after damage, up to it).
     pub plot: Option<std::path::PathBuf>,
+    /// Stop at the first message that cannot be used, in file order (no reordering), instead of skipping it.
+    pub strict: bool,
+    /// Messages are released in stamp order once a message this much newer has arrived, ns. Default 50 ms.
+    pub reorder_window_ns: u64,
+    /// The largest MCAP record accepted (also inside a compressed chunk), bytes: the bound on memory. Default
+    /// 64 MiB.
+    pub max_record_bytes: usize,
 }
 
 impl Default for ReplayOptions {
     fn default() -> Self {
-        Self { imu_topic: None, mag_topic: None, use_mag: true, config: AttitudeConfig::default(), plot: None }
+        Self {
+            imu_topic: None,
+            mag_topic: None,
+            use_mag: true,
+            config: AttitudeConfig::default(),
+            plot: None,
+            strict: false,
+            reorder_window_ns: 50_000_000,
+            max_record_bytes: 64 << 20,
+        }
     }
 }
 
@@ -274,6 +309,16 @@ pub struct Summary {
     pub acc_use: BTreeMap<&'static str, u64>,
     /// How they used the magnetometer, by kind.
     pub mag_use: BTreeMap<&'static str, u64>,
+    /// Messages skipped (default mode), by cause.
+    pub skipped: BTreeMap<&'static str, u64>,
+    /// The first few skipped messages, each with its error.
+    pub skip_examples: Vec<ReplayError>,
+    /// Times the filter was initialised again at a new epoch (a gap or a clock jump).
+    pub reinitialised: u64,
+    /// Orientation resets the filter made itself after inconsistent innovations.
+    pub filter_resets: u64,
+    /// Samples with a clipped gyro axis.
+    pub gyro_clipped: u64,
     /// Wall time of the replay, s.
     pub elapsed_s: f64,
     /// Why the replay stopped early, if it did (the output holds every estimate before it).
@@ -298,7 +343,61 @@ fn vector_use_name(u: VectorUse) -> &'static str {
         VectorUse::RejectedInnovation => "rejected: innovation gate",
         VectorUse::NotUsable => "not usable (accelerometer rejected)",
         VectorUse::Pending => "gathered for the next update",
+        VectorUse::RejectedStuck => "rejected: stuck sensor",
     }
+}
+
+impl Summary {
+    /// Counts a skipped message under `cause` and keeps the first few errors.
+    fn skip(&mut self, cause: &'static str, error: ReplayError) {
+        *self.skipped.entry(cause).or_default() += 1;
+        if self.skip_examples.len() < SKIP_EXAMPLES {
+            self.skip_examples.push(error);
+        }
+    }
+
+    /// All messages skipped.
+    pub fn skipped_total(&self) -> u64 {
+        self.skipped.values().sum()
+    }
+}
+
+/// Why a filter error makes the replay skip a sample (the summary's cause).
+fn filter_cause(error: &AttitudeError) -> &'static str {
+    match error {
+        AttitudeError::NonFinite(Input::Gyroscope) => "gyroscope reading not finite",
+        AttitudeError::NonFinite(_) => "accelerometer reading not finite",
+        AttitudeError::OutOfRange(Input::Gyroscope) => "gyroscope reading beyond max_gyro_rps",
+        AttitudeError::OutOfRange(_) => "accelerometer reading beyond max_acc_mps2",
+        AttitudeError::ZeroNorm(_) => "accelerometer reading zero",
+        AttitudeError::NonPositiveTimeStep { .. } => "IMU stamp out of order",
+        AttitudeError::TimeStepTooLarge { .. } => "IMU stamp after a gap (waiting for the new epoch)",
+        _ => "numerical failure of the filter",
+    }
+}
+
+/// A decoded message waiting in the reorder window.
+#[derive(Clone, Copy)]
+enum Event {
+    Mag { t_ns: u64, field: NVector3<f64> },
+    Imu { index: u64, stamp_ns: u64, log_ns: u64, gyr: NVector3<f64>, acc: NVector3<f64> },
+}
+
+impl Event {
+    /// The window's order: stamp, then a magnetometer message before an IMU message, then arrival.
+    fn key(&self, arrival: u64) -> (u64, u8, u64) {
+        match self {
+            Self::Mag { t_ns, .. } => (*t_ns, 0, arrival),
+            Self::Imu { stamp_ns, .. } => (*stamp_ns, 1, arrival),
+        }
+    }
+}
+
+/// A run of IMU stamps that disagree with the filter's clock: the start of a new epoch once long enough.
+#[derive(Clone, Copy, Default)]
+struct EpochCandidate {
+    last_ns: u64,
+    count: u32,
 }
 
 fn open_error(path: &Path) -> impl FnOnce(std::io::Error) -> ReplayError + '_ {
@@ -407,9 +506,166 @@ fn decode<T: for<'de> serde::Deserialize<'de>>(
     encoding.decode(data).map_err(|error| ReplayError::Decode { topic: topic.to_owned(), index, error })
 }
 
+/// The reader of an input file, with the record-length bound of `options`.
+fn message_reader(file: File, max_record_bytes: usize) -> mcap::io::MessageReader<BufReader<File>> {
+    let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(max_record_bytes);
+    mcap::io::MessageReader::new_with_options(BufReader::new(file), options)
+}
+
+/// The replay's working state: the filter, the output, the reorder window and the counts.
+struct Replayer<'a> {
+    options: &'a ReplayOptions,
+    filter: AttitudeFilter<f64>,
+    out: Output,
+    summary: Summary,
+    window: BTreeMap<(u64, u8, u64), Event>,
+    arrivals: u64,
+    latest_mag: Option<(u64, NVector3<f64>)>,
+    previous_ns: Option<u64>,
+    candidate: Option<EpochCandidate>,
+    series: plot::Series,
+}
+
+impl Replayer<'_> {
+    /// Puts a decoded message in the window and processes what it releases (in strict mode, processes it now).
+    fn push(&mut self, event: Event) -> Result<(), ReplayError> {
+        if self.options.strict {
+            return self.process(event);
+        }
+        let now = event.key(0).0;
+        self.arrivals += 1;
+        self.window.insert(event.key(self.arrivals), event);
+        let window_ns = self.options.reorder_window_ns;
+        loop {
+            let full = self.window.len() > MAX_REORDER_EVENTS;
+            let Some(entry) = self.window.first_entry() else { break };
+            if !(full || entry.key().0.saturating_add(window_ns) < now) {
+                break;
+            }
+            let event = entry.remove();
+            self.process(event)?;
+        }
+        Ok(())
+    }
+
+    /// Processes everything left in the window (end of input).
+    fn flush(&mut self) -> Result<(), ReplayError> {
+        while let Some((_, event)) = self.window.pop_first() {
+            self.process(event)?;
+        }
+        Ok(())
+    }
+
+    /// Skips a message in default mode, or stops with `error` in strict mode.
+    fn refuse(&mut self, cause: &'static str, error: ReplayError) -> Result<(), ReplayError> {
+        if self.options.strict {
+            return Err(error);
+        }
+        self.summary.skip(cause, error);
+        Ok(())
+    }
+
+    /// Whether a stamp that disagrees with the filter's clock continues a run long enough to be a new epoch.
+    fn new_epoch(&mut self, stamp_ns: u64) -> bool {
+        let c = match self.candidate {
+            Some(c) if stamp_ns > c.last_ns => EpochCandidate { last_ns: stamp_ns, count: c.count + 1 },
+            _ => EpochCandidate { last_ns: stamp_ns, count: 1 },
+        };
+        self.candidate = Some(c);
+        c.count >= JUMP_CONFIRM
+    }
+
+    fn process(&mut self, event: Event) -> Result<(), ReplayError> {
+        let (index, stamp_ns, log_ns, gyr, acc) = match event {
+            Event::Mag { t_ns, field } => {
+                self.latest_mag = Some((t_ns, field));
+                return Ok(());
+            }
+            Event::Imu { index, stamp_ns, log_ns, gyr, acc } => (index, stamp_ns, log_ns, gyr, acc),
+        };
+        let Ok(t_ns) = i64::try_from(stamp_ns) else {
+            return self.refuse("IMU stamp beyond the i64 clock", ReplayError::StampOutOfRange { index, stamp_ns });
+        };
+        if let Some(p) = self.previous_ns {
+            if stamp_ns <= p {
+                let error = ReplayError::TimeNotIncreasing { index, previous_ns: p, stamp_ns };
+                if stamp_ns == p || self.options.strict || !self.new_epoch(stamp_ns) {
+                    let cause = if stamp_ns == p { "duplicate IMU stamp" } else { "IMU stamp out of order" };
+                    return self.refuse(cause, error);
+                }
+                self.reinitialise();
+            }
+        }
+        let mag = self.latest_mag.take().and_then(|(t, m)| (t.abs_diff(stamp_ns) <= MAG_PAIRING_NS).then_some(m));
+        let sample = ImuSample { t_ns, gyr_body_rps: gyr, acc_body_mps2: acc };
+        let mut result = self.filter.step(&sample, mag.as_ref());
+        let mut mag_used = mag.is_some();
+        if let (
+            Err(AttitudeError::NonFinite(Input::Magnetometer) | AttitudeError::ZeroNorm(Input::Magnetometer)),
+            false,
+        ) = (&result, self.options.strict)
+        {
+            let error =
+                ReplayError::Filter { index, error: *result.as_ref().err().unwrap_or(&AttitudeError::Numerical) };
+            self.summary.skip("magnetometer sample unusable (zero or not finite), IMU sample kept", error);
+            result = self.filter.step(&sample, None);
+            mag_used = false;
+        }
+        if let (Err(AttitudeError::TimeStepTooLarge { .. }), false) = (&result, self.options.strict) {
+            if self.new_epoch(stamp_ns) {
+                self.reinitialise();
+                result = self.filter.step(&sample, mag.as_ref());
+            }
+        }
+        let report = match result {
+            Ok(r) => r,
+            Err(error) => return self.refuse(filter_cause(&error), ReplayError::Filter { index, error }),
+        };
+        self.candidate = None;
+        self.summary.mag_used += u64::from(mag_used);
+        self.previous_ns = Some(stamp_ns);
+        let first_ns = self.summary.span_ns.map_or(stamp_ns, |s| s.0);
+        self.summary.span_ns = Some((first_ns, stamp_ns));
+        *self.summary.acc_use.entry(vector_use_name(report.acc)).or_default() += 1;
+        if self.options.use_mag {
+            *self.summary.mag_use.entry(vector_use_name(report.mag)).or_default() += 1;
+        }
+        self.summary.filter_resets += u64::from(report.reset);
+        self.summary.gyro_clipped += u64::from(report.gyro_clipped_axes != 0);
+        if let Some(state) = self.filter.state() {
+            let b = state.gyro_bias_rps;
+            self.out.write(stamp_ns, log_ns, state.world_from_body_wxyz(), [b.x, b.y, b.z])?;
+            self.summary.estimates_written += 1;
+            if self.options.plot.is_some() {
+                let (roll, pitch, yaw) = state.current_world_from_body().euler_angles();
+                let t = (stamp_ns - first_ns) as f64 * 1e-9;
+                self.series.push([
+                    t,
+                    roll.to_degrees(),
+                    pitch.to_degrees(),
+                    yaw.to_degrees(),
+                    b.x.to_degrees(),
+                    b.y.to_degrees(),
+                    b.z.to_degrees(),
+                ]);
+            }
+        }
+        Ok(())
+    }
+
+    /// Starts the filter again at a new epoch.
+    fn reinitialise(&mut self) {
+        self.filter.reset();
+        self.previous_ns = None;
+        self.candidate = None;
+        self.latest_mag = None;
+        self.summary.reinitialised += 1;
+    }
+}
+
 /// Replays `input` through the filter into `output`. `progress` is called with the number of messages read from
-/// time to time. Returns an error only when the replay cannot start (the files); damage met on the way is in
-/// [`Summary::failure`].
+/// time to time. Returns an error only when the replay cannot start (the files); damage met on the way is skipped
+/// and counted ([`Summary::skipped`]), or, in strict mode or for a damaged file, in [`Summary::failure`].
 pub fn replay(
     input: &Path,
     output: &Path,
@@ -418,125 +674,120 @@ pub fn replay(
 ) -> Result<Summary, ReplayError> {
     let started = Instant::now();
     let file = File::open(input).map_err(open_error(input))?;
-    let mut out = Output::create(output)?;
-    let mut filter = AttitudeFilter::new(options.config).map_err(ReplayError::Config)?;
-    let mut summary = Summary::default();
+    let out = Output::create(output)?;
+    let filter = AttitudeFilter::new(options.config).map_err(ReplayError::Config)?;
+    let mut r = Replayer {
+        options,
+        filter,
+        out,
+        summary: Summary::default(),
+        window: BTreeMap::new(),
+        arrivals: 0,
+        latest_mag: None,
+        previous_ns: None,
+        candidate: None,
+        series: plot::Series::new(4000),
+    };
     let mut roles: BTreeMap<u16, Role> = BTreeMap::new();
     let mut topics_seen: Vec<String> = Vec::new();
-    let mut latest_mag: Option<(u64, NVector3<f64>)> = None;
-    let mut previous_ns: Option<u64> = None;
-    let mut series = plot::Series::new(4000);
     let failure = (|| -> Result<(), ReplayError> {
-        for message in mcap::io::MessageReader::new(BufReader::new(file)) {
-            let message = message.map_err(|source| ReplayError::Mcap { messages: summary.messages_read, source })?;
-            summary.messages_read += 1;
-            if summary.messages_read % 4096 == 0 {
-                progress(summary.messages_read);
+        for message in message_reader(file, options.max_record_bytes) {
+            let message = message.map_err(|source| ReplayError::Mcap { messages: r.summary.messages_read, source })?;
+            r.summary.messages_read += 1;
+            if r.summary.messages_read.is_multiple_of(4096) {
+                progress(r.summary.messages_read);
             }
             let channel = &message.channel;
             let role = match roles.get(&channel.id) {
-                Some(r) => *r,
+                Some(role) => *role,
                 None => {
                     topics_seen.push(channel.topic.clone());
-                    let r = role_of(channel, options)?;
-                    match r {
+                    let role = role_of(channel, options)?;
+                    let summary = &mut r.summary;
+                    match role {
                         Role::Imu(_) if summary.imu_topic.is_none() => summary.imu_topic = Some(channel.topic.clone()),
                         Role::Mag(_) if summary.mag_topic.is_none() => summary.mag_topic = Some(channel.topic.clone()),
                         _ => {}
                     }
                     // A second channel of the same kind found by schema is left alone.
-                    let r = match r {
+                    let role = match role {
                         Role::Imu(_) if summary.imu_topic.as_deref() != Some(channel.topic.as_str()) => Role::Other,
                         Role::Mag(_) if summary.mag_topic.as_deref() != Some(channel.topic.as_str()) => Role::Other,
-                        r => r,
+                        role => role,
                     };
-                    roles.insert(channel.id, r);
-                    r
+                    roles.insert(channel.id, role);
+                    role
                 }
             };
             match role {
                 Role::Other => {}
                 Role::Mag(encoding) => {
-                    let index = summary.mag_messages;
-                    summary.mag_messages += 1;
-                    let m: MagneticField = decode(encoding, &message.data, &channel.topic, index)?;
-                    let t = m.header.stamp.to_ns().unwrap_or(message.log_time);
-                    let f = m.magnetic_field;
-                    latest_mag = Some((t, NVector3::new(f.x, f.y, f.z)));
+                    let index = r.summary.mag_messages;
+                    r.summary.mag_messages += 1;
+                    match decode::<MagneticField>(encoding, &message.data, &channel.topic, index) {
+                        Ok(m) => {
+                            let t_ns = m.header.stamp.to_ns().unwrap_or(message.log_time);
+                            let f = m.magnetic_field;
+                            r.push(Event::Mag { t_ns, field: NVector3::new(f.x, f.y, f.z) })?;
+                        }
+                        Err(error) => r.refuse("undecodable magnetometer message", error)?,
+                    }
                 }
                 Role::Imu(encoding) => {
-                    let index = summary.imu_messages;
-                    summary.imu_messages += 1;
-                    let imu: Imu = decode(encoding, &message.data, &channel.topic, index)?;
+                    let index = r.summary.imu_messages;
+                    r.summary.imu_messages += 1;
+                    let imu: Imu = match decode(encoding, &message.data, &channel.topic, index) {
+                        Ok(imu) => imu,
+                        Err(error) => {
+                            r.refuse("undecodable IMU message", error)?;
+                            continue;
+                        }
+                    };
                     let stamp_ns = match imu.header.stamp.to_ns() {
                         Some(t) => {
-                            summary.header_stamps += 1;
+                            r.summary.header_stamps += 1;
                             t
                         }
                         None => {
-                            summary.log_times += 1;
+                            r.summary.log_times += 1;
                             message.log_time
                         }
                     };
-                    if let Some(p) = previous_ns {
-                        if stamp_ns <= p {
-                            return Err(ReplayError::TimeNotIncreasing { index, previous_ns: p, stamp_ns });
-                        }
-                    }
-                    let mag =
-                        latest_mag.take().and_then(|(t, m)| (t.abs_diff(stamp_ns) <= MAG_PAIRING_NS).then_some(m));
-                    summary.mag_used += u64::from(mag.is_some());
                     let (g, a) = (imu.angular_velocity, imu.linear_acceleration);
-                    let sample = ImuSample {
-                        t_ns: i64::try_from(stamp_ns).map_err(|_| ReplayError::StampOutOfRange { index, stamp_ns })?,
-                        gyr_body_rps: NVector3::new(g.x, g.y, g.z),
-                        acc_body_mps2: NVector3::new(a.x, a.y, a.z),
-                    };
-                    let report =
-                        filter.step(&sample, mag.as_ref()).map_err(|error| ReplayError::Filter { index, error })?;
-                    previous_ns = Some(stamp_ns);
-                    summary.span_ns = Some((summary.span_ns.map_or(stamp_ns, |s| s.0), stamp_ns));
-                    *summary.acc_use.entry(vector_use_name(report.acc)).or_default() += 1;
-                    if options.use_mag {
-                        *summary.mag_use.entry(vector_use_name(report.mag)).or_default() += 1;
-                    }
-                    if let Some(state) = filter.state() {
-                        let b = state.gyro_bias_rps;
-                        out.write(stamp_ns, message.log_time, state.world_from_body_wxyz(), [b.x, b.y, b.z])?;
-                        summary.estimates_written += 1;
-                        if options.plot.is_some() {
-                            let (roll, pitch, yaw) = state.current_world_from_body().euler_angles();
-                            let t = (stamp_ns - summary.span_ns.map_or(stamp_ns, |s| s.0)) as f64 * 1e-9;
-                            series.push([
-                                t,
-                                roll.to_degrees(),
-                                pitch.to_degrees(),
-                                yaw.to_degrees(),
-                                b.x.to_degrees(),
-                                b.y.to_degrees(),
-                                b.z.to_degrees(),
-                            ]);
-                        }
-                    }
+                    r.push(Event::Imu {
+                        index,
+                        stamp_ns,
+                        log_ns: message.log_time,
+                        gyr: NVector3::new(g.x, g.y, g.z),
+                        acc: NVector3::new(a.x, a.y, a.z),
+                    })?;
                 }
-            }
-        }
-        if let Some(t) = &options.imu_topic {
-            if summary.imu_topic.is_none() {
-                return Err(ReplayError::TopicNotFound(t.clone()));
-            }
-        }
-        if summary.imu_topic.is_none() {
-            return Err(ReplayError::NoImuTopic(topics_seen.clone()));
-        }
-        if let (Some(t), true) = (&options.mag_topic, options.use_mag) {
-            if summary.mag_topic.is_none() {
-                return Err(ReplayError::TopicNotFound(t.clone()));
             }
         }
         Ok(())
     })()
     .err();
+    // What the window holds is processed also after damage: it was read before it.
+    let failure = match (failure, r.flush()) {
+        (Some(e), _) | (None, Err(e)) => Some(e),
+        (None, Ok(())) => None,
+    };
+    let failure = failure.or_else(|| {
+        let summary = &r.summary;
+        if let Some(t) = &options.imu_topic {
+            if summary.imu_topic.is_none() {
+                return Some(ReplayError::TopicNotFound(t.clone()));
+            }
+        }
+        if summary.imu_topic.is_none() {
+            return Some(ReplayError::NoImuTopic(topics_seen.clone()));
+        }
+        match (&options.mag_topic, options.use_mag) {
+            (Some(t), true) if summary.mag_topic.is_none() => Some(ReplayError::TopicNotFound(t.clone())),
+            _ => None,
+        }
+    });
+    let Replayer { out, mut summary, series, .. } = r;
     progress(summary.messages_read);
     out.finish()?;
     if let Some(path) = &options.plot {
@@ -566,7 +817,7 @@ pub struct ChannelInfo {
 pub fn info(input: &Path) -> Result<(Vec<ChannelInfo>, Option<ReplayError>), ReplayError> {
     let file = File::open(input).map_err(open_error(input))?;
     let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
-    for (read, message) in mcap::io::MessageReader::new(BufReader::new(file)).enumerate() {
+    for (read, message) in message_reader(file, ReplayOptions::default().max_record_bytes).enumerate() {
         let message = match message {
             Ok(m) => m,
             Err(e) => {
