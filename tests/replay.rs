@@ -368,3 +368,30 @@ fn configuration_files_in_yaml_and_json() {
         other => panic!("expected a read error, got {other:?}"),
     }
 }
+
+#[test]
+fn clock_jumps_start_a_new_epoch_and_a_single_wild_stamp_is_skipped() {
+    let out = temp("jump_out.mcap");
+    let cases: [(&str, i64, bool, u64, u64); 4] = [
+        // (name, shift at message 50, only that message, reinitialised, skipped)
+        ("forward 10 s", 10_000_000_000, false, 1, u64::from(liefuse::replay::JUMP_CONFIRM) - 1),
+        ("backward 10 s", -10_000_000_000, false, 1, u64::from(liefuse::replay::JUMP_CONFIRM) - 1),
+        ("one stamp 1000 s ahead", 1_000_000_000_000, true, 0, 1),
+        ("one stamp 0.9 s back", -900_000_000, true, 0, 1),
+    ];
+    for (name, shift, single, reinitialised, skipped) in cases {
+        let input = temp("jump_in.mcap");
+        write_log(&input, |k, t, _| {
+            if k == 50 || (!single && k > 50) {
+                *t = t.wrapping_add_signed(shift);
+            }
+        });
+        let s = replay(&input, &out, &ReplayOptions::default(), |_| {}).unwrap();
+        assert!(s.failure.is_none(), "{name}: {:?}", s.failure);
+        assert_eq!(s.reinitialised, reinitialised, "{name}");
+        assert_eq!(s.skipped_total(), skipped, "{name}: {:?}", s.skipped);
+        assert_eq!(poses(&out).len() as u64, 100 - skipped, "{name}");
+        let strict = replay(&input, &out, &ReplayOptions { strict: true, ..Default::default() }, |_| {}).unwrap();
+        assert!(strict.failure.is_some(), "{name}: strict mode stops");
+    }
+}

@@ -23,6 +23,12 @@ class UpdateReport(TypedDict):
     """Innovation, rad, world frame, shape (3,)."""
     nis: float
     """Normalised innovation squared."""
+    gyro_clipped_axes: int
+    """Bit i set: gyro axis i was clipped at this sample (all three for a stuck gyro)."""
+    gyro_stuck: bool
+    """The gyro is stuck (bit-identical readings while the accelerometer shows motion)."""
+    reset: bool
+    """The orientation was reset from the measurement after inconsistent innovations."""
 
 class Options(TypedDict, total=False):
     """Filter options: the serde form of the Rust ``AttitudeConfig`` (units in the names or below); a key left out
@@ -73,6 +79,30 @@ class Options(TypedDict, total=False):
     rest_detection: Optional[RestDetection]
     """Rest detection with a gyro-bias measurement at rest; None disables it. A partial dict keeps the defaults of
     the keys it leaves out."""
+    max_gyro_rps: float
+    """Largest plausible gyro reading, rad/s: a larger one is refused (ValueError)."""
+    max_acc_mps2: float
+    """Largest plausible accelerometer reading, m/s^2: a larger one is refused."""
+    faults: Optional[FaultDetection]
+    """Clipped and stuck sensors and the reset on inconsistent innovations; None disables."""
+
+class FaultDetection(TypedDict, total=False):
+    """Sensor-fault settings; they mirror the Rust ``FaultDetection``."""
+
+    gyro_range_rps: Optional[float]
+    """The gyro's range, rad/s, when known (a reading at it is clipped); None detects pinned readings only."""
+    acc_range_mps2: Optional[float]
+    """The accelerometer's range, m/s^2, when known; None detects pinned readings beyond 2 g only."""
+    pinned_samples: int
+    """Bit-identical readings in a row on an axis that mark it clipped."""
+    pinned_min_rate_rps: float
+    """Smallest rate, rad/s, of a pinned gyro reading taken as clipping."""
+    stuck_time_s: float
+    """How long all axes must repeat, while the other sensor shows motion, to call a sensor stuck, s."""
+    reset_nis: float
+    """Normalised innovation squared above which an update counts as inconsistent."""
+    reset_after_s: float
+    """How long updates must stay inconsistent before the orientation is reset, s."""
 
 class RestDetection(TypedDict, total=False):
     """Rest detection settings; they mirror the Rust ``RestDetection``."""

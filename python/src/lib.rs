@@ -47,6 +47,7 @@ fn vector_use(u: VectorUse) -> &'static str {
         VectorUse::RejectedInnovation => "rejected_innovation",
         VectorUse::NotUsable => "not_usable",
         VectorUse::Pending => "pending",
+        VectorUse::RejectedFault => "rejected_fault",
     }
 }
 
@@ -237,7 +238,8 @@ impl PyAttitudeFilter {
         })
     }
 
-    /// What the last update did: a dict with initialized, acc, mag, dof, innovation (3,), nis; None before any.
+    /// What the last update did: a dict with initialized, acc, mag, dof, innovation (3,), nis, gyro_clipped_axes,
+    /// gyro_stuck, reset; None before any.
     #[getter]
     fn last_report<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         let Some(r) = self.last_report else { return Ok(None) };
@@ -248,6 +250,9 @@ impl PyAttitudeFilter {
         d.set_item("dof", r.dof)?;
         d.set_item("innovation", PyArray1::from_slice(py, r.innovation.as_slice()))?;
         d.set_item("nis", r.nis)?;
+        d.set_item("gyro_clipped_axes", r.gyro_clipped_axes)?;
+        d.set_item("gyro_stuck", r.gyro_stuck)?;
+        d.set_item("reset", r.reset)?;
         Ok(Some(d))
     }
 

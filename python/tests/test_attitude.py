@@ -200,6 +200,7 @@ def test_the_stubs_list_exactly_the_config_fields():
     defaults = liefuse.AttitudeFilter.default_options()
     assert _stub_keys("Options") == set(defaults.keys())
     assert _stub_keys("RestDetection") == set(defaults["rest_detection"].keys())
+    assert _stub_keys("FaultDetection") == set(defaults["faults"].keys())
     f = liefuse.AttitudeFilter()
     f.update(0, [0, 0, 0], [0, 0, 9.81])
     assert _stub_keys("UpdateReport") == set(f.last_report.keys())

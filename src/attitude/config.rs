@@ -61,10 +61,15 @@ impl<T: Real> Default for RestDetection<T> {
 /// - **Stuck sensor**: all three axes bit-identical for `stuck_time_s` while the other sensor shows that the body
 ///   turns. A stuck gyro (the accelerometer direction moved by more than 0.1 rad since it froze) is handled like
 ///   three clipped axes; a stuck accelerometer (the gyro turns the body about a horizontal axis faster than 0.1 rad/s)
-///   is not used ([`VectorUse::RejectedStuck`](super::VectorUse::RejectedStuck)): the gyro holds the orientation.
+///   is not used ([`VectorUse::RejectedFault`](super::VectorUse::RejectedFault)): the gyro holds the orientation.
+/// - **Saturated accelerometer**: a reading at the known range (`acc_range_mps2`) or pinned beyond 2 g is not used
+///   and does not enter the low-pass (a shock at the range limit would otherwise tilt the filtered gravity for
+///   seconds).
 /// - **Reset**: when every update for `reset_after_s` has a normalised innovation squared above `reset_nis` (far
-///   outside the χ² band, as after a long clipping), the orientation is set again from the measurement (tilt from
-///   gravity, heading kept, or the full Wahba solution with a field), its covariance to the initial one, and the
+///   outside the χ² band, as after a long clipping) while the measurement can be trusted (the raw accelerometer
+///   within 10% of gravity and within 0.1 rad of the low-passed direction), the orientation is set again from the measurement (tilt from
+///   gravity, heading kept, or the full Wahba solution with a field), its covariance (and the bias's) to the initial
+///   one, and the
 ///   report says `reset` (as PX4's EKF2 resets its yaw on inconsistent innovations).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -76,6 +81,10 @@ pub struct FaultDetection<T> {
     /// The gyro's measurement range, rad/s, when known: a reading of at least 99.9% of it is clipped. `None`:
     /// clipping is detected as a pinned reading only. Default `None`.
     pub gyro_range_rps: Option<T>,
+    /// The accelerometer's measurement range, m/s², when known: a reading of at least 99.9% of it is saturated
+    /// and not used (nor fed to the low-pass). `None`: saturation is detected as a reading pinned, bit for bit, at
+    /// more than 2 g for `pinned_samples` samples. Default `None`.
+    pub acc_range_mps2: Option<T>,
     /// Samples in a row with a bit-identical reading on an axis that mark it clipped. Default 3.
     pub pinned_samples: u32,
     /// The smallest rate, rad/s, that a pinned reading must have to be taken as clipping (a gyro at rest may repeat
@@ -95,6 +104,7 @@ impl<T: Real> Default for FaultDetection<T> {
     fn default() -> Self {
         Self {
             gyro_range_rps: None,
+            acc_range_mps2: None,
             pinned_samples: 3,
             pinned_min_rate_rps: c(2.0),
             stuck_time_s: c(0.5),
@@ -280,6 +290,7 @@ impl<T: Real> AttitudeConfig<T> {
         positive(self.max_acc_mps2, "max_acc_mps2")?;
         if let Some(f) = &self.faults {
             optional_positive(f.gyro_range_rps, "faults.gyro_range_rps")?;
+            optional_positive(f.acc_range_mps2, "faults.acc_range_mps2")?;
             if f.pinned_samples < 2 {
                 return Err(ConfigError { field: "faults.pinned_samples", requirement: "at least 2" });
             }

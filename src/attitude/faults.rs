@@ -5,6 +5,7 @@ use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 use super::config::FaultDetection;
 use super::filter::{AttitudeError, AttitudeFilter, AttitudeState, Auxiliary, Faults, Input, Preintegration};
+use super::preprocess::Gravity;
 use super::wahba::{self, DirectionObservation};
 use crate::imu::ImuSample;
 use crate::lie::so3;
@@ -15,6 +16,8 @@ const CLIPPED_RATE_CORRELATION_S: f64 = 1.0;
 /// The accelerometer direction change, rad, and the horizontal rate, rad/s, that show the body turns (stuck
 /// detection).
 const MOTION_EVIDENCE: f64 = 0.1;
+/// The smallest reading, in g, that a pinned accelerometer axis must have to be taken as saturated.
+const ACC_PINNED_MIN_G: f64 = 2.0;
 
 /// Refuses a vector reading that is not finite or beyond `max` on an axis, naming the sensor.
 pub(super) fn check_reading<T: Real>(v: &Vector3<T>, input: Input, max: T) -> Result<(), AttitudeError> {
@@ -58,6 +61,9 @@ impl<T: Real> AttitudeFilter<T> {
                 }
                 fs.gyro_frozen = if gyr == g0 { (fs.gyro_frozen.0 + dt_s, fs.gyro_frozen.1) } else { (T::zero(), up) };
                 fs.acc_frozen_s = if acc == a0 { fs.acc_frozen_s + dt_s } else { T::zero() };
+                for i in 0..3 {
+                    fs.acc_repeats[i] = if acc[i] == a0[i] { fs.acc_repeats[i].saturating_add(1) } else { 0 };
+                }
             }
             None => fs.gyro_frozen = (T::zero(), up),
         }
@@ -80,6 +86,13 @@ impl<T: Real> AttitudeFilter<T> {
             let rate = gyr - bias;
             faults.acc_stuck = (rate - up * rate.dot(&up)).norm() > c(MOTION_EVIDENCE);
         }
+        let acc_pinned = (0..3).any(|i| {
+            let a = acc[i].abs();
+            f.acc_range_mps2.is_some_and(|r| a >= r * c(0.999))
+                || (fs.acc_repeats[i].saturating_add(1) >= f.pinned_samples
+                    && a >= self.config.gravity_mps2 * c(ACC_PINNED_MIN_G))
+        });
+        faults.acc_stuck |= acc_pinned;
         if faults.clipped_axes != 0 {
             let mut v = Vector3::zeros();
             for i in 0..3 {
@@ -89,7 +102,9 @@ impl<T: Real> AttitudeFilter<T> {
                 }
             }
             let r = world_from_body.to_rotation_matrix().into_inner();
-            pending.fault_cov_world += r * Matrix3::from_diagonal(&v) * r.transpose();
+            let added = r * Matrix3::from_diagonal(&v) * r.transpose();
+            // Exactly symmetric (the product is so only to rounding), as the covariance it joins.
+            pending.fault_cov_world += (added + added.transpose()) * c::<T>(0.5);
             aux.acc_lowpass_strap = None;
         }
         faults
@@ -101,18 +116,21 @@ impl<T: Real> AttitudeFilter<T> {
     pub(super) fn maybe_reset(
         &self,
         next: &mut AttitudeState<T>,
-        up_body: &Vector3<T>,
+        gravity: &Gravity<T>,
         mag_dir: Option<&Vector3<T>>,
         nis: T,
         dof: u8,
         dt_s: T,
     ) -> Result<bool, AttitudeError> {
+        let (up_body, trusted) = (&gravity.up_body, gravity.trusted);
         let Some(f): Option<&FaultDetection<T>> = self.config.faults.as_ref() else { return Ok(false) };
         if dof == 0 {
             return Ok(false);
         }
         let fs = &mut next.aux.faults;
-        fs.inconsistent_s = if nis > f.reset_nis { fs.inconsistent_s + dt_s } else { T::zero() };
+        // Only a measurement that can be trusted proves the state wrong: the raw accelerometer near gravity and
+        // along the low-passed direction (a low-pass still full of a shock or of stale readings is no proof).
+        fs.inconsistent_s = if nis > f.reset_nis && trusted { fs.inconsistent_s + dt_s } else { T::zero() };
         if fs.inconsistent_s < f.reset_after_s {
             return Ok(false);
         }
@@ -127,12 +145,11 @@ impl<T: Real> AttitudeFilter<T> {
             q = wahba::solve_two(&obs[0], &obs[1]).map_err(|_| AttitudeError::Numerical)?;
         }
         next.world_from_body = q;
+        // The bias absorbed part of the inconsistent innovations: its variance goes back to the initial one too
+        // (the estimate is kept; rest detection and the next updates correct it).
         let a2 = self.config.initial_attitude_std_rad * self.config.initial_attitude_std_rad;
-        let mut p = next.covariance;
-        p.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * a2));
-        p.fixed_view_mut::<3, 3>(0, 3).fill(T::zero());
-        p.fixed_view_mut::<3, 3>(3, 0).fill(T::zero());
-        next.covariance = p;
+        let b2 = self.config.initial_bias_std_rps * self.config.initial_bias_std_rps;
+        next.covariance = nalgebra::Matrix6::from_diagonal(&nalgebra::Vector6::new(a2, a2, a2, b2, b2, b2));
         Ok(true)
     }
 }

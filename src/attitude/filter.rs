@@ -179,6 +179,8 @@ pub struct FaultState<T: Real> {
     pub gyro_frozen: (T, Vector3<T>),
     /// How long all accelerometer axes have repeated, s.
     pub acc_frozen_s: T,
+    /// Per accelerometer axis, how many samples in a row repeated the previous reading bit for bit.
+    pub acc_repeats: [u32; 3],
     /// How long the updates have been inconsistent (NIS above [`FaultDetection::reset_nis`]), s.
     pub inconsistent_s: T,
 }
@@ -190,6 +192,7 @@ impl<T: Real> Default for FaultState<T> {
             gyro_repeats: [0; 3],
             gyro_frozen: (T::zero(), Vector3::zeros()),
             acc_frozen_s: T::zero(),
+            acc_repeats: [0; 3],
             inconsistent_s: T::zero(),
         }
     }
@@ -335,8 +338,9 @@ pub enum VectorUse {
     NotUsable,
     /// Gathered for the next update ([`AttitudeConfig::update_rate_hz`]).
     Pending,
-    /// The accelerometer is stuck (bit-identical readings while the body turns; [`FaultDetection`](super::FaultDetection)).
-    RejectedStuck,
+    /// The accelerometer is stuck (bit-identical readings while the body turns) or saturated (at its range, or
+    /// pinned beyond 2 g); [`FaultDetection`](super::FaultDetection).
+    RejectedFault,
 }
 
 /// What one measurement update did: a value returned by every update (diagnostics, no logging in the core).
@@ -628,8 +632,13 @@ impl<T: Real> AttitudeFilter<T> {
             pending.mag_sum_strap += aux.strap_from_body * m;
             pending.mag_samples += 1;
         }
+        let lowpass_before = aux.acc_lowpass_strap;
         let mut gravity = self.preprocess(&mut aux, &sample.acc_body_mps2, acc, measurement_dt_s)?;
-        gravity.stuck = faults.acc_stuck;
+        if faults.acc_stuck {
+            // A stuck or saturated reading does not enter the low-pass.
+            aux.acc_lowpass_strap = lowpass_before;
+            gravity.stuck = true;
+        }
         let finite = pending.delta.coords.iter().chain(pending.d_delta_d_bias.iter()).all(|x| x.is_finite())
             && aux.strap_from_body.coords.iter().all(|x| x.is_finite());
         if !finite {

@@ -20,8 +20,11 @@ pub(super) struct Gravity<T> {
     pub(super) up_body: Vector3<T>,
     pub(super) gate_norm: T,
     pub(super) resting: bool,
-    /// The accelerometer is stuck ([`FaultDetection`](super::FaultDetection)): not used.
+    /// The accelerometer is stuck or saturated ([`FaultDetection`](super::FaultDetection)): not used.
     pub(super) stuck: bool,
+    /// The raw sample is near gravity (within 10%) and along `up_body` (within 0.1 rad): a measurement that can
+    /// prove the state wrong (the reset of [`FaultDetection`](super::FaultDetection)).
+    pub(super) trusted: bool,
 }
 
 /// Coefficients `(b₀, a₁, a₂)` of the second-order Butterworth low-pass filter with cutoff `f_c = √2/(2πτ)`
@@ -169,6 +172,7 @@ impl<T: Real> AttitudeFilter<T> {
             None => acc,
         };
         let resting = self.at_rest(aux, acc_body_mps2, dt_s);
-        Ok(Gravity { up_body, gate_norm, resting, stuck: false })
+        let trusted = acc.0.dot(&up_body) > c(0.995) && (acc.1 / self.config.gravity_mps2 - T::one()).abs() < c(0.1);
+        Ok(Gravity { up_body, gate_norm, resting, stuck: false, trusted })
     }
 }

@@ -28,8 +28,13 @@ impl<T: Real> AttitudeFilter<T> {
     ) -> Result<UpdateReport<T>, AttitudeError> {
         let acc = unit(acc_body_mps2, Input::Accelerometer)?;
         let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
+        let lowpass_before = state.aux.acc_lowpass_strap;
         let mut gravity = self.preprocess(&mut state.aux, acc_body_mps2, acc, dt_s)?;
-        gravity.stuck = acc_stuck;
+        if acc_stuck {
+            // A stuck or saturated reading does not enter the low-pass.
+            state.aux.acc_lowpass_strap = lowpass_before;
+            gravity.stuck = true;
+        }
         self.measure(state, gravity, mag, dt_s)
     }
 
@@ -44,13 +49,13 @@ impl<T: Real> AttitudeFilter<T> {
         mag: Option<(Vector3<T>, T)>,
         dt_s: T,
     ) -> Result<UpdateReport<T>, AttitudeError> {
-        let Gravity { up_body, gate_norm, resting, stuck } = gravity;
+        let Gravity { up_body, gate_norm, resting, stuck, .. } = gravity;
         if resting {
             self.rest_bias_update(next, dt_s)?;
         }
         if stuck {
             let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
-            return Ok(UpdateReport::empty(VectorUse::RejectedStuck, mag_use));
+            return Ok(UpdateReport::empty(VectorUse::RejectedFault, mag_use));
         }
         if !self.acc_passes_gate(gate_norm) {
             let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
@@ -98,7 +103,7 @@ impl<T: Real> AttitudeFilter<T> {
                 next.covariance = p;
             }
         }
-        report.reset = self.maybe_reset(next, &up_body, mag_dir.as_ref(), nis, dof, dt_s)?;
+        report.reset = self.maybe_reset(next, &gravity, mag_dir.as_ref(), nis, dof, dt_s)?;
         Ok(report)
     }
 

@@ -33,7 +33,7 @@ pub mod plot;
 use std::collections::BTreeMap;
 use std::fmt;
 use std::fs::File;
-use std::io::{BufReader, BufWriter};
+use std::io::{BufReader, BufWriter, Read, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -343,7 +343,7 @@ fn vector_use_name(u: VectorUse) -> &'static str {
         VectorUse::RejectedInnovation => "rejected: innovation gate",
         VectorUse::NotUsable => "not usable (accelerometer rejected)",
         VectorUse::Pending => "gathered for the next update",
-        VectorUse::RejectedStuck => "rejected: stuck sensor",
+        VectorUse::RejectedFault => "rejected: stuck or saturated",
     }
 }
 
@@ -405,17 +405,16 @@ fn open_error(path: &Path) -> impl FnOnce(std::io::Error) -> ReplayError + '_ {
 }
 
 /// The output MCAP file: two channels of estimates.
-struct Output {
-    writer: mcap::Writer<BufWriter<File>>,
+struct Output<W: Write + Seek> {
+    writer: mcap::Writer<W>,
     pose_channel: u16,
     bias_channel: u16,
     sequence: u32,
 }
 
-impl Output {
-    fn create(path: &Path) -> Result<Self, ReplayError> {
-        let file = File::create(path).map_err(open_error(path))?;
-        let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(ReplayError::Write)?;
+impl<W: Write + Seek> Output<W> {
+    fn create(sink: W) -> Result<Self, ReplayError> {
+        let mut writer = mcap::Writer::new(sink).map_err(ReplayError::Write)?;
         let pose_schema = writer
             .add_schema("geometry_msgs/msg/PoseStamped", "ros2msg", messages::schemas::pose_stamped().as_bytes())
             .map_err(ReplayError::Write)?;
@@ -455,9 +454,9 @@ impl Output {
         Ok(())
     }
 
-    fn finish(mut self) -> Result<(), ReplayError> {
+    fn finish(mut self) -> Result<W, ReplayError> {
         self.writer.finish().map_err(ReplayError::Write)?;
-        Ok(())
+        Ok(self.writer.into_inner())
     }
 }
 
@@ -507,16 +506,16 @@ fn decode<T: for<'de> serde::Deserialize<'de>>(
 }
 
 /// The reader of an input file, with the record-length bound of `options`.
-fn message_reader(file: File, max_record_bytes: usize) -> mcap::io::MessageReader<BufReader<File>> {
+fn message_reader<R: Read>(source: R, max_record_bytes: usize) -> mcap::io::MessageReader<R> {
     let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(max_record_bytes);
-    mcap::io::MessageReader::new_with_options(BufReader::new(file), options)
+    mcap::io::MessageReader::new_with_options(source, options)
 }
 
 /// The replay's working state: the filter, the output, the reorder window and the counts.
-struct Replayer<'a> {
+struct Replayer<'a, W: Write + Seek> {
     options: &'a ReplayOptions,
     filter: AttitudeFilter<f64>,
-    out: Output,
+    out: Output<W>,
     summary: Summary,
     window: BTreeMap<(u64, u8, u64), Event>,
     arrivals: u64,
@@ -526,7 +525,7 @@ struct Replayer<'a> {
     series: plot::Series,
 }
 
-impl Replayer<'_> {
+impl<W: Write + Seek> Replayer<'_, W> {
     /// Puts a decoded message in the window and processes what it releases (in strict mode, processes it now).
     fn push(&mut self, event: Event) -> Result<(), ReplayError> {
         if self.options.strict {
@@ -670,10 +669,23 @@ pub fn replay(
     input: &Path,
     output: &Path,
     options: &ReplayOptions,
-    mut progress: impl FnMut(u64),
+    progress: impl FnMut(u64),
 ) -> Result<Summary, ReplayError> {
-    let started = Instant::now();
     let file = File::open(input).map_err(open_error(input))?;
+    let sink = BufWriter::new(File::create(output).map_err(open_error(output))?);
+    let (summary, mut sink) = replay_stream(BufReader::new(file), sink, options, progress)?;
+    sink.flush().map_err(|source| ReplayError::Open { path: output.to_owned(), source })?;
+    Ok(summary)
+}
+
+/// [`replay`] from any byte stream into any seekable sink (a file, or memory), which it returns finished.
+pub fn replay_stream<R: Read, W: Write + Seek>(
+    input: R,
+    output: W,
+    options: &ReplayOptions,
+    mut progress: impl FnMut(u64),
+) -> Result<(Summary, W), ReplayError> {
+    let started = Instant::now();
     let out = Output::create(output)?;
     let filter = AttitudeFilter::new(options.config).map_err(ReplayError::Config)?;
     let mut r = Replayer {
@@ -691,7 +703,7 @@ pub fn replay(
     let mut roles: BTreeMap<u16, Role> = BTreeMap::new();
     let mut topics_seen: Vec<String> = Vec::new();
     let failure = (|| -> Result<(), ReplayError> {
-        for message in message_reader(file, options.max_record_bytes) {
+        for message in message_reader(input, options.max_record_bytes) {
             let message = message.map_err(|source| ReplayError::Mcap { messages: r.summary.messages_read, source })?;
             r.summary.messages_read += 1;
             if r.summary.messages_read.is_multiple_of(4096) {
@@ -789,13 +801,13 @@ pub fn replay(
     });
     let Replayer { out, mut summary, series, .. } = r;
     progress(summary.messages_read);
-    out.finish()?;
+    let sink = out.finish()?;
     if let Some(path) = &options.plot {
         summary.plot_error = plot::draw(&series, path).err();
     }
     summary.failure = failure;
     summary.elapsed_s = started.elapsed().as_secs_f64();
-    Ok(summary)
+    Ok((summary, sink))
 }
 
 /// One channel of a file, as `info` reports it.
@@ -817,7 +829,7 @@ pub struct ChannelInfo {
 pub fn info(input: &Path) -> Result<(Vec<ChannelInfo>, Option<ReplayError>), ReplayError> {
     let file = File::open(input).map_err(open_error(input))?;
     let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
-    for (read, message) in message_reader(file, ReplayOptions::default().max_record_bytes).enumerate() {
+    for (read, message) in message_reader(BufReader::new(file), ReplayOptions::default().max_record_bytes).enumerate() {
         let message = match message {
             Ok(m) => m,
             Err(e) => {

@@ -382,6 +382,16 @@ pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRow>, FileError> {
     Ok(out)
 }
 
+/// `q` normalised, or kept bit for bit when it is unit to rounding (so that a file written from what was read reads
+/// back to the same values).
+fn unit_quaternion(q: Quaternion<f64>) -> UnitQuaternion<f64> {
+    if (q.norm() - 1.0).abs() <= 4.0 * f64::EPSILON {
+        UnitQuaternion::new_unchecked(q)
+    } else {
+        UnitQuaternion::new_normalize(q)
+    }
+}
+
 /// The 17 state columns of a ground-truth or estimate row; times strictly after `previous_ns`, quaternions of unit
 /// norm within 1e-6 (then normalised).
 fn state_row(f: &[&str], previous_ns: Option<i64>) -> Result<GroundTruthRow, String> {
@@ -396,7 +406,7 @@ fn state_row(f: &[&str], previous_ns: Option<i64>) -> Result<GroundTruthRow, Str
     }
     Ok(GroundTruthRow {
         t_ns,
-        world_from_body: Isometry3::from_parts(Translation3::from(p), UnitQuaternion::new_normalize(q)),
+        world_from_body: Isometry3::from_parts(Translation3::from(p), unit_quaternion(q)),
         vel_world_mps: vec3(&f[8..11], ["vx", "vy", "vz"])?,
         gyro_bias_rps: vec3(&f[11..14], ["bgx", "bgy", "bgz"])?,
         accel_bias_mps2: vec3(&f[14..17], ["bax", "bay", "baz"])?,

@@ -1,0 +1,93 @@
+#!/usr/bin/env python3
+"""Write the seed corpora of the fuzz targets (fuzz/corpus/TARGET/), from the bundled test data.
+
+  replay_mcap      the first 0.05 s of tests/data/broad_06_excerpt_ros2.mcap and of its JSON twin, rewritten
+                   unchunked and zstd-chunked by the Python mcap writer (a few KB each);
+  decode_messages  one IMU and one magnetometer message, CDR and JSON (first byte: bit 0 JSON, bit 1 magnetometer);
+  vio_dataset      the first rows of tests/data/openvins_udel_gore_excerpt (imu.csv, features.csv, camera.yaml,
+                   groundtruth.csv joined by 0xff bytes);
+  attitude_calls, msckf_calls, axyb_inputs   seeded random bytes (the harnesses map bytes to plausible values
+                   most of the time).
+
+Usage: python3 scripts/make_fuzz_corpus.py     (pip install mcap)
+"""
+import json
+import pathlib
+import random
+
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+DATA = REPO / "tests" / "data"
+CORPUS = REPO / "fuzz" / "corpus"
+
+
+def put(target: str, name: str, data: bytes) -> None:
+    d = CORPUS / target
+    d.mkdir(parents=True, exist_ok=True)
+    (d / name).write_bytes(data)
+
+
+def short_mcap(source: pathlib.Path, seconds: float, compression, chunk: bool) -> bytes:
+    import io
+
+    out = io.BytesIO()
+    w = Writer(out, compression=compression, use_chunking=chunk)
+    w.start(profile="ros2", library="make_fuzz_corpus.py")
+    schemas, channels = {}, {}
+    first = None
+    with open(source, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            first = message.log_time if first is None else first
+            if message.log_time - first > seconds * 1e9:
+                break
+            if schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id], channel.metadata
+                )
+            w.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+    w.finish()
+    return out.getvalue()
+
+
+def first_messages(source: pathlib.Path):
+    got = {}
+    with open(source, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            got.setdefault(channel.topic, message.data)
+            if len(got) == 2:
+                break
+    return got
+
+
+def main() -> None:
+    for src, tag in [("broad_06_excerpt_ros2.mcap", "cdr"), ("broad_06_excerpt_json.mcap", "json")]:
+        put("replay_mcap", f"{tag}_plain.mcap", short_mcap(DATA / src, 0.05, CompressionType.NONE, False))
+        put("replay_mcap", f"{tag}_zstd.mcap", short_mcap(DATA / src, 0.05, CompressionType.ZSTD, True))
+    cdr = first_messages(DATA / "broad_06_excerpt_ros2.mcap")
+    js = first_messages(DATA / "broad_06_excerpt_json.mcap")
+    put("decode_messages", "imu_cdr", bytes([0]) + cdr["/imu"])
+    put("decode_messages", "imu_json", bytes([1]) + js["/imu"])
+    put("decode_messages", "mag_cdr", bytes([2]) + cdr["/mag"])
+    put("decode_messages", "mag_json", bytes([3]) + js["/mag"])
+    ex = DATA / "openvins_udel_gore_excerpt"
+    parts = []
+    for name, rows in [("imu.csv", 12), ("features.csv", 40), ("camera.yaml", None), ("groundtruth.csv", 6)]:
+        text = (ex / name).read_text()
+        if rows is not None:
+            text = "".join(text.splitlines(keepends=True)[:rows])
+        parts.append(text.encode())
+    put("vio_dataset", "udel_gore_head", b"\xff".join(parts))
+    rng = random.Random(18)
+    for target, sizes in [("attitude_calls", [64, 512, 4096]), ("msckf_calls", [64, 1024, 8192]), ("axyb_inputs", [64, 256, 1024])]:
+        for n in sizes:
+            put(target, f"random_{n}", bytes(rng.getrandbits(8) for _ in range(n)))
+    for p in sorted(CORPUS.glob("*/*")):
+        print(p.relative_to(REPO), p.stat().st_size)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,325 @@
+//! Property harnesses shared by the cargo-fuzz targets (`fuzz/fuzz_targets/*.rs`, libFuzzer on nightly) and the
+//! stable regression test (`tests/fuzz_regressions.rs`, which runs every committed corpus and crash input through
+//! them). Each harness checks properties, not only the absence of a panic:
+//! - a filter call either errs and leaves the state bit-identical, or succeeds with a finite state, a unit
+//!   quaternion and a symmetric positive-definite covariance;
+//! - a reader either errs naming the file, or returns values that re-encode to the same records.
+#![allow(dead_code)]
+
+use std::io::Cursor;
+use std::path::{Path, PathBuf};
+
+use liefuse::attitude::{AttitudeConfig, AttitudeFilter, AttitudeState};
+use liefuse::calib::axyb::{self, AxybConfig, Method};
+use liefuse::imu::ImuSample;
+use liefuse::msckf::vio::{FeatureObservation, Frame, Vio, VioConfig, VioStart};
+use liefuse::nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector2, Vector3};
+use liefuse::replay::messages::{self, Encoding, Imu, MagneticField};
+use liefuse::replay::{replay_stream, ReplayOptions, POSE_TOPIC};
+use liefuse::Real;
+
+/// Reads values from fuzz bytes; zeros once they run out.
+pub struct Bytes<'a> {
+    data: &'a [u8],
+}
+
+impl<'a> Bytes<'a> {
+    pub fn new(data: &'a [u8]) -> Self {
+        Self { data }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        let mut out = [0u8; N];
+        let n = N.min(self.data.len());
+        out[..n].copy_from_slice(&self.data[..n]);
+        self.data = &self.data[n..];
+        out
+    }
+    pub fn u8(&mut self) -> u8 {
+        self.take::<1>()[0]
+    }
+    pub fn i16(&mut self) -> i16 {
+        i16::from_le_bytes(self.take())
+    }
+    pub fn i64(&mut self) -> i64 {
+        i64::from_le_bytes(self.take())
+    }
+    /// A number: mostly a plausible one (an `i16` scaled by `scale`), sometimes an arbitrary bit pattern, a NaN,
+    /// an infinity or a huge value.
+    pub fn number(&mut self, scale: f64) -> f64 {
+        match self.u8() % 16 {
+            0 => f64::from_le_bytes(self.take()),
+            1 => f64::NAN,
+            2 => f64::INFINITY * if self.u8() & 1 == 0 { 1.0 } else { -1.0 },
+            3 => 1e30,
+            4 => 0.0,
+            _ => f64::from(self.i16()) * scale,
+        }
+    }
+    pub fn vec3(&mut self, scale: f64) -> Vector3<f64> {
+        Vector3::new(self.number(scale), self.number(scale), self.number(scale))
+    }
+    /// A time step, ns: mostly forward by up to 65 ms, sometimes zero, backwards or a huge jump.
+    pub fn dt_ns(&mut self) -> i64 {
+        match self.u8() % 16 {
+            0 => 0,
+            1 => -(i64::from(self.i16().unsigned_abs()) * 1000),
+            2 => self.i64(),
+            3 => 5_000_000_000,
+            _ => i64::from(self.i16().unsigned_abs()) * 1000 + 1,
+        }
+    }
+}
+
+fn c<T: Real>(x: f64) -> T {
+    liefuse::nalgebra::convert(x)
+}
+
+fn cast3<T: Real>(v: &Vector3<f64>) -> Vector3<T> {
+    v.map(c::<T>)
+}
+
+/// A finite state with a unit quaternion and a symmetric positive-definite covariance.
+pub fn attitude_state_is_healthy<T: Real>(s: &AttitudeState<T>) -> bool {
+    let q = s.world_from_body.quaternion();
+    let p = s.covariance;
+    let finite = q.coords.iter().chain(s.gyro_bias_rps.iter()).chain(p.iter()).all(|x| x.is_finite());
+    let tolerance = c::<T>(1e-4);
+    let symmetric = (0..6).all(|i| (0..i).all(|j| p[(i, j)] == p[(j, i)]));
+    finite && (q.norm() - T::one()).abs() < tolerance && symmetric && p.cholesky().is_some()
+}
+
+/// Sequences of attitude-filter calls (`step`, `predict`, `update`, `set_state`, `reset`) built from bytes, in
+/// the float type `T`.
+pub fn attitude_calls<T: Real>(data: &[u8]) {
+    let mut b = Bytes::new(data);
+    let mut config = match b.u8() % 3 {
+        0 => AttitudeConfig::<T>::default(),
+        1 => AttitudeConfig::thesis(),
+        _ => AttitudeConfig { update_rate_hz: None, nis_gate: Some(c(16.0)), ..AttitudeConfig::default() },
+    };
+    if b.u8() & 1 == 1 {
+        if let Some(f) = config.faults.as_mut() {
+            f.gyro_range_rps = Some(c(7.36));
+        }
+    }
+    let mut filter = AttitudeFilter::<T>::new(config).expect("a valid configuration");
+    let mut t_ns: i64 = 1_000_000_000;
+    while !b.is_empty() {
+        let op = b.u8() % 8;
+        let next_ns = t_ns.saturating_add(b.dt_ns());
+        let before = format!("{:?}", filter.state());
+        let gyr = cast3::<T>(&b.vec3(1e-3));
+        let acc = cast3::<T>(&b.vec3(1e-3));
+        let mag = cast3::<T>(&b.vec3(1e-3));
+        let with_mag = b.u8() & 1 == 1;
+        let sample = ImuSample { t_ns: next_ns, gyr_body_rps: gyr, acc_body_mps2: acc };
+        let ok = match op {
+            0..=3 => filter.step(&sample, with_mag.then_some(&mag)).is_ok(),
+            4 => filter.predict(&gyr, next_ns).is_ok(),
+            5 => filter.update(&acc, with_mag.then_some(&mag), next_ns).is_ok(),
+            6 => {
+                let mut p = Matrix6::<T>::identity();
+                p[(0, 1)] = c(b.number(1e-3));
+                p[(1, 0)] = p[(0, 1)];
+                let q = liefuse::nalgebra::Quaternion::new(
+                    c(b.number(1e-4)),
+                    c(b.number(1e-4)),
+                    c(b.number(1e-4)),
+                    c(b.number(1e-4)),
+                );
+                let state = AttitudeState::new(next_ns, UnitQuaternion::new_unchecked(q), gyr, p);
+                filter.set_state(state).is_ok()
+            }
+            _ => {
+                filter.reset();
+                true
+            }
+        };
+        if ok {
+            if let Some(s) = filter.state() {
+                assert!(attitude_state_is_healthy(s), "op {op}: an accepted call left {s:?}");
+                t_ns = s.t_ns;
+            }
+        } else {
+            assert_eq!(before, format!("{:?}", filter.state()), "op {op}: a refused call changed the state");
+        }
+    }
+}
+
+type SmallVio<T> = Vio<T, 4, 46, 16>;
+
+/// Sequences of MSCKF calls (`propagate`, `update_frame`) built from bytes, in f64.
+pub fn msckf_calls(data: &[u8]) {
+    let mut b = Bytes::new(data);
+    let config = VioConfig::<f64> { window: 3, ..VioConfig::default() };
+    let imu = liefuse::msckf::propagation::ImuState {
+        t_ns: 0,
+        world_from_body: UnitQuaternion::identity(),
+        pos_world_m: Vector3::zeros(),
+        vel_world_mps: Vector3::zeros(),
+        gyro_bias_rps: Vector3::zeros(),
+        accel_bias_mps2: Vector3::zeros(),
+    };
+    let start = VioStart { imu, imu_from_cam: Isometry3::identity(), time_offset_s: 0.0 };
+    let mut vio: Box<SmallVio<f64>> = Box::new(Vio::new(config, &start).expect("a valid configuration"));
+    let (mut t_imu, mut t_cam) = (0i64, 0i64);
+    let mut observations = Vec::new();
+    while !b.is_empty() {
+        let before = vio.state();
+        let result = if !b.u8().is_multiple_of(8) {
+            let t = t_imu.saturating_add(b.dt_ns() / 4);
+            let sample = ImuSample { t_ns: t, gyr_body_rps: b.vec3(1e-4), acc_body_mps2: b.vec3(1e-3) };
+            let r = vio.propagate(&sample).map(|_| ());
+            if r.is_ok() {
+                t_imu = t;
+            }
+            r
+        } else {
+            let t = t_cam.saturating_add(b.dt_ns());
+            observations.clear();
+            for _ in 0..b.u8() % 24 {
+                let id = u64::from(b.u8() % 32);
+                let uv = Vector2::new(b.number(0.02) + 376.0, b.number(0.02) + 240.0);
+                observations.push(FeatureObservation { feature_id: id, uv_px: uv });
+            }
+            let r = vio.update_frame(&Frame { t_cam_ns: t, observations: &observations }).map(|_| ());
+            if r.is_ok() {
+                t_cam = t;
+            }
+            r
+        };
+        match result {
+            Err(e) => assert!(vio.state() == before, "a refused call ({e:?}) changed the state"),
+            Ok(()) => {
+                let s = vio.imu_state();
+                let p = vio.filter().covariance();
+                let symmetric = (0..p.nrows()).all(|i| (0..i).all(|j| p[(i, j)] == p[(j, i)]));
+                let finite = s.pos_world_m.iter().chain(s.vel_world_mps.iter()).chain(p.iter()).all(|v| v.is_finite());
+                let unit = (s.world_from_body.quaternion().norm() - 1.0).abs() < 1e-9;
+                // Semi-definite: a clone is an exact copy of the IMU pose when it is made (the pair is singular
+                // until propagation adds noise).
+                let scale = (0..p.nrows()).map(|i| p[(i, i)]).fold(1.0, f64::max);
+                let psd = finite && p.clone_owned().symmetric_eigen().eigenvalues.min() >= -1e-9 * scale;
+                assert!(
+                    finite && unit && symmetric && psd,
+                    "an accepted call left an unhealthy state: finite {finite} unit {unit} symmetric {symmetric} \
+                     positive definite {psd}"
+                );
+            }
+        }
+    }
+}
+
+/// The replay of an arbitrary byte string as an MCAP file, in memory: it never panics, its output is a valid MCAP
+/// file, with one unit quaternion per estimate it reports.
+pub fn replay_mcap(data: &[u8]) {
+    let options = ReplayOptions { max_record_bytes: 1 << 20, ..ReplayOptions::default() };
+    let (summary, sink) =
+        replay_stream(Cursor::new(data), Cursor::new(Vec::new()), &options, |_| {}).expect("an in-memory sink");
+    let bytes = sink.into_inner();
+    let mut poses = 0u64;
+    for message in mcap::io::MessageReader::new(Cursor::new(&bytes)) {
+        let message = message.expect("the output is a valid MCAP file");
+        if message.channel.topic == POSE_TOPIC {
+            let p: messages::PoseStamped = Encoding::Cdr.decode(&message.data).expect("a pose");
+            let q = p.pose.orientation;
+            let norm = (q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z).sqrt();
+            assert!((norm - 1.0).abs() < 1e-9, "a pose of norm {norm}");
+            poses += 1;
+        }
+    }
+    assert_eq!(poses, summary.estimates_written);
+}
+
+/// The message decoders on arbitrary bytes: a decoded message re-encodes (CDR) to bytes that decode to the same
+/// encoding again.
+pub fn decode_messages(data: &[u8]) {
+    let Some((&selector, body)) = data.split_first() else { return };
+    let encoding = if selector & 1 == 0 { Encoding::Cdr } else { Encoding::Json };
+    if selector & 2 == 0 {
+        if let Ok(m) = encoding.decode::<Imu>(body) {
+            let bytes = messages::encode_cdr(&m).expect("encodes");
+            let again: Imu = Encoding::Cdr.decode(&bytes).expect("its own encoding decodes");
+            assert_eq!(messages::encode_cdr(&again).expect("encodes"), bytes);
+        }
+    } else if let Ok(m) = encoding.decode::<MagneticField>(body) {
+        let bytes = messages::encode_cdr(&m).expect("encodes");
+        let again: MagneticField = Encoding::Cdr.decode(&bytes).expect("its own encoding decodes");
+        assert_eq!(messages::encode_cdr(&again).expect("encodes"), bytes);
+    }
+}
+
+/// A scratch folder of this process for the file readers.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("liefuse-fuzz-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("a scratch folder");
+    dir
+}
+
+/// The VIO dataset readers on arbitrary files: the bytes, split at `0xff` bytes, become `imu.csv`,
+/// `features.csv`, `camera.yaml` and `groundtruth.csv`. An error names its file; a dataset read writes back and
+/// reads again to the same values.
+pub fn vio_dataset(data: &[u8]) {
+    let dir = scratch("in");
+    let mut parts = data.split(|&b| b == 0xff);
+    for name in ["imu.csv", "features.csv", "camera.yaml", "groundtruth.csv"] {
+        let path = dir.join(name);
+        match parts.next() {
+            Some(p) => std::fs::write(&path, p).expect("scratch write"),
+            None => {
+                let _ = std::fs::remove_file(&path);
+            }
+        }
+    }
+    match liefuse::vio::files::Dataset::read(&dir) {
+        Err(e) => {
+            let named = ["imu.csv", "features.csv", "camera.yaml", "groundtruth.csv"]
+                .iter()
+                .any(|n| e.path.file_name().is_some_and(|f| f == *n));
+            assert!(named && !e.message.is_empty(), "an error without its file: {e}");
+        }
+        Ok(d) => {
+            let out = scratch("out");
+            d.write(&out).expect("a dataset that was read can be written");
+            let again = liefuse::vio::files::Dataset::read(&out).expect("what was written reads again");
+            assert_eq!(again, d, "re-encoded records differ");
+        }
+    }
+}
+
+fn pose(b: &mut Bytes<'_>) -> Isometry3<f64> {
+    let axis = b.vec3(1e-4);
+    let t = b.vec3(1e-3);
+    Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_scaled_axis(axis))
+}
+
+/// AX = YB on arbitrary poses: an error, or finite X and Y.
+pub fn axyb_inputs(data: &[u8]) {
+    let mut b = Bytes::new(data);
+    let n = usize::from(b.u8() % 12);
+    let a: Vec<_> = (0..n).map(|_| pose(&mut b)).collect();
+    let bb: Vec<_> = (0..n + usize::from(b.u8() % 2)).map(|_| pose(&mut b)).collect();
+    let method = if b.u8() & 1 == 0 { Method::Global } else { Method::Local };
+    if let Ok(s) = axyb::solve(&a, &bb, method, &AxybConfig::default()) {
+        let finite = s.x.to_homogeneous().iter().chain(s.y.to_homogeneous().iter()).all(|v| v.is_finite());
+        assert!(finite, "a solution that is not finite");
+    }
+}
+
+/// The committed inputs of a fuzz target: its corpus and its regressions (crashes found and fixed).
+pub fn committed_inputs(target: &str) -> Vec<(PathBuf, Vec<u8>)> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz");
+    let mut out = Vec::new();
+    for kind in ["corpus", "regressions"] {
+        let Ok(entries) = std::fs::read_dir(root.join(kind).join(target)) else { continue };
+        for e in entries.flatten() {
+            let bytes = std::fs::read(e.path()).expect("a committed input");
+            out.push((e.path(), bytes));
+        }
+    }
+    out.sort();
+    out
+}
