@@ -284,7 +284,13 @@ pub fn vio_dataset(data: &[u8]) {
         Ok(d) => {
             let out = scratch("out");
             d.write(&out).expect("a dataset that was read can be written");
-            let again = liefuse::vio::files::Dataset::read(&out).expect("what was written reads again");
+            let mut again = liefuse::vio::files::Dataset::read(&out).expect("what was written reads again");
+            // `camera.yaml` holds the camera pose as a matrix: matrix -> quaternion -> matrix is exact only to
+            // rounding. Everything else must come back bit for bit.
+            let (a, b) = (again.camera.imu_from_cam, d.camera.imu_from_cam);
+            assert!(a.rotation.angle_to(&b.rotation) < 1e-12, "the camera rotation moved");
+            assert_eq!(a.translation, b.translation);
+            again.camera.imu_from_cam = b;
             assert_eq!(again, d, "re-encoded records differ");
         }
     }
