@@ -46,6 +46,12 @@ echo "$out" | grep -v "^ *\(Finished\|Running\|Compiling\)"
 echo "$out" | grep -q '^samples 2285$' || { echo "firmware did not process the 2285 embedded samples"; exit 1; }
 echo "$out" | grep -q '^OK$' || { echo "firmware did not report OK"; exit 1; }
 
+step "firmware with a faulty stream (feature faults): bad calls refused untouched, drops, a clipped gyro"
+(cd examples/firmware && cargo clippy --release --features faults -- -D warnings)
+out_faults=$(cd examples/firmware && timeout 300 cargo run --release --features faults 2>&1) || { echo "$out_faults"; echo "firmware faults run failed"; exit 1; }
+echo "$out_faults" | grep '^faults'
+echo "$out_faults" | grep -q '^faults OK$' || { echo "firmware: the faulty stream did not pass"; exit 1; }
+
 step "firmware with AX = YB calibration (feature axyb): the global search in f32 on the Cortex-M4F"
 (cd examples/firmware && cargo clippy --release --features axyb -- -D warnings)
 out_axyb=$(cd examples/firmware && timeout 300 cargo run --release --features axyb 2>&1) || { echo "$out_axyb"; echo "firmware axyb run failed"; exit 1; }

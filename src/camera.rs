@@ -26,6 +26,19 @@ pub struct PinholeRadTan<T> {
     pub distortion: [T; 4],
 }
 
+impl<T: Real + Into<f64>> PinholeRadTan<T> {
+    /// The same camera in another scalar type.
+    pub fn cast<U: Real>(&self) -> PinholeRadTan<U> {
+        PinholeRadTan {
+            fx: crate::cast(self.fx),
+            fy: crate::cast(self.fy),
+            cx: crate::cast(self.cx),
+            cy: crate::cast(self.cy),
+            distortion: self.distortion.map(crate::cast),
+        }
+    }
+}
+
 impl<T: Real> PinholeRadTan<T> {
     /// Checks that the focal lengths are finite and positive and the other parameters finite.
     pub fn validate(&self) -> Result<(), crate::ConfigError> {

@@ -129,6 +129,20 @@ mod sealed {
     impl Sealed for f64 {}
 }
 
+/// Converts a value of one scalar type to another (through `f64`: exact from `f32`, rounded to `f32`).
+#[inline(always)]
+pub(crate) fn cast<T: Real + Into<f64>, U: Real>(x: T) -> U {
+    c(x.into())
+}
+
+/// A unit quaternion in another scalar type, renormalised (its norm may round off one).
+pub(crate) fn cast_rotation<T: Real + Into<f64>, U: Real>(
+    q: &nalgebra::UnitQuaternion<T>,
+) -> nalgebra::UnitQuaternion<U> {
+    let q = q.quaternion();
+    nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(cast(q.w), cast(q.i), cast(q.j), cast(q.k)))
+}
+
 /// Converts an `f64` constant to the scalar type `T` (exact for `f64`, rounded for `f32`).
 #[inline(always)]
 pub(crate) fn c<T: Real>(x: f64) -> T {

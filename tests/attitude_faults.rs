@@ -210,11 +210,15 @@ fn dropped_samples_and_bursts_up_to_max_dt_are_integrated_longer_gaps_refused() 
             }
         }
     }
-    // Over the burst the last gyro reading is held: the motion of those 0.9 s is not measured. Known weakness: the
-    // accelerometer low-pass keeps its pre-gap strapdown history, so the error grows for seconds after the gap
-    // (to 7.5 deg here) before gravity and the field bring it back; bounded, and left for the low-pass rework.
-    assert!(worst_gap < 10.0 && after_gap < 10.0, "at the burst {worst_gap:.2} deg, after {after_gap:.2}");
-    assert!(worst < 10.0, "{worst:.2} deg");
+    // Over the burst the last gyro reading is held: the motion of those 0.9 s is not measured, so the error jumps
+    // (by what the rate's change over the gap explains) and gravity and the field bring it back. (With the direct
+    // form of the low-pass, whose states do not survive a change of interval, it grew to 7.5 deg for seconds.)
+    eprintln!("random drops {worst:.2} deg; at the burst {worst_gap:.2}, 3-4 s after {after_gap:.2}");
+    assert!(worst < 2.0, "10% dropped at random: {worst:.2} deg");
+    assert!(
+        after_gap < 3.0 && after_gap < worst_gap,
+        "3-4 s after the burst {after_gap:.2} deg (at it {worst_gap:.2})"
+    );
     // A gap beyond max_dt_s (1 s) is refused and changes nothing; the caller starts again.
     let before = *f.state().unwrap();
     let late = ImuSample { t_ns: before.t_ns + 1_500_000_000, ..sim.samples[0] };
@@ -278,4 +282,40 @@ fn inconsistent_innovations_reset_the_orientation_from_the_measurement() {
             assert!(at_1_5_s > 20.0, "without the reset: {at_1_5_s:.2} deg after 1.5 s");
         }
     }
+}
+
+#[test]
+fn f32_at_1_khz_follows_f64() {
+    // The accelerometer low-pass at f_c·h = 1e-4: in its direct form the f32 filter lost it to rounding (18% of
+    // the updates wrongly rejected by the norm gate and 8.7 deg RMS heading over a simulated day, against 0.4 deg in
+    // f64; `cargo run --release --features mcap --example day_long -- attitude`). Two minutes of slow motion at
+    // 1 kHz: f32 within 0.5 deg of f64 throughout, no update rejected.
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut truth = UnitQuaternion::<f64>::identity();
+    let mut f64_filter = AttitudeFilter::<f64>::new(AttitudeConfig::default()).unwrap();
+    let mut f32_filter = AttitudeFilter::<f32>::new(AttitudeConfig::default()).unwrap();
+    let mut worst: f64 = 0.0;
+    let mut rejected = 0;
+    let noise = Normal::new(0.0, 1.0).unwrap();
+    for k in 0..120_000i64 {
+        let t = k as f64 * 1e-3;
+        let w = Vector3::new(0.3 * (0.21 * t).sin(), 0.2 * (0.13 * t).cos(), 0.25 * (0.07 * t).sin());
+        truth *= UnitQuaternion::from_scaled_axis(w * 1e-3);
+        let n =
+            |rng: &mut ChaCha8Rng, s: f64| Vector3::new(noise.sample(rng), noise.sample(rng), noise.sample(rng)) * s;
+        let gyr = w + Vector3::new(0.004, -0.003, 0.002) + n(&mut rng, 0.003);
+        let acc = truth.inverse() * Vector3::new(0.0, 0.0, G) + n(&mut rng, 0.02);
+        let mag = truth.inverse() * Vector3::new(0.0, 20.0, -40.0) + n(&mut rng, 0.3);
+        let s64 = ImuSample { t_ns: k * 1_000_000, gyr_body_rps: gyr, acc_body_mps2: acc };
+        let s32 = ImuSample { t_ns: k * 1_000_000, gyr_body_rps: gyr.cast::<f32>(), acc_body_mps2: acc.cast::<f32>() };
+        f64_filter.step(&s64, Some(&mag)).unwrap();
+        let r = f32_filter.step(&s32, Some(&mag.cast::<f32>())).unwrap();
+        rejected += usize::from(r.acc == VectorUse::RejectedNorm);
+        if k > 2000 {
+            let q32 = f32_filter.world_from_body().unwrap().cast::<f64>();
+            worst = worst.max(angle_deg(&q32, &f64_filter.world_from_body().unwrap()));
+        }
+    }
+    assert_eq!(rejected, 0, "updates rejected in f32");
+    assert!(worst < 0.5, "f32 {worst:.3} deg from f64");
 }

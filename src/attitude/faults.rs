@@ -16,6 +16,8 @@ const CLIPPED_RATE_CORRELATION_S: f64 = 1.0;
 /// The accelerometer direction change, rad, and the horizontal rate, rad/s, that show the body turns (stuck
 /// detection).
 const MOTION_EVIDENCE: f64 = 0.1;
+/// `cos(MOTION_EVIDENCE)`.
+const MOTION_EVIDENCE_COS: f64 = 0.995_004_165_278_025_8;
 /// The smallest reading, in g, that a pinned accelerometer axis must have to be taken as saturated.
 const ACC_PINNED_MIN_G: f64 = 2.0;
 
@@ -32,6 +34,7 @@ pub(super) fn check_reading<T: Real>(v: &Vector3<T>, input: Input, max: T) -> Re
 
 impl<T: Real> AttitudeFilter<T> {
     /// Refuses a sample whose gyro or accelerometer is not finite or beyond its plausible range.
+    #[inline(never)]
     pub(super) fn check_sample(&self, sample: &ImuSample<T>) -> Result<(), AttitudeError> {
         check_reading(&sample.gyr_body_rps, Input::Gyroscope, self.config.max_gyro_rps)?;
         check_reading(&sample.acc_body_mps2, Input::Accelerometer, self.config.max_acc_mps2)
@@ -40,6 +43,7 @@ impl<T: Real> AttitudeFilter<T> {
     /// Runs the clipping and stuck detectors on one sample of interval `dt_s` (the estimate `world_from_body`
     /// and bias `bias` before it); adds the orientation variance of clipped axes to `pending` and restarts the
     /// accelerometer low-pass while the gyro is clipped.
+    #[inline(never)]
     pub(super) fn detect_faults(
         &self,
         aux: &mut Auxiliary<T>,
@@ -77,7 +81,8 @@ impl<T: Real> AttitudeFilter<T> {
                 faults.clipped_axes |= 1 << i;
             }
         }
-        let moved = up.dot(&fs.gyro_frozen.1).min(T::one()).acos() > c(MOTION_EVIDENCE);
+        // cos(0.1 rad): the direction moved by more than 0.1 rad.
+        let moved = up.dot(&fs.gyro_frozen.1) < c(MOTION_EVIDENCE_COS);
         if fs.gyro_frozen.0 >= f.stuck_time_s && moved {
             faults.gyro_stuck = true;
             faults.clipped_axes = 0b111;
@@ -113,6 +118,7 @@ impl<T: Real> AttitudeFilter<T> {
     /// Counts inconsistent updates (`nis` above the threshold, with `dof > 0`) over `dt_s` and, once they have
     /// lasted [`FaultDetection::reset_after_s`], sets the orientation again from the measurement: the tilt from
     /// gravity with the heading kept, or the Wahba solution with a usable field. Returns whether it reset.
+    #[inline(never)]
     pub(super) fn maybe_reset(
         &self,
         next: &mut AttitudeState<T>,

@@ -150,8 +150,9 @@ pub struct Auxiliary<T: Real> {
     /// The strapdown frame: the orientation integrated from the gyro alone (bias estimate removed), never
     /// corrected. Linear accelerations average out in it, gravity does not.
     pub strap_from_body: UnitQuaternion<T>,
-    /// The state `(s₁, s₂)` of the second-order low-pass filter of the specific force in the strapdown frame,
-    /// m/s² (direct form II transposed); `None` until the first sample.
+    /// The state `(ic₁, ic₂)` of the second-order low-pass filter of the specific force in the strapdown frame,
+    /// m/s² (the trapezoidal state-variable form: `ic₂` is the output, `ic₁` a scaled slope); `None` until the first
+    /// sample.
     pub acc_lowpass_strap: Option<[Vector3<T>; 2]>,
     /// The low-passed gyro reading, rad/s (rest detection).
     pub gyr_lowpass_rps: Vector3<T>,
@@ -446,7 +447,7 @@ pub struct AttitudeFilter<T: Real> {
     /// The lower Cholesky factor of the state's covariance: the proof that it is positive definite, and the
     /// square root the next time update draws its sigma points from.
     factor: Matrix6<T>,
-    /// The accelerometer low-pass coefficients `[h, b₀, a₁, a₂]` for the last sample interval `h` (derived from
+    /// The accelerometer low-pass coefficients `[h, a₁, a₂, a₃]` for the last sample interval `h` (derived from
     /// the configuration and `h`, so equality ignores it).
     pub(super) lowpass_coefficients: [T; 4],
 }

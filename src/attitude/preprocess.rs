@@ -27,17 +27,22 @@ pub(super) struct Gravity<T> {
     pub(super) trusted: bool,
 }
 
-/// Coefficients `(b₀, a₁, a₂)` of the second-order Butterworth low-pass filter with cutoff `f_c = √2/(2πτ)`
-/// (VQF's definition of the time constant `τ`), discretised at interval `h` by the bilinear transform; `b₁ = 2b₀`,
-/// `b₂ = b₀` (S. Butterworth 1930; the bilinear transform as in any DSP text).
+/// Coefficients `(a₁, a₂, a₃)` of the second-order Butterworth low-pass filter with cutoff `f_c = √2/(2πτ)`
+/// (VQF's definition of the time constant `τ`, S. Butterworth 1930), discretised at interval `h` by the bilinear
+/// (trapezoidal) transform with the cutoff prewarped, `g = tan(π·f_c·h)`, in the state-variable form of A. Simper
+/// (*Linear trapezoidal integrated state variable filter*, Cytomic technical paper, 2013; V. Zavalishin, *The Art
+/// of VA Filter Design*, 2012, Ch. 4): `a₁ = 1/(1 + g(g + k))`, `a₂ = g·a₁`, `a₃ = g·a₂`, `k = 1/Q = √2`. Its transfer
+/// function is the bilinear biquad's, but its two states are integrator states (the output and a scaled
+/// derivative): well conditioned in `f32` at `f_c·h` of 10⁻⁴ (1 kHz), where the direct form's coefficients
+/// `a₁ ≈ −2`, `a₂ ≈ 1` lose the filter to rounding, and still meaningful when `h` changes from sample to sample.
 pub(super) fn butterworth2<T: Real>(dt_s: T, tau_s: T) -> (T, T, T) {
     let sqrt2 = c::<T>(core::f64::consts::SQRT_2);
     let fc = sqrt2 / (c::<T>(2.0) * T::pi() * tau_s);
     let (s, co) = crate::trig::sin_cos(T::pi() * fc * dt_s);
-    let k = s / co;
-    let d = k * k + sqrt2 * k + T::one();
-    let b0 = k * k / d;
-    (b0, c::<T>(2.0) * (k * k - T::one()) / d, (T::one() - sqrt2 * k + k * k) / d)
+    let g = s / co;
+    let a1 = T::one() / (T::one() + g * (g + sqrt2));
+    let a2 = g * a1;
+    (a1, a2, g * a2)
 }
 
 /// One step `x ← x + (u − x)·h/(τ + h)` of a first-order low-pass filter with time constant `τ`.
@@ -73,8 +78,8 @@ impl<T: Real> AttitudeFilter<T> {
     pub(super) fn refresh_lowpass(&mut self, dt_s: T) {
         if let Some(tau) = self.config.acc_lowpass_time_s {
             if self.lowpass_coefficients[0] != dt_s {
-                let (b0, a1, a2) = butterworth2(dt_s, tau);
-                self.lowpass_coefficients = [dt_s, b0, a1, a2];
+                let (a1, a2, a3) = butterworth2(dt_s, tau);
+                self.lowpass_coefficients = [dt_s, a1, a2, a3];
             }
         }
     }
@@ -93,14 +98,17 @@ impl<T: Real> AttitudeFilter<T> {
         tau: T,
     ) -> Result<(Vector3<T>, T), AttitudeError> {
         let acc_strap = aux.strap_from_body * acc_body_mps2;
-        let [h, b0, a1, a2] = self.lowpass_coefficients;
+        let [h, a1, a2, a3] = self.lowpass_coefficients;
         // `step` and `update` refresh the coefficients for their interval first.
-        let (b0, a1, a2) = if h == dt_s { (b0, a1, a2) } else { butterworth2(dt_s, tau) };
-        let (b1, b2) = (b0 * c(2.0), b0);
-        // Start as if the first sample had always been there (the steady state of the filter).
-        let [s1, s2] = aux.acc_lowpass_strap.unwrap_or([acc_strap * (T::one() - b0), acc_strap * (b2 - a2)]);
-        let filtered = acc_strap * b0 + s1;
-        aux.acc_lowpass_strap = Some([acc_strap * b1 - filtered * a1 + s2, acc_strap * b2 - filtered * a2]);
+        let (a1, a2, a3) = if h == dt_s { (a1, a2, a3) } else { butterworth2(dt_s, tau) };
+        // The states `[ic₁, ic₂]`; start as if the first sample had always been there (the steady state: the
+        // output equal to the input, no slope).
+        let [ic1, ic2] = aux.acc_lowpass_strap.unwrap_or([Vector3::zeros(), acc_strap]);
+        let v3 = acc_strap - ic2;
+        let v1 = ic1 * a1 + v3 * a2;
+        let filtered = ic2 + ic1 * a2 + v3 * a3;
+        let two = c::<T>(2.0);
+        aux.acc_lowpass_strap = Some([v1 * two - ic1, filtered * two - ic2]);
         unit(&(aux.strap_from_body.inverse() * filtered), Input::Accelerometer)
     }
 

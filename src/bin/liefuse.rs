@@ -92,6 +92,9 @@ enum Command {
         /// Tracks used in one update at most (the rest wait for the next image); bounds the slowest frames.
         #[arg(long)]
         max_tracks_per_update: Option<usize>,
+        /// Run the estimator in f32, as on a microcontroller (same capacities).
+        #[arg(long)]
+        f32: bool,
         /// Settings from a file (YAML, or JSON for a `.json` name) with the fields of `liefuse::vio::run::RunOptions`
         /// (missing fields take their defaults, unknown ones are an error); the flags above override it.
         #[arg(long)]
@@ -363,6 +366,7 @@ fn main() -> ExitCode {
             no_zupt,
             first_update_clones,
             max_tracks_per_update,
+            f32,
             config,
         } => {
             let mut options = match config.as_deref().map(read_run_options).transpose() {
@@ -382,6 +386,9 @@ fn main() -> ExitCode {
             options.zero_velocity &= !no_zupt;
             options.first_update_clones = first_update_clones.or(options.first_update_clones);
             options.max_tracks_per_update = max_tracks_per_update.or(options.max_tracks_per_update);
+            if f32 {
+                options.precision = liefuse::vio::run::Precision::F32;
+            }
             vio(&dir, out.as_deref(), &options)
         }
         Command::SimVio { trajectory, seed, out, features, pixel_noise } => {

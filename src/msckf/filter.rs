@@ -48,6 +48,22 @@ pub struct MsckfConfig<T> {
     pub first_estimate_jacobians: bool,
 }
 
+impl<T: Real + Into<f64>> MsckfConfig<T> {
+    /// The same settings in another scalar type.
+    pub fn cast<U: Real>(&self) -> MsckfConfig<U> {
+        MsckfConfig {
+            imu_noise: self.imu_noise.cast(),
+            gravity_mps2: crate::cast(self.gravity_mps2),
+            pixel_noise_px: crate::cast(self.pixel_noise_px),
+            estimate_extrinsics: self.estimate_extrinsics,
+            estimate_time_offset: self.estimate_time_offset,
+            chi2_gate: self.chi2_gate,
+            triangulation: self.triangulation.cast(),
+            first_estimate_jacobians: self.first_estimate_jacobians,
+        }
+    }
+}
+
 impl<T: Real> MsckfConfig<T> {
     /// Checks every field.
     pub fn validate(&self) -> Result<(), ConfigError> {
@@ -78,6 +94,22 @@ pub struct InitialStd<T> {
     pub extrinsic_translation_m: T,
     /// Time offset, s (when estimated).
     pub time_offset_s: T,
+}
+
+impl<T: Real + Into<f64>> InitialStd<T> {
+    /// The same deviations in another scalar type.
+    pub fn cast<U: Real>(&self) -> InitialStd<U> {
+        InitialStd {
+            orientation_rad: crate::cast(self.orientation_rad),
+            position_m: crate::cast(self.position_m),
+            velocity_mps: crate::cast(self.velocity_mps),
+            gyro_bias_rps: crate::cast(self.gyro_bias_rps),
+            accel_bias_mps2: crate::cast(self.accel_bias_mps2),
+            extrinsic_rotation_rad: crate::cast(self.extrinsic_rotation_rad),
+            extrinsic_translation_m: crate::cast(self.extrinsic_translation_m),
+            time_offset_s: crate::cast(self.time_offset_s),
+        }
+    }
 }
 
 impl<T: Real> InitialStd<T> {
@@ -222,6 +254,17 @@ pub struct IterationConfig<T> {
 impl<T: Real> Default for IterationConfig<T> {
     fn default() -> Self {
         IterationConfig { max_iterations: 4, relinearize_above: c(0.03), tolerance: c(1e-4) }
+    }
+}
+
+impl<T: Real + Into<f64>> IterationConfig<T> {
+    /// The same settings in another scalar type.
+    pub fn cast<U: Real>(&self) -> IterationConfig<U> {
+        IterationConfig {
+            max_iterations: self.max_iterations,
+            relinearize_above: crate::cast(self.relinearize_above),
+            tolerance: crate::cast(self.tolerance),
+        }
     }
 }
 

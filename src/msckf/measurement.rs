@@ -89,6 +89,19 @@ pub struct TriangulationConfig<T> {
     pub max_rms_px: T,
 }
 
+impl<T: Real + Into<f64>> TriangulationConfig<T> {
+    /// The same settings in another scalar type.
+    pub fn cast<U: Real>(&self) -> TriangulationConfig<U> {
+        TriangulationConfig {
+            max_iterations: self.max_iterations,
+            step_tolerance: crate::cast(self.step_tolerance),
+            min_depth_m: crate::cast(self.min_depth_m),
+            max_depth_m: crate::cast(self.max_depth_m),
+            max_rms_px: crate::cast(self.max_rms_px),
+        }
+    }
+}
+
 impl<T: Real> TriangulationConfig<T> {
     /// Checks every field.
     pub fn validate(&self) -> Result<(), crate::ConfigError> {

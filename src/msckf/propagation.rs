@@ -32,6 +32,20 @@ pub struct ImuState<T: Real> {
     pub accel_bias_mps2: Vector3<T>,
 }
 
+impl<T: Real + Into<f64>> ImuState<T> {
+    /// The same state in another scalar type.
+    pub fn cast<U: Real>(&self) -> ImuState<U> {
+        ImuState {
+            t_ns: self.t_ns,
+            world_from_body: crate::cast_rotation(&self.world_from_body),
+            pos_world_m: self.pos_world_m.map(crate::cast),
+            vel_world_mps: self.vel_world_mps.map(crate::cast),
+            gyro_bias_rps: self.gyro_bias_rps.map(crate::cast),
+            accel_bias_mps2: self.accel_bias_mps2.map(crate::cast),
+        }
+    }
+}
+
 /// `dq/dt = ½·q ⊗ (0, ω)`, as a quaternion.
 fn q_dot<T: Real>(q: &Quaternion<T>, omega: &Vector3<T>) -> Quaternion<T> {
     q * Quaternion::new(T::zero(), omega.x, omega.y, omega.z) * c::<T>(0.5)

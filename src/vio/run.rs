@@ -59,6 +59,20 @@ pub struct RunOptions {
     pub first_update_clones: Option<usize>,
     /// [`VioConfig::max_tracks_per_update`]. Default `None`.
     pub max_tracks_per_update: Option<usize>,
+    /// The estimator's scalar type: `F64` (default), or `F32` as on a microcontroller (the same capacities).
+    pub precision: Precision,
+}
+
+/// The scalar type a run's estimator computes in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
+pub enum Precision {
+    /// `f64`.
+    #[default]
+    F64,
+    /// `f32`.
+    F32,
 }
 
 impl Default for RunOptions {
@@ -76,6 +90,7 @@ impl Default for RunOptions {
             zero_velocity: v.zero_velocity.is_some(),
             first_update_clones: v.first_update_clones,
             max_tracks_per_update: v.max_tracks_per_update,
+            precision: Precision::F64,
         }
     }
 }
@@ -173,8 +188,10 @@ pub struct RunResult {
     pub nees_orientation: f64,
     /// Average NEES of the position error (3 dof).
     pub nees_position: f64,
-    /// Median of the time per camera frame (standstill test, augmentation, update, marginalisation; the
-    /// propagation to the image is not counted), ms.
+    /// The time of each processed frame (standstill test, augmentation, update, marginalisation; the propagation
+    /// to the image is not counted), ms, in frame order.
+    pub update_ms: Vec<f64>,
+    /// Their median, ms.
     pub update_ms_median: f64,
     /// 99th percentile, ms.
     pub update_ms_p99: f64,
@@ -227,13 +244,16 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
         let worker = std::thread::Builder::new()
             .name("liefuse-vio".into())
             .stack_size(RUN_STACK_BYTES)
-            .spawn_scoped(scope, || run_here(dataset, options))
+            .spawn_scoped(scope, || match options.precision {
+                Precision::F64 => run_here::<f64>(dataset, options),
+                Precision::F32 => run_here::<f32>(dataset, options),
+            })
             .map_err(RunError::Thread)?;
         worker.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
     })
 }
 
-fn run_here(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunError> {
+fn run_here<T: crate::Real + Into<f64>>(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunError> {
     let gt = dataset.groundtruth.as_ref().ok_or(RunError::NoGroundTruth)?;
     let config = options.vio_config(dataset);
     let imu = &dataset.imu;
@@ -274,7 +294,10 @@ fn run_here(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErr
     }
     let cam = &dataset.camera;
     let start = VioStart { imu: initial, imu_from_cam: cam.imu_from_cam, time_offset_s: cam.time_offset_s };
-    let mut vio: Box<DesktopVio> = Box::new(Vio::new(config, &start)?);
+    let mut vio: Box<Vio<T, MAX_CLONES, MAX_DIM, MAX_TRACKS>> = Box::new(Vio::new(config.cast(), &start.cast())?);
+    let to_t = |v: &Vector3<f64>| v.map(|x| crate::c::<T>(x));
+    let to_f64 = |v: &Vector3<T>| v.map(Into::into);
+    let mut observations: Vec<crate::msckf::vio::FeatureObservation<T>> = Vec::new();
     let mut estimates = Vec::new();
     let mut reports = Vec::new();
     let mut times_ms = Vec::new();
@@ -289,7 +312,13 @@ fn run_here(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErr
         }
         // The IMU through the first sample after the image.
         while next < imu.len() && latest_ns.is_none_or(|l| l <= t_img) {
-            vio.propagate(&imu[next])?;
+            let r = &imu[next];
+            let sample = crate::imu::ImuSample {
+                t_ns: r.t_ns,
+                gyr_body_rps: to_t(&r.gyr_body_rps),
+                acc_body_mps2: to_t(&r.acc_body_mps2),
+            };
+            vio.propagate(&sample)?;
             latest_ns = Some(imu[next].t_ns);
             next += 1;
         }
@@ -298,15 +327,21 @@ fn run_here(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErr
         }
         vio.propagate_to_image(frame.t_cam_ns)?;
         let started = Instant::now();
-        let report = vio.update_frame(&frame.as_frame())?;
+        observations.clear();
+        observations.extend(frame.observations.iter().map(|o| crate::msckf::vio::FeatureObservation {
+            feature_id: o.feature_id,
+            uv_px: o.uv_px.map(|x| crate::c::<T>(x)),
+        }));
+        let report =
+            vio.update_frame(&crate::msckf::vio::Frame { t_cam_ns: frame.t_cam_ns, observations: &observations })?;
         times_ms.push(started.elapsed().as_secs_f64() * 1e3);
         stats.add(&report.stats);
         zupts += usize::from(report.standstill == Standstill::Applied);
         relinearised += usize::from(report.passes > 1);
         reports.push(report);
         // Record and score.
-        let s = vio.imu_state();
-        let p = vio.filter().imu_covariance();
+        let s = vio.imu_state().cast::<f64>();
+        let p = vio.filter().imu_covariance().map(Into::<f64>::into);
         let std = |at: usize| Vector3::new(p[(at, at)].sqrt(), p[(at + 1, at + 1)].sqrt(), p[(at + 2, at + 2)].sqrt());
         let est = EstimateRow {
             state: GroundTruthRow {
@@ -348,9 +383,13 @@ fn run_here(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErr
         update_ms_max: pick(1.0),
         frames: n,
         stats,
-        time_offset_s: vio.time_offset_s(),
-        imu_from_cam: *vio.imu_from_cam(),
-        final_imu_covariance: vio.filter().imu_covariance(),
+        time_offset_s: vio.time_offset_s().into(),
+        imu_from_cam: Isometry3::from_parts(
+            Translation3::from(to_f64(&vio.imu_from_cam().translation.vector)),
+            crate::cast_rotation(&vio.imu_from_cam().rotation),
+        ),
+        final_imu_covariance: vio.filter().imu_covariance().map(Into::into),
+        update_ms: times_ms.clone(),
         zero_velocity_updates: zupts,
         iterated_updates: relinearised,
         estimates,

@@ -18,6 +18,9 @@
 //! `--features axyb` to also run an AX = YB calibration (the global search, f32) and print its errors,
 //! stack and instruction count.
 //!
+//! Build with `--features faults` to also run the same recording as a faulty stream (refused calls, dropped samples,
+//! a clipped gyro), with the fault handling on and off.
+//!
 //! Build with `--features baseline` for the same program without the filter (a plain gyro integration), so that
 //! the difference of the two images is the filter's flash footprint (`scripts/firmware_footprint.sh`).
 //!
@@ -43,6 +46,14 @@ const INSTRUCTIONS_PER_TICK: u32 = 40;
 /// Bytes of stack painted below the stack pointer at entry.
 const PAINT_BYTES: u32 = 32 * 1024;
 const PAINT: u32 = 0xA5A5_5A5A;
+/// The faulty stream's gyro clipping: samples `CLIP_FROM..CLIP_TO` (the fast rotations, 2 s) clamped at
+/// ±`CLIP_RPS`.
+#[cfg(feature = "faults")]
+const CLIP_FROM: usize = 1700;
+#[cfg(feature = "faults")]
+const CLIP_TO: usize = 2285;
+#[cfg(feature = "faults")]
+const CLIP_RPS: f32 = 2.0;
 
 /// The time of a record, ns, and its 13 values.
 fn record(chunk: &[u8]) -> (i64, [f32; 13]) {
@@ -393,6 +404,100 @@ fn msckf_demo() {
     }
 }
 
+/// The same recording as a faulty stream (issue 18): every fault of the README's table that a sensor driver can
+/// hand the filter, on a fixed schedule. Each bad call must be refused and change nothing; every accepted call must
+/// leave a finite state, a unit quaternion and a symmetric positive-definite covariance. Prints the counts and the
+/// final error against the optical reference.
+#[cfg(feature = "faults")]
+fn faulty_stream(config: liefuse::attitude::AttitudeConfig<f32>, name: &str) -> f32 {
+    use liefuse::attitude::{AttitudeError, AttitudeFilter, Input};
+    use liefuse::imu::ImuSample;
+    let Ok(mut filter) = AttitudeFilter::<f32>::new(config) else {
+        fail("configuration rejected");
+    };
+    let (mut refused, mut expected, mut dropped, mut mag_dropped, mut clipped) = (0u32, 0u32, 0u32, 0u32, 0u32);
+    let mut reference = UnitQuaternion::identity();
+    let mut previous_t = 0i64;
+    for (k, chunk) in EXCERPT.chunks_exact(RECORD_BYTES).enumerate() {
+        let (t_ns, v) = record(chunk);
+        let q_ref = Quaternion::new(v[9], v[10], v[11], v[12]);
+        if q_ref.coords.iter().all(|x| x.is_finite()) {
+            reference = UnitQuaternion::new_normalize(q_ref);
+        }
+        // 10% of the samples lost, and a burst of 50 (0.17 s).
+        if k % 10 == 9 || (1200..1250).contains(&k) {
+            dropped += 1;
+            continue;
+        }
+        let mut gyr = Vector3::new(v[0], v[1], v[2]);
+        let acc = Vector3::new(v[3], v[4], v[5]);
+        let mag = Vector3::new(v[6], v[7], v[8]);
+        if filter.is_initialized() {
+            // One bad call of each kind now and then, before the good sample: each must be refused untouched.
+            let bad: Option<(ImuSample<f32>, Option<Vector3<f32>>)> = match k % 97 {
+                11 => {
+                    Some((ImuSample { t_ns, gyr_body_rps: Vector3::new(f32::NAN, 0.0, 0.0), acc_body_mps2: acc }, None))
+                }
+                23 => Some((ImuSample { t_ns, gyr_body_rps: Vector3::new(1e30, 0.0, 0.0), acc_body_mps2: acc }, None)),
+                37 => Some((ImuSample { t_ns: previous_t - 1_000_000, gyr_body_rps: gyr, acc_body_mps2: acc }, None)),
+                41 => Some((ImuSample { t_ns: previous_t, gyr_body_rps: gyr, acc_body_mps2: acc }, None)),
+                53 => Some((ImuSample { t_ns, gyr_body_rps: gyr, acc_body_mps2: Vector3::zeros() }, None)),
+                67 => {
+                    Some((ImuSample { t_ns: previous_t + 5_000_000_000, gyr_body_rps: gyr, acc_body_mps2: acc }, None))
+                }
+                79 => Some((ImuSample { t_ns, gyr_body_rps: gyr, acc_body_mps2: acc }, Some(Vector3::zeros()))),
+                _ => None,
+            };
+            if let Some((sample, bad_mag)) = bad {
+                expected += 1;
+                let before = filter.clone();
+                match filter.step(&sample, bad_mag.as_ref()) {
+                    Err(AttitudeError::ZeroNorm(Input::Magnetometer)) => mag_dropped += 1,
+                    Err(_) => {}
+                    Ok(_) => fail("a faulty sample was accepted"),
+                }
+                refused += 1;
+                if filter != before {
+                    fail("a refused sample changed the filter");
+                }
+            }
+        }
+        // Saturation: the gyro clipped over the fastest rotations, found as pinned.
+        if (CLIP_FROM..CLIP_TO).contains(&k) {
+            gyr = gyr.map(|w| w.clamp(-CLIP_RPS, CLIP_RPS));
+        }
+        let sample = ImuSample { t_ns, gyr_body_rps: gyr, acc_body_mps2: acc };
+        match filter.step(&sample, Some(&mag)) {
+            Ok(report) => clipped += u32::from(report.gyro_clipped_axes != 0),
+            Err(_) => fail("the filter rejected a good sample of the faulty stream"),
+        }
+        previous_t = t_ns;
+        let Some(state) = filter.state() else { continue };
+        let q = state.current_world_from_body().into_inner();
+        let p = state.covariance;
+        let symmetric = (0..6).all(|i| (0..i).all(|j| p[(i, j)] == p[(j, i)]));
+        let healthy = (q.norm() - 1.0).abs() < 1e-4 && symmetric && p.cholesky().is_some();
+        if !healthy {
+            fail("an accepted sample left an unhealthy state");
+        }
+    }
+    let Some(estimate) = filter.world_from_body() else {
+        fail("the faulty stream never initialised the filter");
+    };
+    let e = orientation_error(&estimate, &reference);
+    hprintln!(
+        "faults ({}): {} bad calls refused of {} (a zero field among them {} times), {} samples dropped, {} clipped",
+        name,
+        refused,
+        expected,
+        mag_dropped,
+        dropped,
+        clipped
+    );
+    hprintln!("faults ({}) final error vs optical reference: total {} deg", name, e.total_rad.to_degrees());
+    e.total_rad.to_degrees()
+}
+
 #[entry]
 fn main() -> ! {
     let Some(peripherals) = cortex_m::Peripherals::take() else {
@@ -452,6 +557,18 @@ fn main() -> ! {
         ticks_total * u64::from(INSTRUCTIONS_PER_TICK) / u64::from(samples.max(1)),
         calibration
     );
+    #[cfg(feature = "faults")]
+    {
+        use liefuse::attitude::AttitudeConfig;
+        let handled = faulty_stream(AttitudeConfig::default(), "fault handling on");
+        let unhandled =
+            faulty_stream(AttitudeConfig { faults: None, ..AttitudeConfig::default() }, "fault handling off");
+        if handled < unhandled && handled < 20.0 {
+            hprintln!("faults OK");
+        } else {
+            fail("the fault handling did not help on the faulty stream");
+        }
+    }
     #[cfg(feature = "axyb")]
     axyb_demo();
     #[cfg(feature = "msckf")]

@@ -135,6 +135,54 @@ impl<T: Real> Default for VioConfig<T> {
     }
 }
 
+impl<T: Real + Into<f64>> VioConfig<T> {
+    /// The same settings in another scalar type (e.g. a desktop `f64` configuration for an `f32` firmware build).
+    pub fn cast<U: Real>(&self) -> VioConfig<U> {
+        VioConfig {
+            msckf: self.msckf.cast(),
+            camera: self.camera.cast(),
+            initial_std: self.initial_std.cast(),
+            window: self.window,
+            min_track_length: self.min_track_length,
+            iteration: self.iteration.cast(),
+            zero_velocity: self.zero_velocity.map(|z| z.cast()),
+            first_update_clones: self.first_update_clones,
+            max_gyro_rps: crate::cast(self.max_gyro_rps),
+            max_acc_mps2: crate::cast(self.max_acc_mps2),
+            max_imu_interval_s: crate::cast(self.max_imu_interval_s),
+            max_tracks_per_update: self.max_tracks_per_update,
+        }
+    }
+}
+
+impl<T: Real + Into<f64>> ZeroVelocityConfig<T> {
+    /// The same settings in another scalar type.
+    pub fn cast<U: Real>(&self) -> ZeroVelocityConfig<U> {
+        ZeroVelocityConfig {
+            disparity_sigmas: crate::cast(self.disparity_sigmas),
+            imu_sigmas: crate::cast(self.imu_sigmas),
+            velocity_std_mps: crate::cast(self.velocity_std_mps),
+            rate_std_rps: crate::cast(self.rate_std_rps),
+            min_features: self.min_features,
+            min_imu_samples: self.min_imu_samples,
+        }
+    }
+}
+
+impl<T: Real + Into<f64>> VioStart<T> {
+    /// The same start in another scalar type.
+    pub fn cast<U: Real>(&self) -> VioStart<U> {
+        VioStart {
+            imu: self.imu.cast(),
+            imu_from_cam: nalgebra::Isometry3::from_parts(
+                self.imu_from_cam.translation.vector.map(crate::cast).into(),
+                crate::cast_rotation(&self.imu_from_cam.rotation),
+            ),
+            time_offset_s: crate::cast(self.time_offset_s),
+        }
+    }
+}
+
 impl<T: Real> VioConfig<T> {
     /// Checks every field for an estimator with `clone_capacity` clones.
     pub fn validate(&self, clone_capacity: usize) -> Result<(), ConfigError> {
