@@ -320,7 +320,12 @@ fn msckf(minutes: f64, docs: &Path) {
     let gt = sim.dataset.groundtruth.as_ref().expect("ground truth");
     let mut summary = String::new();
     for (precision, name) in [(Precision::F64, "f64"), (Precision::F32, "f32")] {
-        let options = RunOptions { precision, ..RunOptions::default() };
+        // `DAY_LONG_OPTIONS` may hold other settings as JSON (the fields of `RunOptions`), for experiments.
+        let base: RunOptions = std::env::var("DAY_LONG_OPTIONS")
+            .ok()
+            .map(|j| serde_json::from_str(&j).expect("RunOptions as JSON"))
+            .unwrap_or_default();
+        let options = RunOptions { precision, ..base };
         let t = Instant::now();
         let result = run(&sim.dataset, &options).expect("the run completes");
         let wall = t.elapsed().as_secs_f64();
@@ -361,6 +366,20 @@ fn msckf(minutes: f64, docs: &Path) {
                     columns: vec![median, bucket.1, bucket.2, bucket.3 / bucket.4 as f64],
                 });
                 bucket = (Vec::new(), 0.0, 0.0, 0.0, 0);
+            }
+        }
+        if let Some(k) = result.estimates.iter().position(|e| {
+            !e.state.world_from_body.translation.vector.iter().chain(e.position_std_m.iter()).all(|v| v.is_finite())
+        }) {
+            let e = &result.estimates[k];
+            eprintln!(
+                "{name}: first non-finite estimate at frame {k} ({:.1} min): std {:?}, position {:?}",
+                (e.state.t_ns - t0) as f64 * 1e-9 / 60.0,
+                e.position_std_m,
+                e.state.world_from_body.translation.vector
+            );
+            for j in k.saturating_sub(3)..(k + 2).min(result.reports.len()) {
+                eprintln!("  frame {j}: {:?} std {:?}", result.reports[j], result.estimates[j].position_std_m);
             }
         }
         let (first, last) = (&rows[0].columns, &rows[rows.len() - 1].columns);

@@ -78,8 +78,11 @@ def load(path: pathlib.Path) -> dict[str, np.ndarray]:
     }
 
 
+OPTIONS: dict = {}
+
+
 def run_liefuse(t: dict, use_mag: bool) -> tuple[np.ndarray, float]:
-    f = liefuse.AttitudeFilter()
+    f = liefuse.AttitudeFilter(**OPTIONS)
     # BROAD gives a sample rate, not times: sample k at k/rate s, rounded to the ns clock.
     t_ns = np.round(np.arange(len(t["gyr"])) * (1e9 / t["rate"])).astype(np.int64)
     start = time.perf_counter()
@@ -126,7 +129,9 @@ def main() -> int:
     ap.add_argument("--plot", type=pathlib.Path, default=pathlib.Path("broad.png"))
     ap.add_argument("--json", type=pathlib.Path, default=None)
     ap.add_argument("--no-imufusion", action="store_true", help="skip imufusion (its Python loop is slow)")
+    ap.add_argument("--options", type=json.loads, default={}, help="liefuse filter options as JSON (experiments)")
     args = ap.parse_args()
+    OPTIONS.update(args.options)
 
     files = sorted(args.folder.glob("[0-9][0-9]_*.mat"))
     if not files:

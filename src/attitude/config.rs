@@ -54,10 +54,12 @@ impl<T: Real> Default for RestDetection<T> {
 /// stay inconsistent. Every detection is reported in [`UpdateReport`](super::UpdateReport).
 ///
 /// - **Clipped gyro axis**: a reading at the known range (`gyro_range_rps`), or pinned, bit for bit, at a value of at
-///   least `pinned_min_rate_rps` for `pinned_samples` samples in a row. The true rate on that axis is unknown (at
-///   least the reading): the orientation variance about that axis grows by `ω_i²·h·τ` per sample (τ = 1 s, a rate
-///   error as large as the reading, correlated over a second), so gravity and the field take over, and the
-///   accelerometer low-pass, whose strapdown frame the clipped rate corrupts, restarts.
+///   least `pinned_min_rate_rps` for `pinned_samples` samples in a row while another axis changes (a whole repeated
+///   reading is a duplicated sample, not clipping). The true rate on that axis is unknown (at least the reading):
+///   the missing rate Δ, taken as large as the reading, is the same from sample to sample, so after `n` clipped
+///   samples the orientation variance about that axis has grown by `(n·Δ·h)²`; gravity and the field take over.
+///   After 10 clipped samples in a row the accelerometer low-pass, whose strapdown frame turns with the clipped
+///   rate, is set aside (the raw reading measures gravity) and it restarts when the clipping ends.
 /// - **Stuck sensor**: all three axes bit-identical for `stuck_time_s` while the other sensor shows that the body
 ///   turns. A stuck gyro (the accelerometer direction moved by more than 0.1 rad since it froze) is handled like
 ///   three clipped axes; a stuck accelerometer (the gyro turns the body about a horizontal axis faster than 0.1 rad/s)

@@ -11,13 +11,16 @@ use crate::imu::ImuSample;
 use crate::lie::so3;
 use crate::{c, Real};
 
-/// The correlation time, s, of the rate error assumed on a clipped axis ([`FaultDetection`]).
-const CLIPPED_RATE_CORRELATION_S: f64 = 1.0;
 /// The accelerometer direction change, rad, and the horizontal rate, rad/s, that show the body turns (stuck
 /// detection).
 const MOTION_EVIDENCE: f64 = 0.1;
 /// `cos(MOTION_EVIDENCE)`.
 const MOTION_EVIDENCE_COS: f64 = 0.995_004_165_278_025_8;
+/// Samples in a row with a clipped gyro axis after which the accelerometer low-pass, whose strapdown frame turns
+/// with the clipped rate, is set aside: the raw reading measures gravity, and the low-pass restarts when the
+/// clipping ends. (A few samples, as when a fast rotation repeats a reading by chance, leave it alone: restarting
+/// it from a raw sample full of the motion's accelerations cost up to 17° of inclination on BROAD.)
+const LONG_CLIP_SAMPLES: u32 = 10;
 /// The smallest reading, in g, that a pinned accelerometer axis must have to be taken as saturated.
 const ACC_PINNED_MIN_G: f64 = 2.0;
 
@@ -32,6 +35,26 @@ pub(super) fn check_reading<T: Real>(v: &Vector3<T>, input: Input, max: T) -> Re
     Ok(())
 }
 
+/// Applies a sample's faults to its preprocessed gravity: a stuck or saturated accelerometer reading is kept out of
+/// the low-pass (`lowpass_before` is its state before the sample) and not used; during a long gyro clipping the raw
+/// reading `raw` (direction, norm) measures instead of the low-passed one.
+pub(super) fn apply_to_gravity<T: Real>(
+    aux: &mut Auxiliary<T>,
+    gravity: &mut Gravity<T>,
+    raw: (Vector3<T>, T),
+    lowpass_before: Option<[Vector3<T>; 2]>,
+    faults: &Faults,
+) {
+    if faults.acc_stuck {
+        aux.acc_lowpass_strap = lowpass_before;
+        gravity.stuck = true;
+    }
+    if faults.long_clip {
+        gravity.up_body = raw.0;
+        gravity.gate_norm = raw.1;
+    }
+}
+
 impl<T: Real> AttitudeFilter<T> {
     /// Refuses a sample whose gyro or accelerometer is not finite or beyond its plausible range.
     #[inline(never)]
@@ -41,8 +64,7 @@ impl<T: Real> AttitudeFilter<T> {
     }
 
     /// Runs the clipping and stuck detectors on one sample of interval `dt_s` (the estimate `world_from_body`
-    /// and bias `bias` before it); adds the orientation variance of clipped axes to `pending` and restarts the
-    /// accelerometer low-pass while the gyro is clipped.
+    /// and bias `bias` before it); adds the orientation variance of clipped axes to `pending`.
     #[inline(never)]
     pub(super) fn detect_faults(
         &self,
@@ -58,21 +80,29 @@ impl<T: Real> AttitudeFilter<T> {
         let acc_norm = acc.norm();
         let up = if acc_norm > T::zero() { acc / acc_norm } else { Vector3::z() };
         let fs = &mut aux.faults;
+        // A whole repeated reading (every axis equal to the last: a logger's sample-and-hold, a duplicated packet)
+        // is no evidence of clipping, which pins one axis while the others move: the per-axis counts stand still
+        // over it. (The stuck detector, below, catches a whole reading that stays.)
         match fs.previous {
             Some((g0, a0)) => {
-                for i in 0..3 {
-                    fs.gyro_repeats[i] = if gyr[i] == g0[i] { fs.gyro_repeats[i].saturating_add(1) } else { 0 };
+                if gyr != g0 {
+                    for i in 0..3 {
+                        fs.gyro_repeats[i] = if gyr[i] == g0[i] { fs.gyro_repeats[i].saturating_add(1) } else { 0 };
+                    }
                 }
                 fs.gyro_frozen = if gyr == g0 { (fs.gyro_frozen.0 + dt_s, fs.gyro_frozen.1) } else { (T::zero(), up) };
                 fs.acc_frozen_s = if acc == a0 { fs.acc_frozen_s + dt_s } else { T::zero() };
-                for i in 0..3 {
-                    fs.acc_repeats[i] = if acc[i] == a0[i] { fs.acc_repeats[i].saturating_add(1) } else { 0 };
+                if acc != a0 {
+                    for i in 0..3 {
+                        fs.acc_repeats[i] = if acc[i] == a0[i] { fs.acc_repeats[i].saturating_add(1) } else { 0 };
+                    }
                 }
             }
             None => fs.gyro_frozen = (T::zero(), up),
         }
         fs.previous = Some((gyr, acc));
         let mut faults = Faults::default();
+        let mut restart_lowpass = false;
         for i in 0..3 {
             let w = gyr[i].abs();
             let at_range = f.gyro_range_rps.is_some_and(|r| w >= r * c(0.999));
@@ -87,6 +117,19 @@ impl<T: Real> AttitudeFilter<T> {
             faults.gyro_stuck = true;
             faults.clipped_axes = 0b111;
         }
+        for i in 0..3 {
+            fs.clipped_run[i] =
+                if faults.clipped_axes & (1 << i) != 0 { fs.clipped_run[i].saturating_add(1) } else { 0 };
+        }
+        if faults.clipped_axes != 0 {
+            fs.clip_episode = fs.clip_episode.saturating_add(1);
+        } else if core::mem::take(&mut fs.clip_episode) >= LONG_CLIP_SAMPLES {
+            // A long clipping has ended: the low-pass integrated the readings in a wrongly turned strapdown frame;
+            // it restarts from this sample.
+            restart_lowpass = true;
+        }
+        faults.long_clip = fs.clip_episode >= LONG_CLIP_SAMPLES;
+        let run = fs.clipped_run;
         if fs.acc_frozen_s >= f.stuck_time_s {
             let rate = gyr - bias;
             faults.acc_stuck = (rate - up * rate.dot(&up)).norm() > c(MOTION_EVIDENCE);
@@ -99,17 +142,22 @@ impl<T: Real> AttitudeFilter<T> {
         });
         faults.acc_stuck |= acc_pinned;
         if faults.clipped_axes != 0 {
+            // The missing rate is unknown but the same from sample to sample: after n clipped samples the error is
+            // about n·Δ·h, Δ up to the reading, so its variance grows by Δ²·((n+1)² − n²)·h² per sample.
             let mut v = Vector3::zeros();
             for i in 0..3 {
                 if faults.clipped_axes & (1 << i) != 0 {
                     let w = gyr[i].abs().max(f.pinned_min_rate_rps);
-                    v[i] = w * w * dt_s * c(CLIPPED_RATE_CORRELATION_S);
+                    let n: T = c(f64::from(run[i].saturating_sub(1)));
+                    v[i] = w * w * dt_s * dt_s * (n * c(2.0) + T::one());
                 }
             }
             let r = world_from_body.to_rotation_matrix().into_inner();
             let added = r * Matrix3::from_diagonal(&v) * r.transpose();
             // Exactly symmetric (the product is so only to rounding), as the covariance it joins.
             pending.fault_cov_world += (added + added.transpose()) * c::<T>(0.5);
+        }
+        if restart_lowpass {
             aux.acc_lowpass_strap = None;
         }
         faults

@@ -182,6 +182,10 @@ pub struct FaultState<T: Real> {
     pub acc_frozen_s: T,
     /// Per accelerometer axis, how many samples in a row repeated the previous reading bit for bit.
     pub acc_repeats: [u32; 3],
+    /// Per gyro axis, how many samples in a row have been clipped.
+    pub clipped_run: [u32; 3],
+    /// How many samples in a row have had a clipped axis.
+    pub clip_episode: u32,
     /// How long the updates have been inconsistent (NIS above [`FaultDetection::reset_nis`]), s.
     pub inconsistent_s: T,
 }
@@ -194,6 +198,8 @@ impl<T: Real> Default for FaultState<T> {
             gyro_frozen: (T::zero(), Vector3::zeros()),
             acc_frozen_s: T::zero(),
             acc_repeats: [0; 3],
+            clipped_run: [0; 3],
+            clip_episode: 0,
             inconsistent_s: T::zero(),
         }
     }
@@ -206,6 +212,8 @@ pub(super) struct Faults {
     pub(super) clipped_axes: u8,
     pub(super) gyro_stuck: bool,
     pub(super) acc_stuck: bool,
+    /// The gyro has been clipped for a while: the low-pass's strapdown frame turns wrong, the raw reading measures.
+    pub(super) long_clip: bool,
 }
 
 impl<T: Real> Auxiliary<T> {
@@ -601,8 +609,7 @@ impl<T: Real> AttitudeFilter<T> {
                 self.detect_faults(&mut next.aux, &mut next.pending, &state.world_from_body, &bias, sample, dt_s);
             self.propagate(&mut next, &self.factor, &Increment::Sample(&sample.gyr_body_rps, dt_s))?;
             self.advance_aux(&mut next.aux, &bias, &sample.gyr_body_rps, dt_s);
-            let report =
-                self.correct(&mut next, &sample.acc_body_mps2, mag_body, measurement_dt_s, faults.acc_stuck)?;
+            let report = self.correct(&mut next, &sample.acc_body_mps2, mag_body, measurement_dt_s, &faults)?;
             next.t_ns = sample.t_ns;
             next.measurement_t_ns = sample.t_ns;
             self.commit(next)?;
@@ -635,11 +642,7 @@ impl<T: Real> AttitudeFilter<T> {
         }
         let lowpass_before = aux.acc_lowpass_strap;
         let mut gravity = self.preprocess(&mut aux, &sample.acc_body_mps2, acc, measurement_dt_s)?;
-        if faults.acc_stuck {
-            // A stuck or saturated reading does not enter the low-pass.
-            aux.acc_lowpass_strap = lowpass_before;
-            gravity.stuck = true;
-        }
+        super::faults::apply_to_gravity(&mut aux, &mut gravity, acc, lowpass_before, &faults);
         let finite = pending.delta.coords.iter().chain(pending.d_delta_d_bias.iter()).all(|x| x.is_finite())
             && aux.strap_from_body.coords.iter().all(|x| x.is_finite());
         if !finite {
@@ -719,7 +722,7 @@ impl<T: Real> AttitudeFilter<T> {
         let dt_s = self.interval_s(state.measurement_t_ns, t_ns)?;
         self.refresh_lowpass(dt_s);
         let (mut next, _) = self.flushed()?;
-        let report = self.correct(&mut next, acc_body_mps2, mag_body, dt_s, false)?;
+        let report = self.correct(&mut next, acc_body_mps2, mag_body, dt_s, &Faults::default())?;
         next.t_ns = t_ns;
         next.measurement_t_ns = t_ns;
         self.commit(next)?;

@@ -6,8 +6,8 @@ use nalgebra::{SMatrix, SVector, Vector3};
 
 use super::config::MagUpdate;
 use super::filter::{
-    renormalized, symmetrized, unit, AttitudeError, AttitudeFilter, AttitudeState, Input, MagReference, UpdateReport,
-    VectorUse,
+    renormalized, symmetrized, unit, AttitudeError, AttitudeFilter, AttitudeState, Faults, Input, MagReference,
+    UpdateReport, VectorUse,
 };
 use super::preprocess::Gravity;
 use super::wahba::{self, DirectionObservation};
@@ -24,17 +24,13 @@ impl<T: Real> AttitudeFilter<T> {
         acc_body_mps2: &Vector3<T>,
         mag_body: Option<&Vector3<T>>,
         dt_s: T,
-        acc_stuck: bool,
+        faults: &Faults,
     ) -> Result<UpdateReport<T>, AttitudeError> {
         let acc = unit(acc_body_mps2, Input::Accelerometer)?;
         let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
         let lowpass_before = state.aux.acc_lowpass_strap;
         let mut gravity = self.preprocess(&mut state.aux, acc_body_mps2, acc, dt_s)?;
-        if acc_stuck {
-            // A stuck or saturated reading does not enter the low-pass.
-            state.aux.acc_lowpass_strap = lowpass_before;
-            gravity.stuck = true;
-        }
+        super::faults::apply_to_gravity(&mut state.aux, &mut gravity, acc, lowpass_before, faults);
         self.measure(state, gravity, mag, dt_s)
     }
 

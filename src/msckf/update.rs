@@ -260,7 +260,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             self.ws.iteration += 1;
             return Ok(false);
         }
-        self.joseph(m, dim);
+        self.joseph(m, dim)?;
         self.restore_prior_mean();
         self.state.mean.plus(&self.layout, self.state.n_clones, &dx[..dim]);
         Ok(true)
@@ -375,7 +375,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     }
 
     /// The covariance update in Joseph form, `P ← (I − K T_H) P (I − K T_H)ᵀ + σ² K Kᵀ` (Eq. (6.97)).
-    fn joseph(&mut self, m: usize, dim: usize) {
+    fn joseph(&mut self, m: usize, dim: usize) -> Result<(), MsckfError> {
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
         // Joseph form, every product a plain gemm: K (comp_h, dim × m, free now) from Kᵀ; B = I − K·T_H
         // (work_b); C = B·P (work_c, T_H no longer needed); Bᵀ in place; P' = C·Bᵀ + σ²·K·Kᵀ (cov).
@@ -406,21 +406,34 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             }
         }
         {
+            // Into scratch first (`rows`, free once the correction is computed): the covariance is replaced only
+            // if the result is usable.
             let cbuf = self.ws.work_c.view((0, 0), (dim, dim));
             let bt = self.ws.work_b.view((0, 0), (dim, dim));
             let k = self.ws.comp_h.view((0, 0), (dim, m));
             let kt = self.ws.work_a.view((0, 0), (m, dim));
-            let mut p = self.state.cov.view_mut((0, 0), (dim, dim));
+            let mut p = self.ws.rows.view_mut((0, 0), (dim, dim));
             p.gemm(T::one(), &cbuf, &bt, T::zero());
             p.gemm(sigma2, &k, &kt, T::one());
         }
+        // The Joseph form keeps P positive semi-definite in exact arithmetic; in rounding (f32 after a long run,
+        // when the variances span ten decades) a variance can come out negative or not finite. Such an update is
+        // refused (the caller reports it discarded, the prior stays).
+        if !(0..dim).all(|i| {
+            let v = self.ws.rows[(i, i)];
+            v.is_finite() && v > T::zero()
+        }) {
+            return Err(MsckfError::Numerical);
+        }
         for i in 0..dim {
+            self.state.cov[(i, i)] = self.ws.rows[(i, i)];
             for j in 0..i {
-                let v = (self.state.cov[(i, j)] + self.state.cov[(j, i)]) * c::<T>(0.5);
+                let v = (self.ws.rows[(i, j)] + self.ws.rows[(j, i)]) * c::<T>(0.5);
                 self.state.cov[(i, j)] = v;
                 self.state.cov[(j, i)] = v;
             }
         }
+        Ok(())
     }
 
     /// A zero-velocity update for a standstill the caller detected (images without motion and IMU readings
