@@ -54,6 +54,9 @@ enum Command {
         /// Stop at the first message that cannot be used (default: skip it, count it and go on).
         #[arg(long)]
         strict: bool,
+        /// The largest MCAP record read, MiB (the bound on memory; a larger record is an error).
+        #[arg(long, default_value_t = 64)]
+        max_record_mib: usize,
         #[command(flatten)]
         filter: FilterOptions,
     },
@@ -424,7 +427,7 @@ fn main() -> ExitCode {
                 }
             }
         },
-        Command::Replay { input, output, no_mag, plot, imu_topic, mag_topic, strict, filter } => {
+        Command::Replay { input, output, no_mag, plot, imu_topic, mag_topic, strict, max_record_mib, filter } => {
             let config = match filter.config() {
                 Ok(config) => config,
                 Err(e) => {
@@ -432,8 +435,16 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            let options =
-                ReplayOptions { imu_topic, mag_topic, use_mag: !no_mag, config, plot, strict, ..Default::default() };
+            let options = ReplayOptions {
+                imu_topic,
+                mag_topic,
+                use_mag: !no_mag,
+                config,
+                plot,
+                strict,
+                max_record_bytes: max_record_mib.saturating_mul(1 << 20),
+                ..Default::default()
+            };
             if let Err(e) = options.config.validate() {
                 eprintln!("error: {e}");
                 return ExitCode::from(2);
