@@ -368,6 +368,26 @@ fn msckf(minutes: f64, docs: &Path) {
                 bucket = (Vec::new(), 0.0, 0.0, 0.0, 0);
             }
         }
+        if std::env::var_os("DAY_LONG_TRACE").is_some() {
+            // Per minute: updates discarded, tracks used and rejected, frames without an update.
+            let mut m = (0usize, 0usize, 0usize, 0usize, 0usize);
+            for (k, (e, r)) in result.estimates.iter().zip(&result.reports).enumerate() {
+                m.0 += usize::from(r.update_discarded);
+                m.1 += r.stats.used;
+                m.2 += r.stats.rejected;
+                m.3 += usize::from(r.passes == 0);
+                m.4 += 1;
+                let minute = ((e.state.t_ns - t0) as f64 * 1e-9 / 60.0) as usize;
+                let last = result.estimates.get(k + 1).is_none_or(|n| ((n.state.t_ns - t0) as f64 * 1e-9 / 60.0) as usize != minute);
+                if last {
+                    eprintln!(
+                        "{name} minute {minute}: discarded {}, tracks used {:.1} rejected {:.1} per frame, no update {}",
+                        m.0, m.1 as f64 / m.4 as f64, m.2 as f64 / m.4 as f64, m.3
+                    );
+                    m = (0, 0, 0, 0, 0);
+                }
+            }
+        }
         if let Some(k) = result.estimates.iter().position(|e| {
             !e.state.world_from_body.translation.vector.iter().chain(e.position_std_m.iter()).all(|v| v.is_finite())
         }) {

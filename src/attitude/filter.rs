@@ -186,7 +186,7 @@ pub struct FaultState<T: Real> {
     pub clipped_run: [u32; 3],
     /// How many samples in a row have had a clipped axis.
     pub clip_episode: u32,
-    /// How long the updates have been inconsistent (NIS above [`FaultDetection::reset_nis`]), s.
+    /// How long the updates have been inconsistent (NIS above [`FaultDetection::reset_nis`](super::FaultDetection::reset_nis)), s.
     pub inconsistent_s: T,
 }
 
