@@ -378,7 +378,10 @@ fn msckf(minutes: f64, docs: &Path) {
                 m.3 += usize::from(r.passes == 0);
                 m.4 += 1;
                 let minute = ((e.state.t_ns - t0) as f64 * 1e-9 / 60.0) as usize;
-                let last = result.estimates.get(k + 1).is_none_or(|n| ((n.state.t_ns - t0) as f64 * 1e-9 / 60.0) as usize != minute);
+                let last = result
+                    .estimates
+                    .get(k + 1)
+                    .is_none_or(|n| ((n.state.t_ns - t0) as f64 * 1e-9 / 60.0) as usize != minute);
                 if last {
                     eprintln!(
                         "{name} minute {minute}: discarded {}, tracks used {:.1} rejected {:.1} per frame, no update {}",

@@ -65,10 +65,19 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             // H = I − β·u·uᵀ with u = [x₀ − α; v] maps [x₀; v] to [α; 0], α = −sign(x₀)·‖[x₀; v]‖.
             let rk = &mut rmat[k * D..k * D + dim];
             let x0 = rk[k];
+            // New entries below the rounding of R_kk change nothing: skip them (they are left in the dropped
+            // part). This also keeps β finite: in f32 a column of leftovers near 1e-20 has σ below the smallest
+            // normal number, and 1/(‖·‖·(‖·‖ + |x₀|)) overflowed to infinity (NaN in the compressed system).
+            if sigma <= T::default_epsilon() * T::default_epsilon() * x0 * x0 {
+                continue;
+            }
             let norm = (x0 * x0 + sigma).sqrt();
             let alpha = if x0 > T::zero() { -norm } else { norm };
             let u0 = x0 - alpha;
             let beta = T::one() / (norm * (norm + x0.abs()));
+            if !beta.is_finite() {
+                continue;
+            }
             for (wj, rj) in w[k + 1..dim].iter_mut().zip(&rk[k + 1..]) {
                 *wj = u0 * *rj;
             }
