@@ -151,10 +151,15 @@ pub fn attitude_calls<T: Real>(data: &[u8]) {
 
 type SmallVio<T> = Vio<T, 4, 46, 16>;
 
-/// Sequences of MSCKF calls (`propagate`, `update_frame`) built from bytes, in f64.
+/// Sequences of MSCKF calls (`propagate`, `update_frame`) built from bytes, in f64 and in f32.
 pub fn msckf_calls(data: &[u8]) {
+    msckf_calls_in::<f64>(data, 1e-9);
+    msckf_calls_in::<f32>(data, 1e-4);
+}
+
+fn msckf_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
     let mut b = Bytes::new(data);
-    let config = VioConfig::<f64> { window: 3, ..VioConfig::default() };
+    let config = VioConfig::<f64> { window: 3, ..VioConfig::default() }.cast::<T>();
     let imu = liefuse::msckf::propagation::ImuState {
         t_ns: 0,
         world_from_body: UnitQuaternion::identity(),
@@ -163,15 +168,16 @@ pub fn msckf_calls(data: &[u8]) {
         gyro_bias_rps: Vector3::zeros(),
         accel_bias_mps2: Vector3::zeros(),
     };
-    let start = VioStart { imu, imu_from_cam: Isometry3::identity(), time_offset_s: 0.0 };
-    let mut vio: Box<SmallVio<f64>> = Box::new(Vio::new(config, &start).expect("a valid configuration"));
+    let start = VioStart { imu, imu_from_cam: Isometry3::identity(), time_offset_s: 0.0 }.cast::<T>();
+    let mut vio: Box<SmallVio<T>> = Box::new(Vio::new(config, &start).expect("a valid configuration"));
     let (mut t_imu, mut t_cam) = (0i64, 0i64);
     let mut observations = Vec::new();
     while !b.is_empty() {
         let before = vio.state();
         let result = if !b.u8().is_multiple_of(8) {
             let t = t_imu.saturating_add(b.dt_ns() / 4);
-            let sample = ImuSample { t_ns: t, gyr_body_rps: b.vec3(1e-4), acc_body_mps2: b.vec3(1e-3) };
+            let sample =
+                ImuSample { t_ns: t, gyr_body_rps: cast3(&b.vec3(1e-4)), acc_body_mps2: cast3(&b.vec3(1e-3)) };
             let r = vio.propagate(&sample).map(|_| ());
             if r.is_ok() {
                 t_imu = t;
@@ -182,7 +188,7 @@ pub fn msckf_calls(data: &[u8]) {
             observations.clear();
             for _ in 0..b.u8() % 24 {
                 let id = u64::from(b.u8() % 32);
-                let uv = Vector2::new(b.number(0.02) + 376.0, b.number(0.02) + 240.0);
+                let uv = Vector2::new(c::<T>(b.number(0.02) + 376.0), c::<T>(b.number(0.02) + 240.0));
                 observations.push(FeatureObservation { feature_id: id, uv_px: uv });
             }
             let r = vio.update_frame(&Frame { t_cam_ns: t, observations: &observations }).map(|_| ());
@@ -194,15 +200,16 @@ pub fn msckf_calls(data: &[u8]) {
         match result {
             Err(e) => assert!(vio.state() == before, "a refused call ({e:?}) changed the state"),
             Ok(()) => {
-                let s = vio.imu_state();
-                let p = vio.filter().covariance();
+                let s = vio.imu_state().cast::<f64>();
+                let p = vio.filter().covariance().map(Into::<f64>::into);
                 let symmetric = (0..p.nrows()).all(|i| (0..i).all(|j| p[(i, j)] == p[(j, i)]));
                 let finite = s.pos_world_m.iter().chain(s.vel_world_mps.iter()).chain(p.iter()).all(|v| v.is_finite());
-                let unit = (s.world_from_body.quaternion().norm() - 1.0).abs() < 1e-9;
+                let q = vio.imu_state().world_from_body.quaternion().coords.map(Into::<f64>::into);
+                let unit = (q.norm() - 1.0).abs() < tolerance;
                 // Semi-definite: a clone is an exact copy of the IMU pose when it is made (the pair is singular
-                // until propagation adds noise).
+                // until propagation adds noise); to the rounding of the type.
                 let scale = (0..p.nrows()).map(|i| p[(i, i)]).fold(1.0, f64::max);
-                let psd = finite && p.clone_owned().symmetric_eigen().eigenvalues.min() >= -1e-9 * scale;
+                let psd = finite && p.clone_owned().symmetric_eigen().eigenvalues.min() >= -tolerance * scale;
                 assert!(
                     finite && unit && symmetric && psd,
                     "an accepted call left an unhealthy state: finite {finite} unit {unit} symmetric {symmetric} \
