@@ -176,8 +176,7 @@ fn msckf_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
         let before = vio.state();
         let result = if !b.u8().is_multiple_of(8) {
             let t = t_imu.saturating_add(b.dt_ns() / 4);
-            let sample =
-                ImuSample { t_ns: t, gyr_body_rps: cast3(&b.vec3(1e-4)), acc_body_mps2: cast3(&b.vec3(1e-3)) };
+            let sample = ImuSample { t_ns: t, gyr_body_rps: cast3(&b.vec3(1e-4)), acc_body_mps2: cast3(&b.vec3(1e-3)) };
             let r = vio.propagate(&sample).map(|_| ());
             if r.is_ok() {
                 t_imu = t;
