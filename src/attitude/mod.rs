@@ -29,6 +29,8 @@ mod faults;
 mod filter;
 pub mod metrics;
 mod preprocess;
+mod report;
+mod state;
 mod unscented;
 mod update;
 pub mod wahba;
