@@ -1,7 +1,7 @@
 //! The `liefuse` command-line tool (feature `mcap`): replay MCAP logs through the attitude filter.
 //!
 //! ```text
-//! liefuse replay IN.mcap -o OUT.mcap [--no-mag] [--plot PLOT.png] [--imu-topic T] [--mag-topic T] [--strict]
+//! liefuse replay IN.mcap… -o OUT.mcap|OUTDIR [--jobs N] [--table T.csv] [--no-mag] [--plot PLOT.png] [--imu-topic T] [--mag-topic T] [--strict]
 //!     [--config FILE.yaml|FILE.json] [filter options]
 //! liefuse info IN.mcap
 //! liefuse sim-vio --trajectory FILE --seed N --out DIR [--features 100] [--pixel-noise 1]
@@ -19,6 +19,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use liefuse::attitude::AttitudeConfig;
 use liefuse::replay::{self, ReplayOptions, Summary};
 
+#[path = "liefuse_cli/fleet.rs"]
+mod fleet;
+
 #[derive(Parser)]
 #[command(
     name = "liefuse",
@@ -34,11 +37,19 @@ struct Cli {
 enum Command {
     /// Replay an MCAP log through the attitude filter and write the estimates to an MCAP file.
     Replay {
-        /// The input MCAP file (ROS 2 sensor_msgs/msg/Imu and MagneticField, CDR or JSON).
-        input: PathBuf,
-        /// The output MCAP file (/liefuse/pose and /liefuse/gyro_bias).
+        /// The input MCAP files (ROS 2 sensor_msgs/msg/Imu and MagneticField, CDR or JSON).
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// The output MCAP file (/liefuse/pose and /liefuse/gyro_bias); with several inputs, or when it is an
+        /// existing folder, the folder that receives `STEM.liefuse.mcap` for each input `STEM.mcap`.
         #[arg(short, long)]
         output: PathBuf,
+        /// Logs replayed at once, each on a thread of its own (several inputs).
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+        /// With several inputs: also write the summary table as CSV here.
+        #[arg(long)]
+        table: Option<PathBuf>,
         /// Run the 6D filter (ignore the magnetometer).
         #[arg(long)]
         no_mag: bool,
@@ -427,7 +438,19 @@ fn main() -> ExitCode {
                 }
             }
         },
-        Command::Replay { input, output, no_mag, plot, imu_topic, mag_topic, strict, max_record_mib, filter } => {
+        Command::Replay {
+            inputs,
+            output,
+            jobs,
+            table,
+            no_mag,
+            plot,
+            imu_topic,
+            mag_topic,
+            strict,
+            max_record_mib,
+            filter,
+        } => {
             let config = match filter.config() {
                 Ok(config) => config,
                 Err(e) => {
@@ -449,12 +472,20 @@ fn main() -> ExitCode {
                 eprintln!("error: {e}");
                 return ExitCode::from(2);
             }
+            if inputs.len() > 1 || output.is_dir() {
+                if options.plot.is_some() {
+                    eprintln!("error: --plot draws one log; give one input, or leave --plot out");
+                    return ExitCode::from(2);
+                }
+                return fleet::replay_many(&inputs, &output, &options, jobs, table.as_deref());
+            }
+            let input = &inputs[0];
             let bar = ProgressBar::new_spinner();
             bar.set_style(
                 ProgressStyle::with_template("{spinner} {pos} messages ({per_sec})")
                     .unwrap_or_else(|_| ProgressStyle::default_spinner()),
             );
-            let result = replay::replay(&input, &output, &options, |n| bar.set_position(n));
+            let result = replay::replay(input, &output, &options, |n| bar.set_position(n));
             bar.finish_and_clear();
             match result {
                 Err(e) => {

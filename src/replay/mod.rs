@@ -46,6 +46,7 @@ use error::open_error;
 pub use error::{load_config, ConfigFileError, ReplayError};
 use messages::{Encoding, Imu, MagneticField};
 use output::Output;
+pub use output::{Discard, Estimate};
 
 /// Schema names recognised as IMU messages.
 const IMU_SCHEMAS: [&str; 2] = ["sensor_msgs/msg/Imu", "sensor_msgs/Imu"];
@@ -139,6 +140,8 @@ pub struct Summary {
     pub filter_resets: u64,
     /// Samples with a clipped gyro axis.
     pub gyro_clipped: u64,
+    /// The last estimate written.
+    pub last_estimate: Option<Estimate>,
     /// Wall time of the replay, s.
     pub elapsed_s: f64,
     /// Why the replay stopped early, if it did (the output holds every estimate before it).
@@ -281,6 +284,7 @@ struct Replayer<'a, W: Write + Seek> {
     previous_ns: Option<u64>,
     candidate: Option<EpochCandidate>,
     series: plot::Series,
+    on_estimate: &'a mut dyn FnMut(&Estimate),
 }
 
 impl<W: Write + Seek> Replayer<'_, W> {
@@ -391,7 +395,18 @@ impl<W: Write + Seek> Replayer<'_, W> {
         self.summary.gyro_clipped += u64::from(report.gyro_clipped_axes != 0);
         if let Some(state) = self.filter.state() {
             let b = state.gyro_bias_rps;
-            self.out.write(stamp_ns, log_ns, state.world_from_body_wxyz(), [b.x, b.y, b.z])?;
+            let estimate = Estimate {
+                stamp_ns,
+                log_ns,
+                world_from_body_wxyz: state.world_from_body_wxyz(),
+                gyro_bias_rps: [b.x, b.y, b.z],
+                acc: report.acc,
+                mag: report.mag,
+                epoch: self.summary.reinitialised,
+            };
+            self.out.write(&estimate)?;
+            (self.on_estimate)(&estimate);
+            self.summary.last_estimate = Some(estimate);
             self.summary.estimates_written += 1;
             if self.options.plot.is_some() {
                 let (roll, pitch, yaw) = state.current_world_from_body().euler_angles();
@@ -436,12 +451,25 @@ pub fn replay(
     Ok(summary)
 }
 
-/// [`replay`] from any byte stream into any seekable sink (a file, or memory), which it returns finished.
+/// [`replay`] from any byte stream into any seekable sink (a file, memory, or [`Discard`]), which it returns
+/// finished.
 pub fn replay_stream<R: Read, W: Write + Seek>(
     input: R,
     output: W,
     options: &ReplayOptions,
+    progress: impl FnMut(u64),
+) -> Result<(Summary, W), ReplayError> {
+    replay_stream_with(input, output, options, progress, |_| {})
+}
+
+/// [`replay_stream`] that also hands each estimate to `on_estimate` as it is written (the Python binding collects
+/// them into arrays this way, the same estimates as the output file's).
+pub fn replay_stream_with<R: Read, W: Write + Seek>(
+    input: R,
+    output: W,
+    options: &ReplayOptions,
     mut progress: impl FnMut(u64),
+    mut on_estimate: impl FnMut(&Estimate),
 ) -> Result<(Summary, W), ReplayError> {
     let started = Instant::now();
     let out = Output::create(output)?;
@@ -457,6 +485,7 @@ pub fn replay_stream<R: Read, W: Write + Seek>(
         previous_ns: None,
         candidate: None,
         series: plot::Series::new(4000),
+        on_estimate: &mut on_estimate,
     };
     let mut roles: BTreeMap<u16, Role> = BTreeMap::new();
     let mut topics_seen: Vec<String> = Vec::new();
@@ -566,6 +595,13 @@ pub fn replay_stream<R: Read, W: Write + Seek>(
     summary.failure = failure;
     summary.elapsed_s = started.elapsed().as_secs_f64();
     Ok((summary, sink))
+}
+
+/// The name of a log's output when several logs are replayed into one folder: the input's file stem and
+/// `.liefuse.mcap` (`run_07.mcap` → `run_07.liefuse.mcap`), so that an output never replaces its input.
+pub fn output_name(input: &Path) -> std::path::PathBuf {
+    let stem = input.file_stem().map_or_else(|| "log".into(), |s| s.to_string_lossy().into_owned());
+    format!("{stem}.liefuse.mcap").into()
 }
 
 /// One channel of a file, as `info` reports it.
