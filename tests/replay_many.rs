@@ -119,8 +119,8 @@ fn several_logs_on_two_jobs_equal_each_log_replayed_alone() {
     }
     let status = |k: usize| rows[k].split(',').nth(2).unwrap().to_owned();
     assert_eq!((status(0), status(1), status(6)), ("ok".into(), "ok".into(), "ok".into()));
-    for k in 2..6 {
-        assert_eq!(status(k), "damaged", "{}", rows[k]);
+    for (k, row) in rows.iter().enumerate().take(6).skip(2) {
+        assert_eq!(status(k), "damaged", "{row}");
     }
     assert_eq!(status(7), "damaged", "a log without an IMU channel: {}", rows[7]);
     assert!(rows[7].contains("no channel with a sensor_msgs/msg/Imu schema"), "{}", rows[7]);
