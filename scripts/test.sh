@@ -113,7 +113,12 @@ case "$(basename "$wheel")" in *-abi3-*) ;; *) echo "the wheel is not tagged for
 venv=$(mktemp -d)/venv
 python3 -m venv "$venv"
 # OpenCV (headless) is the peer of the AX = YB tests (calibrateRobotWorldHandEye); mypy checks the stubs.
-"$venv/bin/python" -m pip install --quiet "$wheel" "pytest>=7" "opencv-python-headless>=4.8" "mypy==2.4.1"
+# Dask distributed and fsspec are the `fleet` extra (liefuse.fleet on a LocalCluster, fsspec URLs).
+"$venv/bin/python" -m pip install --quiet "$wheel" "pytest>=7" "opencv-python-headless>=4.8" "mypy==2.4.1" \
+  "dask[distributed]>=2024.1" "fsspec>=2023.1"
+# The Python replay and fleet tests compare with the CLI (built by the steps above); nothing is skipped here.
+cargo build -q --release --features mcap --bin liefuse
+export LIEFUSE_CLI="$(pwd)/target/release/liefuse" LIEFUSE_TEST_STRICT=1
 repo=$(pwd)
 allowlist="$repo/python/stubtest-allowlist.txt"
 # Outside the source tree, so that `import liefuse` can only find the installed wheel.

@@ -1,12 +1,22 @@
 """Type stubs of the compiled module ``liefuse._liefuse``."""
 
-from typing import Optional, Tuple, TypedDict, final
+import os
+from typing import Any, Dict, List, Optional, Tuple, TypedDict, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
-__all__ = ["AttitudeFilter", "AxybResult", "axyb_residuals", "solve_axyb", "__version__"]
+__all__ = [
+    "AttitudeFilter",
+    "AxybResult",
+    "axyb_residuals",
+    "output_name",
+    "replay_log",
+    "solve_axyb",
+    "vector_use_names",
+    "__version__",
+]
 
 class UpdateReport(TypedDict):
     """What the last update did."""
@@ -268,3 +278,25 @@ def axyb_residuals(
     a: npt.ArrayLike, b: npt.ArrayLike, x: npt.ArrayLike, y: npt.ArrayLike
 ) -> Tuple[float, float]:
     """Validation errors (Eqs. (3.6.22)-(3.6.23)) of X and Y on pairs."""
+
+def replay_log(
+    source: Union[str, "os.PathLike[str]", bytes],
+    output: Optional[Union[str, "os.PathLike[str]"]] = None,
+    *,
+    return_output: bool = False,
+    use_mag: bool = True,
+    imu_topic: Optional[str] = None,
+    mag_topic: Optional[str] = None,
+    strict: bool = False,
+    max_record_mib: int = 64,
+    reorder_window_s: float = 0.05,
+    plot: Optional[Union[str, "os.PathLike[str]"]] = None,
+    **filter_options: object,
+) -> Tuple[Dict[str, Any], Optional[bytes]]:
+    """The compiled replay behind liefuse.replay: (result with use codes, output bytes if return_output)."""
+
+def vector_use_names() -> List[str]:
+    """The names of the sensor-use codes of replay_log (index = code)."""
+
+def output_name(input: Union[str, "os.PathLike[str]"]) -> str:
+    """The name of a log's output in a folder of outputs: STEM.liefuse.mcap."""

@@ -14,6 +14,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 mod calib;
+mod replay;
 
 /// A `(N, 3)` float64 array copied into vectors, with the shape checked.
 fn rows3(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vec<Vector3<f64>>> {
@@ -38,6 +39,18 @@ fn value_error(e: AttitudeError) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
 
+/// Every sensor use, in the order of the codes `liefuse.replay` returns (the name is `vector_use`'s).
+const VECTOR_USES: [VectorUse; 8] = [
+    VectorUse::Used,
+    VectorUse::Absent,
+    VectorUse::RejectedNorm,
+    VectorUse::RejectedParallel,
+    VectorUse::RejectedInnovation,
+    VectorUse::NotUsable,
+    VectorUse::Pending,
+    VectorUse::RejectedFault,
+];
+
 fn vector_use(u: VectorUse) -> &'static str {
     match u {
         VectorUse::Used => "used",
@@ -61,12 +74,12 @@ fn options_dict<'py>(py: Python<'py>, config: &AttitudeConfig<f64>) -> PyResult<
 /// The configuration from keyword options: every field the options leave out keeps its default (serde's
 /// `default`), so does every field of a partial `rest_detection` dict. An unknown name is a `TypeError`, as for any
 /// Python call; a value of the wrong type or out of range a `ValueError`.
-fn config_from_options(options: Option<&Bound<'_, PyDict>>) -> PyResult<AttitudeConfig<f64>> {
+fn config_from_options(caller: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<AttitudeConfig<f64>> {
     let Some(options) = options else { return Ok(AttitudeConfig::default()) };
     let known = options_dict(options.py(), &AttitudeConfig::default())?;
     for key in options.keys() {
         if !known.contains(&key)? {
-            return Err(PyTypeError::new_err(format!("AttitudeFilter got an unexpected option '{key}'")));
+            return Err(PyTypeError::new_err(format!("{caller} got an unexpected option '{key}'")));
         }
     }
     let config: AttitudeConfig<f64> =
@@ -126,7 +139,7 @@ impl PyAttitudeFilter {
     #[new]
     #[pyo3(signature = (**options))]
     fn new(options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        let config = config_from_options(options)?;
+        let config = config_from_options("AttitudeFilter", options)?;
         let inner = AttitudeFilter::new(config).map_err(|e| PyValueError::new_err(e.to_string()))?;
         Ok(Self { inner, last_report: None })
     }
@@ -285,7 +298,7 @@ impl PyAttitudeFilter {
             state.get_item(key)?.ok_or_else(|| PyValueError::new_err(format!("the pickled filter has no '{key}'")))
         };
         let options = item("options")?;
-        let config = config_from_options(Some(options.cast::<PyDict>()?))?;
+        let config = config_from_options("AttitudeFilter", Some(options.cast::<PyDict>()?))?;
         let invalid = |e: pythonize::PythonizeError| PyValueError::new_err(format!("invalid pickled filter: {e}"));
         let filter_state: Option<liefuse::attitude::AttitudeState<f64>> =
             pythonize::depythonize(&item("state")?).map_err(invalid)?;
@@ -307,6 +320,9 @@ fn _liefuse(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<calib::PyAxybResult>()?;
     m.add_function(wrap_pyfunction!(calib::solve_axyb, m)?)?;
     m.add_function(wrap_pyfunction!(calib::axyb_residuals, m)?)?;
+    m.add_function(wrap_pyfunction!(replay::replay_log, m)?)?;
+    m.add_function(wrap_pyfunction!(replay::vector_use_names, m)?)?;
+    m.add_function(wrap_pyfunction!(replay::output_name, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

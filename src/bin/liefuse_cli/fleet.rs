@@ -18,7 +18,7 @@ struct Row {
 }
 
 /// The CSV columns, in order (the Python fleet table has the same ones).
-const COLUMNS: [&str; 14] = [
+const COLUMNS: [&str; 16] = [
     "log",
     "output",
     "status",
@@ -26,6 +26,8 @@ const COLUMNS: [&str; 14] = [
     "imu_messages",
     "mag_messages",
     "mag_paired",
+    "acc_used",
+    "mag_used",
     "estimates",
     "skipped",
     "reinitialised",
@@ -52,7 +54,16 @@ impl Row {
                 let duration = s.span_ns.map_or(0.0, |(a, b)| (b - a) as f64 * 1e-9);
                 let bias = s.last_estimate.map(|e| e.gyro_bias_rps);
                 cells.push(format!("{duration:.3}"));
-                for n in [s.imu_messages, s.mag_messages, s.mag_used, s.estimates_written, s.skipped_total()] {
+                let used = |uses: &std::collections::BTreeMap<&str, u64>| uses.get("used").copied().unwrap_or(0);
+                for n in [
+                    s.imu_messages,
+                    s.mag_messages,
+                    s.mag_used,
+                    used(&s.acc_use),
+                    used(&s.mag_use),
+                    s.estimates_written,
+                    s.skipped_total(),
+                ] {
                     cells.push(n.to_string());
                 }
                 cells.push(s.reinitialised.to_string());
