@@ -12,9 +12,13 @@ __all__ = [
     "AxybResult",
     "axyb_residuals",
     "output_name",
+    "VioDataset",
     "replay_log",
+    "run_vio",
+    "simulate",
     "solve_axyb",
     "vector_use_names",
+    "vio_default_options",
     "__version__",
 ]
 
@@ -300,3 +304,58 @@ def vector_use_names() -> List[str]:
 
 def output_name(input: Union[str, "os.PathLike[str]"]) -> str:
     """The name of a log's output in a folder of outputs: STEM.liefuse.mcap."""
+
+@final
+class VioDataset:
+    """A visual-inertial dataset (see liefuse.vio)."""
+
+    @staticmethod
+    def read(path: Union[str, "os.PathLike[str]"]) -> "VioDataset": ...
+    @staticmethod
+    def from_arrays(
+        imu_t_ns: npt.ArrayLike,
+        gyr: npt.ArrayLike,
+        acc: npt.ArrayLike,
+        feature_t_ns: npt.ArrayLike,
+        feature_id: npt.ArrayLike,
+        feature_uv: npt.ArrayLike,
+        camera: Union[str, "os.PathLike[str]", "VioDataset"],
+        groundtruth_t_ns: Optional[npt.ArrayLike] = None,
+        groundtruth: Optional[npt.ArrayLike] = None,
+    ) -> "VioDataset": ...
+    def write(self, path: Union[str, "os.PathLike[str]"]) -> None: ...
+    @property
+    def imu(self) -> Dict[str, npt.NDArray[Any]]:
+        """t_ns (N,), gyr (N, 3), acc (N, 3)."""
+    @property
+    def features(self) -> Dict[str, npt.NDArray[Any]]:
+        """t_ns (M,), feature_id (M,), uv (M, 2)."""
+    @property
+    def groundtruth(self) -> Optional[Dict[str, npt.NDArray[Any]]]:
+        """t_ns (K,), state (K, 16); None without ground truth."""
+    @property
+    def camera(self) -> Dict[str, Any]:
+        """The camera.yaml fields."""
+    @property
+    def landmarks(self) -> Optional[npt.NDArray[np.float64]]:
+        """The simulator's landmarks (L, 3); None otherwise."""
+    @property
+    def frames(self) -> int:
+        """Images with observations."""
+
+def simulate(
+    trajectory: Union[str, "os.PathLike[str]", npt.ArrayLike],
+    seed: int = 1,
+    *,
+    features_per_frame: int = 100,
+    pixel_noise_px: float = 1.0,
+    imu_rate_hz: float = 400.0,
+    camera_rate_hz: float = 10.0,
+) -> VioDataset:
+    """Simulates a dataset; see liefuse.vio.simulate."""
+
+def run_vio(dataset: VioDataset, **options: object) -> Dict[str, Any]:
+    """Runs the MSCKF; see liefuse.vio.run."""
+
+def vio_default_options() -> Dict[str, Any]:
+    """The run options and their defaults."""

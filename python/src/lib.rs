@@ -15,6 +15,7 @@ use pyo3::types::PyDict;
 
 mod calib;
 mod replay;
+mod vio;
 
 /// A `(N, 3)` float64 array copied into vectors, with the shape checked.
 fn rows3(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vec<Vector3<f64>>> {
@@ -323,6 +324,10 @@ fn _liefuse(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(replay::replay_log, m)?)?;
     m.add_function(wrap_pyfunction!(replay::vector_use_names, m)?)?;
     m.add_function(wrap_pyfunction!(replay::output_name, m)?)?;
+    m.add_class::<vio::PyDataset>()?;
+    m.add_function(wrap_pyfunction!(vio::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(vio::run_vio, m)?)?;
+    m.add_function(wrap_pyfunction!(vio::vio_default_options, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

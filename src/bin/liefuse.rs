@@ -286,6 +286,9 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
     if let Some(out) = out {
         let p = &result.final_imu_covariance;
         let last = result.estimates.last().map(|e| (e.state.t_ns, e.state.world_from_body));
+        let last_calibration = result.calibration.last();
+        // JSON has no NaN: a block that is not estimated has no standard deviation (null).
+        let json_number = |v: f64| v.is_finite().then_some(v);
         let json = serde_json::json!({
             "frames": result.frames,
             "position_rmse_m": result.position_rmse_m,
@@ -308,6 +311,9 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
             }),
             "final_position_std_m": (p[(3, 3)] + p[(4, 4)] + p[(5, 5)]).sqrt(),
             "final_orientation_std_rad": (p[(0, 0)] + p[(1, 1)] + p[(2, 2)]).sqrt(),
+            "imu_from_cam": result.imu_from_cam.to_homogeneous().transpose().as_slice().to_vec(),
+            "imu_from_cam_std": last_calibration.map(|c| c.imu_from_cam_std.map(json_number).to_vec()),
+            "time_offset_std_s": last_calibration.map(|c| json_number(c.time_offset_std_s)),
         })
         .to_string()
             + "\n";

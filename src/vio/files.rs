@@ -232,18 +232,12 @@ fn vec3(fields: &[&str], names: [&str; 3]) -> Result<Vector3<f64>, String> {
 pub fn read_imu(path: &Path) -> Result<Vec<ImuSample<f64>>, FileError> {
     let mut out: Vec<ImuSample<f64>> = Vec::new();
     read_csv(path, IMU_HEADER, |_, f| {
-        let t_ns = time_ns(f[0])?;
-        if let Some(last) = out.last() {
-            if t_ns <= last.t_ns {
-                return Err(format!("t_s = {} does not increase (previous {})", f[0], format_ns_as_seconds(last.t_ns)));
-            }
-        }
-        out.push(ImuSample {
-            t_ns,
+        let sample = ImuSample {
+            t_ns: time_ns(f[0])?,
             gyr_body_rps: vec3(&f[1..4], ["gx", "gy", "gz"])?,
             acc_body_mps2: vec3(&f[4..7], ["ax", "ay", "az"])?,
-        });
-        Ok(())
+        };
+        push_imu(&mut out, sample, f[0])
     })?;
     if out.is_empty() {
         return Err(error(path, None, "no samples"));
@@ -254,38 +248,66 @@ pub fn read_imu(path: &Path) -> Result<Vec<ImuSample<f64>>, FileError> {
 /// Reads `features.csv`: rows grouped by image time, images in increasing time, each feature once per image,
 /// pixel coordinates finite.
 pub fn read_features(path: &Path) -> Result<Vec<FrameRecord>, FileError> {
-    let mut frames: Vec<FrameRecord> = Vec::new();
-    let mut seen: HashSet<u64> = HashSet::new();
+    let mut frames = FrameGrouper::default();
     read_csv(path, FEATURES_HEADER, |_, f| {
         let t = time_ns(f[0])?;
         let id: u64 = f[1].parse().map_err(|_| format!("feature_id = `{}` is not a non-negative integer", f[1]))?;
-        let uv = Vector2::new(number(f[2], "u")?, number(f[3], "v")?);
-        match frames.last_mut() {
+        frames.push(t, id, Vector2::new(number(f[2], "u")?, number(f[3], "v")?), f[0])
+    })?;
+    Ok(frames.frames)
+}
+
+/// Appends an IMU sample: finite values, time strictly after the previous sample's; `t_text` is its time as the
+/// input wrote it (for the message).
+fn push_imu(out: &mut Vec<ImuSample<f64>>, sample: ImuSample<f64>, t_text: &str) -> Result<(), String> {
+    if let Some(last) = out.last().filter(|last| sample.t_ns <= last.t_ns) {
+        return Err(format!("t_s = {t_text} does not increase (previous {})", format_ns_as_seconds(last.t_ns)));
+    }
+    if !sample.gyr_body_rps.iter().chain(sample.acc_body_mps2.iter()).all(|v| v.is_finite()) {
+        return Err(format!("the sample at t_s = {t_text} is not finite"));
+    }
+    out.push(sample);
+    Ok(())
+}
+
+/// Groups feature observations into frames: rows grouped by image time, images in increasing time, each feature
+/// once per image, pixel coordinates finite.
+#[derive(Default)]
+struct FrameGrouper {
+    frames: Vec<FrameRecord>,
+    seen: HashSet<u64>,
+}
+
+impl FrameGrouper {
+    /// Adds an observation; `t_text` is its time as the input wrote it (for the messages).
+    fn push(&mut self, t: i64, id: u64, uv: Vector2<f64>, t_text: &str) -> Result<(), String> {
+        if !uv.iter().all(|v| v.is_finite()) {
+            return Err(format!("feature {id} at t_s = {t_text}: pixel coordinates not finite"));
+        }
+        match self.frames.last_mut() {
             Some(frame) if frame.t_cam_ns == t => {
-                if !seen.insert(id) {
-                    return Err(format!("feature {id} appears twice in the image at t_s = {}", f[0]));
+                if !self.seen.insert(id) {
+                    return Err(format!("feature {id} appears twice in the image at t_s = {t_text}"));
                 }
                 frame.observations.push(FeatureObservation { feature_id: id, uv_px: uv });
             }
             Some(frame) if t < frame.t_cam_ns => {
                 return Err(format!(
-                    "t_s = {} is earlier than the previous image ({}); rows must be grouped by image in time order",
-                    f[0],
+                    "t_s = {t_text} is earlier than the previous image ({}); rows must be grouped by image in time order",
                     format_ns_as_seconds(frame.t_cam_ns)
                 ));
             }
             _ => {
-                seen.clear();
-                seen.insert(id);
-                frames.push(FrameRecord {
+                self.seen.clear();
+                self.seen.insert(id);
+                self.frames.push(FrameRecord {
                     t_cam_ns: t,
                     observations: vec![FeatureObservation { feature_id: id, uv_px: uv }],
                 });
             }
         }
         Ok(())
-    })?;
-    Ok(frames)
+    }
 }
 
 /// Reads `camera.yaml`.
@@ -427,6 +449,48 @@ impl Dataset {
                 None
             },
         })
+    }
+
+    /// A dataset from arrays, checked as the readers check the files (the first violation is an error naming the
+    /// array and the row): `imu` samples; `features` rows `(t_cam_ns, feature_id, u, v)` grouped by image in time
+    /// order; ground-truth rows `(t_ns, [px py pz qw qx qy qz vx vy vz bgx bgy bgz bax bay baz])`.
+    pub fn from_arrays(
+        imu: &[ImuSample<f64>],
+        features: &[(i64, u64, f64, f64)],
+        camera: CameraConfig,
+        groundtruth: Option<&[(i64, [f64; 16])]>,
+    ) -> Result<Self, String> {
+        let mut samples = Vec::with_capacity(imu.len());
+        for (k, s) in imu.iter().enumerate() {
+            push_imu(&mut samples, *s, &format_ns_as_seconds(s.t_ns)).map_err(|m| format!("imu row {k}: {m}"))?;
+        }
+        if samples.is_empty() {
+            return Err("imu: no samples".into());
+        }
+        let mut frames = FrameGrouper::default();
+        for (k, &(t, id, u, v)) in features.iter().enumerate() {
+            let t_text = format_ns_as_seconds(t);
+            frames.push(t, id, Vector2::new(u, v), &t_text).map_err(|m| format!("features row {k}: {m}"))?;
+        }
+        let groundtruth = match groundtruth {
+            None => None,
+            Some(rows) => {
+                let mut out: Vec<GroundTruthRow> = Vec::with_capacity(rows.len());
+                for (k, (t_ns, v)) in rows.iter().enumerate() {
+                    let fields: Vec<String> =
+                        std::iter::once(format_ns_as_seconds(*t_ns)).chain(v.iter().map(|x| x.to_string())).collect();
+                    let fields: Vec<&str> = fields.iter().map(String::as_str).collect();
+                    let row = state_row(&fields, out.last().map(|r| r.t_ns))
+                        .map_err(|m| format!("groundtruth row {k}: {m}"))?;
+                    out.push(row);
+                }
+                if out.is_empty() {
+                    return Err("groundtruth: no rows".into());
+                }
+                Some(out)
+            }
+        };
+        Ok(Dataset { imu: samples, frames: frames.frames, camera, groundtruth })
     }
 
     /// Writes the four files into a folder (created if missing).

@@ -173,11 +173,29 @@ impl From<VioError> for RunError {
     }
 }
 
+/// The calibration estimates and the IMU variances at one processed frame (beside [`EstimateRow`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameCalibration {
+    /// The camera pose in the IMU frame (`p_imu = T·p_cam`).
+    pub imu_from_cam: Isometry3<f64>,
+    /// The time offset, s (`t_imu = t_cam + t_d`).
+    pub time_offset_s: f64,
+    /// Standard deviations of the extrinsic rotation error (rad, 3) and translation (m, 3); NaN when the
+    /// extrinsics are not estimated.
+    pub imu_from_cam_std: [f64; 6],
+    /// Standard deviation of the time offset, s; NaN when it is not estimated.
+    pub time_offset_std_s: f64,
+    /// The diagonal of the IMU error covariance `[δθ, δp, δv, δb_g, δb_a]`.
+    pub imu_variance: [f64; IMU_DIM],
+}
+
 /// The result of a run.
 #[derive(Debug, Clone)]
 pub struct RunResult {
     /// The estimate at each processed camera frame (IMU-clock time `t_cam + t̂_d`) with its standard deviations.
     pub estimates: Vec<EstimateRow>,
+    /// The calibration at each of those frames.
+    pub calibration: Vec<FrameCalibration>,
     /// What each processed frame did.
     pub reports: Vec<FrameReport>,
     /// Root mean square of the position error, m (no alignment).
@@ -299,6 +317,7 @@ fn run_here<T: crate::Real + Into<f64>>(dataset: &Dataset, options: &RunOptions)
     let to_f64 = |v: &Vector3<T>| v.map(Into::into);
     let mut observations: Vec<crate::msckf::vio::FeatureObservation<T>> = Vec::new();
     let mut estimates = Vec::new();
+    let mut calibration = Vec::new();
     let mut reports = Vec::new();
     let mut times_ms = Vec::new();
     let mut stats = UpdateStats::default();
@@ -365,6 +384,7 @@ fn run_here<T: crate::Real + Into<f64>>(dataset: &Dataset, options: &RunOptions)
             nees_p += p_p.try_inverse().map_or(f64::NAN, |i| (e_p.transpose() * i * e_p)[0]);
         }
         estimates.push(est);
+        calibration.push(frame_calibration(&*vio));
     }
     let n = estimates.len();
     if n == 0 {
@@ -393,6 +413,34 @@ fn run_here<T: crate::Real + Into<f64>>(dataset: &Dataset, options: &RunOptions)
         zero_velocity_updates: zupts,
         iterated_updates: relinearised,
         estimates,
+        calibration,
         reports,
     })
+}
+
+/// The calibration estimates of `vio` and their standard deviations from its covariance.
+fn frame_calibration<T: crate::Real + Into<f64>>(vio: &Vio<T, MAX_CLONES, MAX_DIM, MAX_TRACKS>) -> FrameCalibration {
+    let filter = vio.filter();
+    let layout = filter.layout();
+    let cov = filter.covariance();
+    let sd = |i: usize| -> f64 { Into::<f64>::into(cov[(i, i)]).sqrt() };
+    let mut imu_from_cam_std = [f64::NAN; 6];
+    for (k, range) in [layout.extrinsic_rotation.clone(), layout.extrinsic_translation.clone()].into_iter().enumerate()
+    {
+        for (j, i) in range.into_iter().flatten().enumerate() {
+            imu_from_cam_std[3 * k + j] = sd(i);
+        }
+    }
+    let p = filter.imu_covariance();
+    let t = vio.imu_from_cam();
+    FrameCalibration {
+        imu_from_cam: Isometry3::from_parts(
+            Translation3::from(t.translation.vector.map(Into::<f64>::into)),
+            crate::cast_rotation(&t.rotation),
+        ),
+        time_offset_s: vio.time_offset_s().into(),
+        imu_from_cam_std,
+        time_offset_std_s: layout.time_offset.map_or(f64::NAN, sd),
+        imu_variance: core::array::from_fn(|i| p[(i, i)].into()),
+    }
 }

@@ -77,30 +77,45 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<TimedPose>, TrajectoryError> {
         if v.len() < 8 {
             return Err(err(format!("{} columns, expected at least 8 (t px py pz qx qy qz qw)", v.len())));
         }
-        if v.iter().any(|x| !x.is_finite()) {
-            return Err(err("a value is not finite".into()));
-        }
-        let q = Quaternion::new(v[7], v[4], v[5], v[6]);
-        if (q.norm() - 1.0).abs() > 1e-3 {
-            return Err(err(format!("quaternion norm {} is not 1", q.norm())));
-        }
-        if let Some(last) = out.last() {
-            if v[0] <= last.t_s {
-                return Err(err(format!("time {} does not increase (previous {})", v[0], last.t_s)));
-            }
-        }
-        out.push(TimedPose {
-            t_s: v[0],
-            world_from_body: Isometry3::from_parts(
-                Translation3::new(v[1], v[2], v[3]),
-                UnitQuaternion::new_normalize(q),
-            ),
-        });
+        out.push(pose_row(&v, out.last()).map_err(err)?);
     }
     if out.len() < 4 {
         return Err(TrajectoryError::new(format!("{}: {} poses; need at least 4", path.display(), out.len())));
     }
     Ok(out)
+}
+
+/// A trajectory from rows `t px py pz qx qy qz qw` (the file's columns), checked as [`read_trajectory`] checks
+/// the file.
+pub fn trajectory_from_rows(rows: &[[f64; 8]]) -> Result<Vec<TimedPose>, TrajectoryError> {
+    let mut out: Vec<TimedPose> = Vec::with_capacity(rows.len());
+    for (k, v) in rows.iter().enumerate() {
+        let pose = pose_row(v, out.last()).map_err(|m| TrajectoryError::new(format!("row {k}: {m}")))?;
+        out.push(pose);
+    }
+    if out.len() < 4 {
+        return Err(TrajectoryError::new(format!("{} poses; need at least 4", out.len())));
+    }
+    Ok(out)
+}
+
+/// One pose from `t px py pz qx qy qz qw`: finite, time after `last`'s, quaternion norm within 1e-3 of 1
+/// (normalised).
+fn pose_row(v: &[f64], last: Option<&TimedPose>) -> Result<TimedPose, String> {
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err("a value is not finite".into());
+    }
+    let q = Quaternion::new(v[7], v[4], v[5], v[6]);
+    if (q.norm() - 1.0).abs() > 1e-3 {
+        return Err(format!("quaternion norm {} is not 1", q.norm()));
+    }
+    if let Some(last) = last.filter(|last| v[0] <= last.t_s) {
+        return Err(format!("time {} does not increase (previous {})", v[0], last.t_s));
+    }
+    Ok(TimedPose {
+        t_s: v[0],
+        world_from_body: Isometry3::from_parts(Translation3::new(v[1], v[2], v[3]), UnitQuaternion::new_normalize(q)),
+    })
 }
 
 /// The kinematic state of the spline at a time.
