@@ -62,6 +62,10 @@ use global_search::{Minimum, SplitMix64};
 pub use problem::{LocalRun, Problem};
 pub use solve::solve;
 
+/// \[Hol08\] Algorithm 6.3 on the same pairs: the closed form of Theorems 5.3 and 5.1 with covariances (see
+/// [`crate::calib::hol::hand_eye`]), for comparison with [`solve`] or as its starting point.
+pub use crate::calib::hol::hand_eye as hand_eye_hol;
+
 /// The fewest pairs with which `A_i·X = Y·B_i` can have a unique solution (Props. 3.2 and 3.4).
 pub const MIN_PAIRS: usize = 3;
 
