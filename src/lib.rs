@@ -14,8 +14,10 @@
 //!   whose measurement is the solution of Wahba's problem with its analytic covariance.
 //! - [`camera`]: the pinhole camera with radial–tangential distortion.
 //! - [`msckf`]: the MSCKF of Shelley 2014 (monocular visual-inertial odometry with online camera–IMU calibration).
+//! - [`pose_ekf`]: the vision-inertial EKF of Hol 2008 (22 states, IMU as a measurement, 2D/3D correspondences of
+//!   a known scene).
 //! - [`calib`]: sensor calibration: two-frame `A_i·X = Y·B_i` calibration on SE(3) by the local geometric and
-//!   stochastic global algorithms of Kang 2018.
+//!   stochastic global algorithms of Kang 2018, and the calibration theory and algorithms of Hol 2008 Ch. 5–6.
 //!
 //! - [`glam`] (feature `glam`): conversions to and from glam types.
 //! - [`replay`] (feature `mcap`): MCAP log replay, ROS 2 and JSON messages in, estimates out.
@@ -75,6 +77,7 @@ pub mod imu;
 pub mod lie;
 mod linalg;
 pub mod msckf;
+pub mod pose_ekf;
 #[cfg(feature = "mcap")]
 pub mod replay;
 #[cfg(feature = "serde")]
