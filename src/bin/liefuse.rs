@@ -114,6 +114,22 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// Calibrate a camera against an IMU from a recording over a planar target (the folder format of
+    /// ../shared/data/euroc-imu-april: imu.csv, corners_cam0.csv, camera_cam0.yaml): rotation, lever arm and time
+    /// offset with their 99% intervals.
+    CalibCamImu {
+        /// The recording's folder.
+        dir: PathBuf,
+        /// Write the result as JSON here (imu_from_cam as a row-major 4×4, p_imu = T·p_cam).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Images between the three of a second difference for the lever arm (default 4).
+        #[arg(long)]
+        stride: Option<usize>,
+        /// Prior standard deviation of the accelerometer bias, m/s² (default 0.1).
+        #[arg(long)]
+        accel_bias_prior: Option<f64>,
+    },
     /// Simulate a visual-inertial dataset on a trajectory file: imu.csv, features.csv, camera.yaml and
     /// groundtruth.csv (IMU 400 Hz, camera 10 Hz, EuRoC cam0 and ADIS16448 noise, 100 features per frame).
     SimVio {
@@ -325,6 +341,96 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
     ExitCode::SUCCESS
 }
 
+/// `liefuse calib-cam-imu`: exit code 0; 1 when the data do not determine the calibration; 2 when the folder
+/// cannot be read.
+fn calib_cam_imu(
+    dir: &std::path::Path,
+    out: Option<&std::path::Path>,
+    options: &liefuse::calib::camera_imu::CamImuOptions,
+) -> ExitCode {
+    use liefuse::calib::camera_imu::{calibrate, Recording};
+    let started = std::time::Instant::now();
+    let rec = match Recording::read(dir) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let read_s = started.elapsed().as_secs_f64();
+    let r = match calibrate(&rec, options) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let solve_s = started.elapsed().as_secs_f64() - read_s;
+    let z99 = 2.5758;
+    let (axis, angle) = r
+        .imu_from_cam
+        .rotation
+        .axis_angle()
+        .map_or((liefuse::nalgebra::Vector3::z(), 0.0), |(a, t)| (a.into_inner(), t));
+    let p = r.imu_from_cam.translation.vector;
+    println!(
+        "{} of {} images with a target pose (RMS {:.3} px); {} rate pairs, σ {:.4} rad/s",
+        r.images_used, r.images, r.pose_rms_px, r.rate_pairs, r.rate_sigma_rps
+    );
+    println!(
+        "rotation imu_from_cam: {:.4}° about ({:.5}, {:.5}, {:.5}); 99% ± ({:.3}, {:.3}, {:.3})°",
+        angle.to_degrees(),
+        axis.x,
+        axis.y,
+        axis.z,
+        z99 * r.rotation_std_rad.x.to_degrees(),
+        z99 * r.rotation_std_rad.y.to_degrees(),
+        z99 * r.rotation_std_rad.z.to_degrees()
+    );
+    println!(
+        "lever arm (camera in the IMU frame): ({:.2}, {:.2}, {:.2}) mm; 99% ± ({:.2}, {:.2}, {:.2}) mm",
+        p.x * 1e3,
+        p.y * 1e3,
+        p.z * 1e3,
+        z99 * r.lever_arm_std_m.x * 1e3,
+        z99 * r.lever_arm_std_m.y * 1e3,
+        z99 * r.lever_arm_std_m.z * 1e3
+    );
+    println!(
+        "time offset (t_imu = t_cam + t_d): {:.3} ms ± {:.3} ms (99%); read {read_s:.2} s, solved in {solve_s:.2} s",
+        r.time_offset_s * 1e3,
+        z99 * r.time_offset_std_s * 1e3
+    );
+    if let Some(out) = out {
+        let m = r.imu_from_cam.to_homogeneous();
+        let json = serde_json::json!({
+            "imu_from_cam": m.transpose().as_slice().to_vec(),
+            "rotation_std_rad": r.rotation_std_rad.as_slice().to_vec(),
+            "rotation_interval99_rad": r.rotation_std_rad.map(|s| z99 * s).as_slice().to_vec(),
+            "lever_arm_m": p.as_slice().to_vec(),
+            "lever_arm_std_m": r.lever_arm_std_m.as_slice().to_vec(),
+            "lever_arm_interval99_m": r.lever_arm_std_m.map(|s| z99 * s).as_slice().to_vec(),
+            "time_offset_s": r.time_offset_s,
+            "time_offset_std_s": r.time_offset_std_s,
+            "gyro_bias_rps": r.gyro_bias_rps.as_slice().to_vec(),
+            "accel_bias_mps2": r.accel_bias_mps2.as_slice().to_vec(),
+            "gravity_target_mps2": r.gravity_target_mps2.as_slice().to_vec(),
+            "images": r.images,
+            "images_used": r.images_used,
+            "pose_rms_px": r.pose_rms_px,
+            "rate_pairs": r.rate_pairs,
+            "solve_s": solve_s,
+        })
+        .to_string()
+            + "\n";
+        if let Err(e) = std::fs::write(out, json) {
+            eprintln!("error: {}: {e}", out.display());
+            return ExitCode::from(2);
+        }
+    }
+    ExitCode::SUCCESS
+}
+
 /// `liefuse sim-vio`: exit code 0, or 2 when the trajectory cannot be used or the folder cannot be written.
 fn sim_vio(
     trajectory: &std::path::Path,
@@ -410,6 +516,16 @@ fn main() -> ExitCode {
                 options.precision = liefuse::vio::run::Precision::F32;
             }
             vio(&dir, out.as_deref(), &options)
+        }
+        Command::CalibCamImu { dir, out, stride, accel_bias_prior } => {
+            let mut options = liefuse::calib::camera_imu::CamImuOptions::default();
+            options.lever_arm_stride = stride.unwrap_or(options.lever_arm_stride);
+            options.accel_bias_prior_mps2 = accel_bias_prior.unwrap_or(options.accel_bias_prior_mps2);
+            if !(options.accel_bias_prior_mps2 > 0.0 && options.accel_bias_prior_mps2.is_finite()) {
+                eprintln!("error: --accel-bias-prior must be positive");
+                return ExitCode::from(2);
+            }
+            calib_cam_imu(&dir, out.as_deref(), &options)
         }
         Command::SimVio { trajectory, seed, out, features, pixel_noise } => {
             sim_vio(&trajectory, seed, &out, features, pixel_noise)

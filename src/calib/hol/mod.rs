@@ -7,6 +7,7 @@
 //!   (rotations of `A_t X = Z B_t`, Jacobians (5.30), covariance (5.33)).
 //! - [`algorithms`]: Algorithm 6.1 (camera–IMU rotation from static poses), 6.3 (a tracker against a reference,
 //!   also [`crate::calib::axyb::hand_eye_hol`]) and 6.4 (IMU against IMU).
+//! - [`planar`]: the pose of a planar target from one image (the reduced problem of Sec. 3.2.2).
 //! - [`quaternion`]: the algebra of App. A and B on `(q0, q1, q2, q3)` 4-vectors (Hamilton, scalar first, as in the
 //!   rest of the crate).
 //!
@@ -22,6 +23,7 @@ use core::fmt;
 
 pub mod algorithms;
 pub mod gls;
+pub mod planar;
 pub mod quaternion;
 pub mod rotation;
 
@@ -29,6 +31,7 @@ pub use algorithms::{
     camera_imu_rotation_static, hand_eye, imu_to_imu, HandEye, ImuPairSample, ImuToImu, PoseNoise, StaticRotation,
 };
 pub use gls::{Gls, GlsSolution};
+pub use planar::{planar_pose, PlanarPose};
 pub use rotation::{
     rotation_axzb, rotation_axzb_by, rotation_from_vectors, rotation_from_vectors_by, AxzbRotation, QuaternionPair,
     VectorPair, VectorRotation,
