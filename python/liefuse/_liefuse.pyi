@@ -11,6 +11,7 @@ __all__ = [
     "AttitudeFilter",
     "AxybResult",
     "axyb_residuals",
+    "camera_imu",
     "output_name",
     "VioDataset",
     "replay_log",
@@ -359,3 +360,13 @@ def run_vio(dataset: VioDataset, **options: object) -> Dict[str, Any]:
 
 def vio_default_options() -> Dict[str, Any]:
     """The run options and their defaults."""
+
+def camera_imu(
+    path: Union[str, "os.PathLike[str]"],
+    *,
+    lever_arm_stride: int = 4,
+    accel_bias_prior_mps2: float = 0.1,
+    max_shift_s: float = 0.03,
+    max_rms_px: float = 2.0,
+) -> Dict[str, Any]:
+    """Camera-IMU calibration from a recording folder; see liefuse.calib."""

@@ -4,6 +4,12 @@
 hand-eye calibration ``A_i`` is ``cam_from_world`` (the target seen by the camera) and ``B_i`` is
 ``gripper_from_base`` (the robot's kinematics, inverted); then ``X = world_from_base`` and ``Y = cam_from_gripper``,
 which is the convention of OpenCV's ``calibrateRobotWorldHandEye``.
+
+``camera_imu(folder)`` calibrates a camera against an IMU from a recording over a planar target (the folder format
+of ``liefuse calib-cam-imu``: ``imu.csv``, ``corners_cam0.csv``, ``camera_cam0.yaml``), by Hol 2008's kinematic
+relations (5.12) and (5.3): a dict with ``imu_from_cam`` (4, 4) (``p_imu = T p_cam``), the lever arm, the time offset
+``t_imu = t_cam + t_d``, their standard deviations and 99% intervals; ``OSError`` for a file that cannot be read,
+``ValueError`` for one that is malformed or data that do not determine the calibration.
 """
 
 from __future__ import annotations
@@ -13,10 +19,10 @@ from typing import Any, Tuple
 import numpy as np
 import numpy.typing as npt
 
-from ._liefuse import AxybResult, axyb_residuals
+from ._liefuse import AxybResult, axyb_residuals, camera_imu
 from ._liefuse import solve_axyb as _solve_axyb
 
-__all__ = ["AxybResult", "solve_axyb", "residuals", "cross_validate"]
+__all__ = ["AxybResult", "camera_imu", "solve_axyb", "residuals", "cross_validate"]
 
 
 def solve_axyb(

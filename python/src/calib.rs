@@ -1,4 +1,5 @@
-//! Bindings of `liefuse::calib::axyb`: `solve_axyb` and `axyb_residuals` over (N, 4, 4) float64 arrays.
+//! Bindings of `liefuse::calib::axyb` (`solve_axyb` and `axyb_residuals` over (N, 4, 4) float64 arrays) and of
+//! `liefuse::calib::camera_imu` (`camera_imu` on a recording folder, as `liefuse calib-cam-imu`).
 
 use liefuse::calib::axyb::{self, AxybConfig, AxybSolution, Direction, Method};
 use liefuse::nalgebra::{Isometry3, Matrix4};
@@ -240,4 +241,65 @@ pub fn axyb_residuals<'py>(
     let (x, y) = (pose("X", &x)?, pose("Y", &y)?);
     let r = axyb::residuals(&a, &b, &x, &y);
     Ok((r.mean_rotation_rad, r.mean_translation))
+}
+
+/// Camera–IMU calibration from a recording folder (`liefuse calib-cam-imu`): a dict of the estimates and their
+/// standard deviations and 99% intervals.
+#[pyfunction]
+#[pyo3(signature = (path, *, lever_arm_stride=4, accel_bias_prior_mps2=0.1, max_shift_s=0.03, max_rms_px=2.0))]
+pub fn camera_imu<'py>(
+    py: Python<'py>,
+    path: std::path::PathBuf,
+    lever_arm_stride: usize,
+    accel_bias_prior_mps2: f64,
+    max_shift_s: f64,
+    max_rms_px: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    use liefuse::calib::camera_imu::{calibrate, CamImuOptions, Recording};
+    let positive = |name: &str, v: f64| {
+        if v > 0.0 && v.is_finite() {
+            Ok(())
+        } else {
+            Err(PyValueError::new_err(format!("{name} must be positive and finite, got {v}")))
+        }
+    };
+    positive("accel_bias_prior_mps2", accel_bias_prior_mps2)?;
+    positive("max_shift_s", max_shift_s)?;
+    positive("max_rms_px", max_rms_px)?;
+    if lever_arm_stride == 0 {
+        return Err(PyValueError::new_err("lever_arm_stride must be at least 1"));
+    }
+    let options =
+        CamImuOptions { lever_arm_stride, accel_bias_prior_mps2, max_shift_s, max_rms_px, ..CamImuOptions::default() };
+    let r = py.detach(|| {
+        let rec = Recording::read(&path).map_err(|e| {
+            if e.io {
+                pyo3::exceptions::PyOSError::new_err(e.to_string())
+            } else {
+                PyValueError::new_err(e.to_string())
+            }
+        })?;
+        calibrate(&rec, &options).map_err(|e| PyValueError::new_err(e.to_string()))
+    })?;
+    let z99 = 2.5758;
+    let m = r.imu_from_cam.to_homogeneous();
+    let d = PyDict::new(py);
+    d.set_item("imu_from_cam", Array2::from_shape_fn((4, 4), |(i, j)| m[(i, j)]).into_pyarray(py))?;
+    let v3 = |v: liefuse::nalgebra::Vector3<f64>| PyArray1::from_slice(py, v.as_slice());
+    d.set_item("rotation_std_rad", v3(r.rotation_std_rad))?;
+    d.set_item("rotation_interval99_rad", v3(r.rotation_std_rad * z99))?;
+    d.set_item("lever_arm_m", v3(r.imu_from_cam.translation.vector))?;
+    d.set_item("lever_arm_std_m", v3(r.lever_arm_std_m))?;
+    d.set_item("lever_arm_interval99_m", v3(r.lever_arm_std_m * z99))?;
+    d.set_item("time_offset_s", r.time_offset_s)?;
+    d.set_item("time_offset_std_s", r.time_offset_std_s)?;
+    d.set_item("gyro_bias_rps", v3(r.gyro_bias_rps))?;
+    d.set_item("accel_bias_mps2", v3(r.accel_bias_mps2))?;
+    d.set_item("gravity_target_mps2", v3(r.gravity_target_mps2))?;
+    d.set_item("images", r.images)?;
+    d.set_item("images_used", r.images_used)?;
+    d.set_item("pose_rms_px", r.pose_rms_px)?;
+    d.set_item("rate_pairs", r.rate_pairs)?;
+    d.set_item("rate_sigma_rps", r.rate_sigma_rps)?;
+    Ok(d)
 }

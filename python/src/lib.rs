@@ -321,6 +321,7 @@ fn _liefuse(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<calib::PyAxybResult>()?;
     m.add_function(wrap_pyfunction!(calib::solve_axyb, m)?)?;
     m.add_function(wrap_pyfunction!(calib::axyb_residuals, m)?)?;
+    m.add_function(wrap_pyfunction!(calib::camera_imu, m)?)?;
     m.add_function(wrap_pyfunction!(replay::replay_log, m)?)?;
     m.add_function(wrap_pyfunction!(replay::vector_use_names, m)?)?;
     m.add_function(wrap_pyfunction!(replay::output_name, m)?)?;

@@ -54,6 +54,8 @@ pub struct RecordingError {
     pub line: Option<usize>,
     /// What is wrong.
     pub message: String,
+    /// The file could not be opened or read (rather than holding something wrong).
+    pub io: bool,
 }
 
 impl std::fmt::Display for RecordingError {
@@ -72,8 +74,13 @@ fn csv_rows(
     header: &str,
     mut row: impl FnMut(&[&str]) -> Result<(), String>,
 ) -> Result<(), RecordingError> {
-    let err = |line, message: String| RecordingError { path: path.to_owned(), line, message };
-    let file = File::open(path).map_err(|e| err(None, format!("cannot open: {e}")))?;
+    let err = |line, message: String| RecordingError { path: path.to_owned(), line, message, io: false };
+    let file = File::open(path).map_err(|e| RecordingError {
+        path: path.to_owned(),
+        line: None,
+        message: format!("cannot open: {e}"),
+        io: true,
+    })?;
     let mut lines = BufReader::new(file).lines();
     let first = lines.next().ok_or_else(|| err(None, "empty file".into()))?.map_err(|e| err(Some(1), e.to_string()))?;
     if first.trim() != header {
@@ -149,13 +156,15 @@ impl Recording {
             path: cam_path.clone(),
             line: None,
             message: format!("cannot open: {e}"),
+            io: true,
         })?;
         let y: CameraYaml = serde_saphyr::from_str(&text).map_err(|e| RecordingError {
             path: cam_path.clone(),
             line: None,
             message: e.to_string(),
+            io: false,
         })?;
-        let bad = |m: &str| RecordingError { path: cam_path.clone(), line: None, message: m.to_owned() };
+        let bad = |m: &str| RecordingError { path: cam_path.clone(), line: None, message: m.to_owned(), io: false };
         if y.intrinsics.len() != 4 || y.distortion_coeffs.len() != 4 {
             return Err(bad("intrinsics and distortion_coeffs must have 4 entries each (pinhole, radtan)"));
         }
