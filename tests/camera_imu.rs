@@ -183,3 +183,26 @@ fn calibration_recovers_the_mounting_and_the_time_offset() {
     assert!(calibrate(&short, &CamImuOptions::default()).is_err());
     let _ = UnitQuaternion::<f64>::identity();
 }
+
+/// Slow (a minute in release): `cargo test --release --features std --test camera_imu -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn the_99_percent_intervals_cover_the_truth_over_30_recordings() {
+    let truth = kalibr_imu_from_cam();
+    let (mut rot_in, mut lev_in, mut t_in, runs) = (0, 0, 0, 30);
+    for seed in 0..runs {
+        let rec = simulate(100 + seed, 40.0, 0.002, 1.0);
+        let r = calibrate(&rec, &CamImuOptions::default()).unwrap();
+        let e = so3::log(&(r.imu_from_cam.rotation.inverse() * truth.rotation));
+        let l = r.imu_from_cam.translation.vector - truth.translation.vector;
+        rot_in += (0..3).filter(|&k| e[k].abs() < 2.5758 * r.rotation_std_rad[k]).count();
+        lev_in += (0..3).filter(|&k| l[k].abs() < 2.5758 * r.lever_arm_std_m[k]).count();
+        t_in += usize::from((r.time_offset_s - 0.002).abs() < 2.5758 * r.time_offset_std_s);
+    }
+    let (rot, lev, t) =
+        (rot_in as f64 / (3 * runs) as f64, lev_in as f64 / (3 * runs) as f64, t_in as f64 / runs as f64);
+    eprintln!(
+        "coverage of the 99% intervals over {runs} runs: rotation {rot:.3}, lever arm {lev:.3}, time offset {t:.3}"
+    );
+    assert!(rot >= 0.95 && lev >= 0.95 && t >= 0.9, "coverage {rot} {lev} {t}");
+}
