@@ -273,7 +273,7 @@ pub fn camera_imu<'py>(
         CamImuOptions { lever_arm_stride, accel_bias_prior_mps2, max_shift_s, max_rms_px, ..CamImuOptions::default() };
     let r = py.detach(|| {
         let rec = Recording::read(&path).map_err(|e| {
-            if e.io {
+            if e.io.is_some() {
                 pyo3::exceptions::PyOSError::new_err(e.to_string())
             } else {
                 PyValueError::new_err(e.to_string())

@@ -243,6 +243,17 @@ fn print_summary(s: &Summary) {
     println!("wrote {} estimates; {:.3} s, {:.0} messages/s", s.estimates_written, s.elapsed_s, s.rate_per_s());
 }
 
+/// Writes a result JSON (one line): exit code 0, or 2 when the file cannot be written.
+fn write_json(out: &std::path::Path, json: &serde_json::Value) -> ExitCode {
+    match std::fs::write(out, json.to_string() + "\n") {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}: {e}", out.display());
+            ExitCode::from(2)
+        }
+    }
+}
+
 /// Reads `liefuse vio --config FILE`: JSON for a `.json` name, YAML otherwise.
 fn read_run_options(path: &std::path::Path) -> Result<liefuse::vio::run::RunOptions, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -330,13 +341,8 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
             "imu_from_cam": result.imu_from_cam.to_homogeneous().transpose().as_slice().to_vec(),
             "imu_from_cam_std": last_calibration.map(|c| c.imu_from_cam_std.map(json_number).to_vec()),
             "time_offset_std_s": last_calibration.map(|c| json_number(c.time_offset_std_s)),
-        })
-        .to_string()
-            + "\n";
-        if let Err(e) = std::fs::write(out, json) {
-            eprintln!("error: {}: {e}", out.display());
-            return ExitCode::from(2);
-        }
+        });
+        return write_json(out, &json);
     }
     ExitCode::SUCCESS
 }
@@ -420,13 +426,8 @@ fn calib_cam_imu(
             "pose_rms_px": r.pose_rms_px,
             "rate_pairs": r.rate_pairs,
             "solve_s": solve_s,
-        })
-        .to_string()
-            + "\n";
-        if let Err(e) = std::fs::write(out, json) {
-            eprintln!("error: {}: {e}", out.display());
-            return ExitCode::from(2);
-        }
+        });
+        return write_json(out, &json);
     }
     ExitCode::SUCCESS
 }

@@ -14,9 +14,7 @@
 //!
 //! These are the closed forms; \[Hol08\]'s Algorithm 6.2 (the gray-box refinement through the EKF) is not done here.
 
-use std::fs::File;
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::{Isometry3, Matrix3, SMatrix, Translation3, UnitQuaternion, Vector2, Vector3};
 
@@ -24,6 +22,7 @@ use super::hol::{self, quaternion as hq, HolError};
 use crate::camera::PinholeRadTan;
 use crate::imu::ImuSample;
 use crate::lie::so3;
+use crate::vio::files::{error, io_error, number, read_csv, FileError};
 
 /// One image's corners: target points (board frame, m) and their pixels.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,71 +44,6 @@ pub struct Recording {
     pub camera: PinholeRadTan<f64>,
 }
 
-/// A file that cannot be used, with the line.
-#[derive(Debug)]
-pub struct RecordingError {
-    /// The file.
-    pub path: PathBuf,
-    /// The line (1-based), when the problem is on one.
-    pub line: Option<usize>,
-    /// What is wrong.
-    pub message: String,
-    /// The file could not be opened or read (rather than holding something wrong).
-    pub io: bool,
-}
-
-impl std::fmt::Display for RecordingError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self.line {
-            Some(l) => write!(f, "{}:{l}: {}", self.path.display(), self.message),
-            None => write!(f, "{}: {}", self.path.display(), self.message),
-        }
-    }
-}
-
-impl std::error::Error for RecordingError {}
-
-fn csv_rows(
-    path: &Path,
-    header: &str,
-    mut row: impl FnMut(&[&str]) -> Result<(), String>,
-) -> Result<(), RecordingError> {
-    let err = |line, message: String| RecordingError { path: path.to_owned(), line, message, io: false };
-    let file = File::open(path).map_err(|e| RecordingError {
-        path: path.to_owned(),
-        line: None,
-        message: format!("cannot open: {e}"),
-        io: true,
-    })?;
-    let mut lines = BufReader::new(file).lines();
-    let first = lines.next().ok_or_else(|| err(None, "empty file".into()))?.map_err(|e| err(Some(1), e.to_string()))?;
-    if first.trim() != header {
-        return Err(err(Some(1), format!("header is `{}`, expected `{header}`", first.trim())));
-    }
-    let columns = header.split(',').count();
-    for (k, line) in lines.enumerate() {
-        let line = line.map_err(|e| err(Some(k + 2), e.to_string()))?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        if fields.len() != columns {
-            return Err(err(Some(k + 2), format!("{} fields, expected {columns}", fields.len())));
-        }
-        row(&fields).map_err(|m| err(Some(k + 2), m))?;
-    }
-    Ok(())
-}
-
-fn num(s: &str) -> Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err(format!("`{s}` is not finite"))
-    }
-}
-
 fn int(s: &str) -> Result<i64, String> {
     s.parse().map_err(|_| format!("`{s}` is not an integer"))
 }
@@ -122,26 +56,36 @@ struct CameraYaml {
 
 impl Recording {
     /// Reads a folder in the `euroc-imu-april` format (its README).
-    pub fn read(dir: &Path) -> Result<Self, RecordingError> {
+    pub fn read(dir: &Path) -> Result<Self, FileError> {
         let mut imu: Vec<ImuSample<f64>> = Vec::new();
         let imu_path = dir.join("imu.csv");
-        csv_rows(&imu_path, "t_ns,gyr_x_rps,gyr_y_rps,gyr_z_rps,acc_x_mps2,acc_y_mps2,acc_z_mps2", |f| {
+        read_csv(&imu_path, "t_ns,gyr_x_rps,gyr_y_rps,gyr_z_rps,acc_x_mps2,acc_y_mps2,acc_z_mps2", |_, f| {
             let t_ns = int(f[0])?;
             if imu.last().is_some_and(|l| t_ns <= l.t_ns) {
                 return Err(format!("t_ns {t_ns} does not increase"));
             }
             imu.push(ImuSample {
                 t_ns,
-                gyr_body_rps: Vector3::new(num(f[1])?, num(f[2])?, num(f[3])?),
-                acc_body_mps2: Vector3::new(num(f[4])?, num(f[5])?, num(f[6])?),
+                gyr_body_rps: Vector3::new(
+                    number(f[1], "gyr_x_rps")?,
+                    number(f[2], "gyr_y_rps")?,
+                    number(f[3], "gyr_z_rps")?,
+                ),
+                acc_body_mps2: Vector3::new(
+                    number(f[4], "acc_x_mps2")?,
+                    number(f[5], "acc_y_mps2")?,
+                    number(f[6], "acc_z_mps2")?,
+                ),
             });
             Ok(())
         })?;
         let mut frames: Vec<CornerFrame> = Vec::new();
         let corners_path = dir.join("corners_cam0.csv");
-        csv_rows(&corners_path, "t_ns,tag_id,corner_id,target_x_m,target_y_m,target_z_m,u_px,v_px", |f| {
+        read_csv(&corners_path, "t_ns,tag_id,corner_id,target_x_m,target_y_m,target_z_m,u_px,v_px", |_, f| {
             let t_ns = int(f[0])?;
-            let corner = (Vector3::new(num(f[3])?, num(f[4])?, num(f[5])?), Vector2::new(num(f[6])?, num(f[7])?));
+            let point =
+                Vector3::new(number(f[3], "target_x_m")?, number(f[4], "target_y_m")?, number(f[5], "target_z_m")?);
+            let corner = (point, Vector2::new(number(f[6], "u_px")?, number(f[7], "v_px")?));
             match frames.last_mut() {
                 Some(fr) if fr.t_ns == t_ns => fr.corners.push(corner),
                 Some(fr) if t_ns < fr.t_ns => {
@@ -152,19 +96,9 @@ impl Recording {
             Ok(())
         })?;
         let cam_path = dir.join("camera_cam0.yaml");
-        let text = std::fs::read_to_string(&cam_path).map_err(|e| RecordingError {
-            path: cam_path.clone(),
-            line: None,
-            message: format!("cannot open: {e}"),
-            io: true,
-        })?;
-        let y: CameraYaml = serde_saphyr::from_str(&text).map_err(|e| RecordingError {
-            path: cam_path.clone(),
-            line: None,
-            message: e.to_string(),
-            io: false,
-        })?;
-        let bad = |m: &str| RecordingError { path: cam_path.clone(), line: None, message: m.to_owned(), io: false };
+        let text = std::fs::read_to_string(&cam_path).map_err(|e| io_error(&cam_path, None, "cannot open", e))?;
+        let y: CameraYaml = serde_saphyr::from_str(&text).map_err(|e| error(&cam_path, None, e.to_string()))?;
+        let bad = |m: &str| error(&cam_path, None, m);
         if y.intrinsics.len() != 4 || y.distortion_coeffs.len() != 4 {
             return Err(bad("intrinsics and distortion_coeffs must have 4 entries each (pinhole, radtan)"));
         }
@@ -265,16 +199,7 @@ impl std::error::Error for CamImuError {}
 
 /// The mean gyro rate over `[a, b]` ns (trapezoid of the linearly interpolated samples).
 fn mean_rate(imu: &[ImuSample<f64>], a: f64, b: f64) -> Option<Vector3<f64>> {
-    let value = |t: f64| -> Option<Vector3<f64>> {
-        let k = imu.partition_point(|s| (s.t_ns as f64) <= t);
-        if k == 0 || k >= imu.len() {
-            return None;
-        }
-        let (s0, s1) = (&imu[k - 1], &imu[k]);
-        let w = (t - s0.t_ns as f64) / (s1.t_ns - s0.t_ns) as f64;
-        Some(s0.gyr_body_rps * (1.0 - w) + s1.gyr_body_rps * w)
-    };
-    let (va, vb) = (value(a)?, value(b)?);
+    let (va, vb) = (imu_at(imu, a)?.0, imu_at(imu, b)?.0);
     let (i0, i1) = (imu.partition_point(|s| (s.t_ns as f64) <= a), imu.partition_point(|s| (s.t_ns as f64) < b));
     let mut sum = Vector3::zeros();
     let (mut t_prev, mut v_prev) = (a, va);
@@ -501,9 +426,4 @@ pub fn calibrate(rec: &Recording, options: &CamImuOptions) -> Result<CamImuResul
         rate_pairs: n_pairs,
         rate_sigma_rps: rot.sigma2.sqrt(),
     })
-}
-
-/// The rotation between two unit quaternions, rad.
-pub fn rotation_angle(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
-    so3::log(&(a.inverse() * b)).norm()
 }

@@ -56,12 +56,12 @@ impl std::error::Error for FileError {
     }
 }
 
-fn error(path: &Path, line: Option<usize>, message: impl Into<String>) -> FileError {
+pub(crate) fn error(path: &Path, line: Option<usize>, message: impl Into<String>) -> FileError {
     FileError { path: path.to_path_buf(), line, message: message.into(), io: None }
 }
 
 /// An I/O failure: `what` (e.g. "cannot open") with the operating system's error kept as the source.
-fn io_error(path: &Path, line: Option<usize>, what: &str, e: std::io::Error) -> FileError {
+pub(crate) fn io_error(path: &Path, line: Option<usize>, what: &str, e: std::io::Error) -> FileError {
     FileError { path: path.to_path_buf(), line, message: format!("{what}: {e}"), io: Some(e) }
 }
 
@@ -172,7 +172,7 @@ pub struct Dataset {
 }
 
 /// Reads the lines of a CSV file with the given header; calls `row` with the 1-based line number and the fields.
-fn read_csv(
+pub(crate) fn read_csv(
     path: &Path,
     header: &str,
     mut row: impl FnMut(usize, &[&str]) -> Result<(), String>,
@@ -211,7 +211,7 @@ fn read_csv(
     Ok(())
 }
 
-fn number(field: &str, name: &str) -> Result<f64, String> {
+pub(crate) fn number(field: &str, name: &str) -> Result<f64, String> {
     let v: f64 = field.parse().map_err(|_| format!("{name} = `{field}` is not a number"))?;
     if v.is_finite() {
         Ok(v)

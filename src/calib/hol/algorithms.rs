@@ -150,7 +150,7 @@ pub fn hand_eye<T: Real>(
         let mut gls = Gls::<T, 6>::new();
         for (ai, bi) in a.iter().zip(b) {
             let (h, y) = translation_row(ai, bi, &r_y);
-            gls.add_block(&h, &y, &row_covariance(noise, ai, bi, &r_y, p_x))?;
+            gls.add_block(&h, &y, &row_covariance(noise, ai, &r_y, p_x))?;
         }
         gls.solve()
     };
@@ -166,7 +166,7 @@ pub fn hand_eye<T: Real>(
         let mut j = SMatrix::<T, 6, 3>::zeros();
         for (ai, bi) in a.iter().zip(b) {
             let (h, _) = translation_row(ai, bi, &r_y);
-            let cov = row_covariance(noise, ai, bi, &r_y, Some(p_x));
+            let cov = row_covariance(noise, ai, &r_y, Some(p_x));
             let w = cov.try_inverse().ok_or(HolError::CovarianceNotPositive)?;
             // ∂y_t/∂φ_Y for R_Y ← R̂_Y Exp(φ_Y): +R_Y S(p_B).
             j += translation.unit_covariance * h.transpose() * w * r_y * so3::hat(&bi.translation.vector);
@@ -203,7 +203,6 @@ fn translation_row<T: Real>(a: &Isometry3<T>, b: &Isometry3<T>, r_y: &Matrix3<T>
 fn row_covariance<T: Real>(
     noise: Option<&PoseNoise<T>>,
     a: &Isometry3<T>,
-    _b: &Isometry3<T>,
     r_y: &Matrix3<T>,
     p_x: Option<Vector3<T>>,
 ) -> Matrix3<T> {
