@@ -6,7 +6,7 @@
 mod common;
 
 use common::{normal, normal3, rng};
-use liefuse::calib::camera_imu::{calibrate, CamImuOptions, CornerFrame, Recording};
+use liefuse::calib::camera_imu::{calibrate, CamImuOptions, CornerFrame, ImuNoise, Recording};
 use liefuse::calib::hol::planar_pose;
 use liefuse::camera::PinholeRadTan;
 use liefuse::imu::ImuSample;
@@ -90,7 +90,12 @@ fn simulate(seed: u64, seconds: f64, time_offset_s: f64, ns: f64) -> Recording {
             .collect();
         frames.push(CornerFrame { t_ns: t0 + k * 50_000_000, corners });
     }
-    Recording { imu, frames, camera: cam }
+    Recording {
+        imu,
+        frames,
+        camera: cam,
+        imu_noise: Some(ImuNoise { gyro_noise_density: 1.6968e-4, accel_noise_density: 2.0e-3 }),
+    }
 }
 
 #[test]

@@ -364,9 +364,13 @@ def vio_default_options() -> Dict[str, Any]:
 def camera_imu(
     path: Union[str, "os.PathLike[str]"],
     *,
+    method: str = "gray-box",
     lever_arm_stride: int = 4,
     accel_bias_prior_mps2: float = 0.1,
     max_shift_s: float = 0.03,
     max_rms_px: float = 2.0,
+    imu_noise_scale: Optional[float] = None,
+    validation_fraction: float = 0.2,
+    estimate_time_offset: bool = True,
 ) -> Dict[str, Any]:
     """Camera-IMU calibration from a recording folder; see liefuse.calib."""

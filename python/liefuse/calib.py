@@ -6,10 +6,15 @@ hand-eye calibration ``A_i`` is ``cam_from_world`` (the target seen by the camer
 which is the convention of OpenCV's ``calibrateRobotWorldHandEye``.
 
 ``camera_imu(folder)`` calibrates a camera against an IMU from a recording over a planar target (the folder format
-of ``liefuse calib-cam-imu``: ``imu.csv``, ``corners_cam0.csv``, ``camera_cam0.yaml``), by Hol 2008's kinematic
-relations (5.12) and (5.3): a dict with ``imu_from_cam`` (4, 4) (``p_imu = T p_cam``), the lever arm, the time offset
-``t_imu = t_cam + t_d``, their standard deviations and 99% intervals; ``OSError`` for a file that cannot be read,
-``ValueError`` for one that is malformed or data that do not determine the calibration.
+of ``liefuse calib-cam-imu``: ``imu.csv``, ``corners_cam0.csv``, ``camera_cam0.yaml``, ``imu.yaml``), by Hol 2008's
+kinematic relations (5.12) and (5.3) (``method="closed-form"``) refined by default by its Algorithm 6.2 (the
+prediction error method through an EKF, ``method="gray-box"``, which needs ``imu.yaml``'s noise densities): a dict
+with ``imu_from_cam`` (4, 4) (``p_imu = T p_cam``), the lever arm, the time offset ``t_imu = t_cam + t_d``, their
+standard deviations (correlation-robust for the gray box) and 99% intervals, ``closed_form`` (the same for the
+closed forms) and ``gray_box`` (the covariances (5.44) and robust, iterations, costs, the IMU noise scale chosen by the
+held-out likelihood, and ``validation``: the held-out normalised innovations, their moments and autocorrelation);
+``OSError`` for a file that cannot be read, ``ValueError`` for one that is malformed or data that do not determine the
+calibration.
 """
 
 from __future__ import annotations

@@ -244,18 +244,26 @@ pub fn axyb_residuals<'py>(
 }
 
 /// Camera–IMU calibration from a recording folder (`liefuse calib-cam-imu`): a dict of the estimates and their
-/// standard deviations and 99% intervals.
+/// standard deviations and 99% intervals; with `method="gray-box"` also the closed forms' (`closed_form`) and the
+/// refinement's details (`gray_box`, with the held-out validation).
 #[pyfunction]
-#[pyo3(signature = (path, *, lever_arm_stride=4, accel_bias_prior_mps2=0.1, max_shift_s=0.03, max_rms_px=2.0))]
+#[pyo3(signature = (path, *, method="gray-box", lever_arm_stride=4, accel_bias_prior_mps2=0.1, max_shift_s=0.03,
+    max_rms_px=2.0, imu_noise_scale=None, validation_fraction=0.2, estimate_time_offset=true))]
+#[allow(clippy::too_many_arguments)]
 pub fn camera_imu<'py>(
     py: Python<'py>,
     path: std::path::PathBuf,
+    method: &str,
     lever_arm_stride: usize,
     accel_bias_prior_mps2: f64,
     max_shift_s: f64,
     max_rms_px: f64,
+    imu_noise_scale: Option<f64>,
+    validation_fraction: f64,
+    estimate_time_offset: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     use liefuse::calib::camera_imu::{calibrate, CamImuOptions, Recording};
+    use liefuse::calib::gray_box::{refine, CamImuParams, GrayBoxOptions};
     let positive = |name: &str, v: f64| {
         if v > 0.0 && v.is_finite() {
             Ok(())
@@ -266,12 +274,34 @@ pub fn camera_imu<'py>(
     positive("accel_bias_prior_mps2", accel_bias_prior_mps2)?;
     positive("max_shift_s", max_shift_s)?;
     positive("max_rms_px", max_rms_px)?;
+    if let Some(s) = imu_noise_scale {
+        positive("imu_noise_scale", s)?;
+    }
+    if !(0.0..=0.9).contains(&validation_fraction) {
+        return Err(PyValueError::new_err(format!(
+            "validation_fraction must lie in [0, 0.9], got {validation_fraction}"
+        )));
+    }
     if lever_arm_stride == 0 {
         return Err(PyValueError::new_err("lever_arm_stride must be at least 1"));
     }
-    let options =
+    let gray_box = match method {
+        "gray-box" => true,
+        "closed-form" => false,
+        other => {
+            return Err(PyValueError::new_err(format!("method must be 'gray-box' or 'closed-form', got {other:?}")))
+        }
+    };
+    let closed_options =
         CamImuOptions { lever_arm_stride, accel_bias_prior_mps2, max_shift_s, max_rms_px, ..CamImuOptions::default() };
-    let r = py.detach(|| {
+    let options = GrayBoxOptions {
+        imu_noise_scale,
+        validation_fraction,
+        estimate_time_offset,
+        closed_form: closed_options,
+        ..GrayBoxOptions::default()
+    };
+    let (closed, refined) = py.detach(|| {
         let rec = Recording::read(&path).map_err(|e| {
             if e.io.is_some() {
                 pyo3::exceptions::PyOSError::new_err(e.to_string())
@@ -279,27 +309,103 @@ pub fn camera_imu<'py>(
                 PyValueError::new_err(e.to_string())
             }
         })?;
-        calibrate(&rec, &options).map_err(|e| PyValueError::new_err(e.to_string()))
+        let closed = calibrate(&rec, &closed_options).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let refined = if gray_box {
+            Some(
+                refine(&rec, &CamImuParams::from(&closed), &options)
+                    .map_err(|e| PyValueError::new_err(format!("the gray-box refinement: {e}")))?,
+            )
+        } else {
+            None
+        };
+        Ok::<_, PyErr>((closed, refined))
     })?;
     let z99 = 2.5758;
-    let m = r.imu_from_cam.to_homogeneous();
-    let d = PyDict::new(py);
-    d.set_item("imu_from_cam", Array2::from_shape_fn((4, 4), |(i, j)| m[(i, j)]).into_pyarray(py))?;
     let v3 = |v: liefuse::nalgebra::Vector3<f64>| PyArray1::from_slice(py, v.as_slice());
-    d.set_item("rotation_std_rad", v3(r.rotation_std_rad))?;
-    d.set_item("rotation_interval99_rad", v3(r.rotation_std_rad * z99))?;
-    d.set_item("lever_arm_m", v3(r.imu_from_cam.translation.vector))?;
-    d.set_item("lever_arm_std_m", v3(r.lever_arm_std_m))?;
-    d.set_item("lever_arm_interval99_m", v3(r.lever_arm_std_m * z99))?;
-    d.set_item("time_offset_s", r.time_offset_s)?;
-    d.set_item("time_offset_std_s", r.time_offset_std_s)?;
-    d.set_item("gyro_bias_rps", v3(r.gyro_bias_rps))?;
-    d.set_item("accel_bias_mps2", v3(r.accel_bias_mps2))?;
-    d.set_item("gravity_target_mps2", v3(r.gravity_target_mps2))?;
-    d.set_item("images", r.images)?;
-    d.set_item("images_used", r.images_used)?;
-    d.set_item("pose_rms_px", r.pose_rms_px)?;
-    d.set_item("rate_pairs", r.rate_pairs)?;
-    d.set_item("rate_sigma_rps", r.rate_sigma_rps)?;
+    let estimate = |imu_from_cam: &Isometry3<f64>,
+                    rot: liefuse::nalgebra::Vector3<f64>,
+                    lever: liefuse::nalgebra::Vector3<f64>,
+                    t_d: f64,
+                    t_d_std: f64|
+     -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("imu_from_cam", homogeneous(py, imu_from_cam))?;
+        d.set_item("rotation_std_rad", v3(rot))?;
+        d.set_item("rotation_interval99_rad", v3(rot * z99))?;
+        d.set_item("lever_arm_m", v3(imu_from_cam.translation.vector))?;
+        d.set_item("lever_arm_std_m", v3(lever))?;
+        d.set_item("lever_arm_interval99_m", v3(lever * z99))?;
+        d.set_item("time_offset_s", t_d)?;
+        d.set_item("time_offset_std_s", t_d_std)?;
+        Ok(d)
+    };
+    let c = estimate(
+        &closed.imu_from_cam,
+        closed.rotation_std_rad,
+        closed.lever_arm_std_m,
+        closed.time_offset_s,
+        closed.time_offset_std_s,
+    )?;
+    c.set_item("gyro_bias_rps", v3(closed.gyro_bias_rps))?;
+    c.set_item("accel_bias_mps2", v3(closed.accel_bias_mps2))?;
+    c.set_item("gravity_target_mps2", v3(closed.gravity_target_mps2))?;
+    c.set_item("rate_pairs", closed.rate_pairs)?;
+    c.set_item("rate_sigma_rps", closed.rate_sigma_rps)?;
+    let d = match &refined {
+        None => c.copy()?,
+        Some(r) => {
+            let d = estimate(
+                &r.params.imu_from_cam,
+                r.rotation_std_rad,
+                r.lever_arm_std_m,
+                r.params.time_offset_s,
+                r.time_offset_std_s,
+            )?;
+            d.set_item("gyro_bias_rps", v3(r.params.gyro_bias_rps))?;
+            d.set_item("accel_bias_mps2", v3(r.params.accel_bias_mps2))?;
+            d.set_item("gravity_target_mps2", v3(r.params.gravity_target_mps2))?;
+            let g = PyDict::new(py);
+            let m = |m: &liefuse::nalgebra::DMatrix<f64>| {
+                Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py)
+            };
+            g.set_item("covariance_544", m(&r.covariance))?;
+            g.set_item("covariance_robust", m(&r.covariance_robust))?;
+            g.set_item("bandwidth_images", r.bandwidth_images)?;
+            g.set_item("iterations", r.iterations)?;
+            g.set_item("cost_start", r.cost_start)?;
+            g.set_item("cost_final", r.cost_final)?;
+            g.set_item("estimation_images", r.estimation_images)?;
+            g.set_item("validation_images", r.validation_images)?;
+            g.set_item("innovations", r.rows)?;
+            g.set_item("outlier_corners", r.outlier_corners.clone())?;
+            g.set_item("pixel_sigma_px", r.pixel_sigma_px)?;
+            g.set_item("imu_noise_scale", r.imu_noise_scale)?;
+            g.set_item("noise_scale_nll", r.noise_scale_nll.clone())?;
+            if let Some(v) = &r.validation {
+                let vd = PyDict::new(py);
+                vd.set_item("normalised", PyArray1::from_slice(py, &v.normalised))?;
+                vd.set_item("mean", v.mean)?;
+                vd.set_item("std", v.std)?;
+                vd.set_item("outside99_fraction", v.outside99_fraction)?;
+                vd.set_item("autocorrelation", PyArray1::from_slice(py, &v.autocorrelation))?;
+                vd.set_item("autocorrelation_bound99", v.autocorrelation_bound99)?;
+                vd.set_item("lags_outside", v.lags_outside)?;
+                vd.set_item("images", v.images)?;
+                vd.set_item("nll_per_row", v.nll_per_row)?;
+                g.set_item("validation", vd)?;
+            } else {
+                g.set_item("validation", py.None())?;
+            }
+            d.set_item("gray_box", g)?;
+            d
+        }
+    };
+    d.set_item("method", method)?;
+    d.set_item("closed_form", c)?;
+    d.set_item("images", closed.images)?;
+    d.set_item("images_used", closed.images_used)?;
+    d.set_item("pose_rms_px", closed.pose_rms_px)?;
+    d.set_item("rate_pairs", closed.rate_pairs)?;
+    d.set_item("rate_sigma_rps", closed.rate_sigma_rps)?;
     Ok(d)
 }

@@ -94,6 +94,10 @@ def write_recording(folder, seconds=40.0, t_d=0.002, seed=3):
     (folder / "camera_cam0.yaml").write_text(
         f"camera: cam0\ncamera_model: pinhole\nresolution: [752, 480]\nintrinsics: [{FX}, {FY}, {CX}, {CY}]\n"
         f"distortion_model: radtan\ndistortion_coeffs: [{DIST[0]}, {DIST[1]}, {DIST[2]}, {DIST[3]}]\nrate_hz: 20.0\n")
+    # The noise above as densities (σ·√(1/200 s)).
+    (folder / "imu.yaml").write_text(
+        f"rate_hz: 200.0\ngyroscope_noise_density: {0.0024 / 200 ** 0.5!r}\n"
+        f"accelerometer_noise_density: {0.028 / 200 ** 0.5!r}\n")
 
 
 @pytest.fixture(scope="module")
@@ -103,8 +107,10 @@ def recording(tmp_path_factory):
     return folder
 
 
-def test_camera_imu_recovers_the_mounting(recording):
-    r = calib.camera_imu(recording)
+@pytest.mark.parametrize("method", ["gray-box", "closed-form"])
+def test_camera_imu_recovers_the_mounting(recording, method):
+    r = calib.camera_imu(recording, method=method)
+    assert r["method"] == method
     rot_err = log_so3(r["imu_from_cam"][:3, :3].T @ IMU_FROM_CAM[:3, :3])
     assert np.all(np.abs(rot_err) < 4 * r["rotation_std_rad"]), (rot_err, r["rotation_std_rad"])
     lever_err = r["lever_arm_m"] - IMU_FROM_CAM[:3, 3]
@@ -112,6 +118,16 @@ def test_camera_imu_recovers_the_mounting(recording):
     assert abs(r["time_offset_s"] - 0.002) < 4 * r["time_offset_std_s"] + 1e-4
     np.testing.assert_allclose(r["rotation_interval99_rad"], 2.5758 * r["rotation_std_rad"])
     assert r["images_used"] == r["images"] and r["pose_rms_px"] < 0.5
+    if method == "gray-box":
+        g = r["gray_box"]
+        assert g["covariance_544"].shape == (16, 16) and g["iterations"] >= 1
+        assert abs(g["cost_final"] - 1) < 0.1
+        v = g["validation"]
+        assert abs(v["std"] - 1) < 0.1 and len(v["normalised"]) > 1000
+        # The refinement is better determined than the closed forms.
+        assert np.all(r["lever_arm_std_m"] < r["closed_form"]["lever_arm_std_m"])
+    else:
+        assert "gray_box" not in r
 
 
 def test_camera_imu_equals_the_cli(recording, tmp_path):
@@ -126,6 +142,10 @@ def test_camera_imu_equals_the_cli(recording, tmp_path):
     np.testing.assert_array_equal(np.asarray(cli["imu_from_cam"]).reshape(4, 4), r["imu_from_cam"])
     assert cli["time_offset_s"] == r["time_offset_s"]
     np.testing.assert_array_equal(cli["lever_arm_std_m"], r["lever_arm_std_m"])
+    assert cli["method"] == r["method"] == "gray-box"
+    assert cli["gray_box"]["iterations"] == r["gray_box"]["iterations"]
+    np.testing.assert_array_equal(np.asarray(cli["closed_form"]["imu_from_cam"]).reshape(4, 4),
+                                  r["closed_form"]["imu_from_cam"])
 
 
 def test_bad_folders_are_clear_errors(recording, tmp_path):
@@ -142,3 +162,12 @@ def test_bad_folders_are_clear_errors(recording, tmp_path):
         calib.camera_imu(bad)
     with pytest.raises(ValueError):
         calib.camera_imu(recording, lever_arm_stride=0)
+    with pytest.raises(ValueError, match="method"):
+        calib.camera_imu(recording, method="kalibr")
+    with pytest.raises(ValueError, match="imu_noise_scale"):
+        calib.camera_imu(recording, imu_noise_scale=-1.0)
+    # Without imu.yaml the gray box has no noise model; the closed forms still run.
+    (bad / "imu.csv").write_bytes((recording / "imu.csv").read_bytes())
+    with pytest.raises(ValueError, match="imu.yaml"):
+        calib.camera_imu(bad)
+    assert calib.camera_imu(bad, method="closed-form")["method"] == "closed-form"

@@ -19,6 +19,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use liefuse::attitude::AttitudeConfig;
 use liefuse::replay::{self, ReplayOptions, Summary};
 
+#[path = "liefuse_cli/calib.rs"]
+mod calib;
 #[path = "liefuse_cli/fleet.rs"]
 mod fleet;
 
@@ -129,6 +131,22 @@ enum Command {
         /// Prior standard deviation of the accelerometer bias, m/s² (default 0.1).
         #[arg(long)]
         accel_bias_prior: Option<f64>,
+        /// `gray-box` (default): the closed forms refined by [Hol08] Algorithm 6.2 through the EKF;
+        /// `closed-form`: the closed forms alone.
+        #[arg(long, default_value = "gray-box")]
+        method: String,
+        /// Write the validation report (histogram and autocorrelation of the held-out innovations) as PNG.
+        #[arg(long)]
+        report: Option<PathBuf>,
+        /// Factor on the IMU noise densities of imu.yaml (default: chosen by the held-out likelihood).
+        #[arg(long)]
+        noise_scale: Option<f64>,
+        /// Fraction of the images held out for validation (default 0.2).
+        #[arg(long)]
+        validation_fraction: Option<f64>,
+        /// Keep the time offset at the closed form's value in the gray-box refinement.
+        #[arg(long)]
+        fixed_time_offset: bool,
     },
     /// Simulate a visual-inertial dataset on a trajectory file: imu.csv, features.csv, camera.yaml and
     /// groundtruth.csv (IMU 400 Hz, camera 10 Hz, EuRoC cam0 and ADIS16448 noise, 100 features per frame).
@@ -244,7 +262,7 @@ fn print_summary(s: &Summary) {
 }
 
 /// Writes a result JSON (one line): exit code 0, or 2 when the file cannot be written.
-fn write_json(out: &std::path::Path, json: &serde_json::Value) -> ExitCode {
+pub(crate) fn write_json(out: &std::path::Path, json: &serde_json::Value) -> ExitCode {
     match std::fs::write(out, json.to_string() + "\n") {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -347,91 +365,6 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
     ExitCode::SUCCESS
 }
 
-/// `liefuse calib-cam-imu`: exit code 0; 1 when the data do not determine the calibration; 2 when the folder
-/// cannot be read.
-fn calib_cam_imu(
-    dir: &std::path::Path,
-    out: Option<&std::path::Path>,
-    options: &liefuse::calib::camera_imu::CamImuOptions,
-) -> ExitCode {
-    use liefuse::calib::camera_imu::{calibrate, Recording};
-    let started = std::time::Instant::now();
-    let rec = match Recording::read(dir) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let read_s = started.elapsed().as_secs_f64();
-    let r = match calibrate(&rec, options) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    let solve_s = started.elapsed().as_secs_f64() - read_s;
-    let z99 = 2.5758;
-    let (axis, angle) = r
-        .imu_from_cam
-        .rotation
-        .axis_angle()
-        .map_or((liefuse::nalgebra::Vector3::z(), 0.0), |(a, t)| (a.into_inner(), t));
-    let p = r.imu_from_cam.translation.vector;
-    println!(
-        "{} of {} images with a target pose (RMS {:.3} px); {} rate pairs, σ {:.4} rad/s",
-        r.images_used, r.images, r.pose_rms_px, r.rate_pairs, r.rate_sigma_rps
-    );
-    println!(
-        "rotation imu_from_cam: {:.4}° about ({:.5}, {:.5}, {:.5}); 99% ± ({:.3}, {:.3}, {:.3})°",
-        angle.to_degrees(),
-        axis.x,
-        axis.y,
-        axis.z,
-        z99 * r.rotation_std_rad.x.to_degrees(),
-        z99 * r.rotation_std_rad.y.to_degrees(),
-        z99 * r.rotation_std_rad.z.to_degrees()
-    );
-    println!(
-        "lever arm (camera in the IMU frame): ({:.2}, {:.2}, {:.2}) mm; 99% ± ({:.2}, {:.2}, {:.2}) mm",
-        p.x * 1e3,
-        p.y * 1e3,
-        p.z * 1e3,
-        z99 * r.lever_arm_std_m.x * 1e3,
-        z99 * r.lever_arm_std_m.y * 1e3,
-        z99 * r.lever_arm_std_m.z * 1e3
-    );
-    println!(
-        "time offset (t_imu = t_cam + t_d): {:.3} ms ± {:.3} ms (99%); read {read_s:.2} s, solved in {solve_s:.2} s",
-        r.time_offset_s * 1e3,
-        z99 * r.time_offset_std_s * 1e3
-    );
-    if let Some(out) = out {
-        let m = r.imu_from_cam.to_homogeneous();
-        let json = serde_json::json!({
-            "imu_from_cam": m.transpose().as_slice().to_vec(),
-            "rotation_std_rad": r.rotation_std_rad.as_slice().to_vec(),
-            "rotation_interval99_rad": r.rotation_std_rad.map(|s| z99 * s).as_slice().to_vec(),
-            "lever_arm_m": p.as_slice().to_vec(),
-            "lever_arm_std_m": r.lever_arm_std_m.as_slice().to_vec(),
-            "lever_arm_interval99_m": r.lever_arm_std_m.map(|s| z99 * s).as_slice().to_vec(),
-            "time_offset_s": r.time_offset_s,
-            "time_offset_std_s": r.time_offset_std_s,
-            "gyro_bias_rps": r.gyro_bias_rps.as_slice().to_vec(),
-            "accel_bias_mps2": r.accel_bias_mps2.as_slice().to_vec(),
-            "gravity_target_mps2": r.gravity_target_mps2.as_slice().to_vec(),
-            "images": r.images,
-            "images_used": r.images_used,
-            "pose_rms_px": r.pose_rms_px,
-            "rate_pairs": r.rate_pairs,
-            "solve_s": solve_s,
-        });
-        return write_json(out, &json);
-    }
-    ExitCode::SUCCESS
-}
-
 /// `liefuse sim-vio`: exit code 0, or 2 when the trajectory cannot be used or the folder cannot be written.
 fn sim_vio(
     trajectory: &std::path::Path,
@@ -518,15 +451,42 @@ fn main() -> ExitCode {
             }
             vio(&dir, out.as_deref(), &options)
         }
-        Command::CalibCamImu { dir, out, stride, accel_bias_prior } => {
-            let mut options = liefuse::calib::camera_imu::CamImuOptions::default();
-            options.lever_arm_stride = stride.unwrap_or(options.lever_arm_stride);
-            options.accel_bias_prior_mps2 = accel_bias_prior.unwrap_or(options.accel_bias_prior_mps2);
-            if !(options.accel_bias_prior_mps2 > 0.0 && options.accel_bias_prior_mps2.is_finite()) {
-                eprintln!("error: --accel-bias-prior must be positive");
+        Command::CalibCamImu {
+            dir,
+            out,
+            stride,
+            accel_bias_prior,
+            method,
+            report,
+            noise_scale,
+            validation_fraction,
+            fixed_time_offset,
+        } => {
+            let mut options = liefuse::calib::gray_box::GrayBoxOptions::default();
+            let closed = &mut options.closed_form;
+            closed.lever_arm_stride = stride.unwrap_or(closed.lever_arm_stride);
+            closed.accel_bias_prior_mps2 = accel_bias_prior.unwrap_or(closed.accel_bias_prior_mps2);
+            options.imu_noise_scale = noise_scale;
+            options.validation_fraction = validation_fraction.unwrap_or(options.validation_fraction);
+            options.estimate_time_offset = !fixed_time_offset;
+            let gray_box = match method.as_str() {
+                "gray-box" => true,
+                "closed-form" => false,
+                other => {
+                    eprintln!("error: --method must be gray-box or closed-form, got {other}");
+                    return ExitCode::from(2);
+                }
+            };
+            let positive = |v: f64| v > 0.0 && v.is_finite();
+            if !positive(options.closed_form.accel_bias_prior_mps2) || noise_scale.is_some_and(|s| !positive(s)) {
+                eprintln!("error: --accel-bias-prior and --noise-scale must be positive");
                 return ExitCode::from(2);
             }
-            calib_cam_imu(&dir, out.as_deref(), &options)
+            if !(0.0..=0.9).contains(&options.validation_fraction) {
+                eprintln!("error: --validation-fraction must lie in [0, 0.9]");
+                return ExitCode::from(2);
+            }
+            calib::calib_cam_imu(&dir, out.as_deref(), report.as_deref(), gray_box, &options)
         }
         Command::SimVio { trajectory, seed, out, features, pixel_noise } => {
             sim_vio(&trajectory, seed, &out, features, pixel_noise)

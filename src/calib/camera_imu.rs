@@ -42,6 +42,23 @@ pub struct Recording {
     pub frames: Vec<CornerFrame>,
     /// The camera (`camera_cam0.yaml`).
     pub camera: PinholeRadTan<f64>,
+    /// The IMU's white-noise densities (`imu.yaml`, when the folder has it); the gray-box refinement needs them.
+    pub imu_noise: Option<ImuNoise>,
+}
+
+/// White-noise densities of an IMU (continuous time).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuNoise {
+    /// Gyro, rad/s/√Hz.
+    pub gyro_noise_density: f64,
+    /// Accelerometer, m/s²/√Hz.
+    pub accel_noise_density: f64,
+}
+
+#[derive(serde::Deserialize)]
+struct ImuYaml {
+    gyroscope_noise_density: f64,
+    accelerometer_noise_density: f64,
 }
 
 fn int(s: &str) -> Result<i64, String> {
@@ -108,7 +125,20 @@ impl Recording {
         if imu.len() < 10 || frames.len() < 10 {
             return Err(bad("the recording needs at least 10 IMU samples and 10 images"));
         }
-        Ok(Self { imu, frames, camera })
+        let imu_yaml = dir.join("imu.yaml");
+        let imu_noise = match std::fs::read_to_string(&imu_yaml) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+            Err(e) => return Err(io_error(&imu_yaml, None, "cannot open", e)),
+            Ok(text) => {
+                let y: ImuYaml = serde_saphyr::from_str(&text).map_err(|e| error(&imu_yaml, None, e.to_string()))?;
+                let (g, a) = (y.gyroscope_noise_density, y.accelerometer_noise_density);
+                if !(g.is_finite() && a.is_finite() && g > 0.0 && a > 0.0) {
+                    return Err(error(&imu_yaml, None, "the noise densities must be positive and finite"));
+                }
+                Some(ImuNoise { gyro_noise_density: g, accel_noise_density: a })
+            }
+        };
+        Ok(Self { imu, frames, camera, imu_noise })
     }
 }
 
@@ -223,31 +253,50 @@ fn imu_at(imu: &[ImuSample<f64>], t: f64) -> Option<(Vector3<f64>, Vector3<f64>)
     Some((s0.gyr_body_rps * (1.0 - w) + s1.gyr_body_rps * w, s0.acc_body_mps2 * (1.0 - w) + s1.acc_body_mps2 * w))
 }
 
-/// Calibrates the camera against the IMU (module documentation).
-pub fn calibrate(rec: &Recording, options: &CamImuOptions) -> Result<CamImuResult, CamImuError> {
+/// An image with its target pose and its corners' undistorted normalised coordinates.
+#[derive(Debug, Clone)]
+pub(crate) struct PosedFrame {
+    pub t_ns: i64,
+    pub cam_from_target: Isometry3<f64>,
+    /// `(target point, undistorted normalised image point)`.
+    pub points: Vec<(Vector3<f64>, Vector2<f64>)>,
+    /// Sum of the squared reprojection errors of the fit, px².
+    pub sq_px: f64,
+}
+
+/// The target pose of every image with enough corners, all of them undistortable and a fit within
+/// `options.max_rms_px`; and the RMS reprojection error of those fits (px per corner).
+pub(crate) fn target_poses(rec: &Recording, options: &CamImuOptions) -> (Vec<PosedFrame>, f64) {
     let cam = &rec.camera;
     let f = 0.5 * (cam.fx + cam.fy);
-    // 1. Target poses.
-    let mut poses: Vec<(i64, Isometry3<f64>)> = Vec::new();
+    let mut poses = Vec::new();
     let (mut sq, mut count) = (0.0, 0usize);
     for frame in &rec.frames {
         if frame.corners.len() < options.min_corners {
             continue;
         }
-        let normalised: Vec<Option<Vector2<f64>>> = frame.corners.iter().map(|(_, uv)| cam.undistort(uv)).collect();
-        if normalised.iter().any(Option::is_none) {
+        let Some(points) =
+            frame.corners.iter().map(|(p, uv)| cam.undistort(uv).map(|x| (*p, x))).collect::<Option<Vec<_>>>()
+        else {
             continue;
-        }
-        let pts: Vec<(Vector2<f64>, Vector2<f64>)> =
-            frame.corners.iter().zip(&normalised).map(|((p, _), x)| (p.xy(), x.unwrap_or_default())).collect();
-        let Ok(pose) = hol::planar_pose(pts.len(), |k| pts[k]) else { continue };
+        };
+        let Ok(pose) = hol::planar_pose(points.len(), |k| (points[k].0.xy(), points[k].1)) else { continue };
         if pose.rms_normalised * f > options.max_rms_px {
             continue;
         }
-        sq += (pose.rms_normalised * f).powi(2) * pts.len() as f64;
-        count += pts.len();
-        poses.push((frame.t_ns, pose.cam_from_target));
+        let sq_px = (pose.rms_normalised * f).powi(2) * points.len() as f64;
+        sq += sq_px;
+        count += points.len();
+        poses.push(PosedFrame { t_ns: frame.t_ns, cam_from_target: pose.cam_from_target, points, sq_px });
     }
+    (poses, (sq / count.max(1) as f64).sqrt())
+}
+
+/// Calibrates the camera against the IMU (module documentation).
+pub fn calibrate(rec: &Recording, options: &CamImuOptions) -> Result<CamImuResult, CamImuError> {
+    // 1. Target poses.
+    let (posed, pose_rms_px) = target_poses(rec, options);
+    let poses: Vec<(i64, Isometry3<f64>)> = posed.iter().map(|p| (p.t_ns, p.cam_from_target)).collect();
     if poses.len() < 10 {
         return Err(CamImuError::TooLittleData(format!("only {} images give a target pose", poses.len())));
     }
@@ -422,7 +471,7 @@ pub fn calibrate(rec: &Recording, options: &CamImuOptions) -> Result<CamImuResul
         gravity_target_mps2: Vector3::new(x[6], x[7], x[8]),
         images_used: poses.len(),
         images: rec.frames.len(),
-        pose_rms_px: (sq / count.max(1) as f64).sqrt(),
+        pose_rms_px,
         rate_pairs: n_pairs,
         rate_sigma_rps: rot.sigma2.sqrt(),
     })
