@@ -525,3 +525,56 @@ fn extreme_input_is_an_error_or_a_finite_answer_never_a_panic() {
     let s = axyb::solve(&case.a, &b, Method::Global, &cfg).unwrap();
     assert!(s.residuals.mean_rotation_rad > 0.5, "{:?}", s.residuals);
 }
+
+#[test]
+fn the_dual_certificate_is_sound_and_spares_the_random_starts() {
+    // Soundness: wherever the sampling (certificate off) finds a lower minimum than the descent from the initial
+    // guess, the certificate at the worse minimum must be silent; wherever it is given, no sampled start goes lower.
+    // Usefulness: at the thesis's noise levels with the estimated weight, it is given in most solves, which then
+    // draw no random start.
+    let mut r = rng(41);
+    let sampling = AxybConfig {
+        estimate_translation_weight: false,
+        global: axyb::GlobalSearch { dual_certificate: false, ..AxybConfig::default().global },
+        ..AxybConfig::default()
+    };
+    let thesis = AxybConfig { estimate_translation_weight: false, ..AxybConfig::default() };
+    let (mut silent_where_beaten, mut beaten, mut given) = (0, 0, 0);
+    let trials = 60;
+    for trial in 0..trials {
+        let case = thesis_case(&mut r, 12 + (trial % 29), 0.2);
+        let sampled = axyb::solve(&case.a, &case.b, Method::Global, &sampling).unwrap();
+        let local = axyb::solve(&case.a, &case.b, Method::Local, &thesis).unwrap();
+        let problem = Problem::new(&case.a, &case.b, 1.0).unwrap();
+        let at_local = problem.dual_certificate(&mat(&local.x.rotation), &mat(&local.y.rotation)).unwrap();
+        if sampled.cost < local.cost * (1.0 - 1e-9) {
+            beaten += 1;
+            silent_where_beaten += usize::from(at_local < -1e-6);
+        }
+        let certified = axyb::solve(&case.a, &case.b, Method::Global, &thesis).unwrap();
+        if certified.dual_certified {
+            given += 1;
+            assert!(sampled.cost >= certified.cost * (1.0 - 1e-9), "trial {trial}: a certified minimum was beaten");
+            // Given at the descent from the guess, no start is drawn; given only after sampling, the sampling
+            // found a better minimum than that descent.
+            assert!(certified.samples == 0 || certified.improved_on_initial_guess, "trial {trial}");
+        }
+    }
+    println!("γ = 0.2, ζ = 1: {beaten} of {trials} descents beaten by sampling, the certificate silent at all {silent_where_beaten}; given in {given}");
+    assert!(beaten > 0 && silent_where_beaten == beaten);
+    // Exact pairs, and the thesis's levels with the estimated weight (the default).
+    let exact = thesis_case(&mut r, 20, 0.0);
+    let s = axyb::solve(&exact.a, &exact.b, Method::Global, &AxybConfig::default()).unwrap();
+    assert!(s.dual_certified && s.certified && s.samples == 0);
+    for gamma in [0.01, 0.05, 0.1] {
+        let mut count = 0;
+        for trial in 0..40 {
+            let case = thesis_case(&mut r, 12 + (trial % 29), gamma);
+            count += usize::from(
+                axyb::solve(&case.a, &case.b, Method::Global, &AxybConfig::default()).unwrap().dual_certified,
+            );
+        }
+        println!("γ = {gamma}: dual-certified in {count} of 40 default solves");
+        assert!(count >= 30, "γ = {gamma}: only {count} of 40");
+    }
+}

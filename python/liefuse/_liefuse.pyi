@@ -254,7 +254,11 @@ class AxybResult:
         """Distinct local minima they reached."""
     @property
     def certified(self) -> bool:
-        """Whether the global search stopped by its Bayesian rules (not its sample budget)."""
+        """Whether the global search stopped by its Bayesian rules (not its sample budget), or needed no sampling
+        because its minimum is dual-certified."""
+    @property
+    def dual_certified(self) -> bool:
+        """Whether the solution carries a certificate of global optimality by Lagrangian duality (global method)."""
     @property
     def initial_guess_cost(self) -> float:
         """Cost reached by the local descent from the closed-form initial guess."""

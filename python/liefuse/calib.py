@@ -45,7 +45,8 @@ def solve_axyb(
             which makes the result independent of the length unit; False is the thesis's fixed zeta), ``seed``, ``batch_size``,
             ``max_samples``, ``expected_minima_slack``, ``unobserved_basin_fraction``, ``same_minimum_rad``,
             ``direction`` ('newton' or 'steepest_descent'), ``max_iterations``, ``newton_polish``,
-            ``step_tolerance_rad``, ``min_axis_spread``.
+            ``step_tolerance_rad``, ``min_axis_spread``, ``dual_certificate`` (default True: no random starts when the
+            local minimum is certified globally optimal by Lagrangian duality).
 
     Returns:
         ``(X, Y, result)``: X and Y as (4, 4) arrays and an :class:`AxybResult` (cost, iterations, whether the

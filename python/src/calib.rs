@@ -75,6 +75,7 @@ fn apply_options(config: &mut AxybConfig<f64>, options: Option<&Bound<'_, PyDict
             "expected_minima_slack" => config.global.expected_minima_slack = value.extract()?,
             "unobserved_basin_fraction" => config.global.unobserved_basin_fraction = value.extract()?,
             "same_minimum_rad" => config.global.same_minimum_rad = value.extract()?,
+            "dual_certificate" => config.global.dual_certificate = value.extract()?,
             other => {
                 return Err(PyTypeError::new_err(format!("solve_axyb() got an unexpected keyword argument '{other}'")))
             }
@@ -144,10 +145,16 @@ impl PyAxybResult {
     fn local_minima(&self) -> usize {
         self.inner.local_minima
     }
-    /// Whether the global search stopped by its Bayesian rules (not its sample budget).
+    /// Whether the global search stopped by its Bayesian rules (not its sample budget), or needed no sampling
+    /// because its minimum is dual-certified.
     #[getter]
     fn certified(&self) -> bool {
         self.inner.certified
+    }
+    /// Whether the solution carries a certificate of global optimality by Lagrangian duality (global method).
+    #[getter]
+    fn dual_certified(&self) -> bool {
+        self.inner.dual_certified
     }
     /// Cost reached by the local descent from the closed-form initial guess.
     #[getter]

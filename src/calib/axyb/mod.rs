@@ -29,6 +29,13 @@
 //!    `R = −(I − 2xxᵀ)·Rx(θ)`), a local descent from each, minimisers told apart by their geodesic distance, and
 //!    the Bayesian stopping rules (3.4.20) and (3.4.21) of Rinnooy Kan and Timmer, both required. The local run
 //!    from the initial guess is a candidate too, so the global result is never worse than the local one.
+//! 5. Before drawing any start, [`Problem::dual_certificate`] (ours, not the thesis's): the Lagrangian of the
+//!    problem relaxed to O(3)×O(3) and homogenised, with the multipliers of the first-order conditions at the local
+//!    minimum, is positive semi-definite there only if that minimum is global; then no start is drawn
+//!    ([`GlobalSearch::dual_certificate`], [`AxybSolution::dual_certified`]). The random starts cost 5–40× the
+//!    local solve; the certificate is one 19×19 eigen-decomposition and holds in nearly every solve at the noise
+//!    of real calibrations (`tests/axyb.rs`: all of 120 default solves at γ ≤ 0.1, and at γ = 0.2 it is silent
+//!    at every local minimum the sampling beats).
 //!
 //! # Input checks
 //!
@@ -222,6 +229,10 @@ pub struct GlobalSearch<T> {
     /// Two local minimisers are the same when `d(R_X, R_X') + d(R_Y, R_Y')` (geodesic, rad) is below this.
     /// Default 1e-4.
     pub same_minimum_rad: T,
+    /// Skip the random starts when the local minimum reached from the initial guess (or the given start) carries
+    /// a dual certificate of global optimality ([`AxybSolution::dual_certified`]). Default true; false runs the
+    /// thesis's sampling whatever the certificate says.
+    pub dual_certificate: bool,
 }
 
 /// The defaults of [`AxybConfig::default`]'s global search.
@@ -283,6 +294,7 @@ impl<T: Real> Default for AxybConfig<T> {
                 expected_minima_slack: c(0.5),
                 unobserved_basin_fraction: c(0.01),
                 same_minimum_rad: c(1e-4),
+                dual_certificate: true,
             },
         }
     }
@@ -369,8 +381,13 @@ pub struct AxybSolution<T: Real> {
     /// Distinct local minima found by those starts, `w` of (3.4.20)–(3.4.21) (0 for [`Method::Local`]).
     pub local_minima: usize,
     /// Whether the global search stopped by its Bayesian rules (3.4.20) and (3.4.21), rather than by its sample
-    /// budget. Always false for [`Method::Local`].
+    /// budget, or needed no sampling because its minimum is [`AxybSolution::dual_certified`]. Always false for
+    /// [`Method::Local`].
     pub certified: bool,
+    /// Whether the solution carries a certificate of global optimality by Lagrangian duality
+    /// (`Problem::dual_certificate`: the Lagrangian of the O(3)-relaxed problem is positive semi-definite at it).
+    /// Checked for [`Method::Global`] only (false for [`Method::Local`]).
+    pub dual_certified: bool,
     /// The cost (3.3.7) reached by the local descent from the initial guess.
     pub initial_guess_cost: T,
     /// Whether the global search found a lower minimum than the local descent from the initial guess.

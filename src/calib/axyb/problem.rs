@@ -224,6 +224,52 @@ impl<T: Real> Problem<T> {
             + c::<T>(3.0).sqrt() * ((self.p[0] * rot_x * wx2).norm() + (self.q[0] * rot_y * wy2).norm())
     }
 
+    /// A certificate of global optimality by Lagrangian duality: the smallest eigenvalue of the Lagrangian's
+    /// Hessian at `(R_X, R_Y)`, relative to the problem's scale. `J = c + f̃ᵀr + ½rᵀH̃r` in `r = [vec R_X; vec R_Y]`
+    /// is homogenised with `t² = 1` and the constraints relaxed to `R_kᵀR_k = I` (O(3)): at a critical point the
+    /// multipliers are `Λ_k = sym(R_kᵀ·mat((H̃r + f̃)_k))` and `μ = 2c + f̃ᵀr`, and when
+    /// `Q = [[H̃ − diag(Λ_X⊗I₃, Λ_Y⊗I₃), f̃], [f̃ᵀ, 2c − μ]] ⪰ 0` every feasible point has
+    /// `J = ½r̃ᵀQr̃ + ½(tr Λ_X + tr Λ_Y + μ) ≥ J(R_X, R_Y)`: the point is a global minimiser over SO(3)×SO(3), and no
+    /// random start can find a lower one. A negative value beyond rounding means only that this test is silent
+    /// (the relaxation is not tight there), not that the point is not the global minimiser.
+    pub fn dual_certificate(&self, rot_x: &Matrix3<T>, rot_y: &Matrix3<T>) -> Option<T> {
+        let mut r = SVector::<T, 18>::zeros();
+        r.fixed_rows_mut::<9>(0).copy_from_slice(rot_x.as_slice());
+        r.fixed_rows_mut::<9>(9).copy_from_slice(rot_y.as_slice());
+        let mut f = SVector::<T, 18>::zeros();
+        f.fixed_rows_mut::<9>(0).copy_from_slice(self.p[0].transpose().as_slice());
+        f.fixed_rows_mut::<9>(9).copy_from_slice(self.q[0].transpose().as_slice());
+        let mut h = SMatrix::<T, 18, 18>::zeros();
+        for i in 0..18 {
+            let mut v = SVector::<T, 18>::zeros();
+            v.fixed_rows_mut::<9>(0).copy_from_slice(self.p[i + 1].transpose().as_slice());
+            v.fixed_rows_mut::<9>(9).copy_from_slice(self.q[i + 1].transpose().as_slice());
+            h += v * v.transpose() * self.lambda[i];
+        }
+        let g = h * r + f;
+        let mut q = SMatrix::<T, 19, 19>::zeros();
+        q.fixed_view_mut::<18, 18>(0, 0).copy_from(&h);
+        for (k, rot) in [(0usize, rot_x), (9, rot_y)] {
+            let lambda = rot.transpose() * unvec(&g, k);
+            let lambda = (lambda + lambda.transpose()) * c::<T>(0.5);
+            // Λ⊗I₃ on the column-major vec: block (i, j) is Λ_ij·I₃.
+            for i in 0..3 {
+                for j in 0..3 {
+                    for d in 0..3 {
+                        q[(k + 3 * i + d, k + 3 * j + d)] -= lambda[(i, j)];
+                    }
+                }
+            }
+        }
+        q.fixed_view_mut::<18, 1>(0, 18).copy_from(&f);
+        q.fixed_view_mut::<1, 18>(18, 0).copy_from(&f.transpose());
+        q[(18, 18)] = -f.dot(&r);
+        let scale = self.lambda_abs_max + f.norm() + self.constant.abs();
+        let eig = nalgebra::SymmetricEigen::try_new(q, T::default_epsilon(), 10_000)?;
+        let min = eig.eigenvalues.iter().fold(T::max_value().unwrap_or(T::one()), |m, v| m.min(*v));
+        (scale > T::zero() && min.is_finite()).then(|| min / scale)
+    }
+
     /// The optimal translations for given rotations, `[p_X; p_Y] = −H₂₂⁻¹(H₁₂ᵀη₁ + f₂)` (A.2.2).
     pub fn translations(&self, rot_x: &Matrix3<T>, rot_y: &Matrix3<T>) -> (Vector3<T>, Vector3<T>) {
         let mut eta1 = SVector::<T, 18>::zeros();

@@ -102,7 +102,18 @@ fn solve_with_weight<T: Real>(
         }
     }
     let (mut samples, mut distinct, mut certified) = (0, 0, false);
-    if method == Method::Global {
+    // Rounding leaves the certificate's smallest eigenvalue a few ε below zero at an exact minimiser.
+    let certificate_tolerance = T::sqrt_eps() * c(10.0);
+    let dual = |run: &LocalRun<T>| {
+        run.converged
+            && problem
+                .dual_certificate(&rotation_matrix(&run.rot_x), &rotation_matrix(&run.rot_y))
+                .is_some_and(|m| m >= -certificate_tolerance)
+    };
+    let mut dual_certified = method == Method::Global && dual(&best);
+    if dual_certified && config.global.dual_certificate {
+        certified = true;
+    } else if method == Method::Global {
         let g = &config.global;
         let (eps, delta) = (to_f64(g.expected_minima_slack), to_f64(g.unobserved_basin_fraction));
         let mut rng = SplitMix64(g.seed);
@@ -155,6 +166,7 @@ fn solve_with_weight<T: Real>(
                 best = m.run;
             }
         }
+        dual_certified = dual(&best);
     }
     let (x, y) = problem.poses(&best.rot_x, &best.rot_y);
     let cost = full_cost(a, b, &x, &y, zeta);
@@ -181,6 +193,7 @@ fn solve_with_weight<T: Real>(
         samples,
         local_minima: distinct,
         certified,
+        dual_certified,
         initial_guess_cost,
         improved_on_initial_guess,
         axis_spread,
