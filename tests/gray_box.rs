@@ -123,7 +123,7 @@ fn errors(r: &GrayBoxResult) -> (Vector3<f64>, Vector3<f64>, f64) {
 }
 
 #[test]
-fn test_34_without_noise_the_truth_is_recovered_from_the_thesis_start() {
+fn t34_without_noise_the_truth_is_recovered_from_the_thesis_start() {
     let rec = simulate(1, 7.0, 0.0);
     let start = thesis_start(&rec);
     let mut o = options();
@@ -145,7 +145,7 @@ fn test_34_without_noise_the_truth_is_recovered_from_the_thesis_start() {
 }
 
 #[test]
-fn test_34_one_run_converges_inside_its_99_percent_intervals_with_white_held_out_innovations() {
+fn t34_one_run_converges_inside_its_99_percent_intervals_with_white_held_out_innovations() {
     let rec = simulate(2, 7.0, 1.0);
     let start = thesis_start(&rec);
     let r = refine(&rec, &start, &options()).unwrap();
@@ -206,7 +206,7 @@ fn test_34_one_run_converges_inside_its_99_percent_intervals_with_white_held_out
 /// Tests 32 and 34 over Monte-Carlo runs: the (5.44) covariance matches the spread of the estimates, and the
 /// estimates fall inside their 99 % intervals. `LIEFUSE_GRAY_BOX_RUNS` sets the count (default 20).
 #[test]
-fn test_32_and_34_the_544_covariance_matches_the_monte_carlo_spread() {
+fn t32_t34_t39_the_544_covariance_as_jtj_inverse_matches_the_monte_carlo_spread() {
     let runs: u64 = std::env::var("LIEFUSE_GRAY_BOX_RUNS").ok().and_then(|v| v.parse().ok()).unwrap_or(20);
     let z = 2.5758;
     let (mut inside, mut checks) = (0usize, 0usize);
@@ -251,7 +251,7 @@ fn test_32_and_34_the_544_covariance_matches_the_monte_carlo_spread() {
 }
 
 #[test]
-fn test_43_the_gyro_signals_are_the_rotation_input_and_a_gyro_bias_is_recovered() {
+fn t43_the_gyro_signals_are_the_rotation_input_and_a_gyro_bias_is_recovered() {
     // Algorithm 6.2 step 2 takes {y_a} and {y_ω} (the print repeats y_a): adding a gyro bias to the recording
     // moves δ_ω by it and nothing else beyond its σ.
     let rec = simulate(3, 7.0, 1.0);

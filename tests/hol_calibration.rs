@@ -527,7 +527,7 @@ fn hand_eye_data(
 }
 
 #[test]
-fn t35_algorithm_6_3_recovers_x_and_y_with_consistent_covariances() {
+fn t35_and_t42_algorithm_6_3_recovers_q_re_and_q_tc_with_consistent_covariances() {
     let mut r = rng(35);
     let x = Isometry3::from_parts(Translation3::new(0.1, -0.05, 0.2), random_rotation(&mut r));
     let y = Isometry3::from_parts(Translation3::new(1.0, 0.5, -0.3), random_rotation(&mut r));

@@ -221,10 +221,19 @@ struct Run {
     vision_nis_per_dof: f64,
     images: usize,
     steps_per_image: Vec<usize>,
+    /// `(t, mean pixel distance between the features predicted before the image's update and those measured)`.
+    prediction_err_px: Vec<(f64, f64)>,
 }
 
 /// Simulates the thesis's experiment and runs the filter; `outage` switches vision off over an interval.
 fn simulate(seed: u64, seconds: f64, outage: Option<(f64, f64)>) -> Run {
+    simulate_with(seed, seconds, outage, 1.0, true)
+}
+
+/// [`simulate`] with the motion `speed` times as fast and, when `imu_updates` is false, the inertial measurement
+/// updates left out (the time update alone between images: the thesis's "without IMU" of Fig. 2.7).
+fn simulate_with(seed: u64, seconds: f64, outage: Option<(f64, f64)>, speed: f64, imu_updates: bool) -> Run {
+    let camera_pose = |t: f64| camera_pose(t * speed);
     let mut r = rng(seed);
     let imu_from_cam = Isometry3::from_parts(
         Translation3::new(-0.0135, -0.0067, 0.0345),
@@ -270,6 +279,7 @@ fn simulate(seed: u64, seconds: f64, outage: Option<(f64, f64)>) -> Run {
         vision_nis_per_dof: 0.0,
         images: 0,
         steps_per_image: Vec::new(),
+        prediction_err_px: Vec::new(),
     };
     let (mut vision_nis, mut vision_dof, mut steps, mut since_image) = (0.0, 0usize, 0usize, 0usize);
     let n = (seconds / 0.01) as usize;
@@ -282,8 +292,11 @@ fn simulate(seed: u64, seconds: f64, outage: Option<(f64, f64)>) -> Run {
             gyr_body_rps: rate + gyro_bias + normal3(&mut r) * 0.01,
             acc_body_mps2: q.inverse() * (acc - g) + acc_bias + normal3(&mut r) * 0.13,
         };
-        let report = ekf.step(&sample).unwrap();
-        run.inertial_nis += report.nis;
+        if imu_updates {
+            run.inertial_nis += ekf.step(&sample).unwrap().nis;
+        } else {
+            ekf.predict(sample.t_ns).unwrap();
+        }
         steps += 1;
         since_image += 1;
         let off = outage.is_some_and(|(a, b)| t >= a && t < b);
@@ -304,6 +317,18 @@ fn simulate(seed: u64, seconds: f64, outage: Option<(f64, f64)>) -> Run {
                     pixel: uv + Vector2::new(normal(&mut r), normal(&mut r)) * 0.1,
                     point_earth: *m,
                 });
+            }
+            // The features as the filter predicts them, before this image's update.
+            let cam_from_earth = ekf.world_from_cam().inverse();
+            let predicted: Vec<f64> = found
+                .iter()
+                .filter_map(|k| {
+                    let p_c = cam_from_earth * liefuse::nalgebra::Point3::from(k.point_earth);
+                    cam.project(&p_c.coords).map(|uv| (uv - k.pixel).norm())
+                })
+                .collect();
+            if !predicted.is_empty() {
+                run.prediction_err_px.push((t, predicted.iter().sum::<f64>() / predicted.len() as f64));
             }
             let v = ekf.update_vision(sample.t_ns, &found).unwrap();
             vision_nis += v.nis_sum;
@@ -409,6 +434,26 @@ fn t21_the_inertial_nis_is_6_when_the_motion_follows_the_model() {
 }
 
 #[test]
+fn t23_imu_aided_feature_predictions_are_closer_under_fast_motion() {
+    // Fig. 2.7 (qualitative in the thesis): with the inertial updates the features are predicted closer to where
+    // they are found than by the motion model alone, and more so the faster the motion.
+    let median = |run: &Run| {
+        let mut v: Vec<f64> = run.prediction_err_px.iter().filter(|e| e.0 > 2.0).map(|e| e.1).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let mut ratios = Vec::new();
+    for speed in [1.0, 2.0] {
+        let (with, without) = (simulate_with(23, 8.0, None, speed, true), simulate_with(23, 8.0, None, speed, false));
+        let (a, b) = (median(&with), median(&without));
+        eprintln!("figure-eight ×{speed}: median feature prediction error {a:.3} px with the IMU, {b:.3} px without");
+        assert!(a < b, "speed {speed}: with the IMU {a} px, without {b} px");
+        ratios.push(b / a);
+    }
+    assert!(ratios[1] > ratios[0], "the IMU's advantage grows with the speed: {ratios:?}");
+}
+
+#[test]
 fn t20_a_one_second_vision_outage_is_bridged_and_recovered() {
     let run = simulate(20, 16.2, Some((9.7, 10.7)));
     let during = run.position_err.iter().filter(|e| e.0 >= 9.7 && e.0 < 10.7).map(|e| e.1).fold(0.0, f64::max);
@@ -460,6 +505,8 @@ fn bad_input_is_refused_and_changes_nothing() {
     assert_eq!(ekf.step(&nan).unwrap_err(), PoseEkfError::NonFinite);
     assert!(matches!(ekf.step(&ImuSample { t_ns: 0, ..good }), Err(PoseEkfError::TimeStep { .. })));
     assert!(matches!(ekf.step(&ImuSample { t_ns: 1_000_000_000, ..good }), Err(PoseEkfError::TimeStep { .. })));
+    assert!(matches!(ekf.predict(0), Err(PoseEkfError::TimeStep { .. })));
+    assert!(matches!(ekf.predict(-5), Err(PoseEkfError::TimeStep { .. })));
     assert_eq!(ekf, before);
     ekf.step(&good).unwrap();
     let after = ekf;

@@ -69,9 +69,13 @@ def test_noise_free_pairs_are_solved_exactly(method):
     assert res.cost < 1e-24 and res.converged and res.method == method
     assert res.mean_rotation_residual_rad < 1e-12 and res.mean_translation_residual < 1e-12
     if method == "global":
-        assert res.certified and res.samples >= 15 and res.local_minima >= 1
+        # Exact pairs: the local minimum is certified global by duality, so no random start is drawn; without the
+        # certificate the thesis's sampling runs and certifies by its stopping rules.
+        assert res.certified and res.dual_certified and res.samples == 0
+        _, _, sampled = calib.solve_axyb(A, B, method=method, dual_certificate=False)
+        assert sampled.certified and sampled.samples >= 15 and sampled.local_minima >= 1
     else:
-        assert not res.certified and res.samples == 0
+        assert not res.certified and not res.dual_certified and res.samples == 0
     assert res.hessian_eigenvalues.shape == (6,) and res.hessian_eigenvalues[0] > 0
     assert "AxybResult(method=" in repr(res)
 

@@ -149,20 +149,26 @@ impl<T: Real> PoseEkf<T> {
         j * self.p.fixed_view::<4, 4>(QUAT.start, QUAT.start) * j.transpose()
     }
 
-    /// Steps 2–3 of Algorithm 2.1 for one IMU sample: the time update to its time and the inertial measurement
-    /// update. On an error nothing changes.
-    pub fn step(&mut self, sample: &ImuSample<T>) -> Result<InertialReport<T>, PoseEkfError> {
-        if !sample.gyr_body_rps.iter().chain(sample.acc_body_mps2.iter()).all(|v| v.is_finite()) {
-            return Err(PoseEkfError::NonFinite);
-        }
-        let dt: T = crate::imu::duration_s(self.t_ns, sample.t_ns);
+    /// The time update (4.20)–(4.21) alone to `t_ns`, with no inertial measurement: the model's random walks of
+    /// the acceleration and the angular velocity carry the state (the thesis's comparison without the IMU, Fig. 2.7;
+    /// a camera-only tracker). On an error nothing changes.
+    pub fn predict(&mut self, t_ns: i64) -> Result<(), PoseEkfError> {
+        let (x, p) = self.time_update(t_ns)?;
+        self.x = x;
+        self.p = p;
+        self.t_ns = t_ns;
+        Ok(())
+    }
+
+    /// The time update to `t_ns`, not applied. Table 2.1's deviations are per 0.01 s sample: variance ∝ dt.
+    fn time_update(&self, t_ns: i64) -> Result<(StateVector<T>, Covariance<T>), PoseEkfError> {
+        let dt: T = crate::imu::duration_s(self.t_ns, t_ns);
         if !(dt > T::zero() && dt <= self.config.max_dt_s) {
             return Err(PoseEkfError::TimeStep { dt_s: nalgebra::try_convert(dt).unwrap_or(f64::NAN) });
         }
         let c = &self.config;
-        // Time update (4.20)–(4.21); Table 2.1's deviations are per 0.01 s sample: variance ∝ dt.
         let f = model::transition(&self.x, dt);
-        let mut x = model::predict(&self.x, dt);
+        let x = model::predict(&self.x, dt);
         let mut p = f * self.p * f.transpose();
         let scale = dt / crate::c::<T>(TABLE_2_1_INTERVAL_S);
         for (range, sd) in [
@@ -175,6 +181,17 @@ impl<T: Real> PoseEkf<T> {
                 p[(i, i)] += sd * sd * scale;
             }
         }
+        Ok((x, p))
+    }
+
+    /// Steps 2–3 of Algorithm 2.1 for one IMU sample: the time update to its time and the inertial measurement
+    /// update. On an error nothing changes.
+    pub fn step(&mut self, sample: &ImuSample<T>) -> Result<InertialReport<T>, PoseEkfError> {
+        if !sample.gyr_body_rps.iter().chain(sample.acc_body_mps2.iter()).all(|v| v.is_finite()) {
+            return Err(PoseEkfError::NonFinite);
+        }
+        let (mut x, mut p) = self.time_update(sample.t_ns)?;
+        let c = &self.config;
         // Inertial update (4.22a–b).
         let y = SVector::<T, 6>::new(
             sample.acc_body_mps2.x,

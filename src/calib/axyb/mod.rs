@@ -44,9 +44,10 @@
 //! ([`AxybError::DegenerateMotion`], measured by [`AxybSolution::axis_spread`]), and the translations must be
 //! determined (Prop. 3.4's rank condition). Use [`pose_from_matrix`] to check 4×4 matrices for rigidity.
 //!
-//! The whole module is `no_std` and allocates nothing. On a Cortex-M4F in f32 a global solve of 12 pairs took
-//! 39.2 million instructions and 21.6 KB of stack (`examples/firmware`, feature `axyb`); on a desktop in f64 a
-//! local solve takes 40–170 µs and a global one 0.8–2.9 ms (`cargo bench --bench axyb`).
+//! The whole module is `no_std` and allocates nothing. On a Cortex-M4F in f32 a global solve of 12 exact pairs
+//! takes 1.65 million instructions and 21.7 KB of stack (`examples/firmware`, feature `axyb`; 39.2 million before
+//! the dual certificate spared its random starts); on a desktop in f64 see `cargo bench --bench axyb` and
+//! BENCHMARKS.md.
 
 use core::fmt;
 
