@@ -23,7 +23,7 @@
 //! [`GrayBoxOptions::validation_fraction`] of the images is held out, and [`Validation`] gives the moments of its
 //! normalised innovations and the autocorrelation of the per-image series against its 99 % lines.
 
-use nalgebra::{DMatrix, Isometry3, SVector, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, Isometry3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
 
 use super::camera_imu::{self, CamImuError, CamImuOptions, CamImuResult, ImuNoise, Recording};
 use crate::lie::so3;
@@ -255,21 +255,32 @@ fn jacobian(
     Some(jac)
 }
 
-/// Validation statistics of normalised innovations, `spans` giving each image's `(start, count)`.
-fn validation(eps: &[f64], spans: &[(usize, usize)], log_s: f64, lags: usize) -> Validation {
+/// `½(ε² + ln s + ln 2π)` averaged over the innovations, `log_s` the sum of their `ln s` (5.41).
+fn nll_per_row(eps: &[f64], log_s: f64) -> f64 {
     let n = eps.len().max(1) as f64;
-    let nll = 0.5 * (eps.iter().map(|e| e * e).sum::<f64>() + log_s) / n + 0.5 * (2.0 * std::f64::consts::PI).ln();
-    let mean = eps.iter().sum::<f64>() / n;
-    let std = (eps.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
-    let outside = eps.iter().filter(|e| e.abs() > 2.5758).count() as f64 / n;
+    0.5 * (eps.iter().map(|e| e * e).sum::<f64>() + log_s) / n + 0.5 * (2.0 * std::f64::consts::PI).ln()
+}
+
+/// The per-image series `s_k = Σ_j ε_{k,j} / √n_k` and its autocorrelation at lags `1..=lags`.
+fn autocorrelation(eps: &[f64], spans: &[(usize, usize)], lags: usize) -> (Vec<f64>, usize) {
     let series: Vec<f64> =
         spans.iter().filter(|s| s.1 > 0).map(|&(a, c)| eps[a..a + c].iter().sum::<f64>() / (c as f64).sqrt()).collect();
     let k = series.len();
     let m = series.iter().sum::<f64>() / k.max(1) as f64;
     let c0: f64 = series.iter().map(|s| (s - m).powi(2)).sum();
-    let autocorrelation: Vec<f64> = (1..=lags.min(k.saturating_sub(1)))
+    let rho = (1..=lags.min(k.saturating_sub(1)))
         .map(|l| series.windows(l + 1).map(|w| (w[0] - m) * (w[l] - m)).sum::<f64>() / c0.max(f64::MIN_POSITIVE))
         .collect();
+    (rho, k)
+}
+
+/// Validation statistics of normalised innovations, `spans` giving each image's `(start, count)`.
+fn validation(eps: &[f64], spans: &[(usize, usize)], log_s: f64, lags: usize) -> Validation {
+    let n = eps.len().max(1) as f64;
+    let mean = eps.iter().sum::<f64>() / n;
+    let std = (eps.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let outside = eps.iter().filter(|e| e.abs() > 2.5758).count() as f64 / n;
+    let (autocorrelation, k) = autocorrelation(eps, spans, lags);
     let bound = 2.5758 / (k.max(1) as f64).sqrt();
     Validation {
         normalised: eps.to_vec(),
@@ -280,7 +291,7 @@ fn validation(eps: &[f64], spans: &[(usize, usize)], log_s: f64, lags: usize) ->
         autocorrelation,
         autocorrelation_bound99: bound,
         images: k,
-        nll_per_row: nll,
+        nll_per_row: nll_per_row(eps, log_s),
     }
 }
 
@@ -313,7 +324,8 @@ struct Fit {
     r_bc0: UnitQuaternion<f64>,
     x: Theta,
     cost: f64,
-    rows: usize,
+    /// The normalised innovations at the estimate.
+    eps: Vec<f64>,
     jac: DMatrix<f64>,
     iterations: usize,
 }
@@ -377,7 +389,7 @@ fn levenberg_marquardt(
         }
         jac = jacobian(prob, &r_bc0, &x, &eps, span, free, threads).ok_or_else(diverged)?;
     }
-    Ok(Fit { r_bc0, x, cost, rows: eps.len(), jac, iterations })
+    Ok(Fit { r_bc0, x, cost, eps, jac, iterations })
 }
 
 fn diverged() -> CamImuError {
@@ -442,7 +454,7 @@ pub fn refine(rec: &Recording, start: &CamImuParams, options: &GrayBoxOptions) -
             prob.set_noise_scale(s);
             let mut sp = Vec::new();
             if let Some(log_s) = prob.run(&fit.r_bc0, &fit.x, n_est, n_img, &mut eps, Some(&mut sp)) {
-                let nll = validation(&eps, &sp, log_s, 0).nll_per_row;
+                let nll = nll_per_row(&eps, log_s);
                 scale_nll.push((s, nll));
                 if nll < best.1 {
                     best = (s, nll);
@@ -454,20 +466,26 @@ pub fn refine(rec: &Recording, start: &CamImuParams, options: &GrayBoxOptions) -
     // 4. Again, without the outliers and with that noise.
     let fit = levenberg_marquardt(&prob, fit.r_bc0, fit.x, span, free, threads, options)?;
     // (5.44), with J at the estimate.
-    let sigma2 = fit.cost / fit.rows as f64;
+    let sigma2 = fit.cost / fit.eps.len() as f64;
     let a_inv =
         (fit.jac.transpose() * &fit.jac).try_inverse().ok_or(CamImuError::Hol(super::hol::HolError::Unobservable))?;
     let covariance = &a_inv * sigma2;
     // The sandwich A⁻¹BA⁻¹ with B the long-run covariance of the per-image scores J_kᵀε_k (Newey–West, Bartlett
     // weights, Andrews' AR(1) bandwidth from the per-image series' lag-1 autocorrelation): (5.44) assumes white
     // innovations, and a real recording's are not (slowly varying corner biases, IMU errors beside white noise).
-    let mut eps = Vec::new();
-    let mut est_spans = Vec::new();
-    prob.run(&fit.r_bc0, &fit.x, span.0, span.1, &mut eps, Some(&mut est_spans)).ok_or_else(diverged)?;
-    let stats = validation(&eps, &est_spans, 0.0, n_est / 5);
-    let rho = stats.autocorrelation.first().copied().unwrap_or(0.0).clamp(-0.99, 0.99);
+    // Each image of the estimation part has two rows per inlier corner in the fit's innovations.
+    let mut est_spans = Vec::with_capacity(span.1 - span.0);
+    let mut row = 0;
+    for inlier in &prob.inlier[span.0..span.1] {
+        let count = 2 * inlier.iter().filter(|&&keep| keep).count();
+        est_spans.push((row, count));
+        row += count;
+    }
+    let eps = &fit.eps;
+    let rho = autocorrelation(eps, &est_spans, 1).0.first().copied().unwrap_or(0.0).clamp(-0.99, 0.99);
     let alpha = 4.0 * rho * rho / ((1.0 - rho).powi(2) * (1.0 + rho).powi(2));
     let bandwidth = ((1.1447 * (alpha * est_spans.len() as f64).cbrt()).ceil() as usize).min(est_spans.len() / 4);
+    // Unused parameters (t_d when fixed) have zero scores.
     let scores: Vec<SVector<f64, N_THETA>> = est_spans
         .iter()
         .map(|&(a, c)| {
@@ -480,15 +498,15 @@ pub fn refine(rec: &Recording, start: &CamImuParams, options: &GrayBoxOptions) -
             g
         })
         .collect();
-    let mut meat = DMatrix::<f64>::zeros(free, free);
+    let mut long_run = SMatrix::<f64, N_THETA, N_THETA>::zeros();
     for lag in 0..=bandwidth {
         let w = if lag == 0 { 1.0 } else { 1.0 - lag as f64 / (bandwidth + 1) as f64 };
         for k in lag..scores.len() {
-            let (u, v) = (scores[k].rows(0, free), scores[k - lag].rows(0, free));
-            let outer = u * v.transpose();
-            meat += if lag == 0 { outer } else { (&outer + outer.transpose()) * w };
+            let outer = scores[k] * scores[k - lag].transpose();
+            long_run += if lag == 0 { outer } else { (outer + outer.transpose()) * w };
         }
     }
+    let meat = DMatrix::from_fn(free, free, |i, j| long_run[(i, j)]);
     let covariance_robust = &a_inv * meat * &a_inv;
 
     let sd = |k: usize| {
@@ -518,7 +536,7 @@ pub fn refine(rec: &Recording, start: &CamImuParams, options: &GrayBoxOptions) -
         cost_final: sigma2,
         estimation_images: n_est,
         validation_images: n_val,
-        rows: fit.rows,
+        rows: fit.eps.len(),
         outlier_corners,
         pixel_sigma_px: sigma_px,
         imu_noise_scale: best.0,
