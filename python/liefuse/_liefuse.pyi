@@ -31,7 +31,8 @@ class UpdateReport(TypedDict):
     acc: str
     """How the accelerometer was used: 'used', 'pending' (gathered for the next update), 'rejected_norm', ..."""
     mag: str
-    """How the magnetometer was used: 'used', 'absent', 'rejected_norm', 'rejected_parallel', 'not_usable', ..."""
+    """How the magnetometer was used: 'used', 'absent', 'rejected_norm', 'rejected_parallel', 'not_usable',
+    'rejected_unexplained' (not explained by the hard-iron model), ..."""
     dof: int
     """Degrees of freedom of the measurement: 3 (gravity and field), 2 (gravity only) or 0 (none)."""
     innovation: npt.NDArray[np.float64]
@@ -100,6 +101,31 @@ class Options(TypedDict, total=False):
     """Largest plausible accelerometer reading, m/s^2: a larger one is refused."""
     faults: Optional[FaultDetection]
     """Clipped and stuck sensors and the reset on inconsistent innovations; None disables."""
+    hard_iron: Optional[HardIron]
+    """Online estimation of a body-fixed magnetic offset (a magnet attached to the sensor); None (default) off.
+    ``{}`` turns it on with its defaults."""
+    mag_time_std_s: Optional[float]
+    """Uncertainty of the magnetometer's sample time, s: the direction variance grows by (|omega|*sigma_t)^2."""
+
+class HardIron(TypedDict, total=False):
+    """Hard-iron estimator settings, relative to the first reading's norm; they mirror the Rust ``HardIron``."""
+
+    initial_offset_std: float
+    """Standard deviation of the offset before any rotation, per axis, relative."""
+    noise: float
+    """Measurement noise per axis, relative."""
+    field_random_walk: float
+    """Random walk of the world field in the strapdown frame, relative per sqrt(s)."""
+    offset_random_walk: float
+    """Random walk of the offset, relative per sqrt(s)."""
+    nis_gate: float
+    """Chi-square (3 dof) gate: a reading above it is not explained by the model, neither learnt from nor used."""
+    max_offset_std: float
+    """The corrected field serves the heading once the offset's relative standard deviation is below this."""
+    offset_error_time_s: float
+    """How long an offset error persists, s (the heading updates within it share it)."""
+    zero_offset_gate: float
+    """Before the offset is learnt, the raw reading serves while a zero offset is plausible (chi-square, 3 dof)."""
 
 class FaultDetection(TypedDict, total=False):
     """Sensor-fault settings; they mirror the Rust ``FaultDetection``."""

@@ -41,7 +41,7 @@ fn value_error(e: AttitudeError) -> PyErr {
 }
 
 /// Every sensor use, in the order of the codes `liefuse.replay` returns (the name is `vector_use`'s).
-const VECTOR_USES: [VectorUse; 8] = [
+const VECTOR_USES: [VectorUse; 9] = [
     VectorUse::Used,
     VectorUse::Absent,
     VectorUse::RejectedNorm,
@@ -50,6 +50,7 @@ const VECTOR_USES: [VectorUse; 8] = [
     VectorUse::NotUsable,
     VectorUse::Pending,
     VectorUse::RejectedFault,
+    VectorUse::RejectedUnexplained,
 ];
 
 fn vector_use(u: VectorUse) -> &'static str {
@@ -62,6 +63,7 @@ fn vector_use(u: VectorUse) -> &'static str {
         VectorUse::NotUsable => "not_usable",
         VectorUse::Pending => "pending",
         VectorUse::RejectedFault => "rejected_fault",
+        VectorUse::RejectedUnexplained => "rejected_unexplained",
     }
 }
 

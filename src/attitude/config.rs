@@ -1,5 +1,6 @@
 //! Configuration of the attitude filter: tuning values with their units and defaults.
 
+pub use super::hard_iron::HardIron;
 use crate::{c, Real};
 
 /// How the magnetometer enters the measurement update.
@@ -208,6 +209,13 @@ pub struct AttitudeConfig<T> {
     /// Clipped and stuck sensors and the reset on inconsistent innovations. `None`: off, as in the thesis.
     /// Default on ([`FaultDetection::default`]).
     pub faults: Option<FaultDetection<T>>,
+    /// Beyond the thesis: online estimation of a body-fixed magnetic offset (hard iron: a magnet or ferrous part
+    /// attached to the sensor), [`HardIron`]. `None`: off. Default `None`.
+    pub hard_iron: Option<HardIron<T>>,
+    /// Beyond the thesis: the uncertainty of the magnetometer's sample time relative to the gyro's, s. A reading
+    /// that is `δt` late points off by `‖ω‖·δt` while the body turns at `ω`, so the direction variance grows by
+    /// `(‖ω‖·σ_t)²` and fast rotations lean on the gyro. `None`: none. Default `None`.
+    pub mag_time_std_s: Option<T>,
 }
 
 impl<T: Real> Default for AttitudeConfig<T> {
@@ -238,6 +246,8 @@ impl<T: Real> Default for AttitudeConfig<T> {
             max_gyro_rps: c(70.0),
             max_acc_mps2: c(400.0),
             faults: Some(FaultDetection::default()),
+            hard_iron: None,
+            mag_time_std_s: None,
         }
     }
 }
@@ -301,6 +311,17 @@ impl<T: Real> AttitudeConfig<T> {
             positive(f.reset_nis, "faults.reset_nis")?;
             positive(f.reset_after_s, "faults.reset_after_s")?;
         }
+        if let Some(h) = &self.hard_iron {
+            positive(h.initial_offset_std, "hard_iron.initial_offset_std")?;
+            positive(h.noise, "hard_iron.noise")?;
+            positive(h.field_random_walk, "hard_iron.field_random_walk")?;
+            positive(h.offset_random_walk, "hard_iron.offset_random_walk")?;
+            positive(h.nis_gate, "hard_iron.nis_gate")?;
+            positive(h.max_offset_std, "hard_iron.max_offset_std")?;
+            positive(h.offset_error_time_s, "hard_iron.offset_error_time_s")?;
+            positive(h.zero_offset_gate, "hard_iron.zero_offset_gate")?;
+        }
+        optional_positive(self.mag_time_std_s, "mag_time_std_s")?;
         Ok(())
     }
 

@@ -138,7 +138,8 @@ impl<T: Real> AttitudeFilter<T> {
 
     /// Replaces the state after checking it: a last measurement no later than the estimate, finite values, a unit quaternion (renormalised when its norm is
     /// within 1e-3 of one), a magnetic reference with a positive norm and an angle in (0, π), and a covariance
-    /// that is symmetric positive definite (it is symmetrised).
+    /// that is symmetric positive definite (it is symmetrised), and so for the hard-iron estimator's state when it
+    /// has one (finite, a positive scale).
     pub fn set_state(&mut self, state: AttitudeState<T>) -> Result<(), AttitudeError> {
         let q = state.world_from_body.quaternion();
         let q_norm = q.norm();
@@ -152,6 +153,16 @@ impl<T: Real> AttitudeFilter<T> {
                 && m.field_angle_rad.is_finite()
                 && m.field_angle_rad > T::zero()
                 && m.field_angle_rad < T::pi();
+            if !ok {
+                return Err(AttitudeError::InvalidState);
+            }
+        }
+        let mut state = state;
+        if let Some(h) = state.aux.hard_iron.as_mut() {
+            h.covariance = symmetrized(h.covariance);
+            let values = h.covariance.iter().chain(h.field_strap.iter()).chain(h.offset_body.iter());
+            let finite = values.copied().all(|x| x.is_finite()) && h.unexplained.0.is_finite();
+            let ok = finite && h.scale.is_finite() && h.scale > T::zero() && cholesky_lower(&h.covariance).is_some();
             if !ok {
                 return Err(AttitudeError::InvalidState);
             }
@@ -227,7 +238,9 @@ impl<T: Real> AttitudeFilter<T> {
                 self.detect_faults(&mut next.aux, &mut next.pending, &state.world_from_body, &bias, sample, dt_s);
             self.propagate(&mut next, &self.factor, &Increment::Sample(&sample.gyr_body_rps, dt_s))?;
             self.advance_aux(&mut next.aux, &bias, &sample.gyr_body_rps, dt_s);
-            let report = self.correct(&mut next, &sample.acc_body_mps2, mag_body, measurement_dt_s, &faults)?;
+            let rate_sq = (sample.gyr_body_rps - bias).norm_squared();
+            let report =
+                self.correct(&mut next, &sample.acc_body_mps2, mag_body, measurement_dt_s, rate_sq, &faults)?;
             next.t_ns = sample.t_ns;
             next.measurement_t_ns = sample.t_ns;
             self.commit(next)?;
@@ -285,8 +298,9 @@ impl<T: Real> AttitudeFilter<T> {
             next.aux.strap_from_body.inverse() * (next.pending.mag_sum_strap / c::<T>(next.pending.mag_samples as f64))
         });
         let mag_mean = mag_mean.map(|m| unit(&m, Input::Magnetometer)).transpose()?;
+        let rate_sq = next.pending.rate_sq_dt / dt_update;
         self.propagate(&mut next, &self.factor, &Increment::Preintegrated)?;
-        let report = self.measure(&mut next, gravity, mag_mean, dt_update)?;
+        let report = self.measure(&mut next, gravity, mag_mean, dt_update, rate_sq)?;
         self.commit(next)?;
         Ok(report.with_faults(faults))
     }
@@ -340,7 +354,7 @@ impl<T: Real> AttitudeFilter<T> {
         let dt_s = self.interval_s(state.measurement_t_ns, t_ns)?;
         self.refresh_lowpass(dt_s);
         let (mut next, _) = self.flushed()?;
-        let report = self.correct(&mut next, acc_body_mps2, mag_body, dt_s, &Faults::default())?;
+        let report = self.correct(&mut next, acc_body_mps2, mag_body, dt_s, T::zero(), &Faults::default())?;
         next.t_ns = t_ns;
         next.measurement_t_ns = t_ns;
         self.commit(next)?;

@@ -27,6 +27,7 @@
 mod config;
 mod faults;
 mod filter;
+mod hard_iron;
 pub mod metrics;
 mod preprocess;
 mod report;
@@ -35,9 +36,10 @@ mod unscented;
 mod update;
 pub mod wahba;
 
-pub use config::{AttitudeConfig, ConfigError, FaultDetection, MagUpdate, RestDetection};
+pub use config::{AttitudeConfig, ConfigError, FaultDetection, HardIron, MagUpdate, RestDetection};
 pub use filter::{
     AttitudeError, AttitudeFilter, AttitudeState, Auxiliary, FaultState, Input, MagReference, Preintegration,
     UpdateReport, VectorUse, BIAS, THETA,
 };
+pub use hard_iron::HardIronState;
 pub use unscented::{rotation_mean, sigma_points, SigmaPoints, UkfWeights, SIGMA_POINTS};

@@ -120,6 +120,10 @@ pub enum VectorUse {
     /// The accelerometer is stuck (bit-identical readings while the body turns) or saturated (at its range, or
     /// pinned beyond 2 g); [`FaultDetection`](super::FaultDetection).
     RejectedFault,
+    /// The magnetometer reading is not explained by the hard-iron model ([`HardIron`](super::HardIron)): the
+    /// body-fixed offset is still too uncertain (the body has not turned enough to separate it from the earth's
+    /// field), or the reading is inconsistent with the model (a magnet passing by, a field that changed).
+    RejectedUnexplained,
 }
 
 /// What one measurement update did: a value returned by every update (diagnostics, no logging in the core).

@@ -3,6 +3,7 @@
 
 use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3};
 
+use super::hard_iron::HardIronState;
 use crate::Real;
 
 /// Rows/columns of the orientation error `δθ` in the 6-D error state `[δθ, δb_g]` (crate conventions).
@@ -158,6 +159,9 @@ pub struct Auxiliary<T: Real> {
     pub mag_candidate: Option<(MagReference<T>, T)>,
     /// The fault detectors' memory ([`FaultDetection`](super::FaultDetection)).
     pub faults: FaultState<T>,
+    /// The hard-iron estimator ([`HardIron`](super::HardIron)), from the first magnetometer reading on.
+    /// (A saved state without it reads as `None`.)
+    pub hard_iron: Option<HardIronState<T>>,
 }
 
 /// What the fault detectors ([`FaultDetection`](super::FaultDetection)) remember between samples.
@@ -220,6 +224,7 @@ impl<T: Real> Auxiliary<T> {
             rest_duration_s: T::zero(),
             mag_candidate: None,
             faults: FaultState::default(),
+            hard_iron: None,
         }
     }
 }

@@ -9,6 +9,7 @@ use super::filter::{
     renormalized, symmetrized, unit, AttitudeError, AttitudeFilter, AttitudeState, Faults, Input, MagReference,
     UpdateReport, VectorUse,
 };
+use super::hard_iron::HardIronState;
 use super::preprocess::Gravity;
 use super::wahba::{self, DirectionObservation};
 use crate::lie::so3;
@@ -24,6 +25,7 @@ impl<T: Real> AttitudeFilter<T> {
         acc_body_mps2: &Vector3<T>,
         mag_body: Option<&Vector3<T>>,
         dt_s: T,
+        rate_sq: T,
         faults: &Faults,
     ) -> Result<UpdateReport<T>, AttitudeError> {
         let acc = unit(acc_body_mps2, Input::Accelerometer)?;
@@ -31,12 +33,13 @@ impl<T: Real> AttitudeFilter<T> {
         let lowpass_before = state.aux.acc_lowpass_strap;
         let mut gravity = self.preprocess(&mut state.aux, acc_body_mps2, acc, dt_s)?;
         super::faults::apply_to_gravity(&mut state.aux, &mut gravity, acc, lowpass_before, faults);
-        self.measure(state, gravity, mag, dt_s)
+        self.measure(state, gravity, mag, dt_s, rate_sq)
     }
 
     /// The updates from a preprocessed gravity direction and magnetometer (direction, norm), standing for the
     /// interval `dt_s`: the bias at rest, then gravity and the field (Wahba or gravity-then-heading), then the χ²
-    /// gate. Works in place on the caller's working copy (the caller discards it on an error).
+    /// gate. `rate_sq` is the mean squared angular rate over the interval, rad²/s² (the magnetometer's timing
+    /// noise). Works in place on the caller's working copy (the caller discards it on an error).
     #[inline(never)]
     pub(super) fn measure(
         &self,
@@ -44,6 +47,7 @@ impl<T: Real> AttitudeFilter<T> {
         gravity: Gravity<T>,
         mag: Option<(Vector3<T>, T)>,
         dt_s: T,
+        rate_sq: T,
     ) -> Result<UpdateReport<T>, AttitudeError> {
         let Gravity { up_body, gate_norm, resting, stuck, .. } = gravity;
         if resting {
@@ -57,15 +61,22 @@ impl<T: Real> AttitudeFilter<T> {
             let mag_use = if mag.is_some() { VectorUse::NotUsable } else { VectorUse::Absent };
             return Ok(UpdateReport::empty(VectorUse::RejectedNorm, mag_use));
         }
+        let (mag, mut mag_var, heading_var) = self.hard_iron(next, &up_body, mag, dt_s, rate_sq)?;
+        // The offset has just been learnt: the heading the raw readings gave is as uncertain as the difference.
+        next.covariance[(2, 2)] += heading_var;
         let (mag_dir, mag_use) = match mag {
-            None => (None, VectorUse::Absent),
-            Some((dir, norm)) => match self.check_mag(next, &up_body, &dir, norm, dt_s) {
+            Err(rejected) => (None, rejected),
+            Ok(None) => (None, VectorUse::Absent),
+            Ok(Some((dir, norm))) => match self.check_mag(next, &up_body, &dir, norm, dt_s) {
                 VectorUse::Used => (Some(dir), VectorUse::Used),
                 other => (None, other),
             },
         };
         let acc_var = self.config.acc_direction_noise_density * self.config.acc_direction_noise_density / dt_s;
-        let mag_var = self.config.mag_direction_noise_density * self.config.mag_direction_noise_density / dt_s;
+        mag_var += self.config.mag_direction_noise_density * self.config.mag_direction_noise_density / dt_s;
+        if let Some(sigma_t) = self.config.mag_time_std_s {
+            mag_var += rate_sq * sigma_t * sigma_t;
+        }
         // What a χ² gate restores if it rejects the update.
         let before = self.config.nis_gate.map(|_| (next.world_from_body, next.gyro_bias_rps, next.covariance));
         let (nis, dof, innovation) = match (mag_dir, next.mag_reference, self.config.mag_update) {
@@ -101,6 +112,69 @@ impl<T: Real> AttitudeFilter<T> {
         }
         report.reset = self.maybe_reset(next, &gravity, mag_dir.as_ref(), nis, dof, dt_s)?;
         Ok(report)
+    }
+
+    /// The magnetometer reading through the hard-iron estimator when it is configured
+    /// ([`AttitudeConfig::hard_iron`](super::AttitudeConfig::hard_iron)): once the offset is learnt, the
+    /// offset-corrected reading and the direction variance its offset's uncertainty adds, with the magnetic
+    /// reference following the estimator's world field; before, the raw reading while a zero offset is plausible;
+    /// otherwise (or for a reading the model cannot explain) a rejection. Without it, the reading and no variance.
+    ///
+    /// When the offset is learnt the first time, the heading the raw readings gave (before, while a zero offset
+    /// was plausible) was off by up to the angle between the raw and the corrected horizontal field: its square is
+    /// returned as the heading variance to add, so that the corrected field corrects the heading without delay.
+    #[allow(clippy::type_complexity)]
+    fn hard_iron(
+        &self,
+        next: &mut AttitudeState<T>,
+        up_body: &Vector3<T>,
+        mag: Option<(Vector3<T>, T)>,
+        dt_s: T,
+        rate_sq: T,
+    ) -> Result<(Result<Option<(Vector3<T>, T)>, VectorUse>, T, T), AttitudeError> {
+        let (Some(config), Some((dir, norm))) = (&self.config.hard_iron, mag) else {
+            return Ok((Ok(mag), T::zero(), T::zero()));
+        };
+        let m_body = dir * norm;
+        let strap = next.aux.strap_from_body.to_rotation_matrix().into_inner();
+        let Some(mut estimator) = next.aux.hard_iron else {
+            next.aux.hard_iron = Some(HardIronState::first(config, &strap, &m_body));
+            return Ok((Ok(mag), T::zero(), T::zero()));
+        };
+        let drift = self.config.gyro_scale_noise.map_or(T::zero(), |k| k * k * rate_sq * dt_s);
+        let corrected = estimator
+            .update(config, &strap, &m_body, (dt_s, drift), self.config.mag_new_field_time_s)
+            .ok_or(AttitudeError::Numerical)?;
+        if !corrected.explained {
+            next.aux.hard_iron = Some(estimator);
+            return Ok((Err(VectorUse::RejectedUnexplained), T::zero(), T::zero()));
+        }
+        if corrected.direction_var > config.max_offset_std * config.max_offset_std {
+            // Not learnt yet: the raw reading serves, through the usual gates, while no offset is evident (zero
+            // within the estimator's uncertainty), as without the estimator.
+            next.aux.hard_iron = Some(estimator);
+            return Ok(if estimator.offset_plausibly_zero(config.zero_offset_gate) {
+                (Ok(mag), T::zero(), T::zero())
+            } else {
+                (Err(VectorUse::RejectedUnexplained), T::zero(), T::zero())
+            });
+        }
+        let heading_var = if estimator.learnt {
+            T::zero()
+        } else {
+            estimator.learnt = true;
+            let raw = horizontal_angle(&(next.world_from_body * m_body));
+            let fixed = horizontal_angle(&(next.world_from_body * corrected.field_body));
+            let d = wrap_pi(raw - fixed);
+            d * d
+        };
+        next.aux.hard_iron = Some(estimator);
+        let up_strap = strap * up_body;
+        let (field_dir, field_norm) = unit(&estimator.field_strap, Input::Magnetometer)?;
+        let angle = up_strap.dot(&field_dir).max(-T::one()).min(T::one()).acos();
+        next.mag_reference = Some(MagReference { field_angle_rad: angle, norm: field_norm });
+        let reading = unit(&corrected.field_body, Input::Magnetometer)?;
+        Ok((Ok(Some(reading)), corrected.direction_var * corrected.shared, heading_var))
     }
 
     /// At rest the low-passed gyro reading measures the bias: `z = b + w`, `H = [0 I₃]`, with the variance of the
@@ -173,6 +247,22 @@ impl<T: Real> AttitudeFilter<T> {
         let nis = kalman_update(next, &p_xy, &s0, &delta, &noise, &[]).ok_or(AttitudeError::Numerical)?;
         Ok((nis, tilt))
     }
+}
+
+/// An angle wrapped into (−π, π].
+fn wrap_pi<T: Real>(a: T) -> T {
+    let two_pi = T::two_pi();
+    let w = a - two_pi * ((a + T::pi()) / two_pi).floor();
+    if w == -T::pi() {
+        T::pi()
+    } else {
+        w
+    }
+}
+
+/// The angle of a world vector's horizontal part east of north, rad.
+fn horizontal_angle<T: Real>(v: &Vector3<T>) -> T {
+    v.x.atan2(v.y)
 }
 
 /// Heading: the rotation ψ about the vertical that brings the horizontal part of `R̂·m̂` onto north,

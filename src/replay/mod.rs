@@ -180,6 +180,7 @@ fn vector_use_name(u: VectorUse) -> &'static str {
         VectorUse::NotUsable => "not usable (accelerometer rejected)",
         VectorUse::Pending => "gathered for the next update",
         VectorUse::RejectedFault => "rejected: stuck or saturated",
+        VectorUse::RejectedUnexplained => "rejected: not explained by the hard-iron model",
     }
 }
 

@@ -9,7 +9,7 @@
 use std::io::Cursor;
 use std::path::{Path, PathBuf};
 
-use liefuse::attitude::{AttitudeConfig, AttitudeFilter, AttitudeState};
+use liefuse::attitude::{AttitudeConfig, AttitudeFilter, AttitudeState, HardIron};
 use liefuse::calib::axyb::{self, AxybConfig, Method};
 use liefuse::imu::ImuSample;
 use liefuse::msckf::vio::{FeatureObservation, Frame, Vio, VioConfig, VioStart};
@@ -81,14 +81,19 @@ fn cast3<T: Real>(v: &Vector3<f64>) -> Vector3<T> {
     v.map(c::<T>)
 }
 
-/// A finite state with a unit quaternion and a symmetric positive-definite covariance.
+/// A finite state with a unit quaternion and a symmetric positive-definite covariance (and so the hard-iron
+/// estimator's, when it runs).
 pub fn attitude_state_is_healthy<T: Real>(s: &AttitudeState<T>) -> bool {
     let q = s.world_from_body.quaternion();
     let p = s.covariance;
     let finite = q.coords.iter().chain(s.gyro_bias_rps.iter()).chain(p.iter()).all(|x| x.is_finite());
     let tolerance = c::<T>(1e-4);
-    let symmetric = (0..6).all(|i| (0..i).all(|j| p[(i, j)] == p[(j, i)]));
-    finite && (q.norm() - T::one()).abs() < tolerance && symmetric && p.cholesky().is_some()
+    let spd = |p: &Matrix6<T>| (0..6).all(|i| (0..i).all(|j| p[(i, j)] == p[(j, i)])) && p.cholesky().is_some();
+    let hard_iron = s.aux.hard_iron.is_none_or(|h| {
+        let values = h.covariance.iter().chain(h.field_strap.iter()).chain(h.offset_body.iter());
+        values.copied().all(|x| x.is_finite()) && spd(&h.covariance)
+    });
+    finite && (q.norm() - T::one()).abs() < tolerance && spd(&p) && hard_iron
 }
 
 /// Sequences of attitude-filter calls (`step`, `predict`, `update`, `set_state`, `reset`) built from bytes, in
@@ -100,10 +105,14 @@ pub fn attitude_calls<T: Real>(data: &[u8]) {
         1 => AttitudeConfig::thesis(),
         _ => AttitudeConfig { update_rate_hz: None, nis_gate: Some(c(16.0)), ..AttitudeConfig::default() },
     };
-    if b.u8() & 1 == 1 {
+    let flags = b.u8();
+    if flags & 1 == 1 {
         if let Some(f) = config.faults.as_mut() {
             f.gyro_range_rps = Some(c(7.36));
         }
+    }
+    if flags & 2 == 2 {
+        config.hard_iron = Some(HardIron::default());
     }
     let mut filter = AttitudeFilter::<T>::new(config).expect("a valid configuration");
     let mut t_ns: i64 = 1_000_000_000;
