@@ -115,7 +115,7 @@ python3 -m venv "$venv"
 # OpenCV (headless) is the peer of the AX = YB tests (calibrateRobotWorldHandEye); mypy checks the stubs.
 # Dask distributed and fsspec are the `fleet` extra (liefuse.fleet on a LocalCluster, fsspec URLs).
 "$venv/bin/python" -m pip install --quiet "$wheel" "pytest>=7" "opencv-python-headless>=4.8" "mypy==2.4.1" \
-  "dask[distributed]>=2024.1" "fsspec>=2023.1"
+  "dask[distributed]>=2024.1" "fsspec>=2023.1" "scipy>=1.10"
 # The Python replay and fleet tests compare with the CLI (built by the steps above); nothing is skipped here.
 cargo build -q --release --features mcap --bin liefuse
 export LIEFUSE_CLI="$(pwd)/target/release/liefuse" LIEFUSE_TEST_STRICT=1
@@ -129,6 +129,9 @@ allowlist="$repo/python/stubtest-allowlist.txt"
   # The hand-written stubs against the compiled module (mypy's stubtest, as pydantic-core does).
   "$venv/bin/python" -m mypy.stubtest liefuse._liefuse --allowlist "$allowlist"
 )
+
+step "attitude on the BROAD trials (../shared): 1% magnetometer noise moves no trial's RMSE by > 0.2°, no scored sample by > 1°"
+"$venv/bin/python" python/benchmarks/continuity.py ../shared/data/broad --check | tail -4
 
 step "MCAP replay: README's main command, and its output read by the independent ROS 2 decoder (mcap-ros2-support)"
 python3 -m pip install --quiet "mcap>=1.2" "mcap-ros2-support>=0.5"

@@ -9,10 +9,17 @@ objective is the mean 9D total RMSE plus the mean 6D inclination RMSE (one param
 - **Out-of-fold**: for each trial, the descent runs on the other trials and the chosen set is scored on the held-out
   one; the mean of those scores is the figure to expect on trials the defaults were not fitted to.
 - **All trials**: the descent on all trials gives the set to ship; its score is in-sample (biased low).
+- **One option at a time**: for every option and candidate value, leave-one-trial-out chooses between the starting
+  set and the set with that one value changed; the out-of-fold mean of that choice says whether the change (a
+  heuristic on or off) carries over to unseen trials.
+
+The grid is centred on the shipped defaults, which were tuned by hand on these same trials before this script
+existed: the out-of-fold figure is honest about the descent, not about that earlier choice of the centre.
 
 Each configuration is run once on every trial (both 9D and 6D) and cached, so the folds share their evaluations.
 
-Usage: python3 python/benchmarks/tune_cv.py [FOLDER] [--json cv.json] [--sweeps 2] [--jobs 2]
+Usage: python3 python/benchmarks/tune_cv.py [FOLDER] [--json cv.json] [--sweeps 2] [--jobs 2] [--cache FILE]
+                                           [--start JSON]
 """
 
 from __future__ import annotations
@@ -134,10 +141,13 @@ def main() -> int:
     ap.add_argument("--json", type=pathlib.Path, default=None)
     ap.add_argument("--sweeps", type=int, default=2)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--cache", type=pathlib.Path, default=None, help="evaluations kept between runs (JSON)")
+    ap.add_argument("--start", type=json.loads, default={}, help="start values replacing the wheel's defaults")
     args = ap.parse_args()
     started = time.perf_counter()
     defaults = liefuse.AttitudeFilter.default_options()
     shipped = {k: ("default" if isinstance(defaults[k], dict) else defaults[k]) for k in GRID}
+    shipped.update(args.start)
     for k, v in shipped.items():
         if v not in GRID[k]:
             raise SystemExit(f"the shipped default {k} = {v} is not among the candidates {GRID[k]}")
@@ -148,6 +158,8 @@ def main() -> int:
         return 2
     pool = multiprocessing.Pool(args.jobs, init_worker, (str(args.folder),)) if args.jobs > 1 else None
     ev = Evaluator(pool, defaults)
+    if args.cache and args.cache.exists():
+        ev.cache = {k: [tuple(s) for s in v] for k, v in json.loads(args.cache.read_text()).items()}
     everyone = list(range(len(names)))
     shipped_scores = ev.scores([shipped])[0]
 
@@ -161,6 +173,30 @@ def main() -> int:
         print(f"fold {names[held]:<44} out-of-fold 9D {s[0]:5.2f}° 6D {s[1]:4.2f}°  changed: {changed}", flush=True)
     fitted = descend(ev, shipped, everyone, args.sweeps)
     fitted_scores = ev.scores([fitted])[0]
+    single = []
+    print()
+    for name, values in GRID.items():
+        for value in values:
+            if value == shipped[name]:
+                continue
+            pair = [shipped, dict(shipped, **{name: value})]
+            scored = ev.scores(pair)
+            out9, out6, picks = [], [], 0
+            for held in everyone:
+                rest = [i for i in everyone if i != held]
+                pick = min((0, 1), key=lambda i: objective(scored[i], rest))
+                picks += pick
+                out9.append(scored[pick][held][0])
+                out6.append(scored[pick][held][1])
+            row = {"option": name, "value": value, "chosen_in_folds": picks,
+                   "in_sample": [float(np.mean([s[0] for s in scored[1]])), float(np.mean([s[1] for s in scored[1]]))],
+                   "out_of_fold": [float(np.mean(out9)), float(np.mean(out6))]}
+            single.append(row)
+            print(f"{name} = {value!s:<8}: in-sample 9D {row['in_sample'][0]:.3f}° 6D {row['in_sample'][1]:.3f}°; "
+                  f"chosen over the start in {picks}/{len(everyone)} folds, out-of-fold of the choice "
+                  f"9D {row['out_of_fold'][0]:.3f}° 6D {row['out_of_fold'][1]:.3f}°", flush=True)
+    if args.cache:
+        args.cache.write_text(json.dumps(ev.cache))
 
     def means(scores):
         return float(np.mean([s[0] for s in scores])), float(np.mean([s[1] for s in scores]))
@@ -176,7 +212,7 @@ def main() -> int:
         args.json.write_text(json.dumps({
             "grid": GRID, "shipped": shipped, "fitted": fitted, "folds": folds,
             "shipped_in_sample": means(shipped_scores), "fitted_in_sample": means(fitted_scores),
-            "out_of_fold": oof, "trials": names,
+            "out_of_fold": oof, "trials": names, "one_option_at_a_time": single,
         }, indent=1))
     if pool:
         pool.close()

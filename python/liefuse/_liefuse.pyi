@@ -203,8 +203,10 @@ class AttitudeFilter:
         gyr: npt.ArrayLike,
         acc: npt.ArrayLike,
         mag: Optional[npt.ArrayLike] = None,
+        offline: bool = False,
     ) -> npt.NDArray[np.float64]:
-        """Process N samples (releases the GIL); equal to N calls of :meth:`update`.
+        """Process N samples (releases the GIL); equal to N calls of :meth:`update`, or with ``offline=True`` the
+        estimates of the forward-backward (Rauch-Tung-Striebel) smoother over the batch, for post-processing.
 
         Args:
             t_ns: times of the samples on the IMU clock, ns, shape (N,), int64 (a float array is a TypeError, not
@@ -212,6 +214,8 @@ class AttitudeFilter:
             gyr: angular rates, rad/s, shape (N, 3), any float dtype, C or F order.
             acc: specific forces, m/s^2, shape (N, 3).
             mag: magnetic field, any unit, shape (N, 3), or None (6-axis).
+            offline: smooth the batch (uses every sample for every estimate); the filter ends in the forward
+                pass's final state, as without it.
 
         Returns:
             Orientation after each sample, body-to-ENU, w x y z, shape (N, 4), float64; NaN rows before the

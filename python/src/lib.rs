@@ -185,8 +185,9 @@ impl PyAttitudeFilter {
 
     /// Many samples: t_ns (N,) int64, gyr and acc (N, 3), mag (N, 3) or None; returns the orientation after each
     /// sample as (N, 4) float64, w x y z (NaN rows before the filter initialised). Releases the GIL while
-    /// filtering.
-    #[pyo3(signature = (t_ns, gyr, acc, mag=None))]
+    /// filtering. With `offline=True` the orientations are those of the forward-backward smoother
+    /// (`AttitudeFilter::smooth`), which uses the whole batch.
+    #[pyo3(signature = (t_ns, gyr, acc, mag=None, offline=false))]
     fn update_batch<'py>(
         &mut self,
         py: Python<'py>,
@@ -194,6 +195,7 @@ impl PyAttitudeFilter {
         gyr: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
         acc: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
         mag: Option<PyArrayLikeDyn<'py, f64, AllowTypeChange>>,
+        offline: bool,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let gyr = rows3("gyr", &gyr)?;
         let acc = rows3("acc", &acc)?;
@@ -201,6 +203,25 @@ impl PyAttitudeFilter {
         let t_ns: Vec<i64> = t_ns.as_array().to_vec();
         check_batch(&t_ns, &gyr, &acc, mag.as_deref())?;
         let filter = &mut self.inner;
+        if offline {
+            let samples: Vec<ImuSample<f64>> = (0..gyr.len())
+                .map(|k| ImuSample { t_ns: t_ns[k], gyr_body_rps: gyr[k], acc_body_mps2: acc[k] })
+                .collect();
+            let smoothed = py.detach(|| filter.smooth(&samples, mag.as_deref()));
+            let smoothed = smoothed.map_err(|(k, e)| {
+                PyValueError::new_err(format!("sample {k}: {e}; the filter keeps the state before it"))
+            })?;
+            let mut out = vec![f64::NAN; smoothed.len() * 4];
+            for (row, s) in out.chunks_exact_mut(4).zip(&smoothed) {
+                if let Some(s) = s {
+                    let q = s.world_from_body.into_inner();
+                    row.copy_from_slice(&[q.w, q.i, q.j, q.k]);
+                }
+            }
+            let array =
+                Array2::from_shape_vec((smoothed.len(), 4), out).map_err(|e| PyValueError::new_err(e.to_string()))?;
+            return Ok(array.into_pyarray(py));
+        }
         let (out, last, failure) = py.detach(|| {
             let mut out = vec![f64::NAN; gyr.len() * 4];
             let mut last = None;

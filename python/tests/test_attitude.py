@@ -201,6 +201,7 @@ def test_the_stubs_list_exactly_the_config_fields():
     assert _stub_keys("Options") == set(defaults.keys())
     assert _stub_keys("RestDetection") == set(defaults["rest_detection"].keys())
     assert _stub_keys("FaultDetection") == set(defaults["faults"].keys())
+    assert _stub_keys("HardIron") == set(liefuse.AttitudeFilter(hard_iron={}).options["hard_iron"].keys())
     f = liefuse.AttitudeFilter()
     f.update(0, [0, 0, 0], [0, 0, 9.81])
     assert _stub_keys("UpdateReport") == set(f.last_report.keys())
@@ -224,6 +225,39 @@ def test_options_round_trip_and_nested_defaults():
         liefuse.AttitudeFilter(gyro_noise_density="small")
     with pytest.raises(ValueError, match="rest_detection.min_duration_s"):
         liefuse.AttitudeFilter(rest_detection={"min_duration_s": -1.0})
+
+
+def test_hard_iron_options_and_the_unexplained_use(excerpt):
+    assert liefuse.AttitudeFilter.default_options()["hard_iron"] is None
+    f = liefuse.AttitudeFilter(hard_iron={"nis_gate": 25.0})
+    assert f.options["hard_iron"]["nis_gate"] == 25.0
+    assert "rejected_unexplained" in liefuse._liefuse.vector_use_names()
+    with pytest.raises(ValueError, match="hard_iron.noise"):
+        liefuse.AttitudeFilter(hard_iron={"noise": 0.0})
+    # A body-fixed offset of twice the field's norm added to the excerpt's magnetometer: with the estimator the
+    # orientation stays finite and unit, and the estimator's state is in the pickled state.
+    offset = 2.0 * np.linalg.norm(excerpt["mag"][0]) * np.array([0.6, -0.3, 0.74]) / np.linalg.norm([0.6, -0.3, 0.74])
+    q = f.update_batch(excerpt["t_ns"], excerpt["gyr"], excerpt["acc"], excerpt["mag"] + offset)
+    assert np.all(np.isfinite(q)) and np.allclose(np.linalg.norm(q, axis=1), 1.0)
+    assert f.__getstate__()["state"]["aux"]["hard_iron"] is not None
+
+
+def test_offline_smoothing_ends_where_the_filter_ends(excerpt):
+    n = 4000
+    args = (excerpt["t_ns"][:n], excerpt["gyr"][:n], excerpt["acc"][:n], excerpt["mag"][:n])
+    causal = liefuse.AttitudeFilter()
+    q_causal = causal.update_batch(*args)
+    offline = liefuse.AttitudeFilter()
+    q_offline = offline.update_batch(*args, offline=True)
+    assert q_offline.shape == (n, 4) and np.allclose(np.linalg.norm(q_offline, axis=1), 1.0)
+    # The filter is left as the forward pass leaves it; the smoothed estimate at the end is the filter's.
+    np.testing.assert_array_equal(offline.quat, causal.quat)
+    np.testing.assert_array_equal(offline.covariance, causal.covariance)
+    assert abs(abs(float(q_offline[-1] @ q_causal[-1])) - 1.0) < 1e-12
+    # Earlier estimates differ: they use later samples.
+    assert np.max(np.abs(q_offline[: n // 2] - q_causal[: n // 2])) > 1e-4
+    with pytest.raises(ValueError, match="sample 1"):
+        liefuse.AttitudeFilter().update_batch(np.array([0, 2_000_000_000]), np.zeros((2, 3)), np.tile([0, 0, 9.81], (2, 1)), offline=True)
 
 
 def test_two_threads_give_the_sequential_results(excerpt):

@@ -14,6 +14,28 @@ use crate::lie::so3;
 use crate::linalg::cholesky_lower;
 use crate::{c, Real};
 
+/// The prior of an unscented update (after its time update, before its measurements) and the cross-covariance
+/// `cov(x⁺ before, x⁻)` of that time update: what the smoother keeps per update.
+#[derive(Clone, Copy, Debug)]
+#[cfg_attr(not(feature = "std"), allow(dead_code))] // (the smoother is std)
+pub(super) struct Prior<T: Real> {
+    pub(super) world_from_body: UnitQuaternion<T>,
+    pub(super) gyro_bias_rps: Vector3<T>,
+    pub(super) covariance: Matrix6<T>,
+    pub(super) cross: Matrix6<T>,
+}
+
+impl<T: Real> Prior<T> {
+    fn of(state: &AttitudeState<T>, cross: Matrix6<T>) -> Self {
+        Self {
+            world_from_body: state.world_from_body,
+            gyro_bias_rps: state.gyro_bias_rps,
+            covariance: state.covariance,
+            cross,
+        }
+    }
+}
+
 /// The gyro increment of a time update: one sample `(ω, h)`, or the samples gathered in the state's `pending`.
 enum Increment<'a, T: Real> {
     Sample(&'a Vector3<T>, T),
@@ -217,6 +239,17 @@ impl<T: Real> AttitudeFilter<T> {
         sample: &ImuSample<T>,
         mag_body: Option<&Vector3<T>>,
     ) -> Result<UpdateReport<T>, AttitudeError> {
+        self.step_recorded(sample, mag_body, None)
+    }
+
+    /// [`step`](Self::step), keeping in `record` the prior of the unscented update it ran (if it ran one) and the
+    /// cross-covariance of the time update, for the smoother.
+    pub(super) fn step_recorded(
+        &mut self,
+        sample: &ImuSample<T>,
+        mag_body: Option<&Vector3<T>>,
+        mut record: Option<&mut Option<Prior<T>>>,
+    ) -> Result<UpdateReport<T>, AttitudeError> {
         let Some(state) = self.state.as_ref() else {
             self.check_sample(sample)?;
             return self.initialize(&sample.acc_body_mps2, mag_body, sample.t_ns);
@@ -236,7 +269,12 @@ impl<T: Real> AttitudeFilter<T> {
             let bias = next.gyro_bias_rps;
             let faults =
                 self.detect_faults(&mut next.aux, &mut next.pending, &state.world_from_body, &bias, sample, dt_s);
-            self.propagate(&mut next, &self.factor, &Increment::Sample(&sample.gyr_body_rps, dt_s))?;
+            let mut cross = Matrix6::zeros();
+            let want = record.is_some().then_some(&mut cross);
+            self.propagate(&mut next, &self.factor, &Increment::Sample(&sample.gyr_body_rps, dt_s), want)?;
+            if let Some(r) = record.as_deref_mut() {
+                *r = Some(Prior::of(&next, cross));
+            }
             self.advance_aux(&mut next.aux, &bias, &sample.gyr_body_rps, dt_s);
             let rate_sq = (sample.gyr_body_rps - bias).norm_squared();
             let report =
@@ -299,7 +337,12 @@ impl<T: Real> AttitudeFilter<T> {
         });
         let mag_mean = mag_mean.map(|m| unit(&m, Input::Magnetometer)).transpose()?;
         let rate_sq = next.pending.rate_sq_dt / dt_update;
-        self.propagate(&mut next, &self.factor, &Increment::Preintegrated)?;
+        let mut cross = Matrix6::zeros();
+        let want = record.is_some().then_some(&mut cross);
+        self.propagate(&mut next, &self.factor, &Increment::Preintegrated, want)?;
+        if let Some(r) = record {
+            *r = Some(Prior::of(&next, cross));
+        }
         let report = self.measure(&mut next, gravity, mag_mean, dt_update, rate_sq)?;
         self.commit(next)?;
         Ok(report.with_faults(faults))
@@ -313,7 +356,7 @@ impl<T: Real> AttitudeFilter<T> {
         if state.pending.dt_s == T::zero() {
             return Ok((state, self.factor));
         }
-        self.propagate(&mut state, &self.factor, &Increment::Preintegrated)?;
+        self.propagate(&mut state, &self.factor, &Increment::Preintegrated, None)?;
         let factor = cholesky_lower(&state.covariance).ok_or(AttitudeError::Numerical)?;
         Ok((state, factor))
     }
@@ -326,7 +369,7 @@ impl<T: Real> AttitudeFilter<T> {
         super::faults::check_reading(gyr_body_rps, Input::Gyroscope, self.config.max_gyro_rps)?;
         let (mut next, factor) = self.flushed()?;
         let bias = next.gyro_bias_rps;
-        self.propagate(&mut next, &factor, &Increment::Sample(gyr_body_rps, dt_s))?;
+        self.propagate(&mut next, &factor, &Increment::Sample(gyr_body_rps, dt_s), None)?;
         self.advance_aux(&mut next.aux, &bias, gyr_body_rps, dt_s);
         next.t_ns = t_ns;
         self.commit(next)
@@ -405,12 +448,15 @@ impl<T: Real> AttitudeFilter<T> {
     /// `Υ_R = R·Exp((ω − b)·h)`, `Υ_b = b` (Eq. (4.3.38)), group mean (Algorithm 5, Eq. (4.3.39)) and covariance
     /// `Σ w_c·q·qᵀ + N_k` (Eq. (4.3.40)). Over gathered samples the increment of each sigma point is the
     /// preintegrated `ΔR̂·Exp(J·(b_i − b̂))`, exact to first order in `b_i − b̂` (below 10⁻⁹ rad at these sizes).
+    /// With `cross`, also the cross-covariance `Σ w_c·s·qᵀ` of the state before (sigma deviations `s`) and after
+    /// (deviations `q`), which the Rauch–Tung–Striebel smoother needs.
     #[inline(never)]
     fn propagate(
         &self,
         state: &mut AttitudeState<T>,
         factor: &Matrix6<T>,
         increment: &Increment<'_, T>,
+        cross: Option<&mut Matrix6<T>>,
     ) -> Result<(), AttitudeError> {
         let w = &self.weights;
         // `factor` is the lower Cholesky factor of `state.covariance`.
@@ -451,6 +497,18 @@ impl<T: Real> AttitudeFilter<T> {
         }
         // `syger` filled the lower triangle.
         covariance.fill_upper_triangle_with_lower_triangle();
+        if let Some(cross) = cross {
+            // Point 1 + j sits at +γ·L_j, point 7 + j at −γ·L_j; the centre has no deviation.
+            *cross = Matrix6::zeros();
+            for j in 0..6 {
+                let s = factor.column(j) * w.gamma;
+                for (i, sign) in [(1 + j, T::one()), (7 + j, -T::one())] {
+                    let (dr, db) = (deviations[i], bias[i] - mean_bias);
+                    let q = Vector6::new(dr.x, dr.y, dr.z, db.x, db.y, db.z);
+                    *cross += (s * (sign * w.other)) * q.transpose();
+                }
+            }
+        }
         let g2 = self.config.gyro_noise_density * self.config.gyro_noise_density * dt_s;
         // The rate-proportional part enters the tilt (world x, y) only: it is there to let gravity correct the
         // integration of fast rotations sooner, not to hand the heading to the magnetometer.

@@ -31,6 +31,8 @@ mod hard_iron;
 pub mod metrics;
 mod preprocess;
 mod report;
+#[cfg(feature = "std")]
+mod smoother;
 mod state;
 mod unscented;
 mod update;
@@ -42,4 +44,6 @@ pub use filter::{
     UpdateReport, VectorUse, BIAS, THETA,
 };
 pub use hard_iron::HardIronState;
+#[cfg(feature = "std")]
+pub use smoother::Smoothed;
 pub use unscented::{rotation_mean, sigma_points, SigmaPoints, UkfWeights, SIGMA_POINTS};
