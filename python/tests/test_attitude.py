@@ -108,7 +108,9 @@ def test_six_axis_mode(excerpt):
 
 
 def test_updates_run_at_the_configured_rate(excerpt):
-    # 285.7 Hz samples, updates at 60 Hz by default: about 60 of the samples of one second carry an update.
+    # 285.7 Hz samples, updates at `update_rate_hz` (30 Hz by default): about that many of the samples of one second
+    # carry an update.
+    rate = liefuse.AttitudeFilter.default_options()["update_rate_hz"]
     f = liefuse.AttitudeFilter()
     n = 286
     kinds = []
@@ -116,7 +118,7 @@ def test_updates_run_at_the_configured_rate(excerpt):
         f.update(int(excerpt["t_ns"][k]), excerpt["gyr"][k], excerpt["acc"][k], excerpt["mag"][k])
         kinds.append(f.last_report["acc"])
     used = kinds.count("used")
-    assert 55 <= used <= 66 and kinds.count("pending") == n - used  # the first "used" is the initialisation
+    assert 0.9 * rate <= used <= 1.1 * rate + 1 and kinds.count("pending") == n - used  # the first: the initialisation
     # Over the whole excerpt, the decimated updates and updates at every sample are two computations of the same
     # estimate: they must agree within the project's criterion for that, 0.1° (the firmware's f32 filter against
     # the host's f64 one, scripts/test.sh), far below the filter's error against the reference (about 3°).

@@ -124,9 +124,10 @@ impl<T: Real> Default for FaultDetection<T> {
 /// leaves `N_k = diag(c·I, d·I)` as free constants), and the per-sample variance of a measured direction is
 /// `σ_i² = density²/h` (\[Kang18\] Sec. 4.3.5, σ₁ and σ₂).
 ///
-/// Optional features are `Option`s: `None` disables them; no sentinel values. The defaults were tuned once, on the
-/// seventeen BROAD trials the project has (`python/benchmarks/broad.py`), one parameter set for all of them;
-/// [`AttitudeConfig::thesis`] gives the filter of the thesis.
+/// Optional features are `Option`s: `None` disables them; no sentinel values. The defaults are the choice of
+/// `python/benchmarks/tune_cv.py` (coordinate descent over a grid of every option, scored on the seventeen BROAD
+/// trials the project has, one parameter set for all of them; its leave-one-trial-out figure is in BENCHMARKS.md);
+/// [`AttitudeConfig::thesis`] gives the filter of the thesis (its densities are these defaults).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(
@@ -135,9 +136,9 @@ impl<T: Real> Default for FaultDetection<T> {
 )]
 pub struct AttitudeConfig<T> {
     /// Gyroscope white-noise density σ_g, rad/s/√Hz. It also absorbs unmodelled gyro errors (scale, misalignment).
-    /// Default 5·10⁻³.
+    /// Default 2.5·10⁻³.
     pub gyro_noise_density: T,
-    /// Gyroscope bias random walk σ_w, rad/s²/√Hz (rad/s per √s). Default 2·10⁻⁵.
+    /// Gyroscope bias random walk σ_w, rad/s²/√Hz (rad/s per √s). Default 1·10⁻⁵.
     pub gyro_bias_random_walk: T,
     /// Direction noise density of the normalised accelerometer, rad·√s (so that the per-sample standard deviation
     /// at interval `h` is `density/√h` rad). It covers sensor noise and the accelerations of motion. Default 7·10⁻³.
@@ -198,7 +199,7 @@ pub struct AttitudeConfig<T> {
     /// [`step`](super::AttitudeFilter::step) integrates every gyro sample into the published orientation and
     /// gathers the samples in between (gyro preintegrated, accelerometer low-passed, magnetometer averaged); an
     /// update's noise stands for the time it gathered, so the tuning does not change. The thesis ran its filter
-    /// at 60 Hz. `None`: every sample. Default `Some(60.0)`.
+    /// at 60 Hz; cross-validation on BROAD chose 30 Hz. `None`: every sample. Default `Some(30.0)`.
     pub update_rate_hz: Option<T>,
     /// The largest plausible gyro reading, rad/s: a larger one is an error
     /// ([`AttitudeError::OutOfRange`](super::AttitudeError::OutOfRange)), not a rate (it is garbage, or beyond any
@@ -221,8 +222,8 @@ pub struct AttitudeConfig<T> {
 impl<T: Real> Default for AttitudeConfig<T> {
     fn default() -> Self {
         Self {
-            gyro_noise_density: c(5e-3),
-            gyro_bias_random_walk: c(2e-5),
+            gyro_noise_density: c(2.5e-3),
+            gyro_bias_random_walk: c(1e-5),
             acc_direction_noise_density: c(7e-3),
             mag_direction_noise_density: c(3e-2),
             gravity_mps2: c(9.81),
@@ -242,7 +243,7 @@ impl<T: Real> Default for AttitudeConfig<T> {
             mag_new_field_time_s: Some(c(20.0)),
             rest_detection: Some(RestDetection::default()),
             gyro_scale_noise: Some(c(0.01)),
-            update_rate_hz: Some(c(60.0)),
+            update_rate_hz: Some(c(30.0)),
             max_gyro_rps: c(70.0),
             max_acc_mps2: c(400.0),
             faults: Some(FaultDetection::default()),

@@ -121,8 +121,9 @@ impl<T: Real> AttitudeFilter<T> {
     /// otherwise (or for a reading the model cannot explain) a rejection. Without it, the reading and no variance.
     ///
     /// When the offset is learnt the first time, the heading the raw readings gave (before, while a zero offset
-    /// was plausible) was off by up to the angle between the raw and the corrected horizontal field: its square is
-    /// returned as the heading variance to add, so that the corrected field corrects the heading without delay.
+    /// was plausible) was off by up to the angle the offset makes against the horizontal field (and at least the
+    /// angle between the raw and the corrected reading now): its square is returned as the heading variance to add,
+    /// so that the corrected field corrects the heading without delay.
     #[allow(clippy::type_complexity)]
     fn hard_iron(
         &self,
@@ -163,10 +164,15 @@ impl<T: Real> AttitudeFilter<T> {
             T::zero()
         } else {
             estimator.learnt = true;
+            let fixed_world = next.world_from_body * corrected.field_body;
             let raw = horizontal_angle(&(next.world_from_body * m_body));
-            let fixed = horizontal_angle(&(next.world_from_body * corrected.field_body));
-            let d = wrap_pi(raw - fixed);
-            d * d
+            let d = wrap_pi(raw - horizontal_angle(&fixed_world));
+            // The raw readings before were off by up to the offset against the horizontal field, whatever the
+            // orientation then: asin(‖b̂‖/‖m_h‖), a quarter turn when the offset is the larger.
+            let horizontal = (fixed_world.x * fixed_world.x + fixed_world.y * fixed_world.y).sqrt();
+            let ratio = estimator.offset_body.norm() / horizontal;
+            let worst = if ratio < T::one() { ratio.asin() } else { T::frac_pi_2() };
+            (d * d).max(worst * worst)
         };
         next.aux.hard_iron = Some(estimator);
         let up_strap = strap * up_body;
