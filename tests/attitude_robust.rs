@@ -157,10 +157,13 @@ fn a_new_persistent_field_is_accepted_after_the_configured_time() {
     println!("new field rejected from {since:.2} s, accepted at {at:.2} s");
     // Both are seen at update instants (the samples in between report "pending"), which come every
     // 1/update_rate_hz, each at a sample: the rejection starts within one update interval and a sample of the
-    // change, and the candidate field's time, counted per update, reaches new_field_time within one more.
+    // change. The candidate field's time starts at zero at that first rejected update (it adds nothing) and is
+    // counted per update, so it reaches new_field_time between one and two update intervals after its last
+    // interval began: the acceptance comes new_field_time after the rejection, plus less than two intervals.
     let slack = 1.0 / config.update_rate_hz.unwrap() + H;
     assert!((10.0..10.0 + slack).contains(&since), "rejected from {since} s");
-    assert!((at - since - new_field_time).abs() < slack, "accepted after {} s", at - since);
+    let late = at - since - new_field_time;
+    assert!((0.0..2.0 * slack).contains(&late), "accepted after {} s", at - since);
     let reference = filter.state().unwrap().mag_reference.unwrap();
     assert!((reference.norm / (field().norm() * 1.5) - 1.0).abs() < 0.05);
 }
