@@ -285,7 +285,7 @@ fn heading_update<T: Real>(
     if horizontal.partial_cmp(&c(0.05)) != Some(core::cmp::Ordering::Greater) {
         return Ok(None);
     }
-    let psi = m_world.x.atan2(m_world.y);
+    let psi = horizontal_angle(&m_world);
     let pc = next.covariance;
     let p_xy: SMatrix<T, 6, 1> = pc.fixed_view::<6, 1>(0, 2).into_owned();
     let s0 = SMatrix::<T, 1, 1>::new(pc[(2, 2)]);
