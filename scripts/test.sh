@@ -5,7 +5,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-step() { printf '\n==> %s\n' "$*"; }
+start_s=$SECONDS
+step() { printf '\n==> [%4d s] %s\n' "$((SECONDS - start_s))" "$*"; }
 
 step "toolchain: rustfmt, clippy, thumbv7em-none-eabihf"
 rustup component add rustfmt clippy >/dev/null 2>&1 || true
