@@ -8,6 +8,12 @@ cd "$(dirname "$0")/.."
 start_s=$SECONDS
 step() { printf '\n==> [%4d s] %s\n' "$((SECONDS - start_s))" "$*"; }
 
+# Release builds here (the CLI, the examples, the wheel; not the firmware, whose size and instruction counts are
+# printed as built) skip the release profile's fat LTO and single codegen unit: the same code and floating-point
+# results (LTO changes inlining, not arithmetic), several minutes less on 2 cores. The figures in BENCHMARKS.md
+# are measured with the release profile as Cargo.toml has it.
+export CARGO_PROFILE_RELEASE_LTO=false CARGO_PROFILE_RELEASE_CODEGEN_UNITS=16
+
 step "toolchain: rustfmt, clippy, thumbv7em-none-eabihf"
 rustup component add rustfmt clippy >/dev/null 2>&1 || true
 rustup target add thumbv7em-none-eabihf >/dev/null
@@ -20,13 +26,12 @@ fi
 
 step "formatting"
 cargo fmt --all --check
-(cd examples/firmware && cargo fmt --check)
+(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && cargo fmt --check)
 
 step "clippy (warnings denied): host with std, and the no_std core for thumbv7em-none-eabihf"
 cargo clippy --all-targets --features std,glam,mcap -- -D warnings
 cargo clippy --no-default-features --target thumbv7em-none-eabihf -- -D warnings
-cargo clippy --no-default-features --features glam --target thumbv7em-none-eabihf -- -D warnings
-cargo clippy --no-default-features --features serde --target thumbv7em-none-eabihf -- -D warnings
+cargo clippy --no-default-features --features glam,serde --target thumbv7em-none-eabihf -- -D warnings
 
 step "tests (unit, integration, property, doc)"
 cargo test --features std,glam,mcap
@@ -41,27 +46,27 @@ step "no_std core built for thumbv7em-none-eabihf"
 cargo build --release --no-default-features --target thumbv7em-none-eabihf
 
 step "firmware: a #![no_std] binary linking liefuse, run under qemu-system-arm (mps2-an386, Cortex-M4F)"
-(cd examples/firmware && cargo clippy --release -- -D warnings && cargo build --release)
-out=$(cd examples/firmware && timeout 300 cargo run --release 2>&1) || { echo "$out"; echo "firmware run failed"; exit 1; }
+(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && cargo clippy --release -- -D warnings && cargo build --release)
+out=$(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && timeout 300 cargo run --release 2>&1) || { echo "$out"; echo "firmware run failed"; exit 1; }
 echo "$out" | grep -v "^ *\(Finished\|Running\|Compiling\)"
 echo "$out" | grep -q '^samples 2285$' || { echo "firmware did not process the 2285 embedded samples"; exit 1; }
 echo "$out" | grep -q '^OK$' || { echo "firmware did not report OK"; exit 1; }
 
 step "firmware with a faulty stream (feature faults): bad calls refused untouched, drops, a clipped gyro"
-(cd examples/firmware && cargo clippy --release --features faults -- -D warnings)
-out_faults=$(cd examples/firmware && timeout 300 cargo run --release --features faults 2>&1) || { echo "$out_faults"; echo "firmware faults run failed"; exit 1; }
+(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && cargo clippy --release --features faults -- -D warnings)
+out_faults=$(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && timeout 300 cargo run --release --features faults 2>&1) || { echo "$out_faults"; echo "firmware faults run failed"; exit 1; }
 echo "$out_faults" | grep '^faults'
 echo "$out_faults" | grep -q '^faults OK$' || { echo "firmware: the faulty stream did not pass"; exit 1; }
 
 step "firmware with AX = YB calibration (feature axyb): the global search in f32 on the Cortex-M4F"
-(cd examples/firmware && cargo clippy --release --features axyb -- -D warnings)
-out_axyb=$(cd examples/firmware && timeout 300 cargo run --release --features axyb 2>&1) || { echo "$out_axyb"; echo "firmware axyb run failed"; exit 1; }
+(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && cargo clippy --release --features axyb -- -D warnings)
+out_axyb=$(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && timeout 300 cargo run --release --features axyb 2>&1) || { echo "$out_axyb"; echo "firmware axyb run failed"; exit 1; }
 echo "$out_axyb" | grep '^axyb'
 echo "$out_axyb" | grep -q '^axyb OK$' || { echo "firmware AX = YB calibration did not report OK"; exit 1; }
 
 step "firmware with the MSCKF estimator (feature msckf): f32, 8 clones, on the Cortex-M4F, against the host's f64"
-(cd examples/firmware && cargo clippy --release --features msckf -- -D warnings)
-out_msckf=$(cd examples/firmware && timeout 600 cargo run --release --features msckf 2>&1) || { echo "$out_msckf"; echo "firmware msckf run failed"; exit 1; }
+(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && cargo clippy --release --features msckf -- -D warnings)
+out_msckf=$(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && timeout 600 cargo run --release --features msckf 2>&1) || { echo "$out_msckf"; echo "firmware msckf run failed"; exit 1; }
 echo "$out_msckf" | grep '^msckf'
 echo "$out_msckf" | grep -q '^msckf OK$' || { echo "firmware MSCKF did not report OK"; exit 1; }
 # The host's f64 estimator on the same files with the same window (7 kept, 8 clones): the two final estimates must
@@ -88,7 +93,7 @@ PY
 rm -rf "$vio_fw"
 
 step "firmware f32 result against the host f64 filter on the same samples (must agree within 0.1°)"
-host=$(cargo run -q --release --features std --example broad_excerpt -- --from 6 --to 14)
+host=$(cargo run -q --release --features mcap --example broad_excerpt -- --from 6 --to 14)
 echo "$host"
 fw_q=$(echo "$out" | sed -n 's/^world_from_body //p')
 host_q=$(echo "$host" | sed -n 's/^final world_from_body //p')

@@ -35,3 +35,9 @@ pub(crate) fn positive<T: Real>(value: T, field: &'static str) -> Result<(), Con
 pub(crate) fn optional_positive<T: Real>(value: Option<T>, field: &'static str) -> Result<(), ConfigError> {
     value.map_or(Ok(()), |v| positive(v, field))
 }
+
+/// `true`, for `serde(default = …)` on settings that are on unless a file says otherwise.
+#[cfg(feature = "serde")]
+pub(crate) fn yes() -> bool {
+    true
+}

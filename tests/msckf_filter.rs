@@ -31,6 +31,7 @@ fn config(extrinsics: bool, time_offset: bool) -> MsckfConfig<f64> {
         chi2_gate: true,
         triangulation: TriangulationConfig::default(),
         first_estimate_jacobians: true,
+        translation_gauge: true,
     }
 }
 
@@ -48,17 +49,22 @@ fn reading(t_ns: i64) -> ImuSample<f64> {
     ImuSample { t_ns, gyr_body_rps: Vector3::new(0.3, -0.2, 0.5), acc_body_mps2: Vector3::new(0.5, 0.2, 9.9) }
 }
 
-/// A filter at a random pose and velocity (seeded), zero biases.
-fn filter(extrinsics: bool, time_offset: bool, seed: u64) -> Filter {
+/// A random pose and velocity (seeded), zero biases.
+fn random_state(seed: u64) -> ImuState<f64> {
     let mut r = rng(seed);
-    let state = ImuState {
+    ImuState {
         t_ns: 0,
         world_from_body: random_rotation(&mut r),
         pos_world_m: normal3(&mut r),
         vel_world_mps: normal3(&mut r),
         gyro_bias_rps: Vector3::zeros(),
         accel_bias_mps2: Vector3::zeros(),
-    };
+    }
+}
+
+/// A filter at a random pose and velocity (seeded), zero biases.
+fn filter(extrinsics: bool, time_offset: bool, seed: u64) -> Filter {
+    let state = random_state(seed);
     new_filter(extrinsics, time_offset, state, reading(0))
 }
 
@@ -93,7 +99,7 @@ fn v1_01_first_seconds(seconds: f64) -> Vec<TimedPose> {
 
 fn dense(f: &Filter) -> DMatrix<f64> {
     let c = f.covariance();
-    DMatrix::from_fn(c.nrows(), c.ncols(), |i, j| c[(i, j)])
+    DMatrix::from_fn(f.dim(), f.dim(), |i, j| c[(i, j)])
 }
 
 #[test]
@@ -522,4 +528,111 @@ fn correction(before: &Filter, after: &Filter) -> DVector<f64> {
     }
     d[l.time_offset.expect("time offset")] = after.time_offset_s() - before.time_offset_s();
     d
+}
+
+/// Two filters started 2 m uncertain in position (above the gauge's trigger), one keeping the global translation
+/// in its working covariance, with `clones` clones taken 50 ms apart.
+fn gauge_pair(clones: u64) -> (Filter, Filter) {
+    let state = random_state(91);
+    let cam = PinholeRadTan { fx: 450.0, fy: 450.0, cx: 370.0, cy: 240.0, distortion: [0.0; 4] };
+    let std = InitialStd { orientation_rad: 0.02, position_m: 2.0, ..InitialStd::openvins_sim() };
+    let make = |gauge: bool| {
+        let config = MsckfConfig { translation_gauge: gauge, ..config(true, true) };
+        let mut f = Filter::new(config, cam, Isometry3::identity(), 0.0, state, &std).unwrap();
+        f.propagate(&reading(0)).unwrap();
+        for c in 0..clones {
+            for k in 0..10 {
+                step(&mut f, (c as i64 * 10 + k + 1) * 5_000_000);
+            }
+            f.augment(c).unwrap();
+        }
+        f
+    };
+    (make(true), make(false))
+}
+
+/// Random rows that do not see the global translation: `H·N = 0` (each axis's entries over the position blocks
+/// sum to zero), as every visual row after the null-space projection.
+fn rows_blind_to_translation(f: &Filter, rows: usize, seed: u64) -> DMatrix<f64> {
+    let dim = f.dim();
+    let mut r = rng(seed);
+    let mut h = DMatrix::from_fn(rows, dim, |_, _| normal(&mut r));
+    let blocks: Vec<usize> =
+        std::iter::once(layout::POS.start).chain((0..f.clone_count()).map(|i| f.layout().clone_pos(i).start)).collect();
+    for i in 0..rows {
+        for axis in 0..3 {
+            let mean = blocks.iter().map(|b| h[(i, b + axis)]).sum::<f64>() / blocks.len() as f64;
+            for b in &blocks {
+                h[(i, b + axis)] -= mean;
+            }
+        }
+    }
+    h
+}
+
+fn flat_rows(h: &DMatrix<f64>) -> Vec<f64> {
+    (0..h.nrows()).flat_map(|i| (0..h.ncols()).map(move |j| h[(i, j)])).collect()
+}
+
+#[test]
+fn the_translation_gauge_changes_the_working_covariance_only() {
+    // Module `gauge`: P = P_r + N·Σ_t·Nᵀ. With and without it the reported covariance and the estimates agree
+    // through propagation, clones, updates that cannot see the translation, marginalisation and a position fix
+    // (which puts Σ_t back), while P_r's position variance drops to the kept 0.01 m² plus the relative part.
+    let (mut with, mut without) = gauge_pair(4);
+    let agree = |a: &Filter, b: &Filter, what: &str| {
+        let (pa, pb) = (dense(a), dense(b));
+        assert!((&pa - &pb).amax() < 1e-9 * pb.amax(), "{what}: covariance differs by {:e}", (&pa - &pb).amax());
+        let (sa, sb) = (a.imu_state(), b.imu_state());
+        assert!((sa.pos_world_m - sb.pos_world_m).norm() < 1e-9, "{what}: position");
+        assert!(sa.world_from_body.angle_to(&sb.world_from_body) < 1e-9, "{what}: orientation");
+        for (ca, cb) in a.clones().zip(b.clones()) {
+            assert!((ca.world_from_body.translation.vector - cb.world_from_body.translation.vector).norm() < 1e-9);
+        }
+    };
+    agree(&with, &without, "after the clones");
+    let sigma = with.state().translation_gauge;
+    assert!(sigma.symmetric_eigenvalues().min() > 1.0, "moved out {sigma}");
+    assert_eq!(without.state().translation_gauge, liefuse::nalgebra::Matrix3::zeros());
+    let working = with.working_covariance();
+    for i in layout::POS {
+        assert!(working[(i, i)] < 0.02 && working[(i, i)] > 0.0, "P_r position variance {}", working[(i, i)]);
+    }
+    // P_r stays positive definite.
+    let dim = with.dim();
+    let p_r = DMatrix::from_fn(dim, dim, |i, j| working[(i, j)]);
+    assert!(p_r.symmetric_eigenvalues().min() > -1e-15 * p_r.amax());
+    // Updates blind to the translation: each filter keeps its form, and they agree.
+    let h = rows_blind_to_translation(&with, 30, 92);
+    let mut r = rng(93);
+    let res: Vec<f64> = (0..30).map(|_| 0.1 * normal(&mut r)).collect();
+    for f in [&mut with, &mut without] {
+        f.begin_update();
+        f.add_rows(&flat_rows(&h), &res);
+        f.finish_update().unwrap();
+    }
+    agree(&with, &without, "after an update blind to the translation");
+    assert_eq!(with.state().translation_gauge, sigma);
+    for f in [&mut with, &mut without] {
+        f.marginalize_oldest();
+        for k in 0..10 {
+            step(f, 200_000_000 + (k + 1) * 5_000_000);
+        }
+        f.augment(10).unwrap();
+        assert!(f.zero_velocity_update(5.0, None).unwrap());
+    }
+    agree(&with, &without, "after marginalisation, propagation, a clone and a zero-velocity update");
+    // A position fix sees the translation: Σ_t goes back first, and the update is the same.
+    let dim = with.dim();
+    let mut fix = DMatrix::zeros(3, dim);
+    for i in 0..3 {
+        fix[(i, layout::POS.start + i)] = 1.0;
+    }
+    for f in [&mut with, &mut without] {
+        f.begin_update();
+        f.add_rows(&flat_rows(&fix), &[0.3, -0.2, 0.1]);
+        f.finish_update().unwrap();
+    }
+    assert_eq!(with.state().translation_gauge, liefuse::nalgebra::Matrix3::zeros());
+    agree(&with, &without, "after a position fix");
 }

@@ -6,7 +6,7 @@ use liefuse::msckf::filter::{Input, MsckfError};
 use liefuse::msckf::vio::{FeatureObservation, Frame, Vio, VioConfig, VioError, VioStart};
 use liefuse::nalgebra::{Isometry3, Vector2, Vector3};
 use liefuse::vio::files::Dataset;
-use liefuse::vio::run::{groundtruth_at, run, RunOptions};
+use liefuse::vio::run::{groundtruth_at, run, Precision, RunOptions};
 use liefuse::vio::sim::{simulate, SimConfig};
 use liefuse::vio::spline::read_trajectory;
 
@@ -158,6 +158,18 @@ fn state_through_json() {
         "the covariance is not finite, symmetric and zero outside its used block"
     );
     assert_eq!(
+        refused(&|s| s.filter.translation_gauge[(0, 0)] = -1.0),
+        "the translation gauge is not finite, symmetric and positive semi-definite"
+    );
+    assert_eq!(
+        refused(&|s| s.filter.translation_gauge[(0, 1)] = 1e-3),
+        "the translation gauge is not finite, symmetric and positive semi-definite"
+    );
+    // A state saved before the gauge existed reads with none.
+    let old = json.replace(",\"translation_gauge\":[0.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0]", "");
+    assert!(old.len() < json.len(), "the saved state names its (zero) translation gauge");
+    assert_eq!(serde_json::from_str::<State>(&old).unwrap(), serde_json::from_str::<State>(&json).unwrap());
+    assert_eq!(
         refused(&|s| s.filter.mean.imu.pos_world_m.x = f64::NAN),
         "the mean is not finite or a quaternion is not of unit norm"
     );
@@ -284,6 +296,7 @@ fn f32_follows_f64_on_the_firmware_data() {
                 chi2_gate: m.chi2_gate,
                 triangulation: liefuse::msckf::measurement::TriangulationConfig::default(),
                 first_estimate_jacobians: m.first_estimate_jacobians,
+                translation_gauge: m.translation_gauge,
             },
             camera: liefuse::camera::PinholeRadTan {
                 fx: to(c.camera.fx),
@@ -391,6 +404,7 @@ mod hostile_calls {
         let s = vio.imu_state();
         let q = s.world_from_body.quaternion();
         let p = vio.filter().covariance();
+        let p = p.view((0, 0), (vio.filter().dim(), vio.filter().dim()));
         let symmetric = (0..p.nrows()).all(|i| (0..i).all(|j| p[(i, j)] == p[(j, i)]));
         let finite = s.pos_world_m.iter().chain(s.vel_world_mps.iter()).chain(p.iter()).all(|v| v.is_finite());
         finite && (q.norm() - 1.0).abs() < 1e-9 && symmetric && (0..p.nrows()).all(|i| p[(i, i)] >= 0.0)
@@ -441,4 +455,47 @@ mod hostile_calls {
             }
         }
     }
+}
+
+#[test]
+fn f32_follows_f64_when_the_position_is_uncertain() {
+    // Module `msckf::gauge`: a start 10 m uncertain in position (the global translation, which no camera sees)
+    // puts the clones' relative positions, the variances the updates are made of, seven decades below the
+    // covariance's entries; in f32 (7 digits) the filter then loses them (updates refused as numerically unusable,
+    // tracks rejected, a diverging estimate: 11.8 m / 3.5° here; from a 5 cm start the same happened after 18
+    // minutes of a simulated flight). Moved out of the working covariance, f32 gives f64's figures (3 m and 30 m
+    // starts alike). The same run with the gauge off is the control: it must show the damage, or this test no
+    // longer tests anything.
+    let d = dataset(60.0, 21);
+    let options = |precision: Precision, translation_gauge: bool| RunOptions {
+        precision,
+        translation_gauge,
+        initial_std: liefuse::msckf::filter::InitialStd {
+            position_m: 10.0,
+            ..liefuse::msckf::filter::InitialStd::openvins_sim()
+        },
+        ..RunOptions::default()
+    };
+    let reference = run(&d, &options(Precision::F64, true)).unwrap();
+    let f32_run = run(&d, &options(Precision::F32, true)).unwrap();
+    let control = run(&d, &options(Precision::F32, false)).unwrap();
+    let discarded = |r: &liefuse::vio::run::RunResult| r.reports.iter().filter(|x| x.update_discarded).count();
+    let summary = |r: &liefuse::vio::run::RunResult| {
+        format!(
+            "{:.4} m / {:.3}°, {} updates discarded, {} tracks used",
+            r.position_rmse_m,
+            r.orientation_rmse_deg,
+            discarded(r),
+            r.stats.used
+        )
+    };
+    eprintln!("f64 {}; f32 {}; f32 without the gauge {}", summary(&reference), summary(&f32_run), summary(&control));
+    assert_eq!(discarded(&f32_run), 0);
+    assert!(f32_run.position_rmse_m < 1.1 * reference.position_rmse_m + 0.005, "{}", summary(&f32_run));
+    assert!(f32_run.orientation_rmse_deg < 1.1 * reference.orientation_rmse_deg + 0.01);
+    assert!(
+        discarded(&control) > 0 || control.position_rmse_m > 2.0 * reference.position_rmse_m,
+        "the control without the gauge did not degrade: {}",
+        summary(&control)
+    );
 }

@@ -95,6 +95,9 @@ enum Command {
         /// Linearise at the current estimates instead of the first estimates.
         #[arg(long)]
         no_fej: bool,
+        /// Keep the global translation's variance in the working covariance (f32 loses precision in long runs).
+        #[arg(long)]
+        no_translation_gauge: bool,
         /// One linearisation per update, even when its correction is large (no iterated update).
         #[arg(long)]
         no_iterate: bool,
@@ -422,6 +425,7 @@ fn main() -> ExitCode {
             window,
             no_calibration,
             no_fej,
+            no_translation_gauge,
             no_iterate,
             no_zupt,
             first_update_clones,
@@ -442,6 +446,7 @@ fn main() -> ExitCode {
                 options.estimate_time_offset = false;
             }
             options.first_estimate_jacobians &= !no_fej;
+            options.translation_gauge &= !no_translation_gauge;
             options.iterated_update &= !no_iterate;
             options.zero_velocity &= !no_zupt;
             options.first_update_clones = first_update_clones.or(options.first_update_clones);

@@ -8,9 +8,15 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     /// Adds linearised measurement rows `r = H·x̃ + n` (`h` row-major, `r.len()` rows of `dim` entries, noise
     /// `σ²I`) to the compressed system of the current update. On a later pass of an iterated update,
     /// `r = z − h(x_i)` at the current estimate and `H` there, as for [`Msckf::add_track`].
+    ///
+    /// Rows that see the global translation (`H·N ≠ 0`, e.g. a position fix) first put its variance back into
+    /// the working covariance ([`Msckf::restore_translation_gauge`]).
     pub fn add_rows(&mut self, h: &[T], r: &[T]) {
         let dim = self.dim();
         let rows = r.len().min(h.len() / dim.max(1));
+        if self.rows_see_translation(&h[..rows * dim], dim) {
+            self.restore_translation_gauge();
+        }
         let mut start = 0;
         while start < rows {
             let p = (rows - start).min(D);

@@ -46,6 +46,12 @@ pub struct MsckfConfig<T> {
     /// when it was cloned, so that the linearised system keeps the four unobservable directions (yaw and
     /// position) and the filter does not become over-confident in them.
     pub first_estimate_jacobians: bool,
+    /// Keep the variance of the unobservable global translation out of the working covariance once it is large
+    /// (module [`gauge`](super::gauge)): the same estimates and reported covariance, and f32 stays usable for
+    /// hours (without it, an f32 filter lost the clones' relative positions after 18 simulated minutes).
+    /// Serialized settings without it read as true.
+    #[cfg_attr(feature = "serde", serde(default = "crate::config::yes"))]
+    pub translation_gauge: bool,
 }
 
 impl<T: Real + Into<f64>> MsckfConfig<T> {
@@ -60,6 +66,7 @@ impl<T: Real + Into<f64>> MsckfConfig<T> {
             chi2_gate: self.chi2_gate,
             triangulation: self.triangulation.cast(),
             first_estimate_jacobians: self.first_estimate_jacobians,
+            translation_gauge: self.translation_gauge,
         }
     }
 }
@@ -378,7 +385,14 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             config,
             layout,
             camera,
-            state: FilterState { mean, n_clones: 0, last_sample: None, fej: FirstEstimate::of(&initial), cov },
+            state: FilterState {
+                mean,
+                n_clones: 0,
+                last_sample: None,
+                fej: FirstEstimate::of(&initial),
+                cov,
+                translation_gauge: nalgebra::Matrix3::zeros(),
+            },
             ws: Workspace {
                 work_a: SMatrix::zeros(),
                 work_b: SMatrix::zeros(),
@@ -449,11 +463,34 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
 
     /// The covariance of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
     pub fn imu_covariance(&self) -> SMatrix<T, IMU_DIM, IMU_DIM> {
-        self.state.cov.fixed_view::<IMU_DIM, IMU_DIM>(0, 0).into_owned()
+        let mut p = self.state.cov.fixed_view::<IMU_DIM, IMU_DIM>(0, 0).into_owned();
+        let mut pos = p.fixed_view_mut::<3, 3>(POS.start, POS.start);
+        pos += self.state.translation_gauge;
+        p
     }
 
-    /// The active covariance (`dim × dim`).
-    pub fn covariance(
+    /// The covariance of the error state: its leading `dim × dim` block ([`Msckf::dim`]) is used, the rest is
+    /// zero. It is `P_r + N·Σ_t·Nᵀ`, the working covariance with the global translation's variance put back
+    /// (module `gauge`).
+    pub fn covariance(&self) -> SMatrix<T, D, D> {
+        let mut p = self.state.cov;
+        let g = &self.state.translation_gauge;
+        if *g != nalgebra::Matrix3::zeros() {
+            let blocks = self.state.n_clones + 1;
+            let start = |k: usize| if k == 0 { POS.start } else { self.layout.clone_pos(k - 1).start };
+            for a in 0..blocks {
+                for b in 0..blocks {
+                    let mut v = p.fixed_view_mut::<3, 3>(start(a), start(b));
+                    v += g;
+                }
+            }
+        }
+        p
+    }
+
+    /// The working covariance `P_r` (`dim × dim`) the filter computes with: [`Msckf::covariance`] without the
+    /// variance of the global translation. Equal to it outside the position blocks.
+    pub fn working_covariance(
         &self,
     ) -> nalgebra::MatrixView<'_, T, nalgebra::Dyn, nalgebra::Dyn, nalgebra::U1, nalgebra::Const<D>> {
         let dim = self.dim();
@@ -542,6 +579,8 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             return Err(MsckfError::WindowFull { capacity: N });
         }
         self.abandon_update();
+        // Once a frame, before the new block: the global translation's variance out of `P_r` (module `gauge`).
+        self.extract_translation_gauge();
         let dim = self.dim();
         let new = dim;
         let imu = self.state.mean.imu;

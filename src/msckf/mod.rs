@@ -5,7 +5,8 @@
 //!   which owns its window policy, track table, iterated and zero-velocity updates;
 //! - [`layout`] (the error-state blocks), [`state`] (mean, box-plus/minus, the filter state),
 //!   [`propagation`] (IMU), [`measurement`] (projection Jacobians, triangulation, null space), [`chi2`] (the gate),
-//!   [`filter`] (the engine: augmentation, propagation, marginalisation), `update` and `compression` (its update).
+//!   [`filter`] (the engine: augmentation, propagation, marginalisation), `update` and `compression` (its update),
+//!   [`gauge`] (the unobservable global translation kept out of the working covariance).
 //!
 //! `liefuse::vio::run` (feature `std`) reads a dataset folder and scores a run.
 //!
@@ -17,6 +18,7 @@
 pub mod chi2;
 mod compression;
 pub mod filter;
+pub mod gauge;
 pub mod layout;
 pub mod measurement;
 pub mod propagation;

@@ -2,7 +2,7 @@
 //! box-minus of the error-state layout, and the filter state ([`FilterState`]: mean, covariance, the last IMU
 //! sample and the first estimates) that a caller can read and restore exactly.
 
-use nalgebra::{Isometry3, SMatrix, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, SMatrix, SymmetricEigen, UnitQuaternion, Vector3};
 
 use super::layout::{Layout, ACCEL_BIAS, GYRO_BIAS, IMU, IMU_DIM, POS, THETA, VEL};
 use super::propagation::{correct, FirstEstimate, ImuState};
@@ -137,6 +137,14 @@ impl<T: Real, const N: usize, const D: usize> FilterState<T, N, D> {
         if self.last_sample.is_some_and(|s| !s.is_finite()) {
             return Err("the last IMU sample is not finite");
         }
+        let g = &self.translation_gauge;
+        let gauge_ok = g.iter().all(|v| v.is_finite())
+            && *g == g.transpose()
+            && (0..3).all(|i| g[(i, i)] >= T::zero())
+            && SymmetricEigen::new(*g).eigenvalues.iter().all(|v| *v >= -crate::c::<T>(1e-9) * (g.trace() + T::one()));
+        if !gauge_ok {
+            return Err("the translation gauge is not finite, symmetric and positive semi-definite");
+        }
         let dim = dim_of(self.n_clones);
         if dim > D {
             return Err("the state's dimension exceeds the capacity D");
@@ -172,6 +180,13 @@ pub struct FilterState<T: Real, const N: usize, const D: usize> {
     pub last_sample: Option<ImuSample<T>>,
     /// The propagated IMU values at the current time before any update (first-estimate Jacobians).
     pub fej: FirstEstimate<T>,
-    /// The error-state covariance; its leading `dim × dim` block is used, the rest is zero.
+    /// The working error-state covariance `P_r`; its leading `dim × dim` block is used, the rest is zero. The
+    /// filter's covariance is `P_r + N·Σ_t·Nᵀ` (`Σ_t` the next field; [`Msckf::covariance`] returns it).
+    ///
+    /// [`Msckf::covariance`]: super::filter::Msckf::covariance
     pub cov: SMatrix<T, D, D>,
+    /// `Σ_t`, the variance of the unobservable global translation moved out of `cov` (module `gauge`): added to
+    /// every pair of position blocks (the IMU's and the clones'), m².
+    #[cfg_attr(feature = "serde", serde(default = "nalgebra::Matrix3::zeros"))]
+    pub translation_gauge: Matrix3<T>,
 }

@@ -51,6 +51,8 @@ pub struct RunOptions {
     pub initial_error_seed: Option<u64>,
     /// First-estimate Jacobians ([`MsckfConfig::first_estimate_jacobians`]). Default true.
     pub first_estimate_jacobians: bool,
+    /// [`MsckfConfig::translation_gauge`]. Default true.
+    pub translation_gauge: bool,
     /// Iterated updates ([`VioConfig::iteration`] with the [`IterationConfig`] defaults). Default true.
     pub iterated_update: bool,
     /// Zero-velocity updates at standstills ([`VioConfig::zero_velocity`]). Default true.
@@ -86,6 +88,7 @@ impl Default for RunOptions {
             initial_std: v.initial_std,
             initial_error_seed: None,
             first_estimate_jacobians: v.msckf.first_estimate_jacobians,
+            translation_gauge: v.msckf.translation_gauge,
             iterated_update: true,
             zero_velocity: v.zero_velocity.is_some(),
             first_update_clones: v.first_update_clones,
@@ -109,6 +112,7 @@ impl RunOptions {
                 chi2_gate: true,
                 triangulation: TriangulationConfig::default(),
                 first_estimate_jacobians: self.first_estimate_jacobians,
+                translation_gauge: self.translation_gauge,
             },
             camera: cam.camera,
             initial_std: self.initial_std,
@@ -422,7 +426,8 @@ fn run_here<T: crate::Real + Into<f64>>(dataset: &Dataset, options: &RunOptions)
 fn frame_calibration<T: crate::Real + Into<f64>>(vio: &Vio<T, MAX_CLONES, MAX_DIM, MAX_TRACKS>) -> FrameCalibration {
     let filter = vio.filter();
     let layout = filter.layout();
-    let cov = filter.covariance();
+    // (The calibration blocks are the same in the working covariance.)
+    let cov = filter.working_covariance();
     let sd = |i: usize| -> f64 { Into::<f64>::into(cov[(i, i)]).sqrt() };
     let mut imu_from_cam_std = [f64::NAN; 6];
     for (k, range) in [layout.extrinsic_rotation.clone(), layout.extrinsic_translation.clone()].into_iter().enumerate()

@@ -209,7 +209,8 @@ fn msckf_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
             Err(e) => assert!(vio.state() == before, "a refused call ({e:?}) changed the state"),
             Ok(()) => {
                 let s = vio.imu_state().cast::<f64>();
-                let p = vio.filter().covariance().map(Into::<f64>::into);
+                let dim = vio.filter().dim();
+                let p = vio.filter().covariance().map(Into::<f64>::into).view((0, 0), (dim, dim)).clone_owned();
                 let symmetric = (0..p.nrows()).all(|i| (0..i).all(|j| p[(i, j)] == p[(j, i)]));
                 let finite = s.pos_world_m.iter().chain(s.vel_world_mps.iter()).chain(p.iter()).all(|v| v.is_finite());
                 let q = vio.imu_state().world_from_body.quaternion().coords.map(Into::<f64>::into);

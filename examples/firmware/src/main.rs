@@ -301,6 +301,7 @@ fn msckf_demo() {
             chi2_gate: true,
             triangulation: TriangulationConfig::default(),
             first_estimate_jacobians: true,
+            translation_gauge: true,
         },
         camera,
         initial_std: InitialStd::openvins_sim(),

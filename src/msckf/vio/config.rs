@@ -113,6 +113,7 @@ impl<T: Real> Default for VioConfig<T> {
                 chi2_gate: true,
                 triangulation: TriangulationConfig::default(),
                 first_estimate_jacobians: true,
+                translation_gauge: true,
             },
             camera: PinholeRadTan {
                 fx: c(458.654),

@@ -1,0 +1,163 @@
+//! The unobservable global translation kept out of the covariance the filter computes with.
+//!
+//! A visual-inertial filter cannot observe where it is in the world: moving the IMU position and every clone
+//! position by one vector `δt` changes no measurement (the features are marginalised, `H_x N = 0` for
+//! `N = [0, I, 0, 0, 0, 0, …, 0, I, …]ᵀ`, the identity at each position block; Shelley 2014 Sec. 6.5 and the
+//! observability analysis of Hesch et al. 2014). That variance only grows, and after tens of minutes it is
+//! a million times the variance of the clones' relative positions, which the updates are made of: `P` then holds
+//! the relative information as differences of nearly equal numbers, and in f32 (7 digits) it is lost (the
+//! filter stopped accepting tracks after 18 simulated minutes; BENCHMARKS.md, "Issue 18").
+//!
+//! So the filter writes `P = P_r + N·Σ_t·Nᵀ` and computes with `P_r`: propagation leaves `N` unchanged (`Φ·N = N`:
+//! nothing depends on the position), a new clone copies the IMU position (`J·N` is `N` with the new block),
+//! marginalisation drops a block of `N`, and every update of this filter has `H·N = 0`, so the gain
+//! `P·Hᵀ·S⁻¹ = P_r·Hᵀ·S⁻¹`, and the Joseph form leaves `N·Σ_t·Nᵀ` as it is (`K·H·N = 0`). Rows given from
+//! outside ([`Msckf::add_rows`]) that do see the translation first put `Σ_t` back. The reported covariances
+//! ([`Msckf::covariance`], [`Msckf::imu_covariance`]) are always the whole `P`.
+//!
+//! What may be moved out is bounded by the information along `N`: `P − N·Σ·Nᵀ ⪰ 0` iff
+//! `Σ ⪯ Σ_max = (Nᵀ·P⁻¹·N)⁻¹` (Schur complement). [`Msckf::extract_translation_gauge`] moves `Σ_max` with its
+//! eigenvalues lowered by [`TRANSLATION_GAUGE_KEPT_M2`] (which stays in `P_r`, so that it remains positive
+//! definite), once the IMU position variance exceeds [`TRANSLATION_GAUGE_TRIGGER_M2`].
+
+use nalgebra::{Matrix3, SymmetricEigen};
+
+use super::filter::Msckf;
+use super::layout::POS;
+use crate::linalg::cholesky_in_place;
+use crate::{c, Real};
+
+/// The variance of the global translation kept in `P_r` per direction, m² (a 10 cm standard deviation: far
+/// above the relative variances of a window, far below where f32 loses them).
+pub const TRANSLATION_GAUGE_KEPT_M2: f64 = 1e-2;
+
+/// The IMU position variance (largest diagonal entry, m²) above which the translation is moved out (a 30 cm
+/// standard deviation); below it nothing is done, so short runs compute exactly as without.
+pub const TRANSLATION_GAUGE_TRIGGER_M2: f64 = 0.09;
+
+impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
+    /// The start of position block `k`: the IMU's for `k = 0`, clone `k − 1`'s after it (`n_clones + 1` blocks).
+    fn position_block(&self, k: usize) -> usize {
+        if k == 0 {
+            POS.start
+        } else {
+            self.layout.clone_pos(k - 1).start
+        }
+    }
+
+    /// Which axis of the translation entry `i` of the error state moves with (`N`'s row `i`), if any.
+    fn translation_axis(&self, i: usize) -> Option<usize> {
+        (0..=self.state.n_clones).map(|k| self.position_block(k)).find(|&b| (b..b + 3).contains(&i)).map(|b| i - b)
+    }
+
+    /// Moves the variance of the global translation out of the working covariance, when the IMU position
+    /// variance exceeds [`TRANSLATION_GAUGE_TRIGGER_M2`] (module documentation). Returns whether it did; on a
+    /// covariance that is not numerically positive definite nothing changes.
+    pub fn extract_translation_gauge(&mut self) -> bool {
+        let trigger: T = c(TRANSLATION_GAUGE_TRIGGER_M2);
+        if !self.config.translation_gauge || !POS.clone().any(|i| self.state.cov[(i, i)] > trigger) {
+            return false;
+        }
+        self.move_translation_out()
+    }
+
+    /// The work of [`Msckf::extract_translation_gauge`], out of line: its frame (a Cholesky factor's
+    /// bookkeeping, an eigen-decomposition) is only on the stack every few minutes, not in every augmentation's.
+    #[inline(never)]
+    fn move_translation_out(&mut self) -> bool {
+        let dim = self.dim();
+        let axes: [Option<usize>; D] = core::array::from_fn(|i| self.translation_axis(i));
+        // L = chol(P_r + δ·diag(P_r)) in work_b; Y = L⁻¹·N (dim × 3, in work_a's first three columns); M = YᵀY.
+        // The relative δ (10³ and 10⁵ roundings, the second if the first fails) lets a covariance whose rounding
+        // left eigenvalues just below zero (f32) be factored. It raises Σ_max by up to δ times the largest
+        // position variance, which is added to what P_r keeps.
+        let l = &mut self.ws.work_b;
+        let mut delta = T::zero();
+        let factored = [c::<T>(1e3), c::<T>(1e5)].into_iter().any(|k| {
+            delta = k * T::default_epsilon();
+            for j in 0..dim {
+                for i in j..dim {
+                    l[(i, j)] = self.state.cov[(i, j)];
+                }
+                l[(j, j)] += delta * self.state.cov[(j, j)];
+            }
+            cholesky_in_place(&mut l.view_mut((0, 0), (dim, dim)))
+        });
+        if !factored {
+            return false;
+        }
+        let y = &mut self.ws.work_a;
+        for col in 0..3 {
+            for i in 0..dim {
+                let rhs = if axes[i] == Some(col) { T::one() } else { T::zero() };
+                let s = (0..i).fold(rhs, |acc, k| acc - l[(i, k)] * y[(k, col)]);
+                y[(i, col)] = s / l[(i, i)];
+            }
+        }
+        let mut info = Matrix3::<T>::zeros();
+        for a in 0..3 {
+            for b in 0..3 {
+                info[(a, b)] = (0..dim).fold(T::zero(), |acc, i| acc + y[(i, a)] * y[(i, b)]);
+            }
+        }
+        let Some(sigma_max) = info.try_inverse() else {
+            return false;
+        };
+        let sigma_max = (sigma_max + sigma_max.transpose()) * c::<T>(0.5);
+        let eig = SymmetricEigen::new(sigma_max);
+        let largest = (0..dim).filter(|&i| axes[i].is_some()).fold(T::zero(), |a, i| a.max(self.state.cov[(i, i)]));
+        let kept: T = c::<T>(TRANSLATION_GAUGE_KEPT_M2) + delta * largest;
+        let lowered = eig.eigenvalues.map(|v| if v > kept { v - kept } else { T::zero() });
+        if !lowered.iter().all(|v| v.is_finite()) || lowered.iter().all(|v| *v == T::zero()) {
+            return false;
+        }
+        let moved = eig.eigenvectors * Matrix3::from_diagonal(&lowered) * eig.eigenvectors.transpose();
+        let moved = (moved + moved.transpose()) * c::<T>(0.5);
+        // Every position variance keeps at least half the kept variance (a check on the rounding of all this).
+        let floor = c::<T>(0.5 * TRANSLATION_GAUGE_KEPT_M2);
+        if (0..dim).any(|i| axes[i].is_some_and(|a| self.state.cov[(i, i)] - moved[(a, a)] < floor)) {
+            return false;
+        }
+        self.add_translation_block(&(-moved));
+        self.state.translation_gauge += moved;
+        true
+    }
+
+    /// Puts the global translation's variance back into the working covariance (`P_r ← P_r + N·Σ_t·Nᵀ`,
+    /// `Σ_t ← 0`): before rows that see the translation.
+    pub fn restore_translation_gauge(&mut self) {
+        let sigma = self.state.translation_gauge;
+        if sigma == Matrix3::zeros() {
+            return;
+        }
+        self.add_translation_block(&sigma);
+        self.state.translation_gauge = Matrix3::zeros();
+    }
+
+    /// `P_r ← P_r + N·Σ·Nᵀ`.
+    fn add_translation_block(&mut self, sigma: &Matrix3<T>) {
+        let blocks = self.state.n_clones + 1;
+        for ka in 0..blocks {
+            for kb in 0..blocks {
+                let (a, b) = (self.position_block(ka), self.position_block(kb));
+                for i in 0..3 {
+                    for j in 0..3 {
+                        self.state.cov[(a + i, b + j)] += sigma[(i, j)];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Whether `rows` (row-major, `dim` entries each) see the global translation: `H·N ≠ 0` beyond rounding.
+    pub(super) fn rows_see_translation(&self, h: &[T], dim: usize) -> bool {
+        let tol: T = c(1e-6);
+        h.chunks_exact(dim.max(1)).any(|row| {
+            let scale = row.iter().fold(T::zero(), |a, v| a.max(v.abs()));
+            (0..3).any(|j| {
+                let s = (0..=self.state.n_clones).fold(T::zero(), |acc, k| acc + row[self.position_block(k) + j]);
+                s.abs() > tol * scale
+            })
+        })
+    }
+}
