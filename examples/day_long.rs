@@ -336,6 +336,7 @@ fn msckf(minutes: f64, docs: &Path) {
         let t0 = result.estimates[0].state.t_ns;
         let mut bucket: (Vec<f64>, f64, f64, f64, usize) = (Vec::new(), 0.0, 0.0, 0.0, 0);
         let mut non_finite = 0usize;
+        let mut split = ([0.0f64; 6], 0usize);
         for (k, (e, ms)) in result.estimates.iter().zip(&result.update_ms).enumerate() {
             let s = &e.state;
             if !s.world_from_body.translation.vector.iter().chain(e.position_std_m.iter()).all(|v| v.is_finite()) {
@@ -348,6 +349,12 @@ fn msckf(minutes: f64, docs: &Path) {
             let nees = (0..3)
                 .map(|i| (dp[i] / e.position_std_m[i]).powi(2) + (dr[i] / e.orientation_std_rad[i]).powi(2))
                 .sum::<f64>();
+            // Per axis (world x, y, z), position then orientation: where an over-confidence lives.
+            for i in 0..3 {
+                split.0[i] += (dp[i] / e.position_std_m[i]).powi(2);
+                split.0[3 + i] += (dr[i] / e.orientation_std_rad[i]).powi(2);
+            }
+            split.1 += 1;
             bucket.0.push(*ms);
             bucket.1 = dp.norm();
             bucket.2 = dr.norm().to_degrees();
@@ -358,6 +365,15 @@ fn msckf(minutes: f64, docs: &Path) {
                 .estimates
                 .get(k + 1)
                 .is_none_or(|n| ((n.state.t_ns - t0) as f64 * 1e-9 / 60.0) as usize != minute);
+            if last_of_minute && minute % 10 == 9 && std::env::var_os("DAY_LONG_TRACE").is_some() {
+                let n = split.1 as f64;
+                eprintln!(
+                    "{name} minutes {}-{minute}: NEES per axis, position x y z {:.2} {:.2} {:.2}, orientation x y z {:.2} {:.2} {:.2}",
+                    minute - 9,
+                    split.0[0] / n, split.0[1] / n, split.0[2] / n, split.0[3] / n, split.0[4] / n, split.0[5] / n
+                );
+                split = ([0.0; 6], 0);
+            }
             if last_of_minute {
                 bucket.0.sort_by(f64::total_cmp);
                 let median = bucket.0[bucket.0.len() / 2];
