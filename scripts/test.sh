@@ -29,7 +29,8 @@ cargo fmt --all --check
 (cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && cargo fmt --check)
 
 step "clippy (warnings denied): host with std, and the no_std core for thumbv7em-none-eabihf"
-cargo clippy --all-targets --features std,glam,mcap -- -D warnings
+# The whole workspace at once (the Python wrapper too), with the features unified: one check of the dependencies.
+cargo clippy --workspace --all-targets --features liefuse/std,liefuse/glam,liefuse/mcap -- -D warnings
 cargo clippy --no-default-features --target thumbv7em-none-eabihf -- -D warnings
 cargo clippy --no-default-features --features glam,serde --target thumbv7em-none-eabihf -- -D warnings
 
@@ -93,7 +94,8 @@ PY
 rm -rf "$vio_fw"
 
 step "firmware f32 result against the host f64 filter on the same samples (must agree within 0.1°)"
-host=$(cargo run -q --release --features mcap --example broad_excerpt -- --from 6 --to 14)
+# (The test profile, optimised, with the features of the tests above: the example they built is reused.)
+host=$(cargo run -q --profile test --features std,glam,mcap --example broad_excerpt -- --from 6 --to 14)
 echo "$host"
 fw_q=$(echo "$out" | sed -n 's/^world_from_body //p')
 host_q=$(echo "$host" | sed -n 's/^final world_from_body //p')
@@ -109,7 +111,6 @@ sys.exit(0 if angle < 0.1 else 1)
 PY
 
 step "Python wheel: built by maturin for the stable ABI (abi3), installed into a fresh virtual environment, pytest there"
-cargo clippy -p liefuse-python -- -D warnings
 export PIP_ROOT_USER_ACTION=ignore PIP_DISABLE_PIP_VERSION_CHECK=1
 wheel_dir=$(mktemp -d)
 python3 -m pip wheel --quiet --no-deps -w "$wheel_dir" ./python
