@@ -3,10 +3,11 @@
 //! A visual-inertial filter cannot observe where it is in the world: moving the IMU position and every clone
 //! position by one vector `δt` changes no measurement (the features are marginalised, `H_x N = 0` for
 //! `N = [0, I, 0, 0, 0, 0, …, 0, I, …]ᵀ`, the identity at each position block; Shelley 2014 Sec. 6.5 and the
-//! observability analysis of Hesch et al. 2014). That variance only grows, and after tens of minutes it is
-//! a million times the variance of the clones' relative positions, which the updates are made of: `P` then holds
-//! the relative information as differences of nearly equal numbers, and in f32 (7 digits) it is lost (the
-//! filter stopped accepting tracks after 18 simulated minutes; BENCHMARKS.md, "Issue 18").
+//! observability analysis of Hesch et al. 2014). That variance only grows (0.5 m² after 18 simulated minutes
+//! of a flight that starts 5 cm uncertain), while the updates are made of the clones' relative positions
+//! (10⁻⁵–10⁻³ m²): `P` then holds them as differences of nearly equal entries, and in f32 (7 digits) their rounding
+//! accumulated as negative eigenvalues until the updates were refused (after 18 minutes there, at once from a 10 m
+//! start; BENCHMARKS.md, "Issue 18").
 //!
 //! So the filter writes `P = P_r + N·Σ_t·Nᵀ` and computes with `P_r`: propagation leaves `N` unchanged (`Φ·N = N`:
 //! nothing depends on the position), a new clone copies the IMU position (`J·N` is `N` with the new block),
@@ -18,7 +19,9 @@
 //! What may be moved out is bounded by the information along `N`: `P − N·Σ·Nᵀ ⪰ 0` iff
 //! `Σ ⪯ Σ_max = (Nᵀ·P⁻¹·N)⁻¹` (Schur complement). [`Msckf::extract_translation_gauge`] moves `Σ_max` with its
 //! eigenvalues lowered by [`TRANSLATION_GAUGE_KEPT_M2`] (which stays in `P_r`, so that it remains positive
-//! definite), once the IMU position variance exceeds [`TRANSLATION_GAUGE_TRIGGER_M2`].
+//! definite) and by the bound of the regularisation its Cholesky factorisation needs in f32, once the IMU
+//! position variance exceeds [`TRANSLATION_GAUGE_TRIGGER_M2`]; a move that would leave a position variance below
+//! half the kept one is not made.
 
 use nalgebra::{Matrix3, SymmetricEigen};
 
