@@ -474,17 +474,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     /// (module `gauge`).
     pub fn covariance(&self) -> SMatrix<T, D, D> {
         let mut p = self.state.cov;
-        let g = &self.state.translation_gauge;
-        if *g != nalgebra::Matrix3::zeros() {
-            let blocks = self.state.n_clones + 1;
-            let start = |k: usize| if k == 0 { POS.start } else { self.layout.clone_pos(k - 1).start };
-            for a in 0..blocks {
-                for b in 0..blocks {
-                    let mut v = p.fixed_view_mut::<3, 3>(start(a), start(b));
-                    v += g;
-                }
-            }
-        }
+        super::gauge::add_translation_block(&self.layout, self.state.n_clones, &mut p, &self.state.translation_gauge);
         p
     }
 

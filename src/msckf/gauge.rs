@@ -23,10 +23,10 @@
 //! position variance exceeds [`TRANSLATION_GAUGE_TRIGGER_M2`]; a move that would leave a position variance below
 //! half the kept one is not made.
 
-use nalgebra::{Matrix3, SymmetricEigen};
+use nalgebra::{Matrix3, SMatrix, SymmetricEigen};
 
 use super::filter::Msckf;
-use super::layout::POS;
+use super::layout::{Layout, POS};
 use crate::linalg::cholesky_in_place;
 use crate::{c, Real};
 
@@ -38,14 +38,33 @@ pub const TRANSLATION_GAUGE_KEPT_M2: f64 = 1e-2;
 /// standard deviation); below it nothing is done, so short runs compute exactly as without.
 pub const TRANSLATION_GAUGE_TRIGGER_M2: f64 = 0.09;
 
-impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
-    /// The start of position block `k`: the IMU's for `k = 0`, clone `k − 1`'s after it (`n_clones + 1` blocks).
-    fn position_block(&self, k: usize) -> usize {
-        if k == 0 {
-            POS.start
-        } else {
-            self.layout.clone_pos(k - 1).start
+/// The start of position block `k`: the IMU's for `k = 0`, clone `k − 1`'s after it (`n_clones + 1` blocks).
+fn position_block(layout: &Layout, k: usize) -> usize {
+    if k == 0 {
+        POS.start
+    } else {
+        layout.clone_pos(k - 1).start
+    }
+}
+
+/// `P ← P + N·Σ·Nᵀ` for a state with `n_clones` clones: `Σ` added to every pair of position blocks.
+pub(super) fn add_translation_block<T: Real, const D: usize>(
+    layout: &Layout,
+    n_clones: usize,
+    p: &mut SMatrix<T, D, D>,
+    sigma: &Matrix3<T>,
+) {
+    for ka in 0..=n_clones {
+        for kb in 0..=n_clones {
+            let mut block = p.fixed_view_mut::<3, 3>(position_block(layout, ka), position_block(layout, kb));
+            block += sigma;
         }
+    }
+}
+
+impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
+    fn position_block(&self, k: usize) -> usize {
+        position_block(&self.layout, k)
     }
 
     /// Which axis of the translation entry `i` of the error state moves with (`N`'s row `i`), if any.
@@ -121,7 +140,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         if (0..dim).any(|i| axes[i].is_some_and(|a| self.state.cov[(i, i)] - moved[(a, a)] < floor)) {
             return false;
         }
-        self.add_translation_block(&(-moved));
+        add_translation_block(&self.layout, self.state.n_clones, &mut self.state.cov, &(-moved));
         self.state.translation_gauge += moved;
         true
     }
@@ -133,23 +152,8 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         if sigma == Matrix3::zeros() {
             return;
         }
-        self.add_translation_block(&sigma);
+        add_translation_block(&self.layout, self.state.n_clones, &mut self.state.cov, &sigma);
         self.state.translation_gauge = Matrix3::zeros();
-    }
-
-    /// `P_r ← P_r + N·Σ·Nᵀ`.
-    fn add_translation_block(&mut self, sigma: &Matrix3<T>) {
-        let blocks = self.state.n_clones + 1;
-        for ka in 0..blocks {
-            for kb in 0..blocks {
-                let (a, b) = (self.position_block(ka), self.position_block(kb));
-                for i in 0..3 {
-                    for j in 0..3 {
-                        self.state.cov[(a + i, b + j)] += sigma[(i, j)];
-                    }
-                }
-            }
-        }
     }
 
     /// Whether `rows` (row-major, `dim` entries each) see the global translation: `H·N ≠ 0` beyond rounding.
