@@ -315,6 +315,7 @@ fn f32_follows_f64_on_the_firmware_data() {
             max_acc_mps2: to(c.max_acc_mps2),
             max_imu_interval_s: to(c.max_imu_interval_s),
             max_tracks_per_update: c.max_tracks_per_update,
+            max_landmarks: c.max_landmarks,
         }
     };
     let s = start.imu;

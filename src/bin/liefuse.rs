@@ -111,6 +111,10 @@ enum Command {
         /// Tracks used in one update at most (the rest wait for the next image); bounds the slowest frames.
         #[arg(long)]
         max_tracks_per_update: Option<usize>,
+        /// Keep up to this many features in the state as landmarks (hybrid MSCKF-SLAM; default 0, the pure
+        /// MSCKF; at most 64).
+        #[arg(long)]
+        landmarks: Option<usize>,
         /// Run the estimator in f32, as on a microcontroller (same capacities).
         #[arg(long)]
         f32: bool,
@@ -430,6 +434,7 @@ fn main() -> ExitCode {
             no_zupt,
             first_update_clones,
             max_tracks_per_update,
+            landmarks,
             f32,
             config,
         } => {
@@ -451,6 +456,7 @@ fn main() -> ExitCode {
             options.zero_velocity &= !no_zupt;
             options.first_update_clones = first_update_clones.or(options.first_update_clones);
             options.max_tracks_per_update = max_tracks_per_update.or(options.max_tracks_per_update);
+            options.landmarks = landmarks.unwrap_or(options.landmarks);
             if f32 {
                 options.precision = liefuse::vio::run::Precision::F32;
             }

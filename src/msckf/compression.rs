@@ -4,7 +4,7 @@
 use super::filter::Msckf;
 use crate::Real;
 
-impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
+impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> {
     /// Adds linearised measurement rows `r = H·x̃ + n` (`h` row-major, `r.len()` rows of `dim` entries, noise
     /// `σ²I`) to the compressed system of the current update. On a later pass of an iterated update,
     /// `r = z − h(x_i)` at the current estimate and `H` there, as for [`Msckf::add_track`].

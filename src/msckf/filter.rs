@@ -14,6 +14,7 @@ use core::fmt;
 
 use nalgebra::{Isometry3, SMatrix, Translation3, Vector2, Vector3};
 
+use super::landmark::{insert_block, remove_block};
 use super::layout::{Capacity, Layout, ACCEL_BIAS, GYRO_BIAS, IMU_DIM, POS, THETA, VEL};
 use super::measurement::TriangulationConfig;
 use super::propagation::{process_noise, propagate_mean, transition, FirstEstimate, ImuState};
@@ -315,7 +316,7 @@ impl UpdateStats {
 
 /// The scratch of the filter: nothing in it outlives a call, except the iterated update's prior and pass.
 #[derive(Clone)]
-pub(super) struct Workspace<T: Real, const N: usize, const D: usize> {
+pub(super) struct Workspace<T: Real, const N: usize, const D: usize, const L: usize> {
     pub(super) work_a: SMatrix<T, D, D>,
     pub(super) work_b: SMatrix<T, D, D>,
     pub(super) work_c: SMatrix<T, D, D>,
@@ -329,23 +330,24 @@ pub(super) struct Workspace<T: Real, const N: usize, const D: usize> {
     pub(super) comp_r: SMatrix<T, D, 1>,
     // Iterated update: the prior mean, the current iterate's offset from it (`x_i ⊖ x̂`), the previous
     // correction and the pass.
-    pub(super) prior: Option<Estimate<T, N>>,
+    pub(super) prior: Option<Estimate<T, N, L>>,
     pub(super) offset: SMatrix<T, D, 1>,
     pub(super) last_dx: SMatrix<T, D, 1>,
     pub(super) iteration: usize,
 }
 
-/// The MSCKF with at most `N` clones and an error state of at most `D ≥ 22 + 6N` entries.
+/// The MSCKF with at most `N` clones, `L` landmarks (features kept in the state, module
+/// [`landmark`](super::landmark); none by default) and an error state of at most `D ≥ 22 + 6N + 3L` entries.
 #[derive(Clone)]
-pub struct Msckf<T: Real, const N: usize, const D: usize> {
+pub struct Msckf<T: Real, const N: usize, const D: usize, const L: usize = 0> {
     pub(super) config: MsckfConfig<T>,
     pub(super) layout: Layout,
     pub(super) camera: PinholeRadTan<T>,
-    pub(super) state: FilterState<T, N, D>,
-    pub(super) ws: Workspace<T, N, D>,
+    pub(super) state: FilterState<T, N, D, L>,
+    pub(super) ws: Workspace<T, N, D, L>,
 }
 
-impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
+impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> {
     /// A filter at `initial` (time `initial.t_ns`) with the diagonal covariance of `std`. The first IMU sample
     /// given to [`Msckf::propagate`] should be at `initial.t_ns`; a later one is held back to it.
     pub fn new(
@@ -356,7 +358,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         initial: ImuState<T>,
         std: &InitialStd<T>,
     ) -> Result<Self, ConfigError> {
-        let () = Capacity::<N, D>::OK;
+        let () = Capacity::<N, D, L>::OK;
         config.validate()?;
         std.validate()?;
         let layout = Layout::new(config.estimate_extrinsics, config.estimate_time_offset);
@@ -380,7 +382,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         if let Some(i) = layout.time_offset {
             set(i..i + 1, std.time_offset_s);
         }
-        let mean = Estimate { imu: initial, imu_from_cam, time_offset_s, clones: [None; N] };
+        let mean = Estimate { imu: initial, imu_from_cam, time_offset_s, clones: [None; N], landmarks: [None; L] };
         Ok(Msckf {
             config,
             layout,
@@ -388,6 +390,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             state: FilterState {
                 mean,
                 n_clones: 0,
+                n_landmarks: 0,
                 last_sample: None,
                 fej: FirstEstimate::of(&initial),
                 cov,
@@ -425,14 +428,14 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     }
 
     /// The state (an update in progress is not part of it: read it between calls).
-    pub fn state(&self) -> &FilterState<T, N, D> {
+    pub fn state(&self) -> &FilterState<T, N, D, L> {
         &self.state
     }
 
     /// Restores a state read with [`Msckf::state`]; the filter then continues exactly as the one it was read
     /// from. An update in progress is dropped. A state that could not have come from this filter (see
     /// [`FilterState::check`]) is refused with what is wrong, and nothing changes.
-    pub fn set_state(&mut self, state: &FilterState<T, N, D>) -> Result<(), &'static str> {
+    pub fn set_state(&mut self, state: &FilterState<T, N, D, L>) -> Result<(), &'static str> {
         let layout = &self.layout;
         state.check(|n| layout.dim(n))?;
         self.ws.prior = None;
@@ -443,7 +446,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
 
     /// The active error-state dimension.
     pub fn dim(&self) -> usize {
-        self.layout.dim(self.state.n_clones)
+        self.layout.dim_with(self.state.n_clones, self.state.n_landmarks)
     }
 
     /// The IMU state.
@@ -474,7 +477,8 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     /// (module `gauge`).
     pub fn covariance(&self) -> SMatrix<T, D, D> {
         let mut p = self.state.cov;
-        super::gauge::add_translation_block(&self.layout, self.state.n_clones, &mut p, &self.state.translation_gauge);
+        let (n, l) = (self.state.n_clones, self.state.n_landmarks);
+        super::gauge::add_translation_block(&self.layout, n, l, &mut p, &self.state.translation_gauge);
         p
     }
 
@@ -563,7 +567,8 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         Ok(())
     }
 
-    /// Clones the current IMU pose (Eqs. (6.45)–(6.46)), with the time-offset column when `t_d` is estimated.
+    /// Clones the current IMU pose (Eqs. (6.45)–(6.46)), with the time-offset column when `t_d` is estimated. The
+    /// new block goes after the last clone, before the landmarks.
     pub fn augment(&mut self, id: u64) -> Result<(), MsckfError> {
         if self.state.n_clones == N {
             return Err(MsckfError::WindowFull { capacity: N });
@@ -571,8 +576,12 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         self.abandon_update();
         // Once a frame, before the new block: the global translation's variance out of `P_r` (module `gauge`).
         self.extract_translation_gauge();
+        let new = self.layout.dim(self.state.n_clones);
         let dim = self.dim();
-        let new = dim;
+        insert_block(&mut self.state.cov, dim, new, 6);
+        // (The new block's rows and columns are zero: J·P over all of them is the new rows, overwritten below
+        // in the new block by J·P·Jᵀ.)
+        let dim = dim + 6;
         let imu = self.state.mean.imu;
         // J: clone θ = θ, clone p = p, both + (ω_w, v)·δt_d.
         let gyr = self.state.last_sample.map_or(imu.gyro_bias_rps, |s| s.gyr_body_rps);
@@ -597,6 +606,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 cov[(j, new + k)] = work[(k, j)];
             }
         }
+        // (The IMU's columns 0..6 and the time offset's are before `new`: unmoved.)
         // J·P·Jᵀ (6 × 6) = (J·P)·Jᵀ.
         for a in 0..6 {
             for b in 0..6 {
@@ -634,25 +644,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         }
         self.abandon_update();
         let dim = self.dim();
-        let start = self.layout.clones_start;
-        let cov = &mut self.state.cov;
-        // Shift rows and columns start+6.. up by 6.
-        for i in 0..dim {
-            for j in start..dim - 6 {
-                cov[(i, j)] = cov[(i, j + 6)];
-            }
-        }
-        for i in start..dim - 6 {
-            for j in 0..dim - 6 {
-                cov[(i, j)] = cov[(i + 6, j)];
-            }
-        }
-        for i in 0..dim {
-            for j in dim - 6..dim {
-                cov[(i, j)] = T::zero();
-                cov[(j, i)] = T::zero();
-            }
-        }
+        remove_block(&mut self.state.cov, dim, self.layout.clones_start, 6);
         let clones = &mut self.state.mean.clones;
         clones.copy_within(1..n, 0);
         clones[n - 1] = None;

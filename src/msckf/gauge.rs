@@ -3,7 +3,8 @@
 //! A visual-inertial filter cannot observe where it is in the world: moving the IMU position and every clone
 //! position by one vector `δt` changes no measurement (the features are marginalised, `H_x N = 0` for
 //! `N = [0, I, 0, 0, 0, 0, …, 0, I, …]ᵀ`, the identity at each position block; Shelley 2014 Sec. 6.5 and the
-//! observability analysis of Hesch et al. 2014). That variance only grows (0.5 m² after 18 simulated minutes
+//! observability analysis of Hesch et al. 2014). Landmarks kept in the state are positions too: `N` has the
+//! identity at their blocks, and a landmark's pixel has `H·N = ∂h/∂p_clone + ∂h/∂p_f = 0`. That variance only grows (0.5 m² after 18 simulated minutes
 //! of a flight that starts 5 cm uncertain), while the updates are made of the clones' relative positions
 //! (10⁻⁵–10⁻³ m²): `P` then holds them as differences of nearly equal entries, and in f32 (7 digits) their rounding
 //! accumulated as negative eigenvalues until the updates were refused (after 18 minutes there, at once from a 10 m
@@ -38,38 +39,50 @@ pub const TRANSLATION_GAUGE_KEPT_M2: f64 = 1e-2;
 /// standard deviation); below it nothing is done, so short runs compute exactly as without.
 pub const TRANSLATION_GAUGE_TRIGGER_M2: f64 = 0.09;
 
-/// The start of position block `k`: the IMU's for `k = 0`, clone `k − 1`'s after it (`n_clones + 1` blocks).
-fn position_block(layout: &Layout, k: usize) -> usize {
+/// The start of position block `k`: the IMU's for `k = 0`, clone `k − 1`'s after it, then the landmarks'
+/// (`n_clones + n_landmarks + 1` blocks).
+fn position_block(layout: &Layout, n_clones: usize, k: usize) -> usize {
     if k == 0 {
         POS.start
-    } else {
+    } else if k <= n_clones {
         layout.clone_pos(k - 1).start
+    } else {
+        layout.landmark_range(n_clones, k - 1 - n_clones).start
     }
 }
 
-/// `P ← P + N·Σ·Nᵀ` for a state with `n_clones` clones: `Σ` added to every pair of position blocks.
+/// `P ← P + N·Σ·Nᵀ` for a state with `n_clones` clones and `n_landmarks` landmarks: `Σ` added to every pair of
+/// position blocks.
 pub(super) fn add_translation_block<T: Real, const D: usize>(
     layout: &Layout,
     n_clones: usize,
+    n_landmarks: usize,
     p: &mut SMatrix<T, D, D>,
     sigma: &Matrix3<T>,
 ) {
-    for ka in 0..=n_clones {
-        for kb in 0..=n_clones {
-            let mut block = p.fixed_view_mut::<3, 3>(position_block(layout, ka), position_block(layout, kb));
+    let blocks = n_clones + n_landmarks;
+    for ka in 0..=blocks {
+        for kb in 0..=blocks {
+            let (a, b) = (position_block(layout, n_clones, ka), position_block(layout, n_clones, kb));
+            let mut block = p.fixed_view_mut::<3, 3>(a, b);
             block += sigma;
         }
     }
 }
 
-impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
+impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> {
     fn position_block(&self, k: usize) -> usize {
-        position_block(&self.layout, k)
+        position_block(&self.layout, self.state.n_clones, k)
+    }
+
+    /// The number of position blocks (the IMU's, the clones', the landmarks').
+    fn position_blocks(&self) -> usize {
+        1 + self.state.n_clones + self.state.n_landmarks
     }
 
     /// Which axis of the translation entry `i` of the error state moves with (`N`'s row `i`), if any.
     fn translation_axis(&self, i: usize) -> Option<usize> {
-        (0..=self.state.n_clones).map(|k| self.position_block(k)).find(|&b| (b..b + 3).contains(&i)).map(|b| i - b)
+        (0..self.position_blocks()).map(|k| self.position_block(k)).find(|&b| (b..b + 3).contains(&i)).map(|b| i - b)
     }
 
     /// Moves the variance of the global translation out of the working covariance, when the IMU position
@@ -140,7 +153,8 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         if (0..dim).any(|i| axes[i].is_some_and(|a| self.state.cov[(i, i)] - moved[(a, a)] < floor)) {
             return false;
         }
-        add_translation_block(&self.layout, self.state.n_clones, &mut self.state.cov, &(-moved));
+        let (n, l) = (self.state.n_clones, self.state.n_landmarks);
+        add_translation_block(&self.layout, n, l, &mut self.state.cov, &(-moved));
         self.state.translation_gauge += moved;
         true
     }
@@ -152,7 +166,8 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         if sigma == Matrix3::zeros() {
             return;
         }
-        add_translation_block(&self.layout, self.state.n_clones, &mut self.state.cov, &sigma);
+        let (n, l) = (self.state.n_clones, self.state.n_landmarks);
+        add_translation_block(&self.layout, n, l, &mut self.state.cov, &sigma);
         self.state.translation_gauge = Matrix3::zeros();
     }
 
@@ -162,7 +177,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         h.chunks_exact(dim.max(1)).any(|row| {
             let scale = row.iter().fold(T::zero(), |a, v| a.max(v.abs()));
             (0..3).any(|j| {
-                let s = (0..=self.state.n_clones).fold(T::zero(), |acc, k| acc + row[self.position_block(k) + j]);
+                let s = (0..self.position_blocks()).fold(T::zero(), |acc, k| acc + row[self.position_block(k) + j]);
                 s.abs() > tol * scale
             })
         })

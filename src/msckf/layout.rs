@@ -1,6 +1,10 @@
-//! The error-state layout of the MSCKF, named once: the IMU blocks, the optional calibration blocks and the clones
-//! (the order of the crate conventions, `[δθ, δp, δv, δb_g, δb_a, calibration…, clones…]`). Every offset in the
-//! filter comes from here; none is typed by hand.
+//! The error-state layout of the MSCKF, named once: the IMU blocks, the optional calibration blocks, the clones and
+//! the landmarks (the order of the crate conventions, `[δθ, δp, δv, δb_g, δb_a, calibration…, clones…,
+//! landmarks…]`). Every offset in the filter comes from here; none is typed by hand.
+//!
+//! The landmarks (features kept in the state, module [`landmark`](super::landmark)) come last: a new clone is
+//! inserted before them (a block move of `3·l` rows and columns per image), while a new landmark is appended, so
+//! that it can join an update's compressed system without moving its columns.
 
 use core::ops::Range;
 
@@ -20,22 +24,24 @@ pub const IMU: Range<usize> = 0..IMU_DIM;
 pub const IMU_DIM: usize = 15;
 /// Entries of one clone, `(δθ_i, δp_i)`.
 pub const CLONE_DIM: usize = 6;
+/// Entries of one landmark, its world position `δp_f`.
+pub const LANDMARK_DIM: usize = 3;
 /// Entries of all calibration blocks together: extrinsic rotation (3), translation (3), time offset (1).
 pub const CALIBRATION_DIM: usize = 7;
 
-/// The error-state dimension that `N` clones need with every block enabled: `22 + 6N`. A filter's capacity `D`
-/// must be at least this (checked at compile time).
-pub const fn max_dim(clones: usize) -> usize {
-    IMU_DIM + CALIBRATION_DIM + CLONE_DIM * clones
+/// The error-state dimension that `N` clones and `L` landmarks need with every block enabled: `22 + 6N + 3L`. A
+/// filter's capacity `D` must be at least this (checked at compile time).
+pub const fn max_dim(clones: usize, landmarks: usize) -> usize {
+    IMU_DIM + CALIBRATION_DIM + CLONE_DIM * clones + LANDMARK_DIM * landmarks
 }
 
-/// Compile-time check of a filter's capacity: evaluating `Capacity::<N, D>::OK` fails the build when
-/// `D < 22 + 6N`.
-pub struct Capacity<const N: usize, const D: usize>;
+/// Compile-time check of a filter's capacity: evaluating `Capacity::<N, D, L>::OK` fails the build when
+/// `D < 22 + 6N + 3L`.
+pub struct Capacity<const N: usize, const D: usize, const L: usize = 0>;
 
-impl<const N: usize, const D: usize> Capacity<N, D> {
+impl<const N: usize, const D: usize, const L: usize> Capacity<N, D, L> {
     /// Evaluated in the constructors.
-    pub const OK: () = assert!(D >= max_dim(N), "MSCKF capacity: D must be at least 22 + 6N");
+    pub const OK: () = assert!(D >= max_dim(N, L), "MSCKF capacity: D must be at least 22 + 6N + 3L");
 }
 
 /// Where each block of the error state lies, for the enabled calibration blocks. A disabled block has no entries,
@@ -96,8 +102,20 @@ impl Layout {
         at..at + 3
     }
 
-    /// The active dimension with `clones` clones.
+    /// The dimension up to the end of `clones` clones: the active dimension without landmarks, and where the
+    /// landmarks start.
     pub const fn dim(&self, clones: usize) -> usize {
         self.clones_start + CLONE_DIM * clones
+    }
+
+    /// The active dimension with `clones` clones and `landmarks` landmarks.
+    pub const fn dim_with(&self, clones: usize, landmarks: usize) -> usize {
+        self.dim(clones) + LANDMARK_DIM * landmarks
+    }
+
+    /// The entries of landmark `j` with `clones` clones in the window.
+    pub const fn landmark_range(&self, clones: usize, j: usize) -> Range<usize> {
+        let at = self.dim(clones) + LANDMARK_DIM * j;
+        at..at + LANDMARK_DIM
     }
 }

@@ -54,6 +54,20 @@ pub fn pixel_jacobians_first_estimate<T: Real>(
     imu_from_cam: &Isometry3<T>,
     p_feature_world: &Vector3<T>,
 ) -> Option<PixelJacobians<T>> {
+    pixel_jacobians_landmark(camera, world_from_body, first_estimate, imu_from_cam, p_feature_world, p_feature_world)
+}
+
+/// [`pixel_jacobians_first_estimate`] for a landmark kept in the state: the geometry of the Jacobians also takes the
+/// landmark at its first estimate `first_feature` (as OpenVINS does for its SLAM features), so that
+/// `∂h/∂p_clone = −∂h/∂p_f` exactly and a pixel stays blind to the global translation.
+pub fn pixel_jacobians_landmark<T: Real>(
+    camera: &PinholeRadTan<T>,
+    world_from_body: &Isometry3<T>,
+    first_estimate: &Isometry3<T>,
+    imu_from_cam: &Isometry3<T>,
+    p_feature_world: &Vector3<T>,
+    first_feature: &Vector3<T>,
+) -> Option<PixelJacobians<T>> {
     let r_wb = world_from_body.rotation.to_rotation_matrix().into_inner();
     let r_bc = imu_from_cam.rotation.to_rotation_matrix().into_inner();
     let x_b = r_wb.transpose() * (p_feature_world - world_from_body.translation.vector);
@@ -62,7 +76,7 @@ pub fn pixel_jacobians_first_estimate<T: Real>(
     let (uv, j_h) = camera.project_with_jacobian(&p_c)?;
     let r_fe = first_estimate.rotation.to_rotation_matrix().into_inner();
     let r_cw = r_bc.transpose() * r_fe.transpose();
-    let d = p_feature_world - first_estimate.translation.vector;
+    let d = first_feature - first_estimate.translation.vector;
     Some(PixelJacobians {
         uv_px: uv,
         d_theta: j_h * r_cw * so3::hat(&d),

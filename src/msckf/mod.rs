@@ -6,7 +6,8 @@
 //! - [`layout`] (the error-state blocks), [`state`] (mean, box-plus/minus, the filter state),
 //!   [`propagation`] (IMU), [`measurement`] (projection Jacobians, triangulation, null space), [`chi2`] (the gate),
 //!   [`filter`] (the engine: augmentation, propagation, marginalisation), `update` and `compression` (its update),
-//!   [`gauge`] (the unobservable global translation kept out of the working covariance).
+//!   [`gauge`] (the unobservable global translation kept out of the working covariance), [`landmark`] (features
+//!   kept in the state: the hybrid MSCKF–SLAM filter).
 //!
 //! `liefuse::vio::run` (feature `std`) reads a dataset folder and scores a run.
 //!
@@ -19,6 +20,7 @@ pub mod chi2;
 mod compression;
 pub mod filter;
 pub mod gauge;
+pub mod landmark;
 pub mod layout;
 pub mod measurement;
 pub mod propagation;

@@ -1,4 +1,5 @@
-//! The MSCKF's state: its mean ([`Estimate`]: IMU state, camera–IMU calibration, clones) with the one box-plus and
+//! The MSCKF's state: its mean ([`Estimate`]: IMU state, camera–IMU calibration, clones, landmarks) with the one
+//! box-plus and
 //! box-minus of the error-state layout, and the filter state ([`FilterState`]: mean, covariance, the last IMU
 //! sample and the first estimates) that a caller can read and restore exactly.
 
@@ -24,6 +25,23 @@ pub struct ClonedPose<T: Real> {
     pub first_estimate: Isometry3<T>,
 }
 
+/// A feature kept in the state (module [`landmark`](super::landmark)): its world position.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Landmark<T: Real> {
+    /// The feature id of its track.
+    pub feature_id: u64,
+    /// The world position (the current estimate), m.
+    pub pos_world_m: Vector3<T>,
+    /// The position when it was initialised (its first estimate, for first-estimate Jacobians), m.
+    pub first_estimate_m: Vector3<T>,
+}
+
+#[cfg(feature = "serde")]
+fn no_landmarks<T: Real, const L: usize>() -> [Option<Landmark<T>>; L] {
+    [None; L]
+}
+
 /// The mean of the MSCKF's state: everything the error state perturbs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -31,7 +49,7 @@ pub struct ClonedPose<T: Real> {
     feature = "serde",
     serde(bound(serialize = "T: serde::Serialize", deserialize = "T: serde::Deserialize<'de>"))
 )]
-pub struct Estimate<T: Real, const N: usize> {
+pub struct Estimate<T: Real, const N: usize, const L: usize = 0> {
     /// The IMU state.
     pub imu: ImuState<T>,
     /// The camera's pose in the IMU frame, `p_imu = imu_from_cam · p_cam`.
@@ -41,6 +59,10 @@ pub struct Estimate<T: Real, const N: usize> {
     /// The clones, oldest first; the first `n` are `Some`.
     #[cfg_attr(feature = "serde", serde(with = "crate::serde_array"))]
     pub clones: [Option<ClonedPose<T>>; N],
+    /// The landmarks, in the order of their blocks; the first `n_landmarks` are `Some`. (Serialized states
+    /// without them read as none.)
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_array", default = "no_landmarks"))]
+    pub landmarks: [Option<Landmark<T>>; L],
 }
 
 fn v3<T: Real>(dx: &[T], at: usize) -> Vector3<T> {
@@ -51,9 +73,10 @@ fn rotate<T: Real>(q: &UnitQuaternion<T>, dtheta: &Vector3<T>) -> UnitQuaternion
     UnitQuaternion::new_normalize((so3::exp(dtheta) * q).into_inner())
 }
 
-impl<T: Real, const N: usize> Estimate<T, N> {
+impl<T: Real, const N: usize, const L: usize> Estimate<T, N, L> {
     /// Box-plus, `x ← x ⊞ δx` (Shelley 2014 Eq. (6.97)): rotations `R ← Exp(δθ)·R` (world-frame error, crate
-    /// conventions), the rest additive; `dx` in the layout's order, for the first `n_clones` clones.
+    /// conventions), the rest additive; `dx` in the layout's order, for the first `n_clones` clones and the
+    /// landmarks present.
     pub fn plus(&mut self, layout: &Layout, n_clones: usize, dx: &[T]) {
         correct(&mut self.imu, &SMatrix::<T, IMU_DIM, 1>::from_column_slice(&dx[IMU]));
         if let Some(r) = &layout.extrinsic_rotation {
@@ -71,6 +94,9 @@ impl<T: Real, const N: usize> Estimate<T, N> {
                     rotate(&cl.world_from_body.rotation, &v3(dx, layout.clone_theta(k).start));
                 cl.world_from_body.translation.vector += v3(dx, layout.clone_pos(k).start);
             }
+        }
+        for (j, lm) in self.landmarks.iter_mut().map_while(Option::as_mut).enumerate() {
+            lm.pos_world_m += v3(dx, layout.landmark_range(n_clones, j).start);
         }
     }
 
@@ -100,15 +126,21 @@ impl<T: Real, const N: usize> Estimate<T, N> {
                 );
             }
         }
+        for (j, (now, then)) in self.landmarks.iter().map_while(Option::as_ref).zip(other.landmarks.iter()).enumerate()
+        {
+            if let Some(then) = then {
+                put(layout.landmark_range(n_clones, j).start, now.pos_world_m - then.pos_world_m);
+            }
+        }
         if let Some(i) = layout.time_offset {
             out[i] = self.time_offset_s - other.time_offset_s;
         }
     }
 }
 
-impl<T: Real, const N: usize, const D: usize> FilterState<T, N, D> {
+impl<T: Real, const N: usize, const D: usize, const L: usize> FilterState<T, N, D, L> {
     /// Checks what the filter relies on, for a state that comes from outside (e.g. deserialized): at most `N`
-    /// clones, the first `n_clones` present and the rest absent, a finite mean with unit quaternions, a finite
+    /// clones, the first `n_clones` present and the rest absent, the same for the `L` landmarks, a finite mean with unit quaternions, a finite
     /// symmetric covariance with a non-negative diagonal in its used block (`dim` entries, given by the layout) and
     /// zeros outside it. Returns what is wrong.
     pub fn check(&self, dim_of: impl Fn(usize) -> usize) -> Result<(), &'static str> {
@@ -119,6 +151,17 @@ impl<T: Real, const N: usize, const D: usize> FilterState<T, N, D> {
         if clones[..self.n_clones].iter().any(Option::is_none) || clones[self.n_clones..].iter().any(Option::is_some) {
             return Err("the clones present do not match n_clones");
         }
+        let landmarks = &self.mean.landmarks;
+        if self.n_landmarks > L
+            || landmarks[..self.n_landmarks].iter().any(Option::is_none)
+            || landmarks[self.n_landmarks..].iter().any(Option::is_some)
+        {
+            return Err("the landmarks present do not match n_landmarks");
+        }
+        let ids = |j: usize| landmarks[j].map_or(0, |l| l.feature_id);
+        if (0..self.n_landmarks).any(|j| (0..j).any(|k| ids(k) == ids(j))) {
+            return Err("two landmarks have the same feature id");
+        }
         let finite3 = |v: &Vector3<T>| v.iter().all(|x| x.is_finite());
         let unit = |q: &UnitQuaternion<T>| {
             let n = q.coords.norm();
@@ -128,7 +171,8 @@ impl<T: Real, const N: usize, const D: usize> FilterState<T, N, D> {
         let imu = &self.mean.imu;
         let imu_ok = unit(&imu.world_from_body)
             && [imu.pos_world_m, imu.vel_world_mps, imu.gyro_bias_rps, imu.accel_bias_mps2].iter().all(finite3);
-        let clones_ok = clones.iter().flatten().all(|c| pose_ok(&c.world_from_body) && pose_ok(&c.first_estimate));
+        let clones_ok = clones.iter().flatten().all(|c| pose_ok(&c.world_from_body) && pose_ok(&c.first_estimate))
+            && landmarks.iter().flatten().all(|l| finite3(&l.pos_world_m) && finite3(&l.first_estimate_m));
         let fej_ok =
             unit(&self.fej.world_from_body) && finite3(&self.fej.pos_world_m) && finite3(&self.fej.vel_world_mps);
         if !(imu_ok && clones_ok && fej_ok && pose_ok(&self.mean.imu_from_cam) && self.mean.time_offset_s.is_finite()) {
@@ -145,7 +189,7 @@ impl<T: Real, const N: usize, const D: usize> FilterState<T, N, D> {
         if !gauge_ok {
             return Err("the translation gauge is not finite, symmetric and positive semi-definite");
         }
-        let dim = dim_of(self.n_clones);
+        let dim = dim_of(self.n_clones) + super::layout::LANDMARK_DIM * self.n_landmarks;
         if dim > D {
             return Err("the state's dimension exceeds the capacity D");
         }
@@ -171,11 +215,14 @@ impl<T: Real, const N: usize, const D: usize> FilterState<T, N, D> {
     feature = "serde",
     serde(bound(serialize = "T: serde::Serialize", deserialize = "T: serde::Deserialize<'de>"))
 )]
-pub struct FilterState<T: Real, const N: usize, const D: usize> {
+pub struct FilterState<T: Real, const N: usize, const D: usize, const L: usize = 0> {
     /// The mean.
-    pub mean: Estimate<T, N>,
+    pub mean: Estimate<T, N, L>,
     /// Clones in the window.
     pub n_clones: usize,
+    /// Landmarks in the state (states saved before landmarks existed read as 0).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub n_landmarks: usize,
     /// The last IMU sample propagated through (`None` before the first).
     pub last_sample: Option<ImuSample<T>>,
     /// The propagated IMU values at the current time before any update (first-estimate Jacobians).

@@ -11,7 +11,68 @@ use super::measurement::{nullspace_project, pixel_jacobians_first_estimate, tria
 use crate::linalg::cholesky_in_place;
 use crate::{c, Real};
 
-impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
+/// `γ = rᵀ(H P Hᵀ + σ²I)⁻¹r` for rows `h` (`m × dim`) and residuals `r` (`m`), with the covariance `p`; `None` when
+/// the innovation covariance is not positive definite. Only the `q` columns where `H` has an entry count (a track's
+/// clones and the extrinsics, never the IMU block): `work_c = H_q` (m × q), `work_a[.., 0..m] = H_qᵀ`,
+/// `work_b = P_qq`, `work_a[.., m..2m] = X = P_qq·H_qᵀ` (q × m), then `work_b = S = H_q·X + σ²I` (m × m).
+pub(super) fn normalized_innovation<T: Real, const D: usize>(
+    p: &SMatrix<T, D, D>,
+    h: &nalgebra::MatrixView<'_, T, Dyn, Dyn, nalgebra::U1, Dyn>,
+    r: &[T],
+    sigma2: T,
+    (work_a, work_b, work_c): (&mut SMatrix<T, D, D>, &mut SMatrix<T, D, D>, &mut SMatrix<T, D, D>),
+) -> Option<T> {
+    let (m, dim) = h.shape();
+    let mut cols = [0usize; D];
+    let mut q = 0;
+    for j in 0..dim {
+        if (0..m).any(|i| h[(i, j)] != T::zero()) {
+            cols[q] = j;
+            q += 1;
+        }
+    }
+    for (a, &j) in cols[..q].iter().enumerate() {
+        for i in 0..m {
+            let v = h[(i, j)];
+            work_c[(i, a)] = v;
+            work_a[(a, i)] = v;
+        }
+        for (b, &k) in cols[..q].iter().enumerate() {
+            work_b[(b, a)] = p[(k, j)];
+        }
+    }
+    {
+        let (hqt, mut x) = work_a.columns_range_pair_mut(0..m, m..2 * m);
+        let pq = work_b.view((0, 0), (q, q));
+        let hqt = hqt.rows(0, q);
+        let mut x = x.rows_mut(0, q);
+        x.gemm(T::one(), &pq, &hqt, T::zero());
+    }
+    {
+        let hq = work_c.view((0, 0), (m, q));
+        let x = work_a.view((0, m), (q, m));
+        let mut s = work_b.view_mut((0, 0), (m, m));
+        s.gemm(T::one(), &hq, &x, T::zero());
+        for i in 0..m {
+            s[(i, i)] += sigma2;
+        }
+    }
+    let mut s = work_b.view_mut((0, 0), (m, m));
+    if !cholesky_in_place(&mut s) {
+        return None;
+    }
+    // Solve L y = r; γ = ‖y‖².
+    let mut y = [T::zero(); D];
+    let mut gamma = T::zero();
+    for i in 0..m {
+        let v = (0..i).fold(r[i], |acc, k| acc - s[(i, k)] * y[k]);
+        y[i] = v / s[(i, i)];
+        gamma += y[i] * y[i];
+    }
+    gamma.is_finite().then_some(gamma)
+}
+
+impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> {
     /// Starts a stacked update: clears the compressed system and keeps the current estimate as the prior mean.
     /// Within an iterated update (after [`Msckf::finish_iteration`] returned `false`) it starts the next pass at
     /// the new estimate: the tracks added then are re-triangulated and relinearised there, and their residuals
@@ -70,13 +131,46 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
     /// used; an observation of a clone that is not in the window is an error (nothing is added).
     pub fn add_track(&mut self, track: &[TrackObservation<T>], stats: &mut UpdateStats) -> Result<bool, MsckfError> {
         stats.tracks += 1;
+        let Some((rows, _)) = self.project_track(track)? else {
+            stats.not_triangulated += 1;
+            return Ok(false);
+        };
+        let dim = self.dim();
+        let m = rows - 3;
+        if self.config.chi2_gate && self.ws.iteration == 0 && !self.projected_track_passes_gate(rows) {
+            stats.rejected += 1;
+            return Ok(false);
+        }
+        // The projected rows 3.. as columns of work_c (free after the gate), added at once.
+        let h_x = &self.ws.rows.as_slice()[rows * 3..rows * (dim + 3)];
+        for i in 0..m {
+            for j in 0..dim {
+                self.ws.work_c[(j, i)] = h_x[j * rows + 3 + i];
+            }
+        }
+        let mut r_o = [T::zero(); D];
+        r_o[..m].copy_from_slice(&self.ws.res.as_slice()[3..rows]);
+        self.add_block_about_prior(&mut r_o[..m]);
+        stats.used += 1;
+        stats.rows += m;
+        Ok(true)
+    }
+
+    /// A track's triangulation, stacked Jacobians and null-space projection: on success the `2n` rows in the
+    /// workspace (`H_f`, `2n × 3`, then `H_x`, `2n × dim`, column-major in `ws.rows`; the residuals in `ws.res`),
+    /// rows `0..3` the feature's part (`H_f`'s triangular factor `R₁` and `Q₁ᵀH_x`, `Q₁ᵀr`), rows `3..` the
+    /// projected ones; returns `(2n, p_f)`. `None` when the track cannot be used (too short or long, not
+    /// triangulated, a pixel behind a camera, `H_f` rank-deficient).
+    pub(super) fn project_track(
+        &mut self,
+        track: &[TrackObservation<T>],
+    ) -> Result<Option<(usize, Vector3<T>)>, MsckfError> {
         let n = track.len();
         let dim = self.dim();
         let rows = 2 * n;
         // (A track longer than the window cannot have one clone per observation.)
         if n < 2 || n > N {
-            stats.not_triangulated += 1;
-            return Ok(false);
+            return Ok(None);
         }
         // Cameras of the observing clones.
         let mut cams = [Isometry3::identity(); N];
@@ -91,8 +185,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             uvs[k] = o.uv_px;
         }
         let Some(p_f) = triangulate(&self.camera, &cams[..n], &uvs[..n], &self.config.triangulation) else {
-            stats.not_triangulated += 1;
-            return Ok(false);
+            return Ok(None);
         };
         // rows·(dim + 3) ≤ 2N·(D + 3) ≤ D² and rows ≤ D, since D ≥ 22 + 6N.
         let (h_f_buf, h_x_buf) = self.ws.rows.as_mut_slice()[..rows * (dim + 3)].split_at_mut(rows * 3);
@@ -111,8 +204,7 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
                 &self.state.mean.imu_from_cam,
                 &p_f,
             ) else {
-                stats.not_triangulated += 1;
-                return Ok(false);
+                return Ok(None);
             };
             let e = o.uv_px - j.uv_px;
             let col = self.layout.clone_range(index[k]).start;
@@ -133,82 +225,31 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
             }
         }
         if !nullspace_project(&mut h_f, &mut h_x, r) {
-            stats.not_triangulated += 1;
-            return Ok(false);
+            return Ok(None);
         }
-        let m = rows - 3;
-        // χ² gate: γ = r_oᵀ (H_o P H_oᵀ + σ²I)⁻¹ r_o with m degrees of freedom.
-        let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
-        if self.config.chi2_gate && self.ws.iteration == 0 {
-            // Only the q columns where H_o has an entry count (the track's clones and the extrinsics; never the
-            // IMU block): work_c = H_q (m × q), work_a[.., 0..m] = H_qᵀ, work_b = P_qq,
-            // work_a[.., m..2m] = X = P_qq·H_qᵀ (q × m), then work_b = S = H_q·X + σ²I (m × m).
-            let mut cols = [0usize; D];
-            let mut q = 0;
-            for j in 0..dim {
-                if (0..m).any(|i| h_x[(3 + i, j)] != T::zero()) {
-                    cols[q] = j;
-                    q += 1;
-                }
-            }
-            for (a, &j) in cols[..q].iter().enumerate() {
-                for i in 0..m {
-                    let v = h_x[(3 + i, j)];
-                    self.ws.work_c[(i, a)] = v;
-                    self.ws.work_a[(a, i)] = v;
-                }
-                for (b, &k) in cols[..q].iter().enumerate() {
-                    self.ws.work_b[(b, a)] = self.state.cov[(k, j)];
-                }
-            }
-            {
-                let (hqt, mut x) = self.ws.work_a.columns_range_pair_mut(0..m, m..2 * m);
-                let p = self.ws.work_b.view((0, 0), (q, q));
-                let hqt = hqt.rows(0, q);
-                let mut x = x.rows_mut(0, q);
-                x.gemm(T::one(), &p, &hqt, T::zero());
-            }
-            {
-                let hq = self.ws.work_c.view((0, 0), (m, q));
-                let x = self.ws.work_a.view((0, m), (q, m));
-                let mut s = self.ws.work_b.view_mut((0, 0), (m, m));
-                s.gemm(T::one(), &hq, &x, T::zero());
-                for i in 0..m {
-                    s[(i, i)] += sigma2;
-                }
-            }
-            let mut s = self.ws.work_b.view_mut((0, 0), (m, m));
-            if !cholesky_in_place(&mut s) {
-                stats.rejected += 1;
-                return Ok(false);
-            }
-            // Solve L y = r_o; γ = ‖y‖².
-            let mut y = [T::zero(); D];
-            let mut gamma = T::zero();
-            for i in 0..m {
-                let v = (0..i).fold(r[3 + i], |acc, k| acc - s[(i, k)] * y[k]);
-                y[i] = v / s[(i, i)];
-                gamma += y[i] * y[i];
-            }
-            if gamma > chi2_95::<T>(m) {
-                stats.rejected += 1;
-                return Ok(false);
-            }
-        }
-        // The projected rows 3.. as columns of work_c (free after the gate), added at once.
-        for i in 0..m {
-            for j in 0..dim {
-                self.ws.work_c[(j, i)] = h_x[(3 + i, j)];
-            }
-        }
-        let mut r_o = [T::zero(); D];
-        r_o[..m].copy_from_slice(&r[3..rows]);
-        self.add_block_about_prior(&mut r_o[..m]);
-        stats.used += 1;
-        stats.rows += m;
-        Ok(true)
+        Ok(Some((rows, p_f)))
     }
 
+    /// The χ² gate (6.80) of the projected rows `3..rows` that [`Msckf::project_track`] left in the workspace.
+    pub(super) fn projected_track_passes_gate(&mut self, rows: usize) -> bool {
+        let dim = self.dim();
+        let m = rows - 3;
+        let ws = &mut self.ws;
+        let h_x = nalgebra::MatrixView::<T, Dyn, Dyn>::from_slice_generic(
+            &ws.rows.as_slice()[rows * 3..rows * (dim + 3)],
+            Dyn(rows),
+            Dyn(dim),
+        );
+        let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
+        let gamma = normalized_innovation(
+            &self.state.cov,
+            &h_x.rows(3, m),
+            &ws.res.as_slice()[3..rows],
+            sigma2,
+            (&mut ws.work_a, &mut ws.work_b, &mut ws.work_c),
+        );
+        gamma.is_some_and(|g| g <= chi2_95::<T>(m))
+    }
     /// Applies the compressed update (Eqs. (6.93)–(6.97)): `K = P T_Hᵀ (T_H P T_Hᵀ + σ²I)⁻¹`, the Joseph form
     /// `P ← (I − K T_H) P (I − K T_H)ᵀ + σ² K Kᵀ`, `Δx = K r`, and the corrections of the IMU state, the
     /// calibration and the clones. On a numerical failure nothing changes.
@@ -246,8 +287,11 @@ impl<T: Real, const N: usize, const D: usize> Msckf<T, N, D> {
         self.innovation_covariance(m, dim)?;
         self.gain_transposed(m, dim);
         let dx = self.correction(m, dim)?;
-        let largest = dx[..dim].iter().fold(T::zero(), |a, v| a.max(v.abs()));
-        let moved = (0..dim).fold(T::zero(), |a, j| a.max((dx[j] - self.ws.last_dx[j]).abs()));
+        // (Landmarks do not count in the relinearisation criteria: a landmark moves by centimetres to metres
+        // when first seen again, the IMU state and the clones are what the linearisation is about.)
+        let pose_dim = self.layout.dim(self.state.n_clones);
+        let largest = dx[..pose_dim].iter().fold(T::zero(), |a, v| a.max(v.abs()));
+        let moved = (0..pose_dim).fold(T::zero(), |a, j| a.max((dx[j] - self.ws.last_dx[j]).abs()));
         let done = self.ws.iteration + 1 >= settings.max_iterations
             || (self.ws.iteration == 0 && largest < settings.relinearize_above)
             || (self.ws.iteration > 0 && moved < settings.tolerance);

@@ -29,6 +29,12 @@ pub const MAX_DIM: usize = 94;
 pub const MAX_TRACKS: usize = 512;
 /// The desktop estimator (f64).
 pub type DesktopVio = Vio<f64, MAX_CLONES, MAX_DIM, MAX_TRACKS>;
+/// Most landmarks of the desktop estimator with landmarks ([`RunOptions::landmarks`] above 0).
+pub const MAX_LANDMARKS: usize = 64;
+/// Its error-state capacity: 22 + 6·12 + 3·64.
+pub const MAX_DIM_LANDMARKS: usize = MAX_DIM + 3 * MAX_LANDMARKS;
+/// The desktop estimator with landmarks (f64); the one without keeps its smaller capacity (and speed).
+pub type DesktopVioLandmarks = Vio<f64, MAX_CLONES, MAX_DIM_LANDMARKS, MAX_TRACKS, MAX_LANDMARKS>;
 
 /// Settings of a run: the estimator's policy (the camera, noise and gravity come from `camera.yaml`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -61,6 +67,8 @@ pub struct RunOptions {
     pub first_update_clones: Option<usize>,
     /// [`VioConfig::max_tracks_per_update`]. Default `None`.
     pub max_tracks_per_update: Option<usize>,
+    /// [`VioConfig::max_landmarks`], at most [`MAX_LANDMARKS`]. Default 0 (the pure MSCKF).
+    pub landmarks: usize,
     /// The estimator's scalar type: `F64` (default), or `F32` as on a microcontroller (the same capacities).
     pub precision: Precision,
 }
@@ -93,6 +101,7 @@ impl Default for RunOptions {
             zero_velocity: v.zero_velocity.is_some(),
             first_update_clones: v.first_update_clones,
             max_tracks_per_update: v.max_tracks_per_update,
+            landmarks: v.max_landmarks,
             precision: Precision::F64,
         }
     }
@@ -125,6 +134,7 @@ impl RunOptions {
             zero_velocity: self.zero_velocity.then(ZeroVelocityConfig::default),
             first_update_clones: self.first_update_clones,
             max_tracks_per_update: self.max_tracks_per_update,
+            max_landmarks: self.landmarks,
             ..VioConfig::default()
         }
     }
@@ -257,8 +267,9 @@ pub fn groundtruth_at(rows: &[GroundTruthRow], t_ns: i64) -> Option<GroundTruthR
 }
 
 /// The stack of the thread that [`run`] runs the estimator on: the desktop estimator is built on the stack before
-/// it is boxed, and a debug build's copies of it (about 0.7 MB each) overflow a test thread's 2 MiB.
-pub const RUN_STACK_BYTES: usize = 32 << 20;
+/// it is boxed, and a debug build's copies of it (about 0.7 MB each, 4 MB with landmarks) overflow a test thread's
+/// 2 MiB.
+pub const RUN_STACK_BYTES: usize = 64 << 20;
 
 /// Runs the estimator on a dataset (module documentation), on a thread of its own with [`RUN_STACK_BYTES`].
 pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunError> {
@@ -266,16 +277,21 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
         let worker = std::thread::Builder::new()
             .name("liefuse-vio".into())
             .stack_size(RUN_STACK_BYTES)
-            .spawn_scoped(scope, || match options.precision {
-                Precision::F64 => run_here::<f64>(dataset, options),
-                Precision::F32 => run_here::<f32>(dataset, options),
+            .spawn_scoped(scope, || match (options.precision, options.landmarks) {
+                (Precision::F64, 0) => run_here::<f64, MAX_DIM, 0>(dataset, options),
+                (Precision::F32, 0) => run_here::<f32, MAX_DIM, 0>(dataset, options),
+                (Precision::F64, _) => run_here::<f64, MAX_DIM_LANDMARKS, MAX_LANDMARKS>(dataset, options),
+                (Precision::F32, _) => run_here::<f32, MAX_DIM_LANDMARKS, MAX_LANDMARKS>(dataset, options),
             })
             .map_err(RunError::Thread)?;
         worker.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
     })
 }
 
-fn run_here<T: crate::Real + Into<f64>>(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunError> {
+fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
+    dataset: &Dataset,
+    options: &RunOptions,
+) -> Result<RunResult, RunError> {
     let gt = dataset.groundtruth.as_ref().ok_or(RunError::NoGroundTruth)?;
     let config = options.vio_config(dataset);
     let imu = &dataset.imu;
@@ -316,7 +332,7 @@ fn run_here<T: crate::Real + Into<f64>>(dataset: &Dataset, options: &RunOptions)
     }
     let cam = &dataset.camera;
     let start = VioStart { imu: initial, imu_from_cam: cam.imu_from_cam, time_offset_s: cam.time_offset_s };
-    let mut vio: Box<Vio<T, MAX_CLONES, MAX_DIM, MAX_TRACKS>> = Box::new(Vio::new(config.cast(), &start.cast())?);
+    let mut vio: Box<Vio<T, MAX_CLONES, D, MAX_TRACKS, L>> = Box::new(Vio::new(config.cast(), &start.cast())?);
     let to_t = |v: &Vector3<f64>| v.map(|x| crate::c::<T>(x));
     let to_f64 = |v: &Vector3<T>| v.map(Into::into);
     let mut observations: Vec<crate::msckf::vio::FeatureObservation<T>> = Vec::new();
@@ -423,7 +439,9 @@ fn run_here<T: crate::Real + Into<f64>>(dataset: &Dataset, options: &RunOptions)
 }
 
 /// The calibration estimates of `vio` and their standard deviations from its covariance.
-fn frame_calibration<T: crate::Real + Into<f64>>(vio: &Vio<T, MAX_CLONES, MAX_DIM, MAX_TRACKS>) -> FrameCalibration {
+fn frame_calibration<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
+    vio: &Vio<T, MAX_CLONES, D, MAX_TRACKS, L>,
+) -> FrameCalibration {
     let filter = vio.filter();
     let layout = filter.layout();
     // (The calibration blocks are the same in the working covariance.)

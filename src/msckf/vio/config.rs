@@ -93,6 +93,13 @@ pub struct VioConfig<T> {
     /// keeps its observations; one that includes the oldest clone loses that observation). Longest tracks go
     /// first, forced ones before lost ones. It bounds the time of the frames where many tracks end at once.
     pub max_tracks_per_update: Option<usize>,
+    /// Landmarks kept in the state at most (the hybrid MSCKF–SLAM filter, module
+    /// [`landmark`](crate::msckf::landmark)), at most the estimator's capacity `L`: a track still seen when it
+    /// reaches the oldest clone becomes a landmark while there is room, updated by its pixel in each image and
+    /// marginalised when an image does not see it. Default 0: Shelley's pure MSCKF. (Serialized settings without
+    /// it read as 0.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub max_landmarks: usize,
 }
 
 impl<T: Real> Default for VioConfig<T> {
@@ -132,6 +139,7 @@ impl<T: Real> Default for VioConfig<T> {
             max_acc_mps2: c(160.0),
             max_imu_interval_s: c(0.1),
             max_tracks_per_update: None,
+            max_landmarks: 0,
         }
     }
 }
@@ -152,6 +160,7 @@ impl<T: Real + Into<f64>> VioConfig<T> {
             max_acc_mps2: crate::cast(self.max_acc_mps2),
             max_imu_interval_s: crate::cast(self.max_imu_interval_s),
             max_tracks_per_update: self.max_tracks_per_update,
+            max_landmarks: self.max_landmarks,
         }
     }
 }

@@ -53,9 +53,9 @@ mod types;
 
 pub use config::{VioConfig, VioError, VioStart, ZeroVelocityConfig};
 pub use standstill::detect_standstill;
-pub use types::{FeatureObservation, Frame, FrameReport, PolicyState, Standstill, Track, VioState};
+pub use types::{FeatureObservation, Frame, FrameReport, LandmarkReport, PolicyState, Standstill, Track, VioState};
 
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::{Isometry3, Vector2, Vector3};
 
 use super::filter::{Input, Msckf, MsckfError, TrackObservation, UpdateStats};
 use super::layout::Capacity;
@@ -67,21 +67,26 @@ use crate::Real;
 /// detector): 1.28 s at 400 Hz. When it is full the oldest sample is propagated through at once.
 pub const IMU_BUFFER: usize = 512;
 
-/// The MSCKF estimator with at most `N` clones, an error state of at most `D ≥ 22 + 6N` entries and `M` tracks.
+/// The MSCKF estimator with at most `N` clones, `M` tracks, `L` landmarks (none by default; see
+/// [`VioConfig::max_landmarks`]) and an error state of at most `D ≥ 22 + 6N + 3L` entries.
 #[derive(Clone)]
-pub struct Vio<T: Real, const N: usize, const D: usize, const M: usize> {
+pub struct Vio<T: Real, const N: usize, const D: usize, const M: usize, const L: usize = 0> {
     config: VioConfig<T>,
-    msckf: Msckf<T, N, D>,
+    msckf: Msckf<T, N, D, L>,
     policy: PolicyState<T, N, M>,
     /// [`VioConfig::max_imu_interval_s`] in ns (derived once).
     max_imu_interval_ns: i64,
 }
 
-impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
+impl<T: Real, const N: usize, const D: usize, const M: usize, const L: usize> Vio<T, N, D, M, L> {
     /// An estimator at `start` with the configured initial covariance.
     pub fn new(config: VioConfig<T>, start: &VioStart<T>) -> Result<Self, VioError> {
-        let () = Capacity::<N, D>::OK;
+        let () = Capacity::<N, D, L>::OK;
         config.validate(N)?;
+        if config.max_landmarks > L {
+            let requirement = "at most the estimator's landmark capacity L";
+            return Err(VioError::Config(crate::ConfigError { field: "max_landmarks", requirement }));
+        }
         let msckf = Msckf::new(
             config.msckf,
             config.camera,
@@ -96,7 +101,7 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
     }
 
     /// An estimator that continues from `state` (read with [`Vio::state`]).
-    pub fn with_state(config: VioConfig<T>, state: &VioState<T, N, D, M>) -> Result<Self, VioError> {
+    pub fn with_state(config: VioConfig<T>, state: &VioState<T, N, D, M, L>) -> Result<Self, VioError> {
         let start = VioStart {
             imu: state.filter.mean.imu,
             imu_from_cam: state.filter.mean.imu_from_cam,
@@ -108,7 +113,7 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
     }
 
     /// The state (a copy: it is large).
-    pub fn state(&self) -> VioState<T, N, D, M> {
+    pub fn state(&self) -> VioState<T, N, D, M, L> {
         VioState { filter: self.msckf.state().clone(), policy: self.policy.clone() }
     }
 
@@ -116,7 +121,7 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
     /// beyond the capacities, a non-finite value, a covariance that is not symmetric…: see
     /// [`FilterState::check`](super::state::FilterState::check) and [`PolicyState::check`]) is refused with
     /// [`VioError::InvalidState`], and nothing changes.
-    pub fn set_state(&mut self, state: &VioState<T, N, D, M>) -> Result<(), VioError> {
+    pub fn set_state(&mut self, state: &VioState<T, N, D, M, L>) -> Result<(), VioError> {
         state.policy.check().map_err(VioError::InvalidState)?;
         let layout = self.msckf.layout().clone();
         state.filter.check(|n| layout.dim(n)).map_err(VioError::InvalidState)?;
@@ -134,7 +139,7 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
     }
 
     /// The filter underneath (read-only: estimates, covariance, clones).
-    pub fn filter(&self) -> &Msckf<T, N, D> {
+    pub fn filter(&self) -> &Msckf<T, N, D, L> {
         &self.msckf
     }
 
@@ -237,7 +242,10 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
         let first_update = self.config.first_update_clones.unwrap_or(self.config.window + 1);
         if full || self.msckf.clone_count() >= first_update {
             self.select(clone_id, &mut report);
-            self.update(&mut report)?;
+            let existing = self.msckf.landmark_count();
+            self.initialize_landmarks(clone_id, &mut report)?;
+            let rejected = self.update(frame, clone_id, existing, &mut report)?;
+            self.marginalize_landmarks(frame, &rejected, &mut report);
             if full {
                 self.msckf.marginalize_oldest();
                 report.marginalized = true;
@@ -372,6 +380,10 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
         open.sort_unstable_by_key(|e| e.0);
         let mut dropped = 0;
         for o in frame.observations {
+            // A landmark's pixel goes to its update, not to a track.
+            if self.msckf.landmark_index(o.feature_id).is_some() {
+                continue;
+            }
             let obs = TrackObservation { clone_id, uv_px: o.uv_px };
             let found = open.binary_search_by_key(&o.feature_id, |e| e.0).ok().map(|i| open[i].1 as usize);
             if let Some(t) = found.map(|k| &mut p.tracks[k]) {
@@ -448,14 +460,52 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
         report.stats.tracks = n_used;
     }
 
-    /// The stacked update over the first `report.stats.tracks` tracks (iterated while its correction is large),
-    /// which then leave the table.
-    fn update(&mut self, report: &mut FrameReport) -> Result<(), VioError> {
-        let n_used = core::mem::take(&mut report.stats.tracks);
-        if n_used == 0 {
+    /// Makes landmarks of the tracks of this update that reach the oldest clone and are still seen, while
+    /// [`VioConfig::max_landmarks`] allows (before the update: their null-space part then joins it as any track's).
+    fn initialize_landmarks(&mut self, clone_id: u64, report: &mut FrameReport) -> Result<(), VioError> {
+        if self.config.max_landmarks == 0 {
             return Ok(());
         }
+        let oldest = self.msckf.clones().next().map(|c| c.id);
+        for t in &self.policy.tracks[..report.stats.tracks] {
+            if self.msckf.landmark_count() >= self.config.max_landmarks {
+                break;
+            }
+            let obs = &t.observations[..t.len];
+            let spans_window = Some(obs[0].clone_id) == oldest && obs[t.len - 1].clone_id == clone_id;
+            if spans_window && self.msckf.initialize_landmark(t.feature_id, obs).map_err(VioError::Filter)? {
+                report.landmarks.initialized += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// The stacked update over the first `report.stats.tracks` tracks and this image's pixels of the first
+    /// `existing` landmarks (iterated while its correction is large); the tracks then leave the table. Returns the
+    /// landmarks whose pixel the gate refused (ids, 0 after the last).
+    fn update(
+        &mut self,
+        frame: &Frame<'_, T>,
+        clone_id: u64,
+        existing: usize,
+        report: &mut FrameReport,
+    ) -> Result<([u64; L], usize), VioError> {
+        let n_used = core::mem::take(&mut report.stats.tracks);
+        // This image's landmark pixels (those initialised in this image have theirs in their track).
+        let mut pixels = [(0u64, Vector2::<T>::zeros()); L];
+        let mut n_pixels = 0;
+        for o in frame.observations {
+            if self.msckf.landmark_index(o.feature_id).is_some_and(|j| j < existing) && n_pixels < L {
+                pixels[n_pixels] = (o.feature_id, o.uv_px);
+                n_pixels += 1;
+            }
+        }
+        let mut refused = ([0u64; L], 0usize);
+        if n_used == 0 && n_pixels == 0 {
+            return Ok(refused);
+        }
         let mut accepted = [false; M];
+        let mut pixel_used = [false; L];
         let mut stats = UpdateStats::default();
         self.msckf.begin_update();
         let mut result = Ok(());
@@ -466,6 +516,23 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
                     result = Err(VioError::Filter(e));
                     break;
                 }
+            }
+        }
+        for (k, &(id, uv_px)) in pixels[..n_pixels].iter().enumerate() {
+            if result.is_err() {
+                break;
+            }
+            match self.msckf.add_landmark_observation(id, &TrackObservation { clone_id, uv_px }) {
+                Ok(true) => {
+                    pixel_used[k] = true;
+                    report.landmarks.updated += 1;
+                }
+                Ok(false) => {
+                    refused.0[refused.1] = id;
+                    refused.1 += 1;
+                    report.landmarks.rejected += 1;
+                }
+                Err(e) => result = Err(VioError::Filter(e)),
             }
         }
         if result.is_ok() {
@@ -489,6 +556,14 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
                                 }
                             }
                         }
+                        for (k, &(id, uv_px)) in pixels[..n_pixels].iter().enumerate() {
+                            if pixel_used[k] && result.is_ok() {
+                                let o = TrackObservation { clone_id, uv_px };
+                                if let Err(e) = self.msckf.add_landmark_observation(id, &o) {
+                                    result = Err(VioError::Filter(e));
+                                }
+                            }
+                        }
                         if result.is_err() {
                             break;
                         }
@@ -508,6 +583,24 @@ impl<T: Real, const N: usize, const D: usize, const M: usize> Vio<T, N, D, M> {
         let p = &mut self.policy;
         p.tracks.copy_within(n_used..p.n_tracks, 0);
         p.n_tracks -= n_used;
-        result
+        result.map(|()| refused)
+    }
+
+    /// Marginalises the landmarks this image did not see and those whose pixel was refused.
+    fn marginalize_landmarks(&mut self, frame: &Frame<'_, T>, refused: &([u64; L], usize), report: &mut FrameReport) {
+        for &id in &refused.0[..refused.1] {
+            self.msckf.marginalize_landmark(id);
+        }
+        let mut j = 0;
+        while j < self.msckf.landmark_count() {
+            let id = self.msckf.landmarks().nth(j).map_or(0, |l| l.feature_id);
+            if frame.observations.iter().any(|o| o.feature_id == id) {
+                j += 1;
+            } else {
+                self.msckf.marginalize_landmark(id);
+                report.landmarks.lost += 1;
+            }
+        }
+        report.landmarks.count = self.msckf.landmark_count();
     }
 }

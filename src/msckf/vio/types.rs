@@ -78,6 +78,25 @@ pub struct FrameReport {
     pub observations_dropped: usize,
     /// Whether the oldest clone was marginalised.
     pub marginalized: bool,
+    /// What the landmarks did (all zero with [`VioConfig::max_landmarks`](super::VioConfig::max_landmarks) 0).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub landmarks: LandmarkReport,
+}
+
+/// What the landmarks (features kept in the state, module [`landmark`](crate::msckf::landmark)) did in one image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct LandmarkReport {
+    /// Tracks that outlived the window and became landmarks.
+    pub initialized: usize,
+    /// Landmark pixels used in the update.
+    pub updated: usize,
+    /// Landmark pixels refused by the χ² gate (or behind the camera): those landmarks are marginalised.
+    pub rejected: usize,
+    /// Landmarks marginalised because this image did not see them.
+    pub lost: usize,
+    /// Landmarks in the state after the image.
+    pub count: usize,
 }
 
 /// A feature track in the table.
@@ -187,9 +206,9 @@ impl<T: Real, const N: usize, const M: usize> PolicyState<T, N, M> {
     feature = "serde",
     serde(bound(serialize = "T: serde::Serialize", deserialize = "T: serde::Deserialize<'de>"))
 )]
-pub struct VioState<T: Real, const N: usize, const D: usize, const M: usize> {
+pub struct VioState<T: Real, const N: usize, const D: usize, const M: usize, const L: usize = 0> {
     /// The filter's mean and covariance.
-    pub filter: FilterState<T, N, D>,
+    pub filter: FilterState<T, N, D, L>,
     /// The window policy's tracks and buffers.
     pub policy: PolicyState<T, N, M>,
 }
