@@ -32,6 +32,7 @@ fn config(extrinsics: bool, time_offset: bool) -> MsckfConfig<f64> {
         triangulation: TriangulationConfig::default(),
         first_estimate_jacobians: true,
         translation_gauge: true,
+        joseph_form: true,
     }
 }
 

@@ -297,6 +297,7 @@ fn f32_follows_f64_on_the_firmware_data() {
                 triangulation: liefuse::msckf::measurement::TriangulationConfig::default(),
                 first_estimate_jacobians: m.first_estimate_jacobians,
                 translation_gauge: m.translation_gauge,
+                joseph_form: m.joseph_form,
             },
             camera: liefuse::camera::PinholeRadTan {
                 fx: to(c.camera.fx),

@@ -98,6 +98,9 @@ enum Command {
         /// Keep the global translation's variance in the working covariance (f32 loses precision in long runs).
         #[arg(long)]
         no_translation_gauge: bool,
+        /// The covariance update as `P − K S Kᵀ` instead of the Joseph form (faster with landmarks).
+        #[arg(long)]
+        no_joseph: bool,
         /// One linearisation per update, even when its correction is large (no iterated update).
         #[arg(long)]
         no_iterate: bool,
@@ -430,6 +433,7 @@ fn main() -> ExitCode {
             no_calibration,
             no_fej,
             no_translation_gauge,
+            no_joseph,
             no_iterate,
             no_zupt,
             first_update_clones,
@@ -452,6 +456,7 @@ fn main() -> ExitCode {
             }
             options.first_estimate_jacobians &= !no_fej;
             options.translation_gauge &= !no_translation_gauge;
+            options.joseph_form &= !no_joseph;
             options.iterated_update &= !no_iterate;
             options.zero_velocity &= !no_zupt;
             options.first_update_clones = first_update_clones.or(options.first_update_clones);

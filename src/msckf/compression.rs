@@ -1,8 +1,31 @@
 //! QR compression of the stacked measurement (Shelley 2014 Eqs. (6.87)–(6.92)), done as rows arrive so that the
 //! stack is never stored.
+//!
+//! The triangular system is built in the **compression order** of the error state, `[landmarks | clones |
+//! calibration | IMU]` (the state's blocks rotated, [`compression_order`]), not the state's: a row's Householder
+//! reflections fill it in from its first non-zero column on, so a landmark's pixel (its landmark, the newest
+//! clone, the extrinsics) then fills only the clones and the calibration, and a track's rows never reach the
+//! landmarks' columns. In the state's order both filled every column after the extrinsics (with 50 landmarks the
+//! compression took 27% of an update's time). Any order gives the same `T_HᵀT_H` and `T_Hᵀr`; the columns are put
+//! back in the state's order when the update reads the system.
 
 use super::filter::Msckf;
+use super::layout::{Layout, IMU_DIM, LANDMARK_DIM};
 use crate::Real;
+
+/// `order[k]`: the state index of column `k` of the compressed system (module documentation), for `n_clones`
+/// clones and `n_landmarks` landmarks; entries from the active dimension on are unused.
+pub(super) fn compression_order<const D: usize>(layout: &Layout, n_clones: usize, n_landmarks: usize) -> [usize; D] {
+    let pose_dim = layout.dim(n_clones);
+    let landmarks = pose_dim..pose_dim + LANDMARK_DIM * n_landmarks;
+    let clones = layout.clones_start..pose_dim;
+    let calibration = IMU_DIM..layout.clones_start;
+    let mut order = [0usize; D];
+    for (slot, j) in order.iter_mut().zip(landmarks.chain(clones).chain(calibration).chain(0..IMU_DIM)) {
+        *slot = j;
+    }
+    order
+}
 
 impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> {
     /// Adds linearised measurement rows `r = H·x̃ + n` (`h` row-major, `r.len()` rows of `dim` entries, noise
@@ -58,6 +81,15 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         let mut v = [T::zero(); D];
         let mut w = [T::zero(); D];
         let a = self.ws.work_c.as_mut_slice();
+        // The rows into the compression order (module documentation).
+        let order = compression_order::<D>(&self.layout, self.state.n_clones, self.state.n_landmarks);
+        for i in 0..p {
+            let row = &mut a[i * D..i * D + dim];
+            w[..dim].copy_from_slice(row);
+            for (x, &j) in row.iter_mut().zip(&order[..dim]) {
+                *x = w[j];
+            }
+        }
         let rmat = self.ws.comp_h.as_mut_slice();
         for k in 0..dim {
             let mut sigma = T::zero();

@@ -53,6 +53,13 @@ pub struct MsckfConfig<T> {
     /// Serialized settings without it read as true.
     #[cfg_attr(feature = "serde", serde(default = "crate::config::yes"))]
     pub translation_gauge: bool,
+    /// The covariance update in Joseph form, `(I − K H) P (I − K H)ᵀ + σ² K Kᵀ` (Eq. (6.97)): positive
+    /// semi-definite whatever the rounding, at two `dim³` products. `false`: `P − (LᵀKᵀ)ᵀ(LᵀKᵀ)` with `L` the
+    /// Cholesky factor of `S` (the same `P − K S Kᵀ` in exact arithmetic, symmetric by construction), one
+    /// `dim²·m` product: 1.6× faster with 50 landmarks (dim 238). An update whose variances come out
+    /// non-positive is refused in both. Serialized settings without it read as true.
+    #[cfg_attr(feature = "serde", serde(default = "crate::config::yes"))]
+    pub joseph_form: bool,
 }
 
 impl<T: Real + Into<f64>> MsckfConfig<T> {
@@ -68,6 +75,7 @@ impl<T: Real + Into<f64>> MsckfConfig<T> {
             triangulation: self.triangulation.cast(),
             first_estimate_jacobians: self.first_estimate_jacobians,
             translation_gauge: self.translation_gauge,
+            joseph_form: self.joseph_form,
         }
     }
 }

@@ -285,7 +285,13 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             return Ok(true);
         }
         self.innovation_covariance(m, dim)?;
-        self.gain_transposed(m, dim);
+        // The Joseph form needs the gain itself; the standard form only `Y = L⁻¹Xᵀ` (`K = YᵀL⁻¹`, so
+        // `Δx = Yᵀ·(L⁻¹r)` and `K S Kᵀ = YᵀY`): half the triangular solves.
+        let joseph = self.config.joseph_form;
+        self.gain_transposed(m, dim, joseph);
+        if !joseph {
+            self.whiten_residual(m);
+        }
         let dx = self.correction(m, dim)?;
         // (Landmarks do not count in the relinearisation criteria: a landmark moves by centimetres to metres
         // when first seen again, the IMU state and the clones are what the linearisation is about.)
@@ -338,9 +344,17 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         // comp_h = T_Hᵀ (dim × m) as stored, work_c = T_H (m × dim); work_a = Xᵀ = T_H·P (m × dim, P symmetric);
         // work_b = S = Xᵀ·T_Hᵀ + σ²I (m × m). (Every operand is a unit-stride view: nalgebra's gemm without
         // `std` indexes a view with swapped strides out of bounds.)
+        // (Column k of the compressed system is the state's `order[k]`: module `compression`.)
+        let order =
+            super::compression::compression_order::<D>(&self.layout, self.state.n_clones, self.state.n_landmarks);
+        for i in 0..m {
+            for (k, &j) in order[..dim].iter().enumerate() {
+                self.ws.work_c[(i, j)] = self.ws.comp_h[(k, i)];
+            }
+        }
         for i in 0..m {
             for j in 0..dim {
-                self.ws.work_c[(i, j)] = self.ws.comp_h[(j, i)];
+                self.ws.comp_h[(j, i)] = self.ws.work_c[(i, j)];
             }
         }
         {
@@ -364,8 +378,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         Ok(())
     }
 
-    /// `Kᵀ = S⁻¹·Xᵀ` in place in `work_a` (Eq. (6.95)).
-    fn gain_transposed(&mut self, m: usize, dim: usize) {
+    /// `Kᵀ = S⁻¹·Xᵀ` in place in `work_a` (Eq. (6.95)); with `full == false` only its first half, `Y = L⁻¹Xᵀ`
+    /// (`S = L Lᵀ`).
+    fn gain_transposed(&mut self, m: usize, dim: usize, full: bool) {
         // Kᵀ = S⁻¹·Xᵀ (m × dim) in place in work_a: column j (row j of X, contiguous) solved by L·y = x and
         // Lᵀ·k = y as column updates (axpy, which vectorises) along contiguous memory: L's columns for the first,
         // and for the second L's rows, copied into the free upper triangle of work_b (column i holds row i of L).
@@ -387,6 +402,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                         *yi -= *li * yk;
                     }
                 }
+                if !full {
+                    continue;
+                }
                 for i in (0..m).rev() {
                     let col = &l[i * D..i * D + i + 1];
                     let zi = y[i] / col[i];
@@ -399,7 +417,21 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         }
     }
 
-    /// `Δx = K·r` (Eq. (6.96)), finite.
+    /// `comp_r ← L⁻¹·comp_r` (the residuals whitened by the innovation covariance's factor in `work_b`).
+    fn whiten_residual(&mut self, m: usize) {
+        let l = self.ws.work_b.as_slice();
+        let r = &mut self.ws.comp_r.as_mut_slice()[..m];
+        for k in 0..m {
+            let col = &l[k * D..k * D + m];
+            let rk = r[k] / col[k];
+            r[k] = rk;
+            for (ri, li) in r[k + 1..].iter_mut().zip(&col[k + 1..]) {
+                *ri -= *li * rk;
+            }
+        }
+    }
+
+    /// `Δx = K·r` (Eq. (6.96)), finite (or `Yᵀ·(L⁻¹r)`, the same, for the standard form).
     fn correction(&self, m: usize, dim: usize) -> Result<[T; D], MsckfError> {
         // Δx = K·r.
         let mut dx = [T::zero(); D];
@@ -420,6 +452,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
 
     /// The covariance update in Joseph form, `P ← (I − K T_H) P (I − K T_H)ᵀ + σ² K Kᵀ` (Eq. (6.97)).
     fn joseph(&mut self, m: usize, dim: usize) -> Result<(), MsckfError> {
+        if !self.config.joseph_form {
+            return self.standard_form(m, dim);
+        }
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
         // Joseph form, every product a plain gemm: K (comp_h, dim × m, free now) from Kᵀ; B = I − K·T_H
         // (work_b); C = B·P (work_c, T_H no longer needed); Bᵀ in place; P' = C·Bᵀ + σ²·K·Kᵀ (cov).
@@ -460,9 +495,35 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             p.gemm(T::one(), &cbuf, &bt, T::zero());
             p.gemm(sigma2, &k, &kt, T::one());
         }
-        // The Joseph form keeps P positive semi-definite in exact arithmetic; in rounding (f32 after a long run,
-        // when the variances span ten decades) a variance can come out negative or not finite. Such an update is
-        // refused (the caller reports it discarded, the prior stays).
+        self.accept_covariance(dim)
+    }
+
+    /// `P' = P − YᵀY` with `Y = L⁻¹Xᵀ` in `work_a` (m × dim; `S = L Lᵀ`, so `YᵀY = X S⁻¹ Xᵀ = K S Kᵀ`), into
+    /// `rows`, then [`Msckf::accept_covariance`]
+    /// ([`MsckfConfig::joseph_form`](super::filter::MsckfConfig::joseph_form) `false`). `T_H` (`work_c`) is no
+    /// longer needed.
+    fn standard_form(&mut self, m: usize, dim: usize) -> Result<(), MsckfError> {
+        // Yᵀ (dim × m) as a unit-stride operand (module note on nalgebra's gemm without `std`).
+        for i in 0..m {
+            for j in 0..dim {
+                self.ws.work_c[(j, i)] = self.ws.work_a[(i, j)];
+            }
+        }
+        {
+            let yt = self.ws.work_c.view((0, 0), (dim, m));
+            let y = self.ws.work_a.view((0, 0), (m, dim));
+            let mut p = self.ws.rows.view_mut((0, 0), (dim, dim));
+            p.copy_from(&self.state.cov.view((0, 0), (dim, dim)));
+            p.gemm(-T::one(), &yt, &y, T::one());
+        }
+        self.accept_covariance(dim)
+    }
+
+    /// Takes the updated covariance from `rows` (symmetrised) unless a variance came out non-positive or not
+    /// finite. The Joseph form keeps P positive semi-definite in exact arithmetic; in rounding (f32 after a long
+    /// run, when the variances span ten decades) a variance can come out negative or not finite. Such an update
+    /// is refused (the caller reports it discarded, the prior stays).
+    fn accept_covariance(&mut self, dim: usize) -> Result<(), MsckfError> {
         if !(0..dim).all(|i| {
             let v = self.ws.rows[(i, i)];
             v.is_finite() && v > T::zero()

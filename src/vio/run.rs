@@ -59,6 +59,8 @@ pub struct RunOptions {
     pub first_estimate_jacobians: bool,
     /// [`MsckfConfig::translation_gauge`]. Default true.
     pub translation_gauge: bool,
+    /// [`MsckfConfig::joseph_form`]. Default true.
+    pub joseph_form: bool,
     /// Iterated updates ([`VioConfig::iteration`] with the [`IterationConfig`] defaults). Default true.
     pub iterated_update: bool,
     /// Zero-velocity updates at standstills ([`VioConfig::zero_velocity`]). Default true.
@@ -97,6 +99,7 @@ impl Default for RunOptions {
             initial_error_seed: None,
             first_estimate_jacobians: v.msckf.first_estimate_jacobians,
             translation_gauge: v.msckf.translation_gauge,
+            joseph_form: v.msckf.joseph_form,
             iterated_update: true,
             zero_velocity: v.zero_velocity.is_some(),
             first_update_clones: v.first_update_clones,
@@ -122,6 +125,7 @@ impl RunOptions {
                 triangulation: TriangulationConfig::default(),
                 first_estimate_jacobians: self.first_estimate_jacobians,
                 translation_gauge: self.translation_gauge,
+                joseph_form: self.joseph_form,
             },
             camera: cam.camera,
             initial_std: self.initial_std,

@@ -302,6 +302,7 @@ fn msckf_demo() {
             triangulation: TriangulationConfig::default(),
             first_estimate_jacobians: true,
             translation_gauge: true,
+            joseph_form: true,
         },
         camera,
         initial_std: InitialStd::openvins_sim(),

@@ -121,6 +121,7 @@ impl<T: Real> Default for VioConfig<T> {
                 triangulation: TriangulationConfig::default(),
                 first_estimate_jacobians: true,
                 translation_gauge: true,
+                joseph_form: true,
             },
             camera: PinholeRadTan {
                 fx: c(458.654),
