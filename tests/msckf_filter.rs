@@ -275,19 +275,40 @@ fn monte_carlo_nees_is_consistent_on_a_simulated_trajectory() {
     // χ²(3) variables, [χ²₀.₀₂₅(60)/20, χ²₀.₉₇₅(60)/20] = [2.02, 4.16]. It takes the zero-velocity updates of the
     // standstill (without them 3 of the 20 runs never triangulate and drift away: 19 / 113) and the iterated
     // update (without it the run of seed 11, started 3.4° off, diverges).
+    let (nees_r, nees_p) = monte_carlo_nees(&RunOptions::default());
+    assert!((2.02..=4.16).contains(&nees_r), "orientation NEES {nees_r}");
+    assert!((2.02..=4.16).contains(&nees_p), "position NEES {nees_p}");
+}
+
+/// The average orientation and position NEES over the 20 seeds of the Monte-Carlo tests (40 s of V1_01, each
+/// run started with an error drawn from the initial covariance).
+fn monte_carlo_nees(options: &RunOptions) -> (f64, f64) {
     let short = v1_01_first_seconds(42.0);
     let (mut nees_r, mut nees_p) = (0.0, 0.0);
     let seeds = 20;
     for seed in 1..=seeds {
         let sim = simulate(&short, &SimConfig::default(), seed).unwrap();
-        let options = RunOptions { initial_error_seed: Some(1000 + seed), ..RunOptions::default() };
+        let options = RunOptions { initial_error_seed: Some(1000 + seed), ..options.clone() };
         let result = run(&sim.dataset, &options).unwrap();
+        println!("seed {seed}: NEES {:.2} / {:.2}", result.nees_orientation, result.nees_position);
         nees_r += result.nees_orientation;
         nees_p += result.nees_position;
     }
     let n = seeds as f64;
     let (nees_r, nees_p) = (nees_r / n, nees_p / n);
     println!("{seeds} seeds: NEES orientation {nees_r:.2}, position {nees_p:.2}");
+    (nees_r, nees_p)
+}
+
+#[test]
+#[ignore = "Monte-Carlo, about 60 s in release: the test command runs it explicitly"]
+fn monte_carlo_nees_with_landmarks_is_consistent() {
+    // The same 20 runs with 30 landmarks in the state (hybrid MSCKF–SLAM, standard covariance form): the average
+    // NEES in the same 95% band. The landmarks are first-estimate-linearised at the point their initialisation
+    // used; at the initialised mean instead, the yaw direction became observable and the orientation NEES on
+    // OpenVINS's udel_gore files was 17 (module `msckf::landmark`).
+    let options = RunOptions { landmarks: 30, joseph_form: false, ..RunOptions::default() };
+    let (nees_r, nees_p) = monte_carlo_nees(&options);
     assert!((2.02..=4.16).contains(&nees_r), "orientation NEES {nees_r}");
     assert!((2.02..=4.16).contains(&nees_p), "position NEES {nees_p}");
 }

@@ -317,6 +317,7 @@ fn f32_follows_f64_on_the_firmware_data() {
             max_imu_interval_s: to(c.max_imu_interval_s),
             max_tracks_per_update: c.max_tracks_per_update,
             max_landmarks: c.max_landmarks,
+            landmark_refusals: c.landmark_refusals,
         }
     };
     let s = start.imu;

@@ -151,9 +151,21 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             }
         }
         let j = self.state.n_landmarks;
-        self.state.mean.landmarks[j] = Some(Landmark { feature_id, pos_world_m: pos, first_estimate_m: p_f });
+        self.state.mean.landmarks[j] =
+            Some(Landmark { feature_id, pos_world_m: pos, first_estimate_m: p_f, refusals: 0 });
         self.state.n_landmarks += 1;
         Ok(true)
+    }
+
+    /// Counts an image whose pixel of landmark `feature_id` the gate refused (`refused`) or used (the count
+    /// returns to 0); returns the refusals in a row (0 when the feature is not a landmark). Call it outside an
+    /// update (an iterated update restores the mean, the count with it).
+    pub fn count_refusal(&mut self, feature_id: u64, refused: bool) -> u32 {
+        let Some(l) = self.landmark_index(feature_id).and_then(|j| self.state.mean.landmarks[j].as_mut()) else {
+            return 0;
+        };
+        l.refusals = if refused { l.refusals.saturating_add(1) } else { 0 };
+        l.refusals
     }
 
     /// Removes the landmark of feature `feature_id` from the state and the covariance (it is lost, or refused);

@@ -33,8 +33,16 @@ pub struct Landmark<T: Real> {
     pub feature_id: u64,
     /// The world position (the current estimate), m.
     pub pos_world_m: Vector3<T>,
-    /// The position when it was initialised (its first estimate, for first-estimate Jacobians), m.
+    /// The point its initialisation was linearised at (the track's triangulation): its first estimate, for
+    /// first-estimate Jacobians, m. (Not the initialised mean: at that point the Jacobians of the later pixels
+    /// and the initialisation's cross-covariance disagree on the yaw direction, and on OpenVINS's udel_gore
+    /// files the yaw NEES rose to 16.)
     pub first_estimate_m: Vector3<T>,
+    /// Images in a row whose pixel of it the χ² gate refused (the estimator's policy marginalises it after
+    /// [`VioConfig::landmark_refusals`](crate::msckf::vio::VioConfig::landmark_refusals) of them). Serialized
+    /// landmarks without it read as 0.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub refusals: u32,
 }
 
 #[cfg(feature = "serde")]

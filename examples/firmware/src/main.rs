@@ -316,6 +316,7 @@ fn msckf_demo() {
         max_imu_interval_s: 0.1,
         max_tracks_per_update: None,
         max_landmarks: 0,
+        landmark_refusals: 1,
     };
     let start = VioStart { imu, imu_from_cam, time_offset_s: setup[40] };
     let Some(vio) = cortex_m::singleton!(: Option<Vio<f32, N, D, M>> = Vio::new(config, &start).ok()) else {

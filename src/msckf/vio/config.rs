@@ -100,6 +100,19 @@ pub struct VioConfig<T> {
     /// it read as 0.)
     #[cfg_attr(feature = "serde", serde(default))]
     pub max_landmarks: usize,
+    /// A landmark is marginalised when the χ² gate refuses its pixel in this many images in a row. At least 1.
+    /// Default 1: although the 95% gate refuses 5% of good pixels (on simulated flight 60% of the landmarks
+    /// end that way), a refused landmark is more often a badly initialised one: at 2 (OpenVINS drops a SLAM
+    /// feature at its second failed update) OpenVINS's udel_gore_s1 files gave 0.160 m / 0.88° with 50
+    /// landmarks instead of 0.099 m / 0.43°, and 0.138 m / 0.83° instead of 0.111 m / 0.52° with 30.
+    /// (Serialized settings without it read as 1.)
+    #[cfg_attr(feature = "serde", serde(default = "one"))]
+    pub landmark_refusals: u32,
+}
+
+#[cfg(feature = "serde")]
+fn one() -> u32 {
+    1
 }
 
 impl<T: Real> Default for VioConfig<T> {
@@ -141,6 +154,7 @@ impl<T: Real> Default for VioConfig<T> {
             max_imu_interval_s: c(0.1),
             max_tracks_per_update: None,
             max_landmarks: 0,
+            landmark_refusals: 1,
         }
     }
 }
@@ -162,6 +176,7 @@ impl<T: Real + Into<f64>> VioConfig<T> {
             max_imu_interval_s: crate::cast(self.max_imu_interval_s),
             max_tracks_per_update: self.max_tracks_per_update,
             max_landmarks: self.max_landmarks,
+            landmark_refusals: self.landmark_refusals,
         }
     }
 }
@@ -215,6 +230,9 @@ impl<T: Real> VioConfig<T> {
         positive(self.max_gyro_rps, "max_gyro_rps")?;
         positive(self.max_acc_mps2, "max_acc_mps2")?;
         positive(self.max_imu_interval_s, "max_imu_interval_s")?;
+        if self.landmark_refusals == 0 {
+            return Err(ConfigError { field: "landmark_refusals", requirement: "at least 1" });
+        }
         if self.max_tracks_per_update == Some(0) {
             return Err(ConfigError { field: "max_tracks_per_update", requirement: "at least 1 (None for all)" });
         }

@@ -586,10 +586,19 @@ impl<T: Real, const N: usize, const D: usize, const M: usize, const L: usize> Vi
         result.map(|()| refused)
     }
 
-    /// Marginalises the landmarks this image did not see and those whose pixel was refused.
+    /// Marginalises the landmarks this image did not see and those whose pixel was refused
+    /// [`VioConfig::landmark_refusals`] times in a row.
     fn marginalize_landmarks(&mut self, frame: &Frame<'_, T>, refused: &([u64; L], usize), report: &mut FrameReport) {
-        for &id in &refused.0[..refused.1] {
-            self.msckf.marginalize_landmark(id);
+        let refused = &refused.0[..refused.1];
+        let ids = self.msckf.landmarks().map(|l| l.feature_id);
+        let mut all = [0u64; L];
+        let n = all.iter_mut().zip(ids).map(|(slot, id)| *slot = id).count();
+        for &id in &all[..n] {
+            let was_refused = refused.contains(&id);
+            if self.msckf.count_refusal(id, was_refused) >= self.config.landmark_refusals {
+                self.msckf.marginalize_landmark(id);
+                report.landmarks.dropped += 1;
+            }
         }
         let mut j = 0;
         while j < self.msckf.landmark_count() {

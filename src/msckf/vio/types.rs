@@ -91,8 +91,11 @@ pub struct LandmarkReport {
     pub initialized: usize,
     /// Landmark pixels used in the update.
     pub updated: usize,
-    /// Landmark pixels refused by the χ² gate (or behind the camera): those landmarks are marginalised.
+    /// Landmark pixels refused by the χ² gate (or behind the camera).
     pub rejected: usize,
+    /// Landmarks marginalised because their pixel was refused
+    /// [`VioConfig::landmark_refusals`](super::VioConfig::landmark_refusals) times in a row.
+    pub dropped: usize,
     /// Landmarks marginalised because this image did not see them.
     pub lost: usize,
     /// Landmarks in the state after the image.

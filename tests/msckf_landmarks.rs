@@ -1,0 +1,459 @@
+//! Landmarks in the MSCKF state (the hybrid MSCKF–SLAM filter, module `msckf::landmark`): the delayed
+//! initialisation and the landmark update against the textbook Kalman update of the same linearisation, the block
+//! moves of augmentation and marginalisation, the unobservable directions of the first-estimate Jacobians, the
+//! state's checks, and the estimator on simulated data.
+
+mod common;
+
+use common::{normal, normal3, random_rotation, rng};
+use liefuse::camera::PinholeRadTan;
+use liefuse::imu::{ImuNoise, ImuSample};
+use liefuse::msckf::filter::{InitialStd, Msckf, MsckfConfig, TrackObservation, UpdateStats};
+use liefuse::msckf::layout::Layout;
+use liefuse::msckf::measurement::{pixel_jacobians_landmark, TriangulationConfig};
+use liefuse::msckf::propagation::ImuState;
+use liefuse::nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix2x3, Point3, Translation3, UnitQuaternion, Vector2, Vector3,
+};
+use liefuse::vio::run::{run, RunOptions};
+use liefuse::vio::sim::{simulate, SimConfig};
+use liefuse::vio::spline::read_trajectory;
+
+/// 5 clones, 2 landmarks: D ≥ 22 + 6·5 + 3·2.
+type Filter = Msckf<f64, 5, 58, 2>;
+
+fn camera() -> PinholeRadTan<f64> {
+    PinholeRadTan { fx: 450.0, fy: 450.0, cx: 370.0, cy: 240.0, distortion: [0.0; 4] }
+}
+
+fn config() -> MsckfConfig<f64> {
+    MsckfConfig {
+        imu_noise: ImuNoise {
+            gyro_noise_density: 1.7e-4,
+            accel_noise_density: 2e-3,
+            gyro_random_walk: 2e-5,
+            accel_random_walk: 3e-3,
+        },
+        gravity_mps2: 9.81,
+        pixel_noise_px: 1.0,
+        estimate_extrinsics: true,
+        estimate_time_offset: false,
+        chi2_gate: true,
+        triangulation: TriangulationConfig::default(),
+        first_estimate_jacobians: true,
+        translation_gauge: true,
+        joseph_form: true,
+    }
+}
+
+fn reading(t_ns: i64) -> ImuSample<f64> {
+    ImuSample { t_ns, gyr_body_rps: Vector3::new(0.3, -0.2, 0.5), acc_body_mps2: Vector3::new(0.5, 0.2, 9.9) }
+}
+
+/// A filter at a random pose and velocity (seeded) with `clones` clones (ids 0, 1, …), one every 50 ms.
+fn filter_with_clones(seed: u64, clones: u64) -> Filter {
+    let mut r = rng(seed);
+    let state = ImuState {
+        t_ns: 0,
+        world_from_body: random_rotation(&mut r),
+        pos_world_m: normal3(&mut r),
+        vel_world_mps: normal3(&mut r) * 0.5,
+        gyro_bias_rps: Vector3::zeros(),
+        accel_bias_mps2: Vector3::zeros(),
+    };
+    let std = InitialStd { orientation_rad: 0.02, ..InitialStd::openvins_sim() };
+    let mut f = Filter::new(config(), camera(), Isometry3::identity(), 0.0, state, &std).unwrap();
+    f.propagate(&reading(0)).unwrap();
+    for c in 0..clones {
+        advance(&mut f, c);
+        f.augment(c).unwrap();
+    }
+    f
+}
+
+/// Propagates by 50 ms (10 steps) to the time of clone `c`.
+fn advance(f: &mut Filter, c: u64) {
+    for k in 0..10 {
+        f.propagate(&reading((c as i64 * 10 + k + 1) * 5_000_000)).unwrap();
+    }
+}
+
+fn dense(f: &Filter) -> DMatrix<f64> {
+    let c = f.covariance();
+    DMatrix::from_fn(f.dim(), f.dim(), |i, j| c[(i, j)])
+}
+
+/// The pixel of `p_world` in a clone, with `noise_px` Gaussian noise.
+fn pixel(
+    f: &Filter,
+    world_from_body: &Isometry3<f64>,
+    p_world: &Vector3<f64>,
+    r: &mut rand_chacha::ChaCha8Rng,
+) -> Vector2<f64> {
+    let cam = world_from_body * f.state().mean.imu_from_cam;
+    let uv = f.camera().project(&(cam.inverse() * Point3::from(*p_world)).coords).unwrap();
+    uv + Vector2::new(normal(r), normal(r)) * 0.5
+}
+
+/// A point about 4 m in front of the first clone and its track over every clone.
+fn track(f: &Filter, offset: Vector3<f64>, seed: u64) -> (Vector3<f64>, Vec<TrackObservation<f64>>) {
+    let mut r = rng(seed);
+    let first = f.clones().next().unwrap().world_from_body;
+    let p = ((first * f.state().mean.imu_from_cam) * Point3::from(Vector3::new(0.0, 0.0, 4.0) + offset)).coords;
+    let obs = f.clones().map(|c| TrackObservation { clone_id: c.id, uv_px: pixel(f, &c.world_from_body, &p, &mut r) });
+    (p, obs.collect())
+}
+
+/// Puts the 2 × 3 block `b` of pixel row pair `k` of `h` at column `at`.
+fn put(h: &mut DMatrix<f64>, k: usize, at: usize, b: &Matrix2x3<f64>) {
+    h.view_mut((2 * k, at), (2, 3)).copy_from(b);
+}
+
+/// The track's stacked rows `[H_x | H_f]` and residuals at the current state and the point `p_f` (the
+/// first-estimate Jacobians of `add_track`), over `dim` state columns and 3 more for the feature.
+fn stacked(f: &Filter, obs: &[TrackObservation<f64>], p_f: &Vector3<f64>) -> (DMatrix<f64>, DVector<f64>) {
+    let layout: &Layout = f.layout();
+    let dim = f.dim();
+    let mut h = DMatrix::zeros(2 * obs.len(), dim + 3);
+    let mut res = DVector::zeros(2 * obs.len());
+    let imu_from_cam = f.state().mean.imu_from_cam;
+    for (k, o) in obs.iter().enumerate() {
+        let i = f.clones().position(|c| c.id == o.clone_id).unwrap();
+        let c = f.clones().nth(i).unwrap();
+        let j = pixel_jacobians_landmark(&camera(), &c.world_from_body, &c.first_estimate, &imu_from_cam, p_f, p_f)
+            .unwrap();
+        put(&mut h, k, layout.clone_theta(i).start, &j.d_theta);
+        put(&mut h, k, layout.clone_pos(i).start, &j.d_pos);
+        put(&mut h, k, layout.extrinsic_rotation.clone().unwrap().start, &j.d_rot_extrinsic);
+        put(&mut h, k, layout.extrinsic_translation.clone().unwrap().start, &j.d_pos_extrinsic);
+        put(&mut h, k, dim, &j.d_feature);
+        let e = o.uv_px - j.uv_px;
+        res[2 * k] = e.x;
+        res[2 * k + 1] = e.y;
+    }
+    (h, res)
+}
+
+/// The textbook update `K = PHᵀ(HPHᵀ + σ²I)⁻¹`: the posterior covariance and the correction.
+fn kalman(p: &DMatrix<f64>, h: &DMatrix<f64>, r: &DVector<f64>, sigma2: f64) -> (DMatrix<f64>, DVector<f64>) {
+    // (Joseph form: with the diffuse prior `P − K S Kᵀ` cancels 10⁶ m² down to 10⁻² m² and loses the landmark's
+    // variances.)
+    let s = h * p * h.transpose() + DMatrix::identity(h.nrows(), h.nrows()) * sigma2;
+    let k = p * h.transpose() * s.try_inverse().unwrap();
+    let b = DMatrix::identity(p.nrows(), p.nrows()) - &k * h;
+    (&b * p * b.transpose() + &k * k.transpose() * sigma2, k * r)
+}
+
+#[test]
+fn delayed_initialisation_and_update_equal_the_joint_update_with_a_diffuse_prior() {
+    // Module `msckf::landmark`: the Q₁ part of a track initialises the landmark, its Q₂ part updates the state.
+    // Together they are the Kalman update of the whole track on the state augmented with the feature under an
+    // uninformative prior (the limit of a prior V·I as V grows): the same
+    // covariance (every block, the landmark's cross-covariances included) and the same landmark and clone means.
+    let mut f = filter_with_clones(11, 4);
+    let (truth, obs) = track(&f, Vector3::new(0.3, -0.2, 0.0), 12);
+    let p0 = dense(&f);
+    let dim = p0.nrows();
+    let clone0 = f.clones().next().unwrap().world_from_body;
+    assert!(f.initialize_landmark(77, &obs).unwrap());
+    assert_eq!(f.landmark_count(), 1);
+    assert_eq!(f.dim(), dim + 3);
+    let lm = *f.landmarks().next().unwrap();
+    assert_eq!(lm.feature_id, 77);
+    let p_f = lm.first_estimate_m;
+    assert!((p_f - truth).norm() < 0.2, "triangulated {p_f} against {truth}");
+    let mut stats = UpdateStats::default();
+    f.begin_update();
+    assert!(f.add_track(&obs, &mut stats).unwrap());
+    f.finish_update().unwrap();
+
+    // The reference, linearised at the same point.
+    let mut g = filter_with_clones(11, 4);
+    let (h, res) = stacked(&g, &obs, &p_f);
+    // Under the prior V·I the posterior differs from the uninformative limit by O(1/V); V = 10⁴ and 2·10⁴
+    // extrapolate it away (larger V loses the landmark's variances to rounding), leaving O(1/V²) ≈ 1e-11.
+    let joint = |v: f64| {
+        let mut p_aug = DMatrix::zeros(dim + 3, dim + 3);
+        p_aug.view_mut((0, 0), (dim, dim)).copy_from(&p0);
+        p_aug.view_mut((dim, dim), (3, 3)).fill_diagonal(v);
+        kalman(&p_aug, &h, &res, 1.0)
+    };
+    let ((p1, dx1), (p2, dx2)) = (joint(1e4), joint(2e4));
+    let (p_ref, dx) = (&p2 * 2.0 - p1, &dx2 * 2.0 - dx1);
+    let p_new = dense(&f);
+    let err = (&p_new - &p_ref).amax();
+    assert!(err < 1e-8 * p_ref.amax(), "covariance differs by {err:e} (largest entry {:e})", p_ref.amax());
+    let landmark = f.landmarks().next().unwrap().pos_world_m;
+    let expected = p_f + Vector3::new(dx[dim], dx[dim + 1], dx[dim + 2]);
+    assert!((landmark - expected).norm() < 1e-6, "landmark at {landmark}, expected {expected}");
+    let at = f.layout().clone_pos(0).start;
+    let moved = f.clones().next().unwrap().world_from_body.translation.vector - clone0.translation.vector;
+    assert!((moved - Vector3::new(dx[at], dx[at + 1], dx[at + 2])).norm() < 1e-9);
+    // The landmark's own variance is what the track's geometry gives (cm at 4 m over 15 cm of baseline), and P
+    // stays symmetric positive semi-definite.
+    assert!(p_new.symmetric_eigenvalues().min() > -1e-12 * p_new.amax());
+    // g untouched: the same filter without the landmark.
+    assert_eq!(g.landmark_count(), 0);
+    assert!(!g.marginalize_landmark(77));
+    let _ = &mut g;
+}
+
+#[test]
+fn a_landmark_pixel_is_the_kalman_update_with_first_estimate_jacobians() {
+    // After the landmark is made, a new clone is cloned (its block goes before the landmark's: the landmark's
+    // correlations move with it and the new clone's equal the IMU pose's), and the landmark's pixel in it is the
+    // Kalman update of the two rows of `pixel_jacobians_landmark` at the first estimates.
+    let mut f = filter_with_clones(21, 4);
+    let (truth, obs) = track(&f, Vector3::zeros(), 22);
+    assert!(f.initialize_landmark(5, &obs).unwrap());
+    let mut stats = UpdateStats::default();
+    f.begin_update();
+    f.add_track(&obs, &mut stats).unwrap();
+    f.finish_update().unwrap();
+    advance(&mut f, 4);
+    let before = dense(&f);
+    let pose_dim = f.layout().dim(4);
+    f.augment(4).unwrap();
+    let after = dense(&f);
+    let new = pose_dim;
+    // Old entries under the index move (the landmark goes from pose_dim to pose_dim + 6).
+    let moved = |i: usize| if i >= pose_dim { i + 6 } else { i };
+    for i in 0..before.nrows() {
+        for j in 0..before.nrows() {
+            assert_eq!(after[(moved(i), moved(j))], before[(i, j)]);
+        }
+    }
+    for j in 0..before.nrows() {
+        for k in 0..6 {
+            assert!((after[(new + k, moved(j))] - before[(k, j)]).abs() < 1e-15);
+        }
+    }
+    // The landmark's pixel in the new clone.
+    let mut r = rng(23);
+    let c = *f.clones().last().unwrap();
+    let uv = pixel(&f, &c.world_from_body, &truth, &mut r);
+    let lm = *f.landmarks().next().unwrap();
+    let imu_from_cam = f.state().mean.imu_from_cam;
+    let j = pixel_jacobians_landmark(
+        &camera(),
+        &c.world_from_body,
+        &c.first_estimate,
+        &imu_from_cam,
+        &lm.pos_world_m,
+        &lm.first_estimate_m,
+    )
+    .unwrap();
+    let dim = f.dim();
+    let layout = f.layout().clone();
+    let mut h = DMatrix::zeros(2, dim);
+    put(&mut h, 0, layout.clone_theta(4).start, &j.d_theta);
+    put(&mut h, 0, layout.clone_pos(4).start, &j.d_pos);
+    put(&mut h, 0, layout.extrinsic_rotation.clone().unwrap().start, &j.d_rot_extrinsic);
+    put(&mut h, 0, layout.extrinsic_translation.clone().unwrap().start, &j.d_pos_extrinsic);
+    put(&mut h, 0, layout.landmark_range(5, 0).start, &j.d_feature);
+    let e = uv - j.uv_px;
+    let (p_ref, dx) = kalman(&after, &h, &DVector::from_vec(vec![e.x, e.y]), 1.0);
+    f.begin_update();
+    assert!(f.add_landmark_observation(5, &TrackObservation { clone_id: 4, uv_px: uv }).unwrap());
+    f.finish_update().unwrap();
+    let p_new = dense(&f);
+    assert!((&p_new - &p_ref).amax() < 1e-9 * p_ref.amax(), "{:e}", (&p_new - &p_ref).amax());
+    let at = layout.landmark_range(5, 0).start;
+    let moved_by = f.landmarks().next().unwrap().pos_world_m - lm.pos_world_m;
+    assert!((moved_by - Vector3::new(dx[at], dx[at + 1], dx[at + 2])).norm() < 1e-9);
+    // A pixel far from the prediction is refused by the gate and changes nothing.
+    let p_before = dense(&f);
+    f.begin_update();
+    let far = TrackObservation { clone_id: 4, uv_px: uv + Vector2::new(40.0, -30.0) };
+    assert!(!f.add_landmark_observation(5, &far).unwrap());
+    f.finish_update().unwrap();
+    assert_eq!(dense(&f), p_before);
+    // An unknown feature is not a landmark; an unknown clone is an error.
+    f.begin_update();
+    assert!(!f.add_landmark_observation(6, &TrackObservation { clone_id: 4, uv_px: uv }).unwrap());
+    assert!(f.add_landmark_observation(5, &TrackObservation { clone_id: 99, uv_px: uv }).is_err());
+    f.abandon_update();
+}
+
+#[test]
+fn marginalising_a_landmark_removes_its_block_and_keeps_the_rest() {
+    let mut f = filter_with_clones(31, 4);
+    let (_, a) = track(&f, Vector3::new(-0.4, 0.1, 0.0), 32);
+    let (_, b) = track(&f, Vector3::new(0.5, 0.3, 1.0), 33);
+    assert!(f.initialize_landmark(1, &a).unwrap());
+    assert!(!f.initialize_landmark(1, &a).unwrap(), "a feature is a landmark once");
+    assert!(f.initialize_landmark(2, &b).unwrap());
+    let (_, c) = track(&f, Vector3::new(0.0, -0.3, 0.5), 34);
+    assert!(!f.initialize_landmark(3, &c).unwrap(), "the capacity is 2");
+    let before = dense(&f);
+    let at = f.layout().landmark_range(4, 0).start;
+    let second = *f.landmarks().nth(1).unwrap();
+    assert!(f.marginalize_landmark(1));
+    assert!(!f.marginalize_landmark(1));
+    assert_eq!(f.landmark_count(), 1);
+    assert_eq!(f.landmark_index(2), Some(0));
+    assert_eq!(*f.landmarks().next().unwrap(), second);
+    let after = dense(&f);
+    let kept: Vec<usize> = (0..before.nrows()).filter(|i| !(at..at + 3).contains(i)).collect();
+    assert_eq!(after.nrows(), kept.len());
+    for (a, &i) in kept.iter().enumerate() {
+        for (b, &j) in kept.iter().enumerate() {
+            assert_eq!(after[(a, b)], before[(i, j)]);
+        }
+    }
+    // The whole working matrix beyond the active block is zero (no stale landmark entries left behind).
+    let full = f.state().cov;
+    let dim = f.dim();
+    assert!((0..58).all(|i| (dim..58).all(|j| full[(i, j)] == 0.0 && full[(j, i)] == 0.0)));
+    // Marginalising the oldest clone keeps the landmark's block, one clone earlier.
+    let lm_before = dense(&f);
+    f.marginalize_oldest();
+    let lm_after = dense(&f);
+    let n = lm_after.nrows();
+    assert_eq!(
+        lm_after.view((n - 3, n - 3), (3, 3)).clone_owned(),
+        lm_before.view((lm_before.nrows() - 3, lm_before.nrows() - 3), (3, 3)).clone_owned()
+    );
+}
+
+#[test]
+fn landmark_jacobians_match_finite_differences_and_keep_the_unobservable_directions() {
+    // At the current point the Jacobians of `pixel_jacobians_landmark` are the derivatives of the projection
+    // (world-frame rotation error of the clone, its position, the landmark's position); at first estimates away
+    // from it the clone's position and the landmark's enter with opposite signs, and the pixel is blind to a
+    // rotation of the whole world about gravity evaluated at the first estimates (clone θ += e_z·δ, every
+    // position p += e_z × p·δ): the yaw and translation directions the filter must not learn.
+    let mut r = rng(41);
+    let cam = camera();
+    for _ in 0..20 {
+        let q = random_rotation(&mut r);
+        let world_from_body = Isometry3::from_parts(Translation3::from(normal3(&mut r)), q);
+        let imu_from_cam = Isometry3::from_parts(
+            Translation3::from(normal3(&mut r) * 0.05),
+            UnitQuaternion::from_scaled_axis(normal3(&mut r) * 0.05),
+        );
+        let cam_pose = world_from_body * imu_from_cam;
+        let p_f = (cam_pose * Point3::new(normal(&mut r), normal(&mut r), 5.0)).coords;
+        let project = |pose: &Isometry3<f64>, p: &Vector3<f64>| {
+            let c = (pose * imu_from_cam).inverse() * Point3::from(*p);
+            cam.project(&c.coords).unwrap()
+        };
+        let j = pixel_jacobians_landmark(&cam, &world_from_body, &world_from_body, &imu_from_cam, &p_f, &p_f).unwrap();
+        let eps = 1e-6;
+        for k in 0..3 {
+            let d = Vector3::ith(k, eps);
+            let rot = |s: f64| {
+                let mut pose = world_from_body;
+                pose.rotation = UnitQuaternion::from_scaled_axis(d * s) * pose.rotation;
+                project(&pose, &p_f)
+            };
+            let pos = |s: f64| {
+                let mut pose = world_from_body;
+                pose.translation.vector += d * s;
+                project(&pose, &p_f)
+            };
+            let feat = |s: f64| project(&world_from_body, &(p_f + d * s));
+            let num = |g: &dyn Fn(f64) -> Vector2<f64>| (g(1.0) - g(-1.0)) / (2.0 * eps);
+            let tol = 1e-5 * j.d_feature.amax().max(1.0);
+            assert!((num(&rot) - j.d_theta.column(k)).amax() < tol * 20.0);
+            assert!((num(&pos) - j.d_pos.column(k)).amax() < tol);
+            assert!((num(&feat) - j.d_feature.column(k)).amax() < tol);
+        }
+        // First estimates away from the current point.
+        let first_pose = Isometry3::from_parts(
+            Translation3::from(world_from_body.translation.vector + normal3(&mut r) * 0.1),
+            UnitQuaternion::from_scaled_axis(normal3(&mut r) * 0.02) * q,
+        );
+        let first_feature = p_f + normal3(&mut r) * 0.3;
+        let j =
+            pixel_jacobians_landmark(&cam, &world_from_body, &first_pose, &imu_from_cam, &p_f, &first_feature).unwrap();
+        assert_eq!(j.d_pos, -j.d_feature);
+        let ez = Vector3::z();
+        let yaw = j.d_theta * ez
+            + j.d_pos * ez.cross(&first_pose.translation.vector)
+            + j.d_feature * ez.cross(&first_feature);
+        assert!(yaw.amax() < 1e-9 * j.d_theta.amax().max(1.0), "yaw seen: {yaw}");
+        let translation = j.d_pos + j.d_feature;
+        assert!(translation.amax() == 0.0);
+    }
+}
+
+#[test]
+fn a_state_with_landmarks_round_trips_and_bad_ones_are_refused() {
+    let mut f = filter_with_clones(51, 4);
+    let (_, a) = track(&f, Vector3::zeros(), 52);
+    assert!(f.initialize_landmark(9, &a).unwrap());
+    let state = f.state().clone();
+    let json = serde_json::to_string(&state).unwrap();
+    let back: liefuse::msckf::state::FilterState<f64, 5, 58, 2> = serde_json::from_str(&json).unwrap();
+    assert_eq!(back.mean.landmarks, state.mean.landmarks);
+    assert_eq!(back.n_landmarks, 1);
+    let mut g = filter_with_clones(99, 1);
+    g.set_state(&back).unwrap();
+    assert_eq!(dense(&g), dense(&f));
+    assert_eq!(g.landmark_index(9), Some(0));
+    // A second landmark with the same feature id, a count that does not match, a non-finite position.
+    let mut bad = state.clone();
+    bad.mean.landmarks[1] = bad.mean.landmarks[0];
+    bad.n_landmarks = 2;
+    assert!(g.set_state(&bad).is_err());
+    let mut bad = state.clone();
+    bad.n_landmarks = 0;
+    assert!(g.set_state(&bad).is_err());
+    let mut bad = state.clone();
+    if let Some(l) = bad.mean.landmarks[0].as_mut() {
+        l.pos_world_m.x = f64::NAN;
+    }
+    assert!(g.set_state(&bad).is_err());
+    assert_eq!(dense(&g), dense(&f), "a refused state changes nothing");
+    // A state saved without landmarks (the fields absent) reads as none.
+    let plain = serde_json::to_value(filter_with_clones(51, 4).state()).unwrap();
+    let mut plain = plain.as_object().unwrap().clone();
+    plain.remove("n_landmarks");
+    if let Some(mean) = plain.get_mut("mean").and_then(|m| m.as_object_mut()) {
+        mean.remove("landmarks");
+    }
+    let read: liefuse::msckf::state::FilterState<f64, 5, 58, 2> =
+        serde_json::from_value(serde_json::Value::Object(plain)).unwrap();
+    assert_eq!(read.n_landmarks, 0);
+    assert!(read.mean.landmarks.iter().all(Option::is_none));
+}
+
+#[test]
+fn landmarks_lower_the_error_on_simulated_flight_and_stay_consistent() {
+    // 5 seeds of 40 s of EuRoC V1_01 from the true start (the protocol of `msckf_filter`'s accuracy test), the
+    // pure MSCKF against 30 landmarks: with landmarks the mean position and orientation RMSE are lower, landmarks
+    // are made, updated and lost, and the mean NEES stays near its 3 degrees of freedom (not over-confident: the
+    // landmark's first estimate is the point its initialisation was linearised at; at the corrected point the yaw
+    // NEES reached 16 on OpenVINS's udel_gore files).
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/trajectories/euroc_mav_V1_01_easy.txt");
+    let traj = read_trajectory(&path).unwrap();
+    let t0 = traj[0].t_s;
+    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 42.0).collect();
+    let with = RunOptions { landmarks: 30, joseph_form: false, ..RunOptions::default() };
+    let (mut pure, mut hybrid) = ([0.0; 2], [0.0; 4]);
+    for seed in 1..=5 {
+        let sim = simulate(&short, &SimConfig::default(), seed).unwrap();
+        let a = run(&sim.dataset, &RunOptions::default()).unwrap();
+        let b = run(&sim.dataset, &with).unwrap();
+        let made: usize = b.reports.iter().map(|r| r.landmarks.initialized).sum();
+        let updated: usize = b.reports.iter().map(|r| r.landmarks.updated).sum();
+        let lost: usize = b.reports.iter().map(|r| r.landmarks.lost).sum();
+        println!(
+            "seed {seed}: pure {:.3} m {:.3} deg; landmarks {:.3} m {:.3} deg NEES {:.2}/{:.2} (made {made}, updated {updated}, lost {lost})",
+            a.position_rmse_m, a.orientation_rmse_deg, b.position_rmse_m, b.orientation_rmse_deg, b.nees_orientation, b.nees_position
+        );
+        assert!(made > 30 && updated > 5 * made && lost > 0);
+        assert!(b.reports.iter().all(|r| r.landmarks.count <= 30));
+        pure[0] += a.position_rmse_m / 5.0;
+        pure[1] += a.orientation_rmse_deg / 5.0;
+        hybrid[0] += b.position_rmse_m / 5.0;
+        hybrid[1] += b.orientation_rmse_deg / 5.0;
+        hybrid[2] += b.nees_orientation / 5.0;
+        hybrid[3] += b.nees_position / 5.0;
+    }
+    println!("pure {pure:?}, with landmarks {hybrid:?}");
+    assert!(hybrid[0] < pure[0] && hybrid[1] < pure[1], "pure {pure:?}, landmarks {hybrid:?}");
+    assert!((1.5..5.0).contains(&hybrid[2]) && hybrid[3] < 5.0, "NEES {hybrid:?}");
+}
