@@ -65,32 +65,39 @@ out_axyb=$(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE
 echo "$out_axyb" | grep '^axyb'
 echo "$out_axyb" | grep -q '^axyb OK$' || { echo "firmware AX = YB calibration did not report OK"; exit 1; }
 
-step "firmware with the MSCKF estimator (feature msckf): f32, 8 clones, on the Cortex-M4F, against the host's f64"
+step "firmware with the MSCKF estimator (feature msckf): f32, 8 clones, without and with 16 landmarks, on the Cortex-M4F, against the host's f64"
 (cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && cargo clippy --release --features msckf -- -D warnings)
 out_msckf=$(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFILE_RELEASE_CODEGEN_UNITS && timeout 600 cargo run --release --features msckf 2>&1) || { echo "$out_msckf"; echo "firmware msckf run failed"; exit 1; }
 echo "$out_msckf" | grep '^msckf'
 echo "$out_msckf" | grep -q '^msckf OK$' || { echo "firmware MSCKF did not report OK"; exit 1; }
-# The host's f64 estimator on the same files with the same window (7 kept, 8 clones): the two final estimates must
-# differ by less than half the f64 filter's standard deviation (tests/vio_estimator.rs says why).
+echo "$out_msckf" | grep -q '^msckf16 OK$' || { echo "firmware MSCKF with landmarks did not report OK"; exit 1; }
+# The host's f64 estimator on the same files with the same window (7 kept, 8 clones), for the pure MSCKF (`msckf`
+# lines) and with 16 landmarks (`msckf16`): the final estimates must differ by less than half the f64 filter's
+# standard deviation (tests/vio_estimator.rs says why).
 vio_fw=$(mktemp -d)
 cp tests/data/vio_v1_01_excerpt/* "$vio_fw/"
-cargo run -q --release --features mcap --bin liefuse -- vio "$vio_fw" --window 7 --out "$vio_fw/host.json" >/dev/null
-python3 - "$vio_fw/host.json" "$out_msckf" <<'PY'
+for run in "msckf:" "msckf16:--landmarks 16 --no-joseph"; do
+prefix=${run%%:*}
+# shellcheck disable=SC2086
+cargo run -q --release --features mcap --bin liefuse -- vio "$vio_fw" --window 7 ${run#*:} --out "$vio_fw/host.json" >/dev/null
+python3 - "$vio_fw/host.json" "$out_msckf" "$prefix" <<'PY'
 import json, math, sys
 host = json.load(open(sys.argv[1]))
 lines = sys.argv[2].splitlines()
-get = lambda prefix: [float(x) for x in next(l for l in lines if l.startswith(prefix))[len(prefix):].split()]
-t_fw = int(next(l for l in lines if l.startswith("msckf final t_ns")).split()[-1])
-p_fw, q_fw = get("msckf final position"), get("msckf final world_from_body")
+pre = sys.argv[3] + " "
+get = lambda prefix: [float(x) for x in next(l for l in lines if l.startswith(pre + prefix))[len(pre + prefix):].split()]
+t_fw = int(next(l for l in lines if l.startswith(pre + "final t_ns")).split()[-1])
+p_fw, q_fw = get("final position"), get("final world_from_body")
 p_h, q_h = host["final_position_m"], host["final_world_from_body_wxyz"]
 e_p = math.dist(p_fw, p_h)
 dot = abs(sum(a * b for a, b in zip(q_fw, q_h))) / math.sqrt(sum(a * a for a in q_fw) * sum(b * b for b in q_h))
 e_r = 2 * math.acos(min(1.0, dot))
 sp, sr = host["final_position_std_m"], host["final_orientation_std_rad"]
-print(f"firmware f32 vs host f64 after {host['frames']} frames: position {e_p:.4f} m (host sigma {sp:.4f}), "
+print(f"{pre}firmware f32 vs host f64 after {host['frames']} frames: position {e_p:.4f} m (host sigma {sp:.4f}), "
       f"orientation {e_r:.5f} rad (host sigma {sr:.5f}); image times {t_fw} / {host['final_t_ns']} ns")
 sys.exit(0 if e_p < 0.5 * sp and e_r < 0.5 * sr else 1)
 PY
+done
 rm -rf "$vio_fw"
 
 step "firmware f32 result against the host f64 filter on the same samples (must agree within 0.1°)"

@@ -242,23 +242,29 @@ fn le_i64(b: &[u8]) -> i64 {
     i64::from_le_bytes(a)
 }
 
+/// The MSCKF demo's clones and tracks (feature `msckf`), and the landmarks of its second run.
+#[cfg(feature = "msckf")]
+const N: usize = 8;
+#[cfg(feature = "msckf")]
+const M: usize = 256;
+#[cfg(feature = "msckf")]
+const MSCKF_LANDMARKS: usize = 16;
+
 /// The MSCKF estimator `Vio` in f32 with 8 clones (feature `msckf`), the same type and policy as the host's, on
-/// 6 s of simulated noisy EuRoC V1_01 (IMU 400 Hz, 10 Hz images of 100 features): prints the final estimate (the
-/// test command compares it with the host's f64 run of the same files), the tracks used, the RAM, the deepest
-/// stack and the instructions per camera frame.
+/// 6 s of simulated noisy EuRoC V1_01 (IMU 400 Hz, 10 Hz images of 100 features), twice: the pure MSCKF
+/// (`msckf …` lines) and with 16 landmarks in the state (`msckf16 …`, the hybrid MSCKF–SLAM filter, standard
+/// covariance form). Each prints the final estimate (the test command compares it with the host's f64 run of the
+/// same files and settings), the tracks used, the RAM, the deepest stack and the instructions per camera frame.
 #[cfg(feature = "msckf")]
 fn msckf_demo() {
     use liefuse::camera::PinholeRadTan;
-    use liefuse::imu::{ImuNoise, ImuSample};
-    use liefuse::msckf::filter::{InitialStd, IterationConfig, MsckfConfig, UpdateStats};
+    use liefuse::imu::ImuNoise;
+    use liefuse::msckf::filter::{InitialStd, IterationConfig, MsckfConfig};
     use liefuse::msckf::measurement::TriangulationConfig;
     use liefuse::msckf::propagation::ImuState;
-    use liefuse::msckf::vio::{FeatureObservation, Frame, Vio, VioConfig, VioStart, ZeroVelocityConfig};
-    use liefuse::nalgebra::{ComplexField, Isometry3, Matrix3, Rotation3, Translation3, Vector2};
+    use liefuse::msckf::vio::{Vio, VioConfig, VioStart, ZeroVelocityConfig};
+    use liefuse::nalgebra::{Isometry3, Matrix3, Rotation3, Translation3};
 
-    const N: usize = 8;
-    const D: usize = 70;
-    const M: usize = 256;
     let t0_ns = le_i64(VIO_SETUP);
     let mut setup = [0.0f32; 47];
     for (v, b) in setup.iter_mut().zip(VIO_SETUP[8..].chunks_exact(4)) {
@@ -319,10 +325,32 @@ fn msckf_demo() {
         landmark_refusals: 1,
     };
     let start = VioStart { imu, imu_from_cam, time_offset_s: setup[40] };
-    let Some(vio) = cortex_m::singleton!(: Option<Vio<f32, N, D, M>> = Vio::new(config, &start).ok()) else {
+    let Some(pure) = cortex_m::singleton!(: Option<Vio<f32, N, 70, M>> = Vio::new(config, &start).ok()) else {
         fail("singleton taken twice");
     };
-    let Some(vio) = vio.as_mut() else { fail("MSCKF configuration rejected") };
+    let Some(pure) = pure.as_mut() else { fail("MSCKF configuration rejected") };
+    msckf_run("msckf", pure);
+    let hybrid_config = VioConfig {
+        msckf: MsckfConfig { joseph_form: false, ..config.msckf },
+        max_landmarks: MSCKF_LANDMARKS,
+        ..config
+    };
+    let Some(hybrid) = cortex_m::singleton!(: Option<Vio<f32, N, 118, M, MSCKF_LANDMARKS>> =
+        Vio::new(hybrid_config, &start).ok())
+    else {
+        fail("singleton taken twice");
+    };
+    let Some(hybrid) = hybrid.as_mut() else { fail("MSCKF configuration with landmarks rejected") };
+    msckf_run("msckf16", hybrid);
+}
+
+/// Runs `vio` over the embedded excerpt and prints its figures, each line starting with `prefix`.
+#[cfg(feature = "msckf")]
+fn msckf_run<const D: usize, const L: usize>(prefix: &str, vio: &mut liefuse::msckf::vio::Vio<f32, N, D, M, L>) {
+    use liefuse::imu::ImuSample;
+    use liefuse::msckf::filter::UpdateStats;
+    use liefuse::msckf::vio::{FeatureObservation, Frame, Vio};
+    use liefuse::nalgebra::{ComplexField, Vector2};
     let sample = |i: usize| {
         let r = &VIO_IMU[i * 32..(i + 1) * 32];
         let f = |k: usize| le_f32(&r[8 + 4 * k..]);
@@ -338,6 +366,7 @@ fn msckf_demo() {
     let mut observations = [FeatureObservation { feature_id: 0, uv_px: Vector2::zeros() }; 128];
     let mut stats = UpdateStats::default();
     let (mut frames, mut dropped) = (0u32, 0usize);
+    let (mut landmarks_made, mut landmark_pixels) = (0usize, 0usize);
     let (bottom, top) = paint_stack();
     let mut ticks = 0u64;
     let mut at = 0;
@@ -383,6 +412,8 @@ fn msckf_demo() {
         stats.tracks += report.stats.tracks;
         stats.used += report.stats.used;
         dropped += report.observations_dropped;
+        landmarks_made += report.landmarks.initialized;
+        landmark_pixels += report.landmarks.updated;
         frames += 1;
     }
     let stack = stack_used(bottom, top);
@@ -390,19 +421,23 @@ fn msckf_demo() {
     let p = vio.filter().imu_covariance();
     let sigma = (p[(3, 3)] + p[(4, 4)] + p[(5, 5)]).sqrt();
     let q = s.world_from_body.quaternion();
-    hprintln!("msckf frames {}", frames);
-    hprintln!("msckf final t_ns {}", s.t_ns);
-    hprintln!("msckf final position {} {} {}", s.pos_world_m.x, s.pos_world_m.y, s.pos_world_m.z);
-    hprintln!("msckf final world_from_body {} {} {} {}", q.w, q.i, q.j, q.k);
-    hprintln!("msckf position sigma {}", sigma);
-    hprintln!("msckf tracks used {} of {}, observations dropped {}", stats.used, stats.tracks, dropped);
-    hprintln!("msckf RAM {} bytes", core::mem::size_of::<Vio<f32, N, D, M>>());
-    hprintln!("msckf deepest stack {} bytes", stack);
-    hprintln!("msckf instructions per frame {}", ticks * u64::from(INSTRUCTIONS_PER_TICK) / u64::from(frames.max(1)));
+    hprintln!("{prefix} frames {}", frames);
+    hprintln!("{prefix} final t_ns {}", s.t_ns);
+    hprintln!("{prefix} final position {} {} {}", s.pos_world_m.x, s.pos_world_m.y, s.pos_world_m.z);
+    hprintln!("{prefix} final world_from_body {} {} {} {}", q.w, q.i, q.j, q.k);
+    hprintln!("{prefix} position sigma {}", sigma);
+    hprintln!("{prefix} tracks used {} of {}, observations dropped {}", stats.used, stats.tracks, dropped);
+    hprintln!("{prefix} landmarks made {}, their pixels used {}", landmarks_made, landmark_pixels);
+    hprintln!("{prefix} RAM {} bytes", core::mem::size_of::<Vio<f32, N, D, M, L>>());
+    hprintln!("{prefix} deepest stack {} bytes", stack);
+    hprintln!(
+        "{prefix} instructions per frame {}",
+        ticks * u64::from(INSTRUCTIONS_PER_TICK) / u64::from(frames.max(1))
+    );
     // The pose is checked against the host's f64 run by the test command; here that the run went through and
     // used its tracks as the host does (over 85% used, the gate and the triangulation taking the rest).
     if frames >= 50 && dropped == 0 && stats.used * 100 > 85 * stats.tracks && stats.tracks > 0 {
-        hprintln!("msckf OK");
+        hprintln!("{prefix} OK");
     } else {
         fail("MSCKF run incomplete");
     }
