@@ -288,7 +288,7 @@ fn monte_carlo_nees(options: &RunOptions) -> (f64, f64) {
     let seeds = 20;
     for seed in 1..=seeds {
         let sim = simulate(&short, &SimConfig::default(), seed).unwrap();
-        let options = RunOptions { initial_error_seed: Some(1000 + seed), ..options.clone() };
+        let options = RunOptions { initial_error_seed: Some(1000 + seed), ..*options };
         let result = run(&sim.dataset, &options).unwrap();
         println!("seed {seed}: NEES {:.2} / {:.2}", result.nees_orientation, result.nees_position);
         nees_r += result.nees_orientation;

@@ -381,6 +381,10 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     /// `Kᵀ = S⁻¹·Xᵀ` in place in `work_a` (Eq. (6.95)); with `full == false` only its first half, `Y = L⁻¹Xᵀ`
     /// (`S = L Lᵀ`).
     fn gain_transposed(&mut self, m: usize, dim: usize, full: bool) {
+        if !full {
+            self.forward_solve_blocked(m, dim);
+            return;
+        }
         // Kᵀ = S⁻¹·Xᵀ (m × dim) in place in work_a: column j (row j of X, contiguous) solved by L·y = x and
         // Lᵀ·k = y as column updates (axpy, which vectorises) along contiguous memory: L's columns for the first,
         // and for the second L's rows, copied into the free upper triangle of work_b (column i holds row i of L).
@@ -402,9 +406,6 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                         *yi -= *li * yk;
                     }
                 }
-                if !full {
-                    continue;
-                }
                 for i in (0..m).rev() {
                     let col = &l[i * D..i * D + i + 1];
                     let zi = y[i] / col[i];
@@ -414,6 +415,38 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                     }
                 }
             }
+        }
+    }
+
+    /// `work_a ← Y = L⁻¹·work_a` (m × dim) by blocks of rows: each block first takes the products with the
+    /// blocks solved before it (one gemm: most of the work, at the matrix kernel's speed; column by column the
+    /// same solve ran at a third of it), then is solved by its diagonal block of `L` column by column.
+    fn forward_solve_blocked(&mut self, m: usize, dim: usize) {
+        const BLOCK: usize = 32;
+        let mut start = 0;
+        while start < m {
+            let end = (start + BLOCK).min(m);
+            if start > 0 {
+                let l = self.ws.work_b.view((start, 0), (end - start, start));
+                let (done, mut block) = self.ws.work_a.rows_range_pair_mut(0..start, start..end);
+                let done = done.columns(0, dim);
+                let mut block = block.columns_mut(0, dim);
+                block.gemm(-T::one(), &l, &done, T::one());
+            }
+            let l = self.ws.work_b.as_slice();
+            let y = self.ws.work_a.as_mut_slice();
+            for j in 0..dim {
+                let y = &mut y[j * D + start..j * D + end];
+                for k in 0..end - start {
+                    let col = &l[(start + k) * D + start..(start + k) * D + end];
+                    let yk = y[k] / col[k];
+                    y[k] = yk;
+                    for (yi, li) in y[k + 1..].iter_mut().zip(&col[k + 1..]) {
+                        *yi -= *li * yk;
+                    }
+                }
+            }
+            start = end;
         }
     }
 
