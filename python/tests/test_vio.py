@@ -160,3 +160,23 @@ def test_simulate_equals_sim_vio_and_arrays_equal_the_file(tmp_path):
                     str(tmp_path / "cli")], check=True, capture_output=True)
     for name in ("imu.csv", "features.csv", "camera.yaml", "groundtruth.csv"):
         assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
+
+
+def test_landmarks_from_python_equal_the_cli(tmp_path):
+    # The hybrid MSCKF-SLAM options (`landmarks`, `joseph_form`) reach the same estimator as the CLI's flags.
+    cli = need_cli()
+    folder = tmp_path / "data"
+    shutil.copytree(EXCERPT, folder)
+    out = tmp_path / "cli.json"
+    subprocess.run([cli, "vio", str(folder), "--landmarks", "16", "--no-joseph", "--out", str(out)], check=True,
+                   capture_output=True)
+    r = liefuse.vio.run(folder, landmarks=16, joseph_form=False)
+    cli_json = json.loads(out.read_text())
+    assert r["summary"]["options"]["landmarks"] == 16
+    for key in ("position_rmse_m", "orientation_rmse_deg", "nees_orientation", "nees_position"):
+        assert r["summary"][key] == cli_json[key], key
+    np.testing.assert_array_equal(r["position"][-1], cli_json["final_position_m"])
+    pure = liefuse.vio.run(folder)
+    assert not np.array_equal(pure["position"], r["position"])
+    with pytest.raises(ValueError):
+        liefuse.vio.run(folder, landmarks=65)
