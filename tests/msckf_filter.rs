@@ -658,3 +658,53 @@ fn the_translation_gauge_changes_the_working_covariance_only() {
     assert_eq!(with.state().translation_gauge, liefuse::nalgebra::Matrix3::zeros());
     agree(&with, &without, "after a position fix");
 }
+
+#[test]
+fn the_standard_form_update_equals_the_textbook_update_by_blocks() {
+    // `joseph_form = false`: S's lower triangle and P − YᵀY by column blocks of 32, S factorised by blocks, Y = L⁻¹Xᵀ
+    // solved by blocks of rows. With 10 clones (dim 82) and 120 random rows the compressed system has 67 rows:
+    // three blocks, so every block path runs. The posterior equals the textbook update to 1e-9 relative, exactly
+    // symmetric, and the Joseph form's to the same precision.
+    type Big = Msckf<f64, 10, 82>;
+    let make = |joseph_form: bool| {
+        let cam = PinholeRadTan { fx: 450.0, fy: 450.0, cx: 370.0, cy: 240.0, distortion: [0.0; 4] };
+        let config = MsckfConfig { joseph_form, ..config(true, true) };
+        let mut f =
+            Big::new(config, cam, Isometry3::identity(), 0.0, random_state(81), &InitialStd::openvins_sim()).unwrap();
+        f.propagate(&reading(0)).unwrap();
+        for c in 0..10u64 {
+            for k in 0..10 {
+                f.propagate(&reading((c as i64 * 10 + k + 1) * 5_000_000)).unwrap();
+            }
+            f.augment(c).unwrap();
+        }
+        f
+    };
+    let dense = |f: &Big| {
+        let c = f.covariance();
+        DMatrix::from_fn(f.dim(), f.dim(), |i, j| c[(i, j)])
+    };
+    let (mut standard, mut joseph) = (make(false), make(true));
+    let p = dense(&standard);
+    let dim = p.nrows();
+    assert_eq!(dim, 82);
+    let mut r = rng(82);
+    let rows = 120;
+    let h = DMatrix::from_fn(rows, dim, |_, j| if j >= 15 { normal(&mut r) } else { 0.0 });
+    let res = DVector::from_fn(rows, |_, _| normal(&mut r) * 0.1);
+    let s = &h * &p * h.transpose() + DMatrix::identity(rows, rows);
+    let k = &p * h.transpose() * s.clone().try_inverse().unwrap();
+    let p_ref = &p - &k * &s * k.transpose();
+    let buf: Vec<f64> = (0..rows).flat_map(|i| (0..dim).map(move |j| (i, j))).map(|(i, j)| h[(i, j)]).collect();
+    for f in [&mut standard, &mut joseph] {
+        f.begin_update();
+        f.add_rows(&buf, res.as_slice());
+        f.finish_update().unwrap();
+    }
+    let (p_s, p_j) = (dense(&standard), dense(&joseph));
+    assert!((&p_s - &p_ref).amax() < 1e-9 * p.amax(), "{:e}", (&p_s - &p_ref).amax());
+    assert!((&p_s - &p_j).amax() < 1e-9 * p.amax(), "{:e}", (&p_s - &p_j).amax());
+    assert_eq!(p_s, p_s.transpose());
+    let moved = |f: &Big| f.clones().next().unwrap().world_from_body.translation.vector;
+    assert!((moved(&standard) - moved(&joseph)).norm() < 1e-12);
+}

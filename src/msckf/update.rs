@@ -72,6 +72,86 @@ pub(super) fn normalized_innovation<T: Real, const D: usize>(
     gamma.is_finite().then_some(gamma)
 }
 
+/// Columns per block of the blocked products and factorisation of the standard-form update.
+const BLOCK: usize = 32;
+
+/// The lower triangle (by blocks of columns: also some entries above it) of `C = A·B` into `c`'s leading `n × n`
+/// block, `A` = `a`'s leading `n × k` block and `B` = `b`'s leading `k × n` block: half the products of the full
+/// gemm when the result is known to be symmetric.
+fn gemm_lower<T: Real, const D: usize>(
+    c: &mut SMatrix<T, D, D>,
+    n: usize,
+    a: &SMatrix<T, D, D>,
+    k: usize,
+    b: &SMatrix<T, D, D>,
+) {
+    let mut start = 0;
+    while start < n {
+        let end = (start + BLOCK).min(n);
+        let a = a.view((start, 0), (n - start, k));
+        let b = b.view((0, start), (k, end - start));
+        let mut c = c.view_mut((start, start), (n - start, end - start));
+        c.gemm(T::one(), &a, &b, T::zero());
+        start = end;
+    }
+}
+
+/// The lower Cholesky factor of the leading `m × m` block of `a` (its lower triangle read), in place, by blocks of
+/// [`BLOCK`] columns (right-looking: each block's panel is solved column by column along contiguous memory, and
+/// the trailing matrix takes the panel's product in one gemm); the upper triangle is zeroed. `false` when the
+/// matrix is not positive definite (or not finite).
+fn cholesky_blocked<T: Real, const D: usize>(a: &mut SMatrix<T, D, D>, m: usize) -> bool {
+    let mut start = 0;
+    while start < m {
+        let end = (start + BLOCK).min(m);
+        {
+            let s = a.as_mut_slice();
+            for j in start..end {
+                // Column j of the block and of the panel below it, rows j..m, from the columns start..j before it.
+                for k in start..j {
+                    let ljk = s[k * D + j];
+                    let (left, right) = s.split_at_mut(j * D);
+                    let col_k = &left[k * D + j..k * D + m];
+                    for (x, l) in right[j..m].iter_mut().zip(col_k) {
+                        *x -= *l * ljk;
+                    }
+                }
+                let d = s[j * D + j];
+                // Written so that NaN fails too.
+                if !(d > T::zero() && d.is_finite()) {
+                    return false;
+                }
+                let l_jj = d.sqrt();
+                let inv = T::one() / l_jj;
+                s[j * D + j] = l_jj;
+                for x in s[j * D + j + 1..j * D + m].iter_mut() {
+                    *x *= inv;
+                }
+            }
+        }
+        if end < m {
+            // The panel's transpose into the free upper triangle (a unit-stride operand), then the trailing update.
+            for j in start..end {
+                for i in end..m {
+                    a[(j, i)] = a[(i, j)];
+                }
+            }
+            let (top, mut bottom) = a.rows_range_pair_mut(start..end, end..m);
+            let top = top.columns(end, m - end);
+            let (panel, mut trailing) = bottom.columns_range_pair_mut(start..end, end..m);
+            let mut trailing = trailing.columns_mut(0, m - end);
+            trailing.gemm(-T::one(), &panel, &top, T::one());
+        }
+        start = end;
+    }
+    for j in 0..m {
+        for i in 0..j {
+            a[(i, j)] = T::zero();
+        }
+    }
+    true
+}
+
 impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> {
     /// Starts a stacked update: clears the compressed system and keeps the current estimate as the prior mean.
     /// Within an iterated update (after [`Msckf::finish_iteration`] returned `false`) it starts the next pass at
@@ -363,6 +443,14 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             let mut xt = self.ws.work_a.view_mut((0, 0), (m, dim));
             xt.gemm(T::one(), &th, &p, T::zero());
         }
+        if !self.config.joseph_form {
+            // The fast path: S's lower triangle only (all the factorisation reads), factorised by blocks.
+            gemm_lower(&mut self.ws.work_b, m, &self.ws.work_a, dim, &self.ws.comp_h);
+            for i in 0..m {
+                self.ws.work_b[(i, i)] += sigma2;
+            }
+            return if cholesky_blocked(&mut self.ws.work_b, m) { Ok(()) } else { Err(MsckfError::Numerical) };
+        }
         {
             let xt = self.ws.work_a.view((0, 0), (m, dim));
             let tht = self.ws.comp_h.view((0, 0), (dim, m));
@@ -542,12 +630,14 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                 self.ws.work_c[(j, i)] = self.ws.work_a[(i, j)];
             }
         }
-        {
-            let yt = self.ws.work_c.view((0, 0), (dim, m));
-            let y = self.ws.work_a.view((0, 0), (m, dim));
-            let mut p = self.ws.rows.view_mut((0, 0), (dim, dim));
-            p.copy_from(&self.state.cov.view((0, 0), (dim, dim)));
-            p.gemm(-T::one(), &yt, &y, T::one());
+        // YᵀY's lower triangle (the result is symmetric by construction), then P − YᵀY mirrored.
+        gemm_lower(&mut self.ws.rows, dim, &self.ws.work_c, m, &self.ws.work_a);
+        for j in 0..dim {
+            for i in j..dim {
+                let v = self.state.cov[(i, j)] - self.ws.rows[(i, j)];
+                self.ws.rows[(i, j)] = v;
+                self.ws.rows[(j, i)] = v;
+            }
         }
         self.accept_covariance(dim)
     }
