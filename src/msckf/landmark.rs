@@ -33,12 +33,12 @@ use crate::Real;
 pub(super) fn insert_block<T: Real, const D: usize>(p: &mut SMatrix<T, D, D>, dim: usize, at: usize, size: usize) {
     if at < dim {
         let to = |i: usize| if i >= at { i + size } else { i };
-        // Backwards in both indices: a destination is never a source still to be read.
+        // Backwards in both indices: a destination is never a source still to be read. (Entries with both
+        // indices before `at` stay.)
         for j in (0..dim).rev() {
-            for i in (0..dim).rev() {
-                if i >= at || j >= at {
-                    p[(to(i), to(j))] = p[(i, j)];
-                }
+            let rows = if j >= at { 0 } else { at };
+            for i in (rows..dim).rev() {
+                p[(to(i), to(j))] = p[(i, j)];
             }
         }
     }
@@ -55,10 +55,9 @@ pub(super) fn insert_block<T: Real, const D: usize>(p: &mut SMatrix<T, D, D>, di
 pub(super) fn remove_block<T: Real, const D: usize>(p: &mut SMatrix<T, D, D>, dim: usize, at: usize, size: usize) {
     let from = |i: usize| if i >= at { i + size } else { i };
     for j in 0..dim - size {
-        for i in 0..dim - size {
-            if i >= at || j >= at {
-                p[(i, j)] = p[(from(i), from(j))];
-            }
+        let rows = if j >= at { 0 } else { at };
+        for i in rows..dim - size {
+            p[(i, j)] = p[(from(i), from(j))];
         }
     }
     for k in dim - size..dim {

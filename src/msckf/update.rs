@@ -619,10 +619,10 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         self.accept_covariance(dim)
     }
 
-    /// `P' = P − YᵀY` with `Y = L⁻¹Xᵀ` in `work_a` (m × dim; `S = L Lᵀ`, so `YᵀY = X S⁻¹ Xᵀ = K S Kᵀ`), into
-    /// `rows`, then [`Msckf::accept_covariance`]
-    /// ([`MsckfConfig::joseph_form`](super::filter::MsckfConfig::joseph_form) `false`). `T_H` (`work_c`) is no
-    /// longer needed.
+    /// `P' = P − YᵀY` with `Y = L⁻¹Xᵀ` in `work_a` (m × dim; `S = L Lᵀ`, so `YᵀY = X S⁻¹ Xᵀ = K S Kᵀ`)
+    /// ([`MsckfConfig::joseph_form`](super::filter::MsckfConfig::joseph_form) `false`); refused, as in
+    /// [`Msckf::accept_covariance`], when a variance would come out non-positive or not finite. `T_H` (`work_c`)
+    /// is no longer needed.
     fn standard_form(&mut self, m: usize, dim: usize) -> Result<(), MsckfError> {
         // Yᵀ (dim × m) as a unit-stride operand (module note on nalgebra's gemm without `std`).
         for i in 0..m {
@@ -630,16 +630,31 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                 self.ws.work_c[(j, i)] = self.ws.work_a[(i, j)];
             }
         }
-        // YᵀY's lower triangle (the result is symmetric by construction), then P − YᵀY mirrored.
+        // YᵀY's lower triangle (the result is symmetric by construction); P − YᵀY straight into the covariance
+        // once its variances are known to be positive, the lower triangle along columns, then mirrored by tiles.
         gemm_lower(&mut self.ws.rows, dim, &self.ws.work_c, m, &self.ws.work_a);
+        if !(0..dim).all(|i| {
+            let v = self.state.cov[(i, i)] - self.ws.rows[(i, i)];
+            v.is_finite() && v > T::zero()
+        }) {
+            return Err(MsckfError::Numerical);
+        }
+        let (cov, ykty) = (self.state.cov.as_mut_slice(), self.ws.rows.as_slice());
         for j in 0..dim {
-            for i in j..dim {
-                let v = self.state.cov[(i, j)] - self.ws.rows[(i, j)];
-                self.ws.rows[(i, j)] = v;
-                self.ws.rows[(j, i)] = v;
+            for (p, y) in cov[j * D + j..j * D + dim].iter_mut().zip(&ykty[j * D + j..j * D + dim]) {
+                *p -= *y;
             }
         }
-        self.accept_covariance(dim)
+        for jb in (0..dim).step_by(BLOCK) {
+            for ib in (jb..dim).step_by(BLOCK) {
+                for j in jb..(jb + BLOCK).min(dim) {
+                    for i in ib.max(j + 1)..(ib + BLOCK).min(dim) {
+                        self.state.cov[(j, i)] = self.state.cov[(i, j)];
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Takes the updated covariance from `rows` (symmetrised) unless a variance came out non-positive or not
