@@ -322,6 +322,7 @@ pub fn run_vio<'py>(
     s.set_item("nees_orientation", result.nees_orientation)?;
     s.set_item("nees_position", result.nees_position)?;
     s.set_item("update_ms_median", result.update_ms_median)?;
+    s.set_item("update_ms_mean", result.update_ms_mean)?;
     s.set_item("update_ms_p99", result.update_ms_p99)?;
     s.set_item("update_ms_max", result.update_ms_max)?;
     s.set_item("tracks", result.stats.tracks)?;

@@ -320,8 +320,9 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
         result.nees_position
     );
     println!(
-        "update per frame: median {:.3} ms, p99 {:.3} ms, max {:.3} ms; tracks {} used {} not triangulated {} rejected {}",
+        "update per frame: median {:.3} ms, mean {:.3} ms, p99 {:.3} ms, max {:.3} ms; tracks {} used {} not triangulated {} rejected {}",
         result.update_ms_median,
+        result.update_ms_mean,
         result.update_ms_p99,
         result.update_ms_max,
         s.tracks,
@@ -351,6 +352,7 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
             "nees_orientation": result.nees_orientation,
             "nees_position": result.nees_position,
             "update_ms_median": result.update_ms_median,
+            "update_ms_mean": result.update_ms_mean,
             "update_ms_p99": result.update_ms_p99,
             "update_ms_max": result.update_ms_max,
             "time_offset_s": result.time_offset_s,

@@ -229,6 +229,8 @@ pub struct RunResult {
     pub update_ms: Vec<f64>,
     /// Their median, ms.
     pub update_ms_median: f64,
+    /// Their mean, ms (OpenVINS reports this one).
+    pub update_ms_mean: f64,
     /// 99th percentile, ms.
     pub update_ms_p99: f64,
     /// Largest, ms.
@@ -423,6 +425,7 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
         nees_orientation: nees_r / n as f64,
         nees_position: nees_p / n as f64,
         update_ms_median: pick(0.5),
+        update_ms_mean: times_ms.iter().sum::<f64>() / times_ms.len() as f64,
         update_ms_p99: pick(0.99),
         update_ms_max: pick(1.0),
         frames: n,
