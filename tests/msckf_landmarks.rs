@@ -457,3 +457,24 @@ fn landmarks_lower_the_error_on_simulated_flight_and_stay_consistent() {
     assert!(hybrid[0] < pure[0] && hybrid[1] < pure[1], "pure {pure:?}, landmarks {hybrid:?}");
     assert!((1.5..5.0).contains(&hybrid[2]) && hybrid[3] < 5.0, "NEES {hybrid:?}");
 }
+
+#[test]
+fn landmark_updates_per_frame_are_bounded_by_the_setting() {
+    // `max_landmark_updates`: at most that many landmark pixels per update (the oldest landmarks first), the
+    // rest skipped with their landmarks kept; 0 is refused as a setting.
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/trajectories/euroc_mav_V1_01_easy.txt");
+    let traj = read_trajectory(&path).unwrap();
+    let t0 = traj[0].t_s;
+    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 20.0).collect();
+    let sim = simulate(&short, &SimConfig::default(), 3).unwrap();
+    let options =
+        RunOptions { landmarks: 30, max_landmark_updates: Some(5), joseph_form: false, ..RunOptions::default() };
+    let r = run(&sim.dataset, &options).unwrap();
+    assert!(r.reports.iter().all(|f| f.landmarks.updated + f.landmarks.rejected <= 5));
+    let skipped: usize = r.reports.iter().map(|f| f.landmarks.skipped).sum();
+    assert!(skipped > 100, "skipped {skipped}");
+    assert!(r.reports.iter().any(|f| f.landmarks.count > 5), "landmarks beyond the bound stay in the state");
+    let zero = RunOptions { max_landmark_updates: Some(0), ..options };
+    assert!(run(&sim.dataset, &zero).is_err());
+}

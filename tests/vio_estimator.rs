@@ -318,6 +318,7 @@ fn f32_follows_f64_on_the_firmware_data() {
             max_tracks_per_update: c.max_tracks_per_update,
             max_landmarks: c.max_landmarks,
             landmark_refusals: c.landmark_refusals,
+            max_landmark_updates: c.max_landmark_updates,
         }
     };
     let s = start.imu;

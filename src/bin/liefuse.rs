@@ -118,6 +118,9 @@ enum Command {
         /// MSCKF; at most 64).
         #[arg(long)]
         landmarks: Option<usize>,
+        /// Landmark pixels used in one update at most, the oldest landmarks first (default: all).
+        #[arg(long)]
+        max_landmark_updates: Option<usize>,
         /// Run the estimator in f32, as on a microcontroller (same capacities).
         #[arg(long)]
         f32: bool,
@@ -441,6 +444,7 @@ fn main() -> ExitCode {
             first_update_clones,
             max_tracks_per_update,
             landmarks,
+            max_landmark_updates,
             f32,
             config,
         } => {
@@ -464,6 +468,7 @@ fn main() -> ExitCode {
             options.first_update_clones = first_update_clones.or(options.first_update_clones);
             options.max_tracks_per_update = max_tracks_per_update.or(options.max_tracks_per_update);
             options.landmarks = landmarks.unwrap_or(options.landmarks);
+            options.max_landmark_updates = max_landmark_updates.or(options.max_landmark_updates);
             if f32 {
                 options.precision = liefuse::vio::run::Precision::F32;
             }

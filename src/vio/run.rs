@@ -71,6 +71,8 @@ pub struct RunOptions {
     pub max_tracks_per_update: Option<usize>,
     /// [`VioConfig::max_landmarks`], at most [`MAX_LANDMARKS`]. Default 0 (the pure MSCKF).
     pub landmarks: usize,
+    /// [`VioConfig::max_landmark_updates`]. Default `None`.
+    pub max_landmark_updates: Option<usize>,
     /// The estimator's scalar type: `F64` (default), or `F32` as on a microcontroller (the same capacities).
     pub precision: Precision,
 }
@@ -105,6 +107,7 @@ impl Default for RunOptions {
             first_update_clones: v.first_update_clones,
             max_tracks_per_update: v.max_tracks_per_update,
             landmarks: v.max_landmarks,
+            max_landmark_updates: v.max_landmark_updates,
             precision: Precision::F64,
         }
     }
@@ -139,6 +142,7 @@ impl RunOptions {
             first_update_clones: self.first_update_clones,
             max_tracks_per_update: self.max_tracks_per_update,
             max_landmarks: self.landmarks,
+            max_landmark_updates: self.max_landmark_updates,
             ..VioConfig::default()
         }
     }

@@ -323,6 +323,7 @@ fn msckf_demo() {
         max_tracks_per_update: None,
         max_landmarks: 0,
         landmark_refusals: 1,
+        max_landmark_updates: None,
     };
     let start = VioStart { imu, imu_from_cam, time_offset_s: setup[40] };
     let Some(pure) = cortex_m::singleton!(: Option<Vio<f32, N, 70, M>> = Vio::new(config, &start).ok()) else {

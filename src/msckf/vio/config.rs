@@ -108,6 +108,11 @@ pub struct VioConfig<T> {
     /// (Serialized settings without it read as 1.)
     #[cfg_attr(feature = "serde", serde(default = "one"))]
     pub landmark_refusals: u32,
+    /// Landmark pixels used in one update at most, the oldest landmarks first; `None` for all. The others' pixels
+    /// are left out of this image's update (their landmarks stay in the state). It bounds the update's rows
+    /// when `max_landmarks` is large. At least 1. Default `None`. (Serialized settings without it read as `None`.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub max_landmark_updates: Option<usize>,
 }
 
 #[cfg(feature = "serde")]
@@ -155,6 +160,7 @@ impl<T: Real> Default for VioConfig<T> {
             max_tracks_per_update: None,
             max_landmarks: 0,
             landmark_refusals: 1,
+            max_landmark_updates: None,
         }
     }
 }
@@ -177,6 +183,7 @@ impl<T: Real + Into<f64>> VioConfig<T> {
             max_tracks_per_update: self.max_tracks_per_update,
             max_landmarks: self.max_landmarks,
             landmark_refusals: self.landmark_refusals,
+            max_landmark_updates: self.max_landmark_updates,
         }
     }
 }
@@ -230,6 +237,9 @@ impl<T: Real> VioConfig<T> {
         positive(self.max_gyro_rps, "max_gyro_rps")?;
         positive(self.max_acc_mps2, "max_acc_mps2")?;
         positive(self.max_imu_interval_s, "max_imu_interval_s")?;
+        if self.max_landmark_updates == Some(0) {
+            return Err(ConfigError { field: "max_landmark_updates", requirement: "at least 1 (None for all)" });
+        }
         if self.landmark_refusals == 0 {
             return Err(ConfigError { field: "landmark_refusals", requirement: "at least 1" });
         }

@@ -491,14 +491,24 @@ impl<T: Real, const N: usize, const D: usize, const M: usize, const L: usize> Vi
         report: &mut FrameReport,
     ) -> Result<([u64; L], usize), VioError> {
         let n_used = core::mem::take(&mut report.stats.tracks);
-        // This image's landmark pixels (those initialised in this image have theirs in their track).
-        let mut pixels = [(0u64, Vector2::<T>::zeros()); L];
-        let mut n_pixels = 0;
+        // This image's landmark pixels (those initialised in this image have theirs in their track), the oldest
+        // landmarks first, at most `max_landmark_updates` of them.
+        let mut seen = [(0usize, 0u64, Vector2::<T>::zeros()); L];
+        let mut n_seen = 0;
         for o in frame.observations {
-            if self.msckf.landmark_index(o.feature_id).is_some_and(|j| j < existing) && n_pixels < L {
-                pixels[n_pixels] = (o.feature_id, o.uv_px);
-                n_pixels += 1;
+            if let Some(j) = self.msckf.landmark_index(o.feature_id).filter(|&j| j < existing) {
+                if n_seen < L {
+                    seen[n_seen] = (j, o.feature_id, o.uv_px);
+                    n_seen += 1;
+                }
             }
+        }
+        seen[..n_seen].sort_unstable_by_key(|s| s.0);
+        let n_pixels = self.config.max_landmark_updates.map_or(n_seen, |k| k.min(n_seen));
+        report.landmarks.skipped = n_seen - n_pixels;
+        let mut pixels = [(0u64, Vector2::<T>::zeros()); L];
+        for (p, s) in pixels.iter_mut().zip(&seen[..n_pixels]) {
+            *p = (s.1, s.2);
         }
         let mut refused = ([0u64; L], 0usize);
         if n_used == 0 && n_pixels == 0 {

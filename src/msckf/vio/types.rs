@@ -96,6 +96,9 @@ pub struct LandmarkReport {
     /// Landmarks marginalised because their pixel was refused
     /// [`VioConfig::landmark_refusals`](super::VioConfig::landmark_refusals) times in a row.
     pub dropped: usize,
+    /// Landmark pixels of this image left out of the update by
+    /// [`VioConfig::max_landmark_updates`](super::VioConfig::max_landmark_updates) (the landmarks stay).
+    pub skipped: usize,
     /// Landmarks marginalised because this image did not see them.
     pub lost: usize,
     /// Landmarks in the state after the image.
