@@ -104,6 +104,15 @@ fn track(f: &Filter, offset: Vector3<f64>, seed: u64) -> (Vector3<f64>, Vec<Trac
     (p, obs.collect())
 }
 
+/// The first `seconds` of the EuRoC V1_01 trajectory (`tests/data/trajectories`, attribution in its README).
+fn v1_01_first_seconds(seconds: f64) -> Vec<liefuse::vio::spline::TimedPose> {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/trajectories/euroc_mav_V1_01_easy.txt");
+    let traj = read_trajectory(&path).unwrap();
+    let t0 = traj[0].t_s;
+    traj.into_iter().filter(|p| p.t_s < t0 + seconds).collect()
+}
+
 /// Puts the 2 × 3 block `b` of pixel row pair `k` of `h` at column `at`.
 fn put(h: &mut DMatrix<f64>, k: usize, at: usize, b: &Matrix2x3<f64>) {
     h.view_mut((2 * k, at), (2, 3)).copy_from(b);
@@ -426,11 +435,7 @@ fn landmarks_lower_the_error_on_simulated_flight_and_stay_consistent() {
     // are made, updated and lost, and the mean NEES stays near its 3 degrees of freedom (not over-confident: the
     // landmark's first estimate is the point its initialisation was linearised at; at the corrected point the yaw
     // NEES reached 16 on OpenVINS's udel_gore files).
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/trajectories/euroc_mav_V1_01_easy.txt");
-    let traj = read_trajectory(&path).unwrap();
-    let t0 = traj[0].t_s;
-    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 42.0).collect();
+    let short = v1_01_first_seconds(42.0);
     let with = RunOptions { landmarks: 30, joseph_form: false, ..RunOptions::default() };
     let (mut pure, mut hybrid) = ([0.0; 2], [0.0; 4]);
     for seed in 1..=5 {
@@ -462,11 +467,7 @@ fn landmarks_lower_the_error_on_simulated_flight_and_stay_consistent() {
 fn landmark_updates_per_frame_are_bounded_by_the_setting() {
     // `max_landmark_updates`: at most that many landmark pixels per update (the oldest landmarks first), the
     // rest skipped with their landmarks kept; 0 is refused as a setting.
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/trajectories/euroc_mav_V1_01_easy.txt");
-    let traj = read_trajectory(&path).unwrap();
-    let t0 = traj[0].t_s;
-    let short: Vec<_> = traj.into_iter().filter(|p| p.t_s < t0 + 20.0).collect();
+    let short = v1_01_first_seconds(20.0);
     let sim = simulate(&short, &SimConfig::default(), 3).unwrap();
     let options =
         RunOptions { landmarks: 30, max_landmark_updates: Some(5), joseph_form: false, ..RunOptions::default() };
