@@ -6,6 +6,7 @@ use common::{normal, normal3, random_rotation, rng};
 use liefuse::camera::PinholeRadTan;
 use liefuse::imu::{ImuNoise, ImuSample};
 use liefuse::msckf::filter::{InitialStd, Input, IterationConfig, Msckf, MsckfConfig, MsckfError};
+use liefuse::msckf::landmark::LandmarkParametrization;
 use liefuse::msckf::layout;
 use liefuse::msckf::measurement::TriangulationConfig;
 use liefuse::msckf::propagation::ImuState;
@@ -33,6 +34,7 @@ fn config(extrinsics: bool, time_offset: bool) -> MsckfConfig<f64> {
         first_estimate_jacobians: true,
         translation_gauge: true,
         joseph_form: true,
+        landmark_parametrization: LandmarkParametrization::GlobalXyz,
     }
 }
 

@@ -9,6 +9,7 @@ use common::{normal, normal3, random_rotation, rng};
 use liefuse::camera::PinholeRadTan;
 use liefuse::imu::{ImuNoise, ImuSample};
 use liefuse::msckf::filter::{InitialStd, Msckf, MsckfConfig, TrackObservation, UpdateStats};
+use liefuse::msckf::landmark::LandmarkParametrization;
 use liefuse::msckf::layout::Layout;
 use liefuse::msckf::measurement::{pixel_jacobians_landmark, TriangulationConfig};
 use liefuse::msckf::propagation::ImuState;
@@ -43,6 +44,7 @@ fn config() -> MsckfConfig<f64> {
         first_estimate_jacobians: true,
         translation_gauge: true,
         joseph_form: true,
+        landmark_parametrization: LandmarkParametrization::GlobalXyz,
     }
 }
 

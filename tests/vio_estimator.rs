@@ -298,6 +298,7 @@ fn f32_follows_f64_on_the_firmware_data() {
                 first_estimate_jacobians: m.first_estimate_jacobians,
                 translation_gauge: m.translation_gauge,
                 joseph_form: m.joseph_form,
+                landmark_parametrization: m.landmark_parametrization,
             },
             camera: liefuse::camera::PinholeRadTan {
                 fx: to(c.camera.fx),

@@ -121,6 +121,9 @@ enum Command {
         /// Landmark pixels used in one update at most, the oldest landmarks first (default: all).
         #[arg(long)]
         max_landmark_updates: Option<usize>,
+        /// Hold the landmarks in anchored inverse depth instead of global XYZ.
+        #[arg(long)]
+        inverse_depth: bool,
         /// Run the estimator in f32, as on a microcontroller (same capacities).
         #[arg(long)]
         f32: bool,
@@ -337,6 +340,21 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
         "time offset {:.6} s; zero-velocity updates {}; relinearised updates {}",
         result.time_offset_s, result.zero_velocity_updates, result.iterated_updates
     );
+    if options.landmarks > 0 {
+        let sum = |f: fn(&liefuse::msckf::vio::LandmarkReport) -> usize| {
+            result.reports.iter().map(|r| f(&r.landmarks)).sum::<usize>()
+        };
+        println!(
+            "landmarks ({:?}): made {}, pixels used {} refused {}, dropped {} lost {} re-anchored {}",
+            options.landmark_parametrization,
+            sum(|l| l.initialized),
+            sum(|l| l.updated),
+            sum(|l| l.rejected),
+            sum(|l| l.dropped),
+            sum(|l| l.lost),
+            sum(|l| l.reanchored)
+        );
+    }
     let est = dir.join("estimate.csv");
     if let Err(e) = files::write_estimates(&est, &result.estimates) {
         eprintln!("error: {e}");
@@ -445,6 +463,7 @@ fn main() -> ExitCode {
             max_tracks_per_update,
             landmarks,
             max_landmark_updates,
+            inverse_depth,
             f32,
             config,
         } => {
@@ -469,6 +488,10 @@ fn main() -> ExitCode {
             options.max_tracks_per_update = max_tracks_per_update.or(options.max_tracks_per_update);
             options.landmarks = landmarks.unwrap_or(options.landmarks);
             options.max_landmark_updates = max_landmark_updates.or(options.max_landmark_updates);
+            if inverse_depth {
+                options.landmark_parametrization =
+                    liefuse::msckf::landmark::LandmarkParametrization::AnchoredInverseDepth;
+            }
             if f32 {
                 options.precision = liefuse::vio::run::Precision::F32;
             }

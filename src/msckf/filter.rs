@@ -14,7 +14,7 @@ use core::fmt;
 
 use nalgebra::{Isometry3, SMatrix, Translation3, Vector2, Vector3};
 
-use super::landmark::{insert_block, remove_block};
+use super::landmark::{insert_block, remove_block, LandmarkParametrization};
 use super::layout::{Capacity, Layout, ACCEL_BIAS, GYRO_BIAS, IMU_DIM, POS, THETA, VEL};
 use super::measurement::TriangulationConfig;
 use super::propagation::{process_noise, propagate_mean, transition, FirstEstimate, ImuState};
@@ -23,6 +23,16 @@ use crate::camera::PinholeRadTan;
 use crate::config::positive;
 use crate::imu::{duration_s, ImuNoise, ImuSample};
 use crate::{c, ConfigError, Real};
+
+/// What [`Msckf::marginalize_oldest`] did to the anchored landmarks of the clone it removed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct AnchorChanges {
+    /// Landmarks moved to the newest clone.
+    pub moved: usize,
+    /// Landmarks that could not be moved (one clone left, or the transform was not numerically usable) and
+    /// were marginalised.
+    pub dropped: usize,
+}
 
 /// Settings of the filter.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,6 +70,10 @@ pub struct MsckfConfig<T> {
     /// non-positive is refused in both. Serialized settings without it read as true.
     #[cfg_attr(feature = "serde", serde(default = "crate::config::yes"))]
     pub joseph_form: bool,
+    /// How landmarks are held in the state (module [`landmark`](super::landmark)): global XYZ (the default)
+    /// or anchored inverse depth. Serialized settings without it read as global XYZ.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub landmark_parametrization: LandmarkParametrization,
 }
 
 impl<T: Real + Into<f64>> MsckfConfig<T> {
@@ -76,6 +90,7 @@ impl<T: Real + Into<f64>> MsckfConfig<T> {
             first_estimate_jacobians: self.first_estimate_jacobians,
             translation_gauge: self.translation_gauge,
             joseph_form: self.joseph_form,
+            landmark_parametrization: self.landmark_parametrization,
         }
     }
 }
@@ -446,6 +461,10 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     pub fn set_state(&mut self, state: &FilterState<T, N, D, L>) -> Result<(), &'static str> {
         let layout = &self.layout;
         state.check(|n| layout.dim(n))?;
+        let anchored = self.config.landmark_parametrization == LandmarkParametrization::AnchoredInverseDepth;
+        if state.mean.landmarks.iter().flatten().any(|l| l.anchor.is_some() != anchored) {
+            return Err("a landmark's parametrisation is not the filter's");
+        }
         self.ws.prior = None;
         self.ws.iteration = 0;
         self.state.clone_from(state);
@@ -485,7 +504,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     /// (module `gauge`).
     pub fn covariance(&self) -> SMatrix<T, D, D> {
         let mut p = self.state.cov;
-        let (n, l) = (self.state.n_clones, self.state.n_landmarks);
+        let (n, l) = (self.state.n_clones, self.translation_landmarks());
         super::gauge::add_translation_block(&self.layout, n, l, &mut p, &self.state.translation_gauge);
         p
     }
@@ -645,18 +664,23 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     }
 
     /// Removes the oldest clone from the state and covariance (Sec. 6.6). No-op without clones.
-    pub fn marginalize_oldest(&mut self) {
+    /// Anchored landmarks of that clone move to the newest clone first (module
+    /// [`landmark`](super::landmark)); returns how many moved and how many could not and were marginalised.
+    pub fn marginalize_oldest(&mut self) -> AnchorChanges {
         let n = self.state.n_clones;
         if n == 0 {
-            return;
+            return AnchorChanges::default();
         }
         self.abandon_update();
+        // Anchored landmarks of the oldest clone move to the newest first (module `landmark`).
+        let changes = self.reanchor_from_oldest();
         let dim = self.dim();
         remove_block(&mut self.state.cov, dim, self.layout.clones_start, 6);
         let clones = &mut self.state.mean.clones;
         clones.copy_within(1..n, 0);
         clones[n - 1] = None;
         self.state.n_clones -= 1;
+        changes
     }
 
     pub(super) fn clone_index(&self, id: u64) -> Option<usize> {

@@ -3,8 +3,9 @@
 //! A visual-inertial filter cannot observe where it is in the world: moving the IMU position and every clone
 //! position by one vector `δt` changes no measurement (the features are marginalised, `H_x N = 0` for
 //! `N = [0, I, 0, 0, 0, 0, …, 0, I, …]ᵀ`, the identity at each position block; Shelley 2014 Sec. 6.5 and the
-//! observability analysis of Hesch et al. 2014). Landmarks kept in the state are positions too: `N` has the
-//! identity at their blocks, and a landmark's pixel has `H·N = ∂h/∂p_clone + ∂h/∂p_f = 0`. That variance only grows (0.5 m² after 18 simulated minutes
+//! observability analysis of Hesch et al. 2014). Global-XYZ landmarks kept in the state are positions too: `N` has the
+//! identity at their blocks, and a landmark's pixel has `H·N = ∂h/∂p_clone + ∂h/∂p_f = 0` (an anchored
+//! inverse-depth landmark does not move with the world: no block in `N`). That variance only grows (0.5 m² after 18 simulated minutes
 //! of a flight that starts 5 cm uncertain), while the updates are made of the clones' relative positions
 //! (10⁻⁵–10⁻³ m²): `P` then holds them as differences of nearly equal entries, and in f32 (7 digits) their rounding
 //! accumulated as negative eigenvalues until the updates were refused (after 18 minutes there, at once from a 10 m
@@ -75,9 +76,18 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         position_block(&self.layout, self.state.n_clones, k)
     }
 
-    /// The number of position blocks (the IMU's, the clones', the landmarks').
+    /// The landmarks that move with the translation: global XYZ ones (an anchored landmark is relative to its
+    /// anchor clone, module `landmark`).
+    pub(super) fn translation_landmarks(&self) -> usize {
+        match self.config.landmark_parametrization {
+            super::landmark::LandmarkParametrization::GlobalXyz => self.state.n_landmarks,
+            super::landmark::LandmarkParametrization::AnchoredInverseDepth => 0,
+        }
+    }
+
+    /// The number of position blocks (the IMU's, the clones', the XYZ landmarks').
     fn position_blocks(&self) -> usize {
-        1 + self.state.n_clones + self.state.n_landmarks
+        1 + self.state.n_clones + self.translation_landmarks()
     }
 
     /// Which axis of the translation entry `i` of the error state moves with (`N`'s row `i`), if any.
@@ -153,7 +163,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         if (0..dim).any(|i| axes[i].is_some_and(|a| self.state.cov[(i, i)] - moved[(a, a)] < floor)) {
             return false;
         }
-        let (n, l) = (self.state.n_clones, self.state.n_landmarks);
+        let (n, l) = (self.state.n_clones, self.translation_landmarks());
         add_translation_block(&self.layout, n, l, &mut self.state.cov, &(-moved));
         self.state.translation_gauge += moved;
         true
@@ -166,7 +176,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         if sigma == Matrix3::zeros() {
             return;
         }
-        let (n, l) = (self.state.n_clones, self.state.n_landmarks);
+        let (n, l) = (self.state.n_clones, self.translation_landmarks());
         add_translation_block(&self.layout, n, l, &mut self.state.cov, &sigma);
         self.state.translation_gauge = Matrix3::zeros();
     }

@@ -43,6 +43,28 @@ pub struct Landmark<T: Real> {
     /// landmarks without it read as 0.
     #[cfg_attr(feature = "serde", serde(default))]
     pub refusals: u32,
+    /// The anchored inverse-depth parameters when the landmark is held in that form
+    /// ([`LandmarkParametrization::AnchoredInverseDepth`](super::landmark::LandmarkParametrization)); `None`:
+    /// global XYZ, the error state is `δp_f`. Serialized landmarks without it are global XYZ.
+    #[cfg_attr(feature = "serde", serde(default = "no_anchor"))]
+    pub anchor: Option<Anchor<T>>,
+}
+
+/// An anchored inverse-depth landmark's parameters (module [`landmark`](super::landmark)): the point in the
+/// camera of the anchor clone is `(α, β, 1)/ρ`; its error state is `(δα, δβ, δρ)`. The landmark's
+/// `pos_world_m` is kept equal to the world point these give through the anchor clone and the extrinsics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Anchor<T: Real> {
+    /// The id of the anchor clone (a clone in the window).
+    pub clone_id: u64,
+    /// `(α, β, ρ)`: the normalised image coordinates in the anchor camera and the inverse depth, 1/m.
+    pub inv_depth: Vector3<T>,
+}
+
+#[cfg(feature = "serde")]
+fn no_anchor<T: Real>() -> Option<Anchor<T>> {
+    None
 }
 
 #[cfg(feature = "serde")]
@@ -103,8 +125,21 @@ impl<T: Real, const N: usize, const L: usize> Estimate<T, N, L> {
                 cl.world_from_body.translation.vector += v3(dx, layout.clone_pos(k).start);
             }
         }
+        let clones = &self.clones;
+        let imu_from_cam = &self.imu_from_cam;
         for (j, lm) in self.landmarks.iter_mut().map_while(Option::as_mut).enumerate() {
-            lm.pos_world_m += v3(dx, layout.landmark_range(n_clones, j).start);
+            let d = v3(dx, layout.landmark_range(n_clones, j).start);
+            match lm.anchor.as_mut() {
+                None => lm.pos_world_m += d,
+                Some(a) => {
+                    a.inv_depth += d;
+                    let pose = clones.iter().flatten().find(|c| c.id == a.clone_id).map(|c| c.world_from_body);
+                    if let Some(p) = pose.and_then(|p| super::landmark::anchored_point(&p, imu_from_cam, &a.inv_depth))
+                    {
+                        lm.pos_world_m = p;
+                    }
+                }
+            }
         }
     }
 
@@ -137,7 +172,11 @@ impl<T: Real, const N: usize, const L: usize> Estimate<T, N, L> {
         for (j, (now, then)) in self.landmarks.iter().map_while(Option::as_ref).zip(other.landmarks.iter()).enumerate()
         {
             if let Some(then) = then {
-                put(layout.landmark_range(n_clones, j).start, now.pos_world_m - then.pos_world_m);
+                let d = match (now.anchor, then.anchor) {
+                    (Some(a), Some(b)) => a.inv_depth - b.inv_depth,
+                    _ => now.pos_world_m - then.pos_world_m,
+                };
+                put(layout.landmark_range(n_clones, j).start, d);
             }
         }
         if let Some(i) = layout.time_offset {
@@ -180,7 +219,15 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> FilterState<T, N, 
         let imu_ok = unit(&imu.world_from_body)
             && [imu.pos_world_m, imu.vel_world_mps, imu.gyro_bias_rps, imu.accel_bias_mps2].iter().all(finite3);
         let clones_ok = clones.iter().flatten().all(|c| pose_ok(&c.world_from_body) && pose_ok(&c.first_estimate))
-            && landmarks.iter().flatten().all(|l| finite3(&l.pos_world_m) && finite3(&l.first_estimate_m));
+            && landmarks.iter().flatten().all(|l| {
+                finite3(&l.pos_world_m)
+                    && finite3(&l.first_estimate_m)
+                    && l.anchor.is_none_or(|a| {
+                        finite3(&a.inv_depth)
+                            && a.inv_depth.z > T::zero()
+                            && clones[..self.n_clones].iter().flatten().any(|c| c.id == a.clone_id)
+                    })
+            });
         let fej_ok =
             unit(&self.fej.world_from_body) && finite3(&self.fej.pos_world_m) && finite3(&self.fej.vel_world_mps);
         if !(imu_ok && clones_ok && fej_ok && pose_ok(&self.mean.imu_from_cam) && self.mean.time_offset_s.is_finite()) {

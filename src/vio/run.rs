@@ -14,6 +14,7 @@ use super::files::{Dataset, EstimateRow, GroundTruthRow};
 use crate::imu::duration_s;
 use crate::lie::so3;
 use crate::msckf::filter::{InitialStd, IterationConfig, MsckfConfig, UpdateStats};
+use crate::msckf::landmark::LandmarkParametrization;
 use crate::msckf::layout::{ACCEL_BIAS, GYRO_BIAS, IMU_DIM, POS, THETA, VEL};
 use crate::msckf::measurement::TriangulationConfig;
 use crate::msckf::propagation::ImuState;
@@ -73,6 +74,8 @@ pub struct RunOptions {
     pub landmarks: usize,
     /// [`VioConfig::max_landmark_updates`]. Default `None`.
     pub max_landmark_updates: Option<usize>,
+    /// [`MsckfConfig::landmark_parametrization`]. Default global XYZ.
+    pub landmark_parametrization: LandmarkParametrization,
     /// The estimator's scalar type: `F64` (default), or `F32` as on a microcontroller (the same capacities).
     pub precision: Precision,
 }
@@ -108,6 +111,7 @@ impl Default for RunOptions {
             max_tracks_per_update: v.max_tracks_per_update,
             landmarks: v.max_landmarks,
             max_landmark_updates: v.max_landmark_updates,
+            landmark_parametrization: v.msckf.landmark_parametrization,
             precision: Precision::F64,
         }
     }
@@ -129,6 +133,7 @@ impl RunOptions {
                 first_estimate_jacobians: self.first_estimate_jacobians,
                 translation_gauge: self.translation_gauge,
                 joseph_form: self.joseph_form,
+                landmark_parametrization: self.landmark_parametrization,
             },
             camera: cam.camera,
             initial_std: self.initial_std,

@@ -309,6 +309,7 @@ fn msckf_demo() {
             first_estimate_jacobians: true,
             translation_gauge: true,
             joseph_form: true,
+            landmark_parametrization: liefuse::msckf::landmark::LandmarkParametrization::GlobalXyz,
         },
         camera,
         initial_std: InitialStd::openvins_sim(),

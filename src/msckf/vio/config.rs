@@ -3,6 +3,7 @@
 use core::fmt;
 
 use super::super::filter::{InitialStd, IterationConfig, MsckfConfig, MsckfError};
+use super::super::landmark::LandmarkParametrization;
 use super::super::measurement::TriangulationConfig;
 use super::super::propagation::ImuState;
 use crate::camera::PinholeRadTan;
@@ -140,6 +141,7 @@ impl<T: Real> Default for VioConfig<T> {
                 first_estimate_jacobians: true,
                 translation_gauge: true,
                 joseph_form: true,
+                landmark_parametrization: LandmarkParametrization::GlobalXyz,
             },
             camera: PinholeRadTan {
                 fx: c(458.654),

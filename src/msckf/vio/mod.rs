@@ -247,8 +247,11 @@ impl<T: Real, const N: usize, const D: usize, const M: usize, const L: usize> Vi
             let rejected = self.update(frame, clone_id, existing, &mut report)?;
             self.marginalize_landmarks(frame, &rejected, &mut report);
             if full {
-                self.msckf.marginalize_oldest();
+                let moved = self.msckf.marginalize_oldest();
                 report.marginalized = true;
+                report.landmarks.reanchored = moved.moved;
+                report.landmarks.lost += moved.dropped;
+                report.landmarks.count = self.msckf.landmark_count();
             }
         }
         self.trim_imu();

@@ -99,8 +99,12 @@ pub struct LandmarkReport {
     /// Landmark pixels of this image left out of the update by
     /// [`VioConfig::max_landmark_updates`](super::VioConfig::max_landmark_updates) (the landmarks stay).
     pub skipped: usize,
-    /// Landmarks marginalised because this image did not see them.
+    /// Landmarks marginalised because this image did not see them (or, anchored ones, because their anchor
+    /// left the window and they could not be moved).
     pub lost: usize,
+    /// Anchored inverse-depth landmarks moved to the newest clone because their anchor left the window.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub reanchored: usize,
     /// Landmarks in the state after the image.
     pub count: usize,
 }
