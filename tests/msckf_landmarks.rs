@@ -9,12 +9,12 @@ use common::{normal, normal3, random_rotation, rng};
 use liefuse::camera::PinholeRadTan;
 use liefuse::imu::{ImuNoise, ImuSample};
 use liefuse::msckf::filter::{InitialStd, Msckf, MsckfConfig, TrackObservation, UpdateStats};
-use liefuse::msckf::landmark::LandmarkParametrization;
+use liefuse::msckf::landmark::{anchored_jacobians, anchored_point, inverse_depth_jacobians, LandmarkParametrization};
 use liefuse::msckf::layout::Layout;
 use liefuse::msckf::measurement::{pixel_jacobians_landmark, TriangulationConfig};
 use liefuse::msckf::propagation::ImuState;
 use liefuse::nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix2x3, Point3, Translation3, UnitQuaternion, Vector2, Vector3,
+    DMatrix, DVector, Isometry3, Matrix2x3, Matrix3, Point3, Translation3, UnitQuaternion, Vector2, Vector3,
 };
 use liefuse::vio::run::{run, RunOptions};
 use liefuse::vio::sim::{simulate, SimConfig};
@@ -54,6 +54,11 @@ fn reading(t_ns: i64) -> ImuSample<f64> {
 
 /// A filter at a random pose and velocity (seeded) with `clones` clones (ids 0, 1, …), one every 50 ms.
 fn filter_with_clones(seed: u64, clones: u64) -> Filter {
+    filter_in(config(), seed, clones)
+}
+
+/// [`filter_with_clones`] with settings `config`.
+fn filter_in(config: MsckfConfig<f64>, seed: u64, clones: u64) -> Filter {
     let mut r = rng(seed);
     let state = ImuState {
         t_ns: 0,
@@ -64,7 +69,7 @@ fn filter_with_clones(seed: u64, clones: u64) -> Filter {
         accel_bias_mps2: Vector3::zeros(),
     };
     let std = InitialStd { orientation_rad: 0.02, ..InitialStd::openvins_sim() };
-    let mut f = Filter::new(config(), camera(), Isometry3::identity(), 0.0, state, &std).unwrap();
+    let mut f = Filter::new(config, camera(), Isometry3::identity(), 0.0, state, &std).unwrap();
     f.propagate(&reading(0)).unwrap();
     for c in 0..clones {
         advance(&mut f, c);
@@ -433,36 +438,54 @@ fn a_state_with_landmarks_round_trips_and_bad_ones_are_refused() {
 #[test]
 fn landmarks_lower_the_error_on_simulated_flight_and_stay_consistent() {
     // 5 seeds of 40 s of EuRoC V1_01 from the true start (the protocol of `msckf_filter`'s accuracy test), the
-    // pure MSCKF against 30 landmarks: with landmarks the mean position and orientation RMSE are lower, landmarks
-    // are made, updated and lost, and the mean NEES stays near its 3 degrees of freedom (not over-confident: the
-    // landmark's first estimate is the point its initialisation was linearised at; at the corrected point the yaw
-    // NEES reached 16 on OpenVINS's udel_gore files).
+    // pure MSCKF against 30 landmarks: with global-XYZ landmarks the mean position and orientation RMSE are
+    // lower, landmarks are made, updated and lost, and the mean NEES stays near its 3 degrees of freedom (not
+    // over-confident: the landmark's first estimate is the point its initialisation was linearised at; at the
+    // corrected point the yaw NEES reached 16 on OpenVINS's udel_gore files). The same landmarks in anchored
+    // inverse depth are re-anchored, stay consistent and are less accurate in orientation than global XYZ: the
+    // measurement behind the default (BENCHMARKS.md, "Issue 20").
     let short = v1_01_first_seconds(42.0);
-    let with = RunOptions { landmarks: 30, joseph_form: false, ..RunOptions::default() };
-    let (mut pure, mut hybrid) = ([0.0; 2], [0.0; 4]);
+    let xyz = RunOptions { landmarks: 30, joseph_form: false, ..RunOptions::default() };
+    let anchored =
+        RunOptions { landmark_parametrization: LandmarkParametrization::AnchoredInverseDepth, ..xyz.clone() };
+    let mut pure = [0.0; 2];
+    let mut hybrid = [[0.0; 4]; 2];
     for seed in 1..=5 {
         let sim = simulate(&short, &SimConfig::default(), seed).unwrap();
         let a = run(&sim.dataset, &RunOptions::default()).unwrap();
-        let b = run(&sim.dataset, &with).unwrap();
-        let made: usize = b.reports.iter().map(|r| r.landmarks.initialized).sum();
-        let updated: usize = b.reports.iter().map(|r| r.landmarks.updated).sum();
-        let lost: usize = b.reports.iter().map(|r| r.landmarks.lost).sum();
-        println!(
-            "seed {seed}: pure {:.3} m {:.3} deg; landmarks {:.3} m {:.3} deg NEES {:.2}/{:.2} (made {made}, updated {updated}, lost {lost})",
-            a.position_rmse_m, a.orientation_rmse_deg, b.position_rmse_m, b.orientation_rmse_deg, b.nees_orientation, b.nees_position
-        );
-        assert!(made > 30 && updated > 5 * made && lost > 0);
-        assert!(b.reports.iter().all(|r| r.landmarks.count <= 30));
         pure[0] += a.position_rmse_m / 5.0;
         pure[1] += a.orientation_rmse_deg / 5.0;
-        hybrid[0] += b.position_rmse_m / 5.0;
-        hybrid[1] += b.orientation_rmse_deg / 5.0;
-        hybrid[2] += b.nees_orientation / 5.0;
-        hybrid[3] += b.nees_position / 5.0;
+        for (k, options) in [&xyz, &anchored].into_iter().enumerate() {
+            let b = run(&sim.dataset, options).unwrap();
+            let sum = |f: fn(&liefuse::msckf::vio::LandmarkReport) -> usize| {
+                b.reports.iter().map(|r| f(&r.landmarks)).sum::<usize>()
+            };
+            let (made, updated, lost, moved) =
+                (sum(|l| l.initialized), sum(|l| l.updated), sum(|l| l.lost), sum(|l| l.reanchored));
+            println!(
+                "seed {seed} {:?}: pure {:.3} m {:.3} deg; landmarks {:.3} m {:.3} deg NEES {:.2}/{:.2} (made {made}, updated {updated}, lost {lost}, re-anchored {moved})",
+                options.landmark_parametrization, a.position_rmse_m, a.orientation_rmse_deg, b.position_rmse_m, b.orientation_rmse_deg, b.nees_orientation, b.nees_position
+            );
+            assert!(made > 30 && updated > 5 * made && lost > 0);
+            assert_eq!(moved > 0, k == 1, "only anchored landmarks move");
+            assert!(b.reports.iter().all(|r| r.landmarks.count <= 30));
+            for (m, v) in hybrid[k].iter_mut().zip([
+                b.position_rmse_m,
+                b.orientation_rmse_deg,
+                b.nees_orientation,
+                b.nees_position,
+            ]) {
+                *m += v / 5.0;
+            }
+        }
     }
-    println!("pure {pure:?}, with landmarks {hybrid:?}");
-    assert!(hybrid[0] < pure[0] && hybrid[1] < pure[1], "pure {pure:?}, landmarks {hybrid:?}");
-    assert!((1.5..5.0).contains(&hybrid[2]) && hybrid[3] < 5.0, "NEES {hybrid:?}");
+    println!("pure {pure:?}, with landmarks (XYZ, anchored) {hybrid:?}");
+    let [xyz, anchored] = hybrid;
+    assert!(xyz[0] < pure[0] && xyz[1] < pure[1], "pure {pure:?}, landmarks {xyz:?}");
+    assert!(xyz[1] < anchored[1], "XYZ {xyz:?}, anchored {anchored:?}");
+    for h in hybrid {
+        assert!((1.5..5.0).contains(&h[2]) && h[3] < 5.0, "NEES {h:?}");
+    }
 }
 
 #[test]
@@ -480,4 +503,228 @@ fn landmark_updates_per_frame_are_bounded_by_the_setting() {
     assert!(r.reports.iter().any(|f| f.landmarks.count > 5), "landmarks beyond the bound stay in the state");
     let zero = RunOptions { max_landmark_updates: Some(0), ..options };
     assert!(run(&sim.dataset, &zero).is_err());
+}
+
+/// The map from an anchored filter's error state to the global-XYZ one (`δp_f = F_λ·δλ + F_θ·δθ_A + δp_A +
+/// F_φ·δφ + F_p·δp_bc` at each anchored landmark's rows, the identity elsewhere), at the first estimates the
+/// filter linearises at.
+fn anchored_to_xyz(f: &Filter) -> DMatrix<f64> {
+    let dim = f.dim();
+    let layout = f.layout().clone();
+    let n = f.clone_count();
+    let ext = f.state().mean.imu_from_cam;
+    let mut j = DMatrix::identity(dim, dim);
+    for (l, lm) in f.landmarks().enumerate() {
+        let a = lm.anchor.expect("an anchored landmark");
+        let k = f.clones().position(|c| c.id == a.clone_id).unwrap();
+        let anchor = f.clones().nth(k).unwrap();
+        let g = anchored_jacobians(&anchor.first_estimate, &ext, &lm.first_estimate_m).unwrap();
+        let at = layout.landmark_range(n, l).start;
+        j.view_mut((at, 0), (3, dim)).fill(0.0);
+        j.view_mut((at, at), (3, 3)).copy_from(&g.d_inv_depth);
+        j.view_mut((at, layout.clone_theta(k).start), (3, 3)).copy_from(&g.d_theta);
+        j.view_mut((at, layout.clone_pos(k).start), (3, 3)).fill_diagonal(1.0);
+        if let (Some(rot), Some(pos)) = (layout.extrinsic_rotation.clone(), layout.extrinsic_translation.clone()) {
+            j.view_mut((at, rot.start), (3, 3)).copy_from(&g.d_rot_extrinsic);
+            j.view_mut((at, pos.start), (3, 3)).copy_from(&g.d_pos_extrinsic);
+        }
+    }
+    j
+}
+
+/// `J·P_anchored·Jᵀ` against `P_xyz` (largest difference relative to the largest entry), and the landmarks' world
+/// points.
+fn compare_forms(xyz: &Filter, anchored: &Filter) -> (f64, f64) {
+    let j = anchored_to_xyz(anchored);
+    let (px, pa) = (dense(xyz), dense(anchored));
+    let implied = &j * &pa * j.transpose();
+    let cov = (&implied - &px).amax() / px.amax();
+    let points = xyz
+        .landmarks()
+        .zip(anchored.landmarks())
+        .fold(0.0f64, |m, (a, b)| m.max((a.pos_world_m - b.pos_world_m).norm()));
+    (cov, points)
+}
+
+#[test]
+fn anchored_inverse_depth_jacobians_match_finite_differences() {
+    // `inverse_depth_jacobians` (world point → (α, β, ρ) in an anchor camera) and `anchored_jacobians` (back)
+    // against central differences on the manifold (world-frame rotation errors of the anchor, IMU-frame ones of
+    // the extrinsics), the two maps inverse to each other; and the pixel of an anchored landmark through the
+    // chain `∂z/∂p_f·∂p_f/∂(λ, anchor, extrinsics)` at first estimates away from the current point is blind to a
+    // rotation of the world about gravity and to a translation (λ does not move with the world).
+    let mut r = rng(61);
+    let cam = camera();
+    let eps = 1e-6;
+    for _ in 0..20 {
+        let anchor = Isometry3::from_parts(Translation3::from(normal3(&mut r)), random_rotation(&mut r));
+        let ext = Isometry3::from_parts(
+            Translation3::from(normal3(&mut r) * 0.05),
+            UnitQuaternion::from_scaled_axis(normal3(&mut r) * 0.05),
+        );
+        let p = ((anchor * ext) * Point3::new(normal(&mut r), normal(&mut r), 3.0 + normal(&mut r).abs())).coords;
+        let g = inverse_depth_jacobians(&anchor, &ext, &p).unwrap();
+        let back = anchored_point(&anchor, &ext, &g.inv_depth).unwrap();
+        assert!((back - p).norm() < 1e-12 * p.norm().max(1.0), "round trip {back} against {p}");
+        let f = anchored_jacobians(&anchor, &ext, &p).unwrap();
+        assert!((g.d_point * f.d_inv_depth - Matrix3::identity()).amax() < 1e-10);
+        for k in 0..3 {
+            let d = Vector3::ith(k, 1.0);
+            let num3 = |h: &dyn Fn(f64) -> Vector3<f64>| (h(eps) - h(-eps)) / (2.0 * eps);
+            let rot = |pose: &Isometry3<f64>, s: f64| {
+                let mut q = *pose;
+                q.rotation = UnitQuaternion::from_scaled_axis(d * s) * q.rotation;
+                q
+            };
+            let shift = |pose: &Isometry3<f64>, s: f64| {
+                let mut q = *pose;
+                q.translation.vector += d * s;
+                q
+            };
+            let lam = |a: &Isometry3<f64>, e: &Isometry3<f64>, x: &Vector3<f64>| {
+                inverse_depth_jacobians(a, e, x).unwrap().inv_depth
+            };
+            let pt = |a: &Isometry3<f64>, e: &Isometry3<f64>, l: &Vector3<f64>| anchored_point(a, e, l).unwrap();
+            let l0 = g.inv_depth;
+            let tol = |m: &Matrix3<f64>| 1e-6 * m.amax().max(1.0);
+            let check = |num: Vector3<f64>, m: &Matrix3<f64>, what: &str| {
+                assert!((num - m.column(k)).amax() < tol(m), "{what} column {k}: {num} against {}", m.column(k));
+            };
+            check(num3(&|s| lam(&anchor, &ext, &(p + d * s))), &g.d_point, "∂λ/∂p_f");
+            check(num3(&|s| lam(&rot(&anchor, s), &ext, &p)), &g.d_theta, "∂λ/∂θ_A");
+            check(num3(&|s| lam(&shift(&anchor, s), &ext, &p)), &(-g.d_point), "∂λ/∂p_A");
+            check(num3(&|s| lam(&anchor, &rot(&ext, s), &p)), &g.d_rot_extrinsic, "∂λ/∂φ");
+            check(num3(&|s| lam(&anchor, &shift(&ext, s), &p)), &g.d_pos_extrinsic, "∂λ/∂p_bc");
+            check(num3(&|s| pt(&anchor, &ext, &(l0 + d * s))), &f.d_inv_depth, "∂p_f/∂λ");
+            check(num3(&|s| pt(&rot(&anchor, s), &ext, &l0)), &f.d_theta, "∂p_f/∂θ_A");
+            check(num3(&|s| pt(&shift(&anchor, s), &ext, &l0)), &Matrix3::identity(), "∂p_f/∂p_A");
+            check(num3(&|s| pt(&anchor, &rot(&ext, s), &l0)), &f.d_rot_extrinsic, "∂p_f/∂φ");
+            check(num3(&|s| pt(&anchor, &shift(&ext, s), &l0)), &f.d_pos_extrinsic, "∂p_f/∂p_bc");
+        }
+        // The chained pixel row at first estimates (observing clone and anchor away from the current point).
+        let observer = Isometry3::from_parts(
+            Translation3::from(anchor.translation.vector + normal3(&mut r) * 0.2),
+            UnitQuaternion::from_scaled_axis(normal3(&mut r) * 0.05) * anchor.rotation,
+        );
+        let jitter = |pose: &Isometry3<f64>, r: &mut rand_chacha::ChaCha8Rng| {
+            Isometry3::from_parts(
+                Translation3::from(pose.translation.vector + normal3(r) * 0.05),
+                UnitQuaternion::from_scaled_axis(normal3(r) * 0.01) * pose.rotation,
+            )
+        };
+        let (observer_fe, anchor_fe) = (jitter(&observer, &mut r), jitter(&anchor, &mut r));
+        let first_point = p + normal3(&mut r) * 0.1;
+        let z = pixel_jacobians_landmark(&cam, &observer, &observer_fe, &ext, &p, &first_point).unwrap();
+        let f = anchored_jacobians(&anchor_fe, &ext, &first_point).unwrap();
+        let ez = Vector3::z();
+        // Yaw: δθ = e_z at both clones, δp = e_z × p at both positions, δλ = 0.
+        let yaw = z.d_theta * ez
+            + z.d_pos * ez.cross(&observer_fe.translation.vector)
+            + z.d_feature * (f.d_theta * ez + ez.cross(&anchor_fe.translation.vector));
+        assert!(yaw.amax() < 1e-9 * z.d_theta.amax().max(1.0), "yaw seen: {yaw}");
+        let translation = z.d_pos + z.d_feature;
+        assert!(translation.amax() == 0.0, "translation seen: {translation}");
+    }
+}
+
+#[test]
+fn an_anchored_landmark_is_the_xyz_one_reexpressed_through_updates_and_anchor_changes() {
+    // The same filter in both forms, the same track and pixels: after the initialisation, the track's update, a
+    // landmark pixel, and the anchor's marginalisation (the landmark moves to the newest clone), the anchored
+    // covariance mapped to XYZ (`J·P·Jᵀ`, at the first estimates) is the XYZ filter's, and the world points agree
+    // to second order in the corrections (the forms differ only in where the update is linear). The extrinsics
+    // are not estimated here: the form's Jacobians take them at their current value (as the pixel's do), so
+    // once an update moves them `J` is no longer the map the initialisation used. With them estimated, the
+    // initialisation alone is compared (exact: nothing has moved yet).
+    let anchored = LandmarkParametrization::AnchoredInverseDepth;
+    {
+        let mut x = filter_in(config(), 31, 4);
+        let mut a = filter_in(MsckfConfig { landmark_parametrization: anchored, ..config() }, 31, 4);
+        let (_, obs) = track(&x, Vector3::new(0.2, 0.1, 0.0), 32);
+        assert!(x.initialize_landmark(8, &obs).unwrap() && a.initialize_landmark(8, &obs).unwrap());
+        let (cov, points) = compare_forms(&x, &a);
+        println!("initialised, extrinsics estimated: covariance {cov:e}, points {points:e} m");
+        assert!(cov < 1e-10 && points < 1e-12);
+    }
+    let fixed = MsckfConfig { estimate_extrinsics: false, ..config() };
+    let mut x = filter_in(fixed, 31, 4);
+    let mut a = filter_in(MsckfConfig { landmark_parametrization: anchored, ..fixed }, 31, 4);
+    let (truth, obs) = track(&x, Vector3::new(0.2, 0.1, 0.0), 32);
+    assert!(x.initialize_landmark(8, &obs).unwrap());
+    assert!(a.initialize_landmark(8, &obs).unwrap());
+    let lm = *a.landmarks().next().unwrap();
+    let anchor = lm.anchor.unwrap();
+    assert_eq!(anchor.clone_id, 3, "the newest clone anchors it");
+    assert!(x.landmarks().next().unwrap().anchor.is_none());
+    let (cov, points) = compare_forms(&x, &a);
+    println!("initialised: covariance {cov:e}, points {points:e} m");
+    assert!(cov < 1e-10 && points < 1e-12);
+    // The anchored form's world point is the inverse-depth parameters through the anchor clone.
+    let anchor_pose = a.clones().find(|c| c.id == 3).unwrap().world_from_body;
+    let ext = a.state().mean.imu_from_cam;
+    assert!((anchored_point(&anchor_pose, &ext, &anchor.inv_depth).unwrap() - lm.pos_world_m).norm() < 1e-12);
+
+    let mut stats = UpdateStats::default();
+    let before = x.landmarks().next().unwrap().pos_world_m;
+    for f in [&mut x, &mut a] {
+        f.begin_update();
+        assert!(f.add_track(&obs, &mut stats).unwrap());
+        f.finish_update().unwrap();
+        advance(f, 4);
+        f.augment(4).unwrap();
+    }
+    let moved = (x.landmarks().next().unwrap().pos_world_m - before).norm();
+    let (cov, points) = compare_forms(&x, &a);
+    println!("after the track's update and a clone: covariance {cov:e}, points {points:e} m (moved {moved:e} m)");
+    assert!(cov < 1e-9 && points < 0.01 * moved);
+    let mut r = rng(33);
+    let c = *x.clones().last().unwrap();
+    let uv = pixel(&x, &c.world_from_body, &truth, &mut r);
+    let before = x.landmarks().next().unwrap().pos_world_m;
+    // (The forms' means differ at second order; the pixel's projection derivative is taken at the mean: give
+    // the XYZ filter the anchored one's point, so that both linearise at the same point.)
+    let mut same = x.state().clone();
+    same.mean.landmarks[0].as_mut().unwrap().pos_world_m = a.landmarks().next().unwrap().pos_world_m;
+    x.set_state(&same).unwrap();
+    for f in [&mut x, &mut a] {
+        f.begin_update();
+        assert!(f.add_landmark_observation(8, &TrackObservation { clone_id: 4, uv_px: uv }).unwrap());
+        f.finish_update().unwrap();
+    }
+    let moved = (x.landmarks().next().unwrap().pos_world_m - before).norm();
+    let (cov, points) = compare_forms(&x, &a);
+    println!("after a landmark pixel: covariance {cov:e}, points {points:e} m (the landmark moved {moved:e} m)");
+    assert!(moved > 1e-4, "the pixel moves the landmark");
+    assert!(cov < 1e-9 && points < 0.01 * moved);
+
+    // Clones 0–2 leave (the anchor stays), clone 5 comes, clone 3 (the anchor) leaves: the landmark moves to 5.
+    for f in [&mut x, &mut a] {
+        for _ in 0..3 {
+            assert_eq!(f.marginalize_oldest().moved, 0);
+        }
+        advance(f, 5);
+        f.augment(5).unwrap();
+    }
+    let point = a.landmarks().next().unwrap().pos_world_m;
+    x.marginalize_oldest();
+    let changes = a.marginalize_oldest();
+    assert_eq!((changes.moved, changes.dropped), (1, 0));
+    let lm = *a.landmarks().next().unwrap();
+    let anchor = lm.anchor.unwrap();
+    assert_eq!(anchor.clone_id, 5);
+    assert!((lm.pos_world_m - point).norm() < 1e-15 * point.norm().max(1.0), "the mean stays");
+    let new_pose = a.clones().find(|c| c.id == 5).unwrap().world_from_body;
+    assert!((anchored_point(&new_pose, &ext, &anchor.inv_depth).unwrap() - point).norm() < 1e-9);
+    let (cov, points) = compare_forms(&x, &a);
+    println!("after the anchor change: covariance {cov:e}, points {points:e} m");
+    assert!(cov < 1e-9 && points < 0.01 * moved);
+    let pa = dense(&a);
+    assert!(pa.symmetric_eigenvalues().min() > -1e-12 * pa.amax());
+
+    // A state in one form is refused by a filter of the other; with one clone left the landmark cannot move.
+    assert!(x.set_state(a.state()).is_err());
+    assert_eq!(a.marginalize_oldest().moved, 0, "clone 4 anchors nothing");
+    let last = a.marginalize_oldest();
+    assert_eq!((last.moved, last.dropped), (0, 1));
+    assert_eq!(a.landmark_count(), 0);
 }
