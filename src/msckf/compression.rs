@@ -27,6 +27,21 @@ pub(super) fn compression_order<const D: usize>(layout: &Layout, n_clones: usize
     order
 }
 
+/// The compression order as contiguous runs: `(first compressed column, first state entry, length)` for the
+/// landmarks, the clones, the calibration and the IMU state (a run may be empty).
+pub(super) fn compression_segments(layout: &Layout, n_clones: usize, n_landmarks: usize) -> [(usize, usize, usize); 4] {
+    let pose_dim = layout.dim(n_clones);
+    let l = LANDMARK_DIM * n_landmarks;
+    let clones = pose_dim - layout.clones_start;
+    let calibration = layout.clones_start - IMU_DIM;
+    [
+        (0, pose_dim, l),
+        (l, layout.clones_start, clones),
+        (l + clones, IMU_DIM, calibration),
+        (l + clones + calibration, 0, IMU_DIM),
+    ]
+}
+
 impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> {
     /// Adds linearised measurement rows `r = H·x̃ + n` (`h` row-major, `r.len()` rows of `dim` entries, noise
     /// `σ²I`) to the compressed system of the current update. On a later pass of an iterated update,

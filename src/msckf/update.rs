@@ -420,6 +420,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     /// `work_c = T_H` (m × dim), `work_a = Xᵀ = T_H·P` and the Cholesky factor of `S = T_H P T_Hᵀ + σ²I` in
     /// `work_b` (Eq. (6.94)).
     fn innovation_covariance(&mut self, m: usize, dim: usize) -> Result<(), MsckfError> {
+        if !self.config.joseph_form {
+            return self.innovation_covariance_triangular(m, dim);
+        }
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
         // comp_h = T_Hᵀ (dim × m) as stored, work_c = T_H (m × dim); work_a = Xᵀ = T_H·P (m × dim, P symmetric);
         // work_b = S = Xᵀ·T_Hᵀ + σ²I (m × m). (Every operand is a unit-stride view: nalgebra's gemm without
@@ -443,14 +446,6 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             let mut xt = self.ws.work_a.view_mut((0, 0), (m, dim));
             xt.gemm(T::one(), &th, &p, T::zero());
         }
-        if !self.config.joseph_form {
-            // The fast path: S's lower triangle only (all the factorisation reads), factorised by blocks.
-            gemm_lower(&mut self.ws.work_b, m, &self.ws.work_a, dim, &self.ws.comp_h);
-            for i in 0..m {
-                self.ws.work_b[(i, i)] += sigma2;
-            }
-            return if cholesky_blocked(&mut self.ws.work_b, m) { Ok(()) } else { Err(MsckfError::Numerical) };
-        }
         {
             let xt = self.ws.work_a.view((0, 0), (m, dim));
             let tht = self.ws.comp_h.view((0, 0), (dim, m));
@@ -464,6 +459,76 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             }
         }
         Ok(())
+    }
+
+    /// [`Self::innovation_covariance`] for the standard form: `work_a = T_H·P` (m × dim) and the Cholesky factor of
+    /// `S`'s lower triangle in `work_b`, from the compressed system as it is stored (`comp_h = T_Hᵀ` in the
+    /// compression order, upper-triangular there: row `i` of `T_H` is zero before its first column `c_i`, and
+    /// `c_i` grows with `i`). So `T_H·P` is taken by chunks of [`BLOCK`] compressed columns, each only for the rows
+    /// that reach it (`Xᵀ = P·T_Hᵀ`, `P`'s columns of the chunk's state entries times the chunk's rows of
+    /// `comp_h`), and each block column of `S = (T_H·P)·T_Hᵀ` only over the compressed columns from its first
+    /// row's `c_i` on: half the products of the dense path, and no reordering of `T_H` into the state's order.
+    fn innovation_covariance_triangular(&mut self, m: usize, dim: usize) -> Result<(), MsckfError> {
+        let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
+        let ws = &mut self.ws;
+        // c_i: the first non-zero entry of row i of T_H (its diagonal, after the compaction).
+        let mut first = [0usize; D];
+        for (i, c) in first.iter_mut().enumerate().take(m) {
+            *c = ws.comp_h.as_slice()[i * D..i * D + dim].iter().position(|v| *v != T::zero()).unwrap_or(dim);
+        }
+        let segments =
+            super::compression::compression_segments(&self.layout, self.state.n_clones, self.state.n_landmarks);
+        // Xᵀ = P·T_Hᵀ (dim × m) in work_c.
+        ws.work_c.view_mut((0, 0), (dim, m)).fill(T::zero());
+        for &(comp, state, len) in segments.iter().filter(|s| s.2 > 0) {
+            let mut at = 0;
+            while at < len {
+                let n = BLOCK.min(len - at);
+                // The rows that reach this chunk.
+                let rows = first[..m].partition_point(|&c| c < comp + at + n);
+                if rows > 0 {
+                    let p = self.state.cov.view((0, state + at), (dim, n));
+                    let h = ws.comp_h.view((comp + at, 0), (n, rows));
+                    let mut xt = ws.work_c.view_mut((0, 0), (dim, rows));
+                    xt.gemm(T::one(), &p, &h, T::one());
+                }
+                at += n;
+            }
+        }
+        // work_a = T_H·P (m × dim).
+        for i in 0..m {
+            let col = &ws.work_c.as_slice()[i * D..i * D + dim];
+            for (j, v) in col.iter().enumerate() {
+                ws.work_a[(i, j)] = *v;
+            }
+        }
+        // S's lower triangle by block columns: rows j0.. of T_H·P times T_Hᵀ's compressed rows from c_{j0} on.
+        let mut j0 = 0;
+        while j0 < m {
+            let j1 = (j0 + BLOCK).min(m);
+            let from = first[j0];
+            ws.work_b.view_mut((j0, j0), (m - j0, j1 - j0)).fill(T::zero());
+            for &(comp, state, len) in segments.iter().filter(|s| s.2 > 0) {
+                let lo = from.max(comp);
+                if lo >= comp + len {
+                    continue;
+                }
+                let n = comp + len - lo;
+                let x = ws.work_a.view((j0, state + (lo - comp)), (m - j0, n));
+                let h = ws.comp_h.view((lo, j0), (n, j1 - j0));
+                let mut sb = ws.work_b.view_mut((j0, j0), (m - j0, j1 - j0));
+                sb.gemm(T::one(), &x, &h, T::one());
+            }
+            j0 = j1;
+        }
+        for i in 0..m {
+            ws.work_b[(i, i)] += sigma2;
+        }
+        if cholesky_blocked(&mut ws.work_b, m) {
+            Ok(())
+        } else {
+            Err(MsckfError::Numerical)
+        }
     }
 
     /// `Kᵀ = S⁻¹·Xᵀ` in place in `work_a` (Eq. (6.95)); with `full == false` only its first half, `Y = L⁻¹Xᵀ`
@@ -523,11 +588,16 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             }
             let l = self.ws.work_b.as_slice();
             let y = self.ws.work_a.as_mut_slice();
+            // The diagonal's reciprocals once per block (a division per entry of Y was a fifth of this function).
+            let mut inv = [T::zero(); BLOCK];
+            for (k, v) in inv.iter_mut().enumerate().take(end - start) {
+                *v = T::one() / l[(start + k) * D + start + k];
+            }
             for j in 0..dim {
                 let y = &mut y[j * D + start..j * D + end];
                 for k in 0..end - start {
                     let col = &l[(start + k) * D + start..(start + k) * D + end];
-                    let yk = y[k] / col[k];
+                    let yk = y[k] * inv[k];
                     y[k] = yk;
                     for (yi, li) in y[k + 1..].iter_mut().zip(&col[k + 1..]) {
                         *yi -= *li * yk;
