@@ -446,8 +446,7 @@ fn landmarks_lower_the_error_on_simulated_flight_and_stay_consistent() {
     // measurement behind the default (BENCHMARKS.md, "Issue 20").
     let short = v1_01_first_seconds(42.0);
     let xyz = RunOptions { landmarks: 30, joseph_form: false, ..RunOptions::default() };
-    let anchored =
-        RunOptions { landmark_parametrization: LandmarkParametrization::AnchoredInverseDepth, ..xyz.clone() };
+    let anchored = RunOptions { landmark_parametrization: LandmarkParametrization::AnchoredInverseDepth, ..xyz };
     let mut pure = [0.0; 2];
     let mut hybrid = [[0.0; 4]; 2];
     for seed in 1..=5 {

@@ -180,3 +180,13 @@ def test_landmarks_from_python_equal_the_cli(tmp_path):
     assert not np.array_equal(pure["position"], r["position"])
     with pytest.raises(ValueError):
         liefuse.vio.run(folder, landmarks=65)
+    # Anchored inverse depth: `landmark_parametrization` and the CLI's `--inverse-depth` run the same filter.
+    out = tmp_path / "cli_id.json"
+    subprocess.run([cli, "vio", str(folder), "--landmarks", "16", "--no-joseph", "--inverse-depth", "--out",
+                    str(out)], check=True, capture_output=True)
+    a = liefuse.vio.run(folder, landmarks=16, joseph_form=False, landmark_parametrization="anchored_inverse_depth")
+    assert a["summary"]["options"]["landmark_parametrization"] == "anchored_inverse_depth"
+    np.testing.assert_array_equal(a["position"][-1], json.loads(out.read_text())["final_position_m"])
+    assert not np.array_equal(a["position"], r["position"])
+    with pytest.raises(ValueError):
+        liefuse.vio.run(folder, landmarks=16, landmark_parametrization="inverse")

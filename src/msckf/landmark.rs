@@ -62,7 +62,7 @@ pub fn anchored_point<T: Real>(
     inv_depth: &Vector3<T>,
 ) -> Option<Vector3<T>> {
     let rho = inv_depth.z;
-    if !(rho > T::zero()) {
+    if !(rho.is_finite() && rho > T::zero()) {
         return None;
     }
     let p_c = Vector3::new(inv_depth.x / rho, inv_depth.y / rho, T::one() / rho);
@@ -135,7 +135,7 @@ pub fn inverse_depth_jacobians<T: Real>(
     let u = x_b - imu_from_cam.translation.vector;
     let p_c = r_bc.transpose() * u;
     let z = p_c.z;
-    if !(z > crate::c::<T>(1e-3)) {
+    if !(z.is_finite() && z > crate::c::<T>(1e-3)) {
         return None;
     }
     let inv = T::one() / z;
@@ -270,7 +270,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         let anchored = match self.config.landmark_parametrization {
             LandmarkParametrization::GlobalXyz => None,
             LandmarkParametrization::AnchoredInverseDepth => {
-                let k = self.state.n_clones - 1;
+                let Some(k) = self.state.n_clones.checked_sub(1) else {
+                    return Ok(false);
+                };
                 let Some(anchor) = self.state.mean.clones[k] else {
                     return Ok(false);
                 };
@@ -523,6 +525,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         // The anchored form: `∂z/∂p_f` through `p_f(λ, A, c)`, at the anchor's and the landmark's first estimates.
         let chain = match lm.anchor {
             None => None,
+            // (An update that took the inverse depth through zero leaves a point the form cannot hold: its
+            // pixels are refused, and the estimator's policy marginalises it.)
+            Some(a) if !(a.inv_depth.z.is_finite() && a.inv_depth.z > T::zero()) => return Ok(false),
             Some(a) => {
                 let Some(k) = self.clone_index(a.clone_id) else {
                     return Ok(false);
