@@ -573,38 +573,83 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
 
     /// `work_a ← Y = L⁻¹·work_a` (m × dim) by blocks of rows: each block first takes the products with the
     /// blocks solved before it (one gemm: most of the work, at the matrix kernel's speed; column by column the
-    /// same solve ran at a third of it), then is solved by its diagonal block of `L` column by column.
+    /// same solve ran at a third of it), then is solved by its diagonal block of `L`: with `std` as a product
+    /// with that block's inverse ([`Self::solve_diagonal_block_by_inverse`]), without it column by column.
     fn forward_solve_blocked(&mut self, m: usize, dim: usize) {
         const BLOCK: usize = 32;
         let mut start = 0;
         while start < m {
             let end = (start + BLOCK).min(m);
+            let bs = end - start;
             if start > 0 {
-                let l = self.ws.work_b.view((start, 0), (end - start, start));
+                let l = self.ws.work_b.view((start, 0), (bs, start));
                 let (done, mut block) = self.ws.work_a.rows_range_pair_mut(0..start, start..end);
                 let done = done.columns(0, dim);
                 let mut block = block.columns_mut(0, dim);
                 block.gemm(-T::one(), &l, &done, T::one());
             }
-            let l = self.ws.work_b.as_slice();
-            let y = self.ws.work_a.as_mut_slice();
-            // The diagonal's reciprocals once per block (a division per entry of Y was a fifth of this function).
-            let mut inv = [T::zero(); BLOCK];
-            for (k, v) in inv.iter_mut().enumerate().take(end - start) {
-                *v = T::one() / l[(start + k) * D + start + k];
-            }
-            for j in 0..dim {
-                let y = &mut y[j * D + start..j * D + end];
-                for k in 0..end - start {
-                    let col = &l[(start + k) * D + start..(start + k) * D + end];
-                    let yk = y[k] * inv[k];
-                    y[k] = yk;
-                    for (yi, li) in y[k + 1..].iter_mut().zip(&col[k + 1..]) {
-                        *yi -= *li * yk;
-                    }
-                }
+            if cfg!(feature = "std") {
+                self.solve_diagonal_block_by_inverse(start, end, dim);
+            } else {
+                self.solve_diagonal_block(start, end, dim);
             }
             start = end;
+        }
+    }
+
+    /// Rows `start..end` of `work_a` ← the diagonal block of `L` (in `work_b`) solved into them, column by column
+    /// (the form for the matrix kernel without `std`, where a gemm is plain loops too).
+    fn solve_diagonal_block(&mut self, start: usize, end: usize, dim: usize) {
+        let l = self.ws.work_b.as_slice();
+        let y = self.ws.work_a.as_mut_slice();
+        // The diagonal's reciprocals once per block (a division per entry of Y was a fifth of the solve).
+        let mut inv = [T::zero(); BLOCK];
+        for (k, v) in inv.iter_mut().enumerate().take(end - start) {
+            *v = T::one() / l[(start + k) * D + start + k];
+        }
+        for j in 0..dim {
+            let y = &mut y[j * D + start..j * D + end];
+            for k in 0..end - start {
+                let col = &l[(start + k) * D + start..(start + k) * D + end];
+                let yk = y[k] * inv[k];
+                y[k] = yk;
+                for (yi, li) in y[k + 1..].iter_mut().zip(&col[k + 1..]) {
+                    *yi -= *li * yk;
+                }
+            }
+        }
+    }
+
+    /// [`Self::solve_diagonal_block`] as a product with the block's inverse (a triangle of at most
+    /// [`BLOCK`]² entries inverted once, the product one gemm into `work_c`, free in the standard form's update):
+    /// with `std`'s matrix kernel, 5–8% of the update's time with 30 landmarks (the column-by-column loops are short
+    /// and dependent).
+    fn solve_diagonal_block_by_inverse(&mut self, start: usize, end: usize, dim: usize) {
+        let bs = end - start;
+        // The diagonal block's inverse (lower triangular, column-major), column c solving L·x = e_c.
+        let l = self.ws.work_b.as_slice();
+        let mut linv = [T::zero(); BLOCK * BLOCK];
+        for c in 0..bs {
+            let x = &mut linv[c * bs..(c + 1) * bs];
+            x[c] = T::one();
+            for k in c..bs {
+                let col = &l[(start + k) * D + start..(start + k) * D + end];
+                let xk = x[k] / col[k];
+                x[k] = xk;
+                for (xi, li) in x[k + 1..].iter_mut().zip(&col[k + 1..]) {
+                    *xi -= *li * xk;
+                }
+            }
+        }
+        {
+            let linv = nalgebra::MatrixView::<T, Dyn, Dyn>::from_slice_generic(&linv[..bs * bs], Dyn(bs), Dyn(bs));
+            let y = self.ws.work_a.view((start, 0), (bs, dim));
+            let mut out = self.ws.work_c.view_mut((0, 0), (bs, dim));
+            out.gemm(T::one(), &linv, &y, T::zero());
+        }
+        let (out, y) = (self.ws.work_c.as_slice(), self.ws.work_a.as_mut_slice());
+        for j in 0..dim {
+            y[j * D + start..j * D + end].copy_from_slice(&out[j * D..j * D + bs]);
         }
     }
 
