@@ -9,7 +9,9 @@ use common::{normal, normal3, random_rotation, rng};
 use liefuse::camera::PinholeRadTan;
 use liefuse::imu::{ImuNoise, ImuSample};
 use liefuse::msckf::filter::{InitialStd, Msckf, MsckfConfig, TrackObservation, UpdateStats};
-use liefuse::msckf::landmark::{anchored_jacobians, anchored_point, inverse_depth_jacobians, LandmarkParametrization};
+use liefuse::msckf::landmark::{
+    anchored_jacobians, anchored_point, inverse_depth, inverse_depth_jacobians, LandmarkParametrization,
+};
 use liefuse::msckf::layout::Layout;
 use liefuse::msckf::measurement::{pixel_jacobians_landmark, TriangulationConfig};
 use liefuse::msckf::propagation::ImuState;
@@ -563,6 +565,7 @@ fn anchored_inverse_depth_jacobians_match_finite_differences() {
         );
         let p = ((anchor * ext) * Point3::new(normal(&mut r), normal(&mut r), 3.0 + normal(&mut r).abs())).coords;
         let g = inverse_depth_jacobians(&anchor, &ext, &p).unwrap();
+        assert_eq!(inverse_depth(&anchor, &ext, &p), Some(g.inv_depth));
         let back = anchored_point(&anchor, &ext, &g.inv_depth).unwrap();
         assert!((back - p).norm() < 1e-12 * p.norm().max(1.0), "round trip {back} against {p}");
         let f = anchored_jacobians(&anchor, &ext, &p).unwrap();

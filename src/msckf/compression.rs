@@ -13,20 +13,6 @@ use super::filter::Msckf;
 use super::layout::{Layout, IMU_DIM, LANDMARK_DIM};
 use crate::Real;
 
-/// `order[k]`: the state index of column `k` of the compressed system (module documentation), for `n_clones`
-/// clones and `n_landmarks` landmarks; entries from the active dimension on are unused.
-pub(super) fn compression_order<const D: usize>(layout: &Layout, n_clones: usize, n_landmarks: usize) -> [usize; D] {
-    let pose_dim = layout.dim(n_clones);
-    let landmarks = pose_dim..pose_dim + LANDMARK_DIM * n_landmarks;
-    let clones = layout.clones_start..pose_dim;
-    let calibration = IMU_DIM..layout.clones_start;
-    let mut order = [0usize; D];
-    for (slot, j) in order.iter_mut().zip(landmarks.chain(clones).chain(calibration).chain(0..IMU_DIM)) {
-        *slot = j;
-    }
-    order
-}
-
 /// The compression order as contiguous runs: `(first compressed column, first state entry, length)` for the
 /// landmarks, the clones, the calibration and the IMU state (a run may be empty).
 pub(super) fn compression_segments(layout: &Layout, n_clones: usize, n_landmarks: usize) -> [(usize, usize, usize); 4] {
@@ -40,6 +26,19 @@ pub(super) fn compression_segments(layout: &Layout, n_clones: usize, n_landmarks
         (l + clones, IMU_DIM, calibration),
         (l + clones + calibration, 0, IMU_DIM),
     ]
+}
+
+/// `order[k]`: the state index of column `k` of the compressed system (module documentation, the runs of
+/// [`compression_segments`]), for `n_clones` clones and `n_landmarks` landmarks; entries from the active
+/// dimension on are unused.
+pub(super) fn compression_order<const D: usize>(layout: &Layout, n_clones: usize, n_landmarks: usize) -> [usize; D] {
+    let mut order = [0usize; D];
+    for (comp, state, len) in compression_segments(layout, n_clones, n_landmarks) {
+        for (slot, j) in order[comp..comp + len].iter_mut().zip(state..) {
+            *slot = j;
+        }
+    }
+    order
 }
 
 impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> {

@@ -1,5 +1,5 @@
 //! The MSCKF engine (Shelley 2014 Secs. 6.2–6.6): state, clone window, augmentation, propagation and
-//! marginalisation here; the update (`msckf/update.rs`) and the QR compression (`msckf/compression.rs`) are
+//! marginalisation here; the update (`msckf/update.rs`, its Kalman step `msckf/kalman.rs`) and the QR compression (`msckf/compression.rs`) are
 //! further `impl` blocks of [`Msckf`]. At most `N` clones and an error state of at most `D ≥ 22 + 6N` entries
 //! (checked at compile time), all inline (no heap). Matrix products run on views of that storage with `gemm`, so
 //! nothing allocates. [`Vio`](super::vio::Vio) drives it with a window policy; this is the toolkit underneath.

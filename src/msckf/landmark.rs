@@ -91,20 +91,44 @@ pub fn anchored_jacobians<T: Real>(
     imu_from_cam: &Isometry3<T>,
     point: &Vector3<T>,
 ) -> Option<AnchoredJacobians<T>> {
-    let lam = inverse_depth_jacobians(anchor, imu_from_cam, point)?.inv_depth;
-    let (a, b, rho) = (lam.x, lam.y, lam.z);
+    let (p_c, u) = camera_point(anchor, imu_from_cam, point)?;
     let r_wa = anchor.rotation.to_rotation_matrix().into_inner();
     let r_bc = imu_from_cam.rotation.to_rotation_matrix().into_inner();
-    let inv = T::one() / rho;
-    let inv2 = inv * inv;
-    let m = Matrix3::new(inv, T::zero(), -a * inv2, T::zero(), inv, -b * inv2, T::zero(), T::zero(), -inv2);
-    let p_c = Vector3::new(a * inv, b * inv, inv);
+    // ∂((α, β, 1)/ρ)/∂(α, β, ρ) in the point's camera coordinates (1/ρ = z, α/ρ² = x·z, β/ρ² = y·z).
+    let (x, y, z) = (p_c.x, p_c.y, p_c.z);
+    let m = Matrix3::new(z, T::zero(), -x * z, T::zero(), z, -y * z, T::zero(), T::zero(), -z * z);
     Some(AnchoredJacobians {
         d_inv_depth: r_wa * r_bc * m,
         d_theta: -so3::hat(&(point - anchor.translation.vector)),
-        d_rot_extrinsic: -(r_wa * so3::hat(&(r_bc * p_c))),
+        d_rot_extrinsic: -(r_wa * so3::hat(&u)),
         d_pos_extrinsic: r_wa,
     })
+}
+
+/// `p_c = R_bcᵀ(R_wAᵀ(p_f − p_wA) − p_bc)`, the world point in the camera of IMU pose `anchor`, and `u = R_bc·p_c`;
+/// `None` unless it is in front of that camera (depth above 1 mm).
+fn camera_point<T: Real>(
+    anchor: &Isometry3<T>,
+    imu_from_cam: &Isometry3<T>,
+    point: &Vector3<T>,
+) -> Option<(Vector3<T>, Vector3<T>)> {
+    let x_b = anchor.rotation.inverse_transform_vector(&(point - anchor.translation.vector));
+    let u = x_b - imu_from_cam.translation.vector;
+    let p_c = imu_from_cam.rotation.inverse_transform_vector(&u);
+    (p_c.z.is_finite() && p_c.z > crate::c::<T>(1e-3)).then_some((p_c, u))
+}
+
+/// The inverse-depth parameters `λ = (x/z, y/z, 1/z)` of a world point in the camera of IMU pose `anchor` (the
+/// mean of [`inverse_depth_jacobians`] without its Jacobians); `None` as there.
+pub fn inverse_depth<T: Real>(
+    anchor: &Isometry3<T>,
+    imu_from_cam: &Isometry3<T>,
+    point: &Vector3<T>,
+) -> Option<Vector3<T>> {
+    let (p_c, _) = camera_point(anchor, imu_from_cam, point)?;
+    let inv = T::one() / p_c.z;
+    let lam = Vector3::new(p_c.x * inv, p_c.y * inv, inv);
+    lam.iter().all(|v| v.is_finite()).then_some(lam)
 }
 
 /// The inverse-depth parameters of a world point in an anchor camera and their Jacobians (each 3×3).
@@ -129,16 +153,10 @@ pub fn inverse_depth_jacobians<T: Real>(
     imu_from_cam: &Isometry3<T>,
     point: &Vector3<T>,
 ) -> Option<InverseDepthJacobians<T>> {
+    let (p_c, u) = camera_point(anchor, imu_from_cam, point)?;
     let r_wa = anchor.rotation.to_rotation_matrix().into_inner();
     let r_bc = imu_from_cam.rotation.to_rotation_matrix().into_inner();
-    let x_b = r_wa.transpose() * (point - anchor.translation.vector);
-    let u = x_b - imu_from_cam.translation.vector;
-    let p_c = r_bc.transpose() * u;
-    let z = p_c.z;
-    if !(z.is_finite() && z > crate::c::<T>(1e-3)) {
-        return None;
-    }
-    let inv = T::one() / z;
+    let inv = T::one() / p_c.z;
     let lam = Vector3::new(p_c.x * inv, p_c.y * inv, inv);
     let inv2 = inv * inv;
     let m = Matrix3::new(inv, T::zero(), -p_c.x * inv2, T::zero(), inv, -p_c.y * inv2, T::zero(), T::zero(), -inv2);
@@ -280,13 +298,12 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                 let lin =
                     if self.config.first_estimate_jacobians { &anchor.first_estimate } else { &anchor.world_from_body };
                 let lin_point = if self.config.first_estimate_jacobians { &p_f } else { &pos };
-                let (Some(g), Some(mean)) = (
-                    inverse_depth_jacobians(lin, ext, lin_point),
-                    inverse_depth_jacobians(&anchor.world_from_body, ext, &pos),
-                ) else {
+                let (Some(g), Some(mean)) =
+                    (inverse_depth_jacobians(lin, ext, lin_point), inverse_depth(&anchor.world_from_body, ext, &pos))
+                else {
                     return Ok(false);
                 };
-                Some((k, anchor.id, g, mean.inv_depth))
+                Some((k, anchor.id, g, mean))
             }
         };
         let cov = &mut self.state.cov;
@@ -432,7 +449,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         let (Some(f), Some(g), Some(mean)) = (
             anchored_jacobians(old_lin, &ext, point),
             inverse_depth_jacobians(new_lin, &ext, point),
-            inverse_depth_jacobians(&new.world_from_body, &ext, &lm.pos_world_m),
+            inverse_depth(&new.world_from_body, &ext, &lm.pos_world_m),
         ) else {
             return false;
         };
@@ -454,7 +471,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             return false;
         }
         if let Some(l) = self.state.mean.landmarks[j].as_mut() {
-            l.anchor = Some(Anchor { clone_id: new.id, inv_depth: mean.inv_depth });
+            l.anchor = Some(Anchor { clone_id: new.id, inv_depth: mean });
         }
         true
     }

@@ -5,7 +5,8 @@
 //!   which owns its window policy, track table, iterated and zero-velocity updates;
 //! - [`layout`] (the error-state blocks), [`state`] (mean, box-plus/minus, the filter state),
 //!   [`propagation`] (IMU), [`measurement`] (projection Jacobians, triangulation, null space), [`chi2`] (the gate),
-//!   [`filter`] (the engine: augmentation, propagation, marginalisation), `update` and `compression` (its update),
+//!   [`filter`] (the engine: augmentation, propagation, marginalisation), `update`, `compression` and `kalman` (its
+//!   update: tracks in, the compressed system, the Kalman step),
 //!   [`gauge`] (the unobservable global translation kept out of the working covariance), [`landmark`] (features
 //!   kept in the state: the hybrid MSCKF–SLAM filter).
 //!
@@ -20,6 +21,7 @@ pub mod chi2;
 mod compression;
 pub mod filter;
 pub mod gauge;
+mod kalman;
 pub mod landmark;
 pub mod layout;
 pub mod measurement;
