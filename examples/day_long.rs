@@ -5,7 +5,12 @@
 //! ```text
 //! cargo run --release --features mcap --example day_long -- attitude [HOURS]   (default 24)
 //! cargo run --release --features mcap --example day_long -- msckf [MINUTES]    (default 60)
+//! cargo run --release --features mcap --example day_long -- msckf-mc [RUNS] [MINUTES]   (default 8 runs of 60)
 //! ```
+//!
+//! `msckf-mc` flies the same hour RUNS times in f64 with other noise seeds and prints the NEES averaged over the
+//! runs at the end of every minute (per block, full 3×3 covariance blocks), beside the 95% band of such a mean:
+//! one run's NEES is one draw, the Monte-Carlo mean is what tells consistency.
 //!
 //! Attitude: a smooth random motion (sums of sinusoids, 0.02–0.5 Hz, up to about 1 rad/s, with linear accelerations
 //! up to about 1 m/s²), a gyro with white noise (0.005 °/s/√Hz), a bias that starts at 0.5 °/s and random-walks
@@ -39,7 +44,12 @@ fn main() {
         "attitude" => attitude::<f32>(amount.unwrap_or(24.0), &docs, "f32"),
         "attitude64" => attitude::<f64>(amount.unwrap_or(24.0), &docs, "f64"),
         "msckf" => msckf(amount.unwrap_or(60.0), &docs),
-        _ => eprintln!("usage: day_long attitude [HOURS] | msckf [MINUTES]"),
+        "msckf-mc" => msckf_monte_carlo(
+            amount.map_or(8, |r| r as u64),
+            args.get(3).and_then(|s| s.parse().ok()).unwrap_or(60.0),
+            &docs,
+        ),
+        _ => eprintln!("usage: day_long attitude [HOURS] | msckf [MINUTES] | msckf-mc [RUNS] [MINUTES]"),
     }
 }
 
@@ -461,4 +471,75 @@ fn msckf(minutes: f64, docs: &Path) {
     }
     print!("{summary}");
     std::fs::write(docs.join("hour_msckf.txt"), &summary).ok();
+}
+
+/// The `q` quantile of χ²(k) by the Wilson–Hilferty approximation (accurate to a few 10⁻³ relative for k ≥ 10).
+fn chi2_quantile(k: f64, z: f64) -> f64 {
+    let a = 2.0 / (9.0 * k);
+    k * (1.0 - a + z * a.sqrt()).powi(3)
+}
+
+/// The hour of `msckf` flown `runs` times in f64 with other noise seeds: per minute, the position and orientation
+/// NEES (3 dof each, from the 3×3 blocks) at the minute's last frame averaged over the runs.
+fn msckf_monte_carlo(runs: u64, minutes: f64, docs: &Path) {
+    use liefuse::vio::run::{run, RunOptions};
+    use liefuse::vio::sim::{simulate, SimConfig};
+    let trajectory = flight(minutes);
+    let n_min = minutes as usize;
+    // Per minute: sums over runs of the position and orientation NEES at the minute's last frame.
+    let mut sums = vec![(0.0f64, 0.0f64); n_min];
+    let mut finals = Vec::new();
+    for r in 0..runs {
+        let started = Instant::now();
+        let sim = simulate(&trajectory, &SimConfig::default(), 1000 + r).expect("a valid flight");
+        let result = run(&sim.dataset, &RunOptions::default()).expect("the run completes");
+        let t0 = result.estimates[0].state.t_ns;
+        for (k, (e, &(nees_p, nees_r))) in result.estimates.iter().zip(&result.nees_per_frame).enumerate() {
+            let minute = ((e.state.t_ns - t0) as f64 * 1e-9 / 60.0) as usize;
+            let last = result
+                .estimates
+                .get(k + 1)
+                .is_none_or(|n| ((n.state.t_ns - t0) as f64 * 1e-9 / 60.0) as usize != minute);
+            if !last || minute >= n_min {
+                continue;
+            }
+            sums[minute].0 += nees_p;
+            sums[minute].1 += nees_r;
+        }
+        finals.push((result.position_rmse_m, result.orientation_rmse_deg));
+        eprintln!(
+            "run {r}: position RMSE {:.3} m, orientation RMSE {:.3} deg, {:.1} s",
+            result.position_rmse_m,
+            result.orientation_rmse_deg,
+            started.elapsed().as_secs_f64()
+        );
+    }
+    let k = 3.0 * runs as f64;
+    let (lo, hi) = (chi2_quantile(k, -1.959_964) / runs as f64, chi2_quantile(k, 1.959_964) / runs as f64);
+    let mut text = format!(
+        "MSCKF f64, {runs} runs of {minutes} min (noise seeds 1000..{}), NEES at each minute's end averaged over the runs; \
+         95% band of such a mean for 3 dof: {lo:.2}..{hi:.2}\nminute,position_nees_3dof,orientation_nees_3dof\n",
+        1000 + runs - 1
+    );
+    let mut outside = (0usize, 0usize);
+    for (m, (p, o)) in sums.iter().enumerate() {
+        let (p, o) = (p / runs as f64, o / runs as f64);
+        outside.0 += usize::from(!(lo..=hi).contains(&p));
+        outside.1 += usize::from(!(lo..=hi).contains(&o));
+        writeln!(text, "{},{p:.3},{o:.3}", m + 1).ok();
+    }
+    let mean = |f: fn(&(f64, f64)) -> f64| sums.iter().map(f).sum::<f64>() / (sums.len() as f64 * runs as f64);
+    writeln!(
+        text,
+        "minutes outside the band: position {} of {n_min}, orientation {} of {n_min}; mean over all minutes: position {:.2}, \
+         orientation {:.2}; per-run RMSE (m, deg): {:?}",
+        outside.0,
+        outside.1,
+        mean(|s| s.0),
+        mean(|s| s.1),
+        finals.iter().map(|(p, o)| (format!("{p:.3}"), format!("{o:.3}"))).collect::<Vec<_>>()
+    )
+    .ok();
+    print!("{text}");
+    std::fs::write(docs.join("hour_msckf_monte_carlo.txt"), &text).ok();
 }

@@ -1,7 +1,7 @@
 //! Python bindings of liefuse: a thin pyo3 + numpy layer over the Rust API (`liefuse::attitude`,
 //! `liefuse::calib::axyb`).
 //!
-//! Every function validates its input and raises `ValueError` (never panics); batch calls copy the input once,
+//! Every function validates its input and raises `ValueError` (never panics); batch calls read C-contiguous input in place (other layouts are copied once),
 //! release the GIL while filtering and return new numpy arrays.
 
 use liefuse::attitude::{AttitudeConfig, AttitudeError, AttitudeFilter, UpdateReport, VectorUse};
@@ -12,6 +12,7 @@ use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLike1, PyAr
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use std::borrow::Cow;
 
 mod calib;
 mod replay;
@@ -19,12 +20,27 @@ mod vio;
 
 /// A `(N, 3)` float64 array copied into vectors, with the shape checked.
 fn rows3(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vec<Vector3<f64>>> {
+    Ok(flat3(name, array)?.chunks_exact(3).map(Vector3::from_column_slice).collect())
+}
+
+/// A `(N, 3)` float64 array as `3N` numbers row after row, with the shape checked: borrowed when the array is
+/// C-contiguous (what numpy makes by default), copied otherwise. Borrowing matters for the batch call: copying the
+/// three inputs into fresh vectors cost a tenth of its time per sample (allocation and first-touch page faults).
+fn flat3<'a>(name: &str, array: &'a PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Cow<'a, [f64]>> {
     let view = array.as_array();
     let shape = view.shape();
     if shape.len() != 2 || shape[1] != 3 {
         return Err(PyValueError::new_err(format!("{name} must have shape (N, 3), got {shape:?}")));
     }
-    Ok(view.rows().into_iter().map(|r| Vector3::new(r[0], r[1], r[2])).collect())
+    match view.to_slice() {
+        Some(flat) => Ok(Cow::Borrowed(flat)),
+        None => Ok(Cow::Owned(view.iter().copied().collect())),
+    }
+}
+
+/// Row `k` of a flat `(N, 3)` array.
+fn row3(flat: &[f64], k: usize) -> Vector3<f64> {
+    Vector3::from_column_slice(&flat[3 * k..3 * k + 3])
 }
 
 /// A length-3 vector, from a `(3,)` array.
@@ -100,14 +116,15 @@ struct PyAttitudeFilter {
 
 /// Checks a batch before any sample is processed, so that a bad value changes nothing: times strictly increasing,
 /// every value finite, and the accelerometer and magnetometer rows non-zero.
-fn check_batch(t_ns: &[i64], gyr: &[Vector3<f64>], acc: &[Vector3<f64>], mag: Option<&[Vector3<f64>]>) -> PyResult<()> {
-    if t_ns.len() != gyr.len() || acc.len() != gyr.len() || mag.is_some_and(|m| m.len() != gyr.len()) {
+fn check_batch(t_ns: &[i64], gyr: &[f64], acc: &[f64], mag: Option<&[f64]>) -> PyResult<()> {
+    let rows = |flat: &[f64]| flat.len() / 3;
+    if t_ns.len() != rows(gyr) || rows(acc) != rows(gyr) || mag.is_some_and(|m| rows(m) != rows(gyr)) {
         return Err(PyValueError::new_err(format!(
             "t_ns, gyr, acc and mag must have the same number of rows, got {}, {}, {} and {}",
             t_ns.len(),
-            gyr.len(),
-            acc.len(),
-            mag.map_or("None".to_owned(), |m| m.len().to_string())
+            rows(gyr),
+            rows(acc),
+            mag.map_or("None".to_owned(), |m| rows(m).to_string())
         )));
     }
     if let Some(k) = t_ns.windows(2).position(|w| w[1] <= w[0]) {
@@ -118,12 +135,20 @@ fn check_batch(t_ns: &[i64], gyr: &[Vector3<f64>], acc: &[Vector3<f64>], mag: Op
             t_ns[k]
         )));
     }
-    let check = |name: &str, rows: &[Vector3<f64>], nonzero: bool| -> PyResult<()> {
-        for (k, r) in rows.iter().enumerate() {
+    let check = |name: &str, flat: &[f64], nonzero: bool| -> PyResult<()> {
+        // The common case in one branch-free pass; the loop below names the offending row.
+        let fine = |r: &[f64]| {
+            let finite = r[0].is_finite() & r[1].is_finite() & r[2].is_finite();
+            finite & (!nonzero | (r[0] * r[0] + r[1] * r[1] + r[2] * r[2] != 0.0))
+        };
+        if flat.chunks_exact(3).fold(true, |ok, r| ok & fine(r)) {
+            return Ok(());
+        }
+        for (k, r) in flat.chunks_exact(3).enumerate() {
             if !r.iter().all(|x| x.is_finite()) {
-                return Err(PyValueError::new_err(format!("{name}[{k}] is not finite: {:?}", r.as_slice())));
+                return Err(PyValueError::new_err(format!("{name}[{k}] is not finite: {r:?}")));
             }
-            if nonzero && r.norm_squared() == 0.0 {
+            if nonzero && r.iter().map(|x| x * x).sum::<f64>() == 0.0 {
                 return Err(PyValueError::new_err(format!("{name}[{k}] is a zero vector")));
             }
         }
@@ -197,16 +222,19 @@ impl PyAttitudeFilter {
         mag: Option<PyArrayLikeDyn<'py, f64, AllowTypeChange>>,
         offline: bool,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let gyr = rows3("gyr", &gyr)?;
-        let acc = rows3("acc", &acc)?;
-        let mag = mag.map(|m| rows3("mag", &m)).transpose()?;
-        let t_ns: Vec<i64> = t_ns.as_array().to_vec();
-        check_batch(&t_ns, &gyr, &acc, mag.as_deref())?;
+        let (gyr, acc) = (flat3("gyr", &gyr)?, flat3("acc", &acc)?);
+        let mag = mag.as_ref().map(|m| flat3("mag", m)).transpose()?;
+        let t_view = t_ns.as_array();
+        let t_ns: Cow<'_, [i64]> = t_view.as_slice().map_or_else(|| Cow::Owned(t_view.to_vec()), Cow::Borrowed);
+        let (gyr, acc, mag) = (&*gyr, &*acc, mag.as_deref());
+        check_batch(&t_ns, gyr, acc, mag)?;
+        let n = t_ns.len();
         let filter = &mut self.inner;
         if offline {
-            let samples: Vec<ImuSample<f64>> = (0..gyr.len())
-                .map(|k| ImuSample { t_ns: t_ns[k], gyr_body_rps: gyr[k], acc_body_mps2: acc[k] })
+            let samples: Vec<ImuSample<f64>> = (0..n)
+                .map(|k| ImuSample { t_ns: t_ns[k], gyr_body_rps: row3(gyr, k), acc_body_mps2: row3(acc, k) })
                 .collect();
+            let mag: Option<Vec<Vector3<f64>>> = mag.map(|m| (0..n).map(|k| row3(m, k)).collect());
             let smoothed = py.detach(|| filter.smooth(&samples, mag.as_deref()));
             let smoothed = smoothed.map_err(|(k, e)| {
                 PyValueError::new_err(format!("sample {k}: {e}; the filter keeps the state before it"))
@@ -223,11 +251,11 @@ impl PyAttitudeFilter {
             return Ok(array.into_pyarray(py));
         }
         let (out, last, failure) = py.detach(|| {
-            let mut out = vec![f64::NAN; gyr.len() * 4];
+            let mut out = vec![f64::NAN; n * 4];
             let mut last = None;
             for (k, row) in out.chunks_exact_mut(4).enumerate() {
-                let sample = ImuSample { t_ns: t_ns[k], gyr_body_rps: gyr[k], acc_body_mps2: acc[k] };
-                match filter.step(&sample, mag.as_ref().map(|m| &m[k])) {
+                let sample = ImuSample { t_ns: t_ns[k], gyr_body_rps: row3(gyr, k), acc_body_mps2: row3(acc, k) };
+                match filter.step(&sample, mag.map(|m| row3(m, k)).as_ref()) {
                     Ok(report) => last = Some(report),
                     Err(e) => return (out, last, Some((k, e))),
                 }

@@ -64,8 +64,10 @@ impl<T: Real> AttitudeFilter<T> {
     }
 
     /// Runs the clipping and stuck detectors on one sample of interval `dt_s` (the estimate `world_from_body`
-    /// and bias `bias` before it); adds the orientation variance of clipped axes to `pending`.
+    /// and bias `bias` before it; `up` the direction of its accelerometer reading); adds the orientation variance
+    /// of clipped axes to `pending`.
     #[inline(never)]
+    #[allow(clippy::too_many_arguments)] // (internal: the parts of a working copy, borrowed separately)
     pub(super) fn detect_faults(
         &self,
         aux: &mut Auxiliary<T>,
@@ -73,12 +75,11 @@ impl<T: Real> AttitudeFilter<T> {
         world_from_body: &UnitQuaternion<T>,
         bias: &Vector3<T>,
         sample: &ImuSample<T>,
+        up: &Vector3<T>,
         dt_s: T,
     ) -> Faults {
         let Some(f) = &self.config.faults else { return Faults::default() };
-        let (gyr, acc) = (sample.gyr_body_rps, sample.acc_body_mps2);
-        let acc_norm = acc.norm();
-        let up = if acc_norm > T::zero() { acc / acc_norm } else { Vector3::z() };
+        let (gyr, acc, up) = (sample.gyr_body_rps, sample.acc_body_mps2, *up);
         let fs = &mut aux.faults;
         // A whole repeated reading (every axis equal to the last: a logger's sample-and-hold, a duplicated packet)
         // is no evidence of clipping, which pins one axis while the others move: the per-axis counts stand still

@@ -70,6 +70,16 @@ pub(super) fn unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(Vector3<T>,
     Ok((v / n, n))
 }
 
+/// What [`unit`] accepts, without computing the direction (no square root or division when the squared norm is
+/// representable): for a reading that is only validated where it is gathered.
+pub(super) fn check_unit<T: Real>(v: &Vector3<T>, input: Input) -> Result<(), AttitudeError> {
+    let n_sq = v.norm_squared();
+    if n_sq > c::<T>(1e-36) && n_sq.is_finite() {
+        return Ok(());
+    }
+    unit(v, input).map(|_| ())
+}
+
 /// The attitude filter: the intrinsic UKF on SO(3)×R³ of Kang 2018 with the Wahba-problem measurement.
 ///
 /// Call [`step`](Self::step) once per IMU sample (or [`predict`](Self::predict) and
@@ -243,7 +253,9 @@ impl<T: Real> AttitudeFilter<T> {
     }
 
     /// [`step`](Self::step), keeping in `record` the prior of the unscented update it ran (if it ran one) and the
-    /// cross-covariance of the time update, for the smoother.
+    /// cross-covariance of the time update, for the smoother. Inlined into both callers, so that the hot path of
+    /// `step` is compiled with `record = None` (one shared copy cost `update_batch` 13% per sample).
+    #[inline(always)]
     pub(super) fn step_recorded(
         &mut self,
         sample: &ImuSample<T>,
@@ -267,8 +279,9 @@ impl<T: Real> AttitudeFilter<T> {
         let Some(rate) = self.config.update_rate_hz else {
             let mut next = *state;
             let bias = next.gyro_bias_rps;
+            let (up, _) = unit(&sample.acc_body_mps2, Input::Accelerometer)?;
             let faults =
-                self.detect_faults(&mut next.aux, &mut next.pending, &state.world_from_body, &bias, sample, dt_s);
+                self.detect_faults(&mut next.aux, &mut next.pending, &state.world_from_body, &bias, sample, &up, dt_s);
             let mut cross = Matrix6::zeros();
             let want = record.is_some().then_some(&mut cross);
             self.propagate(&mut next, &self.factor, &Increment::Sample(&sample.gyr_body_rps, dt_s), want)?;
@@ -285,7 +298,9 @@ impl<T: Real> AttitudeFilter<T> {
             return Ok(report.with_faults(faults));
         };
         let acc = unit(&sample.acc_body_mps2, Input::Accelerometer)?;
-        let mag = mag_body.map(|m| unit(m, Input::Magnetometer)).transpose()?;
+        if let Some(m) = mag_body {
+            check_unit(m, Input::Magnetometer)?;
+        }
         // Gather the sample into copies of the small parts of the state: gyro preintegration, strapdown frame,
         // low-passes, magnetometer sum.
         let (mut pending, mut aux) = (state.pending, state.aux);
@@ -295,6 +310,7 @@ impl<T: Real> AttitudeFilter<T> {
             &state.current_world_from_body(),
             &state.gyro_bias_rps,
             sample,
+            &acc.0,
             dt_s,
         );
         let u = (sample.gyr_body_rps - state.gyro_bias_rps) * dt_s;
@@ -327,7 +343,7 @@ impl<T: Real> AttitudeFilter<T> {
                 s.t_ns = sample.t_ns;
                 s.measurement_t_ns = sample.t_ns;
             }
-            let mag_use = if mag.is_some() { VectorUse::Pending } else { VectorUse::Absent };
+            let mag_use = if mag_body.is_some() { VectorUse::Pending } else { VectorUse::Absent };
             return Ok(UpdateReport::empty(VectorUse::Pending, mag_use).with_faults(faults));
         }
         let mut next = AttitudeState { pending, aux, t_ns: sample.t_ns, measurement_t_ns: sample.t_ns, ..*state };

@@ -233,6 +233,9 @@ pub struct RunResult {
     pub nees_orientation: f64,
     /// Average NEES of the position error (3 dof).
     pub nees_position: f64,
+    /// Per estimate: the position and orientation NEES (3 dof each, from the 3×3 covariance blocks); NaN where
+    /// there is no ground truth.
+    pub nees_per_frame: Vec<(f64, f64)>,
     /// The time of each processed frame (standstill test, augmentation, update, marginalisation; the propagation
     /// to the image is not counted), ms, in frame order.
     pub update_ms: Vec<f64>,
@@ -352,6 +355,7 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
     let to_f64 = |v: &Vector3<T>| v.map(Into::into);
     let mut observations: Vec<crate::msckf::vio::FeatureObservation<T>> = Vec::new();
     let mut estimates = Vec::new();
+    let mut nees_per_frame = Vec::new();
     let mut calibration = Vec::new();
     let mut reports = Vec::new();
     let mut times_ms = Vec::new();
@@ -408,6 +412,7 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
             orientation_std_rad: std(THETA.start),
             position_std_m: std(POS.start),
         };
+        let mut frame_nees = (f64::NAN, f64::NAN);
         if let Some(truth) = groundtruth_at(gt, s.t_ns) {
             let e_p: Vector3<f64> = truth.world_from_body.translation.vector - s.pos_world_m;
             let e_r = so3::log(&(truth.world_from_body.rotation * s.world_from_body.inverse()));
@@ -415,9 +420,14 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
             sq_r += e_r.norm_squared();
             let p_r = p.fixed_view::<3, 3>(THETA.start, THETA.start).into_owned();
             let p_p = p.fixed_view::<3, 3>(POS.start, POS.start).into_owned();
-            nees_r += p_r.try_inverse().map_or(f64::NAN, |i| (e_r.transpose() * i * e_r)[0]);
-            nees_p += p_p.try_inverse().map_or(f64::NAN, |i| (e_p.transpose() * i * e_p)[0]);
+            frame_nees = (
+                p_p.try_inverse().map_or(f64::NAN, |i| (e_p.transpose() * i * e_p)[0]),
+                p_r.try_inverse().map_or(f64::NAN, |i| (e_r.transpose() * i * e_r)[0]),
+            );
+            nees_p += frame_nees.0;
+            nees_r += frame_nees.1;
         }
+        nees_per_frame.push(frame_nees);
         estimates.push(est);
         calibration.push(frame_calibration(&*vio));
     }
@@ -432,6 +442,7 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
         position_rmse_m: (sq_p / n as f64).sqrt(),
         orientation_rmse_deg: (sq_r / n as f64).sqrt().to_degrees(),
         nees_orientation: nees_r / n as f64,
+        nees_per_frame,
         nees_position: nees_p / n as f64,
         update_ms_median: pick(0.5),
         update_ms_mean: times_ms.iter().sum::<f64>() / times_ms.len() as f64,
