@@ -1,5 +1,6 @@
 //! The offline smoother ([`AttitudeFilter::smooth`]) on simulated data with known truth: it must be closer to the
-//! truth than the causal filter it starts from, and its last estimate equal the filter's.
+//! truth than the causal filter it starts from and leave the filter in the causal filter's state; in one pass (no
+//! accelerometer low-pass configured) its last estimate is the filter's.
 
 mod common;
 
@@ -68,8 +69,15 @@ fn compare(config: AttitudeConfig<f64>, seed: u64, with_mag: bool) -> ((f64, f64
     let mut offline = AttitudeFilter::new(config).unwrap();
     let smoothed = offline.smooth(&samples, with_mag.then_some(&mags[..])).unwrap();
     let smoothed: Vec<_> = smoothed.iter().map(|s| s.unwrap().world_from_body).collect();
-    assert_eq!(offline, causal, "the filter ends in the forward pass's state");
-    assert!(angle_between(smoothed.last().unwrap(), forward.last().unwrap()) < 1e-9);
+    assert_eq!(offline, causal, "the filter ends in the causal pass's state");
+    let end = angle_between(smoothed.last().unwrap(), forward.last().unwrap());
+    if config.acc_lowpass_time_s.is_none() {
+        // One pass: the smoothed estimate at the end is the filter's.
+        assert!(end < 1e-9, "the last smoothed estimate is {end} rad from the filter's");
+    } else {
+        // The smoothing ran on a second pass over the zero-phase low-passed accelerometer, whose end differs.
+        println!("last smoothed estimate {:.4}° from the causal filter's", end.to_degrees());
+    }
     // Scored after the 5 s rest, as BROAD scores motion.
     (rms_deg(&forward, &truths, 1000), rms_deg(&smoothed, &truths, 1000))
 }

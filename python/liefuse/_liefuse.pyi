@@ -214,8 +214,9 @@ class AttitudeFilter:
             gyr: angular rates, rad/s, shape (N, 3), any float dtype, C or F order.
             acc: specific forces, m/s^2, shape (N, 3).
             mag: magnetic field, any unit, shape (N, 3), or None (6-axis).
-            offline: smooth the batch (uses every sample for every estimate); the filter ends in the forward
-                pass's final state, as without it.
+            offline: smooth the batch (uses every sample for every estimate; with the accelerometer low-pass, on a
+                second pass over the zero-phase low-passed accelerometer); the filter ends in the causal pass's
+                final state, as without it.
 
         Returns:
             Orientation after each sample, body-to-ENU, w x y z, shape (N, 4), float64; NaN rows before the

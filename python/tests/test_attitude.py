@@ -244,7 +244,7 @@ def test_hard_iron_options_and_the_unexplained_use(excerpt):
     assert f.__getstate__()["state"]["aux"]["hard_iron"] is not None
 
 
-def test_offline_smoothing_ends_where_the_filter_ends(excerpt):
+def test_offline_smoothing_leaves_the_filter_where_the_causal_filter_ends(excerpt):
     n = 4000
     args = (excerpt["t_ns"][:n], excerpt["gyr"][:n], excerpt["acc"][:n], excerpt["mag"][:n])
     causal = liefuse.AttitudeFilter()
@@ -252,10 +252,15 @@ def test_offline_smoothing_ends_where_the_filter_ends(excerpt):
     offline = liefuse.AttitudeFilter()
     q_offline = offline.update_batch(*args, offline=True)
     assert q_offline.shape == (n, 4) and np.allclose(np.linalg.norm(q_offline, axis=1), 1.0)
-    # The filter is left as the forward pass leaves it; the smoothed estimate at the end is the filter's.
+    # The filter is left as the causal pass leaves it (the smoothing runs on a second pass over the zero-phase
+    # low-passed accelerometer, whose estimates differ from the causal ones at the end too).
     np.testing.assert_array_equal(offline.quat, causal.quat)
     np.testing.assert_array_equal(offline.covariance, causal.covariance)
-    assert abs(abs(float(q_offline[-1] @ q_causal[-1])) - 1.0) < 1e-12
+    # Without the low-pass there is one pass, and the smoothed estimate at the end is the filter's.
+    one_pass = liefuse.AttitudeFilter(acc_lowpass_time_s=None)
+    q_one = one_pass.update_batch(*args, offline=True)
+    q_one_causal = liefuse.AttitudeFilter(acc_lowpass_time_s=None).update_batch(*args)
+    assert abs(abs(float(q_one[-1] @ q_one_causal[-1])) - 1.0) < 1e-12
     # Earlier estimates differ: they use later samples.
     assert np.max(np.abs(q_offline[: n // 2] - q_causal[: n // 2])) > 1e-4
     with pytest.raises(ValueError, match="sample 1"):

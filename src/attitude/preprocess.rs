@@ -45,6 +45,18 @@ pub(super) fn butterworth2<T: Real>(dt_s: T, tau_s: T) -> (T, T, T) {
     (a1, a2, g * a2)
 }
 
+/// One step of the low-pass of [`butterworth2`] in its state-variable form: the states `[ic₁, ic₂]` (for a constant
+/// input `x` held forever, `[0, x]`) advance by the input `u`; returns the output.
+pub(super) fn svf_step<T: Real>(states: &mut [Vector3<T>; 2], u: &Vector3<T>, (a1, a2, a3): (T, T, T)) -> Vector3<T> {
+    let [ic1, ic2] = *states;
+    let v3 = u - ic2;
+    let v1 = ic1 * a1 + v3 * a2;
+    let out = ic2 + ic1 * a2 + v3 * a3;
+    let two = c::<T>(2.0);
+    *states = [v1 * two - ic1, out * two - ic2];
+    out
+}
+
 /// One step `x ← x + (u − x)·h/(τ + h)` of a first-order low-pass filter with time constant `τ`.
 pub(super) fn lowpass<T: Real>(x: &Vector3<T>, u: &Vector3<T>, dt_s: T, tau_s: T) -> Vector3<T> {
     x + (u - x) * (dt_s / (tau_s + dt_s))
@@ -103,12 +115,9 @@ impl<T: Real> AttitudeFilter<T> {
         let (a1, a2, a3) = if h == dt_s { (a1, a2, a3) } else { butterworth2(dt_s, tau) };
         // The states `[ic₁, ic₂]`; start as if the first sample had always been there (the steady state: the
         // output equal to the input, no slope).
-        let [ic1, ic2] = aux.acc_lowpass_strap.unwrap_or([Vector3::zeros(), acc_strap]);
-        let v3 = acc_strap - ic2;
-        let v1 = ic1 * a1 + v3 * a2;
-        let filtered = ic2 + ic1 * a2 + v3 * a3;
-        let two = c::<T>(2.0);
-        aux.acc_lowpass_strap = Some([v1 * two - ic1, filtered * two - ic2]);
+        let mut states = aux.acc_lowpass_strap.unwrap_or([Vector3::zeros(), acc_strap]);
+        let filtered = svf_step(&mut states, &acc_strap, (a1, a2, a3));
+        aux.acc_lowpass_strap = Some(states);
         unit(&(aux.strap_from_body.inverse() * filtered), Input::Accelerometer)
     }
 
