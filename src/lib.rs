@@ -85,6 +85,7 @@ mod serde_array;
 mod trig;
 #[cfg(feature = "std")]
 pub mod vio;
+pub mod vision;
 
 pub use config::ConfigError;
 pub use nalgebra;

@@ -189,3 +189,46 @@ fn undecodable_messages_are_skipped_and_counted() {
     let s = run("nested_json_strict", &valid_log(None, 0, &[nested]), &strict);
     assert!(matches!(s.failure, Some(ReplayError::Decode { .. })), "{:?}", s.failure);
 }
+
+#[test]
+fn attachments_are_passed_over_even_when_malformed() {
+    // A valid attachment (the writer's), and attachment records whose body is shorter than their own header (on
+    // which the mcap crate's parser panics: found by the replay_mcap fuzz target), between the chunks.
+    let clean = valid_log(None, 0, &[]);
+    let estimates = |bytes: &[u8]| {
+        let mut out = Vec::new();
+        let (summary, _) = replay_stream(Cursor::new(bytes), Cursor::new(Vec::new()), &ReplayOptions::default(), |e| {
+            out.push(format!("{e:?}"))
+        })
+        .unwrap();
+        (summary.failure.map(|f| f.to_string()), summary.estimates_written, out)
+    };
+    let reference = estimates(&clean);
+    assert_eq!(reference.1, 200);
+    let options = mcap::WriteOptions::new().compression(None).chunk_size(Some(4096));
+    let mut w = options.create(Cursor::new(Vec::new())).unwrap();
+    let attachment = mcap::Attachment {
+        log_time: 5,
+        create_time: 6,
+        name: "calibration.yaml".into(),
+        media_type: "text/yaml".into(),
+        data: std::borrow::Cow::Owned(vec![7u8; 10_000]),
+    };
+    w.attach(&attachment).unwrap();
+    w.finish().unwrap();
+    let with_attachment = w.into_inner().into_inner();
+    let attachment_record = records(&with_attachment).into_iter().find(|r| r.1 == 0x09).expect("an attachment");
+    let valid_record = &with_attachment[attachment_record.0..attachment_record.0 + 9 + attachment_record.2 as usize];
+    let chunks: Vec<usize> = records(&clean).iter().filter(|r| r.1 == CHUNK).map(|r| r.0).collect();
+    for (name, record) in [
+        ("attachment_valid", valid_record.to_vec()),
+        ("attachment_short_body", [&[0x09u8][..], &20u64.to_le_bytes(), &[0u8; 20]].concat()),
+        ("attachment_empty_body", [&[0x09u8][..], &0u64.to_le_bytes()].concat()),
+    ] {
+        let mut bytes = clean[..chunks[1]].to_vec();
+        bytes.extend_from_slice(&record);
+        bytes.extend_from_slice(&clean[chunks[1]..]);
+        run(name, &bytes, &ReplayOptions::default());
+        assert_eq!(estimates(&bytes), reference, "{name}: the same estimates as without the attachment");
+    }
+}

@@ -135,10 +135,8 @@ impl<T: Real> AttitudeFilter<T> {
 fn zero_phase_lowpass<T: Real>(samples: &[ImuSample<T>], frame: &[UnitQuaternion<T>], tau: T) -> Vec<Vector3<T>> {
     let mut world: Vec<Vector3<T>> = samples.iter().zip(frame).map(|(s, q)| q * s.acc_body_mps2).collect();
     // The coefficients of each interval, `coefficients[k]` between samples k and k + 1.
-    let coefficients: Vec<(T, T, T)> = samples
-        .windows(2)
-        .map(|w| butterworth2(crate::imu::duration_s::<T>(w[0].t_ns, w[1].t_ns), tau))
-        .collect();
+    let coefficients: Vec<(T, T, T)> =
+        samples.windows(2).map(|w| butterworth2(crate::imu::duration_s::<T>(w[0].t_ns, w[1].t_ns), tau)).collect();
     let (Some(&first), Some(n)) = (world.first(), world.len().checked_sub(1)) else { return world };
     let mut states = [Vector3::zeros(), first];
     for (a, &co) in world[1..].iter_mut().zip(&coefficients) {

@@ -169,7 +169,12 @@ pub fn pose_from_matrix<T: Real>(m: &Matrix4<T>) -> Result<Isometry3<T>, Rigidit
     if r.determinant() < T::zero() {
         return Err(RigidityError::Reflection);
     }
-    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    // (Normalised: the matrix is orthonormal only to `tol`, and nalgebra's conversion does not normalise, so that a
+    // pose written back from this quaternion and read again came back 10⁻¹⁰ rad away; found by the `vio_dataset`
+    // fuzz target.)
+    let q = UnitQuaternion::new_normalize(
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)).into_inner(),
+    );
     let t = Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
     Ok(Isometry3::from_parts(Translation3::from(t), q))
 }

@@ -27,6 +27,7 @@
 //! [`MAX_REORDER_EVENTS`] messages. The resident memory of a replay is then below about 3 × `max_record_bytes` plus
 //! 10 MB.
 
+mod attachments;
 mod error;
 pub mod messages;
 mod output;
@@ -267,10 +268,14 @@ fn decode<T: for<'de> serde::Deserialize<'de>>(
     encoding.decode(data).map_err(|error| ReplayError::Decode { topic: topic.to_owned(), index, error })
 }
 
-/// The reader of an input file, with the record-length bound of `options`.
-fn message_reader<R: Read>(source: R, max_record_bytes: usize) -> mcap::io::MessageReader<R> {
+/// The reader of an input file, with the record-length bound of `options`, without its attachments
+/// ([`attachments`]).
+fn message_reader<R: Read>(
+    source: R,
+    max_record_bytes: usize,
+) -> mcap::io::MessageReader<attachments::WithoutAttachments<R>> {
     let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(max_record_bytes);
-    mcap::io::MessageReader::new_with_options(source, options)
+    mcap::io::MessageReader::new_with_options(attachments::WithoutAttachments::new(source), options)
 }
 
 /// The replay's working state: the filter, the output, the reorder window and the counts.

@@ -304,7 +304,13 @@ pub fn vio_dataset(data: &[u8]) {
             // `camera.yaml` holds the camera pose as a matrix: matrix -> quaternion -> matrix is exact only to
             // rounding. Everything else must come back bit for bit.
             let (a, b) = (again.camera.imu_from_cam, d.camera.imu_from_cam);
-            assert!(a.rotation.angle_to(&b.rotation) < 1e-12, "the camera rotation moved");
+            let moved = a.rotation.angle_to(&b.rotation);
+            assert!(
+                moved < 1e-12,
+                "the camera rotation moved by {moved:e} rad: {:?} then {:?}",
+                b.rotation,
+                a.rotation
+            );
             assert_eq!(a.translation, b.translation);
             again.camera.imu_from_cam = b;
             assert_eq!(again, d, "re-encoded records differ");

@@ -1,0 +1,196 @@
+//! Pyramidal Lucas–Kanade tracking of a point, translation only, in the inverse-compositional form (S. Baker,
+//! I. Matthews, *Lucas-Kanade 20 years on: a unifying framework*, IJCV 56(3), 2004, Sec. 3.2; J.-Y. Bouguet,
+//! *Pyramidal implementation of the Lucas Kanade feature tracker*, Intel, 2000, for the coarse-to-fine scheme).
+//!
+//! Both patches are divided by their mean before they are compared (the residual `W/W̄ − T/T̄`), which makes the
+//! match invariant to a gain (exposure) change between the frames: without it a ±15% exposure drift biases the
+//! translation by tenths of a pixel on textured patches. The template's gradients and the 2×2 Gauss–Newton matrix
+//! are computed once per level (the inverse-compositional saving); each iteration samples the new image only.
+
+use nalgebra::{ComplexField, Vector2};
+
+use super::image::Level;
+use super::image::MAX_LEVELS;
+
+/// The largest half-width of the window: `2·MAX_HALF_WINDOW + 1` pixels on a side.
+pub const MAX_HALF_WINDOW: usize = 10;
+const MAX_SIDE: usize = 2 * MAX_HALF_WINDOW + 1;
+
+/// The settings of one track.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct KltConfig {
+    /// Half-width of the square window, pixels (at every level); 1 to [`MAX_HALF_WINDOW`]. Default 5 (11×11).
+    pub half_window: usize,
+    /// Gauss–Newton iterations at most per level. Default 20.
+    pub max_iterations: usize,
+    /// An iteration that moves the point by less than this ends the level, pixels of that level. Default 0.01.
+    pub epsilon_px: f32,
+    /// The smallest eigenvalue of the template's 2×2 gradient matrix, divided by the window's pixel count, below
+    /// which the patch is too flat to track (gradients of the mean-normalised patch, per pixel²). Default 1e-4.
+    pub min_eigenvalue: f32,
+    /// The largest RMS of the normalised residual `W/W̄ − T/T̄` at the end (a relative intensity); above it the track
+    /// is lost. Default 0.1.
+    pub max_residual: f32,
+}
+
+impl Default for KltConfig {
+    fn default() -> Self {
+        Self { half_window: 5, max_iterations: 20, epsilon_px: 0.01, min_eigenvalue: 1e-4, max_residual: 0.1 }
+    }
+}
+
+/// Why a point was not tracked.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KltFailure {
+    /// The window left the image.
+    OutOfImage,
+    /// The template has too little texture (smallest eigenvalue below `min_eigenvalue`) or a zero mean.
+    Flat,
+    /// The iterations diverged or the final residual is above `max_residual`.
+    NoMatch,
+}
+
+/// Tracks `from_px` (level-0 pixels of the pyramid `template`) into the pyramid `target`, starting the search at
+/// `guess_px` (level-0 pixels of `target`), coarse to fine over the first `levels` levels of both. Returns the
+/// position in `target`, level-0 pixels.
+pub fn track<'a>(
+    template: &impl Fn(usize) -> Level<'a>,
+    target: &impl Fn(usize) -> Level<'a>,
+    levels: usize,
+    from_px: Vector2<f32>,
+    guess_px: Vector2<f32>,
+    config: &KltConfig,
+) -> Result<Vector2<f32>, KltFailure> {
+    let levels = levels.clamp(1, MAX_LEVELS);
+    let top = levels - 1;
+    let scale_top = 1.0 / (1u32 << top) as f32;
+    let mut d = (guess_px - from_px) * scale_top;
+    for l in (0..=top).rev() {
+        let scale = 1.0 / (1u32 << l) as f32;
+        // A coarse level too flat to track hands its start on unchanged, as OpenCV's pyramidal LK does (a coarse
+        // level that diverges fails the point: going on from its start finds wrong matches). The coarse levels
+        // extend the image by its edge pixels, so that a point near an edge still has them.
+        match track_level(&template(l), &target(l), from_px * scale, d, config, l == 0) {
+            Ok(found) => d = found,
+            Err(KltFailure::Flat) if l > 0 => {}
+            Err(e) => return Err(e),
+        }
+        if l > 0 {
+            d *= 2.0;
+        }
+    }
+    Ok(from_px + d)
+}
+
+/// One level: the displacement `d` of the window centred at `centre` (pixels of the level), from the start `d0`;
+/// `final_level` applies the residual test.
+fn track_level(
+    template: &Level<'_>,
+    target: &Level<'_>,
+    centre: Vector2<f32>,
+    d0: Vector2<f32>,
+    config: &KltConfig,
+    final_level: bool,
+) -> Result<Vector2<f32>, KltFailure> {
+    let h = config.half_window.clamp(1, MAX_HALF_WINDOW);
+    let side = 2 * h + 1;
+    let n = side * side;
+    let hf = h as f32;
+    // The template and its central-difference gradients need one more pixel around the window (at the final
+    // level; the coarse ones sample the image extended by its edges).
+    if final_level && !template.contains(centre.x, centre.y, hf + 2.0) {
+        return Err(KltFailure::OutOfImage);
+    }
+    let sample = |level: &Level<'_>, x: f32, y: f32| {
+        if final_level {
+            level.bilinear(x, y)
+        } else {
+            level.bilinear_clamped(x, y)
+        }
+    };
+    let (mut t, mut gx, mut gy) =
+        ([0f32; MAX_SIDE * MAX_SIDE], [0f32; MAX_SIDE * MAX_SIDE], [0f32; MAX_SIDE * MAX_SIDE]);
+    let mut sum = 0.0;
+    for j in 0..side {
+        for i in 0..side {
+            let (x, y) = (centre.x + (i as f32 - hf), centre.y + (j as f32 - hf));
+            let k = j * side + i;
+            t[k] = sample(template, x, y);
+            gx[k] = 0.5 * (sample(template, x + 1.0, y) - sample(template, x - 1.0, y));
+            gy[k] = 0.5 * (sample(template, x, y + 1.0) - sample(template, x, y - 1.0));
+            sum += t[k];
+        }
+    }
+    if sum <= 0.0 {
+        return Err(KltFailure::Flat);
+    }
+    let inv_mean = n as f32 / sum;
+    let (mut hxx, mut hxy, mut hyy) = (0.0f32, 0.0f32, 0.0f32);
+    for k in 0..n {
+        t[k] *= inv_mean;
+        gx[k] *= inv_mean;
+        gy[k] *= inv_mean;
+        hxx += gx[k] * gx[k];
+        hxy += gx[k] * gy[k];
+        hyy += gy[k] * gy[k];
+    }
+    // Smallest eigenvalue of [[hxx, hxy], [hxy, hyy]].
+    let half_trace = 0.5 * (hxx + hyy);
+    let min_eig = half_trace - ComplexField::sqrt(0.25 * (hxx - hyy) * (hxx - hyy) + hxy * hxy);
+    // (Written so that a NaN is flat.)
+    if (min_eig / n as f32).partial_cmp(&config.min_eigenvalue).is_none_or(|o| o == core::cmp::Ordering::Less) {
+        return Err(KltFailure::Flat);
+    }
+    let det = hxx * hyy - hxy * hxy;
+    let (ixx, ixy, iyy) = (hyy / det, -hxy / det, hxx / det);
+    let mut d = d0;
+    let mut w = [0f32; MAX_SIDE * MAX_SIDE];
+    let mut residual_sq = f32::INFINITY;
+    for _ in 0..config.max_iterations.max(1) {
+        let c = centre + d;
+        let inside = target.contains(c.x, c.y, hf + 1.0);
+        if final_level && !inside {
+            return Err(KltFailure::OutOfImage);
+        }
+        // (A coarse window wholly outside the image has nothing to match.)
+        if !final_level && !target.contains(c.x, c.y, -hf) {
+            return Err(KltFailure::OutOfImage);
+        }
+        let mut sum_w = 0.0;
+        for j in 0..side {
+            let y = c.y + (j as f32 - hf);
+            for i in 0..side {
+                let v = sample(target, c.x + (i as f32 - hf), y);
+                w[j * side + i] = v;
+                sum_w += v;
+            }
+        }
+        if sum_w <= 0.0 {
+            return Err(KltFailure::NoMatch);
+        }
+        let inv_w = n as f32 / sum_w;
+        let (mut bx, mut by, mut rr) = (0.0f32, 0.0f32, 0.0f32);
+        for k in 0..n {
+            let r = w[k] * inv_w - t[k];
+            bx += gx[k] * r;
+            by += gy[k] * r;
+            rr += r * r;
+        }
+        residual_sq = rr / n as f32;
+        // Inverse compositional: the template's step, inverted onto the estimate.
+        let step = Vector2::new(ixx * bx + ixy * by, ixy * bx + iyy * by);
+        if !(step.x.is_finite() && step.y.is_finite()) {
+            return Err(KltFailure::NoMatch);
+        }
+        d -= step;
+        if step.norm_squared() < config.epsilon_px * config.epsilon_px {
+            break;
+        }
+    }
+    let within = residual_sq.partial_cmp(&(config.max_residual * config.max_residual));
+    if final_level && within.is_none_or(|o| o == core::cmp::Ordering::Greater) {
+        return Err(KltFailure::NoMatch);
+    }
+    Ok(d)
+}
