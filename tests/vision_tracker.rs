@@ -1,8 +1,9 @@
 //! The front end (`liefuse::vision`) on synthetic images with known motion: a textured plane seen by a pinhole
-//! camera, rendered with 4×4 supersampling, so that every pixel's true position in the next frame is known.
+//! camera (`liefuse::vio::render::PlaneScene`), so that every pixel's true position in the next frame is known.
 
 use liefuse::camera::PinholeRadTan;
 use liefuse::nalgebra::{UnitQuaternion, Vector2, Vector3};
+use liefuse::vio::render::PlaneScene;
 use liefuse::vision::fast;
 use liefuse::vision::ransac::{two_point, Rng};
 use liefuse::vision::{pyramid_bytes, GrayImage, Pyramid, Tracker, TrackerConfig, VisionError};
@@ -14,90 +15,20 @@ fn camera() -> PinholeRadTan<f32> {
     PinholeRadTan { fx: 458.0, fy: 457.0, cx: 367.0, cy: 248.0, distortion: [0.0; 4] }
 }
 
-/// The grey level of block `(bx, by)`: a hash, 40–199.
-fn block(bx: i64, by: i64) -> f64 {
-    let mut h = (bx.wrapping_mul(0x9E37_79B9) ^ by.wrapping_mul(0x85EB_CA6B)) as u64;
-    h ^= h >> 15;
-    h = h.wrapping_mul(0x2C1B_3C6D);
-    h ^= h >> 12;
-    40.0 + (h % 160) as f64
+/// The plane 4 m in front of the first camera, textured in units of 1 cm.
+fn scene() -> PlaneScene {
+    let c = camera();
+    let camera =
+        PinholeRadTan { fx: c.fx as f64, fy: c.fy as f64, cx: c.cx as f64, cy: c.cy as f64, distortion: [0.0; 4] };
+    PlaneScene { camera, width: W, height: H, distance_m: 4.0, texture_unit_m: 0.01 }
 }
 
-/// The blocks along one axis around `t` (in block units) with their weights: an edge between blocks is a smooth
-/// ramp of half-width 0.15 block (1.35 texture units, about 1.5 pixels at 4 m), so that the texture is band-limited
-/// like an image through a lens and a supersampled rendering integrates it without stepping.
-fn blocks_1d(t: f64) -> [(i64, f64); 2] {
-    let b = t.floor();
-    let f = t - b;
-    let ramp = |d: f64| {
-        // Weight of the neighbour across an edge at distance d (block units) from it: ½ at the edge, 0 at 0.15.
-        let x = (1.0 - d / 0.15).clamp(0.0, 1.0);
-        0.5 * x * x * (3.0 - 2.0 * x)
-    };
-    let b = b as i64;
-    if f < 0.5 {
-        let w = ramp(f);
-        [(b, 1.0 - w), (b - 1, w)]
-    } else {
-        let w = ramp(1.0 - f);
-        [(b, 1.0 - w), (b + 1, w)]
-    }
-}
-
-/// A texture on the plane: blocks of random grey, 9 texture units wide, with soft edges, plus a smooth wave.
-fn texture(x: f64, y: f64) -> f64 {
-    let mut v = 0.0;
-    for (bx, wx) in blocks_1d(x / 9.0) {
-        for (by, wy) in blocks_1d(y / 9.0) {
-            v += wx * wy * block(bx, by);
-        }
-    }
-    v + 15.0 * (0.05 * x).sin() * (0.07 * y).cos()
-}
-
-/// The image of the plane seen through `map` (pixel → texture coordinates), each pixel the mean of 4×4 samples
-/// over its area, times `gain`.
-fn render(map: impl Fn(f64, f64) -> (f64, f64), gain: f64) -> Vec<u8> {
-    let mut out = vec![0u8; W * H];
-    for v in 0..H {
-        for u in 0..W {
-            let mut sum = 0.0;
-            for sy in 0..4 {
-                for sx in 0..4 {
-                    let (x, y) = map(u as f64 + (sx as f64 - 1.5) / 4.0, v as f64 + (sy as f64 - 1.5) / 4.0);
-                    sum += texture(x, y);
-                }
-            }
-            out[v * W + u] = (sum / 16.0 * gain).round().clamp(0.0, 255.0) as u8;
-        }
-    }
-    out
-}
-
-/// The plane `z = 4 m` in front of the first camera, textured in units of 1 cm; the camera at `cam_from_first`
-/// (rotation, then translation of the camera centre in the first camera's frame).
 fn render_pose(rotation: &UnitQuaternion<f64>, centre: &Vector3<f64>, gain: f64) -> Vec<u8> {
-    let cam = camera();
-    let (fx, fy, cx, cy) = (cam.fx as f64, cam.fy as f64, cam.cx as f64, cam.cy as f64);
-    render(
-        |u, v| {
-            // The ray of pixel (u, v) in the first camera's frame, from the camera centre.
-            let ray = rotation.inverse() * Vector3::new((u - cx) / fx, (v - cy) / fy, 1.0);
-            let s = (4.0 - centre.z) / ray.z;
-            let p = centre + ray * s;
-            (p.x * 100.0 + 1000.0, p.y * 100.0 + 1000.0)
-        },
-        gain,
-    )
+    scene().render(rotation, centre, gain)
 }
 
-/// Where a point seen at `uv` in the first camera (on the plane z = 4) appears in the camera at the pose.
 fn reproject(uv: &Vector2<f32>, rotation: &UnitQuaternion<f64>, centre: &Vector3<f64>) -> Vector2<f64> {
-    let cam = camera();
-    let (fx, fy, cx, cy) = (cam.fx as f64, cam.fy as f64, cam.cx as f64, cam.cy as f64);
-    let p = Vector3::new((uv.x as f64 - cx) / fx * 4.0, (uv.y as f64 - cy) / fy * 4.0, 4.0);
-    let q = rotation * (p - centre);
-    Vector2::new(fx * q.x / q.z + cx, fy * q.y / q.z + cy)
+    scene().reproject(&uv.cast::<f64>(), rotation, centre)
 }
 
 fn tracker(config: TrackerConfig) -> Tracker<Vec<u8>, 256> {

@@ -24,6 +24,7 @@
 //! `R_world_from_bodyᵀ·(a_world − g_world)`.
 
 pub mod files;
+pub mod render;
 pub mod run;
 pub mod sim;
 pub mod spline;

@@ -38,26 +38,57 @@ pub fn score(level: &Level<'_>, x: usize, y: usize, threshold: u8) -> Option<u8>
     let p = i16::from(px[centre as usize]);
     let t = i16::from(threshold);
     let at = |k: usize| i16::from(px[(centre + CIRCLE[k].1 as isize * w + CIRCLE[k].0 as isize) as usize]) - p;
-    // Any arc of 9 of the 16 contains at least two of the four compass points.
-    let compass = [at(0), at(4), at(8), at(12)];
-    let bright = compass.iter().filter(|&&d| d > t).count();
-    let dark = compass.iter().filter(|&&d| d < -t).count();
-    if bright < 2 && dark < 2 {
+    // 1: darker than the centre by more than t; 2: brighter.
+    let class = |d: i16| u8::from(d < -t) | (u8::from(d > t) << 1);
+    // An arc of 9 of the 16 holds at least one pixel of every opposite pair (k, k + 8), all of one class: the
+    // pairs reject most pixels after a few reads (the test order of Rosten's and OpenCV's FAST-9).
+    let mut d = [0i16; 16];
+    let mut mask = 0b11u8;
+    for k in [0usize, 2, 4, 6, 1, 3, 5, 7] {
+        d[k] = at(k);
+        d[k + 8] = at(k + 8);
+        mask &= class(d[k]) | class(d[k + 8]);
+        if mask == 0 {
+            return None;
+        }
+    }
+    // Nine in a row of the surviving class (around the circle).
+    let has_arc = |bit: u8| {
+        let mut run = 0;
+        for k in 0..16 + 8 {
+            if class(d[k & 15]) & bit != 0 {
+                run += 1;
+                if run >= 9 {
+                    return true;
+                }
+            } else {
+                run = 0;
+            }
+        }
+        false
+    };
+    if !(mask & 1 != 0 && has_arc(1) || mask & 2 != 0 && has_arc(2)) {
         return None;
     }
-    let mut d = [0i16; 16];
-    for (k, v) in d.iter_mut().enumerate() {
-        *v = at(k);
+    // The score: the largest over the 16 starts of the smallest difference along 9 pixels, for either sign. The
+    // minima (and maxima) of 9 in a row by doubling: of 2, of 4, of 8, then the ninth.
+    let mut e = [0i16; 32];
+    e[..16].copy_from_slice(&d);
+    e[16..].copy_from_slice(&d);
+    let (mut lo2, mut hi2) = ([0i16; 30], [0i16; 30]);
+    for k in 0..30 {
+        lo2[k] = e[k].min(e[k + 1]);
+        hi2[k] = e[k].max(e[k + 1]);
     }
-    // The best arc: the largest over the 16 starts of the smallest difference along 9 pixels, for either sign.
+    let (mut lo4, mut hi4) = ([0i16; 28], [0i16; 28]);
+    for k in 0..28 {
+        lo4[k] = lo2[k].min(lo2[k + 2]);
+        hi4[k] = hi2[k].max(hi2[k + 2]);
+    }
     let (mut best_bright, mut best_dark) = (i16::MIN, i16::MIN);
     for start in 0..16 {
-        let (mut lo, mut hi) = (i16::MAX, i16::MIN);
-        for k in 0..9 {
-            let v = d[(start + k) & 15];
-            lo = lo.min(v);
-            hi = hi.max(v);
-        }
+        let lo = lo4[start].min(lo4[start + 4]).min(e[start + 8]);
+        let hi = hi4[start].max(hi4[start + 4]).max(e[start + 8]);
         best_bright = best_bright.max(lo);
         best_dark = best_dark.max(-hi);
     }
@@ -77,9 +108,13 @@ pub struct Corner {
     pub score: u8,
 }
 
+/// The widest rectangle [`best_in_rect`] searches, pixels.
+pub const MAX_RECT_WIDTH: usize = 2048;
+
 /// The `K` best-scoring corners (threshold `threshold`) of the rectangle `[x0, x1) × [y0, y1)` of `level`, clamped
-/// to [`BORDER`] from the edges, best first, with non-maximum suppression over the 3×3 neighbourhood (a corner is
-/// kept only if no neighbour scores higher). Returns how many were found (at most `K`).
+/// to [`BORDER`] from the edges (and to [`MAX_RECT_WIDTH`] wide), best first, with non-maximum suppression over the
+/// 3×3 neighbourhood (a corner is kept only if no neighbour scores higher; of equal neighbours, the first in row
+/// order). Returns how many were found (at most `K`). The scores are computed once per pixel, in three rolling rows.
 pub fn best_in_rect<const K: usize>(
     level: &Level<'_>,
     (x0, y0, x1, y1): (usize, usize, usize, usize),
@@ -90,29 +125,49 @@ pub fn best_in_rect<const K: usize>(
         return 0;
     }
     let (x0, y0) = (x0.max(BORDER + 1), y0.max(BORDER + 1));
-    let (x1, y1) = (x1.min(level.width.saturating_sub(BORDER + 1)), y1.min(level.height.saturating_sub(BORDER + 1)));
+    let x1 = x1.min(level.width.saturating_sub(BORDER + 1)).min(x0 + MAX_RECT_WIDTH - 2);
+    let y1 = y1.min(level.height.saturating_sub(BORDER + 1));
+    if x1 <= x0 || y1 <= y0 {
+        return 0;
+    }
+    // Scores of rows y − 1, y, y + 1 over the columns x0 − 1 ..= x1 (0: not a corner; a corner scores ≥ threshold,
+    // so store score + 1).
+    let width = x1 - x0 + 2;
+    let mut rows = [[0u8; MAX_RECT_WIDTH]; 3];
+    let row_scores = |y: usize, row: &mut [u8; MAX_RECT_WIDTH]| {
+        for (i, v) in row[..width].iter_mut().enumerate() {
+            *v = score(level, x0 - 1 + i, y, threshold).map_or(0, |s| s.saturating_add(1));
+        }
+    };
+    row_scores(y0 - 1, &mut rows[0]);
+    row_scores(y0, &mut rows[1]);
     let mut n = 0;
     for y in y0..y1 {
-        for x in x0..x1 {
-            let Some(s) = score(level, x, y, threshold) else { continue };
-            if n == K && s <= out[K - 1].score {
+        let (above, here, below) = ((y - y0) % 3, (y - y0 + 1) % 3, (y - y0 + 2) % 3);
+        row_scores(y + 1, &mut rows[below]);
+        let (a, h, b) = (&rows[above], &rows[here], &rows[below]);
+        for i in 1..width - 1 {
+            let s = h[i];
+            if s == 0 || (n == K && s <= out[K - 1].score.saturating_add(1)) {
                 continue;
             }
-            // Non-maximum suppression: a neighbour with a higher score (ties broken by position) wins.
-            let beaten =
-                [(-1i32, -1i32), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)].iter().any(|&(dx, dy)| {
-                    let (nx, ny) = ((x as i32 + dx) as usize, (y as i32 + dy) as usize);
-                    score(level, nx, ny, threshold).is_some_and(|o| o > s || (o == s && (dy, dx) < (0, 0)))
-                });
+            // Beaten by a higher neighbour, or an equal one earlier in row order.
+            let beaten = a[i - 1] >= s
+                || a[i] >= s
+                || a[i + 1] >= s
+                || h[i - 1] >= s
+                || h[i + 1] > s
+                || b[i - 1] > s
+                || b[i] > s
+                || b[i + 1] > s;
             if beaten {
                 continue;
             }
-            // Insert in descending order of score.
-            let mut i = n.min(K - 1);
-            out[i] = Corner { x: x as u16, y: y as u16, score: s };
-            while i > 0 && out[i - 1].score < out[i].score {
-                out.swap(i - 1, i);
-                i -= 1;
+            let mut j = n.min(K - 1);
+            out[j] = Corner { x: (x0 - 1 + i) as u16, y: y as u16, score: s - 1 };
+            while j > 0 && out[j - 1].score < out[j].score {
+                out.swap(j - 1, j);
+                j -= 1;
             }
             n = (n + 1).min(K);
         }

@@ -102,23 +102,21 @@ fn track_level(
     if final_level && !template.contains(centre.x, centre.y, hf + 2.0) {
         return Err(KltFailure::OutOfImage);
     }
-    let sample = |level: &Level<'_>, x: f32, y: f32| {
-        if final_level {
-            level.bilinear(x, y)
-        } else {
-            level.bilinear_clamped(x, y)
-        }
-    };
+    // The template on the window grown by one pixel (for the central differences), in one grid sampling.
+    const EXT: usize = MAX_SIDE + 2;
+    let ext_side = side + 2;
+    let mut ext = [0f32; EXT * EXT];
+    template.sample_grid(centre.x - hf - 1.0, centre.y - hf - 1.0, ext_side, &mut ext[..ext_side * ext_side]);
     let (mut t, mut gx, mut gy) =
         ([0f32; MAX_SIDE * MAX_SIDE], [0f32; MAX_SIDE * MAX_SIDE], [0f32; MAX_SIDE * MAX_SIDE]);
     let mut sum = 0.0;
     for j in 0..side {
+        let (above, row, below) = (j * ext_side, (j + 1) * ext_side, (j + 2) * ext_side);
         for i in 0..side {
-            let (x, y) = (centre.x + (i as f32 - hf), centre.y + (j as f32 - hf));
             let k = j * side + i;
-            t[k] = sample(template, x, y);
-            gx[k] = 0.5 * (sample(template, x + 1.0, y) - sample(template, x - 1.0, y));
-            gy[k] = 0.5 * (sample(template, x, y + 1.0) - sample(template, x, y - 1.0));
+            t[k] = ext[row + i + 1];
+            gx[k] = 0.5 * (ext[row + i + 2] - ext[row + i]);
+            gy[k] = 0.5 * (ext[below + i + 1] - ext[above + i + 1]);
             sum += t[k];
         }
     }
@@ -149,23 +147,15 @@ fn track_level(
     let mut residual_sq = f32::INFINITY;
     for _ in 0..config.max_iterations.max(1) {
         let c = centre + d;
-        let inside = target.contains(c.x, c.y, hf + 1.0);
-        if final_level && !inside {
+        if final_level && !target.contains(c.x, c.y, hf + 1.0) {
             return Err(KltFailure::OutOfImage);
         }
         // (A coarse window wholly outside the image has nothing to match.)
         if !final_level && !target.contains(c.x, c.y, -hf) {
             return Err(KltFailure::OutOfImage);
         }
-        let mut sum_w = 0.0;
-        for j in 0..side {
-            let y = c.y + (j as f32 - hf);
-            for i in 0..side {
-                let v = sample(target, c.x + (i as f32 - hf), y);
-                w[j * side + i] = v;
-                sum_w += v;
-            }
-        }
+        target.sample_grid(c.x - hf, c.y - hf, side, &mut w[..n]);
+        let sum_w: f32 = w[..n].iter().sum();
         if sum_w <= 0.0 {
             return Err(KltFailure::NoMatch);
         }

@@ -343,26 +343,31 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
         // KLT needs its window (and the gradient's pixel) inside the image at every level.
         let margin = (config.klt.half_window + 3) as f32;
         let min_d2 = config.min_distance_px * config.min_distance_px;
-        // The candidates of every cell that holds fewer tracks than its share, then rounds over the cells: each
-        // round gives every such cell one more track, so that the share is spread before any cell fills up.
+        // Rounds over the cells: round r gives one more track to every cell that holds r, emptiest first, so that
+        // the share is spread before any cell fills up. A cell is searched (FAST) the first time it is due, once per
+        // frame; once `max_tracks` are there, no more cell is searched.
+        const NOT_SEARCHED: u8 = u8::MAX;
         let mut candidates = [[Corner { x: 0, y: 0, score: 0 }; CANDIDATES]; MAX_CELLS];
-        let mut found = [0u8; MAX_CELLS];
+        let mut found = [NOT_SEARCHED; MAX_CELLS];
         let mut used = [0u8; MAX_CELLS];
-        for cell in 0..cells {
-            if usize::from(count[cell]) >= share {
-                continue;
-            }
-            let (x0, y0) = ((cell % cols) * cell_w, (cell / cols) * cell_h);
-            let rect = (x0, y0, x0 + cell_w, y0 + cell_h);
-            let mut k = fast::best_in_rect(&level, rect, config.fast_threshold, &mut candidates[cell]);
-            if k == 0 {
-                k = fast::best_in_rect(&level, rect, config.fast_min_threshold, &mut candidates[cell]);
-            }
-            found[cell] = k as u8;
-        }
-        for round in 1..=share {
+        for round in 0..share {
             for cell in 0..cells {
-                while n < config.max_tracks && usize::from(count[cell]) < round && used[cell] < found[cell] {
+                if n >= config.max_tracks {
+                    return n;
+                }
+                if usize::from(count[cell]) != round {
+                    continue;
+                }
+                if found[cell] == NOT_SEARCHED {
+                    let (x0, y0) = ((cell % cols) * cell_w, (cell / cols) * cell_h);
+                    let rect = (x0, y0, x0 + cell_w, y0 + cell_h);
+                    let mut k = fast::best_in_rect(&level, rect, config.fast_threshold, &mut candidates[cell]);
+                    if k == 0 {
+                        k = fast::best_in_rect(&level, rect, config.fast_min_threshold, &mut candidates[cell]);
+                    }
+                    found[cell] = k as u8;
+                }
+                while used[cell] < found[cell] {
                     let corner = candidates[cell][usize::from(used[cell])];
                     used[cell] += 1;
                     let uv = Vector2::new(f32::from(corner.x), f32::from(corner.y));
@@ -376,6 +381,7 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
                     self.next_id += 1;
                     count[cell] += 1;
                     n += 1;
+                    break;
                 }
             }
         }
