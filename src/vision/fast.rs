@@ -32,12 +32,20 @@ pub const BORDER: usize = 3;
 /// `> threshold`), or `None` if it is not a corner. `(x, y)` must be at least [`BORDER`] pixels inside the level.
 #[inline]
 pub fn score(level: &Level<'_>, x: usize, y: usize, threshold: u8) -> Option<u8> {
-    let w = level.width as isize;
-    let centre = (y * level.width + x) as isize;
-    let px = level.pixels;
-    let p = i16::from(px[centre as usize]);
+    score_at(level.pixels, y * level.width + x, &circle_offsets(level.width), threshold)
+}
+
+/// The offsets of the circle's pixels from the centre in an image of `width` columns.
+fn circle_offsets(width: usize) -> [isize; 16] {
+    CIRCLE.map(|(dx, dy)| dy as isize * width as isize + dx as isize)
+}
+
+/// [`score`] at index `centre` of `px` with the circle's offsets.
+#[inline(always)]
+fn score_at(px: &[u8], centre: usize, offsets: &[isize; 16], threshold: u8) -> Option<u8> {
+    let p = i16::from(px[centre]);
     let t = i16::from(threshold);
-    let at = |k: usize| i16::from(px[(centre + CIRCLE[k].1 as isize * w + CIRCLE[k].0 as isize) as usize]) - p;
+    let at = |k: usize| i16::from(px[(centre as isize + offsets[k]) as usize]) - p;
     // 1: darker than the centre by more than t; 2: brighter.
     let class = |d: i16| u8::from(d < -t) | (u8::from(d > t) << 1);
     // An arc of 9 of the 16 holds at least one pixel of every opposite pair (k, k + 8), all of one class: the
@@ -134,9 +142,11 @@ pub fn best_in_rect<const K: usize>(
     // so store score + 1).
     let width = x1 - x0 + 2;
     let mut rows = [[0u8; MAX_RECT_WIDTH]; 3];
+    let offsets = circle_offsets(level.width);
     let row_scores = |y: usize, row: &mut [u8; MAX_RECT_WIDTH]| {
+        let start = y * level.width + x0 - 1;
         for (i, v) in row[..width].iter_mut().enumerate() {
-            *v = score(level, x0 - 1 + i, y, threshold).map_or(0, |s| s.saturating_add(1));
+            *v = score_at(level.pixels, start + i, &offsets, threshold).map_or(0, |s| s.saturating_add(1));
         }
     };
     row_scores(y0 - 1, &mut rows[0]);
