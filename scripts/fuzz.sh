@@ -16,7 +16,7 @@ seconds=${1:-60}
 shift || true
 targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
-  targets=(replay_mcap decode_messages vio_dataset axyb_inputs attitude_calls msckf_calls)
+  targets=(replay_mcap decode_messages vio_dataset axyb_inputs attitude_calls msckf_calls vision_frames)
 fi
 sanitizer=(-s "${FUZZ_SANITIZER:-address}")
 runs=()

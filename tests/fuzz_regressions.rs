@@ -51,3 +51,8 @@ fn msckf_calls_inputs() {
         std::thread::Builder::new().stack_size(64 << 20).spawn(move || msckf_calls(&d)).unwrap().join().unwrap();
     });
 }
+
+#[test]
+fn vision_frames_inputs() {
+    run("vision_frames", vision_frames);
+}

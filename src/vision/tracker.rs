@@ -252,6 +252,8 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
         let (old_level, new_level) = (|l| old.level(l), |l| new.level(l));
         let levels = config.pyramid_levels;
         let mut n = 0;
+        // The previous normalised position of each survivor, for the RANSAC.
+        let mut x_prev = [Vector2::zeros(); N];
         for track in &self.tracks[..self.len] {
             let guess = prior
                 .and_then(|r| {
@@ -283,24 +285,19 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
                 continue;
             };
             out[n] = Track { id: track.id, uv_px: uv, xy_normalized: xy, length: track.length.saturating_add(1) };
+            x_prev[n] = track.xy_normalized;
             n += 1;
         }
         if let (Some(r), Some(threshold)) = (prior, config.ransac_threshold_px) {
             if n >= 3 {
                 report.ransac_ran = true;
-                let mut x1 = [Vector2::zeros(); N];
                 let mut x2 = [Vector2::zeros(); N];
                 for (k, t) in out[..n].iter().enumerate() {
-                    // The previous position of each survivor: the tracks are in the same order.
-                    x1[k] = self.tracks[..self.len]
-                        .iter()
-                        .find(|o| o.id == t.id)
-                        .map_or(t.xy_normalized, |o| o.xy_normalized);
                     x2[k] = t.xy_normalized;
                 }
                 let mut inlier = [false; N];
                 ransac::two_point(
-                    &x1[..n],
+                    &x_prev[..n],
                     &x2[..n],
                     r,
                     threshold / camera.fx,

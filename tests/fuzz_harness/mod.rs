@@ -351,3 +351,51 @@ pub fn committed_inputs(target: &str) -> Vec<(PathBuf, Vec<u8>)> {
     out.sort();
     out
 }
+
+/// The front end on arbitrary images: a 64×48 tracker (2 pyramid levels, at most 32 tracks) fed frames whose
+/// pixels, times, strides and rotation priors come from the bytes. A refused frame leaves the tracks as they were;
+/// an accepted one leaves tracks inside the image with finite, consistent coordinates and unique identifiers.
+pub fn vision_frames(data: &[u8]) {
+    use liefuse::camera::PinholeRadTan;
+    use liefuse::vision::{GrayImage, Tracker, TrackerConfig};
+    const W: usize = 64;
+    const H: usize = 48;
+    let camera = PinholeRadTan { fx: 50.0f32, fy: 50.0, cx: 32.0, cy: 24.0, distortion: [-0.1, 0.01, 0.0, 0.0] };
+    let mut config = TrackerConfig::new(camera, W, H);
+    config.max_tracks = 32;
+    config.grid = (4, 3);
+    config.pyramid_levels = 2;
+    config.min_distance_px = 4.0;
+    config.klt.half_window = 3;
+    let mut tracker = Tracker::<Vec<u8>, 32>::with_buffers(config).expect("a valid configuration");
+    let mut b = Bytes::new(data);
+    let mut t_ns = 0i64;
+    let mut pixels = vec![0u8; (W + 8) * H];
+    while !b.is_empty() {
+        let stride = W + usize::from(b.u8() % 8);
+        let fill = b.u8();
+        for (k, p) in pixels.iter_mut().enumerate() {
+            // Some bytes of the input, the rest a pattern, so that frames have corners to find.
+            *p = if k % 7 == 0 { b.u8() } else { fill.wrapping_add((k as u8).wrapping_mul(37)) };
+        }
+        t_ns = t_ns.saturating_add(b.dt_ns() / 8);
+        let axis = b.vec3(1e-5);
+        let prior = UnitQuaternion::from_scaled_axis(axis.map(|v| v as f32));
+        let with_prior = b.u8() & 1 == 0;
+        let height = if b.u8() % 16 == 0 { H - 1 } else { H };
+        let Ok(image) = GrayImage::new(&pixels[..stride * height], W, height, stride) else { continue };
+        let before = tracker.tracks().to_vec();
+        match tracker.track(&image, t_ns, with_prior.then_some(&prior)) {
+            Err(e) => assert_eq!(tracker.tracks(), &before[..], "a refused frame ({e}) changed the tracks"),
+            Ok(report) => {
+                let tracks = tracker.tracks();
+                assert!(tracks.len() <= 32 && report.kept + report.new == tracks.len(), "{report:?}");
+                for (i, t) in tracks.iter().enumerate() {
+                    let inside = t.uv_px.x >= 0.0 && t.uv_px.y >= 0.0 && t.uv_px.x < W as f32 && t.uv_px.y < H as f32;
+                    assert!(inside && t.xy_normalized.iter().all(|v| v.is_finite()), "{t:?}");
+                    assert!(tracks[..i].iter().all(|o| o.id != t.id), "two tracks with id {}", t.id);
+                }
+            }
+        }
+    }
+}
