@@ -382,7 +382,7 @@ pub fn vision_frames(data: &[u8]) {
         let axis = b.vec3(1e-5);
         let prior = UnitQuaternion::from_scaled_axis(axis.map(|v| v as f32));
         let with_prior = b.u8() & 1 == 0;
-        let height = if b.u8() % 16 == 0 { H - 1 } else { H };
+        let height = if b.u8().is_multiple_of(16) { H - 1 } else { H };
         let Ok(image) = GrayImage::new(&pixels[..stride * height], W, height, stride) else { continue };
         let before = tracker.tracks().to_vec();
         match tracker.track(&image, t_ns, with_prior.then_some(&prior)) {
