@@ -271,3 +271,32 @@ fn invalid_configurations_are_refused() {
         }
     }
 }
+
+#[test]
+fn tracks_followed_over_ten_frames_drift_by_less_than_a_tenth_of_a_pixel() {
+    // The camera moves 1 cm right and turns 0.3° per frame (about 4 pixels per frame), the gyro rotation given.
+    let pose = |k: usize| {
+        (
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.3f64.to_radians() * k as f64, 0.0)),
+            Vector3::new(0.01 * k as f64, 0.0, 0.0),
+        )
+    };
+    let mut t = tracker(TrackerConfig::new(camera(), W, H));
+    let first = render_pose(&pose(0).0, &pose(0).1, 1.0);
+    t.track(&GrayImage::new(&first, W, H, W).unwrap(), 0, None).unwrap();
+    let start = snapshot(&t);
+    for k in 1..=10 {
+        let (r, c) = pose(k);
+        let image = render_pose(&r, &c, 1.0);
+        let prior = (r * pose(k - 1).0.inverse()).cast::<f32>();
+        t.track(&GrayImage::new(&image, W, H, W).unwrap(), k as i64 * 50_000_000, Some(&prior)).unwrap();
+    }
+    let (r, c) = pose(10);
+    let (rms, worst, n) = errors(&t, &start, &r, &c);
+    let lengths = t.tracks().iter().filter(|k| k.length == 11).count();
+    println!(
+        "after 10 frames: {n} tracks from the first frame (length 11: {lengths}), RMS {rms:.4} px, worst {worst:.4} px"
+    );
+    assert_eq!(n, lengths);
+    assert!(n >= 100 && rms < 0.1 && worst < 0.3, "{n} tracks, RMS {rms}, worst {worst}");
+}
