@@ -18,6 +18,9 @@ __all__ = [
     "run_vio",
     "simulate",
     "solve_axyb",
+    "Tracker",
+    "render_plane",
+    "reproject_plane",
     "vector_use_names",
     "vio_default_options",
     "__version__",
@@ -409,3 +412,54 @@ def camera_imu(
     estimate_time_offset: bool = True,
 ) -> Dict[str, Any]:
     """Camera-IMU calibration from a recording folder; see liefuse.calib."""
+
+@final
+class Tracker:
+    """The feature tracker of liefuse.vision (FAST-9 on a grid, pyramidal KLT, two-point RANSAC)."""
+
+    def __new__(
+        cls,
+        camera: Tuple[float, float, float, float],
+        width: int,
+        height: int,
+        distortion: Optional[Tuple[float, float, float, float]] = None,
+        **options: object,
+    ) -> "Tracker": ...
+    @staticmethod
+    def default_options() -> Dict[str, Any]:
+        """The options (the fields of TrackerConfig other than the camera and the image size)."""
+    def track(
+        self,
+        image: npt.NDArray[np.uint8],
+        t_ns: int,
+        rotation: Optional[Tuple[float, float, float, float]] = None,
+    ) -> Dict[str, Any]:
+        """Tracks into a (height, width) uint8 image taken at t_ns; rotation: the camera now from the camera at
+        the previous image (w, x, y, z), or None. Returns what the frame did."""
+    @property
+    def tracks(self) -> Dict[str, npt.NDArray[Any]]:
+        """id (N,) uint64, uv_px (N, 2), xy_normalized (N, 2), length (N,) uint32."""
+    @property
+    def last_report(self) -> Optional[Dict[str, Any]]:
+        """What the last frame did, or None."""
+
+def render_plane(
+    camera: Tuple[float, float, float, float],
+    width: int,
+    height: int,
+    cam_from_first: Optional[Tuple[float, float, float, float]] = None,
+    centre_m: Optional[Tuple[float, float, float]] = None,
+    distance_m: float = 4.0,
+    texture_unit_m: float = 0.01,
+    gain: float = 1.0,
+) -> npt.NDArray[np.uint8]:
+    """The image of a textured plane distance_m ahead of a first camera, seen from a pose: (height, width) uint8."""
+
+def reproject_plane(
+    uv_first: npt.NDArray[np.float64],
+    camera: Tuple[float, float, float, float],
+    cam_from_first: Optional[Tuple[float, float, float, float]] = None,
+    centre_m: Optional[Tuple[float, float, float]] = None,
+    distance_m: float = 4.0,
+) -> npt.NDArray[np.float64]:
+    """Where points seen at uv_first (N, 2) by the first camera appear from the pose: (N, 2) pixels."""

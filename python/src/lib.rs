@@ -17,6 +17,7 @@ use std::borrow::Cow;
 mod calib;
 mod replay;
 mod vio;
+mod vision;
 
 /// A `(N, 3)` float64 array copied into vectors, with the shape checked.
 fn rows3(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vec<Vector3<f64>>> {
@@ -377,6 +378,9 @@ fn _liefuse(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(replay::vector_use_names, m)?)?;
     m.add_function(wrap_pyfunction!(replay::output_name, m)?)?;
     m.add_class::<vio::PyDataset>()?;
+    m.add_class::<vision::PyTracker>()?;
+    m.add_function(wrap_pyfunction!(vision::render_plane, m)?)?;
+    m.add_function(wrap_pyfunction!(vision::reproject_plane, m)?)?;
     m.add_function(wrap_pyfunction!(vio::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(vio::run_vio, m)?)?;
     m.add_function(wrap_pyfunction!(vio::vio_default_options, m)?)?;

@@ -5,6 +5,9 @@ use super::VisionError;
 /// The most pyramid levels (full resolution included).
 pub const MAX_LEVELS: usize = 8;
 
+/// Levels up to this width are smoothed through a row buffer on the stack (separably); wider ones pixel by pixel.
+const ROW_BUFFER: usize = 4096;
+
 /// A borrowed 8-bit grayscale image: `height` rows of `width` pixels, row `y` starting at `y·stride`.
 #[derive(Clone, Copy, Debug)]
 pub struct GrayImage<'a> {
@@ -206,6 +209,25 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>> Pyramid<B> {
             let (bw, bh) = level_size(width, height, l - 1);
             let src = &below[pyramid_bytes(width, height, l - 1)..];
             let (w, h) = level_size(width, height, l);
+            if bw <= ROW_BUFFER {
+                // Separable: the vertical [1 2 1] of the three source rows into one row of sums, then the
+                // horizontal [1 2 1] at every second column.
+                let mut sums = [0u16; ROW_BUFFER];
+                for y in 0..h {
+                    let [r0, r1, r2] =
+                        [(2 * y).saturating_sub(1), 2 * y, (2 * y + 1).min(bh - 1)].map(|r| &src[r * bw..(r + 1) * bw]);
+                    for (((s, &a), &b), &c) in sums[..bw].iter_mut().zip(r0).zip(r1).zip(r2) {
+                        *s = u16::from(a) + 2 * u16::from(b) + u16::from(c);
+                    }
+                    let out = &mut here[y * w..(y + 1) * w];
+                    for (x, o) in out.iter_mut().enumerate() {
+                        let (l, c, r) = ((2 * x).saturating_sub(1), 2 * x, (2 * x + 1).min(bw - 1));
+                        let sum = u32::from(sums[l]) + 2 * u32::from(sums[c]) + u32::from(sums[r]);
+                        *o = ((sum + 8) / 16) as u8;
+                    }
+                }
+                continue;
+            }
             for y in 0..h {
                 let rows = [(2 * y).saturating_sub(1), 2 * y, (2 * y + 1).min(bh - 1)];
                 for x in 0..w {
