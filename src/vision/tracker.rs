@@ -1,11 +1,11 @@
 //! The feature tracker: `TrackerConfig → Tracker → track(&image, t, rotation prior) → TrackReport`, in buffers given
 //! once (two pyramids) and at most `N` tracks, without allocation.
 //!
-//! Per frame: the pyramid of the new image; every track followed by pyramidal KLT ([`klt`](super::klt)) from a
+//! Per frame: the pyramid of the new image; every track followed by pyramidal KLT ([`klt`]) from a
 //! gyro-predicted start (the previous pixel rotated by `cam_cur_from_cam_prev` at infinite depth, through the
 //! camera model) and checked backwards (tracked from the new image to the old, it must land within
 //! `forward_backward_px` of where it started); the survivors undistorted and, with a rotation prior, tested by the
-//! two-point RANSAC ([`ransac`](super::ransac)); then new FAST-9 corners ([`fast`](super::fast)) in the grid cells
+//! two-point RANSAC ([`ransac`]); then new FAST-9 corners ([`fast`]) in the grid cells
 //! that hold fewer tracks than their share, at least `min_distance_px` from every track.
 
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
