@@ -143,6 +143,8 @@ fn track_level(
     let det = hxx * hyy - hxy * hxy;
     let (ixx, ixy, iyy) = (hyy / det, -hxy / det, hxx / det);
     let mut d = d0;
+    // A coarse level only starts the next one, which refines it: a twentieth of a pixel of its own is enough.
+    let epsilon = if final_level { config.epsilon_px } else { config.epsilon_px.max(0.05) };
     let mut w = [0f32; MAX_SIDE * MAX_SIDE];
     let mut residual_sq = f32::INFINITY;
     for _ in 0..config.max_iterations.max(1) {
@@ -174,7 +176,7 @@ fn track_level(
             return Err(KltFailure::NoMatch);
         }
         d -= step;
-        if step.norm_squared() < config.epsilon_px * config.epsilon_px {
+        if step.norm_squared() < epsilon * epsilon {
             break;
         }
     }

@@ -274,7 +274,9 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
                 }
             };
             if let Some(limit) = config.forward_backward_px {
-                let back = klt::track(&new_level, &old_level, levels, uv, track.uv_px, &config.klt);
+                // The way back starts where the point came from: the displacement is known, so the two finest
+                // levels suffice (the coarse ones would only find it again).
+                let back = klt::track(&new_level, &old_level, levels.min(2), uv, track.uv_px, &config.klt);
                 if back.map_or(true, |b| (b - track.uv_px).norm_squared() > limit * limit) {
                     report.rejected_forward_backward += 1;
                     continue;
