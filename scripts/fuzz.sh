@@ -9,7 +9,9 @@
 # Environment: FUZZ_SANITIZER=none builds without AddressSanitizer (for safe Rust it finds little more than the
 # panics, aborts, timeouts and memory limit that libFuzzer checks anyway, and runs 10–30x faster here: the way to the
 # issue's ten million executions per target); FUZZ_RUNS=N stops a target after N executions (or SECONDS, whichever
-# comes first).
+# comes first); FUZZ_TRACE_COMPARES=0 builds without comparison tracing (`--no-trace-compares`: the numeric targets
+# attitude_calls, msckf_calls and axyb_inputs run 2–3x faster and lose little, as their branches are on floats rather
+# than on magic bytes; the parsers need it).
 set -uo pipefail
 cd "$(dirname "$0")/../fuzz"
 seconds=${1:-60}
@@ -19,6 +21,7 @@ if [ ${#targets[@]} -eq 0 ]; then
   targets=(replay_mcap decode_messages vio_dataset axyb_inputs attitude_calls msckf_calls vision_frames)
 fi
 sanitizer=(-s "${FUZZ_SANITIZER:-address}")
+if [ "${FUZZ_TRACE_COMPARES:-1}" = 0 ]; then sanitizer+=(--no-trace-compares --target-dir target/no-trace-compares); fi
 runs=()
 if [ -n "${FUZZ_RUNS:-}" ]; then runs=(-runs="$FUZZ_RUNS"); fi
 cargo +nightly fuzz build -O "${sanitizer[@]}" >/dev/null 2>&1 || { echo "cargo +nightly fuzz build failed"; exit 2; }

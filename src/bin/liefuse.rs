@@ -4,7 +4,8 @@
 //! liefuse replay IN.mcap… -o OUT.mcap|OUTDIR [--jobs N] [--table T.csv] [--no-mag] [--plot PLOT.png] [--imu-topic T] [--mag-topic T] [--strict]
 //!     [--config FILE.yaml|FILE.json] [filter options]
 //! liefuse info IN.mcap
-//! liefuse sim-vio --trajectory FILE --seed N --out DIR [--features 100] [--pixel-noise 1]
+//! liefuse sim-vio --trajectory FILE --seed N --out DIR [--features 100] [--pixel-noise 1] [--camera-rate 10] [--render [--exposure S] [--image-noise 2]]
+//! liefuse vio DIR [--no-images] [--tracks-out FEATURES.csv] [--plot PLOT.png] [--out RESULT.json] [estimator options]
 //! ```
 //!
 //! Exit codes: 0 success (messages it could not use skipped and counted); 1 the replay stopped on damaged or invalid
@@ -23,6 +24,8 @@ use liefuse::replay::{self, ReplayOptions, Summary};
 mod calib;
 #[path = "liefuse_cli/fleet.rs"]
 mod fleet;
+#[path = "liefuse_cli/vio_images.rs"]
+mod vio_images;
 
 #[derive(Parser)]
 #[command(
@@ -78,11 +81,22 @@ enum Command {
         /// The MCAP file.
         input: PathBuf,
     },
-    /// Run the MSCKF on a dataset folder (imu.csv, features.csv, camera.yaml, groundtruth.csv); print the errors
-    /// and write estimate.csv (one row per camera frame) into the folder.
+    /// Run the MSCKF on a dataset folder and write estimate.csv (one row per camera frame) into it; print the
+    /// errors against its ground truth. With images (DIR/mav0 in the EuRoC / ASL layout: cam0 PNGs, imu0,
+    /// sensor.yaml, state_groundtruth_estimate0) the front end tracks them first; otherwise the feature files
+    /// (imu.csv, features.csv, camera.yaml, groundtruth.csv).
     Vio {
         /// The dataset folder.
         dir: PathBuf,
+        /// Use the feature files even when DIR/mav0 holds images.
+        #[arg(long)]
+        no_images: bool,
+        /// Write the front end's tracks here as features.csv (with images).
+        #[arg(long)]
+        tracks_out: Option<PathBuf>,
+        /// Draw the trajectory against the ground truth (top view, and the errors over time) as PNG.
+        #[arg(long)]
+        plot: Option<PathBuf>,
         /// Also write the figures as JSON here.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -182,6 +196,19 @@ enum Command {
         /// Pixel noise standard deviation, px.
         #[arg(long, default_value_t = 1.0)]
         pixel_noise: f64,
+        /// Camera rate, Hz.
+        #[arg(long, default_value_t = 10.0)]
+        camera_rate: f64,
+        /// Also render the images: a textured room around the trajectory (the landmarks of features.csv on its
+        /// walls), written in the EuRoC / ASL layout under OUT/mav0 (which `liefuse vio OUT` then tracks).
+        #[arg(long)]
+        render: bool,
+        /// With --render: exposure time, s, over which the motion blurs (0: none).
+        #[arg(long, default_value_t = 0.0)]
+        exposure: f64,
+        /// With --render: sensor noise, grey levels (standard deviation).
+        #[arg(long, default_value_t = 2.0)]
+        image_noise: f64,
     },
 }
 
@@ -300,15 +327,43 @@ fn read_run_options(path: &std::path::Path) -> Result<liefuse::vio::run::RunOpti
 }
 
 /// `liefuse vio`: exit code 0; 1 when the run stopped on the data; 2 when the folder cannot be read.
-fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::vio::run::RunOptions) -> ExitCode {
+/// Where `liefuse vio` reads and what it writes besides estimate.csv.
+struct VioInputs<'a> {
+    dir: &'a std::path::Path,
+    no_images: bool,
+    tracks_out: Option<&'a std::path::Path>,
+    plot: Option<&'a std::path::Path>,
+    out: Option<&'a std::path::Path>,
+}
+
+fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOptions) -> ExitCode {
     use liefuse::vio::{files, run};
-    let dataset = match files::Dataset::read(dir) {
+    let (dir, out) = (inputs.dir, inputs.out);
+    let mav0 = dir.join("mav0");
+    let read = if mav0.is_dir() && !inputs.no_images {
+        vio_images::dataset_from_images(&mav0, inputs.tracks_out).map(|(d, s)| (d, Some(s)))
+    } else {
+        files::Dataset::read(dir).map(|d| (d, None)).map_err(|e| e.to_string())
+    };
+    let (dataset, frontend) = match read {
         Ok(d) => d,
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::from(2);
         }
     };
+    if let Some(f) = &frontend {
+        println!(
+            "front end: {} of {} images tracked ({} left out), {:.1} tracks per image, {:.3} ms median {:.3} ms mean per image (decoding {:.3} ms more)",
+            f.tracked,
+            f.images,
+            f.skipped.len(),
+            f.tracks_mean,
+            f.track_ms_median,
+            f.track_ms_mean,
+            f.decode_ms_mean
+        );
+    }
     let result = match run::run(&dataset, options) {
         Ok(r) => r,
         Err(e) => {
@@ -355,10 +410,22 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
             sum(|l| l.reanchored)
         );
     }
+    if let Some(f) = &frontend {
+        println!(
+            "whole pipeline per image (front end + estimator, decoding excluded): {:.3} ms mean",
+            f.track_ms_mean + result.update_ms_mean
+        );
+    }
     let est = dir.join("estimate.csv");
     if let Err(e) = files::write_estimates(&est, &result.estimates) {
         eprintln!("error: {e}");
         return ExitCode::from(2);
+    }
+    if let Some(plot) = inputs.plot {
+        if let Err(e) = vio_images::draw_trajectory(plot, &result.estimates, dataset.groundtruth.as_deref()) {
+            eprintln!("error: {}: {e}", plot.display());
+            return ExitCode::from(2);
+        }
     }
     if let Some(out) = out {
         let p = &result.final_imu_covariance;
@@ -392,6 +459,16 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
             "imu_from_cam": result.imu_from_cam.to_homogeneous().transpose().as_slice().to_vec(),
             "imu_from_cam_std": last_calibration.map(|c| c.imu_from_cam_std.map(json_number).to_vec()),
             "time_offset_std_s": last_calibration.map(|c| json_number(c.time_offset_std_s)),
+            "frontend": frontend.as_ref().map(|f| serde_json::json!({
+                "images": f.images,
+                "tracked": f.tracked,
+                "skipped": f.skipped,
+                "tracks_per_image_mean": f.tracks_mean,
+                "track_ms_median": f.track_ms_median,
+                "track_ms_mean": f.track_ms_mean,
+                "decode_ms_mean": f.decode_ms_mean,
+                "pipeline_ms_mean": f.track_ms_mean + result.update_ms_mean,
+            })),
         });
         return write_json(out, &json);
     }
@@ -399,14 +476,23 @@ fn vio(dir: &std::path::Path, out: Option<&std::path::Path>, options: &liefuse::
 }
 
 /// `liefuse sim-vio`: exit code 0, or 2 when the trajectory cannot be used or the folder cannot be written.
+/// `liefuse sim-vio`'s rendering options.
+struct RenderArgs {
+    camera_rate: f64,
+    render: bool,
+    exposure: f64,
+    image_noise: f64,
+}
+
 fn sim_vio(
     trajectory: &std::path::Path,
     seed: u64,
     out: &std::path::Path,
     features: usize,
     pixel_noise: f64,
+    render: &RenderArgs,
 ) -> ExitCode {
-    use liefuse::vio::{sim, spline};
+    use liefuse::vio::{render as rendering, sim, spline};
     let poses = match spline::read_trajectory(trajectory) {
         Ok(p) => p,
         Err(e) => {
@@ -416,10 +502,27 @@ fn sim_vio(
     };
     let mut config = sim::SimConfig { features_per_frame: features, ..sim::SimConfig::default() };
     config.camera.pixel_noise_px = pixel_noise;
+    config.camera_rate_hz = render.camera_rate;
     if !(pixel_noise > 0.0 && pixel_noise.is_finite()) {
         eprintln!("error: --pixel-noise must be positive");
         return ExitCode::from(2);
     }
+    if !(render.exposure >= 0.0 && render.exposure < 1.0 && render.image_noise >= 0.0 && render.image_noise < 100.0) {
+        eprintln!("error: --exposure must lie in [0, 1) s and --image-noise in [0, 100) grey levels");
+        return ExitCode::from(2);
+    }
+    let room = if render.render {
+        let Some(room) = rendering::RoomScene::around(poses.iter().map(|p| p.world_from_body.translation.vector), 2.5)
+        else {
+            eprintln!("error: the trajectory has no finite positions");
+            return ExitCode::from(2);
+        };
+        config.scene = Some(room);
+        config.visible_depth_m.1 = 1e3;
+        Some(room)
+    } else {
+        None
+    };
     let simulation = match sim::simulate(&poses, &config, seed) {
         Ok(s) => s,
         Err(e) => {
@@ -430,6 +533,34 @@ fn sim_vio(
     if let Err(e) = simulation.dataset.write(out) {
         eprintln!("error: {e}");
         return ExitCode::from(2);
+    }
+    if let Some(room) = &room {
+        let options = rendering::RenderOptions {
+            noise_grey: render.image_noise,
+            exposure_s: render.exposure,
+            seed,
+            ..rendering::RenderOptions::default()
+        };
+        let bar = ProgressBar::new(simulation.dataset.frames.len() as u64);
+        bar.set_style(
+            ProgressStyle::with_template("rendering {bar:30} {pos}/{len} images ({per_sec}, {eta} left)")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        let mav0 = out.join("mav0");
+        let done = rendering::render_sequence(&simulation, room, &options, &mav0, |k, _| bar.set_position(k as u64));
+        bar.finish_and_clear();
+        if let Err(e) = done {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+        println!(
+            "rendered {} images of a {:.1} × {:.1} × {:.1} m room into {}",
+            simulation.dataset.frames.len(),
+            room.max_m.x - room.min_m.x,
+            room.max_m.y - room.min_m.y,
+            room.max_m.z - room.min_m.z,
+            mav0.display()
+        );
     }
     let d = &simulation.dataset;
     let (t0, t1) = simulation.spline.time_span();
@@ -451,6 +582,9 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Vio {
             dir,
+            no_images,
+            tracks_out,
+            plot,
             out,
             window,
             no_calibration,
@@ -495,7 +629,14 @@ fn main() -> ExitCode {
             if f32 {
                 options.precision = liefuse::vio::run::Precision::F32;
             }
-            vio(&dir, out.as_deref(), &options)
+            let inputs = VioInputs {
+                dir: &dir,
+                no_images,
+                tracks_out: tracks_out.as_deref(),
+                plot: plot.as_deref(),
+                out: out.as_deref(),
+            };
+            vio(&inputs, &options)
         }
         Command::CalibCamImu {
             dir,
@@ -534,8 +675,19 @@ fn main() -> ExitCode {
             }
             calib::calib_cam_imu(&dir, out.as_deref(), report.as_deref(), gray_box, &options)
         }
-        Command::SimVio { trajectory, seed, out, features, pixel_noise } => {
-            sim_vio(&trajectory, seed, &out, features, pixel_noise)
+        Command::SimVio {
+            trajectory,
+            seed,
+            out,
+            features,
+            pixel_noise,
+            camera_rate,
+            render,
+            exposure,
+            image_noise,
+        } => {
+            let render = RenderArgs { camera_rate, render, exposure, image_noise };
+            sim_vio(&trajectory, seed, &out, features, pixel_noise, &render)
         }
         Command::Info { input } => match replay::info(&input) {
             Err(e) => {

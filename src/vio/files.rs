@@ -175,6 +175,25 @@ pub struct Dataset {
 pub(crate) fn read_csv(
     path: &Path,
     header: &str,
+    row: impl FnMut(usize, &[&str]) -> Result<(), String>,
+) -> Result<(), FileError> {
+    let columns = header.split(',').count();
+    let check = |first: &str| {
+        if first.trim() == header {
+            Ok(())
+        } else {
+            Err(format!("header is `{}`, expected `{header}`", first.trim()))
+        }
+    };
+    read_csv_checked(path, check, columns, row)
+}
+
+/// Reads the lines of a CSV file whose first line `check_header` accepts (else its message is the error, on line 1)
+/// and whose other lines have `columns` fields each; calls `row` with the 1-based line number and the fields.
+pub(crate) fn read_csv_checked(
+    path: &Path,
+    check_header: impl FnOnce(&str) -> Result<(), String>,
+    columns: usize,
     mut row: impl FnMut(usize, &[&str]) -> Result<(), String>,
 ) -> Result<(), FileError> {
     let file = File::open(path).map_err(|e| {
@@ -186,15 +205,12 @@ pub(crate) fn read_csv(
         };
         io_error(path, None, &what, e)
     })?;
-    let columns = header.split(',').count();
     let mut lines = BufReader::new(file).lines();
     let first = match lines.next() {
         Some(line) => line.map_err(|e| io_error(path, Some(1), "cannot read", e))?,
-        None => return Err(error(path, None, format!("empty file; expected the header `{header}`"))),
+        None => return Err(error(path, None, "empty file; expected a header line")),
     };
-    if first.trim_end_matches('\r').trim() != header {
-        return Err(error(path, Some(1), format!("header is `{}`, expected `{header}`", first.trim())));
-    }
+    check_header(first.trim_end_matches('\r')).map_err(|m| error(path, Some(1), m))?;
     for (k, line) in lines.enumerate() {
         let number = k + 2;
         let line = line.map_err(|e| io_error(path, Some(number), "cannot read", e))?;
@@ -204,7 +220,7 @@ pub(crate) fn read_csv(
         }
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         if fields.len() != columns {
-            return Err(error(path, Some(number), format!("{} fields, expected {columns} (`{header}`)", fields.len())));
+            return Err(error(path, Some(number), format!("{} fields, expected {columns}", fields.len())));
         }
         row(number, &fields).map_err(|m| error(path, Some(number), m))?;
     }
@@ -224,18 +240,38 @@ fn time_ns(field: &str) -> Result<i64, String> {
     parse_seconds_as_ns(field).ok_or_else(|| format!("t_s = `{field}` is not a finite time in seconds"))
 }
 
-fn vec3(fields: &[&str], names: [&str; 3]) -> Result<Vector3<f64>, String> {
+pub(crate) fn vec3(fields: &[&str], names: [&str; 3]) -> Result<Vector3<f64>, String> {
     Ok(Vector3::new(number(fields[0], names[0])?, number(fields[1], names[1])?, number(fields[2], names[2])?))
 }
 
 /// Reads `imu.csv`: times strictly increasing.
 pub fn read_imu(path: &Path) -> Result<Vec<ImuSample<f64>>, FileError> {
+    let columns = IMU_HEADER.split(',').count();
+    let header = |first: &str| {
+        if first.trim() == IMU_HEADER {
+            Ok(())
+        } else {
+            Err(format!("header is `{}`, expected `{IMU_HEADER}`", first.trim()))
+        }
+    };
+    read_imu_rows(path, header, columns, time_ns, [["gx", "gy", "gz"], ["ax", "ay", "az"]])
+}
+
+/// Reads IMU rows `time, 3 angular rates, 3 specific forces` after a header that `header` accepts; `time` parses
+/// the first field to ns; `names` are the other columns' names (for the messages).
+pub(crate) fn read_imu_rows(
+    path: &Path,
+    header: impl FnOnce(&str) -> Result<(), String>,
+    columns: usize,
+    time: fn(&str) -> Result<i64, String>,
+    names: [[&str; 3]; 2],
+) -> Result<Vec<ImuSample<f64>>, FileError> {
     let mut out: Vec<ImuSample<f64>> = Vec::new();
-    read_csv(path, IMU_HEADER, |_, f| {
+    read_csv_checked(path, header, columns, |_, f| {
         let sample = ImuSample {
-            t_ns: time_ns(f[0])?,
-            gyr_body_rps: vec3(&f[1..4], ["gx", "gy", "gz"])?,
-            acc_body_mps2: vec3(&f[4..7], ["ax", "ay", "az"])?,
+            t_ns: time(f[0])?,
+            gyr_body_rps: vec3(&f[1..4], names[0])?,
+            acc_body_mps2: vec3(&f[4..7], names[1])?,
         };
         push_imu(&mut out, sample, f[0])
     })?;
@@ -259,7 +295,7 @@ pub fn read_features(path: &Path) -> Result<Vec<FrameRecord>, FileError> {
 
 /// Appends an IMU sample: finite values, time strictly after the previous sample's; `t_text` is its time as the
 /// input wrote it (for the message).
-fn push_imu(out: &mut Vec<ImuSample<f64>>, sample: ImuSample<f64>, t_text: &str) -> Result<(), String> {
+pub(crate) fn push_imu(out: &mut Vec<ImuSample<f64>>, sample: ImuSample<f64>, t_text: &str) -> Result<(), String> {
     if let Some(last) = out.last().filter(|last| sample.t_ns <= last.t_ns) {
         return Err(format!("t_s = {t_text} does not increase (previous {})", format_ns_as_seconds(last.t_ns)));
     }
@@ -417,9 +453,18 @@ fn unit_quaternion(q: Quaternion<f64>) -> UnitQuaternion<f64> {
 /// The 17 state columns of a ground-truth or estimate row; times strictly after `previous_ns`, quaternions of unit
 /// norm within 1e-6 (then normalised).
 fn state_row(f: &[&str], previous_ns: Option<i64>) -> Result<GroundTruthRow, String> {
-    let t_ns = time_ns(f[0])?;
+    state_row_at(time_ns(f[0])?, "t_s", f, previous_ns)
+}
+
+/// [`state_row`] with the time `t_ns` already read from `f[0]` (a column named `time_name`).
+pub(crate) fn state_row_at(
+    t_ns: i64,
+    time_name: &str,
+    f: &[&str],
+    previous_ns: Option<i64>,
+) -> Result<GroundTruthRow, String> {
     if let Some(last) = previous_ns.filter(|last| t_ns <= *last) {
-        return Err(format!("t_s = {} does not increase (previous {})", f[0], format_ns_as_seconds(last)));
+        return Err(format!("{time_name} = {} does not increase (previous {})", f[0], format_ns_as_seconds(last)));
     }
     let p = vec3(&f[1..4], ["px", "py", "pz"])?;
     let q = Quaternion::new(number(f[4], "qw")?, number(f[5], "qx")?, number(f[6], "qy")?, number(f[7], "qz")?);
@@ -506,11 +551,11 @@ impl Dataset {
     }
 }
 
-fn create(path: &Path) -> Result<BufWriter<File>, FileError> {
+pub(crate) fn create(path: &Path) -> Result<BufWriter<File>, FileError> {
     File::create(path).map(BufWriter::new).map_err(|e| io_error(path, None, "cannot create", e))
 }
 
-fn io(path: &Path) -> impl Fn(std::io::Error) -> FileError + '_ {
+pub(crate) fn io(path: &Path) -> impl Fn(std::io::Error) -> FileError + '_ {
     move |e| io_error(path, None, "write failed", e)
 }
 

@@ -23,7 +23,9 @@
 //! The world frame has z up and gravity `(0, 0, −gravity_mps2)`; the accelerometer measures
 //! `R_world_from_bodyᵀ·(a_world − g_world)`.
 
+pub mod euroc;
 pub mod files;
+pub mod frontend;
 pub mod render;
 pub mod run;
 pub mod sim;

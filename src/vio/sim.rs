@@ -50,6 +50,10 @@ pub struct SimConfig {
     pub visible_depth_m: (f64, f64),
     /// Knot spacing of the spline, s (at least the file's median pose spacing). Default 0.05.
     pub knot_spacing_s: f64,
+    /// A room to put the landmarks on: each new landmark is where its pixel's ray meets a face (the depths above
+    /// are then unused and any depth is visible), so that the ideal tracks belong to the scene the images of
+    /// [`super::render`] show. Default `None` (depths drawn from `new_depth_m`).
+    pub scene: Option<super::render::RoomScene>,
 }
 
 /// The EuRoC MAV cam0 extrinsics `T_BS` (camera in the IMU frame), row-major.
@@ -104,6 +108,7 @@ impl Default for SimConfig {
             new_depth_m: (5.0, 7.0),
             visible_depth_m: (0.1, 7.0),
             knot_spacing_s: 0.05,
+            scene: None,
         }
     }
 }
@@ -232,7 +237,7 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
         let cam_from_world = world_from_cam.inverse();
         let project = |p: &Vector3<f64>| -> Option<Vector2<f64>> {
             let pc = cam_from_world * nalgebra::Point3::from(*p);
-            if pc.z < v0 || pc.z > v1 {
+            if pc.z < v0 || (pc.z > v1 && config.scene.is_none()) {
                 return None;
             }
             cam.camera.project(&pc.coords).filter(|uv| inside(uv))
@@ -266,8 +271,14 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
             let uv = Vector2::new(rng_map.random::<f64>() * w, rng_map.random::<f64>() * h);
             let depth = d0 + (d1 - d0) * rng_map.random::<f64>();
             let Some(xy) = cam.camera.undistort(&uv) else { continue };
-            let p_cam = nalgebra::Point3::new(xy.x * depth, xy.y * depth, depth);
-            let p_world = (world_from_cam * p_cam).coords;
+            let p_world = match &config.scene {
+                None => (world_from_cam * nalgebra::Point3::new(xy.x * depth, xy.y * depth, depth)).coords,
+                Some(room) => {
+                    let (o, d) = (world_from_cam.translation.vector, world_from_cam.rotation * xy.push(1.0));
+                    let Some((t, _)) = room.hit(&o, &d) else { continue };
+                    o + d * t
+                }
+            };
             // Keep only points whose projection lands where it was drawn (the distortion is invertible there).
             match project(&p_world) {
                 Some(back) if (back - uv).norm() < 1e-6 => {

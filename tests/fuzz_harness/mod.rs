@@ -159,6 +159,7 @@ pub fn attitude_calls<T: Real>(data: &[u8]) {
 }
 
 type SmallVio<T> = Vio<T, 4, 46, 16>;
+type SmallVioState<T> = liefuse::msckf::vio::VioState<T, 4, 46, 16>;
 
 /// Sequences of MSCKF calls (`propagate`, `update_frame`) built from bytes, in f64 and in f32.
 pub fn msckf_calls(data: &[u8]) {
@@ -206,7 +207,7 @@ fn msckf_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
             r
         };
         match result {
-            Err(e) => assert!(vio.state() == before, "a refused call ({e:?}) changed the state"),
+            Err(e) => assert!(vio_states_identical(&vio.state(), &before), "a refused call ({e:?}) changed the state"),
             Ok(()) => {
                 let s = vio.imu_state().cast::<f64>();
                 let dim = vio.filter().dim();
@@ -218,7 +219,10 @@ fn msckf_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
                 // Semi-definite: a clone is an exact copy of the IMU pose when it is made (the pair is singular
                 // until propagation adds noise); to the rounding of the type.
                 let scale = (0..p.nrows()).map(|i| p[(i, i)]).fold(1.0, f64::max);
-                let psd = finite && p.clone_owned().symmetric_eigen().eigenvalues.min() >= -tolerance * scale;
+                // Smallest eigenvalue ≥ −tolerance·scale, checked as a Cholesky factorisation of P + tolerance·scale·I
+                // (a full eigendecomposition after every call made this target 20× slower).
+                let shifted = &p + liefuse::nalgebra::DMatrix::<f64>::identity(dim, dim) * (tolerance * scale);
+                let psd = finite && shifted.cholesky().is_some();
                 assert!(
                     finite && unit && symmetric && psd,
                     "an accepted call left an unhealthy state: finite {finite} unit {unit} symmetric {symmetric} \
@@ -227,6 +231,21 @@ fn msckf_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
             }
         }
     }
+}
+
+/// Two estimator states are bit-identical (the covariance, most of the state, compared by bit pattern: `==` would
+/// call a NaN unequal to itself).
+fn vio_states_identical<T: Real + Into<f64>>(a: &SmallVioState<T>, b: &SmallVioState<T>) -> bool {
+    let bits = |x: &T| Into::<f64>::into(*x).to_bits();
+    let (fa, fb) = (&a.filter, &b.filter);
+    fa.cov.iter().zip(fb.cov.iter()).all(|(x, y)| bits(x) == bits(y))
+        && fa.mean == fb.mean
+        && fa.n_clones == fb.n_clones
+        && fa.n_landmarks == fb.n_landmarks
+        && fa.last_sample == fb.last_sample
+        && fa.fej == fb.fej
+        && fa.translation_gauge == fb.translation_gauge
+        && a.policy == b.policy
 }
 
 /// The replay of an arbitrary byte string as an MCAP file, in memory: it never panics, its output is a valid MCAP
