@@ -5,7 +5,12 @@ OPTFLOW_USE_INITIAL_FLOW). The images: a textured plane 4 m ahead (liefuse.visio
 752x480, 20 Hz, the camera swinging and turning, the exposure drifting by +-15%; every track's true position follows
 from the pixel where it was first seen.
 
-Usage: python3 python/benchmarks/frontend.py [--frames N] [--json OUT]
+With --euroc DIR/mav0 the images are instead a folder that `liefuse sim-vio --render` wrote (a textured room around a
+real trajectory, with lens distortion, sensor noise and the exposure drift; its scene.yaml gives the room): both
+trackers get the true rotation since the previous image as their start, undistorted, rotated and distorted again;
+the errors are also given by track age (1-10 images: the estimator's window; and all ages without a cut).
+
+Usage: python3 python/benchmarks/frontend.py [--frames N] [--euroc DIR/mav0] [--json OUT]
 """
 
 from __future__ import annotations
@@ -118,6 +123,199 @@ class Scorer:
         }
 
 
+class RoomSequence:
+    """A rendered EuRoC-layout folder: camera, room, the image list and the camera pose at every image."""
+
+    def __init__(self, mav0: str) -> None:
+        import os
+        import re
+
+        def numbers(text: str, key: str) -> list[float]:
+            m = re.search(key + r":\s*\[([^\]]*)\]", text, re.S)
+            if m is None:
+                raise ValueError(f"{key} not found")
+            return [float(v) for v in m.group(1).replace("\n", " ").split(",")]
+
+        cam_yaml = open(os.path.join(mav0, "cam0/sensor.yaml")).read()
+        body_from_cam = np.array(numbers(cam_yaml.split("T_BS:")[1], "data")).reshape(4, 4)
+        self.camera = tuple(numbers(cam_yaml, "intrinsics"))
+        self.distortion = tuple(numbers(cam_yaml, "distortion_coefficients"))
+        self.width, self.height = (int(v) for v in numbers(cam_yaml, "resolution"))
+        scene = open(os.path.join(mav0, "scene.yaml")).read()
+        self.lo, self.hi = np.array(numbers(scene, "min_m")), np.array(numbers(scene, "max_m"))
+        rows = [l.strip().split(",") for l in open(os.path.join(mav0, "cam0/data.csv")) if not l.startswith("#")]
+        self.images = [(int(r[0]), os.path.join(mav0, "cam0/data", r[1].strip())) for r in rows if len(r) == 2]
+        gt = np.loadtxt(os.path.join(mav0, "state_groundtruth_estimate0/data.csv"), delimiter=",", comments="#")
+        self.poses = []  # (R world_from_cam, centre)
+        for t, _ in self.images:
+            k = min(max(int(np.searchsorted(gt[:, 0], t)), 1), len(gt) - 1)
+            a = (t - gt[k - 1, 0]) / (gt[k, 0] - gt[k - 1, 0])
+            p = (1 - a) * gt[k - 1, 1:4] + a * gt[k, 1:4]
+            q0, q1 = gt[k - 1, 4:8], gt[k, 4:8]
+            q = (1 - a) * q0 + a * (q1 if np.dot(q0, q1) >= 0 else -q1)  # nlerp over 2.5 ms
+            r_wb = rot_matrix(q / np.linalg.norm(q))
+            self.poses.append((r_wb @ body_from_cam[:3, :3], p + r_wb @ body_from_cam[:3, 3]))
+
+    def distort(self, xy: np.ndarray) -> np.ndarray:
+        k1, k2, p1, p2 = self.distortion
+        x, y = xy[:, 0], xy[:, 1]
+        r2 = x * x + y * y
+        radial = 1 + k1 * r2 + k2 * r2 * r2
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        fx, fy, cx, cy = self.camera
+        return np.stack([fx * xd + cx, fy * yd + cy], axis=1)
+
+    def undistort(self, uv: np.ndarray) -> np.ndarray:
+        """Normalised coordinates by Gauss-Newton (numerical Jacobian), 20 iterations."""
+        fx, fy, cx, cy = self.camera
+        xy = np.stack([(uv[:, 0] - cx) / fx, (uv[:, 1] - cy) / fy], axis=1)
+        target = uv.copy()
+        for _ in range(20):
+            f = self.distort(xy) - target
+            h = 1e-7
+            jx = (self.distort(xy + [h, 0]) - self.distort(xy)) / h
+            jy = (self.distort(xy + [0, h]) - self.distort(xy)) / h
+            det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+            dx = (jy[:, 1] * f[:, 0] - jy[:, 0] * f[:, 1]) / det
+            dy = (-jx[:, 1] * f[:, 0] + jx[:, 0] * f[:, 1]) / det
+            xy = xy - np.stack([dx, dy], axis=1)
+        return xy
+
+    def rotation(self, k: int) -> np.ndarray:
+        """cam_cur_from_cam_prev at image k (k >= 1)."""
+        return self.poses[k][0].T @ self.poses[k - 1][0]
+
+    def predict(self, uv: np.ndarray, k: int) -> np.ndarray:
+        rays = np.concatenate([self.undistort(uv), np.ones((len(uv), 1))], axis=1) @ self.rotation(k).T
+        return self.distort(rays[:, :2] / rays[:, 2:3])
+
+    def scene_points(self, uv: np.ndarray, k: int) -> np.ndarray:
+        r, c = self.poses[k]
+        d = np.concatenate([self.undistort(uv), np.ones((len(uv), 1))], axis=1) @ r.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(d > 0, (self.hi - c) / d, (self.lo - c) / d)
+        t = np.where(np.isfinite(t) & (t > 0), t, np.inf).min(axis=1)
+        return c + d * t[:, None]
+
+    def project(self, p: np.ndarray, k: int) -> np.ndarray:
+        r, c = self.poses[k]
+        cam = (p - c) @ r
+        return self.distort(cam[:, :2] / cam[:, 2:3])
+
+
+class AgeScorer:
+    """Scorer for a RoomSequence: the errors also by track age."""
+
+    def __init__(self, seq: RoomSequence) -> None:
+        self.seq = seq
+        self.points: dict[int, np.ndarray] = {}
+        self.lengths: dict[int, int] = {}
+        self.errors: list[tuple[int, float]] = []
+        self.counts: list[int] = []
+
+    def frame(self, ids: np.ndarray, uv: np.ndarray, k: int) -> None:
+        self.counts.append(len(ids))
+        new = [i for i, t in enumerate(ids) if int(t) not in self.points]
+        if new:
+            for i, p in zip(new, self.seq.scene_points(uv[new], k)):
+                self.points[int(ids[i])] = p
+        newset = set(new)
+        old = [i for i in range(len(ids)) if i not in newset]
+        if old:
+            truth = self.seq.project(np.array([self.points[int(ids[i])] for i in old]), k)
+            for i, e in zip(old, np.linalg.norm(uv[old] - truth, axis=1)):
+                self.errors.append((self.lengths[int(ids[i])], float(e)))
+        for t in ids:
+            self.lengths[int(t)] = self.lengths.get(int(t), 0) + 1
+
+    def summary(self, times_ms: list[float]) -> dict:
+        ages = np.array([a for a, _ in self.errors])
+        e = np.array([v for _, v in self.errors])
+        window = e[ages <= 10]
+        lengths = np.array(list(self.lengths.values()))
+        inliers = e[e <= 1.0]
+        return {
+            "features_per_frame": float(np.mean(self.counts[1:])),
+            "rms_error_px": float(np.sqrt(np.mean(inliers**2))),
+            "outlier_fraction": float(np.mean(e > 1.0)),
+            "rms_age_1_px": float(np.sqrt(np.mean(e[ages == 1] ** 2))),
+            "rms_age_1_10_px": float(np.sqrt(np.mean(window**2))),
+            "over_2px_age_1_10": float(np.mean(window > 2.0)),
+            "rms_all_ages_px": float(np.sqrt(np.mean(e**2))),
+            "track_length_median": float(np.median(lengths)),
+            "tracks_10_frames_or_more": float(np.mean(lengths >= 10)),
+            "ms_per_frame_median": float(np.median(times_ms[1:])),
+            "ms_per_frame_mean": float(np.mean(times_ms[1:])),
+        }
+
+
+def run_room_liefuse(seq: RoomSequence, images) -> dict:
+    tracker = liefuse.vision.Tracker(seq.camera, seq.width, seq.height, distortion=seq.distortion)
+    scorer, times = AgeScorer(seq), []
+    for k, (t_ns, image) in enumerate(images):
+        rotation = None
+        if k > 0:
+            import liefuse as _l  # noqa: F401
+
+            r = seq.rotation(k)
+            rotation = tuple(quat_from_matrix(r))
+        start = time.perf_counter()
+        tracker.track(image, t_ns, rotation)
+        times.append(1e3 * (time.perf_counter() - start))
+        tracks = tracker.tracks
+        scorer.frame(tracks["id"], tracks["uv_px"], k)
+    return scorer.summary(times)
+
+
+def quat_from_matrix(r: np.ndarray) -> np.ndarray:
+    w = math.sqrt(max(0.0, 1 + r[0, 0] + r[1, 1] + r[2, 2])) / 2
+    x = math.copysign(math.sqrt(max(0.0, 1 + r[0, 0] - r[1, 1] - r[2, 2])) / 2, r[2, 1] - r[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1 - r[0, 0] + r[1, 1] - r[2, 2])) / 2, r[0, 2] - r[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1 - r[0, 0] - r[1, 1] + r[2, 2])) / 2, r[1, 0] - r[0, 1])
+    return np.array([w, x, y, z])
+
+
+def run_room_opencv(cv2, seq: RoomSequence, images) -> dict:
+    fast = cv2.FastFeatureDetector_create(threshold=20, nonmaxSuppression=True)
+    lk = dict(winSize=(11, 11), maxLevel=3, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01))
+    W_, H_ = seq.width, seq.height
+    scorer, times = AgeScorer(seq), []
+    prev_image = None
+    pts = np.zeros((0, 1, 2), np.float32)
+    ids = np.zeros(0, np.int64)
+    next_id = 0
+    for k, (_, image) in enumerate(images):
+        start = time.perf_counter()
+        if prev_image is not None and len(pts):
+            guess = seq.predict(pts.reshape(-1, 2).astype(np.float64), k).astype(np.float32).reshape(-1, 1, 2)
+            new, status, _ = cv2.calcOpticalFlowPyrLK(prev_image, image, pts, guess, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
+            back, status_back, _ = cv2.calcOpticalFlowPyrLK(image, prev_image, new, pts.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
+            fb = np.linalg.norm((back - pts).reshape(-1, 2), axis=1)
+            inside = (new[:, 0, 0] >= 0) & (new[:, 0, 1] >= 0) & (new[:, 0, 0] <= W_ - 1) & (new[:, 0, 1] <= H_ - 1)
+            keep = (status[:, 0] == 1) & (status_back[:, 0] == 1) & (fb < 0.5) & inside
+            pts, ids = new[keep], ids[keep]
+        if len(pts) < 150:
+            mask = np.full((H_, W_), 255, np.uint8)
+            for x, y in pts.reshape(-1, 2):
+                cv2.circle(mask, (int(round(x)), int(round(y))), 15, 0, -1)
+            keypoints = sorted(fast.detect(image, mask), key=lambda kp: -kp.response)
+            chosen: list[tuple[float, float]] = []
+            for kp in keypoints:
+                if len(pts) + len(chosen) >= 150:
+                    break
+                if all((kp.pt[0] - a) ** 2 + (kp.pt[1] - b) ** 2 >= 225 for a, b in chosen):
+                    chosen.append(kp.pt)
+            if chosen:
+                pts = np.concatenate([pts, np.array(chosen, np.float32).reshape(-1, 1, 2)])
+                ids = np.concatenate([ids, np.arange(next_id, next_id + len(chosen))])
+                next_id += len(chosen)
+        times.append(1e3 * (time.perf_counter() - start))
+        scorer.frame(ids, pts.reshape(-1, 2).astype(np.float64), k)
+        prev_image = image
+    return scorer.summary(times)
+
+
 def run_liefuse(frames, with_prior: bool) -> dict:
     tracker = liefuse.vision.Tracker(CAMERA, W, H)
     scorer, times = Scorer(), []
@@ -184,7 +382,26 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--euroc", default=None, help="a mav0 folder written by liefuse sim-vio --render")
     args = ap.parse_args()
+    if args.euroc:
+        import cv2
+
+        cv2.setNumThreads(1)
+        seq = RoomSequence(args.euroc)
+        images = [(t, cv2.imread(p, cv2.IMREAD_GRAYSCALE)) for t, p in seq.images[: args.frames]]
+        results = {
+            "liefuse, rotation prior": run_room_liefuse(seq, images),
+            "OpenCV " + cv2.__version__ + ", rotation prior": run_room_opencv(cv2, seq, images),
+        }
+        keys = list(next(iter(results.values())).keys())
+        for k in keys:
+            print(f"{k:28}" + "".join(f"{r[k]:>16.4f}" for r in results.values()))
+        print("columns: " + " | ".join(results))
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(results, f, indent=1)
+        return 0
     frames = []
     for k in range(args.frames):
         q, c, gain = pose(k)

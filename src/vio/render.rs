@@ -285,8 +285,8 @@ impl Default for RenderOptions {
 }
 
 /// Renders every frame of a simulation (made with `SimConfig::scene` = `Some(scene)`) into a EuRoC / ASL folder
-/// `mav0` (images `cam0/data/<t_ns>.png`, the IMU, the sensors and the ground truth: [`super::euroc`]); calls
-/// `progress(done, total)` after each image.
+/// `mav0` (images `cam0/data/<t_ns>.png`, the IMU, the sensors and the ground truth: [`super::euroc`]), and the
+/// room as `mav0/scene.yaml` (`min_m`, `max_m`, `texture_unit_m`); calls `progress(done, total)` after each image.
 pub fn render_sequence(
     simulation: &super::sim::Simulation,
     scene: &RoomScene,
@@ -329,5 +329,14 @@ pub fn render_sequence(
         progress(k + 1, d.frames.len());
     }
     let euroc = super::euroc::Euroc { imu: d.imu.clone(), images, camera: *cam, groundtruth: d.groundtruth.clone() };
-    euroc.write(mav0)
+    euroc.write(mav0)?;
+    // The scene, for tools that score tracks against it (not part of the layout).
+    let (lo, hi) = (scene.min_m, scene.max_m);
+    let text = format!(
+        "# The rendered room (liefuse::vio::render::RoomScene): an axis-aligned box in the world frame, m.\n\
+         min_m: [{}, {}, {}]\nmax_m: [{}, {}, {}]\ntexture_unit_m: {}\n",
+        lo.x, lo.y, lo.z, hi.x, hi.y, hi.z, scene.texture_unit_m
+    );
+    let path = mav0.join("scene.yaml");
+    std::fs::write(&path, text).map_err(super::files::io(&path))
 }
