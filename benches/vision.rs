@@ -1,7 +1,11 @@
 //! The front end (`liefuse::vision::Tracker`) on a rendered 752×480 sequence (`vio::render::PlaneScene`: a textured
 //! plane 4 m ahead, the camera swinging left and right and turning, 20 frames there and back, played in a loop so
 //! that the state stays continuous): one `track` per frame with 150 tracks, with and without the rotation prior;
-//! and its parts (the pyramid of one frame; FAST over the whole image).
+//! and its parts (the pyramid of one frame; FAST over the whole image). Beside it, the crate `optical-flow-lk` 0.6
+//! (`TrackerContext`: the new frame's pyramid, then pyramidal LK with its forward-backward check) tracking the
+//! same 150 points per frame (our tracker's, from the same start, with the same rotation prediction) with the same
+//! window (11×11), levels (4), iterations (20) and round-trip threshold (0.5 px): tracking only, where ours also
+//! detects and runs its RANSAC.
 
 use std::hint::black_box;
 
@@ -50,6 +54,48 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    // The peer: the points our tracker holds before each frame, and their rotation-predicted starts.
+    let mut tracker = Tracker::<Vec<u8>, 256>::with_buffers(config).expect("a valid configuration");
+    let mut points: Vec<(Vec<(f32, f32)>, Vec<(f32, f32)>)> = Vec::new();
+    for (k, (image, r)) in frames.iter().cycle().take(2 * frames.len()).enumerate() {
+        let previous = frames[(k + frames.len() - 1) % frames.len()].1;
+        let rotation = (r * previous.inverse()).cast::<f32>();
+        let before: Vec<(f32, f32)> = tracker.tracks().iter().map(|t| (t.uv_px.x, t.uv_px.y)).collect();
+        let predicted = tracker
+            .tracks()
+            .iter()
+            .map(|t| {
+                let p = rotation * t.xy_normalized.push(1.0);
+                (camera.fx * p.x / p.z + camera.cx, camera.fy * p.y / p.z + camera.cy)
+            })
+            .collect();
+        if k >= frames.len() {
+            points.push((before, predicted));
+        }
+        let view = GrayImage::new(image, W, H, W).expect("a valid image");
+        tracker.track(&view, 50_000_000 * (k as i64 + 1), (k > 0).then_some(&rotation)).expect("tracked");
+    }
+    let images: Vec<image::GrayImage> = frames
+        .iter()
+        .map(|(pixels, _)| image::GrayImage::from_raw(W as u32, H as u32, pixels.clone()).expect("the size"))
+        .collect();
+    let params = optical_flow_lk::TrackParams {
+        window_size: 11,
+        max_iterations: 20,
+        min_eigen_threshold: optical_flow_lk::DEFAULT_MIN_EIGEN_THRESHOLD,
+    };
+    let mut context = optical_flow_lk::TrackerContext::new();
+    context.advance(&images[images.len() - 1], 4);
+    let mut k = 0usize;
+    c.bench_function("optical-flow-lk 0.6: pyramid + track_fb of 150 points, 752x480, rotation prediction", |b| {
+        b.iter(|| {
+            let (before, predicted) = &points[k % points.len()];
+            context.advance(&images[k % images.len()], 4);
+            let results = context.track_fb(before, Some(predicted), params, 0.5);
+            k += 1;
+            black_box(results.len())
+        })
+    });
     let mut pyramid = Pyramid::new(vec![0u8; pyramid_bytes(W, H, 4)], W, H, 4).expect("a pyramid");
     let view = GrayImage::new(&frames[0].0, W, H, W).expect("a valid image");
     c.bench_function("pyramid 752x480, 4 levels", |b| b.iter(|| pyramid.build(black_box(&view))));

@@ -82,6 +82,10 @@ fn decodes_grey_16_bit_and_rgb_and_names_the_bad_files() {
 #[test]
 fn the_front_end_goes_on_without_the_bad_images() {
     let e = Euroc::read(&tiny()).unwrap();
+    // The images stand still: so must the gyro (the fixture's turns at 0.37 rad/s, a prediction the pattern, a ramp
+    // between its wrap lines, cannot correct along its isophotes).
+    let mut e = e;
+    e.imu.iter_mut().for_each(|s| s.gyr_body_rps = Vector3::zeros());
     let config = frontend::tracker_config(&e);
     let mut calls = 0;
     let out = frontend::track_images(&e, &config, |done, total| {
@@ -309,4 +313,37 @@ fn rendered_images_track_to_the_room_and_estimate_as_well_as_the_ideal_tracks() 
     );
     assert!(images.position_rmse_m <= 1.25 * reference.position_rmse_m);
     assert!(images.orientation_rmse_deg <= 1.25 * reference.orientation_rmse_deg);
+}
+
+#[test]
+fn without_ground_truth_a_run_starts_at_rest_and_follows_the_truth_up_to_heading_and_origin() {
+    let poses = read_trajectory(&data().join("trajectories/euroc_mav_V1_01_easy.txt")).unwrap();
+    let t0 = poses[0].t_s;
+    let poses: Vec<_> = poses.into_iter().filter(|p| p.t_s < t0 + 40.0).collect();
+    let sim = simulate(&poses, &SimConfig::default(), 5).unwrap();
+    let truth = sim.dataset.groundtruth.clone().unwrap();
+    let options = RunOptions::default();
+    let from_truth = run(&sim.dataset, &options).unwrap();
+    let blind = Dataset { groundtruth: None, ..sim.dataset.clone() };
+    let r = run(&blind, &options).expect("V1_01 begins at rest");
+    assert!(r.position_rmse_m.is_nan() && r.nees_position.is_nan(), "no errors without a ground truth");
+    // The start fixes the origin and the heading; the tilt comes from gravity. Align at the first estimate.
+    let e0 = &r.estimates[0].state;
+    let align = liefuse::vio::run::groundtruth_at(&truth, e0.t_ns).unwrap().world_from_body * e0.world_from_body.inverse();
+    let tilt = (align.rotation * Vector3::z()).angle(&Vector3::z()).to_degrees();
+    let (mut sq, mut n) = (0.0, 0usize);
+    for e in &r.estimates {
+        let t = liefuse::vio::run::groundtruth_at(&truth, e.state.t_ns).unwrap();
+        sq += ((align * e.state.world_from_body).translation.vector - t.world_from_body.translation.vector).norm_squared();
+        n += 1;
+    }
+    let rmse = (sq / n as f64).sqrt();
+    println!("static start: tilt {tilt:.3} deg, aligned position RMSE {rmse:.4} m; from the truth {:.4} m", from_truth.position_rmse_m);
+    assert!(tilt < 0.5, "the gravity direction is off by {tilt} deg");
+    assert!(rmse <= 1.25 * from_truth.position_rmse_m, "{rmse} m against {} m", from_truth.position_rmse_m);
+
+    // Started 20 s in, in flight: refused, with the reason.
+    let late = Dataset { imu: blind.imu[8000..].to_vec(), ..blind };
+    let e = run(&late, &options).expect_err("in motion").to_string();
+    assert!(e.contains("do not begin at rest") && e.contains("varies by"), "{e}");
 }

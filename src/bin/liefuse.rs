@@ -82,7 +82,7 @@ enum Command {
         input: PathBuf,
     },
     /// Run the MSCKF on a dataset folder and write estimate.csv (one row per camera frame) into it; print the
-    /// errors against its ground truth. With images (DIR/mav0 in the EuRoC / ASL layout: cam0 PNGs, imu0,
+    /// errors against its ground truth (without one, the run starts at rest: the recording must begin still). With images (DIR/mav0 in the EuRoC / ASL layout: cam0 PNGs, imu0,
     /// sensor.yaml, state_groundtruth_estimate0) the front end tracks them first; otherwise the feature files
     /// (imu.csv, features.csv, camera.yaml, groundtruth.csv).
     Vio {
@@ -372,14 +372,18 @@ fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOptions) -> ExitC
         }
     };
     let s = &result.stats;
-    println!(
-        "{} frames: position RMSE {:.4} m, orientation RMSE {:.3} deg, NEES orientation {:.2}, position {:.2}",
-        result.frames,
-        result.position_rmse_m,
-        result.orientation_rmse_deg,
-        result.nees_orientation,
-        result.nees_position
-    );
+    if dataset.groundtruth.is_none() {
+        println!("{} frames (no ground truth: started at rest, no errors computed)", result.frames);
+    } else {
+        println!(
+            "{} frames: position RMSE {:.4} m, orientation RMSE {:.3} deg, NEES orientation {:.2}, position {:.2}",
+            result.frames,
+            result.position_rmse_m,
+            result.orientation_rmse_deg,
+            result.nees_orientation,
+            result.nees_position
+        );
+    }
     println!(
         "update per frame: median {:.3} ms, mean {:.3} ms, p99 {:.3} ms, max {:.3} ms; tracks {} used {} not triangulated {} rejected {}",
         result.update_ms_median,

@@ -3,7 +3,9 @@
 //! reads, feeds and measures.
 //!
 //! The filter starts at the first ground-truth row with the true state and the standard deviations of
-//! [`RunOptions::initial_std`] (as OpenVINS's simulation does), and errors are computed without alignment.
+//! [`RunOptions::initial_std`] (as OpenVINS's simulation does), and errors are computed without alignment. Without
+//! a ground truth it starts at rest ([`static_start`]: the data must begin with the sensor still) and reports no
+//! errors (NaN).
 
 use std::fmt;
 use std::time::Instant;
@@ -156,8 +158,8 @@ impl RunOptions {
 /// Why a run stopped.
 #[derive(Debug)]
 pub enum RunError {
-    /// The folder has no ground truth (needed for the initial state and the errors).
-    NoGroundTruth,
+    /// The folder has no ground truth and its data do not begin at rest, so there is no initial state.
+    NoStart(String),
     /// The data do not overlap in time.
     NoOverlap,
     /// A setting is out of range.
@@ -171,7 +173,11 @@ pub enum RunError {
 impl fmt::Display for RunError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            RunError::NoGroundTruth => f.write_str("the folder has no groundtruth.csv (the run starts from it)"),
+            RunError::NoStart(why) => write!(
+                f,
+                "no ground truth to start from, and the data do not begin at rest ({why}): give a ground truth or \
+                 start the recording with the sensor still for {STATIC_WINDOW_S} s"
+            ),
             RunError::NoOverlap => f.write_str("no camera frame lies within the IMU and ground-truth span"),
             RunError::Config(e) => write!(f, "{e}"),
             RunError::Vio(e) => write!(f, "estimator: {e}"),
@@ -310,22 +316,28 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
     dataset: &Dataset,
     options: &RunOptions,
 ) -> Result<RunResult, RunError> {
-    let gt = dataset.groundtruth.as_ref().ok_or(RunError::NoGroundTruth)?;
+    let gt = dataset.groundtruth.as_deref();
     let config = options.vio_config(dataset);
     let imu = &dataset.imu;
-    let t0 = gt[0].t_ns.max(imu[0].t_ns);
-    let mut next = imu.partition_point(|r| r.t_ns < t0);
-    if next >= imu.len() {
-        return Err(RunError::NoOverlap);
-    }
-    let first = groundtruth_at(gt, imu[next].t_ns).ok_or(RunError::NoOverlap)?;
-    let mut initial = ImuState {
-        t_ns: imu[next].t_ns,
-        world_from_body: first.world_from_body.rotation,
-        pos_world_m: first.world_from_body.translation.vector,
-        vel_world_mps: first.vel_world_mps,
-        gyro_bias_rps: first.gyro_bias_rps,
-        accel_bias_mps2: first.accel_bias_mps2,
+    let (mut initial, mut next) = match gt {
+        Some(gt) => {
+            let t0 = gt[0].t_ns.max(imu[0].t_ns);
+            let next = imu.partition_point(|r| r.t_ns < t0);
+            if next >= imu.len() {
+                return Err(RunError::NoOverlap);
+            }
+            let first = groundtruth_at(gt, imu[next].t_ns).ok_or(RunError::NoOverlap)?;
+            let start = ImuState {
+                t_ns: imu[next].t_ns,
+                world_from_body: first.world_from_body.rotation,
+                pos_world_m: first.world_from_body.translation.vector,
+                vel_world_mps: first.vel_world_mps,
+                gyro_bias_rps: first.gyro_bias_rps,
+                accel_bias_mps2: first.accel_bias_mps2,
+            };
+            (start, next)
+        }
+        None => static_start(imu, &dataset.camera.imu, dataset.camera.gravity_mps2).map_err(RunError::NoStart)?,
     };
     if let Some(seed) = options.initial_error_seed {
         use rand::SeedableRng;
@@ -361,7 +373,7 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
     let mut times_ms = Vec::new();
     let mut stats = UpdateStats::default();
     let (mut sq_p, mut sq_r, mut nees_r, mut nees_p) = (0.0, 0.0, 0.0, 0.0);
-    let (mut zupts, mut relinearised) = (0usize, 0usize);
+    let (mut zupts, mut relinearised, mut scored) = (0usize, 0usize, 0usize);
     let mut latest_ns = None;
     for frame in &dataset.frames {
         let t_img = vio.image_time_ns(frame.t_cam_ns);
@@ -413,7 +425,8 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
             position_std_m: std(POS.start),
         };
         let mut frame_nees = (f64::NAN, f64::NAN);
-        if let Some(truth) = groundtruth_at(gt, s.t_ns) {
+        if let Some(truth) = gt.and_then(|gt| groundtruth_at(gt, s.t_ns)) {
+            scored += 1;
             let e_p: Vector3<f64> = truth.world_from_body.translation.vector - s.pos_world_m;
             let e_r = so3::log(&(truth.world_from_body.rotation * s.world_from_body.inverse()));
             sq_p += e_p.norm_squared();
@@ -439,11 +452,11 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
     sorted.sort_by(f64::total_cmp);
     let pick = |q: f64| sorted[((sorted.len() as f64 - 1.0) * q).round() as usize];
     Ok(RunResult {
-        position_rmse_m: (sq_p / n as f64).sqrt(),
-        orientation_rmse_deg: (sq_r / n as f64).sqrt().to_degrees(),
-        nees_orientation: nees_r / n as f64,
+        position_rmse_m: (sq_p / scored as f64).sqrt(),
+        orientation_rmse_deg: (sq_r / scored as f64).sqrt().to_degrees(),
+        nees_orientation: nees_r / scored as f64,
         nees_per_frame,
-        nees_position: nees_p / n as f64,
+        nees_position: nees_p / scored as f64,
         update_ms_median: pick(0.5),
         update_ms_mean: times_ms.iter().sum::<f64>() / times_ms.len() as f64,
         update_ms_p99: pick(0.99),
@@ -463,6 +476,60 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
         calibration,
         reports,
     })
+}
+
+/// The span of IMU samples a static start averages, s.
+pub const STATIC_WINDOW_S: f64 = 0.5;
+
+/// The initial state of a recording that begins at rest, from its first [`STATIC_WINDOW_S`] of IMU samples: the
+/// orientation that turns the mean specific force onto +z (the heading is not observable at rest: the world's x axis
+/// is the body's, projected on the horizontal), zero velocity and position, the gyro bias the mean rate, the
+/// accelerometer bias zero; the state at the window's last sample (and the index of the next one). At rest means
+/// every gyro axis within 5 white-noise standard deviations of its mean and every specific force within as many of
+/// the mean (the noise from `noise`'s densities at the samples' rate), and that mean within 5% of `gravity_mps2`;
+/// otherwise the reason.
+pub fn static_start(
+    imu: &[crate::imu::ImuSample<f64>],
+    noise: &crate::imu::ImuNoise<f64>,
+    gravity_mps2: f64,
+) -> Result<(ImuState<f64>, usize), String> {
+    let t0 = imu.first().ok_or("no IMU samples")?.t_ns;
+    let n = imu.partition_point(|s| duration_s::<f64>(t0, s.t_ns) <= STATIC_WINDOW_S);
+    if n < 10 || duration_s::<f64>(t0, imu[n - 1].t_ns) < 0.8 * STATIC_WINDOW_S {
+        return Err(format!("fewer than 10 IMU samples in the first {STATIC_WINDOW_S} s"));
+    }
+    let window = &imu[..n];
+    let rate = (n - 1) as f64 / duration_s::<f64>(t0, window[n - 1].t_ns);
+    let mean = |f: fn(&crate::imu::ImuSample<f64>) -> Vector3<f64>| {
+        window.iter().map(f).sum::<Vector3<f64>>() / n as f64
+    };
+    let (gyro, acc) = (mean(|s| s.gyr_body_rps), mean(|s| s.acc_body_mps2));
+    let (gyro_sd, acc_sd) = (noise.gyro_noise_density * rate.sqrt(), noise.accel_noise_density * rate.sqrt());
+    let worst = |f: fn(&crate::imu::ImuSample<f64>) -> Vector3<f64>, m: &Vector3<f64>| {
+        window.iter().map(|s| (f(s) - m).amax()).fold(0.0, f64::max)
+    };
+    let (dg, da) = (worst(|s| s.gyr_body_rps, &gyro), worst(|s| s.acc_body_mps2, &acc));
+    if dg > 5.0 * gyro_sd {
+        return Err(format!("the gyro varies by {dg:.2e} rad/s, more than 5 sigma ({:.2e})", 5.0 * gyro_sd));
+    }
+    if da > 5.0 * acc_sd {
+        return Err(format!("the accelerometer varies by {da:.2e} m/s², more than 5 sigma ({:.2e})", 5.0 * acc_sd));
+    }
+    if (acc.norm() - gravity_mps2).abs() > 0.05 * gravity_mps2 {
+        return Err(format!("the mean specific force is {:.3} m/s², not gravity ({gravity_mps2})", acc.norm()));
+    }
+    // world_from_body · acc = |acc|·z, with the smallest turn (yaw left as the body's).
+    let world_from_body = nalgebra::UnitQuaternion::rotation_between(&acc, &Vector3::z())
+        .unwrap_or_else(|| nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), core::f64::consts::PI));
+    let state = ImuState {
+        t_ns: window[n - 1].t_ns,
+        world_from_body,
+        pos_world_m: Vector3::zeros(),
+        vel_world_mps: Vector3::zeros(),
+        gyro_bias_rps: gyro,
+        accel_bias_mps2: Vector3::zeros(),
+    };
+    Ok((state, n - 1))
 }
 
 /// The calibration estimates of `vio` and their standard deviations from its covariance.

@@ -115,12 +115,8 @@ fn track_level(
         for i in 0..side {
             let k = j * side + i;
             t[k] = ext[row + i + 1];
-            // Scharr's 3×3 derivative (3, 10, 3)/32 across the difference, as OpenCV's pyramidal LK: the smoothing
-            // across halves the noise of a plain central difference.
-            let dx = |r: usize| ext[r + i + 2] - ext[r + i];
-            let dy = |c: usize| ext[below + c] - ext[above + c];
-            gx[k] = (3.0 * dx(above) + 10.0 * dx(row) + 3.0 * dx(below)) / 32.0;
-            gy[k] = (3.0 * dy(i) + 10.0 * dy(i + 1) + 3.0 * dy(i + 2)) / 32.0;
+            gx[k] = 0.5 * (ext[row + i + 2] - ext[row + i]);
+            gy[k] = 0.5 * (ext[below + i + 1] - ext[above + i + 1]);
             sum += t[k];
         }
     }
