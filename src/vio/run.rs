@@ -500,9 +500,8 @@ pub fn static_start(
     }
     let window = &imu[..n];
     let rate = (n - 1) as f64 / duration_s::<f64>(t0, window[n - 1].t_ns);
-    let mean = |f: fn(&crate::imu::ImuSample<f64>) -> Vector3<f64>| {
-        window.iter().map(f).sum::<Vector3<f64>>() / n as f64
-    };
+    let mean =
+        |f: fn(&crate::imu::ImuSample<f64>) -> Vector3<f64>| window.iter().map(f).sum::<Vector3<f64>>() / n as f64;
     let (gyro, acc) = (mean(|s| s.gyr_body_rps), mean(|s| s.acc_body_mps2));
     let (gyro_sd, acc_sd) = (noise.gyro_noise_density * rate.sqrt(), noise.accel_noise_density * rate.sqrt());
     let worst = |f: fn(&crate::imu::ImuSample<f64>) -> Vector3<f64>, m: &Vector3<f64>| {

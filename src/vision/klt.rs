@@ -51,10 +51,43 @@ pub enum KltFailure {
     NoMatch,
 }
 
+const EXT: usize = MAX_SIDE + 2;
+
+/// The working arrays of one level's iteration (9 KB), given by the caller so that tracking many points zeroes them
+/// once ([`track_with`]), not at every level of every point.
+#[derive(Clone, Debug)]
+pub struct KltScratch {
+    ext: [f32; EXT * EXT],
+    t: [f32; MAX_SIDE * MAX_SIDE],
+    gx: [f32; MAX_SIDE * MAX_SIDE],
+    gy: [f32; MAX_SIDE * MAX_SIDE],
+    w: [f32; MAX_SIDE * MAX_SIDE],
+}
+
+impl Default for KltScratch {
+    fn default() -> Self {
+        let z = [0f32; MAX_SIDE * MAX_SIDE];
+        Self { ext: [0f32; EXT * EXT], t: z, gx: z, gy: z, w: z }
+    }
+}
+
 /// Tracks `from_px` (level-0 pixels of the pyramid `template`) into the pyramid `target`, starting the search at
 /// `guess_px` (level-0 pixels of `target`), coarse to fine over the first `levels` levels of both. Returns the
 /// position in `target`, level-0 pixels.
 pub fn track<'a>(
+    template: &impl Fn(usize) -> Level<'a>,
+    target: &impl Fn(usize) -> Level<'a>,
+    levels: usize,
+    from_px: Vector2<f32>,
+    guess_px: Vector2<f32>,
+    config: &KltConfig,
+) -> Result<Vector2<f32>, KltFailure> {
+    track_with(&mut KltScratch::default(), template, target, levels, from_px, guess_px, config)
+}
+
+/// [`track`] in the working arrays `scratch` (any content: each level writes what it reads).
+pub fn track_with<'a>(
+    scratch: &mut KltScratch,
     template: &impl Fn(usize) -> Level<'a>,
     target: &impl Fn(usize) -> Level<'a>,
     levels: usize,
@@ -71,7 +104,7 @@ pub fn track<'a>(
         // A coarse level too flat to track hands its start on unchanged, as OpenCV's pyramidal LK does (a coarse
         // level that diverges fails the point: going on from its start finds wrong matches). The coarse levels
         // extend the image by its edge pixels, so that a point near an edge still has them.
-        match track_level(&template(l), &target(l), from_px * scale, d, config, l == 0) {
+        match track_level(scratch, &template(l), &target(l), from_px * scale, d, config, l == 0) {
             Ok(found) => d = found,
             Err(KltFailure::Flat) if l > 0 => {}
             Err(e) => return Err(e),
@@ -86,6 +119,7 @@ pub fn track<'a>(
 /// One level: the displacement `d` of the window centred at `centre` (pixels of the level), from the start `d0`;
 /// `final_level` applies the residual test.
 fn track_level(
+    scratch: &mut KltScratch,
     template: &Level<'_>,
     target: &Level<'_>,
     centre: Vector2<f32>,
@@ -103,12 +137,9 @@ fn track_level(
         return Err(KltFailure::OutOfImage);
     }
     // The template on the window grown by one pixel (for the central differences), in one grid sampling.
-    const EXT: usize = MAX_SIDE + 2;
     let ext_side = side + 2;
-    let mut ext = [0f32; EXT * EXT];
+    let KltScratch { ext, t, gx, gy, w } = scratch;
     template.sample_grid(centre.x - hf - 1.0, centre.y - hf - 1.0, ext_side, &mut ext[..ext_side * ext_side]);
-    let (mut t, mut gx, mut gy) =
-        ([0f32; MAX_SIDE * MAX_SIDE], [0f32; MAX_SIDE * MAX_SIDE], [0f32; MAX_SIDE * MAX_SIDE]);
     let mut sum = 0.0;
     for j in 0..side {
         let (above, row, below) = (j * ext_side, (j + 1) * ext_side, (j + 2) * ext_side);
@@ -145,7 +176,6 @@ fn track_level(
     let mut d = d0;
     // A coarse level only starts the next one, which refines it: a twentieth of a pixel of its own is enough.
     let epsilon = if final_level { config.epsilon_px } else { config.epsilon_px.max(0.05) };
-    let mut w = [0f32; MAX_SIDE * MAX_SIDE];
     let mut residual_sq = f32::INFINITY;
     for _ in 0..config.max_iterations.max(1) {
         let c = centre + d;

@@ -254,6 +254,7 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
         let mut n = 0;
         // The previous normalised position of each survivor, for the RANSAC.
         let mut x_prev = [Vector2::zeros(); N];
+        let mut scratch = klt::KltScratch::default();
         for track in &self.tracks[..self.len] {
             let guess = prior
                 .and_then(|r| {
@@ -261,7 +262,8 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
                     camera.project(&x)
                 })
                 .unwrap_or(track.uv_px);
-            let forward = klt::track(&old_level, &new_level, levels, track.uv_px, guess, &config.klt);
+            let forward =
+                klt::track_with(&mut scratch, &old_level, &new_level, levels, track.uv_px, guess, &config.klt);
             let uv = match forward {
                 Ok(uv) => uv,
                 Err(KltFailure::OutOfImage) => {
@@ -276,7 +278,8 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
             if let Some(limit) = config.forward_backward_px {
                 // The way back starts where the point came from: the displacement is known, so the two finest
                 // levels suffice (the coarse ones would only find it again).
-                let back = klt::track(&new_level, &old_level, levels.min(2), uv, track.uv_px, &config.klt);
+                let back =
+                    klt::track_with(&mut scratch, &new_level, &old_level, levels.min(2), uv, track.uv_px, &config.klt);
                 if back.map_or(true, |b| (b - track.uv_px).norm_squared() > limit * limit) {
                     report.rejected_forward_backward += 1;
                     continue;
