@@ -15,6 +15,9 @@ use liefuse::nalgebra::{UnitQuaternion, Vector3};
 use liefuse::vio::render::PlaneScene;
 use liefuse::vision::{fast, pyramid_bytes, GrayImage, Pyramid, Tracker, TrackerConfig};
 
+/// Pixel positions, as `optical-flow-lk` takes them.
+type Pixels = Vec<(f32, f32)>;
+
 const W: usize = 752;
 const H: usize = 480;
 
@@ -56,7 +59,7 @@ fn bench(c: &mut Criterion) {
     }
     // The peer: the points our tracker holds before each frame, and their rotation-predicted starts.
     let mut tracker = Tracker::<Vec<u8>, 256>::with_buffers(config).expect("a valid configuration");
-    let mut points: Vec<(Vec<(f32, f32)>, Vec<(f32, f32)>)> = Vec::new();
+    let mut points: Vec<(Pixels, Pixels)> = Vec::new();
     for (k, (image, r)) in frames.iter().cycle().take(2 * frames.len()).enumerate() {
         let previous = frames[(k + frames.len() - 1) % frames.len()].1;
         let rotation = (r * previous.inverse()).cast::<f32>();
