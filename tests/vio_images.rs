@@ -329,16 +329,21 @@ fn without_ground_truth_a_run_starts_at_rest_and_follows_the_truth_up_to_heading
     assert!(r.position_rmse_m.is_nan() && r.nees_position.is_nan(), "no errors without a ground truth");
     // The start fixes the origin and the heading; the tilt comes from gravity. Align at the first estimate.
     let e0 = &r.estimates[0].state;
-    let align = liefuse::vio::run::groundtruth_at(&truth, e0.t_ns).unwrap().world_from_body * e0.world_from_body.inverse();
+    let align =
+        liefuse::vio::run::groundtruth_at(&truth, e0.t_ns).unwrap().world_from_body * e0.world_from_body.inverse();
     let tilt = (align.rotation * Vector3::z()).angle(&Vector3::z()).to_degrees();
     let (mut sq, mut n) = (0.0, 0usize);
     for e in &r.estimates {
         let t = liefuse::vio::run::groundtruth_at(&truth, e.state.t_ns).unwrap();
-        sq += ((align * e.state.world_from_body).translation.vector - t.world_from_body.translation.vector).norm_squared();
+        sq += ((align * e.state.world_from_body).translation.vector - t.world_from_body.translation.vector)
+            .norm_squared();
         n += 1;
     }
     let rmse = (sq / n as f64).sqrt();
-    println!("static start: tilt {tilt:.3} deg, aligned position RMSE {rmse:.4} m; from the truth {:.4} m", from_truth.position_rmse_m);
+    println!(
+        "static start: tilt {tilt:.3} deg, aligned position RMSE {rmse:.4} m; from the truth {:.4} m",
+        from_truth.position_rmse_m
+    );
     assert!(tilt < 0.5, "the gravity direction is off by {tilt} deg");
     assert!(rmse <= 1.25 * from_truth.position_rmse_m, "{rmse} m against {} m", from_truth.position_rmse_m);
 
