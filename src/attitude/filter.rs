@@ -199,12 +199,22 @@ impl<T: Real> AttitudeFilter<T> {
                 return Err(AttitudeError::InvalidState);
             }
         }
-        // A quaternion that is unit to rounding is kept bit for bit, so that a saved state restores exactly.
-        let world_from_body = if (q_norm - T::one()).abs() > c::<T>(8.0) * T::default_epsilon() {
-            UnitQuaternion::new_normalize(*q)
-        } else {
-            state.world_from_body
+        // A quaternion that is unit to rounding is kept bit for bit, so that a saved state restores exactly; the
+        // strapdown frame's too (`AttitudeState::new` copies the orientation there: a strapdown matrix from a
+        // quaternion off unit by 1e-3 is no rotation, and made the hard-iron covariance indefinite, found by the
+        // fuzz target attitude_calls).
+        let unit_or_normalized = |q: UnitQuaternion<T>| -> Option<UnitQuaternion<T>> {
+            let n = q.quaternion().norm();
+            if !(q.coords.iter().all(|x| x.is_finite()) && (n - T::one()).abs() <= c(1e-3)) {
+                None
+            } else if (n - T::one()).abs() > c::<T>(8.0) * T::default_epsilon() {
+                Some(UnitQuaternion::new_normalize(q.into_inner()))
+            } else {
+                Some(q)
+            }
         };
+        let world_from_body = unit_or_normalized(state.world_from_body).ok_or(AttitudeError::InvalidState)?;
+        state.aux.strap_from_body = unit_or_normalized(state.aux.strap_from_body).ok_or(AttitudeError::InvalidState)?;
         let covariance = symmetrized(state.covariance);
         self.commit(AttitudeState { world_from_body, covariance, ..state }).map_err(|_| AttitudeError::InvalidState)
     }
