@@ -256,10 +256,7 @@ def run_room_liefuse(seq: RoomSequence, images) -> dict:
     for k, (t_ns, image) in enumerate(images):
         rotation = None
         if k > 0:
-            import liefuse as _l  # noqa: F401
-
-            r = seq.rotation(k)
-            rotation = tuple(quat_from_matrix(r))
+            rotation = tuple(quat_from_matrix(seq.rotation(k)))
         start = time.perf_counter()
         tracker.track(image, t_ns, rotation)
         times.append(1e3 * (time.perf_counter() - start))
