@@ -86,8 +86,29 @@ enum Command {
     /// sensor.yaml, state_groundtruth_estimate0) the front end tracks them first; otherwise the feature files
     /// (imu.csv, features.csv, camera.yaml, groundtruth.csv).
     Vio {
-        /// The dataset folder.
-        dir: PathBuf,
+        /// The dataset folder (with --mcap: the folder that receives STEM.estimate.csv and STEM.liefuse.mcap,
+        /// by default the log's).
+        dir: Option<PathBuf>,
+        /// A ROS 2 MCAP log instead of a folder: sensor_msgs/msg/Image (mono8, mono16, rgb8, bgr8, rgba8, bgra8)
+        /// or CompressedImage (PNG), CameraInfo, Imu, and the camera's pose in the IMU frame on /tf_static.
+        /// Writes the poses as geometry_msgs/msg/PoseStamped on /liefuse/pose. The run starts at rest.
+        #[arg(long)]
+        mcap: Option<PathBuf>,
+        /// With --mcap: the image topic (default: the first Image or CompressedImage topic).
+        #[arg(long)]
+        image_topic: Option<String>,
+        /// With --mcap: the CameraInfo topic (default: the one beside the image topic).
+        #[arg(long)]
+        camera_info_topic: Option<String>,
+        /// With --mcap: the IMU topic (default: the first Imu topic).
+        #[arg(long)]
+        imu_topic: Option<String>,
+        /// With --mcap: a EuRoC cam0/sensor.yaml replacing CameraInfo and /tf_static.
+        #[arg(long)]
+        camera_yaml: Option<PathBuf>,
+        /// With --mcap: a EuRoC imu0/sensor.yaml with the IMU noise densities (default: EuRoC MAV's ADIS16448).
+        #[arg(long)]
+        imu_yaml: Option<PathBuf>,
         /// Use the feature files even when DIR/mav0 holds images.
         #[arg(long)]
         no_images: bool,
@@ -209,6 +230,10 @@ enum Command {
         /// With --render: sensor noise, grey levels (standard deviation).
         #[arg(long, default_value_t = 2.0)]
         image_noise: f64,
+        /// With --render: also write the images and the IMU as a ROS 2 log, OUT/images.mcap (Image, CameraInfo,
+        /// Imu, /tf_static), which `liefuse vio --mcap` reads.
+        #[arg(long)]
+        mcap: bool,
     },
 }
 
@@ -330,6 +355,8 @@ fn read_run_options(path: &std::path::Path) -> Result<liefuse::vio::run::RunOpti
 /// Where `liefuse vio` reads and what it writes besides estimate.csv.
 struct VioInputs<'a> {
     dir: &'a std::path::Path,
+    /// A ROS 2 log and what to read from it, instead of the folder's files.
+    log: Option<(&'a std::path::Path, liefuse::vio::ros2::LogOptions)>,
     no_images: bool,
     tracks_out: Option<&'a std::path::Path>,
     plot: Option<&'a std::path::Path>,
@@ -340,7 +367,9 @@ fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOptions) -> ExitC
     use liefuse::vio::{files, run};
     let (dir, out) = (inputs.dir, inputs.out);
     let mav0 = dir.join("mav0");
-    let read = if mav0.is_dir() && !inputs.no_images {
+    let read = if let Some((log, log_options)) = &inputs.log {
+        vio_images::dataset_from_log(log, log_options, inputs.tracks_out).map(|(d, s)| (d, Some(s)))
+    } else if mav0.is_dir() && !inputs.no_images {
         vio_images::dataset_from_images(&mav0, inputs.tracks_out).map(|(d, s)| (d, Some(s)))
     } else {
         files::Dataset::read(dir).map(|d| (d, None)).map_err(|e| e.to_string())
@@ -420,10 +449,25 @@ fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOptions) -> ExitC
             f.track_ms_mean + result.update_ms_mean
         );
     }
-    let est = dir.join("estimate.csv");
+    let stem = inputs.log.as_ref().and_then(|(log, _)| log.file_stem()).map(|s| s.to_string_lossy().into_owned());
+    let est = dir.join(stem.as_ref().map_or_else(|| "estimate.csv".to_owned(), |s| format!("{s}.estimate.csv")));
     if let Err(e) = files::write_estimates(&est, &result.estimates) {
         eprintln!("error: {e}");
         return ExitCode::from(2);
+    }
+    if let Some(stem) = &stem {
+        let poses = dir.join(format!("{stem}.liefuse.mcap"));
+        if let Err(e) = liefuse::vio::ros2::write_pose_log(&poses, &result.estimates) {
+            eprintln!("error: {}: {e}", poses.display());
+            return ExitCode::from(2);
+        }
+        println!(
+            "wrote {} and {} ({} poses on {})",
+            est.display(),
+            poses.display(),
+            result.estimates.len(),
+            liefuse::vio::ros2::POSE_TOPIC
+        );
     }
     if let Some(plot) = inputs.plot {
         if let Err(e) = vio_images::draw_trajectory(plot, &result.estimates, dataset.groundtruth.as_deref()) {
@@ -486,6 +530,7 @@ struct RenderArgs {
     render: bool,
     exposure: f64,
     image_noise: f64,
+    mcap: bool,
 }
 
 fn sim_vio(
@@ -565,6 +610,17 @@ fn sim_vio(
             room.max_m.z - room.min_m.z,
             mav0.display()
         );
+        if render.mcap {
+            let log = out.join("images.mcap");
+            let written = liefuse::vio::euroc::Euroc::read(&mav0)
+                .map_err(|e| e.to_string())
+                .and_then(|euroc| liefuse::vio::ros2::write_image_log(&euroc, &log).map_err(|e| e.to_string()));
+            if let Err(e) = written {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
+            }
+            println!("wrote the images and the IMU as a ROS 2 log: {}", log.display());
+        }
     }
     let d = &simulation.dataset;
     let (t0, t1) = simulation.spline.time_span();
@@ -586,6 +642,12 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Vio {
             dir,
+            mcap,
+            image_topic,
+            camera_info_topic,
+            imu_topic,
+            camera_yaml,
+            imu_yaml,
             no_images,
             tracks_out,
             plot,
@@ -633,8 +695,31 @@ fn main() -> ExitCode {
             if f32 {
                 options.precision = liefuse::vio::run::Precision::F32;
             }
+            let log = mcap.as_deref().map(|m| {
+                let options =
+                    liefuse::vio::ros2::LogOptions { image_topic, camera_info_topic, imu_topic, camera_yaml, imu_yaml };
+                (m, options)
+            });
+            let dir = match (dir, &log) {
+                (Some(d), _) => d,
+                (None, Some((m, _))) => m.parent().map_or_else(
+                    || PathBuf::from("."),
+                    |p| {
+                        if p.as_os_str().is_empty() {
+                            PathBuf::from(".")
+                        } else {
+                            p.to_owned()
+                        }
+                    },
+                ),
+                (None, None) => {
+                    eprintln!("error: give the dataset folder, or --mcap LOG");
+                    return ExitCode::from(2);
+                }
+            };
             let inputs = VioInputs {
                 dir: &dir,
+                log,
                 no_images,
                 tracks_out: tracks_out.as_deref(),
                 plot: plot.as_deref(),
@@ -689,8 +774,9 @@ fn main() -> ExitCode {
             render,
             exposure,
             image_noise,
+            mcap,
         } => {
-            let render = RenderArgs { camera_rate, render, exposure, image_noise };
+            let render = RenderArgs { camera_rate, render, exposure, image_noise, mcap };
             sim_vio(&trajectory, seed, &out, features, pixel_noise, &render)
         }
         Command::Info { input } => match replay::info(&input) {

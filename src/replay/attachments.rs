@@ -32,7 +32,7 @@ enum At {
 }
 
 /// `inner` without its top-level attachment records.
-pub(super) struct WithoutAttachments<R> {
+pub(crate) struct WithoutAttachments<R> {
     inner: R,
     at: At,
 }

@@ -27,7 +27,7 @@
 //! [`MAX_REORDER_EVENTS`] messages. The resident memory of a replay is then below about 3 × `max_record_bytes` plus
 //! 10 MB.
 
-mod attachments;
+pub(crate) mod attachments;
 mod error;
 pub mod messages;
 mod output;
@@ -270,7 +270,7 @@ fn decode<T: for<'de> serde::Deserialize<'de>>(
 
 /// The reader of an input file, with the record-length bound of `options`, without its attachments
 /// ([`attachments`]).
-fn message_reader<R: Read>(
+pub(crate) fn message_reader<R: Read>(
     source: R,
     max_record_bytes: usize,
 ) -> mcap::io::MessageReader<attachments::WithoutAttachments<R>> {

@@ -125,12 +125,32 @@ fn pose(path: &Path, m: &MatrixYaml) -> Result<Isometry3<f64>, FileError> {
         .map_err(|e| error(path, None, format!("T_BS is not a rigid motion: {e}")))
 }
 
-/// Reads `cam0/sensor.yaml` and `imu0/sensor.yaml` into a [`CameraConfig`].
-pub fn read_sensors(cam_yaml: &Path, imu_yaml: &Path) -> Result<CameraConfig, FileError> {
+/// What a camera's `sensor.yaml` holds: image size, intrinsics and distortion, and its pose in the body frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CamSensor {
+    /// Image width, pixels.
+    pub image_width: u32,
+    /// Image height, pixels.
+    pub image_height: u32,
+    /// Intrinsics and distortion.
+    pub camera: PinholeRadTan<f64>,
+    /// `T_BS`: the camera's pose in the body frame.
+    pub body_from_cam: Isometry3<f64>,
+}
+
+/// What an IMU's `sensor.yaml` holds: its noise densities and its pose in the body frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuSensor {
+    /// The four continuous densities.
+    pub noise: ImuNoise<f64>,
+    /// `T_BS` (the identity when the file has none).
+    pub body_from_imu: Isometry3<f64>,
+}
+
+/// Reads a camera's `sensor.yaml` (`cam0/sensor.yaml`).
+pub fn read_cam_sensor(cam_yaml: &Path) -> Result<CamSensor, FileError> {
     let c: CamSensorYaml =
         serde_saphyr::from_str(&yaml_text(cam_yaml)?).map_err(|e| error(cam_yaml, None, e.to_string()))?;
-    let i: ImuSensorYaml =
-        serde_saphyr::from_str(&yaml_text(imu_yaml)?).map_err(|e| error(imu_yaml, None, e.to_string()))?;
     let bad = |m: String| Err(error(cam_yaml, None, m));
     if c.camera_model != "pinhole" {
         return bad(format!("camera_model `{}` is not supported (pinhole only)", c.camera_model));
@@ -149,6 +169,18 @@ pub fn read_sensors(cam_yaml: &Path, imu_yaml: &Path) -> Result<CameraConfig, Fi
     if d.len() != 4 || d.iter().any(|v| !v.is_finite()) {
         return bad(format!("distortion_coefficients must be 4 finite numbers [k1, k2, p1, p2], got {d:?}"));
     }
+    Ok(CamSensor {
+        image_width: c.resolution[0],
+        image_height: c.resolution[1],
+        camera: PinholeRadTan { fx: k[0], fy: k[1], cx: k[2], cy: k[3], distortion: [d[0], d[1], d[2], d[3]] },
+        body_from_cam: pose(cam_yaml, &c.t_bs)?,
+    })
+}
+
+/// Reads an IMU's `sensor.yaml` (`imu0/sensor.yaml`).
+pub fn read_imu_sensor(imu_yaml: &Path) -> Result<ImuSensor, FileError> {
+    let i: ImuSensorYaml =
+        serde_saphyr::from_str(&yaml_text(imu_yaml)?).map_err(|e| error(imu_yaml, None, e.to_string()))?;
     for (name, v) in [
         ("gyroscope_noise_density", i.gyroscope_noise_density),
         ("gyroscope_random_walk", i.gyroscope_random_walk),
@@ -159,26 +191,46 @@ pub fn read_sensors(cam_yaml: &Path, imu_yaml: &Path) -> Result<CameraConfig, Fi
             return Err(error(imu_yaml, None, format!("{name} must be positive and finite, got {v}")));
         }
     }
-    let body_from_cam = pose(cam_yaml, &c.t_bs)?;
-    let body_from_imu = match &i.t_bs {
-        Some(m) => pose(imu_yaml, m)?,
-        None => Isometry3::identity(),
-    };
-    Ok(CameraConfig {
-        image_width: c.resolution[0],
-        image_height: c.resolution[1],
-        camera: PinholeRadTan { fx: k[0], fy: k[1], cx: k[2], cy: k[3], distortion: [d[0], d[1], d[2], d[3]] },
-        imu_from_cam: body_from_imu.inverse() * body_from_cam,
-        time_offset_s: 0.0,
-        pixel_noise_px: DEFAULT_PIXEL_NOISE_PX,
-        imu: ImuNoise {
+    Ok(ImuSensor {
+        noise: ImuNoise {
             gyro_noise_density: i.gyroscope_noise_density,
             accel_noise_density: i.accelerometer_noise_density,
             gyro_random_walk: i.gyroscope_random_walk,
             accel_random_walk: i.accelerometer_random_walk,
         },
-        gravity_mps2: DEFAULT_GRAVITY_MPS2,
+        body_from_imu: match &i.t_bs {
+            Some(m) => pose(imu_yaml, m)?,
+            None => Isometry3::identity(),
+        },
     })
+}
+
+/// The [`CameraConfig`] of a camera and an IMU with the layout's assumptions (time offset 0,
+/// [`DEFAULT_PIXEL_NOISE_PX`], [`DEFAULT_GRAVITY_MPS2`]), for a camera posed `imu_from_cam` in the IMU frame.
+pub fn camera_config(
+    image_width: u32,
+    image_height: u32,
+    camera: PinholeRadTan<f64>,
+    imu_from_cam: Isometry3<f64>,
+    imu: ImuNoise<f64>,
+) -> CameraConfig {
+    CameraConfig {
+        image_width,
+        image_height,
+        camera,
+        imu_from_cam,
+        time_offset_s: 0.0,
+        pixel_noise_px: DEFAULT_PIXEL_NOISE_PX,
+        imu,
+        gravity_mps2: DEFAULT_GRAVITY_MPS2,
+    }
+}
+
+/// Reads `cam0/sensor.yaml` and `imu0/sensor.yaml` into a [`CameraConfig`].
+pub fn read_sensors(cam_yaml: &Path, imu_yaml: &Path) -> Result<CameraConfig, FileError> {
+    let c = read_cam_sensor(cam_yaml)?;
+    let i = read_imu_sensor(imu_yaml)?;
+    Ok(camera_config(c.image_width, c.image_height, c.camera, i.body_from_imu.inverse() * c.body_from_cam, i.noise))
 }
 
 /// A header line that starts with `#` and has `columns` fields.
@@ -339,18 +391,29 @@ fn write_lines(path: &Path, header: &str, lines: impl Iterator<Item = String>) -
     run(&mut w).map_err(io(path))
 }
 
-/// Decodes a PNG into 8-bit grey: 16-bit samples keep their high byte, grey+alpha and RGBA drop the alpha, RGB
-/// becomes `(299 R + 587 G + 114 B) / 1000` (ITU-R BT.601), palettes are expanded. At most [`MAX_IMAGE_BYTES`]
-/// decoded. Any failure (missing file, not a PNG, truncated data, a bad checksum) is an error that names the file.
+/// The grey level of an RGB pixel, `(299 R + 587 G + 114 B) / 1000` rounded (ITU-R BT.601), as the PNG and the
+/// ROS image readers convert colour.
+pub fn gray_from_rgb(r: u8, g: u8, b: u8) -> u8 {
+    ((299 * u32::from(r) + 587 * u32::from(g) + 114 * u32::from(b) + 500) / 1000) as u8
+}
+
+/// Decodes a PNG file into 8-bit grey ([`decode_gray_png`]). Any failure (missing file, not a PNG, truncated
+/// data, a bad checksum) is an error that names the file.
 pub fn read_gray_png(path: &Path) -> Result<OwnedGray, String> {
     let name = path.display();
     let file = File::open(path).map_err(|e| format!("{name}: cannot open: {e}"))?;
-    let mut decoder = png::Decoder::new(BufReader::new(file));
+    decode_gray_png(BufReader::new(file)).map_err(|e| format!("{name}: {e}"))
+}
+
+/// Decodes a PNG stream into 8-bit grey: 16-bit samples keep their high byte, grey+alpha and RGBA drop the alpha,
+/// RGB becomes [`gray_from_rgb`], palettes are expanded. At most [`MAX_IMAGE_BYTES`] decoded.
+pub fn decode_gray_png<R: std::io::Read>(source: R) -> Result<OwnedGray, String> {
+    let mut decoder = png::Decoder::new(source);
     decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
     decoder.set_limits(png::Limits { bytes: MAX_IMAGE_BYTES });
-    let mut reader = decoder.read_info().map_err(|e| format!("{name}: not a readable PNG: {e}"))?;
+    let mut reader = decoder.read_info().map_err(|e| format!("not a readable PNG: {e}"))?;
     let mut buf = vec![0u8; reader.output_buffer_size()];
-    let info = reader.next_frame(&mut buf).map_err(|e| format!("{name}: corrupt or truncated PNG: {e}"))?;
+    let info = reader.next_frame(&mut buf).map_err(|e| format!("corrupt or truncated PNG: {e}"))?;
     let (width, height) = (info.width as usize, info.height as usize);
     let line = info.line_size;
     let channels = match info.color_type {
@@ -358,10 +421,10 @@ pub fn read_gray_png(path: &Path) -> Result<OwnedGray, String> {
         png::ColorType::GrayscaleAlpha => 2,
         png::ColorType::Rgb => 3,
         png::ColorType::Rgba => 4,
-        png::ColorType::Indexed => return Err(format!("{name}: a palette image was not expanded")),
+        png::ColorType::Indexed => return Err("a palette image was not expanded".to_owned()),
     };
     if info.bit_depth != png::BitDepth::Eight {
-        return Err(format!("{name}: {:?} bits per sample after conversion, expected 8", info.bit_depth));
+        return Err(format!("{:?} bits per sample after conversion, expected 8", info.bit_depth));
     }
     let mut pixels = Vec::with_capacity(width * height);
     for y in 0..height {
@@ -369,11 +432,7 @@ pub fn read_gray_png(path: &Path) -> Result<OwnedGray, String> {
         match channels {
             1 => pixels.extend_from_slice(row),
             2 => pixels.extend(row.chunks_exact(2).map(|p| p[0])),
-            _ => {
-                pixels.extend(row.chunks_exact(channels).map(|p| {
-                    ((299 * u32::from(p[0]) + 587 * u32::from(p[1]) + 114 * u32::from(p[2]) + 500) / 1000) as u8
-                }))
-            }
+            _ => pixels.extend(row.chunks_exact(channels).map(|p| gray_from_rgb(p[0], p[1], p[2]))),
         }
     }
     Ok(OwnedGray { width, height, pixels })

@@ -16,8 +16,8 @@ use std::time::Instant;
 
 use nalgebra::UnitQuaternion;
 
-use super::euroc::{read_gray_png, Euroc};
-use super::files::FrameRecord;
+use super::euroc::{read_gray_png, Euroc, OwnedGray};
+use super::files::{CameraConfig, FrameRecord};
 use crate::imu::ImuSample;
 use crate::msckf::vio::FeatureObservation;
 use crate::vision::{GrayImage, TrackReport, Tracker, TrackerConfig, VisionError};
@@ -79,6 +79,81 @@ pub fn camera_rotation(
     imu_from_cam.inverse() * body_prev_from_body_cur.inverse() * imu_from_cam
 }
 
+/// The front end fed one image at a time, from any source (a folder, a log): each image is tracked with the
+/// gyro's rotation since the last tracked one, or recorded as skipped with its reason.
+pub struct FrontendRunner<'a> {
+    tracker: Box<Tracker<Vec<u8>, MAX_FRONTEND_TRACKS>>,
+    imu: &'a [ImuSample<f64>],
+    offset_ns: i64,
+    r_bc: UnitQuaternion<f64>,
+    previous_ns: Option<i64>,
+    out: FrontendRun,
+}
+
+impl<'a> FrontendRunner<'a> {
+    /// A runner with a tracker made from `config`, the gyro prior from `imu` and `camera` (its time offset and
+    /// the camera's orientation in the IMU frame).
+    pub fn new(config: &TrackerConfig, imu: &'a [ImuSample<f64>], camera: &CameraConfig) -> Result<Self, VisionError> {
+        Ok(Self {
+            tracker: Box::new(Tracker::with_buffers(*config)?),
+            imu,
+            offset_ns: (camera.time_offset_s * 1e9).round() as i64,
+            r_bc: camera.imu_from_cam.rotation,
+            previous_ns: None,
+            out: FrontendRun::default(),
+        })
+    }
+
+    /// Records image `index` (stamp `t_ns`, camera clock) as left out, with `reason`.
+    pub fn skip(&mut self, index: usize, t_ns: i64, reason: String) {
+        self.out.skipped.push(SkippedImage { index, t_ns, reason });
+    }
+
+    /// Tracks image `index`, decoded in `decode_ms`; `name` (its file or message) prefixes a tracker error. An
+    /// image whose stamp does not follow the last tracked one is left out.
+    pub fn push(&mut self, index: usize, t_ns: i64, name: &str, image: &OwnedGray, decode_ms: f64) {
+        if let Some(p) = self.previous_ns.filter(|&p| t_ns <= p) {
+            self.skip(index, t_ns, format!("{name}: stamp {t_ns} ns does not follow the previous image's {p} ns"));
+            return;
+        }
+        let view = match GrayImage::new(&image.pixels, image.width, image.height, image.width) {
+            Ok(v) => v,
+            Err(e) => return self.skip(index, t_ns, format!("{name}: {e}")),
+        };
+        let prior = self
+            .previous_ns
+            .and_then(|p| {
+                gyro_rotation(self.imu, p.saturating_add(self.offset_ns), t_ns.saturating_add(self.offset_ns))
+            })
+            .map(|q| camera_rotation(&q, &self.r_bc).cast::<f32>());
+        let started = Instant::now();
+        match self.tracker.track(&view, t_ns, prior.as_ref()) {
+            Ok(report) => {
+                let out = &mut self.out;
+                out.track_ms.push(started.elapsed().as_secs_f64() * 1e3);
+                out.decode_ms.push(decode_ms);
+                out.reports.push(report);
+                out.frames.push(FrameRecord {
+                    t_cam_ns: t_ns,
+                    observations: self
+                        .tracker
+                        .tracks()
+                        .iter()
+                        .map(|t| FeatureObservation { feature_id: t.id, uv_px: t.uv_px.cast::<f64>() })
+                        .collect(),
+                });
+                self.previous_ns = Some(t_ns);
+            }
+            Err(e) => self.skip(index, t_ns, format!("{name}: {e}")),
+        }
+    }
+
+    /// What the run made.
+    pub fn finish(self) -> FrontendRun {
+        self.out
+    }
+}
+
 /// Tracks every image of `euroc` with a tracker made from `config` (its camera and size must be the folder's:
 /// [`tracker_config`] makes one); `progress(done, total)` is called after each image.
 pub fn track_images(
@@ -86,63 +161,27 @@ pub fn track_images(
     config: &TrackerConfig,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<FrontendRun, VisionError> {
-    let mut tracker: Box<Tracker<Vec<u8>, MAX_FRONTEND_TRACKS>> = Box::new(Tracker::with_buffers(*config)?);
-    let offset_ns = (euroc.camera.time_offset_s * 1e9).round() as i64;
-    let r_bc = euroc.camera.imu_from_cam.rotation;
-    let mut out = FrontendRun::default();
-    let mut previous_ns: Option<i64> = None;
+    let mut runner = FrontendRunner::new(config, &euroc.imu, &euroc.camera)?;
     let total = euroc.images.len();
     for (index, entry) in euroc.images.iter().enumerate() {
-        let skip = |out: &mut FrontendRun, reason: String| {
-            out.skipped.push(SkippedImage { index, t_ns: entry.t_ns, reason });
-        };
         let started = Instant::now();
         let decoded = read_gray_png(&entry.path);
         let decode_ms = started.elapsed().as_secs_f64() * 1e3;
-        let image = match decoded {
-            Ok(i) => i,
-            Err(reason) => {
-                skip(&mut out, reason);
-                progress(index + 1, total);
-                continue;
-            }
-        };
-        let view = match GrayImage::new(&image.pixels, image.width, image.height, image.width) {
-            Ok(v) => v,
-            Err(e) => {
-                skip(&mut out, format!("{}: {e}", entry.path.display()));
-                progress(index + 1, total);
-                continue;
-            }
-        };
-        let prior = previous_ns
-            .and_then(|p| gyro_rotation(&euroc.imu, p.saturating_add(offset_ns), entry.t_ns.saturating_add(offset_ns)))
-            .map(|q| camera_rotation(&q, &r_bc).cast::<f32>());
-        let started = Instant::now();
-        match tracker.track(&view, entry.t_ns, prior.as_ref()) {
-            Ok(report) => {
-                out.track_ms.push(started.elapsed().as_secs_f64() * 1e3);
-                out.decode_ms.push(decode_ms);
-                out.reports.push(report);
-                out.frames.push(FrameRecord {
-                    t_cam_ns: entry.t_ns,
-                    observations: tracker
-                        .tracks()
-                        .iter()
-                        .map(|t| FeatureObservation { feature_id: t.id, uv_px: t.uv_px.cast::<f64>() })
-                        .collect(),
-                });
-                previous_ns = Some(entry.t_ns);
-            }
-            Err(e) => skip(&mut out, format!("{}: {e}", entry.path.display())),
+        match decoded {
+            Ok(image) => runner.push(index, entry.t_ns, &entry.path.display().to_string(), &image, decode_ms),
+            Err(reason) => runner.skip(index, entry.t_ns, reason),
         }
         progress(index + 1, total);
     }
-    Ok(out)
+    Ok(runner.finish())
 }
 
 /// The tracker's defaults for the folder's camera and image size.
 pub fn tracker_config(euroc: &Euroc) -> TrackerConfig {
-    let c = &euroc.camera;
+    camera_tracker_config(&euroc.camera)
+}
+
+/// The tracker's defaults for a camera and its image size.
+pub fn camera_tracker_config(c: &CameraConfig) -> TrackerConfig {
     TrackerConfig::new(c.camera.cast::<f32>(), c.image_width as usize, c.image_height as usize)
 }

@@ -27,6 +27,8 @@ pub mod euroc;
 pub mod files;
 pub mod frontend;
 pub mod render;
+#[cfg(feature = "mcap")]
+pub mod ros2;
 pub mod run;
 pub mod sim;
 pub mod spline;

@@ -1,5 +1,5 @@
-//! `liefuse vio` on images: a EuRoC / ASL `mav0` folder through the front end (with a progress bar) into the
-//! estimator's dataset, and `--plot`.
+//! `liefuse vio` on images: a EuRoC / ASL `mav0` folder or a ROS 2 MCAP log through the front end (with a progress
+//! bar) into the estimator's dataset, and `--plot`.
 
 use std::path::Path;
 
@@ -7,6 +7,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use liefuse::vio::euroc::Euroc;
 use liefuse::vio::files::{self, Dataset, EstimateRow, GroundTruthRow};
 use liefuse::vio::frontend::{self, FrontendRun};
+use liefuse::vio::ros2::{ImageLog, LogOptions};
 use liefuse::vio::run::groundtruth_at;
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
@@ -35,38 +36,89 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
-/// Reads `mav0`, tracks its images and returns the estimator's dataset; `tracks_out` receives the tracks as
-/// `features.csv`.
-pub fn dataset_from_images(mav0: &Path, tracks_out: Option<&Path>) -> Result<(Dataset, FrontendSummary), String> {
-    let euroc = Euroc::read(mav0).map_err(|e| e.to_string())?;
-    let config = frontend::tracker_config(&euroc);
-    let bar = ProgressBar::new(euroc.images.len() as u64);
+fn progress_bar(total: usize) -> ProgressBar {
+    let bar = ProgressBar::new(total as u64);
     bar.set_style(
         ProgressStyle::with_template("front end {bar:30} {pos}/{len} images ({per_sec}, {eta} left)")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let run: FrontendRun =
-        frontend::track_images(&euroc, &config, |done, _| bar.set_position(done as u64)).map_err(|e| e.to_string())?;
-    bar.finish_and_clear();
+    bar
+}
+
+/// The printout's summary of a front-end run over `images` images; writes the tracks to `tracks_out`.
+fn summarise(
+    run: &FrontendRun,
+    images: usize,
+    source: &Path,
+    tracks_out: Option<&Path>,
+) -> Result<FrontendSummary, String> {
     for s in &run.skipped {
         eprintln!("warning: image {} (t {} ns) left out: {}", s.index, s.t_ns, s.reason);
     }
     if run.frames.is_empty() {
-        return Err(format!("{}: no image could be tracked", mav0.display()));
+        return Err(format!("{}: no image could be tracked", source.display()));
     }
     if let Some(path) = tracks_out {
         files::write_features(path, &run.frames).map_err(|e| e.to_string())?;
     }
-    let summary = FrontendSummary {
-        images: euroc.images.len(),
+    Ok(FrontendSummary {
+        images,
         tracked: run.frames.len(),
         skipped: run.skipped.iter().map(|s| s.reason.clone()).collect(),
         tracks_mean: mean(&run.frames.iter().map(|f| f.observations.len() as f64).collect::<Vec<_>>()),
         track_ms_median: median(&run.track_ms),
         track_ms_mean: mean(&run.track_ms),
         decode_ms_mean: mean(&run.decode_ms),
-    };
+    })
+}
+
+/// Reads `mav0`, tracks its images and returns the estimator's dataset; `tracks_out` receives the tracks as
+/// `features.csv`.
+pub fn dataset_from_images(mav0: &Path, tracks_out: Option<&Path>) -> Result<(Dataset, FrontendSummary), String> {
+    let euroc = Euroc::read(mav0).map_err(|e| e.to_string())?;
+    let config = frontend::tracker_config(&euroc);
+    let bar = progress_bar(euroc.images.len());
+    let run: FrontendRun =
+        frontend::track_images(&euroc, &config, |done, _| bar.set_position(done as u64)).map_err(|e| e.to_string())?;
+    bar.finish_and_clear();
+    let summary = summarise(&run, euroc.images.len(), mav0, tracks_out)?;
     let dataset = Dataset { imu: euroc.imu, frames: run.frames, camera: euroc.camera, groundtruth: euroc.groundtruth };
+    Ok((dataset, summary))
+}
+
+/// Reads a ROS 2 MCAP log, tracks its images and returns the estimator's dataset (no ground truth: the run starts
+/// at rest); `tracks_out` receives the tracks as `features.csv`.
+pub fn dataset_from_log(
+    log: &Path,
+    options: &LogOptions,
+    tracks_out: Option<&Path>,
+) -> Result<(Dataset, FrontendSummary), String> {
+    let read = ImageLog::read(log, options).map_err(|e| e.to_string())?;
+    println!(
+        "{}: {} images on {}, {} IMU samples on {}; camera from {}, extrinsics from {}, IMU noise from {}",
+        log.display(),
+        read.images,
+        read.image_topic,
+        read.imu.len(),
+        read.imu_topic,
+        read.sources.intrinsics,
+        read.sources.extrinsics,
+        read.sources.imu_noise
+    );
+    for (cause, n) in &read.skipped {
+        eprintln!("warning: {n} messages left out: {cause}");
+    }
+    if let Some(f) = &read.failure {
+        eprintln!("warning: {f}; the run uses what came before");
+    }
+    let bar = progress_bar(read.images);
+    let run = read.track(|done, _| bar.set_position(done as u64)).map_err(|e| e.to_string())?;
+    bar.finish_and_clear();
+    if let Some(f) = &run.failure {
+        eprintln!("warning: {f}");
+    }
+    let summary = summarise(&run.frontend, read.images, log, tracks_out)?;
+    let dataset = Dataset { imu: read.imu, frames: run.frontend.frames, camera: read.camera, groundtruth: None };
     Ok((dataset, summary))
 }
 
