@@ -56,3 +56,8 @@ fn msckf_calls_inputs() {
 fn vision_frames_inputs() {
     run("vision_frames", vision_frames);
 }
+
+#[test]
+fn image_log_inputs() {
+    run("image_log", image_log);
+}

@@ -41,6 +41,8 @@ pub const DEFAULT_PIXEL_NOISE_PX: f64 = 1.0;
 pub const DEFAULT_GRAVITY_MPS2: f64 = 9.81;
 /// The largest image the reader decodes, bytes of decoded pixels (a 16-bit RGBA 4096×4096 image).
 pub const MAX_IMAGE_BYTES: usize = 128 << 20;
+/// The largest camera accepted, pixels (4096 × 4096): the front end's buffers are sized from it once.
+pub const MAX_IMAGE_PIXELS: u64 = 4096 * 4096;
 
 /// One image of `cam0/data.csv`.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -158,8 +160,14 @@ pub fn read_cam_sensor(cam_yaml: &Path) -> Result<CamSensor, FileError> {
     if c.distortion_model != "radial-tangential" && c.distortion_model != "radtan" {
         return bad(format!("distortion_model `{}` is not supported (radial-tangential only)", c.distortion_model));
     }
-    if c.resolution.len() != 2 || c.resolution.contains(&0) {
-        return bad(format!("resolution must be [width, height], both positive, got {:?}", c.resolution));
+    if c.resolution.len() != 2
+        || c.resolution.contains(&0)
+        || u64::from(c.resolution[0]) * u64::from(c.resolution[1]) > MAX_IMAGE_PIXELS
+    {
+        return bad(format!(
+            "resolution must be [width, height], both positive, at most {MAX_IMAGE_PIXELS} pixels, got {:?}",
+            c.resolution
+        ));
     }
     let k = &c.intrinsics;
     if k.len() != 4 || k.iter().any(|v| !v.is_finite()) || k[0] <= 0.0 || k[1] <= 0.0 {

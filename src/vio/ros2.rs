@@ -42,7 +42,7 @@ use serde::Serialize;
 
 use super::euroc::{
     camera_config, decode_gray_png, gray_from_rgb, read_cam_sensor, read_gray_png, read_imu_sensor, Euroc, OwnedGray,
-    MAX_IMAGE_BYTES,
+    MAX_IMAGE_BYTES, MAX_IMAGE_PIXELS,
 };
 use super::files::{CameraConfig, EstimateRow, FileError};
 use super::frontend::{camera_tracker_config, FrontendRun, FrontendRunner};
@@ -344,9 +344,11 @@ fn decode_camera_info(data: &[u8]) -> Result<CameraInfo, String> {
         return Err(format!("d must be [k1, k2, p1, p2] or with k3 = 0, got {d:?}"));
     }
     let (fx, fy, cx, cy) = (k[0], k[4], k[2], k[5]);
-    if !(fx > 0.0 && fy > 0.0) || k.iter().chain(&d).any(|v| !v.is_finite()) || width == 0 || height == 0 {
+    let pixels = u64::from(width) * u64::from(height);
+    if !(fx > 0.0 && fy > 0.0) || k.iter().chain(&d).any(|v| !v.is_finite()) || pixels == 0 || pixels > MAX_IMAGE_PIXELS
+    {
         return Err(format!(
-            "k {k:?} and d {d:?} must be finite with fx, fy > 0, and the size {width}×{height} positive"
+            "k {k:?} and d {d:?} must be finite with fx, fy > 0, and the size {width}×{height} positive, at most {MAX_IMAGE_PIXELS} pixels"
         ));
     }
     Ok(CameraInfo {

@@ -52,21 +52,43 @@ pub enum KltFailure {
 }
 
 const EXT: usize = MAX_SIDE + 2;
+/// The lanes of the residual's sums: the window's arrays are padded with zeros to a multiple of it, and each sum
+/// is kept in this many partial sums, which the compiler maps onto SIMD registers where the target has them.
+const LANES: usize = 8;
+const PADDED: usize = (MAX_SIDE * MAX_SIDE).next_multiple_of(LANES);
 
-/// The working arrays of one level's iteration (9 KB), given by the caller so that tracking many points zeroes them
+/// `Σw, Σgx·w, Σgy·w, Σw², Σw·t` over the padded window, in [`LANES`] partial sums each.
+#[inline(always)]
+fn window_sums(w: &[f32], t: &[f32], gx: &[f32], gy: &[f32]) -> [f32; 5] {
+    let mut acc = [[0f32; LANES]; 5];
+    let chunks =
+        w.chunks_exact(LANES).zip(t.chunks_exact(LANES)).zip(gx.chunks_exact(LANES).zip(gy.chunks_exact(LANES)));
+    for ((w, t), (gx, gy)) in chunks {
+        for i in 0..LANES {
+            acc[0][i] += w[i];
+            acc[1][i] += gx[i] * w[i];
+            acc[2][i] += gy[i] * w[i];
+            acc[3][i] += w[i] * w[i];
+            acc[4][i] += w[i] * t[i];
+        }
+    }
+    acc.map(|lanes| lanes.iter().sum())
+}
+
+/// The working arrays of one level's iteration (9 KB, padded to whole [`LANES`]), given by the caller so that tracking many points zeroes them
 /// once ([`track_with`]), not at every level of every point.
 #[derive(Clone, Debug)]
 pub struct KltScratch {
     ext: [f32; EXT * EXT],
-    t: [f32; MAX_SIDE * MAX_SIDE],
-    gx: [f32; MAX_SIDE * MAX_SIDE],
-    gy: [f32; MAX_SIDE * MAX_SIDE],
-    w: [f32; MAX_SIDE * MAX_SIDE],
+    t: [f32; PADDED],
+    gx: [f32; PADDED],
+    gy: [f32; PADDED],
+    w: [f32; PADDED],
 }
 
 impl Default for KltScratch {
     fn default() -> Self {
-        let z = [0f32; MAX_SIDE * MAX_SIDE];
+        let z = [0f32; PADDED];
         Self { ext: [0f32; EXT * EXT], t: z, gx: z, gy: z, w: z }
     }
 }
@@ -155,7 +177,10 @@ fn track_level(
         return Err(KltFailure::Flat);
     }
     let inv_mean = n as f32 / sum;
+    // The sums run over whole lanes: the padding is zero in every array (the sampling writes the first n only).
+    let m = n.next_multiple_of(LANES);
     let (mut hxx, mut hxy, mut hyy) = (0.0f32, 0.0f32, 0.0f32);
+    let (mut sgx_t, mut sgy_t, mut stt) = (0.0f32, 0.0f32, 0.0f32);
     for k in 0..n {
         t[k] *= inv_mean;
         gx[k] *= inv_mean;
@@ -163,6 +188,12 @@ fn track_level(
         hxx += gx[k] * gx[k];
         hxy += gx[k] * gy[k];
         hyy += gy[k] * gy[k];
+        sgx_t += gx[k] * t[k];
+        sgy_t += gy[k] * t[k];
+        stt += t[k] * t[k];
+    }
+    for a in [&mut t[n..m], &mut gx[n..m], &mut gy[n..m], &mut w[n..m]] {
+        a.fill(0.0);
     }
     // Smallest eigenvalue of [[hxx, hxy], [hxy, hyy]].
     let half_trace = 0.5 * (hxx + hyy);
@@ -187,19 +218,15 @@ fn track_level(
             return Err(KltFailure::OutOfImage);
         }
         target.sample_grid(c.x - hf, c.y - hf, side, &mut w[..n]);
-        let sum_w: f32 = w[..n].iter().sum();
+        // With r = w·s − t (s = n/Σw, the mean normalisation): Σgx·r = s·Σgx·w − Σgx·t, and
+        // Σr² = s²·Σw² − 2s·Σw·t + Σt², from sums taken in one pass.
+        let [sum_w, sgx_w, sgy_w, sww, swt] = window_sums(&w[..m], &t[..m], &gx[..m], &gy[..m]);
         if sum_w <= 0.0 {
             return Err(KltFailure::NoMatch);
         }
         let inv_w = n as f32 / sum_w;
-        let (mut bx, mut by, mut rr) = (0.0f32, 0.0f32, 0.0f32);
-        for k in 0..n {
-            let r = w[k] * inv_w - t[k];
-            bx += gx[k] * r;
-            by += gy[k] * r;
-            rr += r * r;
-        }
-        residual_sq = rr / n as f32;
+        let (bx, by) = (inv_w * sgx_w - sgx_t, inv_w * sgy_w - sgy_t);
+        residual_sq = (inv_w * inv_w * sww - 2.0 * inv_w * swt + stt).max(0.0) / n as f32;
         // Inverse compositional: the template's step, inverted onto the estimate.
         let step = Vector2::new(ixx * bx + ixy * by, ixy * bx + iyy * by);
         if !(step.x.is_finite() && step.y.is_finite()) {

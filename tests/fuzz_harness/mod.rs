@@ -418,3 +418,43 @@ pub fn vision_frames(data: &[u8]) {
         }
     }
 }
+
+/// The ROS 2 image-log reader on an arbitrary file: an error names the file; a log read has increasing finite IMU
+/// samples and a usable camera, and its second reading hands every image on, each decoded to its own size or
+/// refused with a reason, so the front end tracks or leaves out each one.
+pub fn image_log(data: &[u8]) {
+    use liefuse::vio::ros2::{ImageLog, LogOptions};
+    let path = scratch("in").join("log.mcap");
+    std::fs::write(&path, data).expect("scratch write");
+    let log = match ImageLog::read(&path, &LogOptions::default()) {
+        Ok(l) => l,
+        Err(e) => {
+            let message = e.to_string();
+            assert!(message.contains("log.mcap") && message.len() > 20, "an error without its file: {message}");
+            return;
+        }
+    };
+    assert!(log.imu.windows(2).all(|w| w[1].t_ns > w[0].t_ns), "IMU stamps not increasing");
+    assert!(log.imu.iter().all(|s| s.gyr_body_rps.iter().chain(s.acc_body_mps2.iter()).all(|v| v.is_finite())));
+    let c = &log.camera;
+    assert!(c.camera.fx > 0.0 && c.camera.fy > 0.0 && c.image_width > 0 && c.image_height > 0);
+    let mut seen = 0usize;
+    let failure = log
+        .for_each_image(|index, _, name, image, _| {
+            assert_eq!(index, seen);
+            assert!(name.starts_with(&log.image_topic));
+            match image {
+                Ok(g) => assert_eq!(g.pixels.len(), g.width * g.height, "{name}"),
+                Err(e) => assert!(!e.is_empty(), "{name}: an empty reason"),
+            }
+            seen += 1;
+        })
+        .expect("the file opened once opens again");
+    if failure.is_none() && log.failure.is_none() {
+        assert_eq!(seen, log.images, "the two readings disagree");
+    }
+    if let Ok(run) = log.track(|_, _| {}) {
+        let f = &run.frontend;
+        assert_eq!(f.frames.len() + f.skipped.len(), seen, "an image neither tracked nor left out");
+    }
+}

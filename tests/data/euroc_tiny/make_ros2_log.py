@@ -14,6 +14,7 @@ Pixel value p = (7x + 13y) mod 256 as in make_fixture.py. Topics:
                      specific force 9.81, 0, 0), frame imu0; one IMU message duplicated (same stamp)
   /tf_static         tf2_msgs/msg/TFMessage: body -> imu0 (x 0.1 m, 90 deg about z) and body -> cam0
                      (EuRoC V1_01's cam0 T_BS, as its quaternion)
+Also writes the same log uncompressed as the seed of the fuzz target image_log (fuzz/corpus/image_log/).
 Run: python tests/data/euroc_tiny/make_ros2_log.py (pip install numpy opencv-python-headless mcap mcap-ros2-support).
 """
 import math
@@ -21,6 +22,7 @@ import os
 
 import cv2
 import numpy as np
+from mcap.writer import CompressionType
 from mcap_ros2.writer import Writer
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -86,7 +88,7 @@ def image(t_ns, encoding, step, data):
             "step": step, "data": bytes(data)}
 
 
-def main():
+def main(path, compression):
     yy, xx = np.mgrid[0:H, 0:W]
     p = ((7 * xx + 13 * yy) % 256).astype(np.uint8)
     q = (255 - p).astype(np.uint8)
@@ -104,8 +106,8 @@ def main():
     ]
     stamps = [T0 + k * 50_000_000 for k in range(len(images))]
     imu_stamps = [T0 - 50_000_000 + k * 5_000_000 for k in range(80)]
-    with open(os.path.join(HERE, "ros2_images.mcap"), "wb") as f:
-        w = Writer(f)
+    with open(path, "wb") as f:
+        w = Writer(f, compression=compression)
         s_image = w.register_msgdef("sensor_msgs/msg/Image", IMAGE)
         s_png = w.register_msgdef("sensor_msgs/msg/CompressedImage", COMPRESSED)
         s_info = w.register_msgdef("sensor_msgs/msg/CameraInfo", CAMERA_INFO)
@@ -139,4 +141,8 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    main(os.path.join(HERE, "ros2_images.mcap"), CompressionType.ZSTD)
+    # The fuzz target image_log's seed: the same log without compression, so that mutations reach the messages.
+    corpus = os.path.join(HERE, "..", "..", "..", "fuzz", "corpus", "image_log")
+    os.makedirs(corpus, exist_ok=True)
+    main(os.path.join(corpus, "ros2_images_uncompressed.mcap"), CompressionType.NONE)
