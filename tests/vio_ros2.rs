@@ -138,6 +138,33 @@ fn reads_a_ros2_log_written_by_python() {
         })
         .unwrap();
     assert_eq!(decoded, 2);
+
+    // The JPEG topic against what OpenCV (libjpeg-turbo) decodes from the same bytes, written beside it.
+    let topic = |t: &str| LogOptions {
+        image_topic: Some(t.into()),
+        camera_info_topic: Some("/cam0/camera_info".into()),
+        ..LogOptions::default()
+    };
+    let images = |t: &str| {
+        let mut out = Vec::new();
+        ImageLog::read(&fixture(), &topic(t)).unwrap().for_each_image(|_, _, _, image, _| out.push(image)).unwrap();
+        out
+    };
+    let (jpeg, expected) = (images("/cam2/image_jpeg"), images("/cam2/expected"));
+    assert_eq!((jpeg.len(), expected.len()), (3, 2));
+    for (ours, opencv) in jpeg.iter().zip(&expected) {
+        let (ours, opencv) = (ours.as_ref().unwrap(), opencv.as_ref().unwrap());
+        assert_eq!((ours.width, ours.height), (96, 64));
+        let diffs: Vec<i32> =
+            ours.pixels.iter().zip(&opencv.pixels).map(|(&a, &b)| (i32::from(a) - i32::from(b)).abs()).collect();
+        let mean = diffs.iter().sum::<i32>() as f64 / diffs.len() as f64;
+        let worst = diffs.iter().max().copied().unwrap_or(0);
+        assert!(worst <= 2 && mean < 0.5, "JPEG luma off OpenCV's by {worst} at worst, {mean} on average");
+    }
+    match &jpeg[2] {
+        Err(cut) => assert!(cut.contains("JPEG"), "{cut}"),
+        Ok(_) => panic!("a JPEG cut in half decoded"),
+    }
 }
 
 #[test]

@@ -90,7 +90,7 @@ enum Command {
         /// by default the log's).
         dir: Option<PathBuf>,
         /// A ROS 2 MCAP log instead of a folder: sensor_msgs/msg/Image (mono8, mono16, rgb8, bgr8, rgba8, bgra8)
-        /// or CompressedImage (PNG), CameraInfo, Imu, and the camera's pose in the IMU frame on /tf_static.
+        /// or CompressedImage (PNG or JPEG), CameraInfo, Imu, and the camera's pose in the IMU frame on /tf_static.
         /// Writes the poses as geometry_msgs/msg/PoseStamped on /liefuse/pose. The run starts at rest.
         #[arg(long)]
         mcap: Option<PathBuf>,

@@ -5,7 +5,7 @@
 //!
 //! - images: `sensor_msgs/msg/Image` with encoding `mono8`, `8UC1`, `mono16`, `16UC1` (high byte kept), `rgb8`,
 //!   `bgr8`, `8UC3` (as BGR), `rgba8`, `bgra8` (colour to grey by [`gray_from_rgb`]), or
-//!   `sensor_msgs/msg/CompressedImage` holding PNG; one topic (the first found, or [`LogOptions::image_topic`]);
+//!   `sensor_msgs/msg/CompressedImage` holding PNG or JPEG (its luma); one topic (the first found, or [`LogOptions::image_topic`]);
 //! - the camera model: `sensor_msgs/msg/CameraInfo` (the topic beside the image topic, e.g. `/cam0/camera_info`
 //!   for `/cam0/image_raw`, else the only one, or [`LogOptions::camera_info_topic`]): `k` gives `fx, fy, cx, cy`,
 //!   `d` with `distortion_model` `plumb_bob` (or `radtan`) gives `k1, k2, p1, p2` (a nonzero `k3` is refused:
@@ -275,10 +275,14 @@ fn decode_image(data: &[u8], compressed: bool) -> Result<ImageMessage<'_>, Strin
 /// The grey image of a message (module documentation for the encodings).
 fn image_to_gray(m: &ImageMessage<'_>) -> Result<OwnedGray, String> {
     let Some((width, height, encoding, big, step)) = &m.raw else {
-        if m.format.to_ascii_lowercase().contains("png") {
+        let format = m.format.to_ascii_lowercase();
+        if format.contains("png") {
             return decode_gray_png(std::io::Cursor::new(m.data));
         }
-        return Err(format!("compressed format `{}` is not supported (PNG only)", m.format));
+        if format.contains("jpeg") || format.contains("jpg") {
+            return decode_gray_jpeg(m.data);
+        }
+        return Err(format!("compressed format `{}` is not supported (PNG or JPEG)", m.format));
     };
     let (w, h, step) = (*width as usize, *height as usize, *step as usize);
     let channels = match encoding.as_str() {
@@ -314,6 +318,27 @@ fn image_to_gray(m: &ImageMessage<'_>) -> Result<OwnedGray, String> {
         }
     }
     Ok(OwnedGray { width: w, height: h, pixels })
+}
+
+/// Decodes a JPEG into its luma channel (a colour JPEG's Y, as libjpeg's grey output is), strictly (a truncated
+/// or corrupt stream is an error, not grey fill), at most
+/// [`MAX_IMAGE_PIXELS`].
+fn decode_gray_jpeg(data: &[u8]) -> Result<OwnedGray, String> {
+    use zune_core::{bytestream::ZCursor, colorspace::ColorSpace, options::DecoderOptions};
+    let side = MAX_IMAGE_PIXELS.isqrt() as usize;
+    let options = DecoderOptions::default()
+        .jpeg_set_out_colorspace(ColorSpace::Luma)
+        .set_max_width(side)
+        .set_max_height(side)
+        .set_strict_mode(true);
+    let mut decoder = zune_jpeg::JpegDecoder::new_with_options(ZCursor::new(data), options);
+    let pixels = decoder.decode().map_err(|e| format!("corrupt or truncated JPEG: {e:?}"))?;
+    let info = decoder.info().ok_or("a JPEG without its header")?;
+    let (width, height) = (usize::from(info.width), usize::from(info.height));
+    if pixels.len() != width * height {
+        return Err(format!("the JPEG decoded to {} bytes for {width}×{height} grey pixels", pixels.len()));
+    }
+    Ok(OwnedGray { width, height, pixels })
 }
 
 /// What a `CameraInfo` message gives the run.
@@ -372,7 +397,8 @@ fn decode_tf(data: &[u8]) -> Result<Vec<(String, String, Isometry3<f64>)>, Strin
         let [qx, qy, qz, qw]: [f64; 4] = c.f64s()?;
         let q = NQuaternion::new(qw, qx, qy, qz);
         let norm = q.norm();
-        if ![x, y, z].iter().all(|v| v.is_finite()) || !((norm - 1.0).abs() < 1e-3) {
+        let unit = (norm - 1.0).abs() < 1e-3;
+        if ![x, y, z].iter().all(|v| v.is_finite()) || !unit {
             return Err(format!("the transform {parent} → {child} is not finite or its quaternion not of unit norm"));
         }
         out.push((
@@ -456,8 +482,7 @@ impl ImageLog {
         let mut tf: Vec<(String, String, Isometry3<f64>)> = Vec::new();
         let mut skipped: BTreeMap<&'static str, u64> = BTreeMap::new();
         let mut failure = None;
-        let mut read = 0u64;
-        for message in messages(path)? {
+        for (read, message) in messages(path)?.enumerate() {
             let message = match message {
                 Ok(m) => m,
                 Err(e) => {
@@ -465,7 +490,6 @@ impl ImageLog {
                     break;
                 }
             };
-            read += 1;
             let channel = &message.channel;
             let role = *roles.entry(channel.id).or_insert_with(|| {
                 let schema = channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();

@@ -75,7 +75,7 @@ fn window_sums(w: &[f32], t: &[f32], gx: &[f32], gy: &[f32]) -> [f32; 5] {
     acc.map(|lanes| lanes.iter().sum())
 }
 
-/// The working arrays of one level's iteration (9 KB, padded to whole [`LANES`]), given by the caller so that tracking many points zeroes them
+/// The working arrays of one level's iteration (9 KB, padded to whole SIMD lanes), given by the caller so that tracking many points zeroes them
 /// once ([`track_with`]), not at every level of every point.
 #[derive(Clone, Debug)]
 pub struct KltScratch {

@@ -10,6 +10,9 @@ Pixel value p = (7x + 13y) mod 256 as in make_fixture.py. Topics:
   /cam0/camera_info  sensor_msgs/msg/CameraInfo with each image: plumb_bob, the euroc_tiny intrinsics, k3 = 0
   /cam1/image_png    sensor_msgs/msg/CompressedImage, 2 PNG images of p (format "mono8; png compressed")
   /cam1/camera_info  a CameraInfo of another camera (fx 10), which /cam0 must not take
+  /cam2/image_jpeg   sensor_msgs/msg/CompressedImage, 3 JPEGs (quality 90) of a colour image (B, G, R) =
+                     (2x, 3y, x + y): two whole, the third cut in half; /cam2/expected holds, as mono8 Images, what
+                     OpenCV's imdecode(IMREAD_GRAYSCALE) makes of the two whole ones (libjpeg-turbo's luma)
   /imu0              sensor_msgs/msg/Imu at 200 Hz from 50 ms before the first image (gyro 0.1, -0.2, 0.3;
                      specific force 9.81, 0, 0), frame imu0; one IMU message duplicated (same stamp)
   /tf_static         tf2_msgs/msg/TFMessage: body -> imu0 (x 0.1 m, 90 deg about z) and body -> cam0
@@ -131,6 +134,17 @@ def main(path, compression):
             encoding, step, data = images[k]
             w.write_message("/cam0/image_raw", s_image, image(t, encoding, step, data), log_time=t, publish_time=t)
             w.write_message("/cam0/camera_info", s_info, camera_info(t, "cam0", K), log_time=t, publish_time=t)
+            if k < 3:
+                colour = np.dstack([2 * xx, 3 * yy, xx + yy]).clip(0, 255).astype(np.uint8)
+                colour[:, :, 0] = np.roll(colour[:, :, 0], 9 * k, axis=1)
+                ok, jpg = cv2.imencode(".jpg", colour, [cv2.IMWRITE_JPEG_QUALITY, 90])
+                data = jpg.tobytes() if k < 2 else jpg.tobytes()[: len(jpg) // 2]
+                m = {"header": header(t, "cam0"), "format": "bgr8; jpeg compressed bgr8", "data": data}
+                w.write_message("/cam2/image_jpeg", s_png, m, log_time=t, publish_time=t)
+                if k < 2:
+                    grey = cv2.imdecode(jpg, cv2.IMREAD_GRAYSCALE)
+                    w.write_message("/cam2/expected", s_image, image(t, "mono8", W, grey.tobytes()), log_time=t,
+                                    publish_time=t)
             if k < 2:
                 ok, png = cv2.imencode(".png", p)
                 m = {"header": header(t, "cam0"), "format": "mono8; png compressed", "data": png.tobytes()}
