@@ -91,7 +91,7 @@ def image(t_ns, encoding, step, data):
             "step": step, "data": bytes(data)}
 
 
-def main(path, compression):
+def main(path, compression, crcs=True):
     yy, xx = np.mgrid[0:H, 0:W]
     p = ((7 * xx + 13 * yy) % 256).astype(np.uint8)
     q = (255 - p).astype(np.uint8)
@@ -110,7 +110,7 @@ def main(path, compression):
     stamps = [T0 + k * 50_000_000 for k in range(len(images))]
     imu_stamps = [T0 - 50_000_000 + k * 5_000_000 for k in range(80)]
     with open(path, "wb") as f:
-        w = Writer(f, compression=compression)
+        w = Writer(f, compression=compression, enable_crcs=crcs)
         s_image = w.register_msgdef("sensor_msgs/msg/Image", IMAGE)
         s_png = w.register_msgdef("sensor_msgs/msg/CompressedImage", COMPRESSED)
         s_info = w.register_msgdef("sensor_msgs/msg/CameraInfo", CAMERA_INFO)
@@ -156,7 +156,8 @@ def main(path, compression):
 
 if __name__ == "__main__":
     main(os.path.join(HERE, "ros2_images.mcap"), CompressionType.ZSTD)
-    # The fuzz target image_log's seed: the same log without compression, so that mutations reach the messages.
+    # The fuzz target image_log's seed: the same log without compression or CRCs, so that mutations reach the
+    # messages instead of failing a checksum.
     corpus = os.path.join(HERE, "..", "..", "..", "fuzz", "corpus", "image_log")
     os.makedirs(corpus, exist_ok=True)
-    main(os.path.join(corpus, "ros2_images_uncompressed.mcap"), CompressionType.NONE)
+    main(os.path.join(corpus, "ros2_images_uncompressed.mcap"), CompressionType.NONE, crcs=False)
