@@ -313,6 +313,31 @@ fn rendered_images_track_to_the_room_and_estimate_as_well_as_the_ideal_tracks() 
     );
     assert!(images.position_rmse_m <= 1.25 * reference.position_rmse_m);
     assert!(images.orientation_rmse_deg <= 1.25 * reference.orientation_rmse_deg);
+
+    // Started in motion from the images' tracks, 10 s in (in flight), against the start from the truth there,
+    // both aligned in heading and origin.
+    let late = |start| RunOptions { skip_s: 10.0, start, ..options };
+    let from_truth = run(&from_images, &late(liefuse::vio::run::StartMode::Truth)).unwrap();
+    let truth = from_images.groundtruth.as_ref().unwrap();
+    let (truth_m, truth_deg) = liefuse::vio::run::aligned_errors(&from_truth.estimates, truth);
+    let moving = run(&from_images, &late(liefuse::vio::run::StartMode::Motion)).unwrap();
+    let m = moving.motion_start.unwrap();
+    println!(
+        "from images 10 s in: from the truth {truth_m:.4} m {truth_deg:.3} deg, in motion {:.4} m {:.3} deg \
+         ({} images, {} features, {:.2} px)",
+        moving.position_rmse_m, moving.orientation_rmse_deg, m.images, m.features, m.rms_px
+    );
+    // The start itself: gravity within 3σ of the truth.
+    let at = liefuse::vio::run::groundtruth_at(truth, m.imu.t_ns).unwrap();
+    let up = |q: &UnitQuaternion<f64>| q.inverse() * Vector3::z();
+    let tilt = up(&at.world_from_body.rotation).angle(&up(&m.imu.world_from_body));
+    println!("start: tilt error {:.3} deg (σ {:.3} deg)", tilt.to_degrees(), m.tilt_std_rad.to_degrees());
+    assert!(tilt <= 3.0 * m.tilt_std_rad);
+    // Measured 1.29× in position and 1.8× in orientation over these 20 s with the start's tilt 0.034° off (the
+    // cause is not established; on the 28 longer runs of scripts/motion_start_bench.sh it is 0.72–1.11× in
+    // position): a guard, not the goal.
+    assert!(moving.position_rmse_m <= 1.5 * truth_m);
+    assert!(moving.orientation_rmse_deg <= 2.0 * truth_deg);
 }
 
 #[test]
@@ -347,8 +372,11 @@ fn without_ground_truth_a_run_starts_at_rest_and_follows_the_truth_up_to_heading
     assert!(tilt < 0.5, "the gravity direction is off by {tilt} deg");
     assert!(rmse <= 1.25 * from_truth.position_rmse_m, "{rmse} m against {} m", from_truth.position_rmse_m);
 
-    // Started 20 s in, in flight: refused, with the reason.
+    // Started 20 s in, in flight: at rest it is refused, with the reason; `Auto` starts in motion instead
+    // (tests/vio_motion_start.rs).
     let late = Dataset { imu: blind.imu[8000..].to_vec(), ..blind };
-    let e = run(&late, &options).expect_err("in motion").to_string();
+    let at_rest = RunOptions { start: liefuse::vio::run::StartMode::Rest, ..options };
+    let e = run(&late, &at_rest).expect_err("in motion").to_string();
     assert!(e.contains("do not begin at rest") && e.contains("varies by"), "{e}");
+    assert_eq!(run(&late, &options).unwrap().start, liefuse::vio::run::StartMode::Motion);
 }

@@ -317,6 +317,18 @@ pub fn run_vio<'py>(
     d.set_item("update_ms", PyArray1::from_slice(py, &result.update_ms))?;
     let s = PyDict::new(py);
     s.set_item("frames", result.frames)?;
+    s.set_item("start", result.start.to_string())?;
+    if let Some(m) = &result.motion_start {
+        let ms = PyDict::new(py);
+        ms.set_item("t_ns", m.imu.t_ns)?;
+        ms.set_item("images", m.images)?;
+        ms.set_item("features", m.features)?;
+        ms.set_item("rms_px", m.rms_px)?;
+        ms.set_item("tilt_std_rad", m.tilt_std_rad)?;
+        ms.set_item("velocity_std_mps", m.velocity_std_mps)?;
+        ms.set_item("gyro_bias_std_rps", m.gyro_bias_std_rps)?;
+        s.set_item("motion_start", ms)?;
+    }
     s.set_item("position_rmse_m", result.position_rmse_m)?;
     s.set_item("orientation_rmse_deg", result.orientation_rmse_deg)?;
     s.set_item("nees_orientation", result.nees_orientation)?;

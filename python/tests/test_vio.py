@@ -120,9 +120,13 @@ def test_bad_arrays_and_folders_are_clear_errors(tmp_path):
         liefuse.vio.from_arrays(imu["t_ns"], imu["gyr"][:, :2], imu["acc"], feats["t_ns"], ids, feats["uv"], read)
     no_truth = liefuse.vio.from_arrays(imu["t_ns"], imu["gyr"], imu["acc"], feats["t_ns"], feats["feature_id"],
                                        feats["uv"], read)
-    # Without a ground truth the run starts at rest; the excerpt begins 10 s into the flight.
-    with pytest.raises(ValueError, match="no ground truth to start from.*do not begin at rest"):
-        liefuse.vio.run(no_truth)
+    # Without a ground truth the run starts at rest, else in motion; the excerpt begins 10 s into the flight.
+    with pytest.raises(ValueError, match="no initial state: the data do not begin at rest"):
+        liefuse.vio.run(no_truth, start="rest")
+    started = liefuse.vio.run(no_truth)
+    assert started["summary"]["start"] == "motion"
+    assert started["summary"]["motion_start"]["features"] >= 15
+    assert np.isnan(started["summary"]["position_rmse_m"])
     with pytest.raises(FileNotFoundError):
         liefuse.vio.run(tmp_path / "nothing")
     shutil.copytree(EXCERPT, tmp_path / "bad")

@@ -162,6 +162,15 @@ enum Command {
         /// Run the estimator in f32, as on a microcontroller (same capacities).
         #[arg(long)]
         f32: bool,
+        /// How to find the initial state: `auto` (default: the ground truth when there is one, else at rest when
+        /// the data begin still, else in motion), `truth`, `rest`, or `motion` (from the first second of images
+        /// and IMU that makes gravity and velocity observable). Errors are aligned in heading and origin unless
+        /// the run starts from the truth.
+        #[arg(long)]
+        start: Option<String>,
+        /// Leave out the first this many seconds of the data (to start where the sensor is in motion).
+        #[arg(long)]
+        skip: Option<f64>,
         /// Settings from a file (YAML, or JSON for a `.json` name) with the fields of `liefuse::vio::run::RunOptions`
         /// (missing fields take their defaults, unknown ones are an error); the flags above override it.
         #[arg(long)]
@@ -401,8 +410,26 @@ fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOptions) -> ExitC
         }
     };
     let s = &result.stats;
+    match &result.motion_start {
+        Some(m) => println!(
+            "started in motion at {:.3} s: {} images, {} features, {:.2} px RMS; gravity σ {:.3} deg, velocity σ {:.4} m/s, gyro bias σ {:.4} rad/s",
+            m.imu.t_ns as f64 * 1e-9,
+            m.images,
+            m.features,
+            m.rms_px,
+            m.tilt_std_rad.to_degrees(),
+            m.velocity_std_mps,
+            m.gyro_bias_std_rps
+        ),
+        None => println!("started {}", if result.start == run::StartMode::Truth { "from the ground truth" } else { "at rest" }),
+    }
     if dataset.groundtruth.is_none() {
-        println!("{} frames (no ground truth: started at rest, no errors computed)", result.frames);
+        println!("{} frames (no ground truth: no errors computed)", result.frames);
+    } else if result.start != run::StartMode::Truth {
+        println!(
+            "{} frames: position RMSE {:.4} m, orientation RMSE {:.3} deg (aligned in heading and origin)",
+            result.frames, result.position_rmse_m, result.orientation_rmse_deg
+        );
     } else {
         println!(
             "{} frames: position RMSE {:.4} m, orientation RMSE {:.3} deg, NEES orientation {:.2}, position {:.2}",
@@ -481,9 +508,27 @@ fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOptions) -> ExitC
         let last_calibration = result.calibration.last();
         // JSON has no NaN: a block that is not estimated has no standard deviation (null).
         let json_number = |v: f64| v.is_finite().then_some(v);
+        let aligned = dataset
+            .groundtruth
+            .as_deref()
+            .map_or((f64::NAN, f64::NAN), |gt| run::aligned_errors(&result.estimates, gt));
         let json = serde_json::json!({
             "frames": result.frames,
-            "position_rmse_m": result.position_rmse_m,
+            "start": result.start.to_string(),
+            "motion_start": result.motion_start.map(|m| serde_json::json!({
+                "t_ns": m.imu.t_ns,
+                "images": m.images,
+                "features": m.features,
+                "rms_px": m.rms_px,
+                "tilt_std_rad": m.tilt_std_rad,
+                "velocity_std_mps": m.velocity_std_mps,
+                "gyro_bias_std_rps": m.gyro_bias_std_rps,
+                "unconstrained_gravity_mps2": m.unconstrained_gravity_mps2,
+            })),
+            "position_rmse_m": json_number(result.position_rmse_m),
+            "aligned_position_rmse_m": json_number(aligned.0),
+            "aligned_orientation_rmse_deg": json_number(aligned.1),
+            "first_imu_t_ns": result.first_imu_t_ns,
             "orientation_rmse_deg": result.orientation_rmse_deg,
             "nees_orientation": result.nees_orientation,
             "nees_position": result.nees_position,
@@ -665,6 +710,8 @@ fn main() -> ExitCode {
             max_landmark_updates,
             inverse_depth,
             f32,
+            start,
+            skip,
             config,
         } => {
             let mut options = match config.as_deref().map(read_run_options).transpose() {
@@ -694,6 +741,20 @@ fn main() -> ExitCode {
             }
             if f32 {
                 options.precision = liefuse::vio::run::Precision::F32;
+            }
+            options.skip_s = skip.unwrap_or(options.skip_s);
+            if let Some(start) = start.as_deref() {
+                use liefuse::vio::run::StartMode;
+                options.start = match start {
+                    "auto" => StartMode::Auto,
+                    "truth" => StartMode::Truth,
+                    "rest" => StartMode::Rest,
+                    "motion" => StartMode::Motion,
+                    other => {
+                        eprintln!("error: --start {other}: give auto, truth, rest or motion");
+                        return ExitCode::from(2);
+                    }
+                };
             }
             let log = mcap.as_deref().map(|m| {
                 let options =

@@ -25,6 +25,7 @@ mod kalman;
 pub mod landmark;
 pub mod layout;
 pub mod measurement;
+pub mod motion_start;
 pub mod propagation;
 pub mod state;
 mod update;

@@ -19,6 +19,7 @@ use crate::msckf::filter::{InitialStd, IterationConfig, MsckfConfig, UpdateStats
 use crate::msckf::landmark::LandmarkParametrization;
 use crate::msckf::layout::{ACCEL_BIAS, GYRO_BIAS, IMU_DIM, POS, THETA, VEL};
 use crate::msckf::measurement::TriangulationConfig;
+use crate::msckf::motion_start::{MotionStart, MotionStartConfig, MotionStartError, MotionStartSolution};
 use crate::msckf::propagation::ImuState;
 use crate::msckf::vio::{FrameReport, Standstill, Vio, VioConfig, VioError, VioStart, ZeroVelocityConfig};
 use crate::ConfigError;
@@ -80,6 +81,41 @@ pub struct RunOptions {
     pub landmark_parametrization: LandmarkParametrization,
     /// The estimator's scalar type: `F64` (default), or `F32` as on a microcontroller (the same capacities).
     pub precision: Precision,
+    /// How the run finds its initial state. Default [`StartMode::Auto`].
+    pub start: StartMode,
+    /// Leave out the data (IMU, images, ground truth) of the first this many seconds (from the first IMU
+    /// sample): to start a recording where it is in motion. Default 0.
+    pub skip_s: f64,
+    /// The start in motion's settings ([`StartMode::Motion`]).
+    pub motion_start: MotionStartConfig<f64>,
+}
+
+/// How a run finds its initial state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
+pub enum StartMode {
+    /// From the ground truth when the folder has one; else at rest when the data begin at rest; else in motion.
+    #[default]
+    Auto,
+    /// From the ground truth (the true state at its first row).
+    Truth,
+    /// At rest ([`static_start`]): the data must begin with the sensor still.
+    Rest,
+    /// In motion ([`motion_start`]): from the first window of images and IMU samples that makes the state
+    /// observable.
+    Motion,
+}
+
+impl fmt::Display for StartMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            StartMode::Auto => "auto",
+            StartMode::Truth => "truth",
+            StartMode::Rest => "rest",
+            StartMode::Motion => "motion",
+        })
+    }
 }
 
 /// The scalar type a run's estimator computes in.
@@ -115,6 +151,9 @@ impl Default for RunOptions {
             max_landmark_updates: v.max_landmark_updates,
             landmark_parametrization: v.msckf.landmark_parametrization,
             precision: Precision::F64,
+            start: StartMode::Auto,
+            skip_s: 0.0,
+            motion_start: MotionStartConfig::default(),
         }
     }
 }
@@ -158,7 +197,7 @@ impl RunOptions {
 /// Why a run stopped.
 #[derive(Debug)]
 pub enum RunError {
-    /// The folder has no ground truth and its data do not begin at rest, so there is no initial state.
+    /// No initial state: the start asked for (or every one [`StartMode::Auto`] tried) failed, for this reason.
     NoStart(String),
     /// The data do not overlap in time.
     NoOverlap,
@@ -173,11 +212,7 @@ pub enum RunError {
 impl fmt::Display for RunError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            RunError::NoStart(why) => write!(
-                f,
-                "no ground truth to start from, and the data do not begin at rest ({why}): give a ground truth or \
-                 start the recording with the sensor still for {STATIC_WINDOW_S} s"
-            ),
+            RunError::NoStart(why) => write!(f, "no initial state: {why}"),
             RunError::NoOverlap => f.write_str("no camera frame lies within the IMU and ground-truth span"),
             RunError::Config(e) => write!(f, "{e}"),
             RunError::Vio(e) => write!(f, "estimator: {e}"),
@@ -231,11 +266,18 @@ pub struct RunResult {
     pub calibration: Vec<FrameCalibration>,
     /// What each processed frame did.
     pub reports: Vec<FrameReport>,
-    /// Root mean square of the position error, m (no alignment).
+    /// How the run started (never [`StartMode::Auto`]).
+    pub start: StartMode,
+    /// The time of the first IMU sample of the data run (after [`RunOptions::skip_s`]), ns.
+    pub first_imu_t_ns: i64,
+    /// The start in motion's solution, when the run started so.
+    pub motion_start: Option<MotionStartSolution<f64>>,
+    /// Root mean square of the position error, m: without alignment when the run started from the truth; else
+    /// after the 4-degree-of-freedom alignment (heading and origin, unobservable) that minimises it over the run.
     pub position_rmse_m: f64,
     /// Root mean square of the orientation error angle, degrees.
     pub orientation_rmse_deg: f64,
-    /// Average NEES of the orientation error (3 dof).
+    /// Average NEES of the orientation error (3 dof); NaN unless the run started from the truth.
     pub nees_orientation: f64,
     /// Average NEES of the position error (3 dof).
     pub nees_position: f64,
@@ -297,6 +339,27 @@ pub const RUN_STACK_BYTES: usize = 64 << 20;
 
 /// Runs the estimator on a dataset (module documentation), on a thread of its own with [`RUN_STACK_BYTES`].
 pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunError> {
+    if !(options.skip_s >= 0.0 && options.skip_s.is_finite()) {
+        return Err(RunError::Config(ConfigError { field: "skip_s", requirement: "finite and not negative" }));
+    }
+    let skipped;
+    let dataset = if options.skip_s > 0.0 {
+        let t0 = dataset.imu.first().ok_or(RunError::NoOverlap)?.t_ns;
+        let from = t0.saturating_add(crate::imu::ns_from_s(options.skip_s).unwrap_or(i64::MAX));
+        let offset_ns = crate::imu::ns_from_s(dataset.camera.time_offset_s).unwrap_or(0);
+        skipped = Dataset {
+            imu: dataset.imu.iter().filter(|s| s.t_ns >= from).copied().collect(),
+            frames: dataset.frames.iter().filter(|f| f.t_cam_ns.saturating_add(offset_ns) > from).cloned().collect(),
+            camera: dataset.camera,
+            groundtruth: dataset.groundtruth.as_ref().map(|g| g.iter().filter(|r| r.t_ns >= from).copied().collect()),
+        };
+        if skipped.imu.is_empty() || skipped.frames.is_empty() {
+            return Err(RunError::NoOverlap);
+        }
+        &skipped
+    } else {
+        dataset
+    };
     std::thread::scope(|scope| {
         let worker = std::thread::Builder::new()
             .name("liefuse-vio".into())
@@ -319,26 +382,15 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
     let gt = dataset.groundtruth.as_deref();
     let config = options.vio_config(dataset);
     let imu = &dataset.imu;
-    let (mut initial, mut next) = match gt {
-        Some(gt) => {
-            let t0 = gt[0].t_ns.max(imu[0].t_ns);
-            let next = imu.partition_point(|r| r.t_ns < t0);
-            if next >= imu.len() {
-                return Err(RunError::NoOverlap);
-            }
-            let first = groundtruth_at(gt, imu[next].t_ns).ok_or(RunError::NoOverlap)?;
-            let start = ImuState {
-                t_ns: imu[next].t_ns,
-                world_from_body: first.world_from_body.rotation,
-                pos_world_m: first.world_from_body.translation.vector,
-                vel_world_mps: first.vel_world_mps,
-                gyro_bias_rps: first.gyro_bias_rps,
-                accel_bias_mps2: first.accel_bias_mps2,
-            };
-            (start, next)
-        }
-        None => static_start(imu, &dataset.camera.imu, dataset.camera.gravity_mps2).map_err(RunError::NoStart)?,
-    };
+    let mut config = config;
+    let (mut initial, mut next, start_mode, motion) = initial_state(dataset, options)?;
+    if let Some(m) = &motion {
+        let s = &mut config.initial_std;
+        s.orientation_rad = s.orientation_rad.max(m.tilt_std_rad);
+        s.velocity_mps = s.velocity_mps.max(m.velocity_std_mps);
+        s.gyro_bias_rps = s.gyro_bias_rps.max(m.gyro_bias_std_rps);
+    }
+    let score_online = start_mode == StartMode::Truth;
     if let Some(seed) = options.initial_error_seed {
         use rand::SeedableRng;
         use rand_distr::{Distribution, StandardNormal};
@@ -425,7 +477,7 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
             position_std_m: std(POS.start),
         };
         let mut frame_nees = (f64::NAN, f64::NAN);
-        if let Some(truth) = gt.and_then(|gt| groundtruth_at(gt, s.t_ns)) {
+        if let Some(truth) = gt.filter(|_| score_online).and_then(|gt| groundtruth_at(gt, s.t_ns)) {
             scored += 1;
             let e_p: Vector3<f64> = truth.world_from_body.translation.vector - s.pos_world_m;
             let e_r = so3::log(&(truth.world_from_body.rotation * s.world_from_body.inverse()));
@@ -451,9 +503,16 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
     let mut sorted = times_ms.clone();
     sorted.sort_by(f64::total_cmp);
     let pick = |q: f64| sorted[((sorted.len() as f64 - 1.0) * q).round() as usize];
+    let (position_rmse_m, orientation_rmse_deg) = match gt {
+        Some(gt) if !score_online => aligned_errors(&estimates, gt),
+        _ => ((sq_p / scored as f64).sqrt(), (sq_r / scored as f64).sqrt().to_degrees()),
+    };
     Ok(RunResult {
-        position_rmse_m: (sq_p / scored as f64).sqrt(),
-        orientation_rmse_deg: (sq_r / scored as f64).sqrt().to_degrees(),
+        start: start_mode,
+        first_imu_t_ns: imu[0].t_ns,
+        motion_start: motion,
+        position_rmse_m,
+        orientation_rmse_deg,
         nees_orientation: nees_r / scored as f64,
         nees_per_frame,
         nees_position: nees_p / scored as f64,
@@ -476,6 +535,159 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
         calibration,
         reports,
     })
+}
+
+/// The initial state of a run ([`RunOptions::start`]), the index of the next IMU sample, the start used and, in
+/// motion, its solution.
+#[allow(clippy::type_complexity)]
+fn initial_state(
+    dataset: &Dataset,
+    options: &RunOptions,
+) -> Result<(ImuState<f64>, usize, StartMode, Option<MotionStartSolution<f64>>), RunError> {
+    let imu = &dataset.imu;
+    let cam = &dataset.camera;
+    let truth = || -> Result<_, RunError> {
+        let gt = dataset.groundtruth.as_deref().ok_or(RunError::NoStart("the folder has no ground truth".into()))?;
+        let t0 = gt[0].t_ns.max(imu.first().ok_or(RunError::NoOverlap)?.t_ns);
+        let next = imu.partition_point(|r| r.t_ns < t0);
+        if next >= imu.len() {
+            return Err(RunError::NoOverlap);
+        }
+        let first = groundtruth_at(gt, imu[next].t_ns).ok_or(RunError::NoOverlap)?;
+        let start = ImuState {
+            t_ns: imu[next].t_ns,
+            world_from_body: first.world_from_body.rotation,
+            pos_world_m: first.world_from_body.translation.vector,
+            vel_world_mps: first.vel_world_mps,
+            gyro_bias_rps: first.gyro_bias_rps,
+            accel_bias_mps2: first.accel_bias_mps2,
+        };
+        Ok((start, next, StartMode::Truth, None))
+    };
+    let rest = || {
+        static_start(imu, &cam.imu, cam.gravity_mps2)
+            .map(|(s, next)| (s, next, StartMode::Rest, None))
+            .map_err(|why| format!("the data do not begin at rest ({why})"))
+    };
+    let motion = || {
+        motion_start(dataset, &options.motion_start)
+            .map(|(m, next)| (m.imu, next, StartMode::Motion, Some(m)))
+            .map_err(|why| format!("no start in motion ({why})"))
+    };
+    match options.start {
+        StartMode::Truth => truth(),
+        StartMode::Rest => rest().map_err(RunError::NoStart),
+        StartMode::Motion => motion().map_err(RunError::NoStart),
+        StartMode::Auto if dataset.groundtruth.is_some() => truth(),
+        StartMode::Auto => rest()
+            .or_else(|at_rest| motion().map_err(|in_motion| RunError::NoStart(format!("{at_rest}, and {in_motion}")))),
+    }
+}
+
+/// Features the desktop's start in motion holds.
+pub const MOTION_START_FEATURES: usize = 512;
+/// Images it holds.
+pub const MOTION_START_IMAGES: usize = 64;
+/// How far into the data the start in motion looks for a window that makes the state observable, s.
+pub const MOTION_START_SEARCH_S: f64 = 30.0;
+
+/// The start in motion ([`crate::msckf::motion_start`]) on a dataset: the first window (from the first IMU
+/// sample, then every half window) that it accepts, within [`MOTION_START_SEARCH_S`] of the start; its solution
+/// (the state at the window's first IMU sample) and the index of the next sample; otherwise the last window's
+/// reason. Its camera, time offset and noise are `camera.yaml`'s, its gyro bias zero.
+pub fn motion_start(
+    dataset: &Dataset,
+    config: &MotionStartConfig<f64>,
+) -> Result<(MotionStartSolution<f64>, usize), String> {
+    type Window = MotionStart<f64, MOTION_START_FEATURES, MOTION_START_IMAGES>;
+    let (imu, cam) = (&dataset.imu, &dataset.camera);
+    let t_begin = imu.first().ok_or("no IMU samples")?.t_ns;
+    let offset_ns = crate::imu::ns_from_s(cam.time_offset_s).unwrap_or(0);
+    let mut first = 0;
+    let mut last_error = String::from("no images");
+    let mut tried = 0;
+    while first + 1 < imu.len() && duration_s::<f64>(t_begin, imu[first].t_ns) <= MOTION_START_SEARCH_S {
+        let mut window: Box<Window> = Box::new(
+            Window::new(
+                *config,
+                cam.camera,
+                cam.imu_from_cam,
+                cam.time_offset_s,
+                cam.gravity_mps2,
+                cam.pixel_noise_px,
+                Vector3::zeros(),
+            )
+            .map_err(|e| e.to_string())?,
+        );
+        window.propagate(&imu[first]).map_err(|e| e.to_string())?;
+        let mut next = first + 1;
+        let t0 = imu[first].t_ns;
+        let frames = dataset.frames.iter().filter(|f| f.t_cam_ns.saturating_add(offset_ns) > t0);
+        let mut t_first_image = None;
+        for frame in frames {
+            let t_img = frame.t_cam_ns.saturating_add(offset_ns);
+            while next < imu.len() && imu[next - 1].t_ns <= t_img {
+                window.propagate(&imu[next]).map_err(|e| e.to_string())?;
+                next += 1;
+            }
+            if imu[next - 1].t_ns <= t_img {
+                break;
+            }
+            match window.add_frame(&frame.as_frame()) {
+                Ok(()) => {
+                    t_first_image.get_or_insert(t_img);
+                }
+                Err(MotionStartError::WindowFull) => break,
+                Err(e) => return Err(e.to_string()),
+            }
+        }
+        tried += 1;
+        match window.solve() {
+            Ok(solution) => return Ok((solution, first + 1)),
+            Err(e) => last_error = format!("{e}; {tried} windows tried"),
+        }
+        // The next window: half a window on.
+        let half = crate::imu::ns_from_s(config.window_s * 0.5).unwrap_or(i64::MAX);
+        let from = t_first_image.unwrap_or(t0).saturating_add(half);
+        let step = imu.partition_point(|s| s.t_ns < from);
+        if step <= first {
+            break;
+        }
+        first = step;
+    }
+    Err(last_error)
+}
+
+/// The position and orientation RMSE (m, degrees) of `estimates` against `truth` after the alignment of heading
+/// and origin that minimises the squared position errors (the closed form of the planar rotation and translation;
+/// the unobservable directions of a VIO started without the truth).
+pub fn aligned_errors(estimates: &[EstimateRow], truth: &[GroundTruthRow]) -> (f64, f64) {
+    let pairs: Vec<_> =
+        estimates.iter().filter_map(|e| groundtruth_at(truth, e.state.t_ns).map(|t| (e.state, t))).collect();
+    if pairs.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = pairs.len() as f64;
+    let mean =
+        |f: &dyn Fn(&(GroundTruthRow, GroundTruthRow)) -> Vector3<f64>| pairs.iter().map(f).sum::<Vector3<f64>>() / n;
+    let me = mean(&|(e, _)| e.world_from_body.translation.vector);
+    let mt = mean(&|(_, t)| t.world_from_body.translation.vector);
+    // The yaw ψ maximising Σ (t − t̄)·R_z(ψ)(e − ē) over the horizontal components.
+    let (mut a, mut b) = (0.0, 0.0);
+    for (e, t) in &pairs {
+        let de = e.world_from_body.translation.vector - me;
+        let dt = t.world_from_body.translation.vector - mt;
+        a += de.x * dt.x + de.y * dt.y;
+        b += de.x * dt.y - de.y * dt.x;
+    }
+    let yaw = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), b.atan2(a));
+    let (mut sq_p, mut sq_r) = (0.0, 0.0);
+    for (e, t) in &pairs {
+        let p = yaw * (e.world_from_body.translation.vector - me) + mt;
+        sq_p += (p - t.world_from_body.translation.vector).norm_squared();
+        sq_r += so3::log(&(t.world_from_body.rotation * (yaw * e.world_from_body.rotation).inverse())).norm_squared();
+    }
+    ((sq_p / n).sqrt(), (sq_r / n).sqrt().to_degrees())
 }
 
 /// The span of IMU samples a static start averages, s.
