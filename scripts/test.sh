@@ -71,6 +71,9 @@ out_msckf=$(cd examples/firmware && unset CARGO_PROFILE_RELEASE_LTO CARGO_PROFIL
 echo "$out_msckf" | grep '^msckf'
 echo "$out_msckf" | grep -q '^msckf OK$' || { echo "firmware MSCKF did not report OK"; exit 1; }
 echo "$out_msckf" | grep -q '^msckf16 OK$' || { echo "firmware MSCKF with landmarks did not report OK"; exit 1; }
+# The start in motion in f32 on the excerpt's first second: gravity and velocity within 3σ of the truth.
+echo "$out_msckf" | grep '^motion_start'
+echo "$out_msckf" | grep -q '^motion_start OK$' || { echo "firmware start in motion did not report OK"; exit 1; }
 # The host's f64 estimator on the same files with the same window (7 kept, 8 clones), for the pure MSCKF (`msckf`
 # lines) and with 16 landmarks (`msckf16`): the final estimates must differ by less than half the f64 filter's
 # standard deviation (tests/vio_estimator.rs says why).

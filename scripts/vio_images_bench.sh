@@ -2,7 +2,8 @@
 # Images end to end (issue 16), per trajectory of ../shared/data/trajectories (or the files given): `liefuse sim-vio
 # --render` (the room, seed 1), `liefuse vio` from the images (front end + MSCKF) and from the same room's ideal
 # tracks (exact projections + 1 px noise, `--no-images`), and python/benchmarks/frontend.py --euroc (our tracker
-# beside OpenCV on the first 400 images). Prints one Markdown row per trajectory; the JSON files stay in $WORK.
+# beside OpenCV on the first 400 images). EXPOSURE=S blurs the motion over S seconds (default 0). Prints one Markdown
+# row per trajectory; the JSON files stay in $WORK.
 # Needs the wheel and OpenCV in the Python at $PYTHON (default python3). Usage: bash scripts/vio_images_bench.sh [TRAJ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,7 +19,7 @@ for traj in "${trajectories[@]}"; do
   name=$(basename "$traj" .txt)
   dir="$work/$name"
   rm -rf "$dir"
-  target/release/liefuse sim-vio --trajectory "$traj" --seed 1 --out "$dir" --render >"$dir.sim.log" 2>&1 || { echo "| $name | sim-vio failed: $(tail -1 "$dir.sim.log") |"; continue; }
+  target/release/liefuse sim-vio --trajectory "$traj" --seed 1 --out "$dir" --render --exposure "${EXPOSURE:-0}" >"$dir.sim.log" 2>&1 || { echo "| $name | sim-vio failed: $(tail -1 "$dir.sim.log") |"; continue; }
   target/release/liefuse vio "$dir" --out "$dir/images.json" --plot "$dir/plot.png" >"$dir/images.log" 2>&1 || true
   target/release/liefuse vio "$dir" --no-images --out "$dir/ideal.json" >"$dir/ideal.log" 2>&1 || true
   "$python" python/benchmarks/frontend.py --euroc "$dir/mav0" --frames 400 --json "$dir/frontend.json" >"$dir/frontend.log" 2>&1 || true

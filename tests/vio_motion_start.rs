@@ -227,3 +227,72 @@ fn windows_that_do_not_make_the_state_observable_are_refused_with_the_reason_bod
         Err(MotionStartError::Config(_))
     ));
 }
+
+/// The firmware's start (f32, 64 features, 12 images) on the excerpt it embeds, beside f64 with the same capacity.
+#[test]
+fn the_firmware_capacity_in_f32_starts_on_the_embedded_excerpt() {
+    big_stack(|| {
+        let d = liefuse::vio::files::Dataset::read(&data().join("vio_v1_01_excerpt")).unwrap();
+        fn go<T: liefuse::Real + Into<f64>>(d: &Dataset) -> Result<MotionStartSolution<T>, MotionStartError> {
+            let cam = &d.camera;
+            let c = |x: f64| liefuse::nalgebra::convert::<f64, T>(x);
+            let mut s = Box::new(MotionStart::<T, 64, 12>::new(
+                MotionStartConfig::default(),
+                cam.camera.cast(),
+                cam.imu_from_cam.cast(),
+                c(cam.time_offset_s),
+                c(cam.gravity_mps2),
+                c(cam.pixel_noise_px),
+                Vector3::zeros(),
+            )?);
+            let sample = |i: usize| liefuse::imu::ImuSample {
+                t_ns: d.imu[i].t_ns,
+                gyr_body_rps: d.imu[i].gyr_body_rps.map(c),
+                acc_body_mps2: d.imu[i].acc_body_mps2.map(c),
+            };
+            s.propagate(&sample(0))?;
+            let mut next = 1;
+            for frame in &d.frames {
+                let t_img = frame.t_cam_ns + (cam.time_offset_s * 1e9) as i64;
+                if t_img <= d.imu[0].t_ns {
+                    continue;
+                }
+                while next < d.imu.len() && d.imu[next - 1].t_ns <= t_img {
+                    s.propagate(&sample(next))?;
+                    next += 1;
+                }
+                let obs: Vec<_> = frame
+                    .observations
+                    .iter()
+                    .map(|o| liefuse::msckf::vio::FeatureObservation {
+                        feature_id: o.feature_id,
+                        uv_px: o.uv_px.map(c),
+                    })
+                    .collect();
+                match s.add_frame(&liefuse::msckf::vio::Frame { t_cam_ns: frame.t_cam_ns, observations: &obs }) {
+                    Err(MotionStartError::WindowFull) => break,
+                    r => r?,
+                }
+            }
+            s.solve()
+        }
+        // The solve runs in f64 whatever the input's type: f32 inputs give the same start to their rounding.
+        let wide = go::<f64>(&d).expect("an f64 start");
+        let narrow = go::<f32>(&d).expect("an f32 start");
+        let up64 = wide.imu.world_from_body.inverse() * Vector3::z();
+        let up32 = narrow.imu.world_from_body.cast::<f64>().inverse() * Vector3::z();
+        let v64 = wide.imu.world_from_body.inverse() * wide.imu.vel_world_mps;
+        let v32 = (narrow.imu.world_from_body.inverse() * narrow.imu.vel_world_mps).cast::<f64>();
+        println!(
+            "f64 {} features σ {:.4} deg; f32 {} features, gravity {:.2e} deg and velocity {:.2e} m/s apart",
+            wide.features,
+            wide.tilt_std_rad.to_degrees(),
+            narrow.features,
+            up64.angle(&up32).to_degrees(),
+            (v64 - v32).amax()
+        );
+        assert!(wide.features.abs_diff(narrow.features) <= 2);
+        assert!(up64.angle(&up32) < 0.1 * wide.tilt_std_rad);
+        assert!((v64 - v32).amax() < 0.1 * wide.velocity_std_mps);
+    });
+}

@@ -23,6 +23,9 @@
 //! ([`MotionStartConfig`]). The accelerometer bias is taken as zero (it is nearly inseparable from the tilt over a
 //! second) and the dependence of `α_k` on the gyro bias is neglected.
 //!
+//! The solve runs in `f64` whatever `T` (a copy of the window; soft-float on a Cortex-M4F, once per start): each
+//! feature's Schur complement cancels to a few digits, too few in `f32`.
+//!
 //! The result is the state at `t₀` in a world frame whose z axis is up (ENU, gravity `−g·z`) and whose heading
 //! and origin are the body's at `t₀` (neither is observable).
 
@@ -386,8 +389,79 @@ impl<T: Real, const F: usize, const K: usize> MotionStart<T, F, K> {
         f.n += 1;
     }
 
-    /// Solves the window (module documentation).
-    pub fn solve(&self) -> Result<MotionStartSolution<T>, MotionStartError> {
+    /// The window in `f64` (the IMU ring left out: the solve does not read it).
+    fn to_f64(&self) -> MotionStart<f64, F, K>
+    where
+        T: Into<f64>,
+    {
+        let m3 = |m: &Matrix3<T>| m.map(Into::<f64>::into);
+        let v3 = |v: &Vector3<T>| v.map(Into::<f64>::into);
+        let c = &self.config;
+        MotionStart {
+            config: MotionStartConfig {
+                window_s: c.window_s.into(),
+                min_images: c.min_images,
+                min_features: c.min_features,
+                min_observations: c.min_observations,
+                min_parallax_rad: c.min_parallax_rad.into(),
+                max_tilt_std_rad: c.max_tilt_std_rad.into(),
+                max_velocity_std_mps: c.max_velocity_std_mps.into(),
+                iterations: c.iterations,
+            },
+            camera: self.camera.cast(),
+            imu_from_cam: Isometry3::from_parts(
+                nalgebra::Translation3::from(v3(&self.imu_from_cam.translation.vector)),
+                crate::cast_rotation(&self.imu_from_cam.rotation),
+            ),
+            time_offset_s: self.time_offset_s.into(),
+            gravity_mps2: self.gravity_mps2.into(),
+            pixel_noise_px: self.pixel_noise_px.into(),
+            gyro_bias_rps: v3(&self.gyro_bias_rps),
+            ring: [None; RING],
+            n_ring: 0,
+            t0_ns: self.t0_ns,
+            images: self.images.map(|i| Image {
+                t_s: i.t_s.into(),
+                body0_from_body: m3(&i.body0_from_body),
+                alpha: v3(&i.alpha),
+                jac_bias: m3(&i.jac_bias),
+                jac_alpha: m3(&i.jac_alpha),
+            }),
+            n_images: self.n_images,
+            features: self.features.map(|f| Feature {
+                id: f.id,
+                n: f.n,
+                image: f.image,
+                xy: f.xy.map(|v| v.map(Into::<f64>::into)),
+            }),
+            n_features: self.n_features,
+            dropped: self.dropped,
+        }
+    }
+
+    /// Solves the window (module documentation), in `f64` whatever `T`: each feature's Schur complement cancels
+    /// to a few digits, too few in `f32`.
+    pub fn solve(&self) -> Result<MotionStartSolution<T>, MotionStartError>
+    where
+        T: Into<f64>,
+    {
+        let s = self.to_f64().solve_here()?;
+        let t = |v: f64| -> T { c(v) };
+        Ok(MotionStartSolution {
+            imu: s.imu.cast(),
+            tilt_std_rad: t(s.tilt_std_rad),
+            velocity_std_mps: t(s.velocity_std_mps),
+            gyro_bias_std_rps: t(s.gyro_bias_std_rps),
+            unconstrained_gravity_mps2: t(s.unconstrained_gravity_mps2),
+            features: s.features,
+            images: s.images,
+            rms_px: t(s.rms_px),
+            iterations: s.iterations,
+        })
+    }
+
+    /// [`solve`](Self::solve) in `T`.
+    fn solve_here(&self) -> Result<MotionStartSolution<T>, MotionStartError> {
         let cfg = &self.config;
         if self.n_images < cfg.min_images {
             return Err(MotionStartError::TooFewImages(self.n_images));

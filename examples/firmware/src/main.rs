@@ -14,7 +14,8 @@
 //!   firmware reads SysTick around every step and reports the mean; a calibration loop of known length checks the
 //!   scale. Counts, not seconds: repeatable for the same binary.
 //!
-//! Build with `--features msckf` to also run the MSCKF estimator (f32, 8 clones) on 6 s of simulated noisy data; with
+//! Build with `--features msckf` to also run the MSCKF estimator (f32, 8 clones) on 6 s of simulated noisy data, and the
+//! start in motion on its first second (f32, 64 features, 12 images); with
 //! `--features axyb` to also run an AX = YB calibration (the global search, f32) and print its errors,
 //! stack and instruction count.
 //!
@@ -82,8 +83,13 @@ fn fail(message: &str) -> ! {
 
 /// Paints `PAINT_BYTES` below the current stack pointer (leaving 256 bytes for this frame); returns the region.
 fn paint_stack() -> (u32, u32) {
+    paint_stack_bytes(PAINT_BYTES)
+}
+
+/// [`paint_stack`] over `bytes`.
+fn paint_stack_bytes(bytes: u32) -> (u32, u32) {
     let top = cortex_m::register::msp::read() - 256;
-    let bottom = top - PAINT_BYTES;
+    let bottom = top - bytes;
     let mut a = bottom;
     while a < top {
         // SAFETY: the region lies below the live stack in the 4 MiB RAM of the board and is not in use.
@@ -344,24 +350,140 @@ fn msckf_demo() {
     };
     let Some(hybrid) = hybrid.as_mut() else { fail("MSCKF configuration with landmarks rejected") };
     msckf_run("msckf16", hybrid);
+    motion_start_demo(&config, &start);
+}
+
+/// IMU sample `i` of the embedded VIO excerpt.
+#[cfg(feature = "msckf")]
+fn vio_sample(i: usize) -> liefuse::imu::ImuSample<f32> {
+    let r = &VIO_IMU[i * 32..(i + 1) * 32];
+    let f = |k: usize| le_f32(&r[8 + 4 * k..]);
+    liefuse::imu::ImuSample {
+        t_ns: le_i64(r),
+        gyr_body_rps: Vector3::new(f(0), f(1), f(2)),
+        acc_body_mps2: Vector3::new(f(3), f(4), f(5)),
+    }
+}
+
+/// The image of the embedded excerpt at byte `*at`: its camera time and its observations (into `observations`),
+/// `*at` moved past it; `None` at the end.
+#[cfg(feature = "msckf")]
+fn vio_frame(
+    at: &mut usize,
+    observations: &mut [liefuse::msckf::vio::FeatureObservation<f32>],
+) -> Option<(i64, usize)> {
+    use liefuse::nalgebra::Vector2;
+    let a = *at;
+    if a + 12 > VIO_FRAMES.len() {
+        return None;
+    }
+    let t_cam_ns = le_i64(&VIO_FRAMES[a..]);
+    let n = u32::from_le_bytes([VIO_FRAMES[a + 8], VIO_FRAMES[a + 9], VIO_FRAMES[a + 10], VIO_FRAMES[a + 11]]) as usize;
+    if n > observations.len() {
+        fail("an image with more than 128 features");
+    }
+    for (k, o) in observations.iter_mut().take(n).enumerate() {
+        let r = &VIO_FRAMES[a + 12 + 12 * k..];
+        o.feature_id = u64::from(u32::from_le_bytes([r[0], r[1], r[2], r[3]]));
+        o.uv_px = Vector2::new(le_f32(&r[4..]), le_f32(&r[8..]));
+    }
+    *at = a + 12 + 12 * n;
+    Some((t_cam_ns, n))
+}
+
+/// The start in motion (`liefuse::msckf::motion_start`, f32, 64 features, 12 images) on the excerpt's first second,
+/// which is in flight: its gravity direction and body-frame velocity against the excerpt's true state at its start
+/// (`motion_start …` lines), with the RAM, the deepest stack and the instructions of the solve.
+#[cfg(feature = "msckf")]
+fn motion_start_demo(config: &liefuse::msckf::vio::VioConfig<f32>, start: &liefuse::msckf::vio::VioStart<f32>) {
+    use liefuse::msckf::motion_start::{MotionStart, MotionStartConfig, MotionStartError};
+    use liefuse::msckf::vio::{FeatureObservation, Frame};
+    use liefuse::nalgebra::Vector2;
+    type Window = MotionStart<f32, 64, 12>;
+    let made = Window::new(
+        MotionStartConfig::default(),
+        config.camera,
+        start.imu_from_cam,
+        start.time_offset_s,
+        config.msckf.gravity_mps2,
+        config.msckf.pixel_noise_px,
+        Vector3::zeros(),
+    );
+    let Some(window) = cortex_m::singleton!(: Option<Window> = made.ok()) else { fail("singleton taken twice") };
+    let Some(window) = window.as_mut() else { fail("motion start configuration rejected") };
+    let n_imu = VIO_IMU.len() / 32;
+    if window.propagate(&vio_sample(0)).is_err() {
+        fail("motion start refused an IMU sample");
+    }
+    let mut next = 1;
+    let offset_ns = (start.time_offset_s * 1e9) as i64;
+    let mut observations = [FeatureObservation { feature_id: 0, uv_px: Vector2::zeros() }; 128];
+    let mut at = 0;
+    while let Some((t_cam_ns, n)) = vio_frame(&mut at, &mut observations) {
+        let t_img = t_cam_ns + offset_ns;
+        if t_img <= vio_sample(0).t_ns {
+            continue;
+        }
+        while next < n_imu && vio_sample(next - 1).t_ns <= t_img {
+            if window.propagate(&vio_sample(next)).is_err() {
+                fail("motion start refused an IMU sample");
+            }
+            next += 1;
+        }
+        match window.add_frame(&Frame { t_cam_ns, observations: &observations[..n] }) {
+            Ok(()) => {}
+            Err(MotionStartError::WindowFull) => break,
+            Err(_) => fail("motion start refused an image"),
+        }
+    }
+    // (The solve copies the window into f64 and holds each feature's Schur complement: more than PAINT_BYTES.)
+    let (bottom, top) = paint_stack_bytes(512 * 1024);
+    let begin = SYST::get_current();
+    let solved = window.solve();
+    let ticks = ticks_between(begin, SYST::get_current());
+    let stack = stack_used(bottom, top);
+    let s = match solved {
+        Ok(s) => s,
+        Err(e) => {
+            hprintln!("motion_start refused: {}", e);
+            fail("motion start refused its window")
+        }
+    };
+    let truth = &start.imu;
+    let up = |q: &UnitQuaternion<f32>| q.inverse() * Vector3::z();
+    let tilt = up(&truth.world_from_body).angle(&up(&s.imu.world_from_body));
+    let v_body = |q: &UnitQuaternion<f32>, v: &Vector3<f32>| q.inverse() * v;
+    let dv = (v_body(&s.imu.world_from_body, &s.imu.vel_world_mps)
+        - v_body(&truth.world_from_body, &truth.vel_world_mps))
+    .amax();
+    hprintln!("motion_start t_ns {} (truth {})", s.imu.t_ns, truth.t_ns);
+    hprintln!(
+        "motion_start images {} features {} dropped {} rms {} px",
+        s.images,
+        s.features,
+        window.dropped,
+        s.rms_px
+    );
+    hprintln!("motion_start tilt error {} deg sigma {} deg", tilt.to_degrees(), s.tilt_std_rad.to_degrees());
+    hprintln!("motion_start velocity error {} m/s sigma {} m/s", dv, s.velocity_std_mps);
+    hprintln!("motion_start RAM {} bytes", core::mem::size_of::<Window>());
+    hprintln!("motion_start deepest stack {} bytes", stack);
+    // (One reading of the 24-bit SysTick: valid up to 2^24 ticks, 671 million instructions.)
+    hprintln!("motion_start solve instructions {}", u64::from(ticks) * u64::from(INSTRUCTIONS_PER_TICK));
+    if s.imu.t_ns == truth.t_ns && tilt <= 3.0 * s.tilt_std_rad && dv <= 3.0 * s.velocity_std_mps {
+        hprintln!("motion_start OK");
+    } else {
+        fail("motion start out of its 3 sigma");
+    }
 }
 
 /// Runs `vio` over the embedded excerpt and prints its figures, each line starting with `prefix`.
 #[cfg(feature = "msckf")]
 fn msckf_run<const D: usize, const L: usize>(prefix: &str, vio: &mut liefuse::msckf::vio::Vio<f32, N, D, M, L>) {
-    use liefuse::imu::ImuSample;
     use liefuse::msckf::filter::UpdateStats;
     use liefuse::msckf::vio::{FeatureObservation, Frame, Vio};
     use liefuse::nalgebra::{ComplexField, Vector2};
-    let sample = |i: usize| {
-        let r = &VIO_IMU[i * 32..(i + 1) * 32];
-        let f = |k: usize| le_f32(&r[8 + 4 * k..]);
-        ImuSample {
-            t_ns: le_i64(r),
-            gyr_body_rps: Vector3::new(f(0), f(1), f(2)),
-            acc_body_mps2: Vector3::new(f(3), f(4), f(5)),
-        }
-    };
+    let sample = vio_sample;
     let n_imu = VIO_IMU.len() / 32;
     let mut next = 0;
     let mut latest_ns: Option<i64> = None;
@@ -372,20 +494,7 @@ fn msckf_run<const D: usize, const L: usize>(prefix: &str, vio: &mut liefuse::ms
     let (bottom, top) = paint_stack();
     let mut ticks = 0u64;
     let mut at = 0;
-    while at + 12 <= VIO_FRAMES.len() {
-        let t_cam_ns = le_i64(&VIO_FRAMES[at..]);
-        let n = u32::from_le_bytes([VIO_FRAMES[at + 8], VIO_FRAMES[at + 9], VIO_FRAMES[at + 10], VIO_FRAMES[at + 11]]);
-        let n = n as usize;
-        at += 12;
-        if n > observations.len() {
-            fail("an image with more than 128 features");
-        }
-        for (k, o) in observations.iter_mut().take(n).enumerate() {
-            let r = &VIO_FRAMES[at + 12 * k..];
-            o.feature_id = u64::from(u32::from_le_bytes([r[0], r[1], r[2], r[3]]));
-            o.uv_px = Vector2::new(le_f32(&r[4..]), le_f32(&r[8..]));
-        }
-        at += 12 * n;
+    while let Some((t_cam_ns, n)) = vio_frame(&mut at, &mut observations) {
         // As the host's runner: skip an image that is not after the estimate, feed the IMU through the first
         // sample after it, stop when the IMU ends.
         let t_img = vio.image_time_ns(t_cam_ns);
