@@ -381,3 +381,64 @@ fn the_first_update_waits_for_the_window_unless_told_otherwise() {
     let window = RunOptions { window: 6, first_update_clones: Some(7), ..RunOptions::default() };
     assert!(run(&sim.dataset, &window).is_ok());
 }
+
+/// `SimConfig::truth` (issue 15): the nominal truth changes nothing; a perturbed one shapes the readings as
+/// `T_g ω + T_s f` and `T_a f` and projects through the true camera while the dataset states the nominal one; the
+/// perturbations have Table 8.4's σ₀.
+#[test]
+fn the_true_sensors_shape_the_readings_and_the_pixels() {
+    use liefuse::nalgebra::Matrix3;
+    use liefuse::vio::sim::{table_8_4, SensorTruth};
+    let poses: Vec<_> = trajectory("euroc_mav_V1_01_easy.txt").into_iter().take(400).collect();
+    let config = quiet();
+    let plain = simulate(&poses, &config, 9).unwrap();
+    let nominal =
+        simulate(&poses, &SimConfig { truth: Some(SensorTruth::nominal(&config.camera.camera)), ..config }, 9).unwrap();
+    assert!(plain.dataset.imu == nominal.dataset.imu, "the nominal truth changed the IMU");
+    assert!(plain.dataset.frames == nominal.dataset.frames, "the nominal truth changed the pixels");
+
+    let truth = SensorTruth::perturbed(&config.camera.camera, 9);
+    let shaped = simulate(&poses, &SimConfig { truth: Some(truth), ..config }, 9).unwrap();
+    assert_eq!(shaped.dataset.camera, plain.dataset.camera, "camera.yaml keeps the nominal values");
+    let m = |a: &[[f64; 3]; 3]| Matrix3::from_fn(|r, c| a[r][c]);
+    let (t_g, t_s, t_a) = (m(&truth.gyro_shape), m(&truth.gyro_g_sensitivity), m(&truth.accel_shape));
+    // The quiet simulation has no noise and no bias: the plain readings are ω and f themselves.
+    for (p, s) in plain.dataset.imu.iter().zip(&shaped.dataset.imu).step_by(97) {
+        let gyro = t_g * p.gyr_body_rps + t_s * p.acc_body_mps2;
+        let acc = t_a * p.acc_body_mps2;
+        assert!((s.gyr_body_rps - gyro).amax() < 1e-12 && (s.acc_body_mps2 - acc).amax() < 1e-12);
+    }
+    // Each pixel is its landmark through the true camera.
+    let gt = shaped.dataset.groundtruth.as_ref().unwrap();
+    let cam = &config.camera;
+    let mut checked = 0;
+    for f in shaped.dataset.frames.iter().step_by(7) {
+        let Some(row) = gt.iter().find(|r| r.t_ns == f.t_cam_ns) else { continue };
+        let cam_from_world = (row.world_from_body * cam.imu_from_cam).inverse();
+        for o in &f.observations {
+            let p = cam_from_world * Point3::from(shaped.landmarks[o.feature_id as usize]);
+            let uv = truth.camera.project(&p.coords).unwrap();
+            assert!((uv - o.uv_px).norm() < 1e-6, "{uv} against {}", o.uv_px);
+            checked += 1;
+        }
+    }
+    assert!(checked > 100, "{checked} pixels checked");
+    assert_ne!(truth.camera, config.camera.camera);
+
+    // Over 400 draws the deviations have the σ₀ of Table 8.4 (within 15%).
+    let draws: Vec<SensorTruth> = (0..400).map(|seed| SensorTruth::perturbed(&cam.camera, seed)).collect();
+    let sd =
+        |f: &dyn Fn(&SensorTruth) -> f64| (draws.iter().map(|d| f(d).powi(2)).sum::<f64>() / draws.len() as f64).sqrt();
+    for (name, got, want) in [
+        ("T_g", sd(&|d| d.gyro_shape[0][1]), table_8_4::GYRO_SHAPE),
+        ("T_g diagonal", sd(&|d| d.gyro_shape[2][2] - 1.0), table_8_4::GYRO_SHAPE),
+        ("T_s", sd(&|d| d.gyro_g_sensitivity[1][2]), table_8_4::GYRO_G_SENSITIVITY),
+        ("T_a", sd(&|d| d.accel_shape[2][0]), table_8_4::ACCEL_SHAPE),
+        ("fx", sd(&|d| d.camera.fx - cam.camera.fx), table_8_4::FOCAL_PX),
+        ("cy", sd(&|d| d.camera.cy - cam.camera.cy), table_8_4::PRINCIPAL_POINT_PX),
+        ("k2", sd(&|d| d.camera.distortion[1] - cam.camera.distortion[1]), table_8_4::RADIAL),
+        ("p1", sd(&|d| d.camera.distortion[2] - cam.camera.distortion[2]), table_8_4::TANGENTIAL),
+    ] {
+        assert!((got / want - 1.0).abs() < 0.15, "{name}: σ {got} against {want}");
+    }
+}

@@ -243,6 +243,12 @@ enum Command {
         /// Imu, /tf_static), which `liefuse vio --mcap` reads.
         #[arg(long)]
         mcap: bool,
+        /// Make the sensors differ from the nominal values that camera.yaml states, as in Shelley 2014's calibration
+        /// experiment (Table 8.4: truth = nominal + N(0, σ₀²), drawn from the seed): `imu` (gyro and accelerometer
+        /// scale and misalignment, gyro g-sensitivity), `camera` (focal lengths, principal point, distortion), or
+        /// `all`. The true values go to OUT/calibration_truth.json.
+        #[arg(long)]
+        calibration_error: Option<String>,
     },
 }
 
@@ -576,6 +582,7 @@ struct RenderArgs {
     exposure: f64,
     image_noise: f64,
     mcap: bool,
+    calibration_error: Option<String>,
 }
 
 fn sim_vio(
@@ -605,6 +612,19 @@ fn sim_vio(
         eprintln!("error: --exposure must lie in [0, 1) s and --image-noise in [0, 100) grey levels");
         return ExitCode::from(2);
     }
+    if let Some(which) = render.calibration_error.as_deref() {
+        let nominal = sim::SensorTruth::nominal(&config.camera.camera);
+        let drawn = sim::SensorTruth::perturbed(&config.camera.camera, seed);
+        config.truth = Some(match which {
+            "all" => drawn,
+            "imu" => sim::SensorTruth { camera: nominal.camera, ..drawn },
+            "camera" => sim::SensorTruth { camera: drawn.camera, ..nominal },
+            other => {
+                eprintln!("error: --calibration-error {other}: give imu, camera or all");
+                return ExitCode::from(2);
+            }
+        });
+    }
     let room = if render.render {
         let Some(room) = rendering::RoomScene::around(poses.iter().map(|p| p.world_from_body.translation.vector), 2.5)
         else {
@@ -627,6 +647,21 @@ fn sim_vio(
     if let Err(e) = simulation.dataset.write(out) {
         eprintln!("error: {e}");
         return ExitCode::from(2);
+    }
+    if let Some(truth) = &config.truth {
+        let json = serde_json::json!({
+            "source": "liefuse sim-vio --calibration-error: the sensors as simulated; camera.yaml states the nominal values",
+            "gyro_shape": truth.gyro_shape,
+            "gyro_g_sensitivity_rad_s_per_m_s2": truth.gyro_g_sensitivity,
+            "accel_shape": truth.accel_shape,
+            "camera": {
+                "fx": truth.camera.fx, "fy": truth.camera.fy, "cx": truth.camera.cx, "cy": truth.camera.cy,
+                "distortion_k1_k2_p1_p2": truth.camera.distortion,
+            },
+        });
+        if write_json(&out.join("calibration_truth.json"), &json) != ExitCode::SUCCESS {
+            return ExitCode::from(2);
+        }
     }
     if let Some(room) = &room {
         let options = rendering::RenderOptions {
@@ -836,8 +871,9 @@ fn main() -> ExitCode {
             exposure,
             image_noise,
             mcap,
+            calibration_error,
         } => {
-            let render = RenderArgs { camera_rate, render, exposure, image_noise, mcap };
+            let render = RenderArgs { camera_rate, render, exposure, image_noise, mcap, calibration_error };
             sim_vio(&trajectory, seed, &out, features, pixel_noise, &render)
         }
         Command::Info { input } => match replay::info(&input) {

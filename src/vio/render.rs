@@ -299,7 +299,8 @@ pub fn render_sequence(
     let d = &simulation.dataset;
     let cam = &d.camera;
     let (w, h) = (cam.image_width as usize, cam.image_height as usize);
-    let renderer = RoomRenderer::new(*scene, &cam.camera, w, h);
+    // The pixels come from the true camera (the dataset states the nominal one).
+    let renderer = RoomRenderer::new(*scene, &simulation.true_camera, w, h);
     let (t_start, t_end) = simulation.spline.time_span();
     let t_start_ns = crate::imu::ns_from_s(t_start).unwrap_or(0);
     let offset_ns = crate::imu::ns_from_s(cam.time_offset_s).unwrap_or(0);

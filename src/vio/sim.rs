@@ -2,9 +2,11 @@
 //!
 //! 1. A [`PoseSpline`] through the trajectory file gives the true pose, velocity, acceleration and angular rate at
 //!    any time.
-//! 2. IMU at `imu_rate_hz` from the start of the spline: `ω_m = ω + b_g + n_g`,
-//!    `a_m = Rᵀ(a − g) + b_a + n_a` with `g = (0, 0, −gravity)`; white noise of standard deviation
-//!    `density·√rate` per sample, biases starting at zero and walking by `walk/√rate·N(0, 1)` per sample.
+//! 2. IMU at `imu_rate_hz` from the start of the spline: `ω_m = T_g ω + T_s f + b_g + n_g`,
+//!    `a_m = T_a f + b_a + n_a` with the specific force `f = Rᵀ(a − g)`, `g = (0, 0, −gravity)` (Shelley 2014
+//!    §6.2's IMU model; the shape matrices `T_g`, `T_a` and the g-sensitivity `T_s` of [`SensorTruth`], identity and
+//!    zero by default); white noise of standard deviation `density·√rate` per sample, biases starting at zero and
+//!    walking by `walk/√rate·N(0, 1)` per sample.
 //! 3. Camera at `camera_rate_hz` from the same start: every frame projects the landmark map into the camera
 //!    (`imu_from_cam` extrinsics, pinhole with radial–tangential distortion); a landmark is visible when its depth
 //!    is within `visible_depth_m` and its true pixel inside the image. Tracks seen in the previous frame are kept
@@ -12,7 +14,11 @@
 //!    with a depth uniform in `new_depth_m` (5–7 m in front of the camera). Each observation gets Gaussian pixel
 //!    noise of `pixel_noise_px`. A feature's id is its landmark's index.
 //! 4. Three random streams from the one seed (ChaCha8, streams 1, 2, 3): IMU noise, pixel noise, landmark creation,
-//!    so that changing one leaves the others unchanged.
+//!    so that changing one leaves the others unchanged; [`SensorTruth::perturbed`] draws from stream 4.
+//!
+//! With a [`SimConfig::truth`] the readings and pixels come from the true sensors while the dataset's
+//! `camera.yaml` keeps the nominal values of [`SimConfig::camera`]: the set-up of Shelley 2014's calibration
+//! experiment (Table 8.4: truth = nominal + N(0, σ₀²)).
 //!
 //! The camera clock is `t_cam = t_imu − time_offset_s`. The ground truth is written at the IMU times.
 
@@ -54,6 +60,91 @@ pub struct SimConfig {
     /// are then unused and any depth is visible), so that the ideal tracks belong to the scene the images of
     /// [`super::render`] show. Default `None` (depths drawn from `new_depth_m`).
     pub scene: Option<super::render::RoomScene>,
+    /// The sensors as they are, when they differ from the nominal values that `camera.yaml` states. Default
+    /// `None` (the nominal values are the truth).
+    pub truth: Option<SensorTruth>,
+}
+
+/// The true IMU shape and camera intrinsics of a simulation (Shelley 2014's calibration parameters, §6.2), beside
+/// the nominal values the dataset states.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct SensorTruth {
+    /// Gyro scale and misalignment `T_g` (row-major), unitless.
+    pub gyro_shape: [[f64; 3]; 3],
+    /// Gyro g-sensitivity `T_s` (row-major), rad/s per m/s² (Shelley's "s·rad/m").
+    pub gyro_g_sensitivity: [[f64; 3]; 3],
+    /// Accelerometer scale and misalignment `T_a` (row-major), unitless.
+    pub accel_shape: [[f64; 3]; 3],
+    /// The true camera intrinsics and distortion.
+    pub camera: PinholeRadTan<f64>,
+}
+
+/// The initial standard deviations of Shelley 2014 Table 8.4 (σ₀), for [`SensorTruth::perturbed`].
+pub mod table_8_4 {
+    /// `T_g`, per entry, unitless.
+    pub const GYRO_SHAPE: f64 = 0.02;
+    /// `T_s`, per entry, s·rad/m.
+    pub const GYRO_G_SENSITIVITY: f64 = 0.001;
+    /// `T_a`, per entry, unitless.
+    pub const ACCEL_SHAPE: f64 = 0.02;
+    /// Focal lengths, pixels.
+    pub const FOCAL_PX: f64 = 9.0;
+    /// Principal point, pixels.
+    pub const PRINCIPAL_POINT_PX: f64 = 11.0;
+    /// Radial coefficients `k1`, `k2`.
+    pub const RADIAL: f64 = 0.04;
+    /// Tangential coefficients `p1`, `p2`.
+    pub const TANGENTIAL: f64 = 0.02;
+}
+
+impl SensorTruth {
+    /// The nominal sensors: `T_g = T_a = I`, `T_s = 0`, the camera as given.
+    pub fn nominal(camera: &PinholeRadTan<f64>) -> Self {
+        let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        SensorTruth { gyro_shape: identity, gyro_g_sensitivity: [[0.0; 3]; 3], accel_shape: identity, camera: *camera }
+    }
+
+    /// The nominal sensors plus N(0, σ₀²) on every parameter with Shelley 2014 Table 8.4's σ₀ ([`table_8_4`]),
+    /// drawn from stream 4 of `seed`.
+    pub fn perturbed(camera: &PinholeRadTan<f64>, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(4);
+        let mut n = |sigma: f64| -> f64 {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            z * sigma
+        };
+        let mut t = Self::nominal(camera);
+        for r in 0..3 {
+            for c in 0..3 {
+                t.gyro_shape[r][c] += n(table_8_4::GYRO_SHAPE);
+            }
+        }
+        for r in 0..3 {
+            for c in 0..3 {
+                t.gyro_g_sensitivity[r][c] += n(table_8_4::GYRO_G_SENSITIVITY);
+            }
+        }
+        for r in 0..3 {
+            for c in 0..3 {
+                t.accel_shape[r][c] += n(table_8_4::ACCEL_SHAPE);
+            }
+        }
+        let k = &mut t.camera;
+        k.fx += n(table_8_4::FOCAL_PX);
+        k.fy += n(table_8_4::FOCAL_PX);
+        k.cx += n(table_8_4::PRINCIPAL_POINT_PX);
+        k.cy += n(table_8_4::PRINCIPAL_POINT_PX);
+        k.distortion[0] += n(table_8_4::RADIAL);
+        k.distortion[1] += n(table_8_4::RADIAL);
+        k.distortion[2] += n(table_8_4::TANGENTIAL);
+        k.distortion[3] += n(table_8_4::TANGENTIAL);
+        t
+    }
+
+    fn matrix(m: &[[f64; 3]; 3]) -> nalgebra::Matrix3<f64> {
+        nalgebra::Matrix3::from_fn(|r, c| m[r][c])
+    }
 }
 
 /// The EuRoC MAV cam0 extrinsics `T_BS` (camera in the IMU frame), row-major.
@@ -109,6 +200,7 @@ impl Default for SimConfig {
             visible_depth_m: (0.1, 7.0),
             knot_spacing_s: 0.05,
             scene: None,
+            truth: None,
         }
     }
 }
@@ -149,6 +241,8 @@ pub struct Simulation {
     pub landmarks: Vec<Vector3<f64>>,
     /// The spline the data came from.
     pub spline: PoseSpline,
+    /// The camera the pixels come from ([`SensorTruth::camera`], else the dataset's).
+    pub true_camera: PinholeRadTan<f64>,
 }
 
 fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
@@ -195,6 +289,18 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
         r
     };
     let (mut rng_imu, mut rng_pix, mut rng_map) = (stream(1), stream(2), stream(3));
+    let truth = config.truth.unwrap_or_else(|| SensorTruth::nominal(&cam.camera));
+    truth.camera.validate().map_err(SimError::Config)?;
+    let (t_g, t_s, t_a) = (
+        SensorTruth::matrix(&truth.gyro_shape),
+        SensorTruth::matrix(&truth.gyro_g_sensitivity),
+        SensorTruth::matrix(&truth.accel_shape),
+    );
+    if !(t_g.iter().chain(t_s.iter()).chain(t_a.iter()).all(|v| v.is_finite())) {
+        return bad("truth", "finite shape matrices");
+    }
+    let shaped = config.truth.is_some();
+    let true_camera = truth.camera;
 
     // IMU and ground truth.
     let rate = config.imu_rate_hz;
@@ -208,10 +314,16 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
         let (t_ns, t) = at(k, rate);
         let s = spline.evaluate(t);
         let specific = s.world_from_body.rotation.inverse() * (s.acc_world_mps2 - g_world);
+        // (Without a truth the readings are computed exactly as before it existed.)
+        let (omega, force) = if shaped {
+            (t_g * s.omega_body_rps + t_s * specific, t_a * specific)
+        } else {
+            (s.omega_body_rps, specific)
+        };
         imu.push(ImuSample {
             t_ns,
-            gyr_body_rps: s.omega_body_rps + bg + normal3(&mut rng_imu) * sg,
-            acc_body_mps2: specific + ba + normal3(&mut rng_imu) * sa,
+            gyr_body_rps: omega + bg + normal3(&mut rng_imu) * sg,
+            acc_body_mps2: force + ba + normal3(&mut rng_imu) * sa,
         });
         groundtruth.push(GroundTruthRow {
             t_ns,
@@ -240,7 +352,7 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
             if pc.z < v0 || (pc.z > v1 && config.scene.is_none()) {
                 return None;
             }
-            cam.camera.project(&pc.coords).filter(|uv| inside(uv))
+            true_camera.project(&pc.coords).filter(|uv| inside(uv))
         };
         let mut chosen: Vec<(u64, Vector2<f64>)> = Vec::with_capacity(config.features_per_frame);
         let mut taken = std::collections::HashSet::new();
@@ -270,7 +382,7 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
             attempts += 1;
             let uv = Vector2::new(rng_map.random::<f64>() * w, rng_map.random::<f64>() * h);
             let depth = d0 + (d1 - d0) * rng_map.random::<f64>();
-            let Some(xy) = cam.camera.undistort(&uv) else { continue };
+            let Some(xy) = true_camera.undistort(&uv) else { continue };
             let p_world = match &config.scene {
                 None => (world_from_cam * nalgebra::Point3::new(xy.x * depth, xy.y * depth, depth)).coords,
                 Some(room) => {
@@ -299,5 +411,10 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
         let offset_ns = ns_from_s(cam.time_offset_s).unwrap_or(0);
         frames.push(FrameRecord { t_cam_ns: t_capture_ns - offset_ns, observations });
     }
-    Ok(Simulation { dataset: Dataset { imu, frames, camera: *cam, groundtruth: Some(groundtruth) }, landmarks, spline })
+    Ok(Simulation {
+        dataset: Dataset { imu, frames, camera: *cam, groundtruth: Some(groundtruth) },
+        landmarks,
+        spline,
+        true_camera,
+    })
 }
