@@ -390,6 +390,7 @@ def simulate(
     pixel_noise_px: float = 1.0,
     imu_rate_hz: float = 400.0,
     camera_rate_hz: float = 10.0,
+    calibration_error: Optional[str] = None,
 ) -> VioDataset:
     """Simulates a dataset; see liefuse.vio.simulate."""
 

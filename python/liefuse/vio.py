@@ -78,6 +78,7 @@ def simulate(
     pixel_noise_px: float = 1.0,
     imu_rate_hz: float = 400.0,
     camera_rate_hz: float = 10.0,
+    calibration_error: Optional[str] = None,
 ) -> VioDataset:
     """Simulate a dataset on a trajectory, as ``liefuse sim-vio`` does (the same seed gives the same files):
     EuRoC cam0 and its ADIS16448 noise, landmarks 5-7 m ahead, ``features_per_frame`` tracks per image.
@@ -85,6 +86,8 @@ def simulate(
     Args:
         trajectory: a file of ``t px py pz qx qy qz qw`` lines (as in ``../shared/data/trajectories``) or an
             (N, 8) array of them (N >= 4, times increasing).
+        calibration_error: ``"imu"``, ``"camera"`` or ``"all"``: sensors that differ from the nominal values the
+            dataset states, as ``sim-vio --calibration-error`` (Shelley 2014 Table 8.4's σ₀, from the seed).
     """
     return _simulate(
         trajectory,
@@ -93,6 +96,7 @@ def simulate(
         pixel_noise_px=pixel_noise_px,
         imu_rate_hz=imu_rate_hz,
         camera_rate_hz=camera_rate_hz,
+        calibration_error=calibration_error,
     )
 
 

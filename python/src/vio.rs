@@ -219,7 +219,8 @@ impl PyDataset {
 /// array of them.
 #[pyfunction]
 #[pyo3(signature = (trajectory, seed=1, *, features_per_frame=100, pixel_noise_px=1.0, imu_rate_hz=400.0,
-    camera_rate_hz=10.0))]
+    camera_rate_hz=10.0, calibration_error=None))]
+#[allow(clippy::too_many_arguments)]
 pub fn simulate(
     py: Python<'_>,
     trajectory: &Bound<'_, PyAny>,
@@ -228,6 +229,7 @@ pub fn simulate(
     pixel_noise_px: f64,
     imu_rate_hz: f64,
     camera_rate_hz: f64,
+    calibration_error: Option<&str>,
 ) -> PyResult<PyDataset> {
     let value_error = |e: spline::TrajectoryError| PyValueError::new_err(format!("trajectory: {e}"));
     let poses = match trajectory.extract::<PathBuf>() {
@@ -246,6 +248,10 @@ pub fn simulate(
     }
     let mut config = sim::SimConfig { features_per_frame, imu_rate_hz, camera_rate_hz, ..sim::SimConfig::default() };
     config.camera.pixel_noise_px = pixel_noise_px;
+    if let Some(which) = calibration_error {
+        config.truth =
+            Some(sim::SensorTruth::with_errors(&config.camera.camera, seed, which).map_err(PyValueError::new_err)?);
+    }
     let s = py.detach(|| sim::simulate(&poses, &config, seed)).map_err(|e| PyValueError::new_err(e.to_string()))?;
     Ok(PyDataset { inner: s.dataset, landmarks: Some(s.landmarks) })
 }

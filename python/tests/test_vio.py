@@ -151,6 +151,15 @@ def test_simulate_equals_sim_vio_and_arrays_equal_the_file(tmp_path):
     assert from_file.landmarks.shape[1] == 3 and from_file.frames > 50
     other_seed = liefuse.vio.simulate(rows, seed=4)
     assert not np.array_equal(other_seed.imu["gyr"], from_file.imu["gyr"])
+    # Wrong sensors (issue 15): the IMU shape changes the readings, not the pixels; the camera the reverse.
+    imu_wrong = liefuse.vio.simulate(rows, seed=3, calibration_error="imu")
+    camera_wrong = liefuse.vio.simulate(rows, seed=3, calibration_error="camera")
+    assert not np.array_equal(imu_wrong.imu["gyr"], from_file.imu["gyr"])
+    np.testing.assert_array_equal(imu_wrong.features["uv"], from_file.features["uv"])
+    np.testing.assert_array_equal(camera_wrong.imu["gyr"], from_file.imu["gyr"])
+    assert not np.array_equal(camera_wrong.features["uv"], from_file.features["uv"])
+    with pytest.raises(ValueError, match="give imu, camera or all"):
+        liefuse.vio.simulate(rows, calibration_error="lens")
     r = liefuse.vio.run(from_array)
     assert r["summary"]["position_rmse_m"] < 0.5
     with pytest.raises(ValueError, match="need at least 4"):

@@ -613,17 +613,13 @@ fn sim_vio(
         return ExitCode::from(2);
     }
     if let Some(which) = render.calibration_error.as_deref() {
-        let nominal = sim::SensorTruth::nominal(&config.camera.camera);
-        let drawn = sim::SensorTruth::perturbed(&config.camera.camera, seed);
-        config.truth = Some(match which {
-            "all" => drawn,
-            "imu" => sim::SensorTruth { camera: nominal.camera, ..drawn },
-            "camera" => sim::SensorTruth { camera: drawn.camera, ..nominal },
-            other => {
-                eprintln!("error: --calibration-error {other}: give imu, camera or all");
+        match sim::SensorTruth::with_errors(&config.camera.camera, seed, which) {
+            Ok(truth) => config.truth = Some(truth),
+            Err(e) => {
+                eprintln!("error: --calibration-error: {e}");
                 return ExitCode::from(2);
             }
-        });
+        }
     }
     let room = if render.render {
         let Some(room) = rendering::RoomScene::around(poses.iter().map(|p| p.world_from_body.translation.vector), 2.5)

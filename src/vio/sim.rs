@@ -142,6 +142,18 @@ impl SensorTruth {
         t
     }
 
+    /// The sensors of `sim-vio --calibration-error WHICH`: `imu` (the IMU shape of [`perturbed`](Self::perturbed),
+    /// the nominal camera), `camera` (the reverse) or `all`; otherwise the reason.
+    pub fn with_errors(camera: &PinholeRadTan<f64>, seed: u64, which: &str) -> Result<Self, String> {
+        let (nominal, drawn) = (Self::nominal(camera), Self::perturbed(camera, seed));
+        match which {
+            "all" => Ok(drawn),
+            "imu" => Ok(SensorTruth { camera: nominal.camera, ..drawn }),
+            "camera" => Ok(SensorTruth { camera: drawn.camera, ..nominal }),
+            other => Err(format!("{other:?}: give imu, camera or all")),
+        }
+    }
+
     fn matrix(m: &[[f64; 3]; 3]) -> nalgebra::Matrix3<f64> {
         nalgebra::Matrix3::from_fn(|r, c| m[r][c])
     }
