@@ -18,7 +18,7 @@ seconds=${1:-60}
 shift || true
 targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
-  targets=(replay_mcap decode_messages vio_dataset image_log axyb_inputs attitude_calls msckf_calls vision_frames)
+  targets=(replay_mcap decode_messages vio_dataset image_log axyb_inputs attitude_calls msckf_calls motion_start_calls vision_frames)
 fi
 sanitizer=(-s "${FUZZ_SANITIZER:-address}")
 if [ "${FUZZ_TRACE_COMPARES:-1}" = 0 ]; then sanitizer+=(--no-trace-compares --target-dir target/no-trace-compares); fi

@@ -53,6 +53,11 @@ fn msckf_calls_inputs() {
 }
 
 #[test]
+fn motion_start_calls_inputs() {
+    run("motion_start_calls", motion_start_calls);
+}
+
+#[test]
 fn vision_frames_inputs() {
     run("vision_frames", vision_frames);
 }

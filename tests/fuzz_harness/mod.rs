@@ -458,3 +458,89 @@ pub fn image_log(data: &[u8]) {
         assert_eq!(f.frames.len() + f.skipped.len(), seen, "an image neither tracked nor left out");
     }
 }
+
+/// The start in motion (`liefuse::msckf::motion_start`) on arbitrary calls, in f64 and f32: a small window (32
+/// features, 12 images, EuRoC cam0 and its extrinsics, three images and features enough) fed IMU samples and images
+/// whose values, times and order come from the bytes, solved now and then and at the end. A call either errs or
+/// succeeds; a solution has a finite state, a unit quaternion, standard deviations finite, positive and within the
+/// configured limits, and at least the configured images and features.
+pub fn motion_start_calls(data: &[u8]) {
+    motion_start_calls_in::<f64>(data, 1e-9);
+    motion_start_calls_in::<f32>(data, 1e-4);
+}
+
+fn motion_start_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
+    use liefuse::msckf::motion_start::{MotionStart, MotionStartConfig};
+    // The simulator's EuRoC cam0 (the committed seed is a simulated flight through it).
+    let euroc = liefuse::vio::sim::SimConfig::default().camera;
+    let camera = euroc.camera;
+    let config = MotionStartConfig { min_images: 3, min_features: 3, ..MotionStartConfig::<f64>::default() };
+    let cast_config = MotionStartConfig {
+        window_s: c::<T>(config.window_s),
+        min_parallax_rad: c(config.min_parallax_rad),
+        max_tilt_std_rad: c(config.max_tilt_std_rad),
+        max_velocity_std_mps: c(config.max_velocity_std_mps),
+        min_images: config.min_images,
+        min_features: config.min_features,
+        min_observations: config.min_observations,
+        iterations: config.iterations,
+    };
+    let mut window = Box::new(
+        MotionStart::<T, 32, 12>::new(
+            cast_config,
+            camera.cast(),
+            euroc.imu_from_cam.cast(),
+            T::zero(),
+            c(9.81),
+            c(1.0),
+            Vector3::zeros(),
+        )
+        .expect("a valid configuration"),
+    );
+    let check = |w: &MotionStart<T, 32, 12>| {
+        if let Ok(s) = w.solve() {
+            let imu = s.imu.cast::<f64>();
+            let finite = imu
+                .vel_world_mps
+                .iter()
+                .chain(imu.gyro_bias_rps.iter())
+                .chain(imu.pos_world_m.iter())
+                .all(|v| v.is_finite());
+            let q = s.imu.world_from_body.quaternion().coords.map(Into::<f64>::into);
+            let sigmas: [f64; 3] = [s.tilt_std_rad.into(), s.velocity_std_mps.into(), s.gyro_bias_std_rps.into()];
+            assert!(finite && (q.norm() - 1.0).abs() < tolerance, "a solution with a non-finite state or quaternion");
+            assert!(sigmas.iter().all(|v| v.is_finite() && *v > 0.0), "a solution's σ {sigmas:?}");
+            assert!(sigmas[0] <= config.max_tilt_std_rad * 1.0001 && sigmas[1] <= config.max_velocity_std_mps * 1.0001);
+            assert!(s.images >= config.min_images && s.features >= config.min_features);
+        }
+    };
+    let (mut t_imu, mut t_cam) = (0i64, 0i64);
+    let mut observations = Vec::new();
+    let mut b = Bytes::new(data);
+    while !b.is_empty() {
+        match b.u8() % 16 {
+            0..=2 => {
+                let t = t_cam.saturating_add(b.dt_ns().saturating_mul(100));
+                observations.clear();
+                for _ in 0..b.u8() % 24 {
+                    let id = u64::from(b.u8() % 24);
+                    let uv = Vector2::new(c::<T>(b.number(0.02) + 376.0), c::<T>(b.number(0.02) + 240.0));
+                    observations.push(FeatureObservation { feature_id: id, uv_px: uv });
+                }
+                if window.add_frame(&Frame { t_cam_ns: t, observations: &observations }).is_ok() {
+                    t_cam = t;
+                }
+            }
+            3 => check(&window),
+            _ => {
+                let t = t_imu.saturating_add(b.dt_ns());
+                let acc = b.vec3(1e-3) + Vector3::new(0.0, 0.0, 9.81);
+                let sample = ImuSample { t_ns: t, gyr_body_rps: cast3(&b.vec3(1e-4)), acc_body_mps2: cast3(&acc) };
+                if window.propagate(&sample).is_ok() {
+                    t_imu = t;
+                }
+            }
+        }
+    }
+    check(&window);
+}
