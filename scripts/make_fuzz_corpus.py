@@ -94,10 +94,8 @@ def main() -> None:
 def motion_start_seed(folder):
     """The first 1.2 s of a simulated flight as motion_start_calls bytes (tests/fuzz_harness): IMU samples (op 4,
     a 2.5 ms step, gyro in 1e-4 rad/s, specific force minus 9.81 z in 1e-3 m/s²), every 100 ms an image (op 0) of
-    up to 23 features (ids 0-22, pixels in 0.02 px from the centre 376, 240), then a solve (op 3). It reaches the
-    linear solve, which refuses it as singular, where the same window read from the files (with the same 23
-    features, the same quantisation and the IMU 2.5 ms late) is refused only for its velocity σ: the difference is
-    not found yet, and no committed seed reaches an accepted solve."""
+    up to 23 features (ids 0-22, pixels in 0.02 px from the centre 376, 240), then a solve (op 3). The harness
+    reads the gyro before the specific force."""
     imu = [list(map(float, l.split(","))) for l in (folder / "imu.csv").read_text().splitlines()[1:]]
     frames = {}
     for line in (folder / "features.csv").read_text().splitlines()[1:]:

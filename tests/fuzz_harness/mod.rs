@@ -460,7 +460,7 @@ pub fn image_log(data: &[u8]) {
 }
 
 /// The start in motion (`liefuse::msckf::motion_start`) on arbitrary calls, in f64 and f32: a small window (32
-/// features, 12 images, EuRoC cam0 and its extrinsics, three images and features enough) fed IMU samples and images
+/// features, 12 images, EuRoC cam0 and its extrinsics, three images and features enough, wider σ limits) fed IMU samples and images
 /// whose values, times and order come from the bytes, solved now and then and at the end. A call either errs or
 /// succeeds; a solution has a finite state, a unit quaternion, standard deviations finite, positive and within the
 /// configured limits, and at least the configured images and features.
@@ -474,7 +474,14 @@ fn motion_start_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
     // The simulator's EuRoC cam0 (the committed seed is a simulated flight through it).
     let euroc = liefuse::vio::sim::SimConfig::default().camera;
     let camera = euroc.camera;
-    let config = MotionStartConfig { min_images: 3, min_features: 3, ..MotionStartConfig::<f64>::default() };
+    // Limits wide enough that the committed seed (23 features over a second) is accepted.
+    let config = MotionStartConfig {
+        min_images: 3,
+        min_features: 3,
+        max_tilt_std_rad: 0.05,
+        max_velocity_std_mps: 0.2,
+        ..MotionStartConfig::<f64>::default()
+    };
     let cast_config = MotionStartConfig {
         window_s: c::<T>(config.window_s),
         min_parallax_rad: c(config.min_parallax_rad),
@@ -534,8 +541,9 @@ fn motion_start_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
             3 => check(&window),
             _ => {
                 let t = t_imu.saturating_add(b.dt_ns());
+                let gyro = b.vec3(1e-4);
                 let acc = b.vec3(1e-3) + Vector3::new(0.0, 0.0, 9.81);
-                let sample = ImuSample { t_ns: t, gyr_body_rps: cast3(&b.vec3(1e-4)), acc_body_mps2: cast3(&acc) };
+                let sample = ImuSample { t_ns: t, gyr_body_rps: cast3(&gyro), acc_body_mps2: cast3(&acc) };
                 if window.propagate(&sample).is_ok() {
                     t_imu = t;
                 }
