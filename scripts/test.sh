@@ -147,8 +147,13 @@ allowlist="$repo/python/stubtest-allowlist.txt"
   "$venv/bin/python" -m mypy.stubtest liefuse._liefuse --allowlist "$allowlist"
 )
 
-step "attitude on the BROAD trials (../shared): 1% magnetometer noise moves no trial's RMSE by > 0.2°, no scored sample by > 1°"
-"$venv/bin/python" python/benchmarks/continuity.py ../shared/data/broad --check | tail -4
+step "attitude on the BROAD trials (../shared, when it is beside the repository): 1% magnetometer noise moves no trial's RMSE by > 0.2°, no scored sample by > 1°"
+# The 17 trials (60 MB) are not bundled: a copy of the repository alone skips this measurement, and says so.
+if [ -d ../shared/data/broad ]; then
+  "$venv/bin/python" python/benchmarks/continuity.py ../shared/data/broad --check | tail -4
+else
+  echo "skipped: ../shared/data/broad is not beside the repository"
+fi
 
 step "MCAP replay: README's main command, and its output read by the independent ROS 2 decoder (mcap-ros2-support)"
 python3 -m pip install --quiet "mcap>=1.2" "mcap-ros2-support>=0.5"
@@ -168,12 +173,11 @@ PY
 
 step "VIO: README's sim-vio and vio commands, and the estimator on OpenVINS's simulator files"
 vio_dir=$(mktemp -d)
-cargo run -q --release --features mcap --bin liefuse -- sim-vio --trajectory ../shared/data/trajectories/sim_udel_gore.txt --seed 1 --out "$vio_dir/sim"
+cargo run -q --release --features mcap --bin liefuse -- sim-vio --trajectory tests/data/trajectories/sim_udel_gore.txt --seed 1 --out "$vio_dir/sim"
 cargo run -q --release --features mcap --bin liefuse -- vio "$vio_dir/sim" --out "$vio_dir/result.json"
 test -s "$vio_dir/sim/estimate.csv" || { echo "vio wrote no estimate.csv"; exit 1; }
-mkdir -p "$vio_dir/ov"
-for f in imu features groundtruth; do gzip -dc "../shared/data/openvins-sim/udel_gore_s1/$f.csv.gz" > "$vio_dir/ov/$f.csv"; done
-cp ../shared/data/openvins-sim/udel_gore_s1/camera.yaml "$vio_dir/ov/"
+# OpenVINS's simulator files: the bundled excerpt of udel_gore_s1 (tests/data/README.md).
+cp -r tests/data/openvins_udel_gore_excerpt "$vio_dir/ov"
 cargo run -q --release --features mcap --bin liefuse -- vio "$vio_dir/ov"
 rm -rf "$vio_dir"
 

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use liefuse::msckf::motion_start::{MotionStart, MotionStartConfig, MotionStartError, MotionStartSolution};
 use liefuse::nalgebra::Vector3;
 use liefuse::vio::files::Dataset;
-use liefuse::vio::run::groundtruth_at;
+use liefuse::vio::run::{fill_window, groundtruth_at};
 use liefuse::vio::sim::{simulate, SimConfig};
 use liefuse::vio::spline::read_trajectory;
 
@@ -31,12 +31,8 @@ fn big_stack(f: impl FnOnce() + Send) {
     });
 }
 
-/// Runs the start on the data from IMU sample `first` on.
-fn start_at(
-    d: &Dataset,
-    first: usize,
-    gyro_offset: Vector3<f64>,
-) -> Result<MotionStartSolution<f64>, MotionStartError> {
+/// Runs the start on the data from IMU sample `first` on (`vio::run::fill_window`, the runner's order).
+fn start_at(d: &Dataset, first: usize) -> Result<MotionStartSolution<f64>, MotionStartError> {
     let cam = &d.camera;
     let mut s = Box::new(
         Start::new(
@@ -50,28 +46,17 @@ fn start_at(
         )
         .unwrap(),
     );
-    let mut sample = d.imu[first];
-    sample.gyr_body_rps += gyro_offset;
-    s.propagate(&sample).unwrap();
-    let mut next = first + 1;
-    for frame in &d.frames {
-        let t_img = frame.t_cam_ns + (cam.time_offset_s * 1e9).round() as i64;
-        if t_img <= d.imu[first].t_ns {
-            continue;
-        }
-        while next < d.imu.len() && d.imu[next - 1].t_ns <= t_img {
-            let mut sample = d.imu[next];
-            sample.gyr_body_rps += gyro_offset;
-            s.propagate(&sample).unwrap();
-            next += 1;
-        }
-        match s.add_frame(&frame.as_frame()) {
-            Ok(()) => {}
-            Err(MotionStartError::WindowFull) => break,
-            Err(e) => panic!("{e}"),
-        }
-    }
+    fill_window(&mut s, d, first)?;
     s.solve()
+}
+
+/// The dataset with a constant added to every gyro reading.
+fn with_gyro_offset(d: &Dataset, offset: Vector3<f64>) -> Dataset {
+    let mut shifted = d.clone();
+    for s in &mut shifted.imu {
+        s.gyr_body_rps += offset;
+    }
+    shifted
 }
 
 /// The errors of a solution against the truth at its time: tilt (deg), velocity in the body frame (m/s), gyro
@@ -98,9 +83,10 @@ fn started_in_flight_the_window_gives_gravity_velocity_and_gyro_bias_body() {
     let (mut tilts, mut velocities, mut biases) = (Vec::new(), Vec::new(), Vec::new());
     let (mut within, mut refused) = (0usize, 0usize);
     for offset in [Vector3::zeros(), Vector3::new(0.01, -0.02, 0.015)] {
+        let shifted = with_gyro_offset(&d, offset);
         for k in 1..=22 {
             let t = 2.5 * k as f64;
-            match start_at(&d, (t * 400.0) as usize, offset) {
+            match start_at(&shifted, (t * 400.0) as usize) {
                 Ok(s) => {
                     let (tilt, dv, db) = errors(&d, &s, offset);
                     println!(
@@ -205,7 +191,7 @@ fn windows_that_do_not_make_the_state_observable_are_refused_with_the_reason() {
 fn windows_that_do_not_make_the_state_observable_are_refused_with_the_reason_body() {
     let d = v1_01(12.0, 3);
     // At rest (the first seconds of V1_01): no parallax.
-    let e = start_at(&d, 0, Vector3::zeros()).expect_err("at rest");
+    let e = start_at(&d, 0).expect_err("at rest");
     assert!(matches!(e, MotionStartError::TooFewFeatures(_) | MotionStartError::Singular), "{e}");
     // Too few images.
     let cam = &d.camera;
@@ -245,35 +231,7 @@ fn the_firmware_capacity_in_f32_starts_on_the_embedded_excerpt() {
                 c(cam.pixel_noise_px),
                 Vector3::zeros(),
             )?);
-            let sample = |i: usize| liefuse::imu::ImuSample {
-                t_ns: d.imu[i].t_ns,
-                gyr_body_rps: d.imu[i].gyr_body_rps.map(c),
-                acc_body_mps2: d.imu[i].acc_body_mps2.map(c),
-            };
-            s.propagate(&sample(0))?;
-            let mut next = 1;
-            for frame in &d.frames {
-                let t_img = frame.t_cam_ns + (cam.time_offset_s * 1e9) as i64;
-                if t_img <= d.imu[0].t_ns {
-                    continue;
-                }
-                while next < d.imu.len() && d.imu[next - 1].t_ns <= t_img {
-                    s.propagate(&sample(next))?;
-                    next += 1;
-                }
-                let obs: Vec<_> = frame
-                    .observations
-                    .iter()
-                    .map(|o| liefuse::msckf::vio::FeatureObservation {
-                        feature_id: o.feature_id,
-                        uv_px: o.uv_px.map(c),
-                    })
-                    .collect();
-                match s.add_frame(&liefuse::msckf::vio::Frame { t_cam_ns: frame.t_cam_ns, observations: &obs }) {
-                    Err(MotionStartError::WindowFull) => break,
-                    r => r?,
-                }
-            }
+            fill_window(&mut s, d, 0)?;
             s.solve()
         }
         // The solve runs in f64 whatever the input's type: f32 inputs give the same start to their rounding.

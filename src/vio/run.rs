@@ -279,7 +279,7 @@ pub struct RunResult {
     pub orientation_rmse_deg: f64,
     /// Average NEES of the orientation error (3 dof); NaN unless the run started from the truth.
     pub nees_orientation: f64,
-    /// Average NEES of the position error (3 dof).
+    /// Average NEES of the position error (3 dof); NaN unless the run started from the truth.
     pub nees_position: f64,
     /// Per estimate: the position and orientation NEES (3 dof each, from the 3×3 covariance blocks); NaN where
     /// there is no ground truth.
@@ -509,7 +509,7 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
     };
     Ok(RunResult {
         start: start_mode,
-        first_imu_t_ns: imu[0].t_ns,
+        first_imu_t_ns: imu.first().map_or(0, |s| s.t_ns),
         motion_start: motion,
         position_rmse_m,
         orientation_rmse_deg,
@@ -548,7 +548,7 @@ fn initial_state(
     let cam = &dataset.camera;
     let truth = || -> Result<_, RunError> {
         let gt = dataset.groundtruth.as_deref().ok_or(RunError::NoStart("the folder has no ground truth".into()))?;
-        let t0 = gt[0].t_ns.max(imu.first().ok_or(RunError::NoOverlap)?.t_ns);
+        let t0 = gt.first().ok_or(RunError::NoOverlap)?.t_ns.max(imu.first().ok_or(RunError::NoOverlap)?.t_ns);
         let next = imu.partition_point(|r| r.t_ns < t0);
         if next >= imu.len() {
             return Err(RunError::NoOverlap);
@@ -602,7 +602,6 @@ pub fn motion_start(
     type Window = MotionStart<f64, MOTION_START_FEATURES, MOTION_START_IMAGES>;
     let (imu, cam) = (&dataset.imu, &dataset.camera);
     let t_begin = imu.first().ok_or("no IMU samples")?.t_ns;
-    let offset_ns = crate::imu::ns_from_s(cam.time_offset_s).unwrap_or(0);
     let mut first = 0;
     let mut last_error = String::from("no images");
     let mut tried = 0;
@@ -619,28 +618,8 @@ pub fn motion_start(
             )
             .map_err(|e| e.to_string())?,
         );
-        window.propagate(&imu[first]).map_err(|e| e.to_string())?;
-        let mut next = first + 1;
         let t0 = imu[first].t_ns;
-        let frames = dataset.frames.iter().filter(|f| f.t_cam_ns.saturating_add(offset_ns) > t0);
-        let mut t_first_image = None;
-        for frame in frames {
-            let t_img = frame.t_cam_ns.saturating_add(offset_ns);
-            while next < imu.len() && imu[next - 1].t_ns <= t_img {
-                window.propagate(&imu[next]).map_err(|e| e.to_string())?;
-                next += 1;
-            }
-            if imu[next - 1].t_ns <= t_img {
-                break;
-            }
-            match window.add_frame(&frame.as_frame()) {
-                Ok(()) => {
-                    t_first_image.get_or_insert(t_img);
-                }
-                Err(MotionStartError::WindowFull) => break,
-                Err(e) => return Err(e.to_string()),
-            }
-        }
+        let t_first_image = fill_window(&mut window, dataset, first).map_err(|e| e.to_string())?;
         tried += 1;
         match window.solve() {
             Ok(solution) => return Ok((solution, first + 1)),
@@ -656,6 +635,51 @@ pub fn motion_start(
         first = step;
     }
     Err(last_error)
+}
+
+/// Feeds a start in motion the dataset from IMU sample `first` on, in the runner's order (the IMU through the
+/// first sample after each image, then the image), until the window is full or the data end; the time of its
+/// first image (IMU clock), if any. The readings and pixels are rounded to `T`.
+pub fn fill_window<T: crate::Real + Into<f64>, const F: usize, const K: usize>(
+    window: &mut MotionStart<T, F, K>,
+    dataset: &Dataset,
+    first: usize,
+) -> Result<Option<i64>, MotionStartError> {
+    let imu = &dataset.imu;
+    let sample = |s: &crate::imu::ImuSample<f64>| crate::imu::ImuSample {
+        t_ns: s.t_ns,
+        gyr_body_rps: s.gyr_body_rps.map(crate::c::<T>),
+        acc_body_mps2: s.acc_body_mps2.map(crate::c::<T>),
+    };
+    let Some(start) = imu.get(first) else { return Ok(None) };
+    window.propagate(&sample(start))?;
+    let offset_ns = crate::imu::ns_from_s(dataset.camera.time_offset_s).unwrap_or(0);
+    let mut next = first + 1;
+    let mut t_first_image = None;
+    let mut observations = Vec::new();
+    for frame in dataset.frames.iter().filter(|f| f.t_cam_ns.saturating_add(offset_ns) > start.t_ns) {
+        let t_img = frame.t_cam_ns.saturating_add(offset_ns);
+        while next < imu.len() && imu[next - 1].t_ns <= t_img {
+            window.propagate(&sample(&imu[next]))?;
+            next += 1;
+        }
+        if imu[next - 1].t_ns <= t_img {
+            break;
+        }
+        observations.clear();
+        observations.extend(frame.observations.iter().map(|o| crate::msckf::vio::FeatureObservation {
+            feature_id: o.feature_id,
+            uv_px: o.uv_px.map(crate::c::<T>),
+        }));
+        match window.add_frame(&crate::msckf::vio::Frame { t_cam_ns: frame.t_cam_ns, observations: &observations }) {
+            Ok(()) => {
+                t_first_image.get_or_insert(t_img);
+            }
+            Err(MotionStartError::WindowFull) => break,
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(t_first_image)
 }
 
 /// The position and orientation RMSE (m, degrees) of `estimates` against `truth` after the alignment of heading

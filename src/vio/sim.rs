@@ -115,19 +115,13 @@ impl SensorTruth {
             z * sigma
         };
         let mut t = Self::nominal(camera);
-        for r in 0..3 {
-            for c in 0..3 {
-                t.gyro_shape[r][c] += n(table_8_4::GYRO_SHAPE);
-            }
-        }
-        for r in 0..3 {
-            for c in 0..3 {
-                t.gyro_g_sensitivity[r][c] += n(table_8_4::GYRO_G_SENSITIVITY);
-            }
-        }
-        for r in 0..3 {
-            for c in 0..3 {
-                t.accel_shape[r][c] += n(table_8_4::ACCEL_SHAPE);
+        for (m, sigma) in [
+            (&mut t.gyro_shape, table_8_4::GYRO_SHAPE),
+            (&mut t.gyro_g_sensitivity, table_8_4::GYRO_G_SENSITIVITY),
+            (&mut t.accel_shape, table_8_4::ACCEL_SHAPE),
+        ] {
+            for v in m.iter_mut().flatten() {
+                *v += n(sigma);
             }
         }
         let k = &mut t.camera;

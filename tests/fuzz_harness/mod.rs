@@ -482,19 +482,9 @@ fn motion_start_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
         max_velocity_std_mps: 0.2,
         ..MotionStartConfig::<f64>::default()
     };
-    let cast_config = MotionStartConfig {
-        window_s: c::<T>(config.window_s),
-        min_parallax_rad: c(config.min_parallax_rad),
-        max_tilt_std_rad: c(config.max_tilt_std_rad),
-        max_velocity_std_mps: c(config.max_velocity_std_mps),
-        min_images: config.min_images,
-        min_features: config.min_features,
-        min_observations: config.min_observations,
-        iterations: config.iterations,
-    };
     let mut window = Box::new(
         MotionStart::<T, 32, 12>::new(
-            cast_config,
+            config.cast(),
             camera.cast(),
             euroc.imu_from_cam.cast(),
             T::zero(),

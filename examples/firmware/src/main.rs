@@ -436,7 +436,7 @@ fn motion_start_demo(config: &liefuse::msckf::vio::VioConfig<f32>, start: &liefu
             Err(_) => fail("motion start refused an image"),
         }
     }
-    // (The solve copies the window into f64 and holds each feature's Schur complement: more than PAINT_BYTES.)
+    // (The solve holds each feature's reduced system and back-substitution terms in f64: more than PAINT_BYTES.)
     let (bottom, top) = paint_stack_bytes(512 * 1024);
     let begin = SYST::get_current();
     let solved = window.solve();
@@ -461,7 +461,7 @@ fn motion_start_demo(config: &liefuse::msckf::vio::VioConfig<f32>, start: &liefu
         "motion_start images {} features {} dropped {} rms {} px",
         s.images,
         s.features,
-        window.dropped,
+        window.dropped(),
         s.rms_px
     );
     hprintln!("motion_start tilt error {} deg sigma {} deg", tilt.to_degrees(), s.tilt_std_rad.to_degrees());
