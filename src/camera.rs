@@ -6,7 +6,10 @@
 //! `u = fx·(x·d + 2p1·xy + p2·(r² + 2x²)) + cx`, `v = fy·(y·d + p1·(r² + 2y²) + 2p2·xy) + cy` with
 //! `d = 1 + k1·r² + k2·r⁴`. The pixel origin is the centre of the top-left pixel, as in OpenCV.
 
-use nalgebra::{Matrix2, Matrix2x3, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix2x3, SMatrix, Vector2, Vector3};
+
+/// Entries of the intrinsic parameter vector `[fx, fy, cx, cy, k1, k2, p1, p2]` ([`PinholeRadTan::params`]).
+pub const INTRINSIC_PARAMS: usize = 8;
 
 use crate::{c, Real};
 
@@ -74,6 +77,42 @@ impl<T: Real> PinholeRadTan<T> {
         (Vector2::new(xd, yd), j)
     }
 
+    /// The parameters as one vector, `[fx, fy, cx, cy, k1, k2, p1, p2]` (the order of the MSCKF's intrinsic and
+    /// distortion blocks).
+    pub fn params(&self) -> [T; INTRINSIC_PARAMS] {
+        let [k1, k2, p1, p2] = self.distortion;
+        [self.fx, self.fy, self.cx, self.cy, k1, k2, p1, p2]
+    }
+
+    /// The camera of a parameter vector in the order of [`PinholeRadTan::params`].
+    pub fn from_params(p: &[T; INTRINSIC_PARAMS]) -> Self {
+        PinholeRadTan { fx: p[0], fy: p[1], cx: p[2], cy: p[3], distortion: [p[4], p[5], p[6], p[7]] }
+    }
+
+    /// The Jacobian of the pixel of `p_cam` with respect to the parameters `[fx, fy, cx, cy, k1, k2, p1, p2]`
+    /// (Shelley 2014 Eq. (6.72), "a simple matter of differentiation of equation (5.4)"; the digest's table with
+    /// `k3 = 0`): `∂u/∂fx = x_d`, `∂v/∂fy = y_d`, `∂u/∂cx = ∂v/∂cy = 1`, `∂(u, v)/∂k_j = (fx·x, fy·y)·r^{2j}`,
+    /// `∂(u, v)/∂p1 = (2fx·xy, fy·(r² + 2y²))`, `∂(u, v)/∂p2 = (fx·(r² + 2x²), 2fy·xy)`. `None` unless `Z > 0` and
+    /// the result is finite.
+    pub fn intrinsic_jacobian(&self, p_cam: &Vector3<T>) -> Option<SMatrix<T, 2, INTRINSIC_PARAMS>> {
+        let z = p_cam.z;
+        if z <= T::zero() || !z.is_finite() {
+            return None;
+        }
+        let (x, y) = (p_cam.x / z, p_cam.y / z);
+        let (d, _) = self.distort(&Vector2::new(x, y));
+        let two = c::<T>(2.0);
+        let r2 = x * x + y * y;
+        let (o, i) = (T::zero(), T::one());
+        let (fx, fy) = (self.fx, self.fy);
+        #[rustfmt::skip]
+        let j = SMatrix::<T, 2, INTRINSIC_PARAMS>::from_row_slice(&[
+            d.x, o, i, o, fx * x * r2, fx * x * r2 * r2, two * fx * x * y, fx * (r2 + two * x * x),
+            o, d.y, o, i, fy * y * r2, fy * y * r2 * r2, fy * (r2 + two * y * y), two * fy * x * y,
+        ]);
+        j.iter().all(|v| v.is_finite()).then_some(j)
+    }
+
     /// Pixel of a point in the camera frame; `None` unless `Z > 0` and finite.
     pub fn project(&self, p_cam: &Vector3<T>) -> Option<Vector2<T>> {
         self.project_with_jacobian(p_cam).map(|(uv, _)| uv)
@@ -116,5 +155,33 @@ impl<T: Real> PinholeRadTan<T> {
         }
         let (d, _) = self.distort(&xy);
         ((target - d).norm() < tol.sqrt()).then_some(xy)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The intrinsic Jacobian against central differences of the projection (spec test B1).
+    #[test]
+    fn intrinsic_jacobian_matches_finite_differences() {
+        let cam: PinholeRadTan<f64> =
+            PinholeRadTan { fx: 458.7, fy: 457.3, cx: 367.2, cy: 248.4, distortion: [-0.283, 0.074, 2e-4, 1.8e-5] };
+        for p in [Vector3::new(0.3, -0.2, 1.5), Vector3::new(-0.9, 0.6, 2.0), Vector3::new(0.01, 0.02, 7.0)] {
+            let j = cam.intrinsic_jacobian(&p).expect("in front");
+            for k in 0..INTRINSIC_PARAMS {
+                let h = 1e-6 * (1.0 + cam.params()[k].abs());
+                let moved = |s: f64| {
+                    let mut q = cam.params();
+                    q[k] += s * h;
+                    PinholeRadTan::from_params(&q).project(&p).expect("in front")
+                };
+                let fd = (moved(1.0) - moved(-1.0)) / (2.0 * h);
+                let err = (fd - j.column(k)).norm();
+                assert!(err <= 1e-6 * (1.0 + fd.norm()), "column {k}: {fd:?} against {:?}", j.column(k));
+            }
+        }
+        assert!(cam.intrinsic_jacobian(&Vector3::new(0.0, 0.0, -1.0)).is_none());
+        assert_eq!(PinholeRadTan::from_params(&cam.params()), cam);
     }
 }

@@ -29,6 +29,8 @@ fn config(extrinsics: bool, time_offset: bool) -> MsckfConfig<f64> {
         pixel_noise_px: 1.0,
         estimate_extrinsics: extrinsics,
         estimate_time_offset: time_offset,
+        estimate_intrinsics: false,
+        estimate_distortion: false,
         chi2_gate: true,
         triangulation: TriangulationConfig::default(),
         first_estimate_jacobians: true,

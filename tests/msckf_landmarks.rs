@@ -41,6 +41,8 @@ fn config() -> MsckfConfig<f64> {
         pixel_noise_px: 1.0,
         estimate_extrinsics: true,
         estimate_time_offset: false,
+        estimate_intrinsics: false,
+        estimate_distortion: false,
         chi2_gate: true,
         triangulation: TriangulationConfig::default(),
         first_estimate_jacobians: true,

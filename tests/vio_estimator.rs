@@ -173,6 +173,11 @@ fn state_through_json() {
         refused(&|s| s.filter.mean.imu.pos_world_m.x = f64::NAN),
         "the mean is not finite or a quaternion is not of unit norm"
     );
+    // A camera model in a state whose filter does not estimate it (and the reverse) is refused.
+    assert_eq!(
+        refused(&|s| s.filter.mean.intrinsics = Some(liefuse::msckf::vio::VioConfig::<f64>::default().camera)),
+        "the camera model is estimated in one of the filter and the state, not in both"
+    );
     assert_eq!(
         refused(&|s| s.policy.next_clone_id = 0),
         "a track has no observations, too many, a future clone or a non-finite pixel"
@@ -293,6 +298,8 @@ fn f32_follows_f64_on_the_firmware_data() {
                 pixel_noise_px: to(m.pixel_noise_px),
                 estimate_extrinsics: m.estimate_extrinsics,
                 estimate_time_offset: m.estimate_time_offset,
+                estimate_intrinsics: m.estimate_intrinsics,
+                estimate_distortion: m.estimate_distortion,
                 chi2_gate: m.chi2_gate,
                 triangulation: liefuse::msckf::measurement::TriangulationConfig::default(),
                 first_estimate_jacobians: m.first_estimate_jacobians,

@@ -113,14 +113,16 @@ def run(dataset: Union[PathLike, VioDataset], **options: Any) -> Dict[str, Any]:
     Args:
         dataset: a :class:`VioDataset` or the path of a dataset folder.
         **options: see :func:`default_options` (``window``, ``estimate_extrinsics``, ``estimate_time_offset``,
-            ``initial_std``, ``precision`` ('f64' or 'f32'), ...); an unknown name is a TypeError.
+            ``estimate_intrinsics``, ``estimate_distortion``, ``initial_std``, ``precision`` ('f64' or 'f32'),
+            ...); an unknown name is a TypeError.
 
     Returns:
         A dict of arrays, one row per processed image: ``t_ns``, ``position`` (N, 3), ``quaternions`` (N, 4)
         body-to-world w x y z, ``velocity``, ``gyro_bias``, ``accel_bias``, ``orientation_std`` and
         ``position_std`` (N, 3), ``imu_variance`` (N, 15) the covariance diagonal of [dtheta, dp, dv, dbg, dba],
         the calibration ``imu_from_cam`` (N, 4, 4), ``imu_from_cam_std`` (N, 6: rotation rad, translation m; NaN
-        when not estimated), ``time_offset_s`` and ``time_offset_std_s`` (N,), ``update_ms`` (N,); and
+        when not estimated), ``time_offset_s`` and ``time_offset_std_s`` (N,), the camera model ``camera`` and
+        ``camera_std`` (N, 8: fx fy cx cy px, k1 k2 p1 p2; NaN std when not estimated), ``update_ms`` (N,); and
         ``summary``: the CLI's figures (RMSE, NEES, timings, tracks, final covariance).
 
     Raises:

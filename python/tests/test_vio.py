@@ -162,6 +162,13 @@ def test_simulate_equals_sim_vio_and_arrays_equal_the_file(tmp_path):
         liefuse.vio.simulate(rows, calibration_error="lens")
     r = liefuse.vio.run(from_array)
     assert r["summary"]["position_rmse_m"] < 0.5
+    # The camera calibrated online (issue 15): its σ below Table 8.4's σ₀, and better than the nominal camera fixed.
+    fixed = liefuse.vio.run(camera_wrong)
+    calibrated = liefuse.vio.run(camera_wrong, estimate_intrinsics=True, estimate_distortion=True)
+    assert calibrated["camera_std"].shape == (calibrated["t_ns"].shape[0], 8)
+    assert np.all(np.isnan(fixed["camera_std"]))
+    assert np.all(calibrated["camera_std"][-1] < [9, 9, 11, 11, 0.04, 0.04, 0.02, 0.02])
+    assert calibrated["summary"]["position_rmse_m"] < fixed["summary"]["position_rmse_m"]
     with pytest.raises(ValueError, match="need at least 4"):
         liefuse.vio.simulate(rows[:3])
     with pytest.raises(ValueError, match="row 1: time"):

@@ -127,8 +127,13 @@ enum Command {
         #[arg(long)]
         window: Option<usize>,
         /// Do not estimate the camera-IMU extrinsics and time offset.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "calibrate")]
         no_calibration: bool,
+        /// The calibration blocks to estimate, a comma-separated subset of extrinsics, time-offset, intrinsics
+        /// (focal lengths and principal point) and distortion (k1, k2, p1, p2); `none` for none (default:
+        /// extrinsics,time-offset). The rest stay at the values of camera.yaml.
+        #[arg(long)]
+        calibrate: Option<String>,
         /// Linearise at the current estimates instead of the first estimates.
         #[arg(long)]
         no_fej: bool,
@@ -374,6 +379,7 @@ fn main() -> ExitCode {
             out,
             window,
             no_calibration,
+            calibrate,
             no_fej,
             no_translation_gauge,
             no_joseph,
@@ -400,6 +406,12 @@ fn main() -> ExitCode {
             if no_calibration {
                 options.estimate_extrinsics = false;
                 options.estimate_time_offset = false;
+            }
+            if let Some(list) = calibrate.as_deref() {
+                if let Err(e) = options.calibrate(list) {
+                    eprintln!("error: --calibrate: {e}");
+                    return ExitCode::from(2);
+                }
             }
             options.first_estimate_jacobians &= !no_fej;
             options.translation_gauge &= !no_translation_gauge;

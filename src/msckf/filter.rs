@@ -15,7 +15,9 @@ use core::fmt;
 use nalgebra::{Isometry3, SMatrix, Translation3, Vector2, Vector3};
 
 use super::landmark::{insert_block, remove_block, LandmarkParametrization};
-use super::layout::{Capacity, Layout, ACCEL_BIAS, GYRO_BIAS, IMU_DIM, POS, THETA, VEL};
+use super::layout::{Blocks, Capacity, Layout, ACCEL_BIAS, GYRO_BIAS, IMU_DIM, POS, THETA, VEL};
+#[cfg(doc)]
+use super::layout::{DISTORTION_DIM, INTRINSICS_DIM};
 use super::measurement::TriangulationConfig;
 use super::propagation::{process_noise, propagate_mean, transition, FirstEstimate, ImuState};
 use super::state::{ClonedPose, Estimate, FilterState};
@@ -48,6 +50,14 @@ pub struct MsckfConfig<T> {
     pub estimate_extrinsics: bool,
     /// Estimate the camera–IMU time offset.
     pub estimate_time_offset: bool,
+    /// Estimate the focal lengths and principal point `[fx, fy, cx, cy]` (Shelley 2014 Sec. 6.2.3, Eq. (6.72)).
+    /// The capacity `D` needs [`INTRINSICS_DIM`] more entries. Serialized settings without it read as false.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub estimate_intrinsics: bool,
+    /// Estimate the distortion `[k1, k2, p1, p2]` (Eq. (6.72)). The capacity `D` needs [`DISTORTION_DIM`] more
+    /// entries. Serialized settings without it read as false.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub estimate_distortion: bool,
     /// Reject a feature whose NIS exceeds the χ² 95% quantile (with the pixel noise, errata 3).
     pub chi2_gate: bool,
     /// Triangulation settings.
@@ -85,6 +95,8 @@ impl<T: Real + Into<f64>> MsckfConfig<T> {
             pixel_noise_px: crate::cast(self.pixel_noise_px),
             estimate_extrinsics: self.estimate_extrinsics,
             estimate_time_offset: self.estimate_time_offset,
+            estimate_intrinsics: self.estimate_intrinsics,
+            estimate_distortion: self.estimate_distortion,
             chi2_gate: self.chi2_gate,
             triangulation: self.triangulation.cast(),
             first_estimate_jacobians: self.first_estimate_jacobians,
@@ -96,6 +108,16 @@ impl<T: Real + Into<f64>> MsckfConfig<T> {
 }
 
 impl<T: Real> MsckfConfig<T> {
+    /// The calibration blocks these settings estimate.
+    pub fn blocks(&self) -> Blocks {
+        Blocks {
+            extrinsics: self.estimate_extrinsics,
+            time_offset: self.estimate_time_offset,
+            intrinsics: self.estimate_intrinsics,
+            distortion: self.estimate_distortion,
+        }
+    }
+
     /// Checks every field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.imu_noise.validate()?;
@@ -125,6 +147,14 @@ pub struct InitialStd<T> {
     pub extrinsic_translation_m: T,
     /// Time offset, s (when estimated).
     pub time_offset_s: T,
+    /// Focal lengths, px (when the intrinsics are estimated). Default Shelley 2014 Table 8.4's 9 px.
+    pub focal_px: T,
+    /// Principal point, px (when the intrinsics are estimated). Default Table 8.4's 11 px.
+    pub principal_point_px: T,
+    /// Radial distortion `k1`, `k2` (when the distortion is estimated). Default Table 8.4's 0.04.
+    pub radial_distortion: T,
+    /// Tangential distortion `p1`, `p2` (when the distortion is estimated). Default Table 8.4's 0.02.
+    pub tangential_distortion: T,
 }
 
 impl<T: Real + Into<f64>> InitialStd<T> {
@@ -139,13 +169,18 @@ impl<T: Real + Into<f64>> InitialStd<T> {
             extrinsic_rotation_rad: crate::cast(self.extrinsic_rotation_rad),
             extrinsic_translation_m: crate::cast(self.extrinsic_translation_m),
             time_offset_s: crate::cast(self.time_offset_s),
+            focal_px: crate::cast(self.focal_px),
+            principal_point_px: crate::cast(self.principal_point_px),
+            radial_distortion: crate::cast(self.radial_distortion),
+            tangential_distortion: crate::cast(self.tangential_distortion),
         }
     }
 }
 
 impl<T: Real> InitialStd<T> {
     /// OpenVINS's simulation values (0.017 rad, 0.05 m, 0.01 m/s, 0.02 rad/s, 0.02 m/s²) and 0.005 rad, 0.005 m,
-    /// 0.005 s for the calibration.
+    /// 0.005 s for the calibration; for the camera model Shelley 2014 Table 8.4's initial uncertainties (9 px focal
+    /// length, 11 px principal point, 0.04 radial and 0.02 tangential distortion).
     pub fn openvins_sim() -> Self {
         InitialStd {
             orientation_rad: c(0.017),
@@ -156,6 +191,10 @@ impl<T: Real> InitialStd<T> {
             extrinsic_rotation_rad: c(0.005),
             extrinsic_translation_m: c(0.005),
             time_offset_s: c(0.005),
+            focal_px: c(9.0),
+            principal_point_px: c(11.0),
+            radial_distortion: c(0.04),
+            tangential_distortion: c(0.02),
         }
     }
 
@@ -168,7 +207,11 @@ impl<T: Real> InitialStd<T> {
         positive(self.accel_bias_mps2, "initial_std.accel_bias_mps2")?;
         positive(self.extrinsic_rotation_rad, "initial_std.extrinsic_rotation_rad")?;
         positive(self.extrinsic_translation_m, "initial_std.extrinsic_translation_m")?;
-        positive(self.time_offset_s, "initial_std.time_offset_s")
+        positive(self.time_offset_s, "initial_std.time_offset_s")?;
+        positive(self.focal_px, "initial_std.focal_px")?;
+        positive(self.principal_point_px, "initial_std.principal_point_px")?;
+        positive(self.radial_distortion, "initial_std.radial_distortion")?;
+        positive(self.tangential_distortion, "initial_std.tangential_distortion")
     }
 }
 
@@ -384,7 +427,13 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         let () = Capacity::<N, D, L>::OK;
         config.validate()?;
         std.validate()?;
-        let layout = Layout::new(config.estimate_extrinsics, config.estimate_time_offset);
+        let layout = Layout::new(config.blocks());
+        if layout.dim_with(N, L) > D {
+            let requirement =
+                "an error-state capacity D of at least 22 + 6N + 3L plus 4 for the intrinsics and 4 for the distortion";
+            return Err(ConfigError { field: "estimate_intrinsics", requirement });
+        }
+        camera.validate()?;
         let mut cov = SMatrix::<T, D, D>::zeros();
         let mut set = |range: core::ops::Range<usize>, s: T| {
             for i in range {
@@ -405,7 +454,17 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         if let Some(i) = layout.time_offset {
             set(i..i + 1, std.time_offset_s);
         }
-        let mean = Estimate { imu: initial, imu_from_cam, time_offset_s, clones: [None; N], landmarks: [None; L] };
+        if let Some(r) = layout.intrinsics.clone() {
+            set(r.start..r.start + 2, std.focal_px);
+            set(r.start + 2..r.end, std.principal_point_px);
+        }
+        if let Some(r) = layout.distortion.clone() {
+            set(r.start..r.start + 2, std.radial_distortion);
+            set(r.start + 2..r.end, std.tangential_distortion);
+        }
+        let intrinsics = layout.estimates_camera().then_some(camera);
+        let mean =
+            Estimate { imu: initial, imu_from_cam, time_offset_s, intrinsics, clones: [None; N], landmarks: [None; L] };
         Ok(Msckf {
             config,
             layout,
@@ -445,9 +504,10 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         &self.layout
     }
 
-    /// The camera model.
+    /// The camera model: the current estimate when the intrinsics or the distortion are estimated, else the one
+    /// given.
     pub fn camera(&self) -> &PinholeRadTan<T> {
-        &self.camera
+        self.state.mean.intrinsics.as_ref().unwrap_or(&self.camera)
     }
 
     /// The state (an update in progress is not part of it: read it between calls).
@@ -461,6 +521,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     pub fn set_state(&mut self, state: &FilterState<T, N, D, L>) -> Result<(), &'static str> {
         let layout = &self.layout;
         state.check(|n| layout.dim(n))?;
+        if state.mean.intrinsics.is_some() != layout.estimates_camera() {
+            return Err("the camera model is estimated in one of the filter and the state, not in both");
+        }
         let anchored = self.config.landmark_parametrization == LandmarkParametrization::AnchoredInverseDepth;
         if state.mean.landmarks.iter().flatten().any(|l| l.anchor.is_some() != anchored) {
             return Err("a landmark's parametrisation is not the filter's");

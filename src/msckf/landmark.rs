@@ -530,7 +530,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         };
         let imu_from_cam = &self.state.mean.imu_from_cam;
         let Some(jac) = pixel_jacobians_landmark(
-            &self.camera,
+            self.camera(),
             &clone.world_from_body,
             pose,
             imu_from_cam,
@@ -590,6 +590,11 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         }
         if let Some(r) = &self.layout.extrinsic_translation {
             put(r.start, &d_pos_ext);
+        }
+        for a in 0..2 {
+            for (col, v) in self.layout.camera_columns(core::array::from_fn(|k| jac.d_intrinsics[(a, k)])) {
+                h[col * 2 + a] = v;
+            }
         }
         let e = observation.uv_px - jac.uv_px;
         let mut r = [e.x, e.y];

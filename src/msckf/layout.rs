@@ -26,11 +26,17 @@ pub const IMU_DIM: usize = 15;
 pub const CLONE_DIM: usize = 6;
 /// Entries of one landmark, its world position `δp_f`.
 pub const LANDMARK_DIM: usize = 3;
-/// Entries of all calibration blocks together: extrinsic rotation (3), translation (3), time offset (1).
+/// Entries of the calibration blocks that every capacity `D` has room for: extrinsic rotation (3), translation
+/// (3), time offset (1).
 pub const CALIBRATION_DIM: usize = 7;
+/// Entries of the pinhole block `[fx, fy, cx, cy]` (px).
+pub const INTRINSICS_DIM: usize = 4;
+/// Entries of the distortion block `[k1, k2, p1, p2]`.
+pub const DISTORTION_DIM: usize = 4;
 
-/// The error-state dimension that `N` clones and `L` landmarks need with every block enabled: `22 + 6N + 3L`. A
-/// filter's capacity `D` must be at least this (checked at compile time).
+/// The error-state dimension that `N` clones and `L` landmarks need with the extrinsic and time-offset blocks:
+/// `22 + 6N + 3L`. A filter's capacity `D` must be at least this (checked at compile time); the camera blocks
+/// need [`INTRINSICS_DIM`] and [`DISTORTION_DIM`] more, checked when a filter is made ([`Layout::dim_with`]).
 pub const fn max_dim(clones: usize, landmarks: usize) -> usize {
     IMU_DIM + CALIBRATION_DIM + CLONE_DIM * clones + LANDMARK_DIM * landmarks
 }
@@ -44,6 +50,21 @@ impl<const N: usize, const D: usize, const L: usize> Capacity<N, D, L> {
     pub const OK: () = assert!(D >= max_dim(N, L), "MSCKF capacity: D must be at least 22 + 6N + 3L");
 }
 
+/// Which calibration blocks the error state holds (Shelley 2014 Sec. 6.2.3: the camera–IMU pose, the time
+/// offset, the camera's intrinsics and its distortion). A block left out is fixed at its given value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Blocks {
+    /// The camera–IMU rotation and translation (3 + 3).
+    pub extrinsics: bool,
+    /// The camera–IMU time offset (1).
+    pub time_offset: bool,
+    /// The focal lengths and principal point `[fx, fy, cx, cy]` (4).
+    pub intrinsics: bool,
+    /// The radial and tangential distortion `[k1, k2, p1, p2]` (4).
+    pub distortion: bool,
+}
+
 /// Where each block of the error state lies, for the enabled calibration blocks. A disabled block has no entries,
 /// so enabling one is a configuration change.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -55,33 +76,54 @@ pub struct Layout {
     pub extrinsic_translation: Option<Range<usize>>,
     /// Time offset `δt_d` (1), when estimated.
     pub time_offset: Option<usize>,
+    /// Pinhole parameters `[δfx, δfy, δcx, δcy]` (4), when estimated. (Serialized layouts without it have none.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub intrinsics: Option<Range<usize>>,
+    /// Distortion `[δk1, δk2, δp1, δp2]` (4), when estimated. (Serialized layouts without it have none.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub distortion: Option<Range<usize>>,
     /// First entry of the clones.
     pub clones_start: usize,
 }
 
+/// The next `n` entries from `*next` when `on`.
+const fn block(on: bool, next: &mut usize, n: usize) -> Option<Range<usize>> {
+    if on {
+        *next += n;
+        Some(*next - n..*next)
+    } else {
+        None
+    }
+}
+
 impl Layout {
-    /// The layout for the enabled blocks, in the order extrinsic rotation, extrinsic translation, time offset.
-    pub const fn new(estimate_extrinsics: bool, estimate_time_offset: bool) -> Self {
+    /// The layout for the enabled blocks, in the order extrinsic rotation, extrinsic translation, time offset,
+    /// intrinsics, distortion.
+    pub const fn new(blocks: Blocks) -> Self {
         let mut next = IMU_DIM;
-        let extrinsic_rotation = if estimate_extrinsics {
-            next += 3;
-            Some(next - 3..next)
-        } else {
-            None
+        let extrinsic_rotation = block(blocks.extrinsics, &mut next, 3);
+        let extrinsic_translation = block(blocks.extrinsics, &mut next, 3);
+        let time_offset = match block(blocks.time_offset, &mut next, 1) {
+            Some(r) => Some(r.start),
+            None => None,
         };
-        let extrinsic_translation = if estimate_extrinsics {
-            next += 3;
-            Some(next - 3..next)
-        } else {
-            None
-        };
-        let time_offset = if estimate_time_offset {
-            next += 1;
-            Some(next - 1)
-        } else {
-            None
-        };
-        Layout { extrinsic_rotation, extrinsic_translation, time_offset, clones_start: next }
+        let intrinsics = block(blocks.intrinsics, &mut next, INTRINSICS_DIM);
+        let distortion = block(blocks.distortion, &mut next, DISTORTION_DIM);
+        Layout { extrinsic_rotation, extrinsic_translation, time_offset, intrinsics, distortion, clones_start: next }
+    }
+
+    /// Whether the camera model (intrinsics or distortion) is estimated.
+    pub const fn estimates_camera(&self) -> bool {
+        self.intrinsics.is_some() || self.distortion.is_some()
+    }
+
+    /// The columns of the estimated camera blocks and the entries of `d_params` (a pixel coordinate's
+    /// derivatives with respect to `[fx, fy, cx, cy, k1, k2, p1, p2]`) that go there.
+    pub fn camera_columns<T: Copy>(&self, d_params: [T; 8]) -> impl Iterator<Item = (usize, T)> {
+        [(self.intrinsics.clone(), 0), (self.distortion.clone(), INTRINSICS_DIM)]
+            .into_iter()
+            .filter_map(|(r, offset)| r.map(|r| (r, offset)))
+            .flat_map(move |(r, offset)| r.enumerate().map(move |(k, col)| (col, d_params[offset + k])))
     }
 
     /// The entries of clone `i` (0 = oldest).

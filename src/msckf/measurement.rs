@@ -8,9 +8,9 @@
 //! `p_c = R_bcᵀ·(R_wbᵀ·(p_f − p_wb) − p_bc)` (Eqs. (5.8)–(5.9), (6.50) with the camera pose written in the IMU
 //! frame).
 
-use nalgebra::{Dyn, Isometry3, Matrix2x3, Matrix3, MatrixViewMut, Point3, Vector2, Vector3};
+use nalgebra::{Dyn, Isometry3, Matrix2x3, Matrix3, MatrixViewMut, Point3, SMatrix, Vector2, Vector3};
 
-use crate::camera::PinholeRadTan;
+use crate::camera::{PinholeRadTan, INTRINSIC_PARAMS};
 use crate::lie::so3;
 use crate::{c, Real};
 
@@ -29,6 +29,9 @@ pub struct PixelJacobians<T: Real> {
     pub d_pos_extrinsic: Matrix2x3<T>,
     /// With respect to the feature's world position (`H_f`, Eq. (6.73)).
     pub d_feature: Matrix2x3<T>,
+    /// With respect to the camera's parameters `[fx, fy, cx, cy, k1, k2, p1, p2]` (Eq. (6.72),
+    /// [`PinholeRadTan::intrinsic_jacobian`]).
+    pub d_intrinsics: SMatrix<T, 2, INTRINSIC_PARAMS>,
 }
 
 /// The pixel of a world point seen from the IMU pose `world_from_body` through `imu_from_cam`, with its Jacobians
@@ -74,6 +77,7 @@ pub fn pixel_jacobians_landmark<T: Real>(
     let u = x_b - imu_from_cam.translation.vector;
     let p_c = r_bc.transpose() * u;
     let (uv, j_h) = camera.project_with_jacobian(&p_c)?;
+    let d_intrinsics = camera.intrinsic_jacobian(&p_c)?;
     let r_fe = first_estimate.rotation.to_rotation_matrix().into_inner();
     let r_cw = r_bc.transpose() * r_fe.transpose();
     let d = first_feature - first_estimate.translation.vector;
@@ -84,6 +88,7 @@ pub fn pixel_jacobians_landmark<T: Real>(
         d_rot_extrinsic: j_h * r_bc.transpose() * so3::hat(&u),
         d_pos_extrinsic: -(j_h * r_bc.transpose()),
         d_feature: j_h * r_cw,
+        d_intrinsics,
     })
 }
 

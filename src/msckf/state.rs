@@ -7,6 +7,7 @@ use nalgebra::{Isometry3, Matrix3, SMatrix, SymmetricEigen, UnitQuaternion, Vect
 
 use super::layout::{Layout, ACCEL_BIAS, GYRO_BIAS, IMU, IMU_DIM, POS, THETA, VEL};
 use super::propagation::{correct, FirstEstimate, ImuState};
+use crate::camera::PinholeRadTan;
 use crate::imu::ImuSample;
 use crate::lie::so3;
 use crate::Real;
@@ -86,6 +87,11 @@ pub struct Estimate<T: Real, const N: usize, const L: usize = 0> {
     pub imu_from_cam: Isometry3<T>,
     /// The time offset, s: `t_imu = t_cam + time_offset_s`.
     pub time_offset_s: T,
+    /// The camera model when the intrinsics or the distortion are estimated (the blocks not estimated keep their
+    /// given values in it); `None` when neither is, the filter then projects through the camera it was given.
+    /// (Serialized states without it read as `None`.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub intrinsics: Option<PinholeRadTan<T>>,
     /// The clones, oldest first; the first `n` are `Some`.
     #[cfg_attr(feature = "serde", serde(with = "crate::serde_array"))]
     pub clones: [Option<ClonedPose<T>>; N],
@@ -117,6 +123,19 @@ impl<T: Real, const N: usize, const L: usize> Estimate<T, N, L> {
         }
         if let Some(i) = layout.time_offset {
             self.time_offset_s += dx[i];
+        }
+        if let Some(cam) = self.intrinsics.as_mut() {
+            if let Some(r) = &layout.intrinsics {
+                cam.fx += dx[r.start];
+                cam.fy += dx[r.start + 1];
+                cam.cx += dx[r.start + 2];
+                cam.cy += dx[r.start + 3];
+            }
+            if let Some(r) = &layout.distortion {
+                for (k, d) in cam.distortion.iter_mut().enumerate() {
+                    *d += dx[r.start + k];
+                }
+            }
         }
         for (k, clone) in self.clones.iter_mut().take(n_clones).enumerate() {
             if let Some(cl) = clone.as_mut() {
@@ -182,6 +201,16 @@ impl<T: Real, const N: usize, const L: usize> Estimate<T, N, L> {
         if let Some(i) = layout.time_offset {
             out[i] = self.time_offset_s - other.time_offset_s;
         }
+        if let (Some(a), Some(b)) = (&self.intrinsics, &other.intrinsics) {
+            let (pa, pb) = (a.params(), b.params());
+            for (r, offset) in [(&layout.intrinsics, 0), (&layout.distortion, 4)] {
+                if let Some(r) = r {
+                    for k in 0..r.len() {
+                        out[r.start + k] = pa[offset + k] - pb[offset + k];
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -232,6 +261,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> FilterState<T, N, 
             unit(&self.fej.world_from_body) && finite3(&self.fej.pos_world_m) && finite3(&self.fej.vel_world_mps);
         if !(imu_ok && clones_ok && fej_ok && pose_ok(&self.mean.imu_from_cam) && self.mean.time_offset_s.is_finite()) {
             return Err("the mean is not finite or a quaternion is not of unit norm");
+        }
+        if self.mean.intrinsics.is_some_and(|c| c.validate().is_err()) {
+            return Err("the camera model is not valid (a focal length not positive or a parameter not finite)");
         }
         if self.last_sample.is_some_and(|s| !s.is_finite()) {
             return Err("the last IMU sample is not finite");

@@ -184,7 +184,8 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             cams[k] = clone.world_from_body * self.state.mean.imu_from_cam;
             uvs[k] = o.uv_px;
         }
-        let Some(p_f) = triangulate(&self.camera, &cams[..n], &uvs[..n], &self.config.triangulation) else {
+        let camera = *self.camera();
+        let Some(p_f) = triangulate(&camera, &cams[..n], &uvs[..n], &self.config.triangulation) else {
             return Ok(None);
         };
         // rows·(dim + 3) ≤ 2N·(D + 3) ≤ D² and rows ≤ D, since D ≥ 22 + 6N.
@@ -198,7 +199,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             let geometry =
                 if self.config.first_estimate_jacobians { &clone.first_estimate } else { &clone.world_from_body };
             let Some(j) = pixel_jacobians_first_estimate(
-                &self.camera,
+                &camera,
                 &clone.world_from_body,
                 geometry,
                 &self.state.mean.imu_from_cam,
@@ -221,6 +222,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                     if let Some(et) = self.layout.extrinsic_translation.as_ref().map(|r| r.start) {
                         h_x[(row, et + b)] = j.d_pos_extrinsic[(a, b)];
                     }
+                }
+                for (c, v) in self.layout.camera_columns(core::array::from_fn(|k| j.d_intrinsics[(a, k)])) {
+                    h_x[(row, c)] = v;
                 }
             }
         }

@@ -13,11 +13,12 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Translation3, Vector3};
 
 use super::files::{Dataset, EstimateRow, GroundTruthRow};
+use crate::camera::{PinholeRadTan, INTRINSIC_PARAMS};
 use crate::imu::duration_s;
 use crate::lie::so3;
 use crate::msckf::filter::{InitialStd, IterationConfig, MsckfConfig, UpdateStats};
 use crate::msckf::landmark::LandmarkParametrization;
-use crate::msckf::layout::{ACCEL_BIAS, GYRO_BIAS, IMU_DIM, POS, THETA, VEL};
+use crate::msckf::layout::{ACCEL_BIAS, DISTORTION_DIM, GYRO_BIAS, IMU_DIM, INTRINSICS_DIM, POS, THETA, VEL};
 use crate::msckf::measurement::TriangulationConfig;
 use crate::msckf::motion_start::{MotionStart, MotionStartConfig, MotionStartError, MotionStartSolution};
 use crate::msckf::propagation::ImuState;
@@ -35,8 +36,14 @@ pub const MAX_TRACKS: usize = 512;
 pub type DesktopVio = Vio<f64, MAX_CLONES, MAX_DIM, MAX_TRACKS>;
 /// Most landmarks of the desktop estimator with landmarks ([`RunOptions::landmarks`] above 0).
 pub const MAX_LANDMARKS: usize = 64;
-/// Its error-state capacity: 22 + 6·12 + 3·64.
-pub const MAX_DIM_LANDMARKS: usize = MAX_DIM + 3 * MAX_LANDMARKS;
+/// The error-state entries of the calibration blocks beyond the extrinsics and the time offset (the camera's
+/// intrinsics and distortion).
+pub const EXTRA_CALIBRATION_DIM: usize = INTRINSICS_DIM + DISTORTION_DIM;
+/// The error-state capacity of the desktop estimator that calibrates the camera model: [`MAX_DIM`] plus
+/// [`EXTRA_CALIBRATION_DIM`] (the estimator without it keeps its capacity and speed).
+pub const MAX_DIM_CALIBRATION: usize = MAX_DIM + EXTRA_CALIBRATION_DIM;
+/// Its error-state capacity: 22 + 6·12 + 3·64, plus [`EXTRA_CALIBRATION_DIM`] (so that it calibrates too).
+pub const MAX_DIM_LANDMARKS: usize = MAX_DIM_CALIBRATION + 3 * MAX_LANDMARKS;
 /// The desktop estimator with landmarks (f64); the one without keeps its smaller capacity (and speed).
 pub type DesktopVioLandmarks = Vio<f64, MAX_CLONES, MAX_DIM_LANDMARKS, MAX_TRACKS, MAX_LANDMARKS>;
 
@@ -53,6 +60,10 @@ pub struct RunOptions {
     pub estimate_extrinsics: bool,
     /// Estimate the time offset. Default true.
     pub estimate_time_offset: bool,
+    /// Estimate the focal lengths and principal point ([`MsckfConfig::estimate_intrinsics`]). Default false.
+    pub estimate_intrinsics: bool,
+    /// Estimate the distortion ([`MsckfConfig::estimate_distortion`]). Default false.
+    pub estimate_distortion: bool,
     /// Initial standard deviations. Default [`InitialStd::openvins_sim`].
     pub initial_std: InitialStd<f64>,
     /// Draw the initial error from the initial covariance with this seed (for consistency tests: a filter
@@ -138,6 +149,8 @@ impl Default for RunOptions {
             min_track_length: v.min_track_length,
             estimate_extrinsics: v.msckf.estimate_extrinsics,
             estimate_time_offset: v.msckf.estimate_time_offset,
+            estimate_intrinsics: v.msckf.estimate_intrinsics,
+            estimate_distortion: v.msckf.estimate_distortion,
             initial_std: v.initial_std,
             initial_error_seed: None,
             first_estimate_jacobians: v.msckf.first_estimate_jacobians,
@@ -159,6 +172,28 @@ impl Default for RunOptions {
 }
 
 impl RunOptions {
+    /// Estimates exactly the calibration blocks of `list`, a comma-separated subset of `extrinsics`,
+    /// `time-offset`, `intrinsics` and `distortion` (`none` or an empty list: none); an unknown name is refused
+    /// and nothing changes.
+    pub fn calibrate(&mut self, list: &str) -> Result<(), String> {
+        let mut blocks = [false; 4];
+        const NAMES: [&str; 4] = ["extrinsics", "time-offset", "intrinsics", "distortion"];
+        for name in list.split(',').map(str::trim).filter(|n| !n.is_empty() && *n != "none") {
+            let Some(k) = NAMES.iter().position(|n| *n == name) else {
+                return Err(format!("{name:?} is not a calibration block (give a subset of {})", NAMES.join(", ")));
+            };
+            blocks[k] = true;
+        }
+        [self.estimate_extrinsics, self.estimate_time_offset, self.estimate_intrinsics, self.estimate_distortion] =
+            blocks;
+        Ok(())
+    }
+
+    /// Whether the camera model (intrinsics or distortion) is estimated.
+    pub fn calibrates_camera(&self) -> bool {
+        self.estimate_intrinsics || self.estimate_distortion
+    }
+
     /// The estimator's settings for a dataset.
     pub fn vio_config(&self, dataset: &Dataset) -> VioConfig<f64> {
         let cam = &dataset.camera;
@@ -169,6 +204,8 @@ impl RunOptions {
                 pixel_noise_px: cam.pixel_noise_px,
                 estimate_extrinsics: self.estimate_extrinsics,
                 estimate_time_offset: self.estimate_time_offset,
+                estimate_intrinsics: self.estimate_intrinsics,
+                estimate_distortion: self.estimate_distortion,
                 chi2_gate: true,
                 triangulation: TriangulationConfig::default(),
                 first_estimate_jacobians: self.first_estimate_jacobians,
@@ -253,6 +290,10 @@ pub struct FrameCalibration {
     pub imu_from_cam_std: [f64; 6],
     /// Standard deviation of the time offset, s; NaN when it is not estimated.
     pub time_offset_std_s: f64,
+    /// The camera model (the estimate when its intrinsics or distortion are estimated).
+    pub camera: PinholeRadTan<f64>,
+    /// Standard deviations of `[fx, fy, cx, cy, k1, k2, p1, p2]`; NaN for a block that is not estimated.
+    pub camera_std: [f64; INTRINSIC_PARAMS],
     /// The diagonal of the IMU error covariance `[δθ, δp, δv, δb_g, δb_a]`.
     pub imu_variance: [f64; IMU_DIM],
 }
@@ -364,11 +405,13 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
         let worker = std::thread::Builder::new()
             .name("liefuse-vio".into())
             .stack_size(RUN_STACK_BYTES)
-            .spawn_scoped(scope, || match (options.precision, options.landmarks) {
-                (Precision::F64, 0) => run_here::<f64, MAX_DIM, 0>(dataset, options),
-                (Precision::F32, 0) => run_here::<f32, MAX_DIM, 0>(dataset, options),
-                (Precision::F64, _) => run_here::<f64, MAX_DIM_LANDMARKS, MAX_LANDMARKS>(dataset, options),
-                (Precision::F32, _) => run_here::<f32, MAX_DIM_LANDMARKS, MAX_LANDMARKS>(dataset, options),
+            .spawn_scoped(scope, || match (options.precision, options.landmarks, options.calibrates_camera()) {
+                (Precision::F64, 0, false) => run_here::<f64, MAX_DIM, 0>(dataset, options),
+                (Precision::F32, 0, false) => run_here::<f32, MAX_DIM, 0>(dataset, options),
+                (Precision::F64, 0, true) => run_here::<f64, MAX_DIM_CALIBRATION, 0>(dataset, options),
+                (Precision::F32, 0, true) => run_here::<f32, MAX_DIM_CALIBRATION, 0>(dataset, options),
+                (Precision::F64, _, _) => run_here::<f64, MAX_DIM_LANDMARKS, MAX_LANDMARKS>(dataset, options),
+                (Precision::F32, _, _) => run_here::<f32, MAX_DIM_LANDMARKS, MAX_LANDMARKS>(dataset, options),
             })
             .map_err(RunError::Thread)?;
         worker.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
@@ -783,6 +826,10 @@ fn frame_calibration<T: crate::Real + Into<f64>, const D: usize, const L: usize>
             imu_from_cam_std[3 * k + j] = sd(i);
         }
     }
+    let mut camera_std = [f64::NAN; INTRINSIC_PARAMS];
+    for (col, k) in layout.camera_columns(core::array::from_fn(|k| k)) {
+        camera_std[k] = sd(col);
+    }
     let p = filter.imu_covariance();
     let t = vio.imu_from_cam();
     FrameCalibration {
@@ -793,6 +840,8 @@ fn frame_calibration<T: crate::Real + Into<f64>, const D: usize, const L: usize>
         time_offset_s: vio.time_offset_s().into(),
         imu_from_cam_std,
         time_offset_std_s: layout.time_offset.map_or(f64::NAN, sd),
+        camera: filter.camera().cast(),
+        camera_std,
         imu_variance: core::array::from_fn(|i| p[(i, i)].into()),
     }
 }

@@ -310,6 +310,8 @@ fn msckf_demo() {
             pixel_noise_px: setup[41],
             estimate_extrinsics: true,
             estimate_time_offset: true,
+            estimate_intrinsics: false,
+            estimate_distortion: false,
             chi2_gate: true,
             triangulation: TriangulationConfig::default(),
             first_estimate_jacobians: true,

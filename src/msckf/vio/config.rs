@@ -136,6 +136,8 @@ impl<T: Real> Default for VioConfig<T> {
                 pixel_noise_px: c(1.0),
                 estimate_extrinsics: true,
                 estimate_time_offset: true,
+                estimate_intrinsics: false,
+                estimate_distortion: false,
                 chi2_gate: true,
                 triangulation: TriangulationConfig::default(),
                 first_estimate_jacobians: true,
