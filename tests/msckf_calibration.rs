@@ -23,6 +23,37 @@ fn sigma0() -> [f64; INTRINSIC_PARAMS] {
     [f, f, o, o, k, k, t, t]
 }
 
+/// Prints each parameter's error and σ, checks σ < σ₀, keeps the largest σ/σ₀; returns how many are within 3σ.
+#[allow(clippy::too_many_arguments)]
+fn check_parameters(
+    seed: u64,
+    names: &[&str],
+    est: &[f64],
+    std: &[f64],
+    truth: &[f64],
+    nominal: &[f64],
+    sigma0: &[f64],
+    worst_ratio: &mut [f64],
+) -> usize {
+    let mut within = 0;
+    for k in 0..est.len() {
+        let e = (est[k] - truth[k]).abs();
+        println!(
+            "seed {seed} {}: error {:.3e} (from {:.3e}), σ {:.3e} (σ₀ {:.0e}), {:.2}σ",
+            names[k],
+            e,
+            (nominal[k] - truth[k]).abs(),
+            std[k],
+            sigma0[k],
+            e / std[k]
+        );
+        assert!(std[k] < sigma0[k], "{}: σ {} not below σ₀ {}", names[k], std[k], sigma0[k]);
+        within += usize::from(e < 3.0 * std[k]);
+        worst_ratio[k] = worst_ratio[k].max(std[k] / sigma0[k]);
+    }
+    within
+}
+
 fn final_camera(r: &RunResult) -> (PinholeRadTan<f64>, [f64; INTRINSIC_PARAMS]) {
     let c = r.calibration.last().expect("frames were processed");
     (c.camera, c.camera_std)
@@ -46,22 +77,9 @@ fn the_camera_model_is_calibrated_online_from_table_8_4s_initial_uncertainty() {
         let known = run(&known, &RunOptions::default()).unwrap();
         let (camera, std) = final_camera(&estimated);
         let (est, tru, s0) = (camera.params(), truth.camera.params(), sigma0());
-        for k in 0..INTRINSIC_PARAMS {
-            let e = (est[k] - tru[k]).abs();
-            println!(
-                "seed {seed} {}: error {:.3e} (from {:.3e}), σ {:.3e} (σ₀ {:.0e}), {:.2}σ",
-                names[k],
-                e,
-                (nominal.camera.camera.params()[k] - tru[k]).abs(),
-                std[k],
-                s0[k],
-                e / std[k]
-            );
-            assert!(std[k] < s0[k], "{}: σ {} not below σ₀ {}", names[k], std[k], s0[k]);
-            within += usize::from(e < 3.0 * std[k]);
-            total += 1;
-            worst_ratio[k] = worst_ratio[k].max(std[k] / s0[k]);
-        }
+        let nominal_params = nominal.camera.camera.params();
+        within += check_parameters(seed, &names, &est, &std, &tru, &nominal_params, &s0, &mut worst_ratio);
+        total += INTRINSIC_PARAMS;
         println!(
             "seed {seed}: position RMSE {:.4} m estimated, {:.4} m with the true camera, {:.4} m with the nominal \
              one fixed; orientation {:.3}° / {:.3}° / {:.3}°; NEES position {:.2}, orientation {:.2}",
@@ -106,12 +124,86 @@ fn the_camera_model_is_calibrated_online_from_table_8_4s_initial_uncertainty() {
 }
 
 #[test]
+fn the_imu_shape_is_calibrated_online_from_table_8_4s_initial_uncertainty() {
+    // T_g, T_s and T_a (27 entries) drawn with Table 8.4's σ₀ (0.02, 0.001, 0.02), the filter started at the ideal
+    // IMU; the extrinsic rotation fixed as in Shelley's state (with it free, a rotation common to T_g and T_a is
+    // the same motion as a rotation of the body and of the camera: held only by the priors).
+    let poses = v1_01(40.0);
+    let names: Vec<String> =
+        ["T_g", "T_s", "T_a"].iter().flat_map(|m| (0..9).map(move |k| format!("{m}[{}][{}]", k / 3, k % 3))).collect();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    let s0: Vec<f64> = (0..27)
+        .map(|k| match k / 9 {
+            0 => table_8_4::GYRO_SHAPE,
+            1 => table_8_4::GYRO_G_SENSITIVITY,
+            _ => table_8_4::ACCEL_SHAPE,
+        })
+        .collect();
+    let ideal = liefuse::msckf::imu_shape::ImuShape::<f64>::identity().params();
+    let (mut within, mut total, mut worst_ratio) = (0, 0, [0.0f64; 27]);
+    let mut rmse = Vec::new();
+    for seed in 1..=3u64 {
+        let nominal = SimConfig::default();
+        let truth = SensorTruth::with_errors(&nominal.camera.camera, seed, "imu").unwrap();
+        let sim = simulate(&poses, &SimConfig { truth: Some(truth), ..nominal }, seed).unwrap();
+        // The same seed without the shape: the same noise, landmarks and pixels from the ideal IMU.
+        let ideal_sim = simulate(&poses, &nominal, seed).unwrap();
+        let calibrated =
+            RunOptions { estimate_imu_shape: true, extrinsic_rotation_fixed: true, ..RunOptions::default() };
+        let estimated = run(&sim.dataset, &calibrated).unwrap();
+        let wrong = run(&sim.dataset, &RunOptions::default()).unwrap();
+        let known = run(&ideal_sim.dataset, &RunOptions::default()).unwrap();
+        let c = estimated.calibration.last().unwrap();
+        let tru: Vec<f64> = [truth.gyro_shape, truth.gyro_g_sensitivity, truth.accel_shape]
+            .iter()
+            .flat_map(|m| m.iter().flatten().copied())
+            .collect();
+        within += check_parameters(seed, &names, &c.imu_shape, &c.imu_shape_std, &tru, &ideal, &s0, &mut worst_ratio);
+        total += 27;
+        println!(
+            "seed {seed}: position RMSE {:.4} m estimated, {:.4} m with the ideal IMU, {:.4} m with the ideal shape \
+             assumed; orientation {:.3}° / {:.3}° / {:.3}°; NEES position {:.2}, orientation {:.2}",
+            estimated.position_rmse_m,
+            known.position_rmse_m,
+            wrong.position_rmse_m,
+            estimated.orientation_rmse_deg,
+            known.orientation_rmse_deg,
+            wrong.orientation_rmse_deg,
+            estimated.nees_position,
+            estimated.nees_orientation
+        );
+        rmse.push([
+            estimated.position_rmse_m,
+            known.position_rmse_m,
+            wrong.position_rmse_m,
+            estimated.orientation_rmse_deg,
+            known.orientation_rmse_deg,
+            wrong.orientation_rmse_deg,
+        ]);
+    }
+    println!("{within} of {total} shape entries within 3σ; largest σ/σ₀ per entry {worst_ratio:.3?}");
+    let mean = |k: usize| rmse.iter().map(|r| r[k]).sum::<f64>() / rmse.len() as f64;
+    println!(
+        "mean RMSE: position {:.4} m estimated, {:.4} m ideal IMU, {:.4} m shape ignored; orientation {:.3}° / \
+         {:.3}° / {:.3}°",
+        mean(0),
+        mean(1),
+        mean(2),
+        mean(3),
+        mean(4),
+        mean(5)
+    );
+    assert!(within * 100 >= 95 * total, "{within} of {total} within 3σ");
+    assert!(rmse.iter().all(|r| r[0] < r[2] && r[3] < r[5]));
+}
+
+#[test]
 fn calibrate_names_the_blocks_and_refuses_an_unknown_one() {
     let mut o = RunOptions::default();
     o.calibrate("intrinsics, distortion").unwrap();
     assert!(o.estimate_intrinsics && o.estimate_distortion && !o.estimate_extrinsics && !o.estimate_time_offset);
     o.calibrate("none").unwrap();
-    assert!(!o.calibrates_camera() && !o.estimate_extrinsics);
+    assert!(!o.calibrates_sensors() && !o.estimate_extrinsics);
     let before = o;
     assert!(o.calibrate("extrinsics,rolling-shutter").is_err());
     assert_eq!(o, before);

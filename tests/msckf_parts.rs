@@ -3,13 +3,16 @@
 
 mod common;
 
-use common::{normal3, random_rotation, rng};
+use common::{normal, normal3, random_rotation, rng};
 use liefuse::camera::PinholeRadTan;
 use liefuse::imu::{ImuNoise, ImuSample};
 use liefuse::lie::so3;
 use liefuse::msckf::chi2::{chi2_95, chi2_999};
+use liefuse::msckf::imu_shape::{shaped_transition, Corrected, ImuShape};
 use liefuse::msckf::measurement::{nullspace_project, pixel_jacobians, triangulate, TriangulationConfig};
-use liefuse::msckf::propagation::{correct, process_noise, propagate, ImuState, Matrix15};
+use liefuse::msckf::propagation::{
+    correct, process_noise, propagate, propagate_rates, FirstEstimate, ImuState, Matrix15,
+};
 use liefuse::nalgebra::{
     DMatrix, Dyn, Isometry3, Matrix2x3, Point3, SMatrix, Translation3, UnitQuaternion, Vector2, Vector3,
 };
@@ -102,6 +105,115 @@ fn transition_matrix_matches_finite_differences_of_the_propagation() {
             assert!(phi.fixed_view::<3, 3>(r0, c0).amax() == 0.0 && fd.fixed_view::<3, 3>(r0, c0).amax() < 1e-7);
         }
     }
+}
+
+/// One step through a shape: the corrected rates at both ends, then the shared step.
+fn shaped_step(
+    s: &ImuState<f64>,
+    shape: &ImuShape<f64>,
+    a: &ImuSample<f64>,
+    b: &ImuSample<f64>,
+) -> (ImuState<f64>, (Corrected<f64>, Corrected<f64>)) {
+    let inv = shape.inverses().unwrap();
+    let (ra, rb) = (shape.correct(&inv, a, s), shape.correct(&inv, b, s));
+    let dt = (b.t_ns - a.t_ns) as f64 * 1e-9;
+    let next = propagate_rates(
+        s,
+        b.t_ns,
+        dt,
+        (&ra.gyr_body_rps, &ra.acc_body_mps2),
+        (&rb.gyr_body_rps, &rb.acc_body_mps2),
+        &g(),
+    );
+    (next, (ra, rb))
+}
+
+#[test]
+fn shaped_transition_matches_finite_differences_of_the_propagation() {
+    // Digest B3 with the IMU shape (App. B): [Φ | Γ] of one 0.01 s step against central differences of the step
+    // in all 15 + 27 directions, for shapes drawn with Table 8.4's σ₀ (0.02, 0.001, 0.02). The blocks exact for the
+    // discrete step to 1e-6; the bias and shape columns of θ, p, v are the trapezoid's, within 2e-2 relative (the
+    // digest's tolerance); App. B's printed sign of the rotation-induced velocity terms would fail.
+    let mut r = rng(71);
+    let mut worst: f64 = 0.0;
+    for trial in 0..20 {
+        let s = random_state(&mut r);
+        let mut shape = ImuShape::identity();
+        let d: Vec<f64> = (0..27).map(|k| normal(&mut r) * if (9..18).contains(&k) { 0.001 } else { 0.02 }).collect();
+        shape.add(&d);
+        let a = ImuSample {
+            t_ns: 0,
+            gyr_body_rps: normal3(&mut r) * 1.5,
+            acc_body_mps2: normal3(&mut r) * 3.0 + Vector3::new(0.0, 0.0, 9.81),
+        };
+        let b = ImuSample {
+            t_ns: 10_000_000,
+            gyr_body_rps: a.gyr_body_rps + normal3(&mut r) * 0.1,
+            acc_body_mps2: a.acc_body_mps2 + normal3(&mut r) * 0.3,
+        };
+        let (next, (ra, rb)) = shaped_step(&s, &shape, &a, &b);
+        let inv = shape.inverses().unwrap();
+        let at = FirstEstimate::of(&s);
+        let (phi, gamma) = shaped_transition(&at, &next, &shape, &inv, (&ra, &rb), 0.01, &g());
+        let eps = 1e-6;
+        let mut fd = SMatrix::<f64, 15, 42>::zeros();
+        for k in 0..42 {
+            let (mut sp, mut sm, mut hp, mut hm) = (s, s, shape, shape);
+            if k < 15 {
+                let mut dx = SMatrix::<f64, 15, 1>::zeros();
+                dx[k] = eps;
+                correct(&mut sp, &dx);
+                correct(&mut sm, &-dx);
+            } else {
+                let mut dx = [0.0; 27];
+                dx[k - 15] = eps;
+                hp.add(&dx);
+                dx[k - 15] = -eps;
+                hm.add(&dx);
+            }
+            let (np, _) = shaped_step(&sp, &hp, &a, &b);
+            let (nm, _) = shaped_step(&sm, &hm, &a, &b);
+            fd.set_column(k, &((difference(&np, &next) - difference(&nm, &next)) / (2.0 * eps)));
+        }
+        let mut an = SMatrix::<f64, 15, 42>::zeros();
+        an.fixed_view_mut::<15, 15>(0, 0).copy_from(&phi);
+        an.fixed_view_mut::<15, 27>(0, 15).copy_from(&gamma);
+        for (r0, c0) in [(0, 0), (3, 0), (3, 3), (3, 6), (6, 0), (6, 6), (9, 9), (12, 12)] {
+            let e = (an.fixed_view::<3, 3>(r0, c0) - fd.fixed_view::<3, 3>(r0, c0)).amax();
+            assert!(e < 1e-6 * (1.0 + fd.fixed_view::<3, 3>(r0, c0).amax()), "trial {trial}: block ({r0},{c0}) {e:e}");
+        }
+        for r0 in [0, 3, 6] {
+            for c0 in (9..42).step_by(3) {
+                let (x, y) = (an.fixed_view::<3, 3>(r0, c0), fd.fixed_view::<3, 3>(r0, c0));
+                let rel = (x - y).amax() / y.amax().max(1e-12);
+                worst = worst.max(rel);
+                assert!(rel < 2e-2, "trial {trial}: block ({r0},{c0}) relative {rel:e}\n{x}\n{y}");
+                // The rotation-induced part of the velocity rows enters with the corrected sign: flipping it fails
+                // wherever it is not negligible against the direct part.
+                if r0 == 6 && (c0 == 9 || (24..33).contains(&c0)) {
+                    let q = an.fixed_view::<3, 3>(0, c0);
+                    let f = liefuse::lie::so3::hat(&(next.world_from_body * rb.acc_body_mps2));
+                    let flipped = x + f * q * 0.01;
+                    assert!((flipped - y).amax() / y.amax() > 0.5, "trial {trial}: ({r0},{c0})");
+                }
+            }
+        }
+        // The biases and the shape do not move with the step.
+        assert!(fd.fixed_view::<6, 27>(9, 15).amax() < 1e-9 && gamma.fixed_view::<6, 27>(9, 0).amax() == 0.0);
+    }
+    println!("largest relative error of the trapezoid's bias and shape blocks: {worst:.2e}");
+    // With the ideal shape the bias columns are those of the unshaped transition.
+    let mut r = rng(72);
+    let s = random_state(&mut r);
+    let a = ImuSample { t_ns: 0, gyr_body_rps: normal3(&mut r), acc_body_mps2: normal3(&mut r) * 9.0 };
+    let b = ImuSample { t_ns: 2_500_000, gyr_body_rps: normal3(&mut r), acc_body_mps2: normal3(&mut r) * 9.0 };
+    let ideal = ImuShape::identity();
+    let (next, (ra, rb)) = shaped_step(&s, &ideal, &a, &b);
+    let (next0, phi0) = propagate(&s, &a, &b, &g());
+    assert!(difference(&next, &next0).amax() < 1e-15);
+    let inv = ideal.inverses().unwrap();
+    let (phi, _) = shaped_transition(&FirstEstimate::of(&s), &next, &ideal, &inv, (&ra, &rb), 0.0025, &g());
+    assert!((phi - phi0).amax() < 1e-15, "{}", (phi - phi0).amax());
 }
 
 #[test]

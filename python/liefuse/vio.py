@@ -113,7 +113,8 @@ def run(dataset: Union[PathLike, VioDataset], **options: Any) -> Dict[str, Any]:
     Args:
         dataset: a :class:`VioDataset` or the path of a dataset folder.
         **options: see :func:`default_options` (``window``, ``estimate_extrinsics``, ``estimate_time_offset``,
-            ``estimate_intrinsics``, ``estimate_distortion``, ``initial_std``, ``precision`` ('f64' or 'f32'),
+            ``estimate_intrinsics``, ``estimate_distortion``, ``estimate_imu_shape``, ``initial_std``,
+            ``precision`` ('f64' or 'f32'),
             ...); an unknown name is a TypeError.
 
     Returns:
@@ -122,7 +123,9 @@ def run(dataset: Union[PathLike, VioDataset], **options: Any) -> Dict[str, Any]:
         ``position_std`` (N, 3), ``imu_variance`` (N, 15) the covariance diagonal of [dtheta, dp, dv, dbg, dba],
         the calibration ``imu_from_cam`` (N, 4, 4), ``imu_from_cam_std`` (N, 6: rotation rad, translation m; NaN
         when not estimated), ``time_offset_s`` and ``time_offset_std_s`` (N,), the camera model ``camera`` and
-        ``camera_std`` (N, 8: fx fy cx cy px, k1 k2 p1 p2; NaN std when not estimated), ``update_ms`` (N,); and
+        ``camera_std`` (N, 8: fx fy cx cy px, k1 k2 p1 p2; NaN std when not estimated), the IMU shape
+        ``imu_shape`` and ``imu_shape_std`` (N, 27: T_g, T_s, T_a row-major; NaN std when not estimated),
+        ``update_ms`` (N,); and
         ``summary``: the CLI's figures (RMSE, NEES, timings, tracks, final covariance).
 
     Raises:

@@ -129,9 +129,11 @@ enum Command {
         /// Do not estimate the camera-IMU extrinsics and time offset.
         #[arg(long, conflicts_with = "calibrate")]
         no_calibration: bool,
-        /// The calibration blocks to estimate, a comma-separated subset of extrinsics, time-offset, intrinsics
-        /// (focal lengths and principal point) and distortion (k1, k2, p1, p2); `none` for none (default:
-        /// extrinsics,time-offset). The rest stay at the values of camera.yaml.
+        /// The calibration blocks to estimate, a comma-separated subset of imu (the gyro and accelerometer
+        /// scale and misalignment and the gyro g-sensitivity, from the ideal IMU), intrinsics (focal lengths and
+        /// principal point), distortion (k1, k2, p1, p2), extrinsics (rotation and translation),
+        /// extrinsic-translation (the translation alone, as Shelley 2014) and time-offset; `none` for none
+        /// (default: extrinsics,time-offset). The rest stay at the values of camera.yaml.
         #[arg(long)]
         calibrate: Option<String>,
         /// Linearise at the current estimates instead of the first estimates.

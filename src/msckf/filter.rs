@@ -14,12 +14,14 @@ use core::fmt;
 
 use nalgebra::{Isometry3, SMatrix, Translation3, Vector2, Vector3};
 
+use super::imu_shape::shaped_transition;
+use super::imu_shape::ImuShape;
 use super::landmark::{insert_block, remove_block, LandmarkParametrization};
-use super::layout::{Blocks, Capacity, Layout, ACCEL_BIAS, GYRO_BIAS, IMU_DIM, POS, THETA, VEL};
+use super::layout::{Blocks, Capacity, Layout, ACCEL_BIAS, GYRO_BIAS, IMU_DIM, IMU_SHAPE_DIM, POS, THETA, VEL};
 #[cfg(doc)]
 use super::layout::{DISTORTION_DIM, INTRINSICS_DIM};
 use super::measurement::TriangulationConfig;
-use super::propagation::{process_noise, propagate_mean, transition, FirstEstimate, ImuState};
+use super::propagation::{process_noise, propagate_mean, propagate_rates, transition, FirstEstimate, ImuState};
 use super::state::{ClonedPose, Estimate, FilterState};
 use crate::camera::PinholeRadTan;
 use crate::config::positive;
@@ -48,6 +50,13 @@ pub struct MsckfConfig<T> {
     pub pixel_noise_px: T,
     /// Estimate the camera–IMU rotation and translation.
     pub estimate_extrinsics: bool,
+    /// With [`MsckfConfig::estimate_extrinsics`], keep the rotation at its given value and estimate the
+    /// translation only: Shelley 2014's state (`^C p_B` and no rotation, Sec. 6.2.3). With the IMU shape estimated
+    /// too, a rotation common to `T_g` and `T_a` is then observable against the camera; with the extrinsic rotation
+    /// also free it is the same motion as a rotation of the camera and of the body, held only by the priors.
+    /// Serialized settings without it read as false.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub extrinsic_rotation_fixed: bool,
     /// Estimate the camera–IMU time offset.
     pub estimate_time_offset: bool,
     /// Estimate the focal lengths and principal point `[fx, fy, cx, cy]` (Shelley 2014 Sec. 6.2.3, Eq. (6.72)).
@@ -58,6 +67,15 @@ pub struct MsckfConfig<T> {
     /// entries. Serialized settings without it read as false.
     #[cfg_attr(feature = "serde", serde(default))]
     pub estimate_distortion: bool,
+    /// Estimate the IMU's shape matrices `T_g`, `T_s`, `T_a` (Shelley 2014 Ch. 4, App. B; module
+    /// [`imu_shape`](super::imu_shape)), from [`MsckfConfig::imu_shape`] or the ideal IMU. The capacity `D` needs
+    /// [`IMU_SHAPE_DIM`] more entries. Serialized settings without it read as false.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub estimate_imu_shape: bool,
+    /// The IMU's shape matrices as given (fixed, or the start of the estimate); `None`: the ideal IMU (`T_g = T_a =
+    /// I`, `T_s = 0`), whose propagation is the one without shape. Serialized settings without it read as `None`.
+    #[cfg_attr(feature = "serde", serde(default = "no_shape"))]
+    pub imu_shape: Option<ImuShape<T>>,
     /// Reject a feature whose NIS exceeds the χ² 95% quantile (with the pixel noise, errata 3).
     pub chi2_gate: bool,
     /// Triangulation settings.
@@ -94,9 +112,12 @@ impl<T: Real + Into<f64>> MsckfConfig<T> {
             gravity_mps2: crate::cast(self.gravity_mps2),
             pixel_noise_px: crate::cast(self.pixel_noise_px),
             estimate_extrinsics: self.estimate_extrinsics,
+            extrinsic_rotation_fixed: self.extrinsic_rotation_fixed,
             estimate_time_offset: self.estimate_time_offset,
             estimate_intrinsics: self.estimate_intrinsics,
             estimate_distortion: self.estimate_distortion,
+            estimate_imu_shape: self.estimate_imu_shape,
+            imu_shape: self.imu_shape.map(|m| m.cast()),
             chi2_gate: self.chi2_gate,
             triangulation: self.triangulation.cast(),
             first_estimate_jacobians: self.first_estimate_jacobians,
@@ -107,14 +128,21 @@ impl<T: Real + Into<f64>> MsckfConfig<T> {
     }
 }
 
+#[cfg(feature = "serde")]
+fn no_shape<X>() -> Option<X> {
+    None
+}
+
 impl<T: Real> MsckfConfig<T> {
     /// The calibration blocks these settings estimate.
     pub fn blocks(&self) -> Blocks {
         Blocks {
-            extrinsics: self.estimate_extrinsics,
+            extrinsic_rotation: self.estimate_extrinsics && !self.extrinsic_rotation_fixed,
+            extrinsic_translation: self.estimate_extrinsics,
             time_offset: self.estimate_time_offset,
             intrinsics: self.estimate_intrinsics,
             distortion: self.estimate_distortion,
+            imu_shape: self.estimate_imu_shape,
         }
     }
 
@@ -123,6 +151,10 @@ impl<T: Real> MsckfConfig<T> {
         self.imu_noise.validate()?;
         positive(self.gravity_mps2, "gravity_mps2")?;
         positive(self.pixel_noise_px, "pixel_noise_px")?;
+        if self.imu_shape.is_some_and(|m| m.inverses().is_none()) {
+            let requirement = "finite matrices, T_g and T_a well conditioned (smallest singular value above 0.1)";
+            return Err(ConfigError { field: "imu_shape", requirement });
+        }
         self.triangulation.validate()
     }
 }
@@ -155,6 +187,12 @@ pub struct InitialStd<T> {
     pub radial_distortion: T,
     /// Tangential distortion `p1`, `p2` (when the distortion is estimated). Default Table 8.4's 0.02.
     pub tangential_distortion: T,
+    /// Each entry of the gyro shape `T_g` (when the IMU shape is estimated). Default Table 8.4's 0.02.
+    pub gyro_shape: T,
+    /// Each entry of the gyro g-sensitivity `T_s`, rad/s per m/s². Default Table 8.4's 0.001.
+    pub gyro_g_sensitivity: T,
+    /// Each entry of the accelerometer shape `T_a`. Default Table 8.4's 0.02.
+    pub accel_shape: T,
 }
 
 impl<T: Real + Into<f64>> InitialStd<T> {
@@ -173,14 +211,18 @@ impl<T: Real + Into<f64>> InitialStd<T> {
             principal_point_px: crate::cast(self.principal_point_px),
             radial_distortion: crate::cast(self.radial_distortion),
             tangential_distortion: crate::cast(self.tangential_distortion),
+            gyro_shape: crate::cast(self.gyro_shape),
+            gyro_g_sensitivity: crate::cast(self.gyro_g_sensitivity),
+            accel_shape: crate::cast(self.accel_shape),
         }
     }
 }
 
 impl<T: Real> InitialStd<T> {
     /// OpenVINS's simulation values (0.017 rad, 0.05 m, 0.01 m/s, 0.02 rad/s, 0.02 m/s²) and 0.005 rad, 0.005 m,
-    /// 0.005 s for the calibration; for the camera model Shelley 2014 Table 8.4's initial uncertainties (9 px focal
-    /// length, 11 px principal point, 0.04 radial and 0.02 tangential distortion).
+    /// 0.005 s for the calibration; for the camera model and the IMU shape Shelley 2014 Table 8.4's initial
+    /// uncertainties (9 px focal length, 11 px principal point, 0.04 radial and 0.02 tangential distortion; 0.02 per
+    /// entry of `T_g` and `T_a`, 0.001 of `T_s`).
     pub fn openvins_sim() -> Self {
         InitialStd {
             orientation_rad: c(0.017),
@@ -195,6 +237,9 @@ impl<T: Real> InitialStd<T> {
             principal_point_px: c(11.0),
             radial_distortion: c(0.04),
             tangential_distortion: c(0.02),
+            gyro_shape: c(0.02),
+            gyro_g_sensitivity: c(0.001),
+            accel_shape: c(0.02),
         }
     }
 
@@ -211,7 +256,10 @@ impl<T: Real> InitialStd<T> {
         positive(self.focal_px, "initial_std.focal_px")?;
         positive(self.principal_point_px, "initial_std.principal_point_px")?;
         positive(self.radial_distortion, "initial_std.radial_distortion")?;
-        positive(self.tangential_distortion, "initial_std.tangential_distortion")
+        positive(self.tangential_distortion, "initial_std.tangential_distortion")?;
+        positive(self.gyro_shape, "initial_std.gyro_shape")?;
+        positive(self.gyro_g_sensitivity, "initial_std.gyro_g_sensitivity")?;
+        positive(self.accel_shape, "initial_std.accel_shape")
     }
 }
 
@@ -462,9 +510,26 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             set(r.start..r.start + 2, std.radial_distortion);
             set(r.start + 2..r.end, std.tangential_distortion);
         }
+        if let Some(r) = layout.imu_shape.clone() {
+            set(r.start..r.start + 9, std.gyro_shape);
+            set(r.start + 9..r.start + 18, std.gyro_g_sensitivity);
+            set(r.start + 18..r.end, std.accel_shape);
+        }
+        let imu_shape = if config.estimate_imu_shape {
+            Some(config.imu_shape.unwrap_or_else(ImuShape::identity))
+        } else {
+            config.imu_shape
+        };
         let intrinsics = layout.estimates_camera().then_some(camera);
-        let mean =
-            Estimate { imu: initial, imu_from_cam, time_offset_s, intrinsics, clones: [None; N], landmarks: [None; L] };
+        let mean = Estimate {
+            imu: initial,
+            imu_from_cam,
+            time_offset_s,
+            intrinsics,
+            imu_shape,
+            clones: [None; N],
+            landmarks: [None; L],
+        };
         Ok(Msckf {
             config,
             layout,
@@ -523,6 +588,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         state.check(|n| layout.dim(n))?;
         if state.mean.intrinsics.is_some() != layout.estimates_camera() {
             return Err("the camera model is estimated in one of the filter and the state, not in both");
+        }
+        if layout.imu_shape.is_some() && state.mean.imu_shape.is_none() {
+            return Err("the filter estimates the IMU shape and the state has none");
         }
         let anchored = self.config.landmark_parametrization == LandmarkParametrization::AnchoredInverseDepth;
         if state.mean.landmarks.iter().flatten().any(|l| l.anchor.is_some() != anchored) {
@@ -616,15 +684,39 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         self.abandon_update();
         let imu = self.state.mean.imu;
         let g = Vector3::new(T::zero(), T::zero(), -self.config.gravity_mps2);
-        let next = propagate_mean(&imu, &last, sample, &g);
         let dt = duration_s(last.t_ns, sample.t_ns);
         let at = if self.config.first_estimate_jacobians { self.state.fej } else { FirstEstimate::of(&imu) };
-        let phi = transition(&at, &next, &(sample.acc_body_mps2 - imu.accel_bias_mps2), dt, &g);
+        // The step and its transition `[Φ | Γ]`: without a shape as before it existed; with one through the
+        // corrected rates (module `imu_shape`), `Γ` entering where the shape is estimated.
+        let (next, phi, gamma) = match self.state.mean.imu_shape {
+            None => {
+                let next = propagate_mean(&imu, &last, sample, &g);
+                (next, transition(&at, &next, &(sample.acc_body_mps2 - imu.accel_bias_mps2), dt, &g), None)
+            }
+            Some(shape) => {
+                let inv = shape.inverses().ok_or(MsckfError::Numerical)?;
+                let (ra, rb) = (shape.correct(&inv, &last, &imu), shape.correct(&inv, sample, &imu));
+                let rates_a = (&ra.gyr_body_rps, &ra.acc_body_mps2);
+                let next = propagate_rates(&imu, sample.t_ns, dt, rates_a, (&rb.gyr_body_rps, &rb.acc_body_mps2), &g);
+                let (phi, gamma) = shaped_transition(&at, &next, &shape, &inv, (&ra, &rb), dt, &g);
+                (next, phi, self.layout.imu_shape.as_ref().map(|r| (r.start, gamma)))
+            }
+        };
         let q = process_noise(&phi, &self.config.imu_noise, dt);
         let dim = self.dim();
         let cov = &mut self.state.cov;
         let p_ii: SMatrix<T, IMU_DIM, IMU_DIM> = cov.fixed_view::<IMU_DIM, IMU_DIM>(0, 0).into_owned();
-        let p_ii = phi * p_ii * phi.transpose() + q;
+        // P_II ← [Φ Γ]·P_{IS,IS}·[Φ Γ]ᵀ + Q (Eq. (6.39) with Ψ = [Φ_B Γ_imu]).
+        let p_ii = match &gamma {
+            None => phi * p_ii * phi.transpose() + q,
+            Some((s, gamma)) => {
+                let p_is = cov.fixed_view::<IMU_DIM, IMU_SHAPE_DIM>(0, *s).into_owned();
+                let p_ss = cov.fixed_view::<IMU_SHAPE_DIM, IMU_SHAPE_DIM>(*s, *s).into_owned();
+                let m = phi * p_ii + gamma * p_is.transpose();
+                let a_s = phi * p_is + gamma * p_ss;
+                m * phi.transpose() + a_s * gamma.transpose() + q
+            }
+        };
         let finite = |v: &Vector3<T>| v.iter().all(|x| x.is_finite());
         if !(p_ii.iter().all(|x| x.is_finite())
             && next.world_from_body.coords.iter().all(|x| x.is_finite())
@@ -634,14 +726,17 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             // (Readings of extreme magnitude overflow the step; nothing has changed yet.)
             return Err(MsckfError::Numerical);
         }
-        cov.fixed_view_mut::<IMU_DIM, IMU_DIM>(0, 0).copy_from(&((p_ii + p_ii.transpose()) * c::<T>(0.5)));
         if dim > IMU_DIM {
             let rest = dim - IMU_DIM;
-            // work_b[0..15, 0..rest] = Φ · P_IR
+            // work_b[0..15, 0..rest] = Φ · P_IR (+ Γ · P_SR): the new IMU rows outside the IMU block.
             {
                 let src = cov.view((0, IMU_DIM), (IMU_DIM, rest));
                 let mut dst = self.ws.work_b.view_mut((0, 0), (IMU_DIM, rest));
                 dst.gemm(T::one(), &phi, &src, T::zero());
+                if let Some((s, gamma)) = &gamma {
+                    let src = cov.view((*s, IMU_DIM), (IMU_SHAPE_DIM, rest));
+                    dst.gemm(T::one(), gamma, &src, T::one());
+                }
             }
             for i in 0..IMU_DIM {
                 for j in 0..rest {
@@ -651,6 +746,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                 }
             }
         }
+        cov.fixed_view_mut::<IMU_DIM, IMU_DIM>(0, 0).copy_from(&((p_ii + p_ii.transpose()) * c::<T>(0.5)));
         self.state.mean.imu = next;
         self.state.fej = FirstEstimate::of(&next);
         self.state.last_sample = Some(*sample);
@@ -674,8 +770,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         let dim = dim + 6;
         let imu = self.state.mean.imu;
         // J: clone θ = θ, clone p = p, both + (ω_w, v)·δt_d.
-        let gyr = self.state.last_sample.map_or(imu.gyro_bias_rps, |s| s.gyr_body_rps);
-        let omega_world = imu.world_from_body * (gyr - imu.gyro_bias_rps);
+        let omega_world = imu.world_from_body * self.body_rate();
         let v = imu.vel_world_mps;
         let cov = &mut self.state.cov;
         let work = &mut self.ws.work_b;
@@ -744,6 +839,24 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         clones[n - 1] = None;
         self.state.n_clones -= 1;
         changes
+    }
+
+    /// The estimated body rate `ω̂` at the last sample (zero before the first): `ω_m − b̂_g`, or through the IMU
+    /// shape (Eq. (6.8)).
+    pub fn body_rate(&self) -> Vector3<T> {
+        let imu = &self.state.mean.imu;
+        let Some(last) = self.state.last_sample else {
+            return Vector3::zeros();
+        };
+        match self.state.mean.imu_shape.and_then(|m| m.inverses().map(|inv| (m, inv))) {
+            Some((shape, inv)) => shape.correct(&inv, &last, imu).gyr_body_rps,
+            None => last.gyr_body_rps - imu.gyro_bias_rps,
+        }
+    }
+
+    /// The IMU's shape matrices: the estimate when they are estimated, those given, or `None` for the ideal IMU.
+    pub fn imu_shape(&self) -> Option<&ImuShape<T>> {
+        self.state.mean.imu_shape.as_ref()
     }
 
     pub(super) fn clone_index(&self, id: u64) -> Option<usize> {

@@ -33,10 +33,13 @@ pub const CALIBRATION_DIM: usize = 7;
 pub const INTRINSICS_DIM: usize = 4;
 /// Entries of the distortion block `[k1, k2, p1, p2]`.
 pub const DISTORTION_DIM: usize = 4;
+/// Entries of the IMU shape block `[T⃗_g, T⃗_s, T⃗_a]` (module [`imu_shape`](super::imu_shape)).
+pub const IMU_SHAPE_DIM: usize = super::imu_shape::IMU_SHAPE_DIM;
 
 /// The error-state dimension that `N` clones and `L` landmarks need with the extrinsic and time-offset blocks:
 /// `22 + 6N + 3L`. A filter's capacity `D` must be at least this (checked at compile time); the camera blocks
-/// need [`INTRINSICS_DIM`] and [`DISTORTION_DIM`] more, checked when a filter is made ([`Layout::dim_with`]).
+/// need [`INTRINSICS_DIM`] and [`DISTORTION_DIM`] more and the IMU shape [`IMU_SHAPE_DIM`], checked when a filter
+/// is made ([`Layout::dim_with`]).
 pub const fn max_dim(clones: usize, landmarks: usize) -> usize {
     IMU_DIM + CALIBRATION_DIM + CLONE_DIM * clones + LANDMARK_DIM * landmarks
 }
@@ -51,18 +54,23 @@ impl<const N: usize, const D: usize, const L: usize> Capacity<N, D, L> {
 }
 
 /// Which calibration blocks the error state holds (Shelley 2014 Sec. 6.2.3: the camera–IMU pose, the time
-/// offset, the camera's intrinsics and its distortion). A block left out is fixed at its given value.
+/// offset, the camera's intrinsics and its distortion, the IMU's shape matrices). A block left out is fixed at
+/// its given value.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Blocks {
-    /// The camera–IMU rotation and translation (3 + 3).
-    pub extrinsics: bool,
+    /// The camera–IMU rotation (3).
+    pub extrinsic_rotation: bool,
+    /// The camera–IMU translation (3).
+    pub extrinsic_translation: bool,
     /// The camera–IMU time offset (1).
     pub time_offset: bool,
     /// The focal lengths and principal point `[fx, fy, cx, cy]` (4).
     pub intrinsics: bool,
     /// The radial and tangential distortion `[k1, k2, p1, p2]` (4).
     pub distortion: bool,
+    /// The IMU's shape matrices `T_g`, `T_s`, `T_a` (27).
+    pub imu_shape: bool,
 }
 
 /// Where each block of the error state lies, for the enabled calibration blocks. A disabled block has no entries,
@@ -82,6 +90,9 @@ pub struct Layout {
     /// Distortion `[δk1, δk2, δp1, δp2]` (4), when estimated. (Serialized layouts without it have none.)
     #[cfg_attr(feature = "serde", serde(default))]
     pub distortion: Option<Range<usize>>,
+    /// IMU shape `[δT⃗_g, δT⃗_s, δT⃗_a]` (27), when estimated. (Serialized layouts without it have none.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub imu_shape: Option<Range<usize>>,
     /// First entry of the clones.
     pub clones_start: usize,
 }
@@ -98,18 +109,27 @@ const fn block(on: bool, next: &mut usize, n: usize) -> Option<Range<usize>> {
 
 impl Layout {
     /// The layout for the enabled blocks, in the order extrinsic rotation, extrinsic translation, time offset,
-    /// intrinsics, distortion.
+    /// intrinsics, distortion, IMU shape.
     pub const fn new(blocks: Blocks) -> Self {
         let mut next = IMU_DIM;
-        let extrinsic_rotation = block(blocks.extrinsics, &mut next, 3);
-        let extrinsic_translation = block(blocks.extrinsics, &mut next, 3);
+        let extrinsic_rotation = block(blocks.extrinsic_rotation, &mut next, 3);
+        let extrinsic_translation = block(blocks.extrinsic_translation, &mut next, 3);
         let time_offset = match block(blocks.time_offset, &mut next, 1) {
             Some(r) => Some(r.start),
             None => None,
         };
         let intrinsics = block(blocks.intrinsics, &mut next, INTRINSICS_DIM);
         let distortion = block(blocks.distortion, &mut next, DISTORTION_DIM);
-        Layout { extrinsic_rotation, extrinsic_translation, time_offset, intrinsics, distortion, clones_start: next }
+        let imu_shape = block(blocks.imu_shape, &mut next, IMU_SHAPE_DIM);
+        Layout {
+            extrinsic_rotation,
+            extrinsic_translation,
+            time_offset,
+            intrinsics,
+            distortion,
+            imu_shape,
+            clones_start: next,
+        }
     }
 
     /// Whether the camera model (intrinsics or distortion) is estimated.

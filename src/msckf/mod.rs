@@ -4,7 +4,7 @@
 //! - [`vio`]: [`Vio`](vio::Vio), the estimator (`VioConfig → VioState → propagate / update_frame → FrameReport`),
 //!   which owns its window policy, track table, iterated and zero-velocity updates;
 //! - [`layout`] (the error-state blocks), [`state`] (mean, box-plus/minus, the filter state),
-//!   [`propagation`] (IMU), [`measurement`] (projection Jacobians, triangulation, null space), [`chi2`] (the gate),
+//!   [`propagation`] (IMU), [`imu_shape`] (the IMU's scale, misalignment and g-sensitivity), [`measurement`] (projection Jacobians, triangulation, null space), [`chi2`] (the gate),
 //!   [`filter`] (the engine: augmentation, propagation, marginalisation), `update`, `compression` and `kalman` (its
 //!   update: tracks in, the compressed system, the Kalman step),
 //!   [`gauge`] (the unobservable global translation kept out of the working covariance), [`landmark`] (features
@@ -21,6 +21,7 @@ pub mod chi2;
 mod compression;
 pub mod filter;
 pub mod gauge;
+pub mod imu_shape;
 mod kalman;
 pub mod landmark;
 pub mod layout;

@@ -2,8 +2,9 @@
 //! `world_from_body`, world-frame (left) orientation error `R = Exp(δθ)·R̂` (the thesis's global error, Eq. (6.31)),
 //! error order `[δθ, δp, δv, δb_g, δb_a]`.
 //!
-//! The IMU shape matrices of the thesis (`T_g`, `T_s`, `T_a`) are identity and zero here (a follow-up adds them);
-//! the estimated rates are then `ω̂ = ω_m − b̂_g` and `â = a_m − b̂_a` (Eqs. (6.8), (6.18)).
+//! Without the IMU shape matrices of the thesis (`T_g`, `T_s`, `T_a`: identity and zero) the estimated rates are
+//! `ω̂ = ω_m − b̂_g` and `â = a_m − b̂_a` (Eqs. (6.8), (6.18)); with them, module [`imu_shape`](super::imu_shape)
+//! gives the rates and the transition's extra columns, and [`propagate_rates`] the step.
 
 use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
 
@@ -77,25 +78,37 @@ pub fn propagate_mean<T: Real>(
     b: &ImuSample<T>,
     g_world: &Vector3<T>,
 ) -> ImuState<T> {
-    let dt: T = duration_s(a.t_ns, b.t_ns);
-    let half = c::<T>(0.5);
     let (w_a, w_b) = (a.gyr_body_rps - state.gyro_bias_rps, b.gyr_body_rps - state.gyro_bias_rps);
+    let (acc_a, acc_b) = (a.acc_body_mps2 - state.accel_bias_mps2, b.acc_body_mps2 - state.accel_bias_mps2);
+    propagate_rates(state, b.t_ns, duration_s(a.t_ns, b.t_ns), (&w_a, &acc_a), (&w_b, &acc_b), g_world)
+}
+
+/// The step of [`propagate_mean`] from the corrected body rates `(ω̂, â)` at both ends (Eqs. (6.8), (6.18); with
+/// the IMU's shape matrices, module [`imu_shape`](super::imu_shape)), to time `t_b_ns`, `dt` after the state.
+pub fn propagate_rates<T: Real>(
+    state: &ImuState<T>,
+    t_b_ns: i64,
+    dt: T,
+    (w_a, acc_a): (&Vector3<T>, &Vector3<T>),
+    (w_b, acc_b): (&Vector3<T>, &Vector3<T>),
+    g_world: &Vector3<T>,
+) -> ImuState<T> {
+    let half = c::<T>(0.5);
     let w_m = (w_a + w_b) * half;
     // RK4 of the relative rotation from the body at a.
     let q0 = Quaternion::identity();
-    let k1 = q_dot(&q0, &w_a);
+    let k1 = q_dot(&q0, w_a);
     let k2 = q_dot(&(q0 + k1 * (dt * half)), &w_m);
     let k3 = q_dot(&(q0 + k2 * (dt * half)), &w_m);
-    let k4 = q_dot(&(q0 + k3 * dt), &w_b);
+    let k4 = q_dot(&(q0 + k3 * dt), w_b);
     let dq = UnitQuaternion::new_normalize(q0 + (k1 + k2 * c::<T>(2.0) + k3 * c::<T>(2.0) + k4) * (dt / c::<T>(6.0)));
     let r_a = state.world_from_body.to_rotation_matrix().into_inner();
     let q_b = UnitQuaternion::new_normalize((state.world_from_body * dq).into_inner());
-    let (acc_a, acc_b) = (a.acc_body_mps2 - state.accel_bias_mps2, b.acc_body_mps2 - state.accel_bias_mps2);
     let dr = dq.to_rotation_matrix().into_inner();
     let s = (dr * acc_b + acc_a) * (dt * half);
     let y = s * (dt * half);
     ImuState {
-        t_ns: b.t_ns,
+        t_ns: t_b_ns,
         world_from_body: q_b,
         pos_world_m: state.pos_world_m + state.vel_world_mps * dt + r_a * y + g_world * (dt * dt * half),
         vel_world_mps: state.vel_world_mps + r_a * s + g_world * dt,

@@ -5,6 +5,7 @@
 
 use nalgebra::{Isometry3, Matrix3, SMatrix, SymmetricEigen, UnitQuaternion, Vector3};
 
+use super::imu_shape::ImuShape;
 use super::layout::{Layout, ACCEL_BIAS, GYRO_BIAS, IMU, IMU_DIM, POS, THETA, VEL};
 use super::propagation::{correct, FirstEstimate, ImuState};
 use crate::camera::PinholeRadTan;
@@ -92,6 +93,10 @@ pub struct Estimate<T: Real, const N: usize, const L: usize = 0> {
     /// (Serialized states without it read as `None`.)
     #[cfg_attr(feature = "serde", serde(default))]
     pub intrinsics: Option<PinholeRadTan<T>>,
+    /// The IMU's shape matrices when they are estimated or given (module [`imu_shape`](super::imu_shape));
+    /// `None`: the ideal IMU. (Serialized states without it read as `None`.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub imu_shape: Option<ImuShape<T>>,
     /// The clones, oldest first; the first `n` are `Some`.
     #[cfg_attr(feature = "serde", serde(with = "crate::serde_array"))]
     pub clones: [Option<ClonedPose<T>>; N],
@@ -136,6 +141,9 @@ impl<T: Real, const N: usize, const L: usize> Estimate<T, N, L> {
                     *d += dx[r.start + k];
                 }
             }
+        }
+        if let (Some(shape), Some(r)) = (self.imu_shape.as_mut(), &layout.imu_shape) {
+            shape.add(&dx[r.clone()]);
         }
         for (k, clone) in self.clones.iter_mut().take(n_clones).enumerate() {
             if let Some(cl) = clone.as_mut() {
@@ -201,6 +209,11 @@ impl<T: Real, const N: usize, const L: usize> Estimate<T, N, L> {
         if let Some(i) = layout.time_offset {
             out[i] = self.time_offset_s - other.time_offset_s;
         }
+        if let (Some(a), Some(b), Some(r)) = (&self.imu_shape, &other.imu_shape, &layout.imu_shape) {
+            for (k, (x, y)) in a.params().iter().zip(b.params().iter()).enumerate() {
+                out[r.start + k] = *x - *y;
+            }
+        }
         if let (Some(a), Some(b)) = (&self.intrinsics, &other.intrinsics) {
             let (pa, pb) = (a.params(), b.params());
             for (r, offset) in [(&layout.intrinsics, 0), (&layout.distortion, 4)] {
@@ -264,6 +277,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> FilterState<T, N, 
         }
         if self.mean.intrinsics.is_some_and(|c| c.validate().is_err()) {
             return Err("the camera model is not valid (a focal length not positive or a parameter not finite)");
+        }
+        if self.mean.imu_shape.is_some_and(|m| m.inverses().is_none()) {
+            return Err("the IMU shape is not finite or T_g or T_a is not well conditioned");
         }
         if self.last_sample.is_some_and(|s| !s.is_finite()) {
             return Err("the last IMU sample is not finite");

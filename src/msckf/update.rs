@@ -347,16 +347,34 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             }
         }
         self.abandon_update();
-        // Rows: (state index, residual, σ).
-        let mut rows = [(0usize, T::zero(), T::one()); 6];
+        // Rows: (entries of H: (state index, coefficient), residual, σ). With an IMU shape the gyro rows are
+        // `ω̄_m − T_s·â − b_g = 0` (Eq. (4.5) at rest, `â` the last specific force), with the `T_s` columns when it
+        // is estimated (`T_g`'s vanish with `ω`; those of `b_a` and `T_a` through `T_s·â` are second order).
+        let zero = (0usize, T::zero());
+        let mut rows = [([zero; 4], T::zero(), T::one()); 6];
         let mut m = 0;
         for i in 0..3 {
-            rows[m] = (VEL.start + i, -self.state.mean.imu.vel_world_mps[i], sigma_mps);
+            rows[m] = ([(VEL.start + i, T::one()), zero, zero, zero], -self.state.mean.imu.vel_world_mps[i], sigma_mps);
             m += 1;
         }
         if let Some((w, sg)) = gyro {
+            let imu = &self.state.mean.imu;
+            let shaped = self.state.mean.imu_shape.zip(self.state.last_sample).and_then(|(shape, last)| {
+                let inv = shape.inverses()?;
+                Some((shape.gyro_g_sensitivity(), shape.correct(&inv, &last, imu).acc_body_mps2))
+            });
+            let w = match shaped {
+                Some((t_s, acc)) => w - t_s * acc,
+                None => w,
+            };
             for i in 0..3 {
-                rows[m] = (GYRO_BIAS.start + i, w[i] - self.state.mean.imu.gyro_bias_rps[i], sg);
+                let mut entries = [(GYRO_BIAS.start + i, T::one()), zero, zero, zero];
+                if let (Some(r), Some((_, acc))) = (&self.layout.imu_shape, shaped) {
+                    for j in 0..3 {
+                        entries[1 + j] = (r.start + 9 + 3 * i + j, acc[j]);
+                    }
+                }
+                rows[m] = (entries, w[i] - imu.gyro_bias_rps[i], sg);
                 m += 1;
             }
         }
@@ -366,7 +384,13 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         for a in 0..m {
             r[a] = rows[a].1;
             for b in 0..m {
-                s[(a, b)] = self.state.cov[(rows[a].0, rows[b].0)];
+                let mut v = T::zero();
+                for &(i, hi) in &rows[a].0 {
+                    for &(j, hj) in &rows[b].0 {
+                        v += hi * hj * self.state.cov[(i, j)];
+                    }
+                }
+                s[(a, b)] = v;
             }
             s[(a, a)] += rows[a].2 * rows[a].2;
         }
@@ -383,11 +407,13 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         self.begin_update();
         let dim = self.dim();
         let mut res = [T::zero(); 6];
-        for (i, &(at, value, sigma)) in rows.iter().take(m).enumerate() {
+        for (i, &(entries, value, sigma)) in rows.iter().take(m).enumerate() {
             let scale = self.config.pixel_noise_px / sigma;
             let row = &mut self.ws.work_c.as_mut_slice()[i * D..i * D + dim];
             row.fill(T::zero());
-            row[at] = scale;
+            for (at, h) in entries {
+                row[at] += h * scale;
+            }
             res[i] = value * scale;
         }
         self.add_block(&mut res[..m]);

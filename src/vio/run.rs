@@ -17,8 +17,11 @@ use crate::camera::{PinholeRadTan, INTRINSIC_PARAMS};
 use crate::imu::duration_s;
 use crate::lie::so3;
 use crate::msckf::filter::{InitialStd, IterationConfig, MsckfConfig, UpdateStats};
+use crate::msckf::imu_shape::ImuShape;
 use crate::msckf::landmark::LandmarkParametrization;
-use crate::msckf::layout::{ACCEL_BIAS, DISTORTION_DIM, GYRO_BIAS, IMU_DIM, INTRINSICS_DIM, POS, THETA, VEL};
+use crate::msckf::layout::{
+    ACCEL_BIAS, DISTORTION_DIM, GYRO_BIAS, IMU_DIM, IMU_SHAPE_DIM, INTRINSICS_DIM, POS, THETA, VEL,
+};
 use crate::msckf::measurement::TriangulationConfig;
 use crate::msckf::motion_start::{MotionStart, MotionStartConfig, MotionStartError, MotionStartSolution};
 use crate::msckf::propagation::ImuState;
@@ -37,9 +40,9 @@ pub type DesktopVio = Vio<f64, MAX_CLONES, MAX_DIM, MAX_TRACKS>;
 /// Most landmarks of the desktop estimator with landmarks ([`RunOptions::landmarks`] above 0).
 pub const MAX_LANDMARKS: usize = 64;
 /// The error-state entries of the calibration blocks beyond the extrinsics and the time offset (the camera's
-/// intrinsics and distortion).
-pub const EXTRA_CALIBRATION_DIM: usize = INTRINSICS_DIM + DISTORTION_DIM;
-/// The error-state capacity of the desktop estimator that calibrates the camera model: [`MAX_DIM`] plus
+/// intrinsics and distortion, the IMU's shape).
+pub const EXTRA_CALIBRATION_DIM: usize = INTRINSICS_DIM + DISTORTION_DIM + IMU_SHAPE_DIM;
+/// The error-state capacity of the desktop estimator that calibrates the sensors: [`MAX_DIM`] plus
 /// [`EXTRA_CALIBRATION_DIM`] (the estimator without it keeps its capacity and speed).
 pub const MAX_DIM_CALIBRATION: usize = MAX_DIM + EXTRA_CALIBRATION_DIM;
 /// Its error-state capacity: 22 + 6·12 + 3·64, plus [`EXTRA_CALIBRATION_DIM`] (so that it calibrates too).
@@ -58,12 +61,17 @@ pub struct RunOptions {
     pub min_track_length: usize,
     /// Estimate the camera–IMU extrinsics. Default true.
     pub estimate_extrinsics: bool,
+    /// [`MsckfConfig::extrinsic_rotation_fixed`]: with the extrinsics estimated, the translation only. Default
+    /// false.
+    pub extrinsic_rotation_fixed: bool,
     /// Estimate the time offset. Default true.
     pub estimate_time_offset: bool,
     /// Estimate the focal lengths and principal point ([`MsckfConfig::estimate_intrinsics`]). Default false.
     pub estimate_intrinsics: bool,
     /// Estimate the distortion ([`MsckfConfig::estimate_distortion`]). Default false.
     pub estimate_distortion: bool,
+    /// Estimate the IMU's shape matrices from the ideal IMU ([`MsckfConfig::estimate_imu_shape`]). Default false.
+    pub estimate_imu_shape: bool,
     /// Initial standard deviations. Default [`InitialStd::openvins_sim`].
     pub initial_std: InitialStd<f64>,
     /// Draw the initial error from the initial covariance with this seed (for consistency tests: a filter
@@ -148,9 +156,11 @@ impl Default for RunOptions {
             window: v.window,
             min_track_length: v.min_track_length,
             estimate_extrinsics: v.msckf.estimate_extrinsics,
+            extrinsic_rotation_fixed: v.msckf.extrinsic_rotation_fixed,
             estimate_time_offset: v.msckf.estimate_time_offset,
             estimate_intrinsics: v.msckf.estimate_intrinsics,
             estimate_distortion: v.msckf.estimate_distortion,
+            estimate_imu_shape: v.msckf.estimate_imu_shape,
             initial_std: v.initial_std,
             initial_error_seed: None,
             first_estimate_jacobians: v.msckf.first_estimate_jacobians,
@@ -172,26 +182,34 @@ impl Default for RunOptions {
 }
 
 impl RunOptions {
-    /// Estimates exactly the calibration blocks of `list`, a comma-separated subset of `extrinsics`,
-    /// `time-offset`, `intrinsics` and `distortion` (`none` or an empty list: none); an unknown name is refused
-    /// and nothing changes.
+    /// Estimates exactly the calibration blocks of `list`, a comma-separated subset of `imu` (the shape matrices),
+    /// `intrinsics`, `distortion`, `extrinsics` (rotation and translation), `extrinsic-translation` (the
+    /// translation alone, as Shelley 2014) and `time-offset` (`none` or an empty list: none); an unknown name is
+    /// refused and nothing changes.
     pub fn calibrate(&mut self, list: &str) -> Result<(), String> {
-        let mut blocks = [false; 4];
-        const NAMES: [&str; 4] = ["extrinsics", "time-offset", "intrinsics", "distortion"];
+        let mut blocks = [false; 6];
+        const NAMES: [&str; 6] =
+            ["extrinsics", "time-offset", "intrinsics", "distortion", "imu", "extrinsic-translation"];
         for name in list.split(',').map(str::trim).filter(|n| !n.is_empty() && *n != "none") {
             let Some(k) = NAMES.iter().position(|n| *n == name) else {
                 return Err(format!("{name:?} is not a calibration block (give a subset of {})", NAMES.join(", ")));
             };
             blocks[k] = true;
         }
-        [self.estimate_extrinsics, self.estimate_time_offset, self.estimate_intrinsics, self.estimate_distortion] =
-            blocks;
+        let [rotation_and_translation, time_offset, intrinsics, distortion, imu, translation] = blocks;
+        self.estimate_extrinsics = rotation_and_translation || translation;
+        self.extrinsic_rotation_fixed = translation && !rotation_and_translation;
+        self.estimate_time_offset = time_offset;
+        self.estimate_intrinsics = intrinsics;
+        self.estimate_distortion = distortion;
+        self.estimate_imu_shape = imu;
         Ok(())
     }
 
-    /// Whether the camera model (intrinsics or distortion) is estimated.
-    pub fn calibrates_camera(&self) -> bool {
-        self.estimate_intrinsics || self.estimate_distortion
+    /// Whether a block beyond the extrinsics and the time offset (camera model, IMU shape) is estimated: the
+    /// run then needs the capacity [`MAX_DIM_CALIBRATION`].
+    pub fn calibrates_sensors(&self) -> bool {
+        self.estimate_intrinsics || self.estimate_distortion || self.estimate_imu_shape
     }
 
     /// The estimator's settings for a dataset.
@@ -203,9 +221,12 @@ impl RunOptions {
                 gravity_mps2: cam.gravity_mps2,
                 pixel_noise_px: cam.pixel_noise_px,
                 estimate_extrinsics: self.estimate_extrinsics,
+                extrinsic_rotation_fixed: self.extrinsic_rotation_fixed,
                 estimate_time_offset: self.estimate_time_offset,
                 estimate_intrinsics: self.estimate_intrinsics,
                 estimate_distortion: self.estimate_distortion,
+                estimate_imu_shape: self.estimate_imu_shape,
+                imu_shape: None,
                 chi2_gate: true,
                 triangulation: TriangulationConfig::default(),
                 first_estimate_jacobians: self.first_estimate_jacobians,
@@ -294,6 +315,10 @@ pub struct FrameCalibration {
     pub camera: PinholeRadTan<f64>,
     /// Standard deviations of `[fx, fy, cx, cy, k1, k2, p1, p2]`; NaN for a block that is not estimated.
     pub camera_std: [f64; INTRINSIC_PARAMS],
+    /// The IMU's shape matrices `[T⃗_g, T⃗_s, T⃗_a]` (row-major; the ideal IMU when there is none).
+    pub imu_shape: [f64; IMU_SHAPE_DIM],
+    /// Their standard deviations; NaN when they are not estimated.
+    pub imu_shape_std: [f64; IMU_SHAPE_DIM],
     /// The diagonal of the IMU error covariance `[δθ, δp, δv, δb_g, δb_a]`.
     pub imu_variance: [f64; IMU_DIM],
 }
@@ -405,7 +430,7 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
         let worker = std::thread::Builder::new()
             .name("liefuse-vio".into())
             .stack_size(RUN_STACK_BYTES)
-            .spawn_scoped(scope, || match (options.precision, options.landmarks, options.calibrates_camera()) {
+            .spawn_scoped(scope, || match (options.precision, options.landmarks, options.calibrates_sensors()) {
                 (Precision::F64, 0, false) => run_here::<f64, MAX_DIM, 0>(dataset, options),
                 (Precision::F32, 0, false) => run_here::<f32, MAX_DIM, 0>(dataset, options),
                 (Precision::F64, 0, true) => run_here::<f64, MAX_DIM_CALIBRATION, 0>(dataset, options),
@@ -830,6 +855,11 @@ fn frame_calibration<T: crate::Real + Into<f64>, const D: usize, const L: usize>
     for (col, k) in layout.camera_columns(core::array::from_fn(|k| k)) {
         camera_std[k] = sd(col);
     }
+    let mut imu_shape_std = [f64::NAN; IMU_SHAPE_DIM];
+    for (k, i) in layout.imu_shape.clone().into_iter().flatten().enumerate() {
+        imu_shape_std[k] = sd(i);
+    }
+    let shape = filter.imu_shape().copied().unwrap_or_else(ImuShape::identity);
     let p = filter.imu_covariance();
     let t = vio.imu_from_cam();
     FrameCalibration {
@@ -842,6 +872,8 @@ fn frame_calibration<T: crate::Real + Into<f64>, const D: usize, const L: usize>
         time_offset_std_s: layout.time_offset.map_or(f64::NAN, sd),
         camera: filter.camera().cast(),
         camera_std,
+        imu_shape: shape.params().map(Into::into),
+        imu_shape_std,
         imu_variance: core::array::from_fn(|i| p[(i, i)].into()),
     }
 }
