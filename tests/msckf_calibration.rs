@@ -54,6 +54,36 @@ fn check_parameters(
     within
 }
 
+/// The RMSE of a run calibrating (`estimated`), one with the true sensors (`known`) and one with the nominal
+/// ones fixed (`wrong`): `[position ×3, orientation ×3]`, printed.
+fn rmse_row(seed: u64, estimated: &RunResult, known: &RunResult, wrong: &RunResult) -> [f64; 6] {
+    let row = [
+        estimated.position_rmse_m,
+        known.position_rmse_m,
+        wrong.position_rmse_m,
+        estimated.orientation_rmse_deg,
+        known.orientation_rmse_deg,
+        wrong.orientation_rmse_deg,
+    ];
+    println!(
+        "seed {seed}: position RMSE {:.4} m calibrated, {:.4} m true sensors, {:.4} m nominal fixed; orientation \
+         {:.3}° / {:.3}° / {:.3}°; NEES position {:.2}, orientation {:.2}",
+        row[0], row[1], row[2], row[3], row[4], row[5], estimated.nees_position, estimated.nees_orientation
+    );
+    row
+}
+
+/// The mean of each column of [`rmse_row`]'s rows, printed.
+fn mean_rmse(rows: &[[f64; 6]]) -> [f64; 6] {
+    let m: [f64; 6] = core::array::from_fn(|k| rows.iter().map(|r| r[k]).sum::<f64>() / rows.len() as f64);
+    println!(
+        "mean RMSE: position {:.4} m calibrated, {:.4} m true sensors, {:.4} m nominal fixed; orientation {:.3}° / \
+         {:.3}° / {:.3}°",
+        m[0], m[1], m[2], m[3], m[4], m[5]
+    );
+    m
+}
+
 fn final_camera(r: &RunResult) -> (PinholeRadTan<f64>, [f64; INTRINSIC_PARAMS]) {
     let c = r.calibration.last().expect("frames were processed");
     (c.camera, c.camera_std)
@@ -80,45 +110,14 @@ fn the_camera_model_is_calibrated_online_from_table_8_4s_initial_uncertainty() {
         let nominal_params = nominal.camera.camera.params();
         within += check_parameters(seed, &names, &est, &std, &tru, &nominal_params, &s0, &mut worst_ratio);
         total += INTRINSIC_PARAMS;
-        println!(
-            "seed {seed}: position RMSE {:.4} m estimated, {:.4} m with the true camera, {:.4} m with the nominal \
-             one fixed; orientation {:.3}° / {:.3}° / {:.3}°; NEES position {:.2}, orientation {:.2}",
-            estimated.position_rmse_m,
-            known.position_rmse_m,
-            wrong.position_rmse_m,
-            estimated.orientation_rmse_deg,
-            known.orientation_rmse_deg,
-            wrong.orientation_rmse_deg,
-            estimated.nees_position,
-            estimated.nees_orientation
-        );
-        // The issue's goal: within 1.2× of the run that knows the true camera, and better than the nominal camera
-        // fixed.
-        rmse.push([
-            estimated.position_rmse_m,
-            known.position_rmse_m,
-            wrong.position_rmse_m,
-            estimated.orientation_rmse_deg,
-            known.orientation_rmse_deg,
-            wrong.orientation_rmse_deg,
-        ]);
+        rmse.push(rmse_row(seed, &estimated, &known, &wrong));
     }
     println!("{within} of {total} camera parameters within 3σ; largest σ/σ₀ per parameter {worst_ratio:.4?}");
     // The issue's goal over the runs: the mean RMSE within 1.2× of the runs that know the true camera (one run's
     // orientation, seed 1, is 1.8× while the camera converges: the principal point and the extrinsic rotation are
     // nearly the same direction), and every run better than the nominal camera fixed.
-    let mean = |k: usize| rmse.iter().map(|r| r[k]).sum::<f64>() / rmse.len() as f64;
-    println!(
-        "mean RMSE: position {:.4} m estimated, {:.4} m true camera, {:.4} m nominal fixed; orientation {:.3}° / \
-         {:.3}° / {:.3}°",
-        mean(0),
-        mean(1),
-        mean(2),
-        mean(3),
-        mean(4),
-        mean(5)
-    );
-    assert!(mean(0) < 1.2 * mean(1) && mean(3) < 1.2 * mean(4));
+    let m = mean_rmse(&rmse);
+    assert!(m[0] < 1.2 * m[1] && m[3] < 1.2 * m[4]);
     assert!(rmse.iter().all(|r| r[0] < r[2] && r[3] < r[5]));
     assert!(within * 100 >= 95 * total, "{within} of {total} within 3σ");
 }
@@ -160,39 +159,10 @@ fn the_imu_shape_is_calibrated_online_from_table_8_4s_initial_uncertainty() {
             .collect();
         within += check_parameters(seed, &names, &c.imu_shape, &c.imu_shape_std, &tru, &ideal, &s0, &mut worst_ratio);
         total += 27;
-        println!(
-            "seed {seed}: position RMSE {:.4} m estimated, {:.4} m with the ideal IMU, {:.4} m with the ideal shape \
-             assumed; orientation {:.3}° / {:.3}° / {:.3}°; NEES position {:.2}, orientation {:.2}",
-            estimated.position_rmse_m,
-            known.position_rmse_m,
-            wrong.position_rmse_m,
-            estimated.orientation_rmse_deg,
-            known.orientation_rmse_deg,
-            wrong.orientation_rmse_deg,
-            estimated.nees_position,
-            estimated.nees_orientation
-        );
-        rmse.push([
-            estimated.position_rmse_m,
-            known.position_rmse_m,
-            wrong.position_rmse_m,
-            estimated.orientation_rmse_deg,
-            known.orientation_rmse_deg,
-            wrong.orientation_rmse_deg,
-        ]);
+        rmse.push(rmse_row(seed, &estimated, &known, &wrong));
     }
     println!("{within} of {total} shape entries within 3σ; largest σ/σ₀ per entry {worst_ratio:.3?}");
-    let mean = |k: usize| rmse.iter().map(|r| r[k]).sum::<f64>() / rmse.len() as f64;
-    println!(
-        "mean RMSE: position {:.4} m estimated, {:.4} m ideal IMU, {:.4} m shape ignored; orientation {:.3}° / \
-         {:.3}° / {:.3}°",
-        mean(0),
-        mean(1),
-        mean(2),
-        mean(3),
-        mean(4),
-        mean(5)
-    );
+    mean_rmse(&rmse);
     assert!(within * 100 >= 95 * total, "{within} of {total} within 3σ");
     assert!(rmse.iter().all(|r| r[0] < r[2] && r[3] < r[5]));
 }
