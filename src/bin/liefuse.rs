@@ -258,6 +258,11 @@ enum Command {
         /// `all`. The true values go to OUT/calibration_truth.json.
         #[arg(long)]
         calibration_error: Option<String>,
+        /// The IMU's continuous noise densities `GYRO,ACCEL,GYRO_WALK,ACCEL_WALK` (rad/s/√Hz, m/s²/√Hz, rad/s²/√Hz,
+        /// m/s³/√Hz; default EuRoC MAV's ADIS16448: 1.6968e-4,2e-3,1.9393e-5,3e-3). Shelley 2014 §8.3 used
+        /// 0.001,0.008,0.0001,0.0001.
+        #[arg(long)]
+        imu_noise: Option<String>,
     },
 }
 
@@ -526,8 +531,10 @@ fn main() -> ExitCode {
             image_noise,
             mcap,
             calibration_error,
+            imu_noise,
         } => {
-            let render = vio_cmd::RenderArgs { camera_rate, render, exposure, image_noise, mcap, calibration_error };
+            let render =
+                vio_cmd::RenderArgs { camera_rate, render, exposure, image_noise, mcap, calibration_error, imu_noise };
             vio_cmd::sim_vio(&trajectory, seed, &out, features, pixel_noise, &render)
         }
         Command::Info { input } => match replay::info(&input) {

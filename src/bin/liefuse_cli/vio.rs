@@ -163,6 +163,15 @@ pub(crate) fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOption
     if let Some(out) = out {
         let p = &result.final_imu_covariance;
         let last = result.estimates.last().map(|e| (e.state.t_ns, e.state.world_from_body));
+        let last_state = result.estimates.last().map(|e| e.state);
+        // The final biases against the ground truth then (a simulation's has them).
+        let bias_error = last_state.and_then(|e| {
+            let truth = run::groundtruth_at(dataset.groundtruth.as_deref()?, e.t_ns)?;
+            Some(serde_json::json!({
+                "gyro_rps": (e.gyro_bias_rps - truth.gyro_bias_rps).as_slice().to_vec(),
+                "accel_mps2": (e.accel_bias_mps2 - truth.accel_bias_mps2).as_slice().to_vec(),
+            }))
+        });
         let last_calibration = result.calibration.last();
         // JSON has no NaN: a block that is not estimated has no standard deviation (null).
         let json_number = |v: f64| v.is_finite().then_some(v);
@@ -207,6 +216,13 @@ pub(crate) fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOption
             }),
             "final_position_std_m": (p[(3, 3)] + p[(4, 4)] + p[(5, 5)]).sqrt(),
             "final_orientation_std_rad": (p[(0, 0)] + p[(1, 1)] + p[(2, 2)]).sqrt(),
+            // The final IMU state's biases, their error and the standard deviations of [δθ, δp, δv, δb_g, δb_a].
+            "final_imu": serde_json::json!({
+                "gyro_bias_rps": last_state.map(|e| e.gyro_bias_rps.as_slice().to_vec()),
+                "accel_bias_mps2": last_state.map(|e| e.accel_bias_mps2.as_slice().to_vec()),
+                "bias_error": bias_error,
+                "std": (0..15).map(|i| p[(i, i)].sqrt()).collect::<Vec<_>>(),
+            }),
             "imu_from_cam": result.imu_from_cam.to_homogeneous().transpose().as_slice().to_vec(),
             "imu_from_cam_std": last_calibration.map(|c| c.imu_from_cam_std.map(json_number).to_vec()),
             "time_offset_std_s": last_calibration.map(|c| json_number(c.time_offset_std_s)),
@@ -243,6 +259,8 @@ pub(crate) struct RenderArgs {
     pub(crate) image_noise: f64,
     pub(crate) mcap: bool,
     pub(crate) calibration_error: Option<String>,
+    /// `--imu-noise G,A,GW,AW`.
+    pub(crate) imu_noise: Option<String>,
 }
 
 /// `liefuse sim-vio`: exit code 0, or 2 when the trajectory cannot be used or the folder cannot be written.
@@ -272,6 +290,19 @@ pub(crate) fn sim_vio(
     if !(render.exposure >= 0.0 && render.exposure < 1.0 && render.image_noise >= 0.0 && render.image_noise < 100.0) {
         eprintln!("error: --exposure must lie in [0, 1) s and --image-noise in [0, 100) grey levels");
         return ExitCode::from(2);
+    }
+    if let Some(list) = render.imu_noise.as_deref() {
+        let v: Vec<f64> = list.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+        if v.len() != 4 || !v.iter().all(|x| *x > 0.0 && x.is_finite()) {
+            eprintln!("error: --imu-noise: give four positive densities GYRO,ACCEL,GYRO_WALK,ACCEL_WALK, got {list:?}");
+            return ExitCode::from(2);
+        }
+        config.camera.imu = liefuse::imu::ImuNoise {
+            gyro_noise_density: v[0],
+            accel_noise_density: v[1],
+            gyro_random_walk: v[2],
+            accel_random_walk: v[3],
+        };
     }
     if let Some(which) = render.calibration_error.as_deref() {
         match sim::SensorTruth::with_errors(&config.camera.camera, seed, which) {
