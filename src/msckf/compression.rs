@@ -14,17 +14,22 @@ use super::layout::{Layout, IMU_DIM, LANDMARK_DIM};
 use crate::Real;
 
 /// The compression order as contiguous runs: `(first compressed column, first state entry, length)` for the
-/// landmarks, the clones, the calibration and the IMU state (a run may be empty).
-pub(super) fn compression_segments(layout: &Layout, n_clones: usize, n_landmarks: usize) -> [(usize, usize, usize); 4] {
+/// landmarks, the clones, the calibration blocks a pixel sees (extrinsics, time offset, camera model), the IMU
+/// state and the IMU shape (a run may be empty). The last two are never in a track's rows: the reflections of
+/// [`Msckf::add_block`] stop before them unless a row reaches them (a zero-velocity update).
+pub(super) fn compression_segments(layout: &Layout, n_clones: usize, n_landmarks: usize) -> [(usize, usize, usize); 5] {
     let pose_dim = layout.dim(n_clones);
     let l = LANDMARK_DIM * n_landmarks;
     let clones = pose_dim - layout.clones_start;
-    let calibration = layout.clones_start - IMU_DIM;
+    // (The IMU shape is the last calibration block.)
+    let shape = layout.imu_shape.clone().unwrap_or(layout.clones_start..layout.clones_start);
+    let calibration = shape.start - IMU_DIM;
     [
         (0, pose_dim, l),
         (l, layout.clones_start, clones),
         (l + clones, IMU_DIM, calibration),
         (l + clones + calibration, 0, IMU_DIM),
+        (l + clones + calibration + IMU_DIM, shape.start, shape.len()),
     ]
 }
 
@@ -90,20 +95,26 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     /// every inner loop runs along a contiguous row. What the rows leave is `Q₂ᵀr`, which carries only noise and
     /// is dropped.
     pub(super) fn add_block(&mut self, r: &mut [T]) {
-        let dim = self.dim();
         let p = r.len().min(D);
         let mut v = [T::zero(); D];
         let mut w = [T::zero(); D];
+        let full = self.dim();
         let a = self.ws.work_c.as_mut_slice();
         // The rows into the compression order (module documentation).
         let order = compression_order::<D>(&self.layout, self.state.n_clones, self.state.n_landmarks);
+        // (A system begun at another dimension: every column.)
+        let mut hi = if self.ws.comp_columns.1 == full { self.ws.comp_columns.0 } else { full };
         for i in 0..p {
-            let row = &mut a[i * D..i * D + dim];
-            w[..dim].copy_from_slice(row);
-            for (x, &j) in row.iter_mut().zip(&order[..dim]) {
+            let row = &mut a[i * D..i * D + full];
+            w[..full].copy_from_slice(row);
+            for (x, &j) in row.iter_mut().zip(&order[..full]) {
                 *x = w[j];
             }
+            hi = hi.max(row.iter().rposition(|x| *x != T::zero()).map_or(0, |k| k + 1));
         }
+        // Columns from `hi` on are zero in R and in the rows: the reflections leave them so.
+        self.ws.comp_columns = (hi, full);
+        let dim = hi;
         let rmat = self.ws.comp_h.as_mut_slice();
         for k in 0..dim {
             let mut sigma = T::zero();

@@ -442,6 +442,9 @@ pub(super) struct Workspace<T: Real, const N: usize, const D: usize, const L: us
     // (column k holds row k) so that the Householder updates of `add_block` run along contiguous memory.
     pub(super) comp_h: SMatrix<T, D, D>,
     pub(super) comp_r: SMatrix<T, D, 1>,
+    /// The leading columns of the compressed system (in its order) that may hold non-zero entries, and the
+    /// dimension they were counted at.
+    pub(super) comp_columns: (usize, usize),
     // Iterated update: the prior mean, the current iterate's offset from it (`x_i ⊖ x̂`), the previous
     // correction and the pass.
     pub(super) prior: Option<Estimate<T, N, L>>,
@@ -551,6 +554,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                 res: SMatrix::zeros(),
                 comp_h: SMatrix::zeros(),
                 comp_r: SMatrix::zeros(),
+                comp_columns: (0, 0),
                 prior: None,
                 offset: SMatrix::zeros(),
                 last_dx: SMatrix::zeros(),

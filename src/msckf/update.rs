@@ -87,6 +87,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             self.ws.comp_r[i] = T::zero();
         }
         self.ws.offset.fill(T::zero());
+        self.ws.comp_columns = (0, dim);
         match self.ws.prior {
             None => {
                 self.ws.prior = Some(self.state.mean);

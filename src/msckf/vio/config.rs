@@ -75,7 +75,11 @@ pub struct VioConfig<T> {
     /// Zero-velocity updates at detected standstills; `None` for none. Default on.
     pub zero_velocity: Option<ZeroVelocityConfig<T>>,
     /// Clones needed before the first update (the tracks lost until then wait for it), `2..=window + 1`. Default
-    /// `None`: the full window (`window + 1`), so that the first update spans the whole window's motion; on a slow
+    /// `None`: the full window (`window + 1`), or 5 when the IMU shape is estimated
+    /// ([`MsckfConfig::estimate_imu_shape`]: from its σ₀ of 2% the clones drift apart within a window until the first
+    /// tracks cannot be triangulated; over the 21 runs of `scripts/table_8_4.py` one never updated with the full
+    /// window, none did from the fifth clone, where one lost accuracy instead, corridor seed 1, 1.67 m against
+    /// 0.31 m with the true sensors). The full window makes the first update span the whole window's motion; on a slow
     /// start a few short low-parallax tracks against the initial covariance give weak, strongly nonlinear
     /// corrections (simulated `sim_udel_gore` seeds 8 and 11 diverged when updates ran from the third clone).
     /// OpenVINS starts at 5, which suits a filter started in motion with a large error (20 runs of V1_01 from

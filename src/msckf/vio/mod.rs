@@ -239,7 +239,8 @@ impl<T: Real, const N: usize, const D: usize, const M: usize, const L: usize> Vi
         self.msckf.augment(clone_id).map_err(VioError::Filter)?;
         report.observations_dropped = self.append(frame, clone_id);
         let full = self.msckf.clone_count() > self.config.window;
-        let first_update = self.config.first_update_clones.unwrap_or(self.config.window + 1);
+        let default_first = if self.config.msckf.estimate_imu_shape { 5 } else { self.config.window + 1 };
+        let first_update = self.config.first_update_clones.unwrap_or(default_first).min(self.config.window + 1);
         if full || self.msckf.clone_count() >= first_update {
             self.select(clone_id, &mut report);
             let existing = self.msckf.landmark_count();
