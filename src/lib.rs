@@ -13,7 +13,8 @@
 //! - [`attitude`]: the intrinsic unscented Kalman filter on SO(3)×R³ of Kang 2018 (orientation and gyro bias),
 //!   whose measurement is the solution of Wahba's problem with its analytic covariance.
 //! - [`camera`]: the pinhole camera with radial–tangential distortion.
-//! - [`msckf`]: the MSCKF of Shelley 2014 (monocular visual-inertial odometry with online camera–IMU calibration).
+//! - [`msckf`]: the MSCKF of Shelley 2014 (monocular visual-inertial odometry with online calibration of the
+//!   camera–IMU pose and time offset, the camera model and the IMU's shape matrices).
 //! - [`pose_ekf`]: the vision-inertial EKF of Hol 2008 (22 states, IMU as a measurement, 2D/3D correspondences of
 //!   a known scene).
 //! - [`calib`]: sensor calibration: two-frame `A_i·X = Y·B_i` calibration on SE(3) by the local geometric and
