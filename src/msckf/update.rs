@@ -13,7 +13,7 @@ use crate::Real;
 
 /// `γ = rᵀ(H P Hᵀ + σ²I)⁻¹r` for rows `h` (`m × dim`) and residuals `r` (`m`), with the covariance `p`; `None` when
 /// the innovation covariance is not positive definite. Only the `q` columns where `H` has an entry count (a track's
-/// clones and the extrinsics, never the IMU block): `work_c = H_q` (m × q), `work_a[.., 0..m] = H_qᵀ`,
+/// clones and the calibration blocks a pixel sees, never the IMU block): `work_c = H_q` (m × q), `work_a[.., 0..m] = H_qᵀ`,
 /// `work_b = P_qq`, `work_a[.., m..2m] = X = P_qq·H_qᵀ` (q × m), then `work_b = S = H_q·X + σ²I` (m × m).
 pub(super) fn normalized_innovation<T: Real, const D: usize>(
     p: &SMatrix<T, D, D>,

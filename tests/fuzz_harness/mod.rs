@@ -158,18 +158,23 @@ pub fn attitude_calls<T: Real>(data: &[u8]) {
     }
 }
 
-type SmallVio<T> = Vio<T, 4, 46, 16>;
-type SmallVioState<T> = liefuse::msckf::vio::VioState<T, 4, 46, 16>;
+type SmallVio<T, const D: usize> = Vio<T, 4, D, 16>;
+type SmallVioState<T, const D: usize> = liefuse::msckf::vio::VioState<T, 4, D, 16>;
 
-/// Sequences of MSCKF calls (`propagate`, `update_frame`) built from bytes, in f64 and in f32.
+/// Sequences of MSCKF calls (`propagate`, `update_frame`) built from bytes, in f64 and in f32, and in f64 with
+/// every calibration block estimated (camera model, IMU shape: 35 more entries).
 pub fn msckf_calls(data: &[u8]) {
-    msckf_calls_in::<f64>(data, 1e-9);
-    msckf_calls_in::<f32>(data, 1e-4);
+    msckf_calls_in::<f64, 46>(data, 1e-9, false);
+    msckf_calls_in::<f32, 46>(data, 1e-4, false);
+    msckf_calls_in::<f64, 81>(data, 1e-9, true);
 }
 
-fn msckf_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
+fn msckf_calls_in<T: Real + Into<f64>, const D: usize>(data: &[u8], tolerance: f64, calibrate: bool) {
     let mut b = Bytes::new(data);
-    let config = VioConfig::<f64> { window: 3, ..VioConfig::default() }.cast::<T>();
+    let mut config = VioConfig::<f64> { window: 3, ..VioConfig::default() };
+    let m = &mut config.msckf;
+    (m.estimate_intrinsics, m.estimate_distortion, m.estimate_imu_shape) = (calibrate, calibrate, calibrate);
+    let config = config.cast::<T>();
     let imu = liefuse::msckf::propagation::ImuState {
         t_ns: 0,
         world_from_body: UnitQuaternion::identity(),
@@ -179,7 +184,7 @@ fn msckf_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
         accel_bias_mps2: Vector3::zeros(),
     };
     let start = VioStart { imu, imu_from_cam: Isometry3::identity(), time_offset_s: 0.0 }.cast::<T>();
-    let mut vio: Box<SmallVio<T>> = Box::new(Vio::new(config, &start).expect("a valid configuration"));
+    let mut vio: Box<SmallVio<T, D>> = Box::new(Vio::new(config, &start).expect("a valid configuration"));
     let (mut t_imu, mut t_cam) = (0i64, 0i64);
     let mut observations = Vec::new();
     while !b.is_empty() {
@@ -235,7 +240,7 @@ fn msckf_calls_in<T: Real + Into<f64>>(data: &[u8], tolerance: f64) {
 
 /// Two estimator states are bit-identical (the covariance, most of the state, compared by bit pattern: `==` would
 /// call a NaN unequal to itself).
-fn vio_states_identical<T: Real + Into<f64>>(a: &SmallVioState<T>, b: &SmallVioState<T>) -> bool {
+fn vio_states_identical<T: Real + Into<f64>, const D: usize>(a: &SmallVioState<T, D>, b: &SmallVioState<T, D>) -> bool {
     let bits = |x: &T| Into::<f64>::into(*x).to_bits();
     let (fa, fb) = (&a.filter, &b.filter);
     fa.cov.iter().zip(fb.cov.iter()).all(|(x, y)| bits(x) == bits(y))
