@@ -466,7 +466,10 @@ pub struct Msckf<T: Real, const N: usize, const D: usize, const L: usize = 0> {
 
 impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> {
     /// A filter at `initial` (time `initial.t_ns`) with the diagonal covariance of `std`. The first IMU sample
-    /// given to [`Msckf::propagate`] should be at `initial.t_ns`; a later one is held back to it.
+    /// given to [`Msckf::propagate`] should be at `initial.t_ns`; a later one is held back to it. The camera model
+    /// and the IMU shape, when estimated, start at `camera` and [`MsckfConfig::imu_shape`] (or the ideal IMU); their
+    /// blocks need room in `D` beyond the compile-time `22 + 6N + 3L`, refused here (field `calibration blocks`)
+    /// when it is missing, as are an invalid camera and a given shape that cannot be inverted.
     pub fn new(
         config: MsckfConfig<T>,
         camera: PinholeRadTan<T>,
