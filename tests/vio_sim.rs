@@ -132,6 +132,41 @@ fn features_are_projections_of_the_landmarks_with_tracks_across_frames() {
 }
 
 #[test]
+fn a_rolling_shutter_sees_each_feature_at_the_time_of_its_row() {
+    // Row v of an image is exposed at t + (v/h − ½)·t_r: every pixel is the projection of its landmark from the
+    // camera at the time of its own row (to the fixed point's convergence), and differs from the global shutter's.
+    let t_r = 0.03;
+    let config = SimConfig { rolling_shutter_s: t_r, ..quiet() };
+    let poses = trajectory("sim_udel_gore.txt");
+    let sim = simulate(&poses, &config, 2).unwrap();
+    let cam = &config.camera;
+    let h = f64::from(cam.image_height);
+    let (mut worst, mut moved, mut n) = (0.0f64, 0.0f64, 0usize);
+    for frame in sim.dataset.frames.iter().step_by(7) {
+        let t = frame.t_cam_ns as f64 * 1e-9;
+        for o in &frame.observations {
+            let p = Point3::from(sim.landmarks[o.feature_id as usize]);
+            let at = |t_s: f64| {
+                let pc = (sim.spline.evaluate(t_s).world_from_body * cam.imu_from_cam).inverse() * p;
+                cam.camera.project(&pc.coords).unwrap()
+            };
+            worst = worst.max((at(t + (o.uv_px.y / h - 0.5) * t_r) - o.uv_px).norm());
+            moved = moved.max((at(t) - o.uv_px).norm());
+            n += 1;
+        }
+    }
+    println!("{n} pixels: {worst:.2e} px from the projection at their row's time, up to {moved:.1} px from the global shutter's");
+    assert!(worst < 1e-3 && moved > 1.0);
+    // A readout of zero is the global shutter, bit for bit; one of a frame or more is refused.
+    assert_eq!(
+        simulate(&poses, &SimConfig { rolling_shutter_s: 0.0, ..quiet() }, 2).unwrap().dataset,
+        simulate(&poses, &quiet(), 2).unwrap().dataset
+    );
+    assert!(simulate(&poses, &SimConfig { rolling_shutter_s: 0.1, ..quiet() }, 2).is_err());
+    assert!(simulate(&poses, &SimConfig { rolling_shutter_s: f64::NAN, ..quiet() }, 2).is_err());
+}
+
+#[test]
 fn noise_has_the_configured_size_and_streams_are_independent() {
     let traj = trajectory("sim_udel_gore.txt");
     let noisy = simulate(&traj, &SimConfig::default(), 3).unwrap();

@@ -263,6 +263,10 @@ enum Command {
         /// 0.001,0.008,0.0001,0.0001.
         #[arg(long)]
         imu_noise: Option<String>,
+        /// Rolling-shutter readout time, s: row v is exposed at t + (v/h − 1/2)·T (default 0, a global shutter;
+        /// phones are around 0.02–0.03). `liefuse vio` does not model it yet.
+        #[arg(long, default_value_t = 0.0)]
+        rolling_shutter: f64,
     },
 }
 
@@ -532,9 +536,18 @@ fn main() -> ExitCode {
             mcap,
             calibration_error,
             imu_noise,
+            rolling_shutter,
         } => {
-            let render =
-                vio_cmd::RenderArgs { camera_rate, render, exposure, image_noise, mcap, calibration_error, imu_noise };
+            let render = vio_cmd::RenderArgs {
+                camera_rate,
+                render,
+                exposure,
+                image_noise,
+                mcap,
+                calibration_error,
+                imu_noise,
+                rolling_shutter,
+            };
             vio_cmd::sim_vio(&trajectory, seed, &out, features, pixel_noise, &render)
         }
         Command::Info { input } => match replay::info(&input) {

@@ -63,6 +63,10 @@ pub struct SimConfig {
     /// The sensors as they are, when they differ from the nominal values that `camera.yaml` states. Default
     /// `None` (the nominal values are the truth).
     pub truth: Option<SensorTruth>,
+    /// Rolling-shutter readout time `t_r`, s (Shelley 2014 Sec. 5.3, with rows where the thesis has columns): row
+    /// `v` of an image is exposed at `t + (v/h − ½)·t_r`, `t` the image's time (its middle row), so a negative value
+    /// reads from the bottom up. The estimator does not model it (issue 15). Default 0 (a global shutter).
+    pub rolling_shutter_s: f64,
 }
 
 /// The true IMU shape and camera intrinsics of a simulation (Shelley 2014's calibration parameters, §6.2), beside
@@ -207,6 +211,7 @@ impl Default for SimConfig {
             knot_spacing_s: 0.05,
             scene: None,
             truth: None,
+            rolling_shutter_s: 0.0,
         }
     }
 }
@@ -268,6 +273,9 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
     }
     if config.features_per_frame == 0 {
         return bad("features_per_frame", "at least 1");
+    }
+    if !(config.rolling_shutter_s.is_finite() && config.rolling_shutter_s.abs() < 1.0 / config.camera_rate_hz) {
+        return bad("rolling_shutter_s", "finite and shorter than a frame");
     }
     let (d0, d1) = config.new_depth_m;
     let (v0, v1) = config.visible_depth_m;
@@ -352,13 +360,38 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
     for k in 0..n_cam {
         let (t_capture_ns, t_capture) = at(k, config.camera_rate_hz);
         let world_from_cam = spline.evaluate(t_capture).world_from_body * cam.imu_from_cam;
-        let cam_from_world = world_from_cam.inverse();
-        let project = |p: &Vector3<f64>| -> Option<Vector2<f64>> {
-            let pc = cam_from_world * nalgebra::Point3::from(*p);
+        let t_r = config.rolling_shutter_s;
+        // The camera when row `v` is exposed (the image's middle row at `t_capture`).
+        let camera_at_row =
+            |v: f64| spline.evaluate(t_capture + (v / h - 0.5) * t_r).world_from_body * cam.imu_from_cam;
+        let project_from = |world_from_cam: &Isometry3<f64>, p: &Vector3<f64>| -> Option<Vector2<f64>> {
+            let pc = world_from_cam.inverse() * nalgebra::Point3::from(*p);
             if pc.z < v0 || (pc.z > v1 && config.scene.is_none()) {
                 return None;
             }
-            true_camera.project(&pc.coords).filter(|uv| inside(uv))
+            true_camera.project(&pc.coords)
+        };
+        let project = |p: &Vector3<f64>| -> Option<Vector2<f64>> {
+            let mut uv = project_from(&world_from_cam, p)?;
+            // A rolling shutter: the row where the point is seen fixes the time it is seen, found by fixed-point
+            // steps (each moves the row by the image motion over the change of time, a small fraction of the last
+            // step). A point that has not settled to 1e-6 px in six steps (close to the camera, where the image
+            // moves fast) is not seen.
+            if t_r != 0.0 {
+                let mut settled = false;
+                for _ in 0..6 {
+                    let next = project_from(&camera_at_row(uv.y), p)?;
+                    settled = (next - uv).norm() < 1e-6;
+                    uv = next;
+                    if settled {
+                        break;
+                    }
+                }
+                if !settled {
+                    return None;
+                }
+            }
+            Some(uv).filter(|uv| inside(uv))
         };
         let mut chosen: Vec<(u64, Vector2<f64>)> = Vec::with_capacity(config.features_per_frame);
         let mut taken = std::collections::HashSet::new();
@@ -389,6 +422,8 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
             let uv = Vector2::new(rng_map.random::<f64>() * w, rng_map.random::<f64>() * h);
             let depth = d0 + (d1 - d0) * rng_map.random::<f64>();
             let Some(xy) = true_camera.undistort(&uv) else { continue };
+            // (The ray of the pixel from the camera when its row is exposed.)
+            let world_from_cam = if t_r != 0.0 { camera_at_row(uv.y) } else { world_from_cam };
             let p_world = match &config.scene {
                 None => (world_from_cam * nalgebra::Point3::new(xy.x * depth, xy.y * depth, depth)).coords,
                 Some(room) => {
@@ -397,9 +432,11 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
                     o + d * t
                 }
             };
-            // Keep only points whose projection lands where it was drawn (the distortion is invertible there).
+            // Keep only points whose projection lands where it was drawn (the distortion is invertible there; with
+            // a rolling shutter to the fixed point's convergence).
+            let tolerance = if t_r != 0.0 { 1e-3 } else { 1e-6 };
             match project(&p_world) {
-                Some(back) if (back - uv).norm() < 1e-6 => {
+                Some(back) if (back - uv).norm() < tolerance => {
                     landmarks.push(p_world);
                     chosen.push(((landmarks.len() - 1) as u64, back));
                 }

@@ -261,6 +261,8 @@ pub(crate) struct RenderArgs {
     pub(crate) calibration_error: Option<String>,
     /// `--imu-noise G,A,GW,AW`.
     pub(crate) imu_noise: Option<String>,
+    /// `--rolling-shutter T_R`, s.
+    pub(crate) rolling_shutter: f64,
 }
 
 /// `liefuse sim-vio`: exit code 0, or 2 when the trajectory cannot be used or the folder cannot be written.
@@ -283,6 +285,11 @@ pub(crate) fn sim_vio(
     let mut config = sim::SimConfig { features_per_frame: features, ..sim::SimConfig::default() };
     config.camera.pixel_noise_px = pixel_noise;
     config.camera_rate_hz = render.camera_rate;
+    config.rolling_shutter_s = render.rolling_shutter;
+    if render.rolling_shutter != 0.0 && render.render {
+        eprintln!("error: --rolling-shutter is simulated for the features, not yet for --render's images");
+        return ExitCode::from(2);
+    }
     if !(pixel_noise > 0.0 && pixel_noise.is_finite()) {
         eprintln!("error: --pixel-noise must be positive");
         return ExitCode::from(2);
