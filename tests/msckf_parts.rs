@@ -53,6 +53,21 @@ fn difference(a: &ImuState<f64>, b: &ImuState<f64>) -> SMatrix<f64, 15, 1> {
     d
 }
 
+/// The two readings of a 0.01 s step: random rates and specific force about gravity, the second close to the first.
+fn step_readings(r: &mut rand_chacha::ChaCha8Rng) -> (ImuSample<f64>, ImuSample<f64>) {
+    let a = ImuSample {
+        t_ns: 0,
+        gyr_body_rps: normal3(r) * 1.5,
+        acc_body_mps2: normal3(r) * 3.0 + Vector3::new(0.0, 0.0, 9.81),
+    };
+    let b = ImuSample {
+        t_ns: 10_000_000,
+        gyr_body_rps: a.gyr_body_rps + normal3(r) * 0.1,
+        acc_body_mps2: a.acc_body_mps2 + normal3(r) * 0.3,
+    };
+    (a, b)
+}
+
 #[test]
 fn transition_matrix_matches_finite_differences_of_the_propagation() {
     // Digest B3: Φ of one 0.01 s step against central differences of the step, the error applied on the manifold.
@@ -61,16 +76,7 @@ fn transition_matrix_matches_finite_differences_of_the_propagation() {
     let mut r = rng(61);
     for trial in 0..20 {
         let s = random_state(&mut r);
-        let a = ImuSample {
-            t_ns: 0,
-            gyr_body_rps: normal3(&mut r) * 1.5,
-            acc_body_mps2: normal3(&mut r) * 3.0 + Vector3::new(0.0, 0.0, 9.81),
-        };
-        let b = ImuSample {
-            t_ns: 10_000_000,
-            gyr_body_rps: a.gyr_body_rps + normal3(&mut r) * 0.1,
-            acc_body_mps2: a.acc_body_mps2 + normal3(&mut r) * 0.3,
-        };
+        let (a, b) = step_readings(&mut r);
         let (next, phi) = propagate(&s, &a, &b, &g());
         let eps = 1e-6;
         let mut fd = Matrix15::zeros();
@@ -141,16 +147,7 @@ fn shaped_transition_matches_finite_differences_of_the_propagation() {
         let mut shape = ImuShape::identity();
         let d: Vec<f64> = (0..27).map(|k| normal(&mut r) * if (9..18).contains(&k) { 0.001 } else { 0.02 }).collect();
         shape.add(&d);
-        let a = ImuSample {
-            t_ns: 0,
-            gyr_body_rps: normal3(&mut r) * 1.5,
-            acc_body_mps2: normal3(&mut r) * 3.0 + Vector3::new(0.0, 0.0, 9.81),
-        };
-        let b = ImuSample {
-            t_ns: 10_000_000,
-            gyr_body_rps: a.gyr_body_rps + normal3(&mut r) * 0.1,
-            acc_body_mps2: a.acc_body_mps2 + normal3(&mut r) * 0.3,
-        };
+        let (a, b) = step_readings(&mut r);
         let (next, (ra, rb)) = shaped_step(&s, &shape, &a, &b);
         let inv = shape.inverses().unwrap();
         let at = FirstEstimate::of(&s);

@@ -5,7 +5,7 @@
 //!   which owns its window policy, track table, iterated and zero-velocity updates;
 //! - [`layout`] (the error-state blocks), [`state`] (mean, box-plus/minus, the filter state),
 //!   [`propagation`] (IMU), [`imu_shape`] (the IMU's scale, misalignment and g-sensitivity), [`measurement`] (projection Jacobians, triangulation, null space), [`chi2`] (the gate),
-//!   [`filter`] (the engine: augmentation, propagation, marginalisation), `update`, `compression` and `kalman` (its
+//!   [`settings`] (the filter's configuration), [`filter`] (the engine: augmentation, propagation, marginalisation), `update`, `compression` and `kalman` (its
 //!   update: tracks in, the compressed system, the Kalman step),
 //!   [`gauge`] (the unobservable global translation kept out of the working covariance), [`landmark`] (features
 //!   kept in the state: the hybrid MSCKF–SLAM filter).
@@ -28,6 +28,7 @@ pub mod layout;
 pub mod measurement;
 pub mod motion_start;
 pub mod propagation;
+pub mod settings;
 pub mod state;
 mod update;
 pub mod vio;

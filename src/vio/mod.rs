@@ -30,5 +30,6 @@ pub mod render;
 #[cfg(feature = "mcap")]
 pub mod ros2;
 pub mod run;
+pub mod run_options;
 pub mod sim;
 pub mod spline;
