@@ -52,6 +52,7 @@ fn config() -> MsckfConfig<f64> {
         translation_gauge: true,
         joseph_form: true,
         landmark_parametrization: LandmarkParametrization::GlobalXyz,
+        rolling_shutter: None,
     }
 }
 

@@ -320,6 +320,8 @@ pub fn run_vio<'py>(
     )?;
     d.set_item("time_offset_s", Array1::from_iter(cal.iter().map(|c| c.time_offset_s)).into_pyarray(py))?;
     d.set_item("time_offset_std_s", Array1::from_iter(cal.iter().map(|c| c.time_offset_std_s)).into_pyarray(py))?;
+    d.set_item("readout_time_s", Array1::from_iter(cal.iter().map(|c| c.readout_time_s)).into_pyarray(py))?;
+    d.set_item("readout_time_std_s", Array1::from_iter(cal.iter().map(|c| c.readout_time_std_s)).into_pyarray(py))?;
     d.set_item("camera", Array2::from_shape_fn((n, 8), |(i, j)| cal[i].camera.params()[j]).into_pyarray(py))?;
     d.set_item("camera_std", Array2::from_shape_fn((n, 8), |(i, j)| cal[i].camera_std[j]).into_pyarray(py))?;
     d.set_item("imu_shape", Array2::from_shape_fn((n, 27), |(i, j)| cal[i].imu_shape[j]).into_pyarray(py))?;

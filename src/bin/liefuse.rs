@@ -132,10 +132,16 @@ enum Command {
         /// The calibration blocks to estimate, a comma-separated subset of imu (the gyro and accelerometer
         /// scale and misalignment and the gyro g-sensitivity, from the ideal IMU), intrinsics (focal lengths and
         /// principal point), distortion (k1, k2, p1, p2), extrinsics (rotation and translation),
-        /// extrinsic-translation (the translation alone, as Shelley 2014) and time-offset; `none` for none
-        /// (default: extrinsics,time-offset). The rest stay at the values of camera.yaml.
+        /// extrinsic-translation (the translation alone, as Shelley 2014), time-offset and rolling-shutter (the
+        /// readout time); `none` for none (default: extrinsics,time-offset). The rest stay at the values of
+        /// camera.yaml.
         #[arg(long)]
         calibrate: Option<String>,
+        /// The rolling shutter's readout time, s (fixed, or the start of its estimate with
+        /// --calibrate rolling-shutter; default camera.yaml's readout_time_s; 0: a global shutter). Negative
+        /// values read from the bottom up: write them as --readout-time=-0.02.
+        #[arg(long)]
+        readout_time: Option<f64>,
         /// Linearise at the current estimates instead of the first estimates.
         #[arg(long)]
         no_fej: bool,
@@ -264,7 +270,7 @@ enum Command {
         #[arg(long)]
         imu_noise: Option<String>,
         /// Rolling-shutter readout time, s: row v is exposed at t + (v/h − 1/2)·T (default 0, a global shutter;
-        /// phones are around 0.02–0.03). `liefuse vio` does not model it yet.
+        /// phones are around 0.02–0.03). camera.yaml states it as readout_time_s, and `liefuse vio` models it from there.
         #[arg(long, default_value_t = 0.0)]
         rolling_shutter: f64,
     },
@@ -391,6 +397,7 @@ fn main() -> ExitCode {
             window,
             no_calibration,
             calibrate,
+            readout_time,
             no_fej,
             no_translation_gauge,
             no_joseph,
@@ -424,6 +431,7 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             }
+            options.readout_time_s = readout_time.or(options.readout_time_s);
             options.first_estimate_jacobians &= !no_fej;
             options.translation_gauge &= !no_translation_gauge;
             options.joseph_form &= !no_joseph;

@@ -18,7 +18,7 @@ use super::imu_shape::{shaped_transition, ImuShape};
 use super::landmark::{insert_block, remove_block, LandmarkParametrization};
 use super::layout::{Capacity, Layout, ACCEL_BIAS, GYRO_BIAS, IMU_DIM, IMU_SHAPE_DIM, POS, THETA, VEL};
 use super::propagation::{process_noise, propagate_mean, propagate_rates, transition, FirstEstimate, ImuState};
-pub use super::settings::{InitialStd, IterationConfig, MsckfConfig};
+pub use super::settings::{InitialStd, IterationConfig, MsckfConfig, RollingShutter};
 use super::state::{ClonedPose, Estimate, FilterState};
 use crate::camera::PinholeRadTan;
 use crate::imu::{duration_s, ImuSample};
@@ -210,9 +210,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         std.validate()?;
         let layout = Layout::new(config.blocks());
         if layout.dim_with(N, L) > D {
-            let requirement =
-                "an error-state capacity D of at least 22 + 6N + 3L plus 4 for the intrinsics and 4 for the distortion";
-            return Err(ConfigError { field: "estimate_intrinsics", requirement });
+            let requirement = "an error-state capacity D of at least 22 + 6N + 3L, plus 4 for the intrinsics, 4 for \
+                               the distortion, 27 for the IMU shape, 3N for a rolling shutter and 1 for its readout time";
+            return Err(ConfigError { field: "calibration blocks", requirement });
         }
         camera.validate()?;
         let mut cov = SMatrix::<T, D, D>::zeros();
@@ -243,6 +243,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             set(r.start..r.start + 2, std.radial_distortion);
             set(r.start + 2..r.end, std.tangential_distortion);
         }
+        if let Some(i) = layout.readout_time {
+            set(i..i + 1, std.readout_time_s);
+        }
         if let Some(r) = layout.imu_shape.clone() {
             set(r.start..r.start + 9, std.gyro_shape);
             set(r.start + 9..r.start + 18, std.gyro_g_sensitivity);
@@ -258,6 +261,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             imu: initial,
             imu_from_cam,
             time_offset_s,
+            readout_time_s: config.rolling_shutter.map_or(T::zero(), |r| r.readout_time_s),
             intrinsics,
             imu_shape,
             clones: [None; N],
@@ -498,46 +502,53 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         self.extract_translation_gauge();
         let new = self.layout.dim(self.state.n_clones);
         let dim = self.dim();
-        insert_block(&mut self.state.cov, dim, new, 6);
+        let n = self.layout.clone_dim;
+        insert_block(&mut self.state.cov, dim, new, n);
         // (The new block's rows and columns are zero: J·P over all of them is the new rows, overwritten below
         // in the new block by J·P·Jᵀ.)
-        let dim = dim + 6;
+        let dim = dim + n;
         let imu = self.state.mean.imu;
-        // J: clone θ = θ, clone p = p, both + (ω_w, v)·δt_d.
-        let omega_world = imu.world_from_body * self.body_rate();
+        // J: clone θ = θ, clone p = p (and clone v = v), + (ω_w, v, a_w)·δt_d: the IMU's rows 0..n, which are θ,
+        // p, v in this order.
+        let (rate_body, accel_body) = self.corrected_last_sample();
+        let omega_world = imu.world_from_body * rate_body;
+        let accel_world = imu.world_from_body * accel_body - Vector3::z() * self.config.gravity_mps2;
         let v = imu.vel_world_mps;
+        let d_td = |k: usize| match k {
+            0..3 => omega_world[k],
+            3..6 => v[k - 3],
+            _ => accel_world[k - 6],
+        };
         let cov = &mut self.state.cov;
         let work = &mut self.ws.work_b;
-        // Rows of the new block: J·P (6 × dim).
+        // Rows of the new block: J·P (n × dim).
         for j in 0..dim {
-            for k in 0..6 {
+            for k in 0..n {
                 let mut s = cov[(k, j)];
                 if let Some(td) = self.layout.time_offset {
-                    let dj = if k < 3 { omega_world[k] } else { v[k - 3] };
-                    s += dj * cov[(td, j)];
+                    s += d_td(k) * cov[(td, j)];
                 }
                 work[(k, j)] = s;
             }
         }
-        for k in 0..6 {
+        for k in 0..n {
             for j in 0..dim {
                 cov[(new + k, j)] = work[(k, j)];
                 cov[(j, new + k)] = work[(k, j)];
             }
         }
-        // (The IMU's columns 0..6 and the time offset's are before `new`: unmoved.)
-        // J·P·Jᵀ (6 × 6) = (J·P)·Jᵀ.
-        for a in 0..6 {
-            for b in 0..6 {
+        // (The IMU's columns 0..n and the time offset's are before `new`: unmoved.)
+        // J·P·Jᵀ (n × n) = (J·P)·Jᵀ.
+        for a in 0..n {
+            for b in 0..n {
                 let mut s = work[(a, b)];
                 if let Some(td) = self.layout.time_offset {
-                    let db = if b < 3 { omega_world[b] } else { v[b - 3] };
-                    s += work[(a, td)] * db;
+                    s += work[(a, td)] * d_td(b);
                 }
                 cov[(new + a, new + b)] = s;
             }
         }
-        for a in 0..6 {
+        for a in 0..n {
             for b in 0..a {
                 let m = (cov[(new + a, new + b)] + cov[(new + b, new + a)]) * c::<T>(0.5);
                 cov[(new + a, new + b)] = m;
@@ -549,8 +560,14 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         // propagation), so that both are linearised at the same point.
         let fej = &self.state.fej;
         let first = Isometry3::from_parts(Translation3::from(fej.pos_world_m), fej.world_from_body);
-        self.state.mean.clones[self.state.n_clones] =
-            Some(ClonedPose { id, t_ns: imu.t_ns, world_from_body: pose, first_estimate: first });
+        self.state.mean.clones[self.state.n_clones] = Some(ClonedPose {
+            id,
+            t_ns: imu.t_ns,
+            world_from_body: pose,
+            first_estimate: first,
+            vel_world_mps: v,
+            rate_body_rps: rate_body,
+        });
         self.state.n_clones += 1;
         Ok(())
     }
@@ -567,7 +584,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         // Anchored landmarks of the oldest clone move to the newest first (module `landmark`).
         let changes = self.reanchor_from_oldest();
         let dim = self.dim();
-        remove_block(&mut self.state.cov, dim, self.layout.clones_start, 6);
+        remove_block(&mut self.state.cov, dim, self.layout.clones_start, self.layout.clone_dim);
         let clones = &mut self.state.mean.clones;
         clones.copy_within(1..n, 0);
         clones[n - 1] = None;
@@ -578,14 +595,29 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     /// The estimated body rate `ω̂` at the last sample (zero before the first): `ω_m − b̂_g`, or through the IMU
     /// shape (Eq. (6.8)).
     pub fn body_rate(&self) -> Vector3<T> {
+        self.corrected_last_sample().0
+    }
+
+    /// The last sample corrected with the estimates (zero before the first), `(ω̂, â)` in the body frame: `ω_m −
+    /// b̂_g`, `a_m − b̂_a`, or through the IMU shape (Eqs. (6.8), (6.18)).
+    fn corrected_last_sample(&self) -> (Vector3<T>, Vector3<T>) {
         let imu = &self.state.mean.imu;
         let Some(last) = self.state.last_sample else {
-            return Vector3::zeros();
+            return (Vector3::zeros(), Vector3::zeros());
         };
         match self.state.mean.imu_shape.and_then(|m| m.inverses().map(|inv| (m, inv))) {
-            Some((shape, inv)) => shape.correct(&inv, &last, imu).gyr_body_rps,
-            None => last.gyr_body_rps - imu.gyro_bias_rps,
+            Some((shape, inv)) => {
+                let s = shape.correct(&inv, &last, imu);
+                (s.gyr_body_rps, s.acc_body_mps2)
+            }
+            None => (last.gyr_body_rps - imu.gyro_bias_rps, last.acc_body_mps2 - imu.accel_bias_mps2),
         }
+    }
+
+    /// The rolling shutter's readout time `t_r`: the estimate when it is estimated, the value given, or 0 for a
+    /// global shutter, s.
+    pub fn readout_time_s(&self) -> T {
+        self.state.mean.readout_time_s
     }
 
     /// The IMU's shape matrices: the estimate when they are estimated, those given, or `None` for the ideal IMU.

@@ -34,6 +34,7 @@ use nalgebra::{Dyn, Isometry3, Matrix2x3, Matrix3, SMatrix, Vector3};
 use super::chi2::chi2_95;
 use super::filter::{Msckf, MsckfError, TrackObservation};
 use super::layout::LANDMARK_DIM;
+#[cfg(doc)]
 use super::measurement::pixel_jacobians_landmark;
 use super::state::{Anchor, Landmark};
 use super::update::normalized_innovation;
@@ -523,20 +524,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         let Some(lm) = self.state.mean.landmarks[j] else {
             return Ok(false);
         };
-        let (pose, feature) = if self.config.first_estimate_jacobians {
-            (&clone.first_estimate, &lm.first_estimate_m)
-        } else {
-            (&clone.world_from_body, &lm.pos_world_m)
-        };
+        let feature = if self.config.first_estimate_jacobians { &lm.first_estimate_m } else { &lm.pos_world_m };
         let imu_from_cam = &self.state.mean.imu_from_cam;
-        let Some(jac) = pixel_jacobians_landmark(
-            self.camera(),
-            &clone.world_from_body,
-            pose,
-            imu_from_cam,
-            &lm.pos_world_m,
-            feature,
-        ) else {
+        let Some((jac, rolling)) = self.pixel_jacobians(&clone, &lm.pos_world_m, feature, observation.uv_px.y) else {
             return Ok(false);
         };
         // The anchored form: `∂z/∂p_f` through `p_f(λ, A, c)`, at the anchor's and the landmark's first estimates.
@@ -591,9 +581,15 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         if let Some(r) = &self.layout.extrinsic_translation {
             put(r.start, &d_pos_ext);
         }
+        if let (Some(rs), Some(r)) = (&rolling, self.layout.clone_vel(i)) {
+            put(r.start, &rs.d_vel);
+        }
         for a in 0..2 {
             for (col, v) in self.layout.camera_columns(core::array::from_fn(|k| jac.d_intrinsics[(a, k)])) {
                 h[col * 2 + a] = v;
+            }
+            if let (Some(rs), Some(tr)) = (&rolling, self.layout.readout_time) {
+                h[tr * 2 + a] = rs.d_readout[a];
             }
         }
         let e = observation.uv_px - jac.uv_px;

@@ -24,6 +24,9 @@ pub const IMU: Range<usize> = 0..IMU_DIM;
 pub const IMU_DIM: usize = 15;
 /// Entries of one clone, `(δθ_i, δp_i)`.
 pub const CLONE_DIM: usize = 6;
+/// Entries of one clone with its velocity, `(δθ_i, δp_i, δv_i)`: Shelley 2014's pose `π_{B_i}` (Sec. 6.2.3), for
+/// the rolling shutter (Eqs. (6.55)–(6.67)).
+pub const CLONE_WITH_VELOCITY_DIM: usize = 9;
 /// Entries of one landmark, its world position `δp_f`.
 pub const LANDMARK_DIM: usize = 3;
 /// Entries of the calibration blocks that every capacity `D` has room for: extrinsic rotation (3), translation
@@ -71,6 +74,13 @@ pub struct Blocks {
     pub distortion: bool,
     /// The IMU's shape matrices `T_g`, `T_s`, `T_a` (27).
     pub imu_shape: bool,
+    /// The rolling shutter's readout time `t_r` (1). (Serialized blocks without it read as false.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub readout_time: bool,
+    /// Each clone's velocity (3 more per clone), which the rolling-shutter measurement needs (Eq. (6.67)).
+    /// (Serialized blocks without it read as false.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub clone_velocity: bool,
 }
 
 /// Where each block of the error state lies, for the enabled calibration blocks. A disabled block has no entries,
@@ -93,8 +103,20 @@ pub struct Layout {
     /// IMU shape `[δT⃗_g, δT⃗_s, δT⃗_a]` (27), when estimated. (Serialized layouts without it have none.)
     #[cfg_attr(feature = "serde", serde(default))]
     pub imu_shape: Option<Range<usize>>,
+    /// Readout time `δt_r` (1), when estimated. (Serialized layouts without it have none.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub readout_time: Option<usize>,
     /// First entry of the clones.
     pub clones_start: usize,
+    /// Entries of one clone: [`CLONE_DIM`], or [`CLONE_WITH_VELOCITY_DIM`] with the clones' velocities.
+    /// (Serialized layouts without it have [`CLONE_DIM`].)
+    #[cfg_attr(feature = "serde", serde(default = "clone_dim_without_velocity"))]
+    pub clone_dim: usize,
+}
+
+#[cfg(feature = "serde")]
+fn clone_dim_without_velocity() -> usize {
+    CLONE_DIM
 }
 
 /// The next `n` entries from `*next` when `on`.
@@ -109,12 +131,16 @@ const fn block(on: bool, next: &mut usize, n: usize) -> Option<Range<usize>> {
 
 impl Layout {
     /// The layout for the enabled blocks, in the order extrinsic rotation, extrinsic translation, time offset,
-    /// intrinsics, distortion, IMU shape.
+    /// readout time, intrinsics, distortion, IMU shape (the IMU shape last: the compression order relies on it).
     pub const fn new(blocks: Blocks) -> Self {
         let mut next = IMU_DIM;
         let extrinsic_rotation = block(blocks.extrinsic_rotation, &mut next, 3);
         let extrinsic_translation = block(blocks.extrinsic_translation, &mut next, 3);
         let time_offset = match block(blocks.time_offset, &mut next, 1) {
+            Some(r) => Some(r.start),
+            None => None,
+        };
+        let readout_time = match block(blocks.readout_time, &mut next, 1) {
             Some(r) => Some(r.start),
             None => None,
         };
@@ -128,7 +154,9 @@ impl Layout {
             intrinsics,
             distortion,
             imu_shape,
+            readout_time,
             clones_start: next,
+            clone_dim: if blocks.clone_velocity { CLONE_WITH_VELOCITY_DIM } else { CLONE_DIM },
         }
     }
 
@@ -148,26 +176,36 @@ impl Layout {
 
     /// The entries of clone `i` (0 = oldest).
     pub const fn clone_range(&self, i: usize) -> Range<usize> {
-        let at = self.clones_start + CLONE_DIM * i;
-        at..at + CLONE_DIM
+        let at = self.clones_start + self.clone_dim * i;
+        at..at + self.clone_dim
     }
 
     /// The orientation entries of clone `i`.
     pub const fn clone_theta(&self, i: usize) -> Range<usize> {
-        let at = self.clones_start + CLONE_DIM * i;
+        let at = self.clones_start + self.clone_dim * i;
         at..at + 3
     }
 
     /// The position entries of clone `i`.
     pub const fn clone_pos(&self, i: usize) -> Range<usize> {
-        let at = self.clones_start + CLONE_DIM * i + 3;
+        let at = self.clones_start + self.clone_dim * i + 3;
         at..at + 3
+    }
+
+    /// The velocity entries of clone `i`, when the clones hold their velocities.
+    pub const fn clone_vel(&self, i: usize) -> Option<Range<usize>> {
+        if self.clone_dim == CLONE_WITH_VELOCITY_DIM {
+            let at = self.clones_start + self.clone_dim * i + 6;
+            Some(at..at + 3)
+        } else {
+            None
+        }
     }
 
     /// The dimension up to the end of `clones` clones: the active dimension without landmarks, and where the
     /// landmarks start.
     pub const fn dim(&self, clones: usize) -> usize {
-        self.clones_start + CLONE_DIM * clones
+        self.clones_start + self.clone_dim * clones
     }
 
     /// The active dimension with `clones` clones and `landmarks` landmarks.

@@ -92,6 +92,69 @@ pub fn pixel_jacobians_landmark<T: Real>(
     })
 }
 
+/// A pixel's Jacobians under a rolling shutter (Shelley 2014 Secs. 5.3, 6.5.1, for rows): the pixel at row `v` of
+/// an image of `rows` rows is seen `Δt = k·t_r` after its clone, `k = v/rows − ½`, from the clone's pose moved
+/// across the readout, `R(Δt) = R·Exp(ω̂Δt)`, `p(Δt) = p + vΔt` (Eqs. (6.55)–(6.56): the position to first order
+/// in the velocity; the orientation through the body rate at cloning, held over the readout).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RowJacobians<T: Real> {
+    /// The pixel's Jacobians at the row's pose (`d_theta`, `d_pos` with respect to the clone's errors, which move
+    /// the row's pose alike; Eq. (6.67)).
+    pub pixel: PixelJacobians<T>,
+    /// With respect to the clone's velocity, `Δt·∂z/∂p` (Eq. (6.67), `H_v = −(k t_r/N) M`).
+    pub d_vel: Matrix2x3<T>,
+    /// With respect to the readout time, `k·∂z/∂Δt` (Eq. (6.70), `∂z/∂t_r = (k/N)·∂z/∂t_d`), with
+    /// `∂z/∂Δt = ∂z/∂δθ·R(Δt)ω̂ + ∂z/∂p·v`.
+    pub d_readout: Vector2<T>,
+    /// The clone's pose at the row's time.
+    pub world_from_body: Isometry3<T>,
+}
+
+/// The row fraction `k = v/rows − ½` of a pixel row `v` (the middle row is read at the image's time).
+pub fn row_fraction<T: Real>(v_px: T, rows: u32) -> T {
+    v_px / c(f64::from(rows)) - c(0.5)
+}
+
+/// A pose `Δt` later, moved with the world velocity `vel` and the body rate `rate_body` (the rolling shutter's
+/// row pose, [`RowJacobians`]).
+pub fn pose_after<T: Real>(
+    world_from_body: &Isometry3<T>,
+    vel_world_mps: &Vector3<T>,
+    rate_body_rps: &Vector3<T>,
+    dt_s: T,
+) -> Isometry3<T> {
+    let rotation = world_from_body.rotation * nalgebra::UnitQuaternion::from_scaled_axis(rate_body_rps * dt_s);
+    let translation = world_from_body.translation.vector + vel_world_mps * dt_s;
+    Isometry3::from_parts(translation.into(), rotation)
+}
+
+/// [`pixel_jacobians_landmark`] for the pixel at row fraction `k` (measured row, [`row_fraction`]) of a clone
+/// read out in `readout_s` (see [`RowJacobians`]): the current pose and the first estimate both move by
+/// `Δt = k·readout_s` with the clone's velocity and body rate.
+#[allow(clippy::too_many_arguments)]
+pub fn row_pixel_jacobians<T: Real>(
+    camera: &PinholeRadTan<T>,
+    clone: (&Isometry3<T>, &Isometry3<T>, &Vector3<T>, &Vector3<T>),
+    imu_from_cam: &Isometry3<T>,
+    p_feature_world: &Vector3<T>,
+    first_feature: &Vector3<T>,
+    k: T,
+    readout_s: T,
+) -> Option<RowJacobians<T>> {
+    let (world_from_body, first_estimate, vel, rate) = clone;
+    let dt = k * readout_s;
+    let pose = pose_after(world_from_body, vel, rate, dt);
+    let first = pose_after(first_estimate, vel, rate, dt);
+    let pixel = pixel_jacobians_landmark(camera, &pose, &first, imu_from_cam, p_feature_world, first_feature)?;
+    let omega_world = first.rotation * rate;
+    Some(RowJacobians {
+        pixel,
+        d_vel: pixel.d_pos * dt,
+        d_readout: (pixel.d_theta * omega_world + pixel.d_pos * vel) * k,
+        world_from_body: pose,
+    })
+}
+
 /// Settings of the triangulation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]

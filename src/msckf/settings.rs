@@ -78,6 +78,37 @@ pub struct MsckfConfig<T> {
     /// or anchored inverse depth. Serialized settings without it read as global XYZ.
     #[cfg_attr(feature = "serde", serde(default))]
     pub landmark_parametrization: LandmarkParametrization,
+    /// The camera's rolling shutter (Shelley 2014 Secs. 5.3, 6.5.1): `None`, a global shutter (the default, and
+    /// serialized settings without it); else each clone holds its velocity (3 more entries per clone) and a
+    /// pixel's row is seen at its own time across the readout, the readout time fixed or estimated.
+    #[cfg_attr(feature = "serde", serde(default = "no_shape"))]
+    pub rolling_shutter: Option<RollingShutter<T>>,
+}
+
+/// A rolling shutter (Shelley 2014 Sec. 5.3, Fig. 5.8, for rows rather than the thesis's columns): row `v` of an
+/// image of `rows` rows is read at `t + t_d + (v/rows − ½)·t_r`, `t` the image's stamp (its middle row), so that a
+/// negative readout time reads from the bottom up. The capacity `D` needs `3N` more entries for the clones'
+/// velocities, and 1 for the readout time when it is estimated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct RollingShutter<T> {
+    /// The readout time `t_r` (given, or the start of the estimate), s: from the first row to the last.
+    pub readout_time_s: T,
+    /// The image's rows (its height), px.
+    pub rows: u32,
+    /// Estimate `t_r` (Eq. (6.70), `∂z/∂t_r = (k/N)·∂z/∂t_d`).
+    pub estimate_readout_time: bool,
+}
+
+impl<T: Real + Into<f64>> RollingShutter<T> {
+    /// The same settings in another scalar type.
+    pub fn cast<U: Real>(&self) -> RollingShutter<U> {
+        RollingShutter {
+            readout_time_s: crate::cast(self.readout_time_s),
+            rows: self.rows,
+            estimate_readout_time: self.estimate_readout_time,
+        }
+    }
 }
 
 impl<T: Real + Into<f64>> MsckfConfig<T> {
@@ -100,6 +131,7 @@ impl<T: Real + Into<f64>> MsckfConfig<T> {
             translation_gauge: self.translation_gauge,
             joseph_form: self.joseph_form,
             landmark_parametrization: self.landmark_parametrization,
+            rolling_shutter: self.rolling_shutter.map(|r| r.cast()),
         }
     }
 }
@@ -119,6 +151,8 @@ impl<T: Real> MsckfConfig<T> {
             intrinsics: self.estimate_intrinsics,
             distortion: self.estimate_distortion,
             imu_shape: self.estimate_imu_shape,
+            readout_time: self.rolling_shutter.is_some_and(|r| r.estimate_readout_time),
+            clone_velocity: self.rolling_shutter.is_some(),
         }
     }
 
@@ -130,6 +164,15 @@ impl<T: Real> MsckfConfig<T> {
         if self.imu_shape.is_some_and(|m| m.inverses().is_none()) {
             let requirement = "finite matrices, T_g and T_a well conditioned (smallest singular value above 0.1)";
             return Err(ConfigError { field: "imu_shape", requirement });
+        }
+        if let Some(r) = &self.rolling_shutter {
+            if !(r.readout_time_s.is_finite() && r.readout_time_s.abs() < T::one()) {
+                let requirement = "finite and shorter than 1 s";
+                return Err(ConfigError { field: "rolling_shutter.readout_time_s", requirement });
+            }
+            if r.rows == 0 {
+                return Err(ConfigError { field: "rolling_shutter.rows", requirement: "at least 1" });
+            }
         }
         self.triangulation.validate()
     }
@@ -169,6 +212,8 @@ pub struct InitialStd<T> {
     pub gyro_g_sensitivity: T,
     /// Each entry of the accelerometer shape `T_a`. Default Table 8.4's 0.02.
     pub accel_shape: T,
+    /// The rolling shutter's readout time, s (when it is estimated). Default Table 8.4's 0.01 s.
+    pub readout_time_s: T,
 }
 
 impl<T: Real + Into<f64>> InitialStd<T> {
@@ -190,6 +235,7 @@ impl<T: Real + Into<f64>> InitialStd<T> {
             gyro_shape: crate::cast(self.gyro_shape),
             gyro_g_sensitivity: crate::cast(self.gyro_g_sensitivity),
             accel_shape: crate::cast(self.accel_shape),
+            readout_time_s: crate::cast(self.readout_time_s),
         }
     }
 }
@@ -198,7 +244,7 @@ impl<T: Real> InitialStd<T> {
     /// OpenVINS's simulation values (0.017 rad, 0.05 m, 0.01 m/s, 0.02 rad/s, 0.02 m/s²) and 0.005 rad, 0.005 m,
     /// 0.005 s for the calibration; for the camera model and the IMU shape Shelley 2014 Table 8.4's initial
     /// uncertainties (9 px focal length, 11 px principal point, 0.04 radial and 0.02 tangential distortion; 0.02 per
-    /// entry of `T_g` and `T_a`, 0.001 of `T_s`).
+    /// entry of `T_g` and `T_a`, 0.001 of `T_s`, 0.01 s readout time).
     pub fn openvins_sim() -> Self {
         InitialStd {
             orientation_rad: c(0.017),
@@ -216,6 +262,7 @@ impl<T: Real> InitialStd<T> {
             gyro_shape: c(0.02),
             gyro_g_sensitivity: c(0.001),
             accel_shape: c(0.02),
+            readout_time_s: c(0.01),
         }
     }
 
@@ -235,7 +282,8 @@ impl<T: Real> InitialStd<T> {
         positive(self.tangential_distortion, "initial_std.tangential_distortion")?;
         positive(self.gyro_shape, "initial_std.gyro_shape")?;
         positive(self.gyro_g_sensitivity, "initial_std.gyro_g_sensitivity")?;
-        positive(self.accel_shape, "initial_std.accel_shape")
+        positive(self.accel_shape, "initial_std.accel_shape")?;
+        positive(self.readout_time_s, "initial_std.readout_time_s")
     }
 }
 

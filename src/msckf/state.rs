@@ -25,6 +25,15 @@ pub struct ClonedPose<T: Real> {
     pub world_from_body: Isometry3<T>,
     /// The pose when it was cloned (its first estimate, for first-estimate Jacobians).
     pub first_estimate: Isometry3<T>,
+    /// The velocity then (world frame; the current estimate when the clones hold their velocities,
+    /// [`Layout::clone_vel`], else the value at cloning), m/s. The rolling shutter moves the pose with it across
+    /// the readout. (Serialized clones without it read as zero.)
+    #[cfg_attr(feature = "serde", serde(default = "Vector3::zeros"))]
+    pub vel_world_mps: Vector3<T>,
+    /// The estimated body rate `ω̂` then (Eq. (6.8)), rad/s: the rotation across the readout. (Serialized clones
+    /// without it read as zero.)
+    #[cfg_attr(feature = "serde", serde(default = "Vector3::zeros"))]
+    pub rate_body_rps: Vector3<T>,
 }
 
 /// A feature kept in the state (module [`landmark`](super::landmark)): its world position.
@@ -70,6 +79,11 @@ fn no_anchor<T: Real>() -> Option<Anchor<T>> {
 }
 
 #[cfg(feature = "serde")]
+fn zero<T: Real>() -> T {
+    T::zero()
+}
+
+#[cfg(feature = "serde")]
 fn no_landmarks<T: Real, const L: usize>() -> [Option<Landmark<T>>; L] {
     [None; L]
 }
@@ -88,6 +102,10 @@ pub struct Estimate<T: Real, const N: usize, const L: usize = 0> {
     pub imu_from_cam: Isometry3<T>,
     /// The time offset, s: `t_imu = t_cam + time_offset_s`.
     pub time_offset_s: T,
+    /// The rolling shutter's readout time `t_r`, s ([`RollingShutter`](super::settings::RollingShutter); 0 for
+    /// a global shutter). (Serialized states without it read as 0.)
+    #[cfg_attr(feature = "serde", serde(default = "zero"))]
+    pub readout_time_s: T,
     /// The camera model when the intrinsics or the distortion are estimated (the blocks not estimated keep their
     /// given values in it); `None` when neither is, the filter then projects through the camera it was given.
     /// (Serialized states without it read as `None`.)
@@ -129,6 +147,9 @@ impl<T: Real, const N: usize, const L: usize> Estimate<T, N, L> {
         if let Some(i) = layout.time_offset {
             self.time_offset_s += dx[i];
         }
+        if let Some(i) = layout.readout_time {
+            self.readout_time_s += dx[i];
+        }
         if let Some(cam) = self.intrinsics.as_mut() {
             if let Some(r) = &layout.intrinsics {
                 cam.fx += dx[r.start];
@@ -150,6 +171,9 @@ impl<T: Real, const N: usize, const L: usize> Estimate<T, N, L> {
                 cl.world_from_body.rotation =
                     rotate(&cl.world_from_body.rotation, &v3(dx, layout.clone_theta(k).start));
                 cl.world_from_body.translation.vector += v3(dx, layout.clone_pos(k).start);
+                if let Some(r) = layout.clone_vel(k) {
+                    cl.vel_world_mps += v3(dx, r.start);
+                }
             }
         }
         let clones = &self.clones;
@@ -194,6 +218,9 @@ impl<T: Real, const N: usize, const L: usize> Estimate<T, N, L> {
                     layout.clone_pos(k).start,
                     now.world_from_body.translation.vector - then.world_from_body.translation.vector,
                 );
+                if let Some(r) = layout.clone_vel(k) {
+                    put(r.start, now.vel_world_mps - then.vel_world_mps);
+                }
             }
         }
         for (j, (now, then)) in self.landmarks.iter().map_while(Option::as_ref).zip(other.landmarks.iter()).enumerate()
@@ -208,6 +235,9 @@ impl<T: Real, const N: usize, const L: usize> Estimate<T, N, L> {
         }
         if let Some(i) = layout.time_offset {
             out[i] = self.time_offset_s - other.time_offset_s;
+        }
+        if let Some(i) = layout.readout_time {
+            out[i] = self.readout_time_s - other.readout_time_s;
         }
         if let (Some(a), Some(b), Some(r)) = (&self.imu_shape, &other.imu_shape, &layout.imu_shape) {
             for (k, (x, y)) in a.params().iter().zip(b.params().iter()).enumerate() {
@@ -260,19 +290,29 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> FilterState<T, N, 
         let imu = &self.mean.imu;
         let imu_ok = unit(&imu.world_from_body)
             && [imu.pos_world_m, imu.vel_world_mps, imu.gyro_bias_rps, imu.accel_bias_mps2].iter().all(finite3);
-        let clones_ok = clones.iter().flatten().all(|c| pose_ok(&c.world_from_body) && pose_ok(&c.first_estimate))
-            && landmarks.iter().flatten().all(|l| {
-                finite3(&l.pos_world_m)
-                    && finite3(&l.first_estimate_m)
-                    && l.anchor.is_none_or(|a| {
-                        finite3(&a.inv_depth)
-                            && a.inv_depth.z > T::zero()
-                            && clones[..self.n_clones].iter().flatten().any(|c| c.id == a.clone_id)
-                    })
-            });
+        let clones_ok = clones.iter().flatten().all(|c| {
+            pose_ok(&c.world_from_body)
+                && pose_ok(&c.first_estimate)
+                && finite3(&c.vel_world_mps)
+                && finite3(&c.rate_body_rps)
+        }) && landmarks.iter().flatten().all(|l| {
+            finite3(&l.pos_world_m)
+                && finite3(&l.first_estimate_m)
+                && l.anchor.is_none_or(|a| {
+                    finite3(&a.inv_depth)
+                        && a.inv_depth.z > T::zero()
+                        && clones[..self.n_clones].iter().flatten().any(|c| c.id == a.clone_id)
+                })
+        });
         let fej_ok =
             unit(&self.fej.world_from_body) && finite3(&self.fej.pos_world_m) && finite3(&self.fej.vel_world_mps);
-        if !(imu_ok && clones_ok && fej_ok && pose_ok(&self.mean.imu_from_cam) && self.mean.time_offset_s.is_finite()) {
+        if !(imu_ok
+            && clones_ok
+            && fej_ok
+            && pose_ok(&self.mean.imu_from_cam)
+            && self.mean.time_offset_s.is_finite()
+            && self.mean.readout_time_s.is_finite())
+        {
             return Err("the mean is not finite or a quaternion is not of unit norm");
         }
         if self.mean.intrinsics.is_some_and(|c| c.validate().is_err()) {

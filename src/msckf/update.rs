@@ -7,7 +7,11 @@ use nalgebra::{Dyn, Isometry3, SMatrix, Vector2, Vector3};
 use super::chi2::{chi2_95, chi2_999};
 use super::filter::{Input, IterationConfig, Msckf, MsckfError, TrackObservation, UpdateStats};
 use super::layout::{GYRO_BIAS, VEL};
-use super::measurement::{nullspace_project, pixel_jacobians_first_estimate, triangulate};
+use super::measurement::{
+    nullspace_project, pixel_jacobians_landmark, pose_after, row_fraction, row_pixel_jacobians, triangulate,
+    PixelJacobians, RowJacobians,
+};
+use super::state::ClonedPose;
 use crate::linalg::cholesky_in_place;
 use crate::Real;
 
@@ -182,13 +186,25 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             let i = self.clone_index(o.clone_id).ok_or(unknown)?;
             index[k] = i;
             let clone = self.state.mean.clones[i].as_ref().ok_or(unknown)?;
-            cams[k] = clone.world_from_body * self.state.mean.imu_from_cam;
+            let pose = match self.row_time(o.uv_px.y) {
+                Some((_, dt)) => pose_after(&clone.world_from_body, &clone.vel_world_mps, &clone.rate_body_rps, dt),
+                None => clone.world_from_body,
+            };
+            cams[k] = pose * self.state.mean.imu_from_cam;
             uvs[k] = o.uv_px;
         }
         let camera = *self.camera();
         let Some(p_f) = triangulate(&camera, &cams[..n], &uvs[..n], &self.config.triangulation) else {
             return Ok(None);
         };
+        let mut jacobians = [None; N];
+        for (k, o) in track.iter().enumerate() {
+            let clone = self.state.mean.clones[index[k]].as_ref().ok_or(MsckfError::UnknownClone { id: o.clone_id })?;
+            let Some(j) = self.pixel_jacobians(clone, &p_f, &p_f, o.uv_px.y) else {
+                return Ok(None);
+            };
+            jacobians[k] = Some(j);
+        }
         // rows·(dim + 3) ≤ 2N·(D + 3) ≤ D² and rows ≤ D, since D ≥ 22 + 6N.
         let (h_f_buf, h_x_buf) = self.ws.rows.as_mut_slice()[..rows * (dim + 3)].split_at_mut(rows * 3);
         h_x_buf.iter_mut().for_each(|v| *v = T::zero());
@@ -196,20 +212,12 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         let mut h_x = nalgebra::MatrixViewMut::<T, Dyn, Dyn>::from_slice_generic(h_x_buf, Dyn(rows), Dyn(dim));
         let r = &mut self.ws.res.as_mut_slice()[..rows];
         for (k, o) in track.iter().enumerate() {
-            let clone = self.state.mean.clones[index[k]].as_ref().ok_or(MsckfError::UnknownClone { id: o.clone_id })?;
-            let geometry =
-                if self.config.first_estimate_jacobians { &clone.first_estimate } else { &clone.world_from_body };
-            let Some(j) = pixel_jacobians_first_estimate(
-                &camera,
-                &clone.world_from_body,
-                geometry,
-                &self.state.mean.imu_from_cam,
-                &p_f,
-            ) else {
+            let Some((j, rolling)) = jacobians[k] else {
                 return Ok(None);
             };
             let e = o.uv_px - j.uv_px;
             let col = self.layout.clone_range(index[k]).start;
+            let vel_col = self.layout.clone_vel(index[k]).map(|r| r.start);
             for a in 0..2 {
                 let row = 2 * k + a;
                 r[row] = e[a];
@@ -227,12 +235,54 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                 for (c, v) in self.layout.camera_columns(core::array::from_fn(|k| j.d_intrinsics[(a, k)])) {
                     h_x[(row, c)] = v;
                 }
+                if let Some(rs) = &rolling {
+                    if let Some(vc) = vel_col {
+                        for b in 0..3 {
+                            h_x[(row, vc + b)] = rs.d_vel[(a, b)];
+                        }
+                    }
+                    if let Some(tr) = self.layout.readout_time {
+                        h_x[(row, tr)] = rs.d_readout[a];
+                    }
+                }
             }
         }
         if !nullspace_project(&mut h_f, &mut h_x, r) {
             return Ok(None);
         }
         Ok(Some((rows, p_f)))
+    }
+
+    /// The rolling shutter's `(k, Δt)` of a pixel at row `v_px` ([`row_fraction`]), `None` for a global shutter.
+    pub(super) fn row_time(&self, v_px: T) -> Option<(T, T)> {
+        let rs = self.config.rolling_shutter.as_ref()?;
+        let k = row_fraction(v_px, rs.rows);
+        Some((k, k * self.state.mean.readout_time_s))
+    }
+
+    /// A pixel's Jacobians from `clone` (at its first estimate with first-estimate Jacobians; the feature's
+    /// geometry at `first_feature`), at its row's time under a rolling shutter (then also the velocity and
+    /// readout-time columns, [`RowJacobians`]).
+    pub(super) fn pixel_jacobians(
+        &self,
+        clone: &ClonedPose<T>,
+        p_f: &Vector3<T>,
+        first_feature: &Vector3<T>,
+        v_px: T,
+    ) -> Option<(PixelJacobians<T>, Option<RowJacobians<T>>)> {
+        let geometry =
+            if self.config.first_estimate_jacobians { &clone.first_estimate } else { &clone.world_from_body };
+        let camera = self.camera();
+        let ext = &self.state.mean.imu_from_cam;
+        match self.row_time(v_px) {
+            None => pixel_jacobians_landmark(camera, &clone.world_from_body, geometry, ext, p_f, first_feature)
+                .map(|j| (j, None)),
+            Some((k, _)) => {
+                let c = (&clone.world_from_body, geometry, &clone.vel_world_mps, &clone.rate_body_rps);
+                let rs = row_pixel_jacobians(camera, c, ext, p_f, first_feature, k, self.state.mean.readout_time_s)?;
+                Some((rs.pixel, Some(rs)))
+            }
+        }
     }
 
     /// The χ² gate (6.80) of the projected rows `3..rows` that [`Msckf::project_track`] left in the workspace.

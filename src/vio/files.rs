@@ -111,6 +111,9 @@ pub struct CameraConfig {
     pub imu_from_cam: Isometry3<f64>,
     /// `t_imu = t_cam + time_offset_s`.
     pub time_offset_s: f64,
+    /// The rolling shutter's readout time, s: row `v` of an image is read at `t + (v/image_height − ½)·t_r`, `t` its
+    /// stamp; 0 (or absent from `camera.yaml`) for a global shutter.
+    pub readout_time_s: f64,
     /// Standard deviation of the pixel noise, pixels.
     pub pixel_noise_px: f64,
     /// IMU noise densities.
@@ -128,6 +131,8 @@ struct CameraYaml {
     #[serde(rename = "T_imu_cam")]
     t_imu_cam: Vec<f64>,
     time_offset_s: f64,
+    #[serde(default)]
+    readout_time_s: f64,
     pixel_noise_px: f64,
     imu: ImuYaml,
 }
@@ -373,6 +378,9 @@ pub fn read_camera(path: &Path) -> Result<CameraConfig, FileError> {
     if !y.time_offset_s.is_finite() {
         return bad("time_offset_s must be finite".into());
     }
+    if !(y.readout_time_s.is_finite() && y.readout_time_s.abs() < 1.0) {
+        return bad(format!("readout_time_s must be finite and shorter than 1 s, got {}", y.readout_time_s));
+    }
     if !(y.pixel_noise_px > 0.0 && y.pixel_noise_px.is_finite()) {
         return bad(format!("pixel_noise_px must be positive, got {}", y.pixel_noise_px));
     }
@@ -396,6 +404,7 @@ pub fn read_camera(path: &Path) -> Result<CameraConfig, FileError> {
         camera: PinholeRadTan { fx: i[0], fy: i[1], cx: i[2], cy: i[3], distortion: [d[0], d[1], d[2], d[3]] },
         imu_from_cam,
         time_offset_s: y.time_offset_s,
+        readout_time_s: y.readout_time_s,
         pixel_noise_px: y.pixel_noise_px,
         imu: ImuNoise {
             gyro_noise_density: n.gyro_noise_density,
@@ -603,6 +612,7 @@ pub fn write_camera(path: &Path, c: &CameraConfig) -> Result<(), FileError> {
          # camera pose in the IMU frame, p_imu = T_imu_cam * p_cam, row-major\n\
          T_imu_cam: [{}]\n\
          time_offset_s: {}  # t_imu = t_cam + time_offset_s\n\
+         readout_time_s: {}  # rolling shutter: row v read at t + (v/image_height - 1/2)*readout_time_s; 0: global\n\
          pixel_noise_px: {}\n\
          imu:  # continuous-time densities, SI\n  gyro_noise_density: {}\n  accel_noise_density: {}\n  \
          gyro_random_walk: {}\n  accel_random_walk: {}\n  gravity_mps2: {}\n",
@@ -618,6 +628,7 @@ pub fn write_camera(path: &Path, c: &CameraConfig) -> Result<(), FileError> {
         d[3],
         t.join(", "),
         c.time_offset_s,
+        c.readout_time_s,
         c.pixel_noise_px,
         c.imu.gyro_noise_density,
         c.imu.accel_noise_density,

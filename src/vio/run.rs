@@ -20,7 +20,8 @@ use crate::lie::so3;
 use crate::msckf::filter::UpdateStats;
 use crate::msckf::imu_shape::ImuShape;
 use crate::msckf::layout::{
-    ACCEL_BIAS, DISTORTION_DIM, GYRO_BIAS, IMU_DIM, IMU_SHAPE_DIM, INTRINSICS_DIM, POS, THETA, VEL,
+    ACCEL_BIAS, CLONE_DIM, CLONE_WITH_VELOCITY_DIM, DISTORTION_DIM, GYRO_BIAS, IMU_DIM, IMU_SHAPE_DIM, INTRINSICS_DIM,
+    POS, THETA, VEL,
 };
 use crate::msckf::motion_start::{MotionStart, MotionStartConfig, MotionStartError, MotionStartSolution};
 use crate::msckf::propagation::ImuState;
@@ -39,8 +40,9 @@ pub type DesktopVio = Vio<f64, MAX_CLONES, MAX_DIM, MAX_TRACKS>;
 /// Most landmarks of the desktop estimator with landmarks ([`RunOptions::landmarks`] above 0).
 pub const MAX_LANDMARKS: usize = 64;
 /// The error-state entries of the calibration blocks beyond the extrinsics and the time offset (the camera's
-/// intrinsics and distortion, the IMU's shape).
-pub const EXTRA_CALIBRATION_DIM: usize = INTRINSICS_DIM + DISTORTION_DIM + IMU_SHAPE_DIM;
+/// intrinsics and distortion, the IMU's shape, a rolling shutter's readout time and the clones' velocities).
+pub const EXTRA_CALIBRATION_DIM: usize =
+    INTRINSICS_DIM + DISTORTION_DIM + IMU_SHAPE_DIM + 1 + (CLONE_WITH_VELOCITY_DIM - CLONE_DIM) * MAX_CLONES;
 /// The error-state capacity of the desktop estimator that calibrates the sensors: [`MAX_DIM`] plus
 /// [`EXTRA_CALIBRATION_DIM`] (the estimator without it keeps its capacity and speed).
 pub const MAX_DIM_CALIBRATION: usize = MAX_DIM + EXTRA_CALIBRATION_DIM;
@@ -108,6 +110,10 @@ pub struct FrameCalibration {
     pub imu_from_cam_std: [f64; 6],
     /// Standard deviation of the time offset, s; NaN when it is not estimated.
     pub time_offset_std_s: f64,
+    /// The rolling shutter's readout time, s (0 for a global shutter).
+    pub readout_time_s: f64,
+    /// Its standard deviation, s; NaN when it is not estimated.
+    pub readout_time_std_s: f64,
     /// The camera model (the estimate when its intrinsics or distortion are estimated).
     pub camera: PinholeRadTan<f64>,
     /// Standard deviations of `[fx, fy, cx, cy, k1, k2, p1, p2]`; NaN for a block that is not estimated.
@@ -227,7 +233,7 @@ pub fn run(dataset: &Dataset, options: &RunOptions) -> Result<RunResult, RunErro
         let worker = std::thread::Builder::new()
             .name("liefuse-vio".into())
             .stack_size(RUN_STACK_BYTES)
-            .spawn_scoped(scope, || match (options.precision, options.landmarks, options.calibrates_sensors()) {
+            .spawn_scoped(scope, || match (options.precision, options.landmarks, options.calibrates_sensors(dataset)) {
                 (Precision::F64, 0, false) => run_here::<f64, MAX_DIM, 0>(dataset, options),
                 (Precision::F32, 0, false) => run_here::<f32, MAX_DIM, 0>(dataset, options),
                 (Precision::F64, 0, true) => run_here::<f64, MAX_DIM_CALIBRATION, 0>(dataset, options),
@@ -667,6 +673,8 @@ fn frame_calibration<T: crate::Real + Into<f64>, const D: usize, const L: usize>
         time_offset_s: vio.time_offset_s().into(),
         imu_from_cam_std,
         time_offset_std_s: layout.time_offset.map_or(f64::NAN, sd),
+        readout_time_s: filter.readout_time_s().into(),
+        readout_time_std_s: layout.readout_time.map_or(f64::NAN, sd),
         camera: filter.camera().cast(),
         camera_std,
         imu_shape: shape.params().map(Into::into),

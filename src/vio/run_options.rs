@@ -7,7 +7,7 @@ use std::fmt;
 use super::files::Dataset;
 #[cfg(doc)]
 use super::run::{motion_start, static_start, MAX_DIM_CALIBRATION, MAX_LANDMARKS};
-use crate::msckf::filter::{InitialStd, IterationConfig, MsckfConfig};
+use crate::msckf::filter::{InitialStd, IterationConfig, MsckfConfig, RollingShutter};
 use crate::msckf::landmark::LandmarkParametrization;
 use crate::msckf::measurement::TriangulationConfig;
 use crate::msckf::motion_start::MotionStartConfig;
@@ -35,6 +35,13 @@ pub struct RunOptions {
     pub estimate_distortion: bool,
     /// Estimate the IMU's shape matrices from the ideal IMU ([`MsckfConfig::estimate_imu_shape`]). Default false.
     pub estimate_imu_shape: bool,
+    /// Estimate the rolling shutter's readout time ([`RollingShutter::estimate_readout_time`]), from
+    /// [`RunOptions::readout_time_s`]. Default false.
+    pub estimate_readout_time: bool,
+    /// The readout time given (fixed, or the start of its estimate), s; `None`: `camera.yaml`'s
+    /// `readout_time_s` (0, a global shutter, when it has none). A rolling shutter is modelled
+    /// ([`MsckfConfig::rolling_shutter`]) when the readout time is estimated or not zero. Default `None`.
+    pub readout_time_s: Option<f64>,
     /// Initial standard deviations. Default [`InitialStd::openvins_sim`].
     pub initial_std: InitialStd<f64>,
     /// Draw the initial error from the initial covariance with this seed (for consistency tests: a filter
@@ -124,6 +131,8 @@ impl Default for RunOptions {
             estimate_intrinsics: v.msckf.estimate_intrinsics,
             estimate_distortion: v.msckf.estimate_distortion,
             estimate_imu_shape: v.msckf.estimate_imu_shape,
+            estimate_readout_time: false,
+            readout_time_s: None,
             initial_std: v.initial_std,
             initial_error_seed: None,
             first_estimate_jacobians: v.msckf.first_estimate_jacobians,
@@ -147,32 +156,53 @@ impl Default for RunOptions {
 impl RunOptions {
     /// Estimates exactly the calibration blocks of `list`, a comma-separated subset of `imu` (the shape matrices),
     /// `intrinsics`, `distortion`, `extrinsics` (rotation and translation), `extrinsic-translation` (the
-    /// translation alone, as Shelley 2014) and `time-offset` (`none` or an empty list: none); an unknown name is
-    /// refused and nothing changes.
+    /// translation alone, as Shelley 2014), `time-offset` and `rolling-shutter` (the readout time; `none` or an
+    /// empty list: none); an unknown name is refused and nothing changes.
     pub fn calibrate(&mut self, list: &str) -> Result<(), String> {
-        let mut blocks = [false; 6];
-        const NAMES: [&str; 6] =
-            ["extrinsics", "time-offset", "intrinsics", "distortion", "imu", "extrinsic-translation"];
+        let mut blocks = [false; 7];
+        const NAMES: [&str; 7] = [
+            "extrinsics",
+            "time-offset",
+            "intrinsics",
+            "distortion",
+            "imu",
+            "extrinsic-translation",
+            "rolling-shutter",
+        ];
         for name in list.split(',').map(str::trim).filter(|n| !n.is_empty() && *n != "none") {
             let Some(k) = NAMES.iter().position(|n| *n == name) else {
                 return Err(format!("{name:?} is not a calibration block (give a subset of {})", NAMES.join(", ")));
             };
             blocks[k] = true;
         }
-        let [rotation_and_translation, time_offset, intrinsics, distortion, imu, translation] = blocks;
+        let [rotation_and_translation, time_offset, intrinsics, distortion, imu, translation, readout] = blocks;
         self.estimate_extrinsics = rotation_and_translation || translation;
         self.extrinsic_rotation_fixed = translation && !rotation_and_translation;
         self.estimate_time_offset = time_offset;
         self.estimate_intrinsics = intrinsics;
         self.estimate_distortion = distortion;
         self.estimate_imu_shape = imu;
+        self.estimate_readout_time = readout;
         Ok(())
     }
 
-    /// Whether a block beyond the extrinsics and the time offset (camera model, IMU shape) is estimated: the
-    /// run then needs the capacity [`MAX_DIM_CALIBRATION`].
-    pub fn calibrates_sensors(&self) -> bool {
-        self.estimate_intrinsics || self.estimate_distortion || self.estimate_imu_shape
+    /// Whether a block beyond the extrinsics and the time offset (camera model, IMU shape, a rolling shutter) is
+    /// in the state for `dataset`: the run then needs the capacity [`MAX_DIM_CALIBRATION`].
+    pub fn calibrates_sensors(&self, dataset: &Dataset) -> bool {
+        self.estimate_intrinsics
+            || self.estimate_distortion
+            || self.estimate_imu_shape
+            || self.rolling_shutter(dataset).is_some()
+    }
+
+    /// The rolling shutter the estimator models for `dataset` (see [`RunOptions::readout_time_s`]).
+    pub fn rolling_shutter(&self, dataset: &Dataset) -> Option<RollingShutter<f64>> {
+        let readout_time_s = self.readout_time_s.unwrap_or(dataset.camera.readout_time_s);
+        (self.estimate_readout_time || readout_time_s != 0.0).then_some(RollingShutter {
+            readout_time_s,
+            rows: dataset.camera.image_height,
+            estimate_readout_time: self.estimate_readout_time,
+        })
     }
 
     /// The estimator's settings for a dataset.
@@ -196,6 +226,7 @@ impl RunOptions {
                 translation_gauge: self.translation_gauge,
                 joseph_form: self.joseph_form,
                 landmark_parametrization: self.landmark_parametrization,
+                rolling_shutter: self.rolling_shutter(dataset),
             },
             camera: cam.camera,
             initial_std: self.initial_std,

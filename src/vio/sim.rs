@@ -65,7 +65,8 @@ pub struct SimConfig {
     pub truth: Option<SensorTruth>,
     /// Rolling-shutter readout time `t_r`, s (Shelley 2014 Sec. 5.3, with rows where the thesis has columns): row
     /// `v` of an image is exposed at `t + (v/h − ½)·t_r`, `t` the image's time (its middle row), so a negative value
-    /// reads from the bottom up. The estimator does not model it (issue 15). Default 0 (a global shutter).
+    /// reads from the bottom up. The dataset's `camera.yaml` states it (`readout_time_s`), and the estimator models it
+    /// from there ([`RollingShutter`](crate::msckf::filter::RollingShutter)). Default 0 (a global shutter).
     pub rolling_shutter_s: f64,
 }
 
@@ -196,6 +197,7 @@ impl Default for SimConfig {
                 },
                 imu_from_cam,
                 time_offset_s: 0.0,
+                readout_time_s: 0.0,
                 pixel_noise_px: 1.0,
                 imu: ImuNoise {
                     gyro_noise_density: 1.6968e-4,
@@ -455,7 +457,12 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
         frames.push(FrameRecord { t_cam_ns: t_capture_ns - offset_ns, observations });
     }
     Ok(Simulation {
-        dataset: Dataset { imu, frames, camera: *cam, groundtruth: Some(groundtruth) },
+        dataset: Dataset {
+            imu,
+            frames,
+            camera: CameraConfig { readout_time_s: config.rolling_shutter_s, ..*cam },
+            groundtruth: Some(groundtruth),
+        },
         landmarks,
         spline,
         true_camera,

@@ -321,6 +321,7 @@ fn msckf_demo() {
             translation_gauge: true,
             joseph_form: true,
             landmark_parametrization: liefuse::msckf::landmark::LandmarkParametrization::GlobalXyz,
+            rolling_shutter: None,
         },
         camera,
         initial_std: InitialStd::openvins_sim(),

@@ -226,14 +226,17 @@ pub(crate) fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOption
             "imu_from_cam": result.imu_from_cam.to_homogeneous().transpose().as_slice().to_vec(),
             "imu_from_cam_std": last_calibration.map(|c| c.imu_from_cam_std.map(json_number).to_vec()),
             "time_offset_std_s": last_calibration.map(|c| json_number(c.time_offset_std_s)),
-            // The sensors' calibration beyond the extrinsics: the camera model and the IMU shape (T_g, T_s, T_a, each
-            // row-major), with their standard deviations (null where not estimated).
+            // The sensors' calibration beyond the extrinsics: the camera model, the IMU shape (T_g, T_s, T_a, each
+            // row-major) and the rolling shutter's readout time, with their standard deviations (null where not
+            // estimated).
             "calibration": last_calibration.map(|c| serde_json::json!({
                 "camera_params": ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"],
                 "camera": c.camera.params().to_vec(),
                 "camera_std": c.camera_std.map(json_number).to_vec(),
                 "imu_shape": c.imu_shape.to_vec(),
                 "imu_shape_std": c.imu_shape_std.map(json_number).to_vec(),
+                "readout_time_s": c.readout_time_s,
+                "readout_time_std_s": json_number(c.readout_time_std_s),
             })),
             "frontend": frontend.as_ref().map(|f| serde_json::json!({
                 "images": f.images,

@@ -151,6 +151,7 @@ impl<T: Real> Default for VioConfig<T> {
                 translation_gauge: true,
                 joseph_form: true,
                 landmark_parametrization: LandmarkParametrization::GlobalXyz,
+                rolling_shutter: None,
             },
             camera: PinholeRadTan {
                 fx: c(458.654),
