@@ -172,10 +172,12 @@ fn calibrate_names_the_blocks_and_refuses_an_unknown_one() {
     let mut o = RunOptions::default();
     o.calibrate("intrinsics, distortion").unwrap();
     assert!(o.estimate_intrinsics && o.estimate_distortion && !o.estimate_extrinsics && !o.estimate_time_offset);
+    o.calibrate("extrinsics,rolling-shutter").unwrap();
+    assert!(o.estimate_readout_time && o.estimate_extrinsics && !o.estimate_intrinsics);
     o.calibrate("none").unwrap();
-    assert!(!o.calibrates_sensors() && !o.estimate_extrinsics);
+    assert!(!o.estimate_extrinsics && !o.estimate_readout_time);
     let before = o;
-    assert!(o.calibrate("extrinsics,rolling-shutter").is_err());
+    assert!(o.calibrate("extrinsics,shutter").is_err());
     assert_eq!(o, before);
 }
 
@@ -184,22 +186,15 @@ fn the_camera_blocks_need_their_capacity_and_a_restored_camera_must_be_valid() {
     use liefuse::msckf::filter::{InitialStd, Msckf};
     use liefuse::msckf::propagation::ImuState;
     use liefuse::msckf::vio::VioConfig;
-    use liefuse::nalgebra::{Isometry3, UnitQuaternion, Vector3};
+    use liefuse::nalgebra::Isometry3;
     let v = VioConfig::<f64>::default();
     let config =
         liefuse::msckf::filter::MsckfConfig { estimate_intrinsics: true, estimate_distortion: true, ..v.msckf };
-    let imu = ImuState {
-        t_ns: 0,
-        world_from_body: UnitQuaternion::identity(),
-        pos_world_m: Vector3::zeros(),
-        vel_world_mps: Vector3::zeros(),
-        gyro_bias_rps: Vector3::zeros(),
-        accel_bias_mps2: Vector3::zeros(),
-    };
+    let imu = ImuState::default();
     let std = InitialStd::openvins_sim();
     // 22 + 6·4 = 46 entries hold the extrinsics and the time offset, not the 8 camera parameters.
     let small = Msckf::<f64, 4, 46>::new(config, v.camera, Isometry3::identity(), 0.0, imu, &std);
-    assert_eq!(small.err().map(|e| e.field), Some("estimate_intrinsics"));
+    assert_eq!(small.err().map(|e| e.field), Some("calibration blocks"));
     let mut f = Msckf::<f64, 4, 54>::new(config, v.camera, Isometry3::identity(), 0.0, imu, &std).unwrap();
     let layout = f.layout().clone();
     let (ri, rd) = (layout.intrinsics.clone().unwrap(), layout.distortion.clone().unwrap());

@@ -40,6 +40,7 @@ fn config(extrinsics: bool, time_offset: bool) -> MsckfConfig<f64> {
         translation_gauge: true,
         joseph_form: true,
         landmark_parametrization: LandmarkParametrization::GlobalXyz,
+        rolling_shutter: None,
     }
 }
 

@@ -309,6 +309,7 @@ fn f32_follows_f64_on_the_firmware_data() {
                 translation_gauge: m.translation_gauge,
                 joseph_form: m.joseph_form,
                 landmark_parametrization: m.landmark_parametrization,
+                rolling_shutter: m.rolling_shutter.map(|r| r.cast()),
             },
             camera: liefuse::camera::PinholeRadTan {
                 fx: to(c.camera.fx),

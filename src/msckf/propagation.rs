@@ -33,6 +33,20 @@ pub struct ImuState<T: Real> {
     pub accel_bias_mps2: Vector3<T>,
 }
 
+impl<T: Real> Default for ImuState<T> {
+    /// At the world origin, level (identity orientation), still, without biases, at time 0.
+    fn default() -> Self {
+        ImuState {
+            t_ns: 0,
+            world_from_body: UnitQuaternion::identity(),
+            pos_world_m: Vector3::zeros(),
+            vel_world_mps: Vector3::zeros(),
+            gyro_bias_rps: Vector3::zeros(),
+            accel_bias_mps2: Vector3::zeros(),
+        }
+    }
+}
+
 impl<T: Real + Into<f64>> ImuState<T> {
     /// The same state in another scalar type.
     pub fn cast<U: Real>(&self) -> ImuState<U> {

@@ -175,14 +175,7 @@ fn msckf_calls_in<T: Real + Into<f64>, const D: usize>(data: &[u8], tolerance: f
     let m = &mut config.msckf;
     (m.estimate_intrinsics, m.estimate_distortion, m.estimate_imu_shape) = (calibrate, calibrate, calibrate);
     let config = config.cast::<T>();
-    let imu = liefuse::msckf::propagation::ImuState {
-        t_ns: 0,
-        world_from_body: UnitQuaternion::identity(),
-        pos_world_m: Vector3::zeros(),
-        vel_world_mps: Vector3::zeros(),
-        gyro_bias_rps: Vector3::zeros(),
-        accel_bias_mps2: Vector3::zeros(),
-    };
+    let imu = liefuse::msckf::propagation::ImuState::default();
     let start = VioStart { imu, imu_from_cam: Isometry3::identity(), time_offset_s: 0.0 }.cast::<T>();
     let mut vio: Box<SmallVio<T, D>> = Box::new(Vio::new(config, &start).expect("a valid configuration"));
     let (mut t_imu, mut t_cam) = (0i64, 0i64);
