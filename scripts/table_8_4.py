@@ -9,6 +9,9 @@ as nominal = truth − N(0, σ₀²)) and starts the IMU state with an error dra
 table gives, as the thesis does, the dimension with the highest final error: its error and σ (the median over the
 runs), beside the fraction of all its entries within 3σ and the largest σ/σ₀.
 
+The readout time of a rolling shutter is drawn as N(0, σ₀²) too (nominal 0, a global shutter) and simulated
+(`sim-vio --rolling-shutter`); `--no-rolling-shutter` leaves it out.
+
 Each run is also repeated with the true sensors given (the same seed without the calibration error: the same noise
 and landmarks) and with the nominal values fixed, for the RMSE comparison.
 
@@ -41,6 +44,7 @@ THESIS = {
     "o": ("px", 11.0, 0.6335, 0.2887),
     "k": ("", 0.04, 0.0134, 0.0093),
     "t": ("", 0.02, 0.0005, 0.0001),
+    "t_r": ("s", 0.01, 0.3663e-4, 0.1041e-3),
     "t_d": ("s", 0.01, 0.9841e-4, 0.4222e-4),
     "B_p_C": ("m", 0.001, 0.0012, 0.8726e-3),
 }
@@ -61,6 +65,7 @@ INITIAL_STD = {
     "gyro_shape": 0.02,
     "gyro_g_sensitivity": 0.001,
     "accel_shape": 0.02,
+    "readout_time_s": 0.01,
 }
 
 
@@ -112,6 +117,7 @@ def groups(result, truth_json, truth_extra):
         "o": pick(c["camera"], cam_truth, c["camera_std"], [2, 3]),
         "k": pick(c["camera"], cam_truth, c["camera_std"], [4, 5]),
         "t": pick(c["camera"], cam_truth, c["camera_std"], [6, 7]),
+        "t_r": ([c["readout_time_s"] - truth_extra["t_r"]], [c["readout_time_std_s"]]),
         "t_d": ([result["time_offset_s"] - truth_extra["t_d"]], [result["time_offset_std_s"]]),
         "B_p_C": ([p_bc[i] - truth_extra["B_p_C"][i] for i in range(3)], result["imu_from_cam_std"][3:6]),
     }
@@ -122,7 +128,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("trajectories", nargs="*")
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--calibrate", default="imu,intrinsics,distortion,extrinsic-translation,time-offset")
+    ap.add_argument("--calibrate", default="imu,intrinsics,distortion,extrinsic-translation,time-offset,rolling-shutter")
+    ap.add_argument("--no-rolling-shutter", action="store_true",
+                    help="simulate a global shutter (default: a readout time drawn from N(0, σ₀²) per run, stated in "
+                         "the true sensors' camera.yaml; the calibrating and the nominal runs start from 0)")
     ap.add_argument("--work", default="/tmp/liefuse-table-8-4")
     ap.add_argument("--imu-noise", default="0.001,0.008,0.0001,0.0001",
                     help="sim-vio --imu-noise (default Shelley 2014 §8.3's; 'euroc' for the simulator's ADIS16448)")
@@ -143,9 +152,15 @@ def main():
             base = os.path.join(args.work, f"{name}-{seed}")
             d_cal, d_true = base + "-cal", base + "-true"
             try:
-                sh(CLI, "sim-vio", "--trajectory", traj, "--seed", str(seed), "--out", d_cal, "--calibration-error", "all", *noise)
-                sh(CLI, "sim-vio", "--trajectory", traj, "--seed", str(seed), "--out", d_true, *noise)
+                # (Drawn per trajectory and seed: the seed alone would give every trajectory the same three values.)
+                draw = random.Random(f"{name}-{seed}-readout")
+                t_r = 0.0 if args.no_rolling_shutter else draw.gauss(0.0, THESIS["t_r"][1])
+                shutter = [f"--rolling-shutter={t_r!r}"]
+                sh(CLI, "sim-vio", "--trajectory", traj, "--seed", str(seed), "--out", d_cal, "--calibration-error", "all",
+                   *noise, *shutter)
+                sh(CLI, "sim-vio", "--trajectory", traj, "--seed", str(seed), "--out", d_true, *noise, *shutter)
                 truth_extra = perturb_camera_yaml(os.path.join(d_cal, "camera.yaml"), random.Random(1000 * seed + 7))
+                truth_extra["t_r"] = t_r
                 # The true sensors given: the same draws of t_d and p_bc applied to the truth run's camera.yaml
                 # would change its truth; it keeps the simulator's (true) values and estimates the same blocks
                 # from them.
@@ -154,11 +169,13 @@ def main():
                 extra = {} if args.first_update_clones is None else {"first_update_clones": args.first_update_clones}
                 json.dump({"initial_std": INITIAL_STD, "initial_error_seed": seed, **extra}, open(options_cal, "w"))
                 r_cal = os.path.join(base + "-cal.json")
-                sh(CLI, "vio", d_cal, "--config", options_cal, "--calibrate", args.calibrate, "--out", r_cal)
+                # The nominal readout time is 0 (a global shutter), as the thesis starts t_r.
+                sh(CLI, "vio", d_cal, "--config", options_cal, "--calibrate", args.calibrate, "--readout-time=0", "--out", r_cal)
                 r_true = os.path.join(base + "-true.json")
                 sh(CLI, "vio", d_true, "--config", options, "--calibrate", "extrinsic-translation,time-offset", "--out", r_true)
                 r_fixed = os.path.join(base + "-fixed.json")
-                sh(CLI, "vio", d_cal, "--config", options, "--calibrate", "extrinsic-translation,time-offset", "--out", r_fixed)
+                sh(CLI, "vio", d_cal, "--config", options, "--calibrate", "extrinsic-translation,time-offset", "--readout-time=0",
+                   "--out", r_fixed)
             except RuntimeError as e:
                 failures.append(f"{name} seed {seed}: {e}")
                 continue
