@@ -232,11 +232,16 @@ fn rays_from_inside_the_room_meet_a_face() {
 
 /// A rendered EuRoC-layout folder of the first `seconds` of V1_01, with the ideal tracks of the same room.
 fn rendered(name: &str, seconds: f64) -> (PathBuf, Dataset, RoomScene) {
+    rendered_with(name, seconds, 0.0)
+}
+
+/// [`rendered`] with a rolling shutter of readout time `readout_s` (images and ideal tracks).
+fn rendered_with(name: &str, seconds: f64, readout_s: f64) -> (PathBuf, Dataset, RoomScene) {
     let poses = read_trajectory(&data().join("trajectories/euroc_mav_V1_01_easy.txt")).unwrap();
     let t0 = poses[0].t_s;
     let poses: Vec<_> = poses.into_iter().filter(|p| p.t_s < t0 + seconds).collect();
     let room = RoomScene::around(poses.iter().map(|p| p.world_from_body.translation.vector), 2.5).unwrap();
-    let mut config = SimConfig { scene: Some(room), ..SimConfig::default() };
+    let mut config = SimConfig { scene: Some(room), rolling_shutter_s: readout_s, ..SimConfig::default() };
     config.visible_depth_m.1 = 1e3;
     let sim = simulate(&poses, &config, 3).unwrap();
     let dir = temp_dir(name);
@@ -379,4 +384,33 @@ fn without_ground_truth_a_run_starts_at_rest_and_follows_the_truth_up_to_heading
     let e = run(&late, &at_rest).expect_err("in motion").to_string();
     assert!(e.contains("do not begin at rest") && e.contains("varies by"), "{e}");
     assert_eq!(run(&late, &options).unwrap().start, liefuse::vio::run::StartMode::Motion);
+}
+
+#[test]
+fn rolling_shutter_images_are_tracked_and_their_readout_time_estimated() {
+    // Each row of a rendered image is seen from the camera at its own time (a 30 ms readout, as a phone's); the
+    // layout states the readout (cam0/sensor.yaml's readout_time_s), and the estimator on the tracked images
+    // estimates it from 0 with Table 8.4's σ₀ of 10 ms.
+    let (dir, _, _) = rendered_with("render-rolling", 12.0, 0.03);
+    let e = Euroc::read(&dir.join("mav0")).unwrap();
+    assert_eq!(e.camera.readout_time_s, 0.03);
+    let tracks = frontend::track_images(&e, &frontend::tracker_config(&e), |_, _| {}).unwrap();
+    let d = Dataset { imu: e.imu.clone(), frames: tracks.frames, camera: e.camera, groundtruth: e.groundtruth };
+    let known = run(&d, &RunOptions::default()).unwrap();
+    let ignored = run(&d, &RunOptions { readout_time_s: Some(0.0), ..RunOptions::default() }).unwrap();
+    let estimated =
+        run(&d, &RunOptions { readout_time_s: Some(0.0), estimate_readout_time: true, ..RunOptions::default() })
+            .unwrap();
+    let c = estimated.calibration.last().unwrap();
+    println!(
+        "position RMSE: readout known {:.4} m, estimated {:.4} m, left out {:.4} m; t_r {:.3} ± {:.3} ms",
+        known.position_rmse_m,
+        estimated.position_rmse_m,
+        ignored.position_rmse_m,
+        c.readout_time_s * 1e3,
+        c.readout_time_std_s * 1e3
+    );
+    assert!((c.readout_time_s - 0.03).abs() < 3.0 * c.readout_time_std_s && c.readout_time_std_s < 1e-3);
+    assert!(estimated.position_rmse_m < 1.2 * known.position_rmse_m);
+    assert!(known.position_rmse_m < ignored.position_rmse_m && estimated.position_rmse_m < ignored.position_rmse_m);
 }

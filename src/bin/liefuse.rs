@@ -269,8 +269,9 @@ enum Command {
         /// 0.001,0.008,0.0001,0.0001.
         #[arg(long)]
         imu_noise: Option<String>,
-        /// Rolling-shutter readout time, s: row v is exposed at t + (v/h − 1/2)·T (default 0, a global shutter;
-        /// phones are around 0.02–0.03). camera.yaml states it as readout_time_s, and `liefuse vio` models it from there.
+        /// Rolling-shutter readout time, s: row v is exposed at t + (v/h − 1/2)·T, in the features and in
+        /// --render's images (default 0, a global shutter; phones are around 0.02–0.03). camera.yaml (and the
+        /// rendered cam0/sensor.yaml) state it as readout_time_s, and `liefuse vio` models it from there.
         #[arg(long, default_value_t = 0.0)]
         rolling_shutter: f64,
     },

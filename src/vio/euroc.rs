@@ -94,6 +94,9 @@ struct CamSensorYaml {
     intrinsics: Vec<f64>,
     distortion_model: String,
     distortion_coefficients: Vec<f64>,
+    /// liefuse's extension: a rolling shutter's readout time, s (absent: a global shutter).
+    #[serde(default)]
+    readout_time_s: f64,
 }
 
 #[derive(Deserialize)]
@@ -138,6 +141,9 @@ pub struct CamSensor {
     pub camera: PinholeRadTan<f64>,
     /// `T_BS`: the camera's pose in the body frame.
     pub body_from_cam: Isometry3<f64>,
+    /// `readout_time_s`, liefuse's extension for a rolling shutter (row `v` read at `t + (v/height − ½)·t_r`); 0
+    /// when the file has none (a global shutter).
+    pub readout_time_s: f64,
 }
 
 /// What an IMU's `sensor.yaml` holds: its noise densities and its pose in the body frame.
@@ -177,11 +183,15 @@ pub fn read_cam_sensor(cam_yaml: &Path) -> Result<CamSensor, FileError> {
     if d.len() != 4 || d.iter().any(|v| !v.is_finite()) {
         return bad(format!("distortion_coefficients must be 4 finite numbers [k1, k2, p1, p2], got {d:?}"));
     }
+    if !(c.readout_time_s.is_finite() && c.readout_time_s.abs() < 1.0) {
+        return bad(format!("readout_time_s must be finite and shorter than 1 s, got {}", c.readout_time_s));
+    }
     Ok(CamSensor {
         image_width: c.resolution[0],
         image_height: c.resolution[1],
         camera: PinholeRadTan { fx: k[0], fy: k[1], cx: k[2], cy: k[3], distortion: [d[0], d[1], d[2], d[3]] },
         body_from_cam: pose(cam_yaml, &c.t_bs)?,
+        readout_time_s: c.readout_time_s,
     })
 }
 
@@ -239,7 +249,9 @@ pub fn camera_config(
 pub fn read_sensors(cam_yaml: &Path, imu_yaml: &Path) -> Result<CameraConfig, FileError> {
     let c = read_cam_sensor(cam_yaml)?;
     let i = read_imu_sensor(imu_yaml)?;
-    Ok(camera_config(c.image_width, c.image_height, c.camera, i.body_from_imu.inverse() * c.body_from_cam, i.noise))
+    let imu_from_cam = i.body_from_imu.inverse() * c.body_from_cam;
+    let config = camera_config(c.image_width, c.image_height, c.camera, imu_from_cam, i.noise);
+    Ok(CameraConfig { readout_time_s: c.readout_time_s, ..config })
 }
 
 /// A header line that starts with `#` and has `columns` fields.
@@ -360,7 +372,7 @@ impl Euroc {
             "%YAML:1.0\n---\n# written by liefuse (liefuse::vio::euroc)\nsensor_type: camera\ncomment: cam0\n\
              T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\nrate_hz: 0\nresolution: [{}, {}]\ncamera_model: pinhole\n\
              intrinsics: [{}, {}, {}, {}] #fu, fv, cu, cv\ndistortion_model: radial-tangential\n\
-             distortion_coefficients: [{}, {}, {}, {}]\n",
+             distortion_coefficients: [{}, {}, {}, {}]\n{}",
             t.join(", "),
             c.image_width,
             c.image_height,
@@ -371,7 +383,15 @@ impl Euroc {
             d[0],
             d[1],
             d[2],
-            d[3]
+            d[3],
+            if c.readout_time_s == 0.0 {
+                String::new()
+            } else {
+                format!(
+                    "readout_time_s: {} # liefuse: rolling shutter, row v read at t + (v/height - 1/2)*this\n",
+                    c.readout_time_s
+                )
+            }
         );
         let p = mav0.join("cam0/sensor.yaml");
         std::fs::write(&p, cam).map_err(io(&p))?;

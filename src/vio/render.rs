@@ -211,12 +211,13 @@ impl RoomRenderer {
         RoomRenderer { scene, width, height, rays }
     }
 
-    /// The image at the camera poses `world_from_cam` (one per sample of a pixel, so that poses spread over the
-    /// exposure blur the motion; all equal for none), times `gain`, plus `noise[k]` on pixel `k` (any length; 0
-    /// where missing), rounded to 8 bits. Rows are shared among `threads` threads.
+    /// The image at the camera poses `world_from_cam(v)` of each row `v` (one per sample of a pixel, so that poses
+    /// spread over the exposure blur the motion, all equal for none; rows at their own times for a rolling
+    /// shutter), times `gain`, plus `noise[k]` on pixel `k` (any length; 0 where missing), rounded to 8 bits. Rows
+    /// are shared among `threads` threads.
     pub fn render(
         &self,
-        world_from_cam: &[nalgebra::Isometry3<f64>; SAMPLES],
+        world_from_cam: &[[nalgebra::Isometry3<f64>; SAMPLES]],
         gain: f64,
         noise: &[f32],
         threads: usize,
@@ -229,9 +230,10 @@ impl RoomRenderer {
                     let v0 = chunk * rows_per;
                     for (i, px) in rows.iter_mut().enumerate() {
                         let k = v0 * self.width + i;
+                        let row = (k / self.width).min(world_from_cam.len().saturating_sub(1));
                         let mut sum = 0.0;
                         let mut n = 0.0;
-                        for (s, pose) in world_from_cam.iter().enumerate() {
+                        for (s, pose) in world_from_cam.get(row).into_iter().flatten().enumerate() {
                             let [x, y] = self.rays[k * SAMPLES + s];
                             if !x.is_finite() {
                                 continue;
@@ -312,10 +314,18 @@ pub fn render_sequence(
     std::fs::create_dir_all(&data).map_err(|e| super::files::io_error(&data, None, "cannot create", e))?;
     for (k, frame) in d.frames.iter().enumerate() {
         let t_capture = t_start + (frame.t_cam_ns + offset_ns - t_start_ns) as f64 * 1e-9;
-        let poses: [nalgebra::Isometry3<f64>; SAMPLES] = core::array::from_fn(|s| {
-            let t = t_capture + options.exposure_s * ((s as f64 + 0.5) / SAMPLES as f64 - 0.5);
-            simulation.spline.evaluate(t.clamp(t_start, t_end)).world_from_body * cam.imu_from_cam
-        });
+        // Row v exposed at t + (v/h − ½)·t_r (a rolling shutter; the simulator's features are taken the same way),
+        // each pixel's samples spread over the exposure.
+        let t_r = cam.readout_time_s;
+        let poses: std::vec::Vec<[nalgebra::Isometry3<f64>; SAMPLES]> = (0..if t_r == 0.0 { 1 } else { h })
+            .map(|v| {
+                let t_row = t_capture + (v as f64 / h as f64 - 0.5) * t_r;
+                core::array::from_fn(|s| {
+                    let t = t_row + options.exposure_s * ((s as f64 + 0.5) / SAMPLES as f64 - 0.5);
+                    simulation.spline.evaluate(t.clamp(t_start, t_end)).world_from_body * cam.imu_from_cam
+                })
+            })
+            .collect();
         for n in noise.iter_mut() {
             let z: f64 = StandardNormal.sample(&mut rng);
             *n = (z * options.noise_grey) as f32;

@@ -289,10 +289,6 @@ pub(crate) fn sim_vio(
     config.camera.pixel_noise_px = pixel_noise;
     config.camera_rate_hz = render.camera_rate;
     config.rolling_shutter_s = render.rolling_shutter;
-    if render.rolling_shutter != 0.0 && render.render {
-        eprintln!("error: --rolling-shutter is simulated for the features, not yet for --render's images");
-        return ExitCode::from(2);
-    }
     if !(pixel_noise > 0.0 && pixel_noise.is_finite()) {
         eprintln!("error: --pixel-noise must be positive");
         return ExitCode::from(2);
