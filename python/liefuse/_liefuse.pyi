@@ -391,6 +391,7 @@ def simulate(
     imu_rate_hz: float = 400.0,
     camera_rate_hz: float = 10.0,
     calibration_error: Optional[str] = None,
+    rolling_shutter_s: float = 0.0,
 ) -> VioDataset:
     """Simulates a dataset; see liefuse.vio.simulate."""
 

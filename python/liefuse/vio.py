@@ -79,6 +79,7 @@ def simulate(
     imu_rate_hz: float = 400.0,
     camera_rate_hz: float = 10.0,
     calibration_error: Optional[str] = None,
+    rolling_shutter_s: float = 0.0,
 ) -> VioDataset:
     """Simulate a dataset on a trajectory, as ``liefuse sim-vio`` does (the same seed gives the same files):
     EuRoC cam0 and its ADIS16448 noise, landmarks 5-7 m ahead, ``features_per_frame`` tracks per image.
@@ -88,6 +89,9 @@ def simulate(
             (N, 8) array of them (N >= 4, times increasing).
         calibration_error: ``"imu"``, ``"camera"`` or ``"all"``: sensors that differ from the nominal values the
             dataset states, as ``sim-vio --calibration-error`` (Shelley 2014 Table 8.4's σ₀, from the seed).
+        rolling_shutter_s: a rolling shutter's readout time, s (row ``v`` read at ``t + (v/h - 1/2)·t_r``), which
+            the dataset's camera states; :func:`run` models it (``readout_time_s=0.0`` leaves it out,
+            ``estimate_readout_time=True`` estimates it).
     """
     return _simulate(
         trajectory,
@@ -97,6 +101,7 @@ def simulate(
         imu_rate_hz=imu_rate_hz,
         camera_rate_hz=camera_rate_hz,
         calibration_error=calibration_error,
+        rolling_shutter_s=rolling_shutter_s,
     )
 
 

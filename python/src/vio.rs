@@ -216,10 +216,11 @@ impl PyDataset {
 }
 
 /// Simulates a dataset (as `liefuse sim-vio`): `trajectory` a file of `t px py pz qx qy qz qw` lines or an (N, 8)
-/// array of them.
+/// array of them; `rolling_shutter_s` a rolling shutter's readout time (row `v` at `t + (v/h − ½)·t_r`, which the
+/// dataset's camera then states).
 #[pyfunction]
 #[pyo3(signature = (trajectory, seed=1, *, features_per_frame=100, pixel_noise_px=1.0, imu_rate_hz=400.0,
-    camera_rate_hz=10.0, calibration_error=None))]
+    camera_rate_hz=10.0, calibration_error=None, rolling_shutter_s=0.0))]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate(
     py: Python<'_>,
@@ -230,6 +231,7 @@ pub fn simulate(
     imu_rate_hz: f64,
     camera_rate_hz: f64,
     calibration_error: Option<&str>,
+    rolling_shutter_s: f64,
 ) -> PyResult<PyDataset> {
     let value_error = |e: spline::TrajectoryError| PyValueError::new_err(format!("trajectory: {e}"));
     let poses = match trajectory.extract::<PathBuf>() {
@@ -246,7 +248,13 @@ pub fn simulate(
     if !(pixel_noise_px > 0.0 && pixel_noise_px.is_finite()) {
         return Err(PyValueError::new_err("pixel_noise_px must be positive and finite"));
     }
-    let mut config = sim::SimConfig { features_per_frame, imu_rate_hz, camera_rate_hz, ..sim::SimConfig::default() };
+    let mut config = sim::SimConfig {
+        features_per_frame,
+        imu_rate_hz,
+        camera_rate_hz,
+        rolling_shutter_s,
+        ..sim::SimConfig::default()
+    };
     config.camera.pixel_noise_px = pixel_noise_px;
     if let Some(which) = calibration_error {
         config.truth =

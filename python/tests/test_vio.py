@@ -169,6 +169,12 @@ def test_simulate_equals_sim_vio_and_arrays_equal_the_file(tmp_path):
     assert np.all(np.isnan(fixed["camera_std"]))
     assert np.all(calibrated["camera_std"][-1] < [9, 9, 11, 11, 0.04, 0.04, 0.02, 0.02])
     assert calibrated["summary"]["position_rmse_m"] < fixed["summary"]["position_rmse_m"]
+    # A rolling shutter (20 ms readout): its readout time estimated from 0 with Table 8.4's σ₀ of 10 ms.
+    rolling = liefuse.vio.simulate(rows, seed=3, rolling_shutter_s=0.02)
+    est = liefuse.vio.run(rolling, estimate_readout_time=True, readout_time_s=0.0)
+    t_r, t_r_std = est["readout_time_s"][-1], est["readout_time_std_s"][-1]
+    assert abs(t_r - 0.02) < 3 * t_r_std and t_r_std < 0.002, (t_r, t_r_std)
+    assert np.all(np.isnan(r["readout_time_std_s"])) and np.all(r["readout_time_s"] == 0)
     with pytest.raises(ValueError, match="need at least 4"):
         liefuse.vio.simulate(rows[:3])
     with pytest.raises(ValueError, match="row 1: time"):

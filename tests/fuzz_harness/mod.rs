@@ -162,11 +162,12 @@ type SmallVio<T, const D: usize> = Vio<T, 4, D, 16>;
 type SmallVioState<T, const D: usize> = liefuse::msckf::vio::VioState<T, 4, D, 16>;
 
 /// Sequences of MSCKF calls (`propagate`, `update_frame`) built from bytes, in f64 and in f32, and in f64 with
-/// every calibration block estimated (camera model, IMU shape: 35 more entries).
+/// every calibration block estimated (camera model, IMU shape, a rolling shutter's readout time with the clones'
+/// velocities: 35 + 1 + 3·4 more entries).
 pub fn msckf_calls(data: &[u8]) {
     msckf_calls_in::<f64, 46>(data, 1e-9, false);
     msckf_calls_in::<f32, 46>(data, 1e-4, false);
-    msckf_calls_in::<f64, 81>(data, 1e-9, true);
+    msckf_calls_in::<f64, 94>(data, 1e-9, true);
 }
 
 fn msckf_calls_in<T: Real + Into<f64>, const D: usize>(data: &[u8], tolerance: f64, calibrate: bool) {
@@ -174,6 +175,11 @@ fn msckf_calls_in<T: Real + Into<f64>, const D: usize>(data: &[u8], tolerance: f
     let mut config = VioConfig::<f64> { window: 3, ..VioConfig::default() };
     let m = &mut config.msckf;
     (m.estimate_intrinsics, m.estimate_distortion, m.estimate_imu_shape) = (calibrate, calibrate, calibrate);
+    m.rolling_shutter = calibrate.then_some(liefuse::msckf::filter::RollingShutter {
+        readout_time_s: 0.02,
+        rows: 480,
+        estimate_readout_time: true,
+    });
     let config = config.cast::<T>();
     let imu = liefuse::msckf::propagation::ImuState::default();
     let start = VioStart { imu, imu_from_cam: Isometry3::identity(), time_offset_s: 0.0 }.cast::<T>();
