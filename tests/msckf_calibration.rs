@@ -213,3 +213,61 @@ fn the_camera_blocks_need_their_capacity_and_a_restored_camera_must_be_valid() {
     f.set_state(&other).unwrap();
     assert_eq!(f.camera().cx, v.camera.cx + 3.0);
 }
+
+#[test]
+fn an_imu_shape_stated_in_camera_yaml_is_used_fixed_and_round_trips() {
+    // The per-block option "fixed at a given value" for the IMU shape from the files: `camera.yaml`'s `imu_shape`
+    // (issue 15). The true shape stated there does as well as the true sensors; the ideal IMU assumed does not.
+    use liefuse::msckf::imu_shape::ImuShape;
+    let poses = v1_01(40.0);
+    let nominal = SimConfig::default();
+    let truth = SensorTruth::with_errors(&nominal.camera.camera, 2, "imu").unwrap();
+    let sim = simulate(&poses, &SimConfig { truth: Some(truth), ..nominal }, 2).unwrap();
+    let ideal_sensors = simulate(&poses, &SimConfig::default(), 2).unwrap();
+    let shape = ImuShape {
+        gyro_shape: truth.gyro_shape,
+        gyro_g_sensitivity: truth.gyro_g_sensitivity,
+        accel_shape: truth.accel_shape,
+    };
+    let mut stated = sim.dataset.clone();
+    stated.camera.imu_shape = Some(shape);
+    let dir = std::env::temp_dir().join(format!("liefuse-imu-shape-{}", std::process::id()));
+    stated.write(&dir).unwrap();
+    let read = liefuse::vio::files::Dataset::read(&dir).unwrap();
+    assert_eq!(read.camera.imu_shape, Some(shape), "camera.yaml's imu_shape round-trips");
+    let given = run(&read, &RunOptions::default()).unwrap();
+    let assumed_ideal = run(&sim.dataset, &RunOptions::default()).unwrap();
+    let true_sensors = run(&ideal_sensors.dataset, &RunOptions::default()).unwrap();
+    println!(
+        "position RMSE: shape given {:.4} m, ideal IMU assumed {:.4} m, true sensors {:.4} m; orientation {:.3}° / \
+         {:.3}° / {:.3}°",
+        given.position_rmse_m,
+        assumed_ideal.position_rmse_m,
+        true_sensors.position_rmse_m,
+        given.orientation_rmse_deg,
+        assumed_ideal.orientation_rmse_deg,
+        true_sensors.orientation_rmse_deg
+    );
+    assert!(given.position_rmse_m < 1.2 * true_sensors.position_rmse_m);
+    assert!(given.orientation_rmse_deg < 1.2 * true_sensors.orientation_rmse_deg);
+    assert!(assumed_ideal.position_rmse_m > 2.0 * given.position_rmse_m);
+    // A shape that cannot be inverted is refused with the file and the field.
+    let text = std::fs::read_to_string(dir.join("camera.yaml")).unwrap();
+    let singular: String =
+        text.lines()
+            .map(|l| {
+                if l.trim_start().starts_with("accel_shape:") {
+                    "  accel_shape: [0, 0, 0, 0, 0, 0, 0, 0, 0]"
+                } else {
+                    l
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("\n");
+    let bad = dir.join("bad");
+    std::fs::create_dir_all(&bad).unwrap();
+    std::fs::write(bad.join("camera.yaml"), &singular).unwrap();
+    let e = liefuse::vio::files::read_camera(&bad.join("camera.yaml")).unwrap_err().to_string();
+    assert!(e.contains("imu_shape") && e.contains("well conditioned"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}

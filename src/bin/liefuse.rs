@@ -130,7 +130,7 @@ enum Command {
         #[arg(long, conflicts_with = "calibrate")]
         no_calibration: bool,
         /// The calibration blocks to estimate, a comma-separated subset of imu (the gyro and accelerometer
-        /// scale and misalignment and the gyro g-sensitivity, from the ideal IMU), intrinsics (focal lengths and
+        /// scale and misalignment and the gyro g-sensitivity, from camera.yaml's imu_shape or the ideal IMU), intrinsics (focal lengths and
         /// principal point), distortion (k1, k2, p1, p2), extrinsics (rotation and translation),
         /// extrinsic-translation (the translation alone, as Shelley 2014), time-offset and rolling-shutter (the
         /// readout time); `none` for none (default: extrinsics,time-offset). The rest stay at the values of

@@ -239,6 +239,7 @@ pub fn camera_config(
         imu_from_cam,
         time_offset_s: 0.0,
         readout_time_s: 0.0,
+        imu_shape: None,
         pixel_noise_px: DEFAULT_PIXEL_NOISE_PX,
         imu,
         gravity_mps2: DEFAULT_GRAVITY_MPS2,

@@ -114,6 +114,10 @@ pub struct CameraConfig {
     /// The rolling shutter's readout time, s: row `v` of an image is read at `t + (v/image_height − ½)·t_r`, `t` its
     /// stamp; 0 (or absent from `camera.yaml`) for a global shutter.
     pub readout_time_s: f64,
+    /// The IMU's shape matrices when `camera.yaml` states them (`imu_shape:` with `gyro_shape`,
+    /// `gyro_g_sensitivity`, `accel_shape`, 9 numbers each, row-major): fixed in the estimator, or the start of
+    /// their estimate with `--calibrate imu`; `None`: the ideal IMU.
+    pub imu_shape: Option<crate::msckf::imu_shape::ImuShape<f64>>,
     /// Standard deviation of the pixel noise, pixels.
     pub pixel_noise_px: f64,
     /// IMU noise densities.
@@ -133,8 +137,23 @@ struct CameraYaml {
     time_offset_s: f64,
     #[serde(default)]
     readout_time_s: f64,
+    #[serde(default)]
+    imu_shape: Option<ImuShapeYaml>,
     pixel_noise_px: f64,
     imu: ImuYaml,
+}
+
+#[derive(Deserialize)]
+struct ImuShapeYaml {
+    gyro_shape: Vec<f64>,
+    gyro_g_sensitivity: Vec<f64>,
+    accel_shape: Vec<f64>,
+}
+
+/// A row-major 3×3 from 9 finite numbers.
+fn matrix_rows(v: &[f64]) -> Option<[[f64; 3]; 3]> {
+    (v.len() == 9 && v.iter().all(|x| x.is_finite()))
+        .then(|| core::array::from_fn(|i| [v[3 * i], v[3 * i + 1], v[3 * i + 2]]))
 }
 
 /// One row of `groundtruth.csv` (or `estimate.csv`).
@@ -381,6 +400,21 @@ pub fn read_camera(path: &Path) -> Result<CameraConfig, FileError> {
     if !(y.readout_time_s.is_finite() && y.readout_time_s.abs() < 1.0) {
         return bad(format!("readout_time_s must be finite and shorter than 1 s, got {}", y.readout_time_s));
     }
+    let imu_shape = match &y.imu_shape {
+        None => None,
+        Some(m) => {
+            let (Some(g), Some(s), Some(a)) =
+                (matrix_rows(&m.gyro_shape), matrix_rows(&m.gyro_g_sensitivity), matrix_rows(&m.accel_shape))
+            else {
+                return bad("imu_shape: gyro_shape, gyro_g_sensitivity and accel_shape must be 9 finite numbers each (row-major)".into());
+            };
+            let shape = crate::msckf::imu_shape::ImuShape { gyro_shape: g, gyro_g_sensitivity: s, accel_shape: a };
+            if shape.inverses().is_none() {
+                return bad("imu_shape: gyro_shape and accel_shape must be well conditioned (smallest singular value above 0.1)".into());
+            }
+            Some(shape)
+        }
+    };
     if !(y.pixel_noise_px > 0.0 && y.pixel_noise_px.is_finite()) {
         return bad(format!("pixel_noise_px must be positive, got {}", y.pixel_noise_px));
     }
@@ -405,6 +439,7 @@ pub fn read_camera(path: &Path) -> Result<CameraConfig, FileError> {
         imu_from_cam,
         time_offset_s: y.time_offset_s,
         readout_time_s: y.readout_time_s,
+        imu_shape,
         pixel_noise_px: y.pixel_noise_px,
         imu: ImuNoise {
             gyro_noise_density: n.gyro_noise_density,
@@ -615,7 +650,7 @@ pub fn write_camera(path: &Path, c: &CameraConfig) -> Result<(), FileError> {
          readout_time_s: {}  # rolling shutter: row v read at t + (v/image_height - 1/2)*readout_time_s; 0: global\n\
          pixel_noise_px: {}\n\
          imu:  # continuous-time densities, SI\n  gyro_noise_density: {}\n  accel_noise_density: {}\n  \
-         gyro_random_walk: {}\n  accel_random_walk: {}\n  gravity_mps2: {}\n",
+         gyro_random_walk: {}\n  accel_random_walk: {}\n  gravity_mps2: {}\n{}",
         c.image_width,
         c.image_height,
         k.fx,
@@ -634,7 +669,17 @@ pub fn write_camera(path: &Path, c: &CameraConfig) -> Result<(), FileError> {
         c.imu.accel_noise_density,
         c.imu.gyro_random_walk,
         c.imu.accel_random_walk,
-        c.gravity_mps2
+        c.gravity_mps2,
+        c.imu_shape.map_or(String::new(), |m| {
+            let rows = |m: &[[f64; 3]; 3]| m.iter().flatten().map(|v| v.to_string()).collect::<Vec<_>>().join(", ");
+            format!(
+                "imu_shape:  # the IMU's scale and misalignment (Shelley 2014 Ch. 4), row-major\n  gyro_shape: [{}]\n  \
+                 gyro_g_sensitivity: [{}]  # rad/s per m/s^2\n  accel_shape: [{}]\n",
+                rows(&m.gyro_shape),
+                rows(&m.gyro_g_sensitivity),
+                rows(&m.accel_shape)
+            )
+        })
     );
     std::fs::write(path, text).map_err(io(path))
 }

@@ -12,7 +12,9 @@
 //!   `distortion: [k1, k2, p1, p2]` (OpenCV radial–tangential), `T_imu_cam` (16 numbers, row-major, the camera's
 //!   pose in the IMU frame: `p_imu = T_imu_cam · p_cam`), `time_offset_s` (`t_imu = t_cam + time_offset_s`),
 //!   optional `readout_time_s` (a rolling shutter: row `v` read at `t + (v/image_height − ½)·readout_time_s`; 0
-//!   or absent: a global shutter), `pixel_noise_px`, and an `imu:` map with `gyro_noise_density`, `accel_noise_density`, `gyro_random_walk`,
+//!   or absent: a global shutter), optional `imu_shape:` (`gyro_shape`, `gyro_g_sensitivity`, `accel_shape`, 9
+//!   numbers each, row-major; fixed in the estimator or the start of its estimate; absent: the ideal IMU),
+//!   `pixel_noise_px`, and an `imu:` map with `gyro_noise_density`, `accel_noise_density`, `gyro_random_walk`,
 //!   `accel_random_walk` (continuous densities, SI) and `gravity_mps2`. Other keys are ignored.
 //! - `groundtruth.csv`: header `t_s,px,py,pz,qw,qx,qy,qz,vx,vy,vz,bgx,bgy,bgz,bax,bay,baz`: the body (IMU) pose
 //!   in the world frame (z up; Hamilton quaternion, w first, body-to-world), world velocity, true biases.

@@ -33,7 +33,8 @@ pub struct RunOptions {
     pub estimate_intrinsics: bool,
     /// Estimate the distortion ([`MsckfConfig::estimate_distortion`]). Default false.
     pub estimate_distortion: bool,
-    /// Estimate the IMU's shape matrices from the ideal IMU ([`MsckfConfig::estimate_imu_shape`]). Default false.
+    /// Estimate the IMU's shape matrices ([`MsckfConfig::estimate_imu_shape`]), from `camera.yaml`'s `imu_shape` or the
+    /// ideal IMU. Default false.
     pub estimate_imu_shape: bool,
     /// Estimate the rolling shutter's readout time ([`RollingShutter::estimate_readout_time`]), from
     /// [`RunOptions::readout_time_s`]. Default false.
@@ -219,7 +220,7 @@ impl RunOptions {
                 estimate_intrinsics: self.estimate_intrinsics,
                 estimate_distortion: self.estimate_distortion,
                 estimate_imu_shape: self.estimate_imu_shape,
-                imu_shape: None,
+                imu_shape: cam.imu_shape,
                 chi2_gate: true,
                 triangulation: TriangulationConfig::default(),
                 first_estimate_jacobians: self.first_estimate_jacobians,

@@ -198,6 +198,7 @@ impl Default for SimConfig {
                 imu_from_cam,
                 time_offset_s: 0.0,
                 readout_time_s: 0.0,
+                imu_shape: None,
                 pixel_noise_px: 1.0,
                 imu: ImuNoise {
                     gyro_noise_density: 1.6968e-4,
