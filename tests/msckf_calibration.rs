@@ -251,6 +251,31 @@ fn an_imu_shape_stated_in_camera_yaml_is_used_fixed_and_round_trips() {
     assert!(given.position_rmse_m < 1.2 * true_sensors.position_rmse_m);
     assert!(given.orientation_rmse_deg < 1.2 * true_sensors.orientation_rmse_deg);
     assert!(assumed_ideal.position_rmse_m > 2.0 * given.position_rmse_m);
+    // The start in motion reads the readings through the stated shape too (10 s in, in flight).
+    use liefuse::vio::run::{groundtruth_at, StartMode};
+    let in_motion = RunOptions { start: StartMode::Motion, skip_s: 10.0, ..RunOptions::default() };
+    let tilt = |d: &liefuse::vio::files::Dataset| {
+        let r = run(d, &in_motion).unwrap();
+        let m = r.motion_start.unwrap();
+        let at = groundtruth_at(d.groundtruth.as_ref().unwrap(), m.imu.t_ns).unwrap();
+        let up = |q: &liefuse::nalgebra::UnitQuaternion<f64>| q.inverse() * liefuse::nalgebra::Vector3::z();
+        (up(&at.world_from_body.rotation).angle(&up(&m.imu.world_from_body)), m.tilt_std_rad, r.position_rmse_m)
+    };
+    let (tilt_given, std_given, rmse_given) = tilt(&read);
+    let (tilt_ideal, _, rmse_ideal) = tilt(&sim.dataset);
+    let (tilt_true, std_true, rmse_true) = tilt(&ideal_sensors.dataset);
+    println!("true sensors: {:.3}° (σ {:.3}°), {rmse_true:.4} m", tilt_true.to_degrees(), std_true.to_degrees());
+    println!(
+        "start in motion: tilt error {:.3}° (σ {:.3}°) with the shape given, {:.3}° with the ideal IMU assumed; \
+         aligned position RMSE {rmse_given:.4} / {rmse_ideal:.4} m",
+        tilt_given.to_degrees(),
+        std_given.to_degrees(),
+        tilt_ideal.to_degrees()
+    );
+    // As the true sensors' start (whose own tilt is 3.1σ off on this seed: the start in motion's, not the shape's),
+    // and better than the ideal IMU assumed.
+    assert!((tilt_given - tilt_true).abs() < 0.1 * tilt_true && rmse_given < 1.1 * rmse_true);
+    assert!(tilt_ideal > 1.5 * tilt_given && rmse_ideal > 1.5 * rmse_given);
     // A shape that cannot be inverted is refused with the file and the field.
     let text = std::fs::read_to_string(dir.join("camera.yaml")).unwrap();
     let singular: String =

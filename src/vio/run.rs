@@ -510,17 +510,29 @@ pub fn motion_start(
 
 /// Feeds a start in motion the dataset from IMU sample `first` on, in the runner's order (the IMU through the
 /// first sample after each image, then the image), until the window is full or the data end; the time of its
-/// first image (IMU clock), if any. The readings and pixels are rounded to `T`.
+/// first image (IMU clock), if any. The readings go through `camera.yaml`'s IMU shape when it states one
+/// (`T_a⁻¹a`, `T_g⁻¹(ω − T_s·â)`, Eqs. (6.8), (6.18) without biases), as the filter then reads them; the readings
+/// and pixels are rounded to `T`.
 pub fn fill_window<T: crate::Real + Into<f64>, const F: usize, const K: usize>(
     window: &mut MotionStart<T, F, K>,
     dataset: &Dataset,
     first: usize,
 ) -> Result<Option<i64>, MotionStartError> {
     let imu = &dataset.imu;
-    let sample = |s: &crate::imu::ImuSample<f64>| crate::imu::ImuSample {
-        t_ns: s.t_ns,
-        gyr_body_rps: s.gyr_body_rps.map(crate::c::<T>),
-        acc_body_mps2: s.acc_body_mps2.map(crate::c::<T>),
+    let shape = dataset.camera.imu_shape.and_then(|m| m.inverses().map(|inv| (m, inv)));
+    let sample = |s: &crate::imu::ImuSample<f64>| {
+        let (gyr, acc) = match &shape {
+            Some((m, inv)) => {
+                let c = m.correct(inv, s, &ImuState::default());
+                (c.gyr_body_rps, c.acc_body_mps2)
+            }
+            None => (s.gyr_body_rps, s.acc_body_mps2),
+        };
+        crate::imu::ImuSample {
+            t_ns: s.t_ns,
+            gyr_body_rps: gyr.map(crate::c::<T>),
+            acc_body_mps2: acc.map(crate::c::<T>),
+        }
     };
     let Some(start) = imu.get(first) else { return Ok(None) };
     window.propagate(&sample(start))?;
