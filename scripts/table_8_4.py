@@ -124,6 +124,38 @@ def groups(result, truth_json, truth_extra):
     return {k: v for k, v in out.items() if all(s is not None for s in v[1])}
 
 
+def chi2_quantile(p, k):
+    """The χ² quantile (Wilson–Hilferty; within 0.1% for k ≥ 30)."""
+    z = statistics.NormalDist().inv_cdf(p)
+    return k * (1 - 2 / (9 * k) + z * math.sqrt(2 / (9 * k))) ** 3
+
+
+def nees_band(results):
+    """The Monte-Carlo consistency test (Bar-Shalom): at each frame index up to the shortest run, the mean of the
+    runs' NEES (3 dof) against the 95% band [χ²₀.₀₂₅(3N)/N, χ²₀.₉₇₅(3N)/N] of N runs; the fraction of frames inside,
+    below and above, and the mean. None without per-frame NEES."""
+    n = len(results)
+    series = [r.get("nees_per_frame") for r in results]
+    if n == 0 or any(s is None for s in series):
+        return None
+    lo, hi = chi2_quantile(0.025, 3 * n) / n, chi2_quantile(0.975, 3 * n) / n
+    out = []
+    for key in ("position", "orientation"):
+        frames = min(len(s[key]) for s in series)
+        means = []
+        for k in range(frames):
+            v = [s[key][k] for s in series]
+            if all(x is not None for x in v):
+                means.append(statistics.fmean(v))
+        if not means:
+            continue
+        inside = sum(lo <= m <= hi for m in means) / len(means)
+        below = sum(m < lo for m in means) / len(means)
+        out.append(f"{key} {100 * inside:.0f}% of {len(means)} frames inside [{lo:.2f}, {hi:.2f}] "
+                   f"({100 * below:.0f}% below, {100 * (1 - inside - below):.0f}% above), mean {statistics.fmean(means):.2f}")
+    return f"{n} runs: " + "; ".join(out)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("trajectories", nargs="*")
@@ -228,6 +260,12 @@ def main():
             if rp > 5:
                 print(f"Diverged: {x[0]} seed {x[1]}: {x[2]['position_rmse_m']:.4g} m against {x[3]['position_rmse_m']:.4g} m "
                       f"({x[2]['tracks_used']} tracks used of {x[2]['tracks']}).")
+        diverged = {(x[0], x[1]) for x, rp in zip(rmse, ratio_p) if rp > 5}
+        for label, pick in (("calibrating", 2), ("true sensors", 3)):
+            for scope, runs_in in (("all runs", rmse), ("converged runs", [x for x in rmse if (x[0], x[1]) not in diverged])):
+                band = nees_band([x[pick] for x in runs_in])
+                if band:
+                    print(f"NEES band, {label}, {scope}: {band}")
         ms = [x[2]["update_ms_median"] for x in rmse]
         ms_true = [x[3]["update_ms_median"] for x in rmse]
         print(f"Time per frame (median of the runs' medians): {statistics.median(ms):.2f} ms calibrating, "

@@ -199,6 +199,11 @@ pub(crate) fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOption
             "orientation_rmse_deg": result.orientation_rmse_deg,
             "nees_orientation": result.nees_orientation,
             "nees_position": result.nees_position,
+            // Per frame (the estimates' order), 3 dof each; null where there is no ground truth.
+            "nees_per_frame": serde_json::json!({
+                "position": result.nees_per_frame.iter().map(|n| json_number(n.0)).collect::<Vec<_>>(),
+                "orientation": result.nees_per_frame.iter().map(|n| json_number(n.1)).collect::<Vec<_>>(),
+            }),
             "update_ms_median": result.update_ms_median,
             "update_ms_mean": result.update_ms_mean,
             "update_ms_p99": result.update_ms_p99,
