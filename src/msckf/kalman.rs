@@ -232,6 +232,15 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             self.forward_solve_blocked(m, dim);
             return;
         }
+        if cfg!(feature = "std") && T::default_epsilon() < c(1e-10) {
+            // With std's matrix kernel, in f64, both triangular solves by blocks (most of the work in gemms): the
+            // column loops below were a fifth of an update with every calibration block estimated (dim 154,
+            // m 112). (Not in f32: the diagonal blocks' explicit inverses there cost the f32 run of
+            // `tests/vio_estimator.rs` half its orientation accuracy, 0.200° against f64's 0.127°.)
+            self.forward_solve_blocked(m, dim);
+            self.backward_solve_blocked(m, dim);
+            return;
+        }
         // Kᵀ = S⁻¹·Xᵀ (m × dim) in place in work_a: column j (row j of X, contiguous) solved by L·y = x and
         // Lᵀ·k = y as column updates (axpy, which vectorises) along contiguous memory: L's columns for the first,
         // and for the second L's rows, copied into the free upper triangle of work_b (column i holds row i of L).
@@ -290,6 +299,57 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         }
     }
 
+    /// `work_a ← L⁻ᵀ·work_a` (m × dim) by blocks of rows from the last: each block first takes the products with
+    /// the blocks solved after it (one gemm with `L`'s panel below its diagonal block, transposed), then the
+    /// product with its diagonal block's inverse, transposed (with `std`; scratch in `rows`).
+    fn backward_solve_blocked(&mut self, m: usize, dim: usize) {
+        let mut end = m;
+        while end > 0 {
+            let start = end - (end - 1) % BLOCK - 1;
+            let bs = end - start;
+            if end < m {
+                let l = self.ws.work_b.view((end, start), (m - end, bs));
+                let (mut block, done) = self.ws.work_a.rows_range_pair_mut(start..end, end..m);
+                let done = done.columns(0, dim);
+                let mut block = block.columns_mut(0, dim);
+                block.gemm_tr(-T::one(), &l, &done, T::one());
+            }
+            let linv = self.diagonal_block_inverse(start, end);
+            {
+                let linv = nalgebra::MatrixView::<T, Dyn, Dyn>::from_slice_generic(&linv[..bs * bs], Dyn(bs), Dyn(bs));
+                let y = self.ws.work_a.view((start, 0), (bs, dim));
+                let mut out = self.ws.rows.view_mut((0, 0), (bs, dim));
+                out.gemm_tr(T::one(), &linv, &y, T::zero());
+            }
+            let (out, y) = (self.ws.rows.as_slice(), self.ws.work_a.as_mut_slice());
+            for j in 0..dim {
+                y[j * D + start..j * D + end].copy_from_slice(&out[j * D..j * D + bs]);
+            }
+            end = start;
+        }
+    }
+
+    /// The inverse of `L`'s diagonal block `start..end` (in `work_b`; lower triangular, column-major, `bs × bs`
+    /// with `bs = end − start ≤` [`BLOCK`]), column `c` solving `L·x = e_c`.
+    fn diagonal_block_inverse(&self, start: usize, end: usize) -> [T; BLOCK * BLOCK] {
+        let bs = end - start;
+        let l = self.ws.work_b.as_slice();
+        let mut linv = [T::zero(); BLOCK * BLOCK];
+        for c in 0..bs {
+            let x = &mut linv[c * bs..(c + 1) * bs];
+            x[c] = T::one();
+            for k in c..bs {
+                let col = &l[(start + k) * D + start..(start + k) * D + end];
+                let xk = x[k] / col[k];
+                x[k] = xk;
+                for (xi, li) in x[k + 1..].iter_mut().zip(&col[k + 1..]) {
+                    *xi -= *li * xk;
+                }
+            }
+        }
+        linv
+    }
+
     /// Rows `start..end` of `work_a` ← the diagonal block of `L` (in `work_b`) solved into them, column by column
     /// (the form for the matrix kernel without `std`, where a gemm is plain loops too).
     fn solve_diagonal_block(&mut self, start: usize, end: usize, dim: usize) {
@@ -314,33 +374,19 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     }
 
     /// [`Self::solve_diagonal_block`] as a product with the block's inverse (a triangle of at most
-    /// [`BLOCK`]² entries inverted once, the product one gemm into `work_c`, free in the standard form's update):
-    /// with `std`'s matrix kernel, 5–8% of the update's time with 30 landmarks (the column-by-column loops are short
-    /// and dependent).
+    /// [`BLOCK`]² entries inverted once, the product one gemm into `rows`, free during the gain in both forms of
+    /// the update; `work_c` holds `T_H` for the Joseph form): with `std`'s matrix kernel, 5–8% of the update's time
+    /// with 30 landmarks (the column-by-column loops are short and dependent).
     fn solve_diagonal_block_by_inverse(&mut self, start: usize, end: usize, dim: usize) {
         let bs = end - start;
-        // The diagonal block's inverse (lower triangular, column-major), column c solving L·x = e_c.
-        let l = self.ws.work_b.as_slice();
-        let mut linv = [T::zero(); BLOCK * BLOCK];
-        for c in 0..bs {
-            let x = &mut linv[c * bs..(c + 1) * bs];
-            x[c] = T::one();
-            for k in c..bs {
-                let col = &l[(start + k) * D + start..(start + k) * D + end];
-                let xk = x[k] / col[k];
-                x[k] = xk;
-                for (xi, li) in x[k + 1..].iter_mut().zip(&col[k + 1..]) {
-                    *xi -= *li * xk;
-                }
-            }
-        }
+        let linv = self.diagonal_block_inverse(start, end);
         {
             let linv = nalgebra::MatrixView::<T, Dyn, Dyn>::from_slice_generic(&linv[..bs * bs], Dyn(bs), Dyn(bs));
             let y = self.ws.work_a.view((start, 0), (bs, dim));
-            let mut out = self.ws.work_c.view_mut((0, 0), (bs, dim));
+            let mut out = self.ws.rows.view_mut((0, 0), (bs, dim));
             out.gemm(T::one(), &linv, &y, T::zero());
         }
-        let (out, y) = (self.ws.work_c.as_slice(), self.ws.work_a.as_mut_slice());
+        let (out, y) = (self.ws.rows.as_slice(), self.ws.work_a.as_mut_slice());
         for j in 0..dim {
             y[j * D + start..j * D + end].copy_from_slice(&out[j * D..j * D + bs]);
         }
