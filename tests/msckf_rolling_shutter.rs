@@ -107,7 +107,9 @@ fn the_readout_time_is_calibrated_online_from_table_8_4s_initial_uncertainty() {
     let seeds = 1..=4u64;
     for seed in seeds.clone() {
         let t_r = sigma0 * normal(&mut rng(1000 + seed));
-        let sim = simulate(&poses, &SimConfig { rolling_shutter_s: t_r, ..SimConfig::default() }, seed).unwrap();
+        let mut config = SimConfig::default();
+        config.camera.readout_time_s = t_r;
+        let sim = simulate(&poses, &config, seed).unwrap();
         assert_eq!(sim.dataset.camera.readout_time_s, t_r);
         let calibrated = RunOptions { estimate_readout_time: true, readout_time_s: Some(0.0), ..RunOptions::default() };
         let estimated = run(&sim.dataset, &calibrated).unwrap();

@@ -241,7 +241,8 @@ fn rendered_with(name: &str, seconds: f64, readout_s: f64) -> (PathBuf, Dataset,
     let t0 = poses[0].t_s;
     let poses: Vec<_> = poses.into_iter().filter(|p| p.t_s < t0 + seconds).collect();
     let room = RoomScene::around(poses.iter().map(|p| p.world_from_body.translation.vector), 2.5).unwrap();
-    let mut config = SimConfig { scene: Some(room), rolling_shutter_s: readout_s, ..SimConfig::default() };
+    let mut config = SimConfig { scene: Some(room), ..SimConfig::default() };
+    config.camera.readout_time_s = readout_s;
     config.visible_depth_m.1 = 1e3;
     let sim = simulate(&poses, &config, 3).unwrap();
     let dir = temp_dir(name);

@@ -136,7 +136,12 @@ fn a_rolling_shutter_sees_each_feature_at_the_time_of_its_row() {
     // Row v of an image is exposed at t + (v/h − ½)·t_r: every pixel is the projection of its landmark from the
     // camera at the time of its own row (to the fixed point's convergence), and differs from the global shutter's.
     let t_r = 0.03;
-    let config = SimConfig { rolling_shutter_s: t_r, ..quiet() };
+    let readout = |t_r: f64| {
+        let mut c = quiet();
+        c.camera.readout_time_s = t_r;
+        c
+    };
+    let config = readout(t_r);
     let poses = trajectory("sim_udel_gore.txt");
     let sim = simulate(&poses, &config, 2).unwrap();
     let cam = &config.camera;
@@ -158,12 +163,9 @@ fn a_rolling_shutter_sees_each_feature_at_the_time_of_its_row() {
     println!("{n} pixels: {worst:.2e} px from the projection at their row's time, up to {moved:.1} px from the global shutter's");
     assert!(worst < 1e-3 && moved > 1.0);
     // A readout of zero is the global shutter, bit for bit; one of a frame or more is refused.
-    assert_eq!(
-        simulate(&poses, &SimConfig { rolling_shutter_s: 0.0, ..quiet() }, 2).unwrap().dataset,
-        simulate(&poses, &quiet(), 2).unwrap().dataset
-    );
-    assert!(simulate(&poses, &SimConfig { rolling_shutter_s: 0.1, ..quiet() }, 2).is_err());
-    assert!(simulate(&poses, &SimConfig { rolling_shutter_s: f64::NAN, ..quiet() }, 2).is_err());
+    assert_eq!(simulate(&poses, &readout(0.0), 2).unwrap().dataset, simulate(&poses, &quiet(), 2).unwrap().dataset);
+    assert!(simulate(&poses, &readout(0.1), 2).is_err());
+    assert!(simulate(&poses, &readout(f64::NAN), 2).is_err());
 }
 
 #[test]

@@ -248,13 +248,8 @@ pub fn simulate(
     if !(pixel_noise_px > 0.0 && pixel_noise_px.is_finite()) {
         return Err(PyValueError::new_err("pixel_noise_px must be positive and finite"));
     }
-    let mut config = sim::SimConfig {
-        features_per_frame,
-        imu_rate_hz,
-        camera_rate_hz,
-        rolling_shutter_s,
-        ..sim::SimConfig::default()
-    };
+    let mut config = sim::SimConfig { features_per_frame, imu_rate_hz, camera_rate_hz, ..sim::SimConfig::default() };
+    config.camera.readout_time_s = rolling_shutter_s;
     config.camera.pixel_noise_px = pixel_noise_px;
     if let Some(which) = calibration_error {
         config.truth =

@@ -106,8 +106,6 @@ pub struct RowJacobians<T: Real> {
     /// With respect to the readout time, `k·∂z/∂Δt` (Eq. (6.70), `∂z/∂t_r = (k/N)·∂z/∂t_d`), with
     /// `∂z/∂Δt = ∂z/∂δθ·R(Δt)ω̂ + ∂z/∂p·v`.
     pub d_readout: Vector2<T>,
-    /// The clone's pose at the row's time.
-    pub world_from_body: Isometry3<T>,
 }
 
 /// The row fraction `k = v/rows − ½` of a pixel row `v` (the middle row is read at the image's time).
@@ -123,7 +121,7 @@ pub fn pose_after<T: Real>(
     rate_body_rps: &Vector3<T>,
     dt_s: T,
 ) -> Isometry3<T> {
-    let rotation = world_from_body.rotation * nalgebra::UnitQuaternion::from_scaled_axis(rate_body_rps * dt_s);
+    let rotation = world_from_body.rotation * so3::exp(&(rate_body_rps * dt_s));
     let translation = world_from_body.translation.vector + vel_world_mps * dt_s;
     Isometry3::from_parts(translation.into(), rotation)
 }
@@ -151,7 +149,6 @@ pub fn row_pixel_jacobians<T: Real>(
         pixel,
         d_vel: pixel.d_pos * dt,
         d_readout: (pixel.d_theta * omega_world + pixel.d_pos * vel) * k,
-        world_from_body: pose,
     })
 }
 

@@ -45,7 +45,11 @@ pub struct SimConfig {
     pub camera_rate_hz: f64,
     /// The camera: size, intrinsics, distortion, extrinsics, time offset, pixel noise, and the IMU noise.
     /// Default: EuRoC cam0 (752×480, its intrinsics, distortion and `T_BS`), time offset 0, 1 px, and the EuRoC
-    /// ADIS16448 densities.
+    /// ADIS16448 densities. Its `readout_time_s` is the simulated rolling shutter (Shelley 2014 Sec. 5.3, with rows
+    /// where the thesis has columns): row `v` of an image is exposed at `t + (v/h − ½)·t_r`, `t` the image's time
+    /// (its middle row), so a negative value reads from the bottom up; the dataset states it, and the estimator
+    /// models it from there ([`RollingShutter`](crate::msckf::filter::RollingShutter)). Default 0 (a global
+    /// shutter).
     pub camera: CameraConfig,
     /// Features tracked per frame (new landmarks are made to reach it). Default 100.
     pub features_per_frame: usize,
@@ -63,11 +67,6 @@ pub struct SimConfig {
     /// The sensors as they are, when they differ from the nominal values that `camera.yaml` states. Default
     /// `None` (the nominal values are the truth).
     pub truth: Option<SensorTruth>,
-    /// Rolling-shutter readout time `t_r`, s (Shelley 2014 Sec. 5.3, with rows where the thesis has columns): row
-    /// `v` of an image is exposed at `t + (v/h − ½)·t_r`, `t` the image's time (its middle row), so a negative value
-    /// reads from the bottom up. The dataset's `camera.yaml` states it (`readout_time_s`), and the estimator models it
-    /// from there ([`RollingShutter`](crate::msckf::filter::RollingShutter)). Default 0 (a global shutter).
-    pub rolling_shutter_s: f64,
 }
 
 /// The true IMU shape and camera intrinsics of a simulation (Shelley 2014's calibration parameters, §6.2), beside
@@ -214,7 +213,6 @@ impl Default for SimConfig {
             knot_spacing_s: 0.05,
             scene: None,
             truth: None,
-            rolling_shutter_s: 0.0,
         }
     }
 }
@@ -277,8 +275,8 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
     if config.features_per_frame == 0 {
         return bad("features_per_frame", "at least 1");
     }
-    if !(config.rolling_shutter_s.is_finite() && config.rolling_shutter_s.abs() < 1.0 / config.camera_rate_hz) {
-        return bad("rolling_shutter_s", "finite and shorter than a frame");
+    if !(config.camera.readout_time_s.is_finite() && config.camera.readout_time_s.abs() < 1.0 / config.camera_rate_hz) {
+        return bad("camera.readout_time_s", "finite and shorter than a frame");
     }
     let (d0, d1) = config.new_depth_m;
     let (v0, v1) = config.visible_depth_m;
@@ -363,7 +361,7 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
     for k in 0..n_cam {
         let (t_capture_ns, t_capture) = at(k, config.camera_rate_hz);
         let world_from_cam = spline.evaluate(t_capture).world_from_body * cam.imu_from_cam;
-        let t_r = config.rolling_shutter_s;
+        let t_r = cam.readout_time_s;
         // The camera when row `v` is exposed (the image's middle row at `t_capture`).
         let camera_at_row =
             |v: f64| spline.evaluate(t_capture + (v / h - 0.5) * t_r).world_from_body * cam.imu_from_cam;
@@ -458,12 +456,7 @@ pub fn simulate(trajectory: &[TimedPose], config: &SimConfig, seed: u64) -> Resu
         frames.push(FrameRecord { t_cam_ns: t_capture_ns - offset_ns, observations });
     }
     Ok(Simulation {
-        dataset: Dataset {
-            imu,
-            frames,
-            camera: CameraConfig { readout_time_s: config.rolling_shutter_s, ..*cam },
-            groundtruth: Some(groundtruth),
-        },
+        dataset: Dataset { imu, frames, camera: *cam, groundtruth: Some(groundtruth) },
         landmarks,
         spline,
         true_camera,

@@ -293,7 +293,7 @@ pub(crate) fn sim_vio(
     let mut config = sim::SimConfig { features_per_frame: features, ..sim::SimConfig::default() };
     config.camera.pixel_noise_px = pixel_noise;
     config.camera_rate_hz = render.camera_rate;
-    config.rolling_shutter_s = render.rolling_shutter;
+    config.camera.readout_time_s = render.rolling_shutter;
     if !(pixel_noise > 0.0 && pixel_noise.is_finite()) {
         eprintln!("error: --pixel-noise must be positive");
         return ExitCode::from(2);
