@@ -220,10 +220,20 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>> Pyramid<B> {
                         *s = u16::from(a) + 2 * u16::from(b) + u16::from(c);
                     }
                     let out = &mut here[y * w..(y + 1) * w];
-                    for (x, o) in out.iter_mut().enumerate() {
+                    let edge = |x: usize| {
                         let (l, c, r) = ((2 * x).saturating_sub(1), 2 * x, (2 * x + 1).min(bw - 1));
-                        let sum = u32::from(sums[l]) + 2 * u32::from(sums[c]) + u32::from(sums[r]);
-                        *o = ((sum + 8) / 16) as u8;
+                        ((u32::from(sums[l]) + 2 * u32::from(sums[c]) + u32::from(sums[r]) + 8) / 16) as u8
+                    };
+                    // The columns whose three sources are inside, in a loop without clamps (which the compiler
+                    // vectorises; at most 4·255·4 + 8 < 2¹⁶, so in 16 bits), and the edge columns apart.
+                    let inside = ((bw - 1) / 2).min(w);
+                    out[0] = edge(0);
+                    for (x, o) in out.iter_mut().enumerate().take(inside).skip(1) {
+                        let i = 2 * x;
+                        *o = ((sums[i - 1] + 2 * sums[i] + sums[i + 1] + 8) >> 4) as u8;
+                    }
+                    for (x, o) in out.iter_mut().enumerate().skip(inside.max(1)) {
+                        *o = edge(x);
                     }
                 }
                 continue;
@@ -242,5 +252,46 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>> Pyramid<B> {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_level_is_the_binomial_smoothing_of_the_one_below_at_every_second_pixel() {
+        let mut state = 11u64;
+        for (width, height) in [(32, 32), (33, 35), (41, 37), (64, 45), (ROW_BUFFER + 3, 34)] {
+            let pixels: Vec<u8> = (0..width * height)
+                .map(|_| {
+                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    (state >> 56) as u8
+                })
+                .collect();
+            let levels = 3;
+            let mut buffer = std::vec![0u8; pyramid_bytes(width, height, levels)];
+            let mut pyramid = Pyramid::new(&mut buffer[..], width, height, levels).expect("a pyramid");
+            pyramid.build(&GrayImage::new(&pixels, width, height, width).expect("an image")).expect("built");
+            for l in 1..levels {
+                let (below, here) = (pyramid.level(l - 1), pyramid.level(l));
+                let at = |x: isize, y: isize| {
+                    let (x, y) = (x.clamp(0, below.width as isize - 1), y.clamp(0, below.height as isize - 1));
+                    u32::from(below.at(x as usize, y as usize))
+                };
+                for y in 0..here.height {
+                    for x in 0..here.width {
+                        let (cx, cy) = (2 * x as isize, 2 * y as isize);
+                        let mut sum = 0;
+                        for (dy, wy) in [(-1, 1), (0, 2), (1, 1)] {
+                            for (dx, wx) in [(-1, 1), (0, 2), (1, 1)] {
+                                sum += wy * wx * at(cx + dx, cy + dy);
+                            }
+                        }
+                        assert_eq!(u32::from(here.at(x, y)), (sum + 8) / 16, "{width}×{height}, level {l}, ({x}, {y})");
+                    }
+                }
+            }
+        }
     }
 }

@@ -11,10 +11,10 @@ use nalgebra::{ComplexField, Vector2};
 
 use super::image::Level;
 use super::image::MAX_LEVELS;
+use super::klt_fixed::{FixedScratch, Grid};
 
 /// The largest half-width of the window: `2·MAX_HALF_WINDOW + 1` pixels on a side.
 pub const MAX_HALF_WINDOW: usize = 10;
-const MAX_SIDE: usize = 2 * MAX_HALF_WINDOW + 1;
 
 /// The settings of one track.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -51,47 +51,10 @@ pub enum KltFailure {
     NoMatch,
 }
 
-const EXT: usize = MAX_SIDE + 2;
-/// The lanes of the residual's sums: the window's arrays are padded with zeros to a multiple of it, and each sum
-/// is kept in this many partial sums, which the compiler maps onto SIMD registers where the target has them.
-const LANES: usize = 8;
-const PADDED: usize = (MAX_SIDE * MAX_SIDE).next_multiple_of(LANES);
-
-/// `Σw, Σgx·w, Σgy·w, Σw², Σw·t` over the padded window, in [`LANES`] partial sums each.
-#[inline(always)]
-fn window_sums(w: &[f32], t: &[f32], gx: &[f32], gy: &[f32]) -> [f32; 5] {
-    let mut acc = [[0f32; LANES]; 5];
-    let chunks =
-        w.chunks_exact(LANES).zip(t.chunks_exact(LANES)).zip(gx.chunks_exact(LANES).zip(gy.chunks_exact(LANES)));
-    for ((w, t), (gx, gy)) in chunks {
-        for i in 0..LANES {
-            acc[0][i] += w[i];
-            acc[1][i] += gx[i] * w[i];
-            acc[2][i] += gy[i] * w[i];
-            acc[3][i] += w[i] * w[i];
-            acc[4][i] += w[i] * t[i];
-        }
-    }
-    acc.map(|lanes| lanes.iter().sum())
-}
-
-/// The working arrays of one level's iteration (9 KB, padded to whole SIMD lanes), given by the caller so that tracking many points zeroes them
-/// once ([`track_with`]), not at every level of every point.
-#[derive(Clone, Debug)]
-pub struct KltScratch {
-    ext: [f32; EXT * EXT],
-    t: [f32; PADDED],
-    gx: [f32; PADDED],
-    gy: [f32; PADDED],
-    w: [f32; PADDED],
-}
-
-impl Default for KltScratch {
-    fn default() -> Self {
-        let z = [0f32; PADDED];
-        Self { ext: [0f32; EXT * EXT], t: z, gx: z, gy: z, w: z }
-    }
-}
+/// The working arrays of one level's iteration (the template and its gradients in fixed point, 7 KB), given by the
+/// caller so that tracking many points ([`track_with`]) sets them up once.
+#[derive(Clone, Debug, Default)]
+pub struct KltScratch(FixedScratch);
 
 /// Tracks `from_px` (level-0 pixels of the pyramid `template`) into the pyramid `target`, starting the search at
 /// `guess_px` (level-0 pixels of `target`), coarse to fine over the first `levels` levels of both. Returns the
@@ -140,6 +103,12 @@ pub fn track_with<'a>(
 
 /// One level: the displacement `d` of the window centred at `centre` (pixels of the level), from the start `d0`;
 /// `final_level` applies the residual test.
+///
+/// The sums are exact integers ([`klt_fixed`](super::klt_fixed)): `T` the template, `W` the new image's window,
+/// `G` twice the template's central-difference gradient, in eighths of a grey level. With the mean normalisations
+/// `t = T·n/ΣT`, `w = W·n/ΣW`, `g = G/2·n/ΣT`, the Gauss–Newton step of the residual `w − t` is
+/// `H⁻¹ Σg(w − t) = 2·H_G⁻¹ (ΣT·ΣGW − ΣW·ΣGT)/ΣW` with `H_G = ΣG Gᵀ`: the numerator is formed in `i64` without
+/// rounding, so that the cancellation near convergence loses nothing.
 fn track_level(
     scratch: &mut KltScratch,
     template: &Level<'_>,
@@ -151,82 +120,52 @@ fn track_level(
 ) -> Result<Vector2<f32>, KltFailure> {
     let h = config.half_window.clamp(1, MAX_HALF_WINDOW);
     let side = 2 * h + 1;
-    let n = side * side;
+    let n = (side * side) as f32;
     let hf = h as f32;
     // The template and its central-difference gradients need one more pixel around the window (at the final
     // level; the coarse ones sample the image extended by its edges).
     if final_level && !template.contains(centre.x, centre.y, hf + 2.0) {
         return Err(KltFailure::OutOfImage);
     }
-    // The template on the window grown by one pixel (for the central differences), in one grid sampling.
-    let ext_side = side + 2;
-    let KltScratch { ext, t, gx, gy, w } = scratch;
-    template.sample_grid(centre.x - hf - 1.0, centre.y - hf - 1.0, ext_side, &mut ext[..ext_side * ext_side]);
-    let mut sum = 0.0;
-    for j in 0..side {
-        let (above, row, below) = (j * ext_side, (j + 1) * ext_side, (j + 2) * ext_side);
-        for i in 0..side {
-            let k = j * side + i;
-            t[k] = ext[row + i + 1];
-            gx[k] = 0.5 * (ext[row + i + 2] - ext[row + i]);
-            gy[k] = 0.5 * (ext[below + i + 1] - ext[above + i + 1]);
-            sum += t[k];
-        }
-    }
-    if sum <= 0.0 {
+    let fixed = &mut scratch.0;
+    let ts = fixed.template(template, &Grid::new(centre.x - hf - 1.0, centre.y - hf - 1.0), side);
+    if ts.t <= 0 {
         return Err(KltFailure::Flat);
     }
-    let inv_mean = n as f32 / sum;
-    // The sums run over whole lanes: the padding is zero in every array (the sampling writes the first n only).
-    let m = n.next_multiple_of(LANES);
-    let (mut hxx, mut hxy, mut hyy) = (0.0f32, 0.0f32, 0.0f32);
-    let (mut sgx_t, mut sgy_t, mut stt) = (0.0f32, 0.0f32, 0.0f32);
-    for k in 0..n {
-        t[k] *= inv_mean;
-        gx[k] *= inv_mean;
-        gy[k] *= inv_mean;
-        hxx += gx[k] * gx[k];
-        hxy += gx[k] * gy[k];
-        hyy += gy[k] * gy[k];
-        sgx_t += gx[k] * t[k];
-        sgy_t += gy[k] * t[k];
-        stt += t[k] * t[k];
-    }
-    for a in [&mut t[n..m], &mut gx[n..m], &mut gy[n..m], &mut w[n..m]] {
-        a.fill(0.0);
-    }
-    // Smallest eigenvalue of [[hxx, hxy], [hxy, hyy]].
-    let half_trace = 0.5 * (hxx + hyy);
-    let min_eig = half_trace - ComplexField::sqrt(0.25 * (hxx - hyy) * (hxx - hyy) + hxy * hxy);
+    // The normalised template's matrix is H = c²/4·H_G with c = n/ΣT; its smallest eigenvalue per pixel is
+    // compared with the threshold (det/λ_max, stable where the two eigenvalues are far apart).
+    let (gxx, gxy, gyy) = (ts.gxx as f32, ts.gxy as f32, ts.gyy as f32);
+    let det = i64::from(ts.gxx) * i64::from(ts.gyy) - i64::from(ts.gxy) * i64::from(ts.gxy);
+    let max_eig = 0.5 * (gxx + gyy) + ComplexField::sqrt(0.25 * (gxx - gyy) * (gxx - gyy) + gxy * gxy);
+    let c = n / ts.t as f32;
+    let min_eig = 0.25 * c * c * (det as f32 / max_eig);
     // (Written so that a NaN is flat.)
-    if (min_eig / n as f32).partial_cmp(&config.min_eigenvalue).is_none_or(|o| o == core::cmp::Ordering::Less) {
+    if (min_eig / n).partial_cmp(&config.min_eigenvalue).is_none_or(|o| o == core::cmp::Ordering::Less) {
         return Err(KltFailure::Flat);
     }
-    let det = hxx * hyy - hxy * hxy;
-    let (ixx, ixy, iyy) = (hyy / det, -hxy / det, hxx / det);
+    let two_over_det = 2.0 / det as f32;
+    let (ixx, ixy, iyy) = (gyy * two_over_det, -gxy * two_over_det, gxx * two_over_det);
     let mut d = d0;
     // A coarse level only starts the next one, which refines it: a twentieth of a pixel of its own is enough.
     let epsilon = if final_level { config.epsilon_px } else { config.epsilon_px.max(0.05) };
-    let mut residual_sq = f32::INFINITY;
+    let mut last = None;
     for _ in 0..config.max_iterations.max(1) {
-        let c = centre + d;
-        if final_level && !target.contains(c.x, c.y, hf + 1.0) {
+        let p = centre + d;
+        if final_level && !target.contains(p.x, p.y, hf + 1.0) {
             return Err(KltFailure::OutOfImage);
         }
         // (A coarse window wholly outside the image has nothing to match.)
-        if !final_level && !target.contains(c.x, c.y, -hf) {
+        if !final_level && !target.contains(p.x, p.y, -hf) {
             return Err(KltFailure::OutOfImage);
         }
-        target.sample_grid(c.x - hf, c.y - hf, side, &mut w[..n]);
-        // With r = w·s − t (s = n/Σw, the mean normalisation): Σgx·r = s·Σgx·w − Σgx·t, and
-        // Σr² = s²·Σw² − 2s·Σw·t + Σt², from sums taken in one pass.
-        let [sum_w, sgx_w, sgy_w, sww, swt] = window_sums(&w[..m], &t[..m], &gx[..m], &gy[..m]);
-        if sum_w <= 0.0 {
+        let ws = fixed.window(target, &Grid::new(p.x - hf, p.y - hf), final_level);
+        if ws.w <= 0 {
             return Err(KltFailure::NoMatch);
         }
-        let inv_w = n as f32 / sum_w;
-        let (bx, by) = (inv_w * sgx_w - sgx_t, inv_w * sgy_w - sgy_t);
-        residual_sq = (inv_w * inv_w * sww - 2.0 * inv_w * swt + stt).max(0.0) / n as f32;
+        let (st, sw) = (i64::from(ts.t), i64::from(ws.w));
+        let bx = (st * i64::from(ws.gx_w) - sw * i64::from(ts.gx_t)) as f32 / ws.w as f32;
+        let by = (st * i64::from(ws.gy_w) - sw * i64::from(ts.gy_t)) as f32 / ws.w as f32;
+        last = Some(ws);
         // Inverse compositional: the template's step, inverted onto the estimate.
         let step = Vector2::new(ixx * bx + ixy * by, ixy * bx + iyy * by);
         if !(step.x.is_finite() && step.y.is_finite()) {
@@ -237,9 +176,16 @@ fn track_level(
             break;
         }
     }
-    let within = residual_sq.partial_cmp(&(config.max_residual * config.max_residual));
-    if final_level && within.is_none_or(|o| o == core::cmp::Ordering::Greater) {
-        return Err(KltFailure::NoMatch);
+    if final_level {
+        // The RMS of w − t over the last window sampled: c²·(α²ΣW² − 2αΣWT + ΣT²)/n with α = ΣT/ΣW.
+        let ws = last.unwrap_or_default();
+        let alpha = f64::from(ts.t) / f64::from(ws.w);
+        let sum_sq = alpha * alpha * f64::from(ws.ww) - 2.0 * alpha * f64::from(ws.w_t) + f64::from(ts.tt);
+        let residual_sq = (f64::from(c * c) * sum_sq.max(0.0) / f64::from(n)) as f32;
+        let within = residual_sq.partial_cmp(&(config.max_residual * config.max_residual));
+        if within.is_none_or(|o| o == core::cmp::Ordering::Greater) {
+            return Err(KltFailure::NoMatch);
+        }
     }
     Ok(d)
 }

@@ -7,6 +7,7 @@
 pub mod fast;
 pub mod image;
 pub mod klt;
+mod klt_fixed;
 pub mod ransac;
 pub mod tracker;
 

@@ -1,0 +1,388 @@
+//! The Lucas–Kanade window sums in fixed point (the scheme of OpenCV's `calcOpticalFlowPyrLK`: bilinear weights in
+//! 14 bits, intensities as 16-bit integers, products summed in 32 bits), written as plain loops over rows padded to
+//! whole groups of 8 columns so that the compiler maps them onto 16-bit SIMD multiply-adds (`pmaddwd` on x86-64,
+//! `smlad`/`vmlal` on Arm) without `unsafe`.
+//!
+//! Every value is an exact integer, so that the result does not depend on how the sums are ordered or vectorised.
+//! The bounds that keep them exact:
+//! - a sampled intensity is `Σ wᵢ·pᵢ` (weights of 14 bits summing to 2¹⁴, pixels of 8) shifted to [`FRAC_BITS`]
+//!   fractional bits: at most 255·2³ = 2040;
+//! - a gradient is the difference of two intensities two pixels apart (twice the central difference): |g| ≤ 2040;
+//! - a window has at most 21 × 21 = 441 pixels, so that a sum of products is at most 441 · 2040² = 1.835·10⁹ <
+//!   2³¹ − 1, in `i32` without overflow.
+
+use super::image::Level;
+use super::klt::MAX_HALF_WINDOW;
+
+/// Fractional bits of a sampled intensity (an eighth of a grey level, a quantisation error of σ = 0.036 grey levels,
+/// far below the sensors' noise; the bound of the module's sums sets it).
+pub(super) const FRAC_BITS: u32 = 3;
+const WEIGHT_BITS: u32 = 14;
+const SHIFT: u32 = WEIGHT_BITS - FRAC_BITS;
+const ROUND: i32 = 1 << (SHIFT - 1);
+const ONE: f32 = (1 << WEIGHT_BITS) as f32;
+/// Row stride of the window arrays: the widest sampled row (the template's `2·MAX_HALF_WINDOW + 3` columns) in whole
+/// groups of 8, and room for the gradients' reads two columns past a padded row.
+const COLS: usize = 32;
+const MAX_ROWS: usize = 2 * MAX_HALF_WINDOW + 3;
+/// Coordinates are clamped to this far outside an image before they are made integers (a point further out samples
+/// the edge pixels all the same).
+const FAR: f32 = 1.0e6;
+
+/// A grid of unit spacing from its first point: the integer pixel left of and above it, and the four bilinear
+/// weights that every point of the grid shares.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Grid {
+    x: isize,
+    y: isize,
+    /// Weights of the pixels `(x, y)`, `(x + 1, y)`, `(x, y + 1)`, `(x + 1, y + 1)`; they sum to 2¹⁴.
+    w: [i16; 4],
+}
+
+impl Grid {
+    /// The grid whose first point is `(x0, y0)` (pixels of the level; a non-finite coordinate is taken as 0).
+    pub(super) fn new(x0: f32, y0: f32) -> Self {
+        let clamp = |v: f32| if v.is_finite() { v.clamp(-FAR, FAR) } else { 0.0 };
+        let (x0, y0) = (clamp(x0), clamp(y0));
+        // (Floor and rounding by conversions: |x0|, |y0| ≤ FAR, and the weights are in [0, 2¹⁴].)
+        let floor = |v: f32| {
+            let i = v as i32;
+            i - i32::from((i as f32) > v)
+        };
+        let (fx, fy) = (floor(x0), floor(y0));
+        let (ax, ay) = (x0 - fx as f32, y0 - fy as f32);
+        let round = |v: f32| (v * ONE + 0.5) as i16;
+        let w00 = round((1.0 - ax) * (1.0 - ay));
+        let w01 = round(ax * (1.0 - ay));
+        let w10 = round((1.0 - ax) * ay);
+        Self { x: fx as isize, y: fy as isize, w: [w00, w01, w10, (1i16 << WEIGHT_BITS) - w00 - w01 - w10] }
+    }
+}
+
+/// The template's sums, in the integer units of the module: `Σt, Σt², Σgx·t, Σgy·t, Σgx², Σgx·gy, Σgy²`.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct TemplateSums {
+    pub t: i32,
+    pub tt: i32,
+    pub gx_t: i32,
+    pub gy_t: i32,
+    pub gxx: i32,
+    pub gxy: i32,
+    pub gyy: i32,
+}
+
+/// One iteration's sums over the new image's window `w`: `Σw, Σgx·w, Σgy·w`, and `Σw², Σw·t` when asked.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct WindowSums {
+    pub w: i32,
+    pub gx_w: i32,
+    pub gy_w: i32,
+    pub ww: i32,
+    pub w_t: i32,
+}
+
+/// The template window and its gradients (rows of [`COLS`], zero past the window's columns), and the sampled rows.
+#[derive(Clone, Debug)]
+pub(super) struct FixedScratch {
+    ext: [i16; MAX_ROWS * COLS],
+    t: [i16; MAX_ROWS * COLS],
+    gx: [i16; MAX_ROWS * COLS],
+    gy: [i16; MAX_ROWS * COLS],
+    /// All ones in the window's columns, zero past them (for `&`).
+    mask: [i16; COLS],
+    side: usize,
+}
+
+impl Default for FixedScratch {
+    fn default() -> Self {
+        let z = [0i16; MAX_ROWS * COLS];
+        Self { ext: z, t: z, gx: z, gy: z, mask: [0; COLS], side: 0 }
+    }
+}
+
+/// The two image rows under row `j` of `grid`, `n` pixels each from its column: borrowed from the level where they
+/// are inside it, else gathered into `buf` with the image extended by its edge pixels. The values are the same
+/// either way.
+#[inline(always)]
+fn rows<'b>(
+    level: &Level<'b>,
+    grid: &Grid,
+    j: usize,
+    n: usize,
+    buf: &'b mut [u8; 2 * (COLS + 1)],
+) -> (&'b [u8], &'b [u8]) {
+    let (w, h) = (level.width as isize, level.height as isize);
+    let y = grid.y + j as isize;
+    if grid.x >= 0 && grid.x + n as isize <= w && y >= 0 && y + 1 < h {
+        let start = y as usize * level.width + grid.x as usize;
+        let pixels: &'b [u8] = level.pixels;
+        return (&pixels[start..start + n], &pixels[start + level.width..start + level.width + n]);
+    }
+    let (top, bottom) = buf.split_at_mut(COLS + 1);
+    let (y0, y1) = (y.clamp(0, h - 1) as usize, (y + 1).clamp(0, h - 1) as usize);
+    for i in 0..n {
+        let x = (grid.x + i as isize).clamp(0, w - 1) as usize;
+        top[i] = level.pixels[y0 * level.width + x];
+        bottom[i] = level.pixels[y1 * level.width + x];
+    }
+    (&top[..n], &bottom[..n])
+}
+
+/// The `P` interpolated intensities of a row from its two image rows (`P + 1` pixels each).
+#[inline(always)]
+fn interpolate<const P: usize>(top: &[u8], bottom: &[u8], w: &[i16; 4]) -> [i16; P] {
+    let (top, bottom) = (&top[..P + 1], &bottom[..P + 1]);
+    let mut out = [0i16; P];
+    for i in 0..P {
+        let v = i32::from(w[0]) * i32::from(top[i])
+            + i32::from(w[1]) * i32::from(top[i + 1])
+            + i32::from(w[2]) * i32::from(bottom[i])
+            + i32::from(w[3]) * i32::from(bottom[i + 1]);
+        out[i] = ((v + ROUND) >> SHIFT) as i16;
+    }
+    out
+}
+
+/// `Σ aᵢ·bᵢ` (a 16-bit multiply-add per pair of lanes).
+#[inline(always)]
+fn dot<const P: usize>(a: &[i16; P], b: &[i16; P]) -> i32 {
+    let mut s = 0i32;
+    for i in 0..P {
+        s += i32::from(a[i]) * i32::from(b[i]);
+    }
+    s
+}
+
+/// `Σ aᵢ·bᵢ` over the first `P` columns of the first `rows` rows.
+#[inline(always)]
+fn sum_rows<const P: usize>(a: &[i16; MAX_ROWS * COLS], b: &[i16; MAX_ROWS * COLS], rows: usize) -> i32 {
+    let row = |x: &[i16; MAX_ROWS * COLS], o: usize| -> [i16; P] { x[o..o + P].try_into().expect("P ≤ COLS") };
+    (0..rows.min(MAX_ROWS)).map(|j| dot(&row(a, j * COLS), &row(b, j * COLS))).sum()
+}
+
+/// `Σ aᵢ`.
+#[inline(always)]
+fn sum<const P: usize>(a: &[i16; P]) -> i32 {
+    a.iter().map(|&v| i32::from(v)).sum()
+}
+
+/// `aᵢ & bᵢ`, lane by lane (a mask).
+#[inline(always)]
+fn and<const P: usize>(a: &[i16; P], b: &[i16; P]) -> [i16; P] {
+    core::array::from_fn(|i| a[i] & b[i])
+}
+
+impl FixedScratch {
+    /// Samples the template of `side × side` pixels whose first point is `grid`'s (the window grown by one pixel
+    /// on each side is sampled for the gradients) and returns its sums.
+    pub(super) fn template(&mut self, level: &Level<'_>, grid: &Grid, side: usize) -> TemplateSums {
+        // Sides are odd, 3 to 21: the window's padded width and the grown window's.
+        match side {
+            0..=5 => self.template_in::<8, 8>(level, grid, side),
+            6..=7 => self.template_in::<8, 16>(level, grid, side),
+            8..=13 => self.template_in::<16, 16>(level, grid, side),
+            14..=15 => self.template_in::<16, 24>(level, grid, side),
+            _ => self.template_in::<24, 24>(level, grid, side),
+        }
+    }
+
+    #[inline(never)]
+    fn template_in<const P: usize, const PE: usize>(
+        &mut self,
+        level: &Level<'_>,
+        grid: &Grid,
+        side: usize,
+    ) -> TemplateSums {
+        let side = side.min(2 * MAX_HALF_WINDOW + 1);
+        self.side = side;
+        for (i, m) in self.mask.iter_mut().enumerate() {
+            *m = if i < side { -1 } else { 0 };
+        }
+        let mut buf = [0u8; 2 * (COLS + 1)];
+        for j in 0..side + 2 {
+            let (top, bottom) = rows(level, grid, j, PE + 1, &mut buf);
+            let row = interpolate::<PE>(top, bottom, &core::hint::black_box(grid.w));
+            self.ext[j * COLS..j * COLS + PE].copy_from_slice(&row);
+        }
+        let mask: &[i16; P] = self.mask[..P].try_into().expect("P ≤ COLS");
+        for j in 0..side {
+            let (above, row, below) = (j * COLS, (j + 1) * COLS, (j + 2) * COLS);
+            let (e_above, e_row, e_below) =
+                (&self.ext[above + 1..above + 1 + P], &self.ext[row..row + P + 2], &self.ext[below + 1..below + 1 + P]);
+            let (mut t, mut gx, mut gy) = ([0i16; P], [0i16; P], [0i16; P]);
+            for i in 0..P {
+                t[i] = e_row[i + 1] & mask[i];
+                gx[i] = (e_row[i + 2] - e_row[i]) & mask[i];
+                gy[i] = (e_below[i] - e_above[i]) & mask[i];
+            }
+            let o = j * COLS;
+            self.t[o..o + P].copy_from_slice(&t);
+            self.gx[o..o + P].copy_from_slice(&gx);
+            self.gy[o..o + P].copy_from_slice(&gy);
+        }
+        // (Passes over the stored rows, one sum each: the compiler vectorises these, not seven sums at once.)
+        let (t, gx, gy) = (&self.t, &self.gx, &self.gy);
+        TemplateSums {
+            t: sum_rows::<P>(t, &[1; MAX_ROWS * COLS], side),
+            tt: sum_rows::<P>(t, t, side),
+            gx_t: sum_rows::<P>(gx, t, side),
+            gy_t: sum_rows::<P>(gy, t, side),
+            gxx: sum_rows::<P>(gx, gx, side),
+            gxy: sum_rows::<P>(gx, gy, side),
+            gyy: sum_rows::<P>(gy, gy, side),
+        }
+    }
+
+    /// The sums of the new image's `side × side` window whose first point is `grid`'s, against the template last
+    /// sampled (of the same side); `full` adds `Σw²` and `Σw·t`.
+    pub(super) fn window(&self, level: &Level<'_>, grid: &Grid, full: bool) -> WindowSums {
+        match (self.side, full) {
+            (0..=7, false) => self.window_in::<8, false>(level, grid),
+            (0..=7, true) => self.window_in::<8, true>(level, grid),
+            (8..=15, false) => self.window_in::<16, false>(level, grid),
+            (8..=15, true) => self.window_in::<16, true>(level, grid),
+            (_, false) => self.window_in::<24, false>(level, grid),
+            (_, true) => self.window_in::<24, true>(level, grid),
+        }
+    }
+
+    #[inline(never)]
+    fn window_in<const P: usize, const FULL: bool>(&self, level: &Level<'_>, grid: &Grid) -> WindowSums {
+        let mask: &[i16; P] = self.mask[..P].try_into().expect("P ≤ COLS");
+        let mut s = WindowSums::default();
+        let mut buf = [0u8; 2 * (COLS + 1)];
+        for j in 0..self.side {
+            let (top, bottom) = rows(level, grid, j, P + 1, &mut buf);
+            let w = interpolate::<P>(top, bottom, &core::hint::black_box(grid.w));
+            let o = j * COLS;
+            let row = |a: &[i16; MAX_ROWS * COLS]| -> [i16; P] { a[o..o + P].try_into().expect("P ≤ COLS") };
+            let (wm, gx, gy) = (and(&w, mask), row(&self.gx), row(&self.gy));
+            s.w += sum(&wm);
+            s.gx_w += dot(&w, &gx);
+            s.gy_w += dot(&w, &gy);
+            if FULL {
+                s.ww += dot(&w, &wm);
+                s.w_t += dot(&w, &row(&self.t));
+            }
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The sums by their definitions, in `i64`, from pixels fetched one by one with the image extended by its edges.
+    fn reference(level: &Level<'_>, t_grid: &Grid, w_grid: &Grid, side: usize) -> (TemplateSums, WindowSums) {
+        let pixel = |x: isize, y: isize| {
+            let (x, y) = (x.clamp(0, level.width as isize - 1), y.clamp(0, level.height as isize - 1));
+            i64::from(level.pixels[y as usize * level.width + x as usize])
+        };
+        let sample = |g: &Grid, i: isize, j: isize| {
+            let (x, y) = (g.x + i, g.y + j);
+            let w = g.w.map(i64::from);
+            let v = w[0] * pixel(x, y) + w[1] * pixel(x + 1, y) + w[2] * pixel(x, y + 1) + w[3] * pixel(x + 1, y + 1);
+            (v + i64::from(ROUND)) >> SHIFT
+        };
+        let (mut t, mut w) = ([0i64; 7], [0i64; 5]);
+        for j in 0..side as isize {
+            for i in 0..side as isize {
+                let tv = sample(t_grid, i + 1, j + 1);
+                let gx = sample(t_grid, i + 2, j + 1) - sample(t_grid, i, j + 1);
+                let gy = sample(t_grid, i + 1, j + 2) - sample(t_grid, i + 1, j);
+                let wv = sample(w_grid, i, j);
+                for (s, v) in t.iter_mut().zip([tv, tv * tv, gx * tv, gy * tv, gx * gx, gx * gy, gy * gy]) {
+                    *s += v;
+                }
+                for (s, v) in w.iter_mut().zip([wv, gx * wv, gy * wv, wv * wv, wv * tv]) {
+                    *s += v;
+                }
+            }
+        }
+        let c = |v: i64| i32::try_from(v).expect("the module's bound");
+        (
+            TemplateSums {
+                t: c(t[0]),
+                tt: c(t[1]),
+                gx_t: c(t[2]),
+                gy_t: c(t[3]),
+                gxx: c(t[4]),
+                gxy: c(t[5]),
+                gyy: c(t[6]),
+            },
+            WindowSums { w: c(w[0]), gx_w: c(w[1]), gy_w: c(w[2]), ww: c(w[3]), w_t: c(w[4]) },
+        )
+    }
+
+    fn assert_same(a: (TemplateSums, WindowSums), b: (TemplateSums, WindowSums), what: &str) {
+        let t = |s: TemplateSums| [s.t, s.tt, s.gx_t, s.gy_t, s.gxx, s.gxy, s.gyy];
+        let w = |s: WindowSums| [s.w, s.gx_w, s.gy_w, s.ww, s.w_t];
+        assert_eq!((t(a.0), w(a.1)), (t(b.0), w(b.1)), "{what}");
+    }
+
+    /// A small deterministic generator (the tests need no other).
+    fn next(state: &mut u64) -> u64 {
+        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *state >> 33
+    }
+
+    #[test]
+    fn the_sums_are_their_definitions_inside_at_the_edges_and_outside() {
+        let (width, height) = (61usize, 43usize);
+        let mut state = 7u64;
+        let pixels: Vec<u8> = (0..width * height).map(|_| next(&mut state) as u8).collect();
+        let level = Level { pixels: &pixels, width, height };
+        let mut scratch = FixedScratch::default();
+        for case in 0..3000 {
+            let side = 3 + 2 * (next(&mut state) as usize % 10);
+            let coordinate = |s: &mut u64, n: usize| (next(s) % 1_000_000) as f32 / 1e6 * (n as f32 + 30.0) - 15.0;
+            let (x, y) = (coordinate(&mut state, width), coordinate(&mut state, height));
+            let (dx, dy) = (coordinate(&mut state, 6) - 3.0, coordinate(&mut state, 6) - 3.0);
+            let (t_grid, w_grid) = (Grid::new(x - 1.0, y - 1.0), Grid::new(x + dx, y + dy));
+            let template = scratch.template(&level, &t_grid, side);
+            let window = scratch.window(&level, &w_grid, true);
+            let partial = scratch.window(&level, &w_grid, false);
+            assert_eq!([partial.w, partial.gx_w, partial.gy_w], [window.w, window.gx_w, window.gy_w]);
+            let what = format!("case {case}: side {side} at ({x}, {y}) + ({dx}, {dy})");
+            assert_same((template, window), reference(&level, &t_grid, &w_grid, side), &what);
+        }
+    }
+
+    #[test]
+    fn the_largest_window_on_the_hardest_pattern_does_not_overflow() {
+        // Columns alternating in pairs between 0 and 255 give the largest gradients; the new image bright where
+        // they are positive makes Σgx·w as large as it gets.
+        let (width, height) = (40usize, 30usize);
+        let template: Vec<u8> = (0..width * height).map(|k| if (k % width) / 2 % 2 == 0 { 0 } else { 255 }).collect();
+        let level = Level { pixels: &template, width, height };
+        let mut scratch = FixedScratch::default();
+        let grid = Grid::new(5.0, 3.0);
+        let sums = scratch.template(&level, &grid, 21);
+        let expected = reference(&level, &grid, &grid, 21);
+        assert_same((sums, scratch.window(&level, &grid, true)), expected, "21 × 21");
+        assert!(sums.gxx > 1_000_000_000, "{sums:?}");
+    }
+
+    #[test]
+    fn fixed_point_sampling_follows_the_bilinear_interpolation() {
+        let (width, height) = (32usize, 32usize);
+        let mut state = 3u64;
+        let pixels: Vec<u8> = (0..width * height).map(|_| next(&mut state) as u8).collect();
+        let level = Level { pixels: &pixels, width, height };
+        let mut scratch = FixedScratch::default();
+        for _ in 0..200 {
+            let (x, y) =
+                ((next(&mut state) % 10_000) as f32 / 1e3 + 5.0, (next(&mut state) % 10_000) as f32 / 1e3 + 5.0);
+            let sums = scratch.template(&level, &Grid::new(x - 1.0, y - 1.0), 3);
+            let mut exact = 0.0;
+            for j in 0..3 {
+                for i in 0..3 {
+                    exact += level.bilinear(x + i as f32, y + j as f32);
+                }
+            }
+            let fixed = sums.t as f32 / (1 << FRAC_BITS) as f32;
+            assert!((fixed - exact).abs() < 9.0 * 0.5 / (1 << FRAC_BITS) as f32 + 1e-3, "{fixed} against {exact}");
+        }
+    }
+}
