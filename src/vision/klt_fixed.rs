@@ -186,6 +186,8 @@ impl FixedScratch {
         }
     }
 
+    // (Not inlined: inlined into the caller's loops, its loads and multiplies are no longer vectorised, 1.5×
+    // slower on the tracker's bench.)
     #[inline(never)]
     fn template_in<const P: usize, const PE: usize>(
         &mut self,
@@ -201,6 +203,8 @@ impl FixedScratch {
         let mut buf = [0u8; 2 * (COLS + 1)];
         for j in 0..side + 2 {
             let (top, bottom) = rows(level, grid, j, PE + 1, &mut buf);
+            // (The weights read anew in each row, through `black_box`: hoisted out of the loop, the compiler loses
+            // that they are 16-bit and multiplies in 32.)
             let row = interpolate::<PE>(top, bottom, &core::hint::black_box(grid.w));
             self.ext[j * COLS..j * COLS + PE].copy_from_slice(&row);
         }
@@ -223,7 +227,7 @@ impl FixedScratch {
         // (Passes over the stored rows, one sum each: the compiler vectorises these, not seven sums at once.)
         let (t, gx, gy) = (&self.t, &self.gx, &self.gy);
         TemplateSums {
-            t: sum_rows::<P>(t, &[1; MAX_ROWS * COLS], side),
+            t: (0..side).map(|j| sum::<P>(t[j * COLS..j * COLS + P].try_into().expect("P ≤ COLS"))).sum(),
             tt: sum_rows::<P>(t, t, side),
             gx_t: sum_rows::<P>(gx, t, side),
             gy_t: sum_rows::<P>(gy, t, side),
@@ -246,6 +250,7 @@ impl FixedScratch {
         }
     }
 
+    // (Not inlined, as the template.)
     #[inline(never)]
     fn window_in<const P: usize, const FULL: bool>(&self, level: &Level<'_>, grid: &Grid) -> WindowSums {
         let mask: &[i16; P] = self.mask[..P].try_into().expect("P ≤ COLS");

@@ -6,7 +6,7 @@
 //! inlier when `x₂` lies within the threshold of its epipolar line `E·x₁`, `E = [t]×·R` (distance on the normalised
 //! image plane). Under a pure rotation every `a` vanishes and every correspondence is an inlier, as it should be.
 
-use nalgebra::{ComplexField, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
 
 /// A small deterministic generator (xorshift64*, S. Vigna 2016): the same input gives the same tracks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -25,15 +25,15 @@ impl Rng {
     }
 }
 
-/// The distance of `x2` from the epipolar line of `x1` under `E = [t]×·R` (normalised image units), given
-/// `r1 = R·x1`.
-fn epipolar_distance(t: &Vector3<f32>, r1: &Vector3<f32>, x2: &Vector3<f32>) -> f32 {
+/// Whether `x2` lies within `threshold` of the epipolar line of `x1` under `E = [t]×·R` (normalised image units),
+/// given `r1 = R·x1`; compared squared, without a root or a division. A line of no direction (`t` along `r1`) admits
+/// every point.
+#[inline(always)]
+fn within_epipolar(t: &Vector3<f32>, r1: &Vector3<f32>, x2: &Vector3<f32>, threshold: f32) -> bool {
     let line = t.cross(r1);
-    let norm = ComplexField::sqrt(line.x * line.x + line.y * line.y);
-    if norm <= f32::EPSILON {
-        return 0.0;
-    }
-    (line.dot(x2) / norm).abs()
+    let norm_sq = line.x * line.x + line.y * line.y;
+    let d = line.dot(x2);
+    norm_sq <= f32::EPSILON * f32::EPSILON || d * d <= threshold * threshold * norm_sq
 }
 
 /// Marks in `inlier` the correspondences `(x1[k], x2[k])` (normalised coordinates) consistent with one translation
@@ -55,10 +55,11 @@ pub fn two_point(
         inlier[..n].fill(true);
         return n;
     }
-    let rotated = |k: usize| cam_cur_from_cam_prev * h(&x1[k]);
+    // (A matrix once: a quaternion rotation per point and hypothesis took most of the time.)
+    let r = cam_cur_from_cam_prev.to_rotation_matrix();
+    let rotated = |k: usize| r * h(&x1[k]);
     let a = |k: usize| rotated(k).cross(&h(&x2[k]));
-    let count =
-        |t: &Vector3<f32>| (0..n).filter(|&k| epipolar_distance(t, &rotated(k), &h(&x2[k])) <= threshold).count();
+    let count = |t: &Vector3<f32>| (0..n).filter(|&k| within_epipolar(t, &rotated(k), &h(&x2[k]), threshold)).count();
     let (mut best_t, mut best) = (Vector3::zeros(), 0usize);
     for _ in 0..iterations {
         let i = rng.below(n);
@@ -80,7 +81,7 @@ pub fn two_point(
         return n;
     }
     for (k, flag) in inlier.iter_mut().enumerate().take(n) {
-        *flag = epipolar_distance(&best_t, &rotated(k), &h(&x2[k])) <= threshold;
+        *flag = within_epipolar(&best_t, &rotated(k), &h(&x2[k]), threshold);
     }
     best
 }
