@@ -6,6 +6,10 @@
 //! match invariant to a gain (exposure) change between the frames: without it a ±15% exposure drift biases the
 //! translation by tenths of a pixel on textured patches. The template's gradients and the 2×2 Gauss–Newton matrix
 //! are computed once per level (the inverse-compositional saving); each iteration samples the new image only.
+//!
+//! The sums are taken in fixed point (`src/vision/klt_fixed.rs`, OpenCV's scheme: 14-bit bilinear weights,
+//! 16-bit intensities, exact 32-bit sums), which the compiler vectorises as 16-bit multiply-adds; the step is then
+//! formed in floating point from exact integer numerators.
 
 use nalgebra::{ComplexField, Vector2};
 
