@@ -7,8 +7,6 @@ pub const MAX_LEVELS: usize = 8;
 
 /// Levels up to this width are smoothed through a row buffer on the stack (separably); wider ones pixel by pixel.
 const ROW_BUFFER: usize = 4096;
-/// The binomial kernel `[1 4 6 4 1]/16` of each level's smoothing (OpenCV's `pyrDown`).
-const KERNEL: [u32; 5] = [1, 4, 6, 4, 1];
 
 /// A borrowed 8-bit grayscale image: `height` rows of `width` pixels, row `y` starting at `y·stride`.
 #[derive(Clone, Copy, Debug)]
@@ -156,7 +154,7 @@ pub const fn pyramid_bytes(width: usize, height: usize, levels: usize) -> usize 
 }
 
 /// An image pyramid in a buffer given once: level 0 is a copy of the image, level `l + 1` the level `l` smoothed
-/// by the binomial kernel `[1 4 6 4 1]/16` in each direction and taken at every second pixel (edges clamped), so that
+/// by the binomial kernel `[1 2 1]/4` in each direction and taken at every second pixel (edges clamped), so that
 /// pixel `(x, y)` of level `l` is centred on pixel `(2ˡx, 2ˡy)` of level 0.
 #[derive(Debug)]
 pub struct Pyramid<B> {
@@ -211,32 +209,29 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>> Pyramid<B> {
             let (bw, bh) = level_size(width, height, l - 1);
             let src = &below[pyramid_bytes(width, height, l - 1)..];
             let (w, h) = level_size(width, height, l);
-            let clamp = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
             if bw <= ROW_BUFFER {
-                // Separable: the vertical kernel over the five source rows into one row of sums (at most 16·255),
-                // then the horizontal one at every second column (at most 16·16·255 + 128 < 2¹⁶: in 16 bits).
+                // Separable: the vertical [1 2 1] of the three source rows into one row of sums, then the
+                // horizontal [1 2 1] at every second column.
                 let mut sums = [0u16; ROW_BUFFER];
                 for y in 0..h {
-                    let r = |d: isize| &src[clamp(2 * y as isize + d, bh) * bw..][..bw];
-                    let (r0, r1, r2, r3, r4) = (r(-2), r(-1), r(0), r(1), r(2));
-                    for (i, s) in sums[..bw].iter_mut().enumerate() {
-                        let (a, b, c, d, e) = (r0[i], r1[i], r2[i], r3[i], r4[i]);
-                        *s = u16::from(a) + u16::from(e) + 4 * (u16::from(b) + u16::from(d)) + 6 * u16::from(c);
+                    let [r0, r1, r2] =
+                        [(2 * y).saturating_sub(1), 2 * y, (2 * y + 1).min(bh - 1)].map(|r| &src[r * bw..(r + 1) * bw]);
+                    for (((s, &a), &b), &c) in sums[..bw].iter_mut().zip(r0).zip(r1).zip(r2) {
+                        *s = u16::from(a) + 2 * u16::from(b) + u16::from(c);
                     }
                     let out = &mut here[y * w..(y + 1) * w];
                     let edge = |x: usize| {
-                        let s = |d: isize| u32::from(sums[clamp(2 * x as isize + d, bw)]);
-                        ((s(-2) + s(2) + 4 * (s(-1) + s(1)) + 6 * s(0) + 128) >> 8) as u8
+                        let (l, c, r) = ((2 * x).saturating_sub(1), 2 * x, (2 * x + 1).min(bw - 1));
+                        ((u32::from(sums[l]) + 2 * u32::from(sums[c]) + u32::from(sums[r]) + 8) / 16) as u8
                     };
-                    // The columns whose five sources are inside, in a loop without clamps (which the compiler
-                    // vectorises), and the edge columns apart.
-                    let inside = (bw.saturating_sub(3) / 2 + 1).min(w);
+                    // The columns whose three sources are inside, in a loop without clamps (which the compiler
+                    // vectorises; at most 4·255·4 + 8 < 2¹⁶, so in 16 bits), and the edge columns apart.
+                    let inside = ((bw - 1) / 2).min(w);
+                    out[0] = edge(0);
                     for (x, o) in out.iter_mut().enumerate().take(inside).skip(1) {
                         let i = 2 * x;
-                        let v = sums[i - 2] + sums[i + 2] + 4 * (sums[i - 1] + sums[i + 1]) + 6 * sums[i] + 128;
-                        *o = (v >> 8) as u8;
+                        *o = ((sums[i - 1] + 2 * sums[i] + sums[i + 1] + 8) >> 4) as u8;
                     }
-                    out[0] = edge(0);
                     for (x, o) in out.iter_mut().enumerate().skip(inside.max(1)) {
                         *o = edge(x);
                     }
@@ -244,15 +239,15 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>> Pyramid<B> {
                 continue;
             }
             for y in 0..h {
+                let rows = [(2 * y).saturating_sub(1), 2 * y, (2 * y + 1).min(bh - 1)];
                 for x in 0..w {
+                    let cols = [(2 * x).saturating_sub(1), 2 * x, (2 * x + 1).min(bw - 1)];
                     let mut sum = 0u32;
-                    for (dy, wy) in (-2..=2).zip(KERNEL) {
-                        let row = &src[clamp(2 * y as isize + dy, bh) * bw..];
-                        for (dx, wx) in (-2..=2).zip(KERNEL) {
-                            sum += wy * wx * u32::from(row[clamp(2 * x as isize + dx, bw)]);
-                        }
+                    for (ry, wy) in rows.iter().zip([1u32, 2, 1]) {
+                        let row = &src[ry * bw..];
+                        sum += wy * (u32::from(row[cols[0]]) + 2 * u32::from(row[cols[1]]) + u32::from(row[cols[2]]));
                     }
-                    here[y * w + x] = ((sum + 128) >> 8) as u8;
+                    here[y * w + x] = ((sum + 8) / 16) as u8;
                 }
             }
         }
@@ -288,13 +283,12 @@ mod tests {
                     for x in 0..here.width {
                         let (cx, cy) = (2 * x as isize, 2 * y as isize);
                         let mut sum = 0;
-                        for (dy, wy) in [(-2, 1), (-1, 4), (0, 6), (1, 4), (2, 1)] {
-                            for (dx, wx) in [(-2, 1), (-1, 4), (0, 6), (1, 4), (2, 1)] {
+                        for (dy, wy) in [(-1, 1), (0, 2), (1, 1)] {
+                            for (dx, wx) in [(-1, 1), (0, 2), (1, 1)] {
                                 sum += wy * wx * at(cx + dx, cy + dy);
                             }
                         }
-                        let expected = (sum + 128) / 256;
-                        assert_eq!(u32::from(here.at(x, y)), expected, "{width}×{height}, level {l}, ({x}, {y})");
+                        assert_eq!(u32::from(here.at(x, y)), (sum + 8) / 16, "{width}×{height}, level {l}, ({x}, {y})");
                     }
                 }
             }
