@@ -3,76 +3,38 @@
 //! and settings as `benches/vision.rs` (ours with the gyro prior; the peer tracking our tracks from the same
 //! rotation-predicted starts). `cargo bench --features std --bench vision_interleaved`.
 
-use liefuse::camera::PinholeRadTan;
-use liefuse::nalgebra::{UnitQuaternion, Vector3};
-use liefuse::vio::render::PlaneScene;
-use liefuse::vision::{GrayImage, Tracker, TrackerConfig};
+#[path = "common/vision_swing.rs"]
+mod swing;
+
 use std::time::Instant;
-const W: usize = 752;
-const H: usize = 480;
+
+use liefuse::vision::GrayImage;
+use swing::{H, W};
+
 fn main() {
-    let camera = PinholeRadTan { fx: 458.0, fy: 457.0, cx: 367.0, cy: 248.0, distortion: [0.0; 4] };
-    let scene = PlaneScene { camera, width: W, height: H, distance_m: 4.0, texture_unit_m: 0.01 };
-    let steps: Vec<i32> = (0..10).chain((1..=10).rev()).collect();
-    let frames: Vec<_> = steps
-        .iter()
-        .map(|&k| {
-            let r = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.3f64.to_radians() * k as f64, 0.0));
-            (scene.render(&r, &Vector3::new(0.01 * k as f64, 0.0, 0.0), 1.0), r)
-        })
-        .collect();
-    let camera = PinholeRadTan { fx: 458.0f32, fy: 457.0, cx: 367.0, cy: 248.0, distortion: [0.0; 4] };
-    let config = TrackerConfig::new(camera, W, H);
-    let mut tracker = Tracker::<Vec<u8>, 256>::with_buffers(config).unwrap();
-    let mut points = Vec::new();
-    let mut previous = frames[0].1;
-    for k in 0..40 {
-        let (image, r) = &frames[k % frames.len()];
-        let prior = (r * previous.inverse()).cast::<f32>();
-        let before: Vec<(f32, f32)> = tracker.tracks().iter().map(|t| (t.uv_px.x, t.uv_px.y)).collect();
-        let predicted: Vec<(f32, f32)> = tracker
-            .tracks()
-            .iter()
-            .map(|t| {
-                let p = prior * t.xy_normalized.push(1.0);
-                (camera.fx * p.x / p.z + camera.cx, camera.fy * p.y / p.z + camera.cy)
-            })
-            .collect();
-        if k >= 20 {
-            points.push((before, predicted));
-        }
-        let view = GrayImage::new(image, W, H, W).unwrap();
-        tracker.track(&view, 50_000_000 * (k as i64 + 1), Some(&prior)).unwrap();
-        previous = *r;
-    }
-    let images: Vec<image::GrayImage> =
-        frames.iter().map(|(p, _)| image::GrayImage::from_raw(W as u32, H as u32, p.clone()).unwrap()).collect();
-    let params = optical_flow_lk::TrackParams {
-        window_size: 11,
-        max_iterations: 20,
-        min_eigen_threshold: optical_flow_lk::DEFAULT_MIN_EIGEN_THRESHOLD,
-    };
+    let frames = swing::sequence();
+    let mut tracker = swing::tracker();
+    let points = swing::peer_points(&frames, &mut tracker);
+    let images = swing::peer_images(&frames);
+    let params = swing::peer_params();
     let mut context = optical_flow_lk::TrackerContext::new();
     context.advance(&images[images.len() - 1], 4);
     let (mut ours, mut peer) = (f64::MAX, f64::MAX);
-    let mut t_ns = 1_000_000_000_000i64;
-    let mut kk = 0usize;
-    for _rep in 0..15 {
+    // The tracker goes on from where the two passes left it (frame 2·20, at 20 Hz).
+    let mut k = 2 * frames.len();
+    for _ in 0..15 {
         let t0 = Instant::now();
         for _ in 0..100 {
-            let (image, r) = &frames[kk % frames.len()];
-            let prior = (r * previous.inverse()).cast::<f32>();
-            t_ns += 50_000_000;
-            let view = GrayImage::new(image, W, H, W).unwrap();
-            std::hint::black_box(tracker.track(&view, t_ns, Some(&prior)).unwrap());
-            previous = *r;
-            kk += 1;
+            let prior = swing::rotation(&frames, k);
+            let view = GrayImage::new(&frames[k % frames.len()].0, W, H, W).expect("a valid image");
+            std::hint::black_box(tracker.track(&view, 50_000_000 * (k as i64 + 1), Some(&prior)).expect("tracked"));
+            k += 1;
         }
         ours = ours.min(t0.elapsed().as_secs_f64() / 100.0);
         let t0 = Instant::now();
-        for k in 0..100 {
-            let (before, predicted) = &points[k % points.len()];
-            context.advance(&images[k % images.len()], 4);
+        for j in 0..100 {
+            let (before, predicted) = &points[j % points.len()];
+            context.advance(&images[j % images.len()], 4);
             std::hint::black_box(context.track_fb(before, Some(predicted), params, 0.5).len());
         }
         peer = peer.min(t0.elapsed().as_secs_f64() / 100.0);

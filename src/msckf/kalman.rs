@@ -314,17 +314,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                 let mut block = block.columns_mut(0, dim);
                 block.gemm_tr(-T::one(), &l, &done, T::one());
             }
-            let linv = self.diagonal_block_inverse(start, end);
-            {
-                let linv = nalgebra::MatrixView::<T, Dyn, Dyn>::from_slice_generic(&linv[..bs * bs], Dyn(bs), Dyn(bs));
-                let y = self.ws.work_a.view((start, 0), (bs, dim));
-                let mut out = self.ws.rows.view_mut((0, 0), (bs, dim));
-                out.gemm_tr(T::one(), &linv, &y, T::zero());
-            }
-            let (out, y) = (self.ws.rows.as_slice(), self.ws.work_a.as_mut_slice());
-            for j in 0..dim {
-                y[j * D + start..j * D + end].copy_from_slice(&out[j * D..j * D + bs]);
-            }
+            self.apply_diagonal_block_inverse(start, end, dim, true);
             end = start;
         }
     }
@@ -378,13 +368,23 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     /// the update; `work_c` holds `T_H` for the Joseph form): with `std`'s matrix kernel, 5–8% of the update's time
     /// with 30 landmarks (the column-by-column loops are short and dependent).
     fn solve_diagonal_block_by_inverse(&mut self, start: usize, end: usize, dim: usize) {
+        self.apply_diagonal_block_inverse(start, end, dim, false);
+    }
+
+    /// Rows `start..end` of `work_a` ← `L_bb⁻¹` (or `L_bb⁻ᵀ` when `transposed`) times them, `L_bb` the diagonal
+    /// block of `L` (in `work_b`), through one gemm into `rows`.
+    fn apply_diagonal_block_inverse(&mut self, start: usize, end: usize, dim: usize, transposed: bool) {
         let bs = end - start;
         let linv = self.diagonal_block_inverse(start, end);
         {
             let linv = nalgebra::MatrixView::<T, Dyn, Dyn>::from_slice_generic(&linv[..bs * bs], Dyn(bs), Dyn(bs));
             let y = self.ws.work_a.view((start, 0), (bs, dim));
             let mut out = self.ws.rows.view_mut((0, 0), (bs, dim));
-            out.gemm(T::one(), &linv, &y, T::zero());
+            if transposed {
+                out.gemm_tr(T::one(), &linv, &y, T::zero());
+            } else {
+                out.gemm(T::one(), &linv, &y, T::zero());
+            }
         }
         let (out, y) = (self.ws.rows.as_slice(), self.ws.work_a.as_mut_slice());
         for j in 0..dim {

@@ -91,51 +91,6 @@ impl Level<'_> {
     }
 }
 
-impl Level<'_> {
-    /// Bilinear interpolation at any `(x, y)`, the image extended by its edge pixels (replicated) outside.
-    #[inline(always)]
-    pub fn bilinear_clamped(&self, x: f32, y: f32) -> f32 {
-        let max_x = (self.width - 1) as f32 - 1e-3;
-        let max_y = (self.height - 1) as f32 - 1e-3;
-        let (x, y) = (if x > 0.0 { x.min(max_x) } else { 0.0 }, if y > 0.0 { y.min(max_y) } else { 0.0 });
-        self.bilinear(x, y)
-    }
-}
-
-impl Level<'_> {
-    /// Samples the `side × side` grid of unit spacing whose first point is `(x0, y0)` into `out` (row after row),
-    /// bilinearly. All the points share one fractional offset, so the four weights are computed once; points
-    /// outside the level take the nearest edge pixel (the slower per-point path is taken only when the grid does not
-    /// fit).
-    pub fn sample_grid(&self, x0: f32, y0: f32, side: usize, out: &mut [f32]) {
-        let last = side as f32 - 1.0;
-        let fits =
-            x0 >= 0.0 && y0 >= 0.0 && x0 + last < (self.width - 1) as f32 && y0 + last < (self.height - 1) as f32;
-        if !fits {
-            for j in 0..side {
-                for i in 0..side {
-                    out[j * side + i] = self.bilinear_clamped(x0 + i as f32, y0 + j as f32);
-                }
-            }
-            return;
-        }
-        let (xi, yi) = (x0 as usize, y0 as usize);
-        let (ax, ay) = (x0 - xi as f32, y0 - yi as f32);
-        let (w00, w01, w10, w11) = ((1.0 - ax) * (1.0 - ay), ax * (1.0 - ay), (1.0 - ax) * ay, ax * ay);
-        for (j, row_out) in out.chunks_exact_mut(side).take(side).enumerate() {
-            let r0 = (yi + j) * self.width + xi;
-            let top = &self.pixels[r0..r0 + side + 1];
-            let bottom = &self.pixels[r0 + self.width..r0 + self.width + side + 1];
-            for (i, o) in row_out.iter_mut().enumerate() {
-                *o = w00 * f32::from(top[i])
-                    + w01 * f32::from(top[i + 1])
-                    + w10 * f32::from(bottom[i])
-                    + w11 * f32::from(bottom[i + 1]);
-            }
-        }
-    }
-}
-
 /// The width and height of level `l` of an image of `width × height` (each halved, rounded down, per level).
 pub const fn level_size(width: usize, height: usize, l: usize) -> (usize, usize) {
     (width >> l, height >> l)
@@ -261,14 +216,9 @@ mod tests {
 
     #[test]
     fn each_level_is_the_binomial_smoothing_of_the_one_below_at_every_second_pixel() {
-        let mut state = 11u64;
+        let mut rng = crate::vision::ransac::Rng(11);
         for (width, height) in [(32, 32), (33, 35), (41, 37), (64, 45), (ROW_BUFFER + 3, 34)] {
-            let pixels: Vec<u8> = (0..width * height)
-                .map(|_| {
-                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                    (state >> 56) as u8
-                })
-                .collect();
+            let pixels: Vec<u8> = (0..width * height).map(|_| rng.below(256) as u8).collect();
             let levels = 3;
             let mut buffer = std::vec![0u8; pyramid_bytes(width, height, levels)];
             let mut pyramid = Pyramid::new(&mut buffer[..], width, height, levels).expect("a pyramid");

@@ -182,10 +182,12 @@ fn track_level(
     }
     if final_level {
         // The RMS of w − t over the last window sampled: c²·(α²ΣW² − 2αΣWT + ΣT²)/n with α = ΣT/ΣW.
+        // (In f32, as the rest: no soft-float double on a Cortex-M4F. The terms are at most 2·10⁹, so the sum is
+        // within a few hundred units, far below the threshold of 0.01·(ΣT)²/n.)
         let ws = last.unwrap_or_default();
-        let alpha = f64::from(ts.t) / f64::from(ws.w);
-        let sum_sq = alpha * alpha * f64::from(ws.ww) - 2.0 * alpha * f64::from(ws.w_t) + f64::from(ts.tt);
-        let residual_sq = (f64::from(c * c) * sum_sq.max(0.0) / f64::from(n)) as f32;
+        let alpha = ts.t as f32 / ws.w as f32;
+        let sum_sq = alpha * alpha * ws.ww as f32 - 2.0 * alpha * ws.w_t as f32 + ts.tt as f32;
+        let residual_sq = c * c * sum_sq.max(0.0) / n;
         let within = residual_sq.partial_cmp(&(config.max_residual * config.max_residual));
         if within.is_none_or(|o| o == core::cmp::Ordering::Greater) {
             return Err(KltFailure::NoMatch);

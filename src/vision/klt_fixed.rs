@@ -277,6 +277,7 @@ impl FixedScratch {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::vision::ransac::Rng;
 
     /// The sums by their definitions, in `i64`, from pixels fetched one by one with the image extended by its edges.
     fn reference(level: &Level<'_>, t_grid: &Grid, w_grid: &Grid, side: usize) -> (TemplateSums, WindowSums) {
@@ -326,22 +327,21 @@ mod tests {
         assert_eq!((t(a.0), w(a.1)), (t(b.0), w(b.1)), "{what}");
     }
 
-    /// A small deterministic generator (the tests need no other).
-    fn next(state: &mut u64) -> u64 {
-        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        *state >> 33
+    /// The front end's own generator (deterministic), as a plain function of its state.
+    fn next(rng: &mut Rng) -> u64 {
+        rng.below(1 << 31) as u64
     }
 
     #[test]
     fn the_sums_are_their_definitions_inside_at_the_edges_and_outside() {
         let (width, height) = (61usize, 43usize);
-        let mut state = 7u64;
+        let mut state = Rng(7);
         let pixels: Vec<u8> = (0..width * height).map(|_| next(&mut state) as u8).collect();
         let level = Level { pixels: &pixels, width, height };
         let mut scratch = FixedScratch::default();
         for case in 0..3000 {
             let side = 3 + 2 * (next(&mut state) as usize % 10);
-            let coordinate = |s: &mut u64, n: usize| (next(s) % 1_000_000) as f32 / 1e6 * (n as f32 + 30.0) - 15.0;
+            let coordinate = |s: &mut Rng, n: usize| (next(s) % 1_000_000) as f32 / 1e6 * (n as f32 + 30.0) - 15.0;
             let (x, y) = (coordinate(&mut state, width), coordinate(&mut state, height));
             let (dx, dy) = (coordinate(&mut state, 6) - 3.0, coordinate(&mut state, 6) - 3.0);
             let (t_grid, w_grid) = (Grid::new(x - 1.0, y - 1.0), Grid::new(x + dx, y + dy));
@@ -372,7 +372,7 @@ mod tests {
     #[test]
     fn fixed_point_sampling_follows_the_bilinear_interpolation() {
         let (width, height) = (32usize, 32usize);
-        let mut state = 3u64;
+        let mut state = Rng(3);
         let pixels: Vec<u8> = (0..width * height).map(|_| next(&mut state) as u8).collect();
         let level = Level { pixels: &pixels, width, height };
         let mut scratch = FixedScratch::default();
