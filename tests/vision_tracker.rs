@@ -109,10 +109,18 @@ fn a_translation_is_tracked_to_a_twentieth_of_a_pixel_even_with_an_exposure_chan
 /// Two frames of a turn of the camera by `rotation`, tracked with or without the rotation as the prior: the report,
 /// the RMS and largest error, pixels, and the tracks kept.
 fn track_turn(rotation: &UnitQuaternion<f64>, with_prior: bool) -> (liefuse::vision::TrackReport, f64, f64, usize) {
+    track_turn_with(rotation, with_prior, TrackerConfig::new(camera(), W, H))
+}
+
+fn track_turn_with(
+    rotation: &UnitQuaternion<f64>,
+    with_prior: bool,
+    config: TrackerConfig,
+) -> (liefuse::vision::TrackReport, f64, f64, usize) {
     let image0 = render_pose(&UnitQuaternion::identity(), &Vector3::zeros(), 1.0);
     let image1 = render_pose(rotation, &Vector3::zeros(), 1.0);
     let prior = rotation.cast::<f32>();
-    let mut t = tracker(TrackerConfig::new(camera(), W, H));
+    let mut t = tracker(config);
     t.track(&GrayImage::new(&image0, W, H, W).unwrap(), 0, None).unwrap();
     let before = snapshot(&t);
     let report = t.track(&GrayImage::new(&image1, W, H, W).unwrap(), 50_000_000, with_prior.then_some(&prior)).unwrap();
@@ -127,12 +135,24 @@ fn a_fast_rotation_needs_the_gyro_prior() {
     let rotation = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 6f64.to_radians(), 0.0));
     let (with, without) = (track_turn(&rotation, true), track_turn(&rotation, false));
     // With the prior, the tracks that stay in view (about 7% of the image leaves it) follow, with no gross error:
-    // the turn also scales the image by up to ±10% across it, which a translation-only window follows to a few
-    // tenths of a pixel only (a turn of 1.5°, below, is tracked to a twentieth).
+    // the turn also scales the image by up to ±10% across it, which the templates seen through the rotation's map
+    // follow to a fortieth of a pixel (a translation-only window, to a few tenths).
     assert!(with.3 >= 125, "{with:?}");
-    assert!(with.1 < 0.2 && with.2 < 0.5, "{with:?}");
+    assert!(with.1 < 0.05 && with.2 < 0.2, "{with:?}");
     assert!(with.0.ransac_ran && with.0.rejected_ransac <= 2, "{with:?}");
     assert!(without.3 < with.3 / 4, "without the prior {without:?}");
+}
+
+#[test]
+fn a_roll_is_tracked_through_the_rotations_map_and_biases_the_plain_window() {
+    // 6° about the optical axis and 2° of pan between frames: the window's corners turn by 0.6 px about its centre.
+    let rotation = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 2f64.to_radians(), 6f64.to_radians()));
+    let warped = track_turn(&rotation, true);
+    let plain =
+        track_turn_with(&rotation, true, TrackerConfig { warp_min_px: None, ..TrackerConfig::new(camera(), W, H) });
+    assert!(warped.3 >= 120 && plain.3 >= 100, "warped {warped:?}, plain {plain:?}");
+    assert!(warped.1 < 0.05 && warped.2 < 0.2, "warped {warped:?}");
+    assert!(plain.1 > 3.0 * warped.1, "plain {plain:?} against warped {warped:?}");
 }
 
 #[test]

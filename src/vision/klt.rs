@@ -11,7 +11,7 @@
 //! 16-bit intensities, exact 32-bit sums), which the compiler vectorises as 16-bit multiply-adds; the step is then
 //! formed in floating point from exact integer numerators.
 
-use nalgebra::{ComplexField, Vector2};
+use nalgebra::{ComplexField, Matrix2, Vector2};
 
 use super::image::Level;
 use super::image::MAX_LEVELS;
@@ -84,6 +84,45 @@ pub fn track_with<'a>(
     guess_px: Vector2<f32>,
     config: &KltConfig,
 ) -> Result<Vector2<f32>, KltFailure> {
+    track_levels(scratch, template, target, levels, from_px, guess_px, None, config)
+}
+
+/// [`track_with`] with the template seen through a predicted affine map at the full-resolution level:
+/// `target_from_template` (2×2) takes a small offset around `from_px` in the template image to the offset it has in
+/// the target, e.g. the Jacobian of the rotation predicted by a gyro (M. Hwangbo, J.-S. Kim, T. Kanade,
+/// *Inertial-aided KLT feature tracking for a moving camera*, IROS 2009). The translation is still what is
+/// estimated; the map only removes the patch's rotation and stretch, which bias a translation-only window (a roll of
+/// 4° between frames moves the corners of an 11 × 11 window by 0.5 px). The coarse levels, which only start the
+/// next, track the plain template. A map that cannot be inverted is refused as [`KltFailure::NoMatch`].
+#[allow(clippy::too_many_arguments)] // (the inputs of `track_with` and the map)
+pub fn track_warped_with<'a>(
+    scratch: &mut KltScratch,
+    template: &impl Fn(usize) -> Level<'a>,
+    target: &impl Fn(usize) -> Level<'a>,
+    levels: usize,
+    from_px: Vector2<f32>,
+    guess_px: Vector2<f32>,
+    target_from_template: &Matrix2<f32>,
+    config: &KltConfig,
+) -> Result<Vector2<f32>, KltFailure> {
+    // The template's pixel at offset x in the target's frame is the template image's at M·x, M the inverse map.
+    let m = target_from_template.try_inverse().filter(|m| m.iter().all(|v| v.is_finite()));
+    let m = m.ok_or(KltFailure::NoMatch)?;
+    let m = [m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]];
+    track_levels(scratch, template, target, levels, from_px, guess_px, Some(&m), config)
+}
+
+#[allow(clippy::too_many_arguments)] // (the inputs of `track_warped_with`)
+fn track_levels<'a>(
+    scratch: &mut KltScratch,
+    template: &impl Fn(usize) -> Level<'a>,
+    target: &impl Fn(usize) -> Level<'a>,
+    levels: usize,
+    from_px: Vector2<f32>,
+    guess_px: Vector2<f32>,
+    warp: Option<&[f32; 4]>,
+    config: &KltConfig,
+) -> Result<Vector2<f32>, KltFailure> {
     let levels = levels.clamp(1, MAX_LEVELS);
     let top = levels - 1;
     let scale_top = 1.0 / (1u32 << top) as f32;
@@ -93,7 +132,8 @@ pub fn track_with<'a>(
         // A coarse level too flat to track hands its start on unchanged, as OpenCV's pyramidal LK does (a coarse
         // level that diverges fails the point: going on from its start finds wrong matches). The coarse levels
         // extend the image by its edge pixels, so that a point near an edge still has them.
-        match track_level(scratch, &template(l), &target(l), from_px * scale, d, config, l == 0) {
+        let warp = warp.filter(|_| l == 0);
+        match track_level(scratch, &template(l), &target(l), from_px * scale, d, warp, config, l == 0) {
             Ok(found) => d = found,
             Err(KltFailure::Flat) if l > 0 => {}
             Err(e) => return Err(e),
@@ -106,19 +146,21 @@ pub fn track_with<'a>(
 }
 
 /// One level: the displacement `d` of the window centred at `centre` (pixels of the level), from the start `d0`;
-/// `final_level` applies the residual test.
+/// `warp` (row-major) the template's affine map ([`track_warped_with`]); `final_level` applies the residual test.
 ///
 /// The sums are exact integers ([`klt_fixed`](super::klt_fixed)): `T` the template, `W` the new image's window,
 /// `G` twice the template's central-difference gradient, in eighths of a grey level. With the mean normalisations
 /// `t = T·n/ΣT`, `w = W·n/ΣW`, `g = G/2·n/ΣT`, the Gauss–Newton step of the residual `w − t` is
 /// `H⁻¹ Σg(w − t) = 2·H_G⁻¹ (ΣT·ΣGW − ΣW·ΣGT)/ΣW` with `H_G = ΣG Gᵀ`: the numerator is formed in `i64` without
 /// rounding, so that the cancellation near convergence loses nothing.
+#[allow(clippy::too_many_arguments)] // (one level's inputs)
 fn track_level(
     scratch: &mut KltScratch,
     template: &Level<'_>,
     target: &Level<'_>,
     centre: Vector2<f32>,
     d0: Vector2<f32>,
+    warp: Option<&[f32; 4]>,
     config: &KltConfig,
     final_level: bool,
 ) -> Result<Vector2<f32>, KltFailure> {
@@ -132,7 +174,10 @@ fn track_level(
         return Err(KltFailure::OutOfImage);
     }
     let fixed = &mut scratch.0;
-    let ts = fixed.template(template, &Grid::new(centre.x - hf - 1.0, centre.y - hf - 1.0), side);
+    let ts = match warp {
+        Some(m) => fixed.template_warped(template, (centre.x, centre.y), m, side),
+        None => fixed.template(template, &Grid::new(centre.x - hf - 1.0, centre.y - hf - 1.0), side),
+    };
     if ts.t <= 0 {
         return Err(KltFailure::Flat);
     }

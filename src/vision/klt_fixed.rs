@@ -208,6 +208,75 @@ impl FixedScratch {
             let row = interpolate::<PE>(top, bottom, &core::hint::black_box(grid.w));
             self.ext[j * COLS..j * COLS + PE].copy_from_slice(&row);
         }
+        self.sums::<P>(side)
+    }
+
+    /// [`FixedScratch::template`] of the patch seen through an affine map: the template's pixel at offset `x` from
+    /// the window's centre is the level's intensity at `centre + M·x` (`m` row-major), bilinear with the same
+    /// weights and rounding, the image extended by its edge pixels. `M = I` is [`FixedScratch::template`] at the
+    /// grid of `centre − (h + 1, h + 1)` (each pixel's own weights would differ from the shared ones by the rounding
+    /// of its coordinate).
+    pub(super) fn template_warped(
+        &mut self,
+        level: &Level<'_>,
+        centre: (f32, f32),
+        m: &[f32; 4],
+        side: usize,
+    ) -> TemplateSums {
+        if *m == [1.0, 0.0, 0.0, 1.0] {
+            let half = (side / 2) as f32;
+            return self.template(level, &Grid::new(centre.0 - half - 1.0, centre.1 - half - 1.0), side);
+        }
+        match side {
+            0..=7 => self.template_warped_in::<8>(level, centre, m, side),
+            8..=15 => self.template_warped_in::<16>(level, centre, m, side),
+            _ => self.template_warped_in::<24>(level, centre, m, side),
+        }
+    }
+
+    #[inline(never)]
+    fn template_warped_in<const P: usize>(
+        &mut self,
+        level: &Level<'_>,
+        centre: (f32, f32),
+        m: &[f32; 4],
+        side: usize,
+    ) -> TemplateSums {
+        let side = side.min(2 * MAX_HALF_WINDOW + 1);
+        self.side = side;
+        for (i, v) in self.mask.iter_mut().enumerate() {
+            *v = if i < side { -1 } else { 0 };
+        }
+        let (w, h) = (level.width as isize, level.height as isize);
+        let pixel = |x: isize, y: isize| {
+            let (x, y) = (x.clamp(0, w - 1) as usize, y.clamp(0, h - 1) as usize);
+            i32::from(level.pixels[y * level.width + x])
+        };
+        // The offset of the grown window's first pixel from the centre.
+        let first = -((side / 2) as f32) - 1.0;
+        for j in 0..side + 2 {
+            let oy = first + j as f32;
+            let row = &mut self.ext[j * COLS..(j + 1) * COLS];
+            for (i, out) in row.iter_mut().enumerate() {
+                if i >= side + 2 {
+                    *out = 0;
+                    continue;
+                }
+                let ox = first + i as f32;
+                let g = Grid::new(centre.0 + m[0] * ox + m[1] * oy, centre.1 + m[2] * ox + m[3] * oy);
+                let v = i32::from(g.w[0]) * pixel(g.x, g.y)
+                    + i32::from(g.w[1]) * pixel(g.x + 1, g.y)
+                    + i32::from(g.w[2]) * pixel(g.x, g.y + 1)
+                    + i32::from(g.w[3]) * pixel(g.x + 1, g.y + 1);
+                *out = ((v + ROUND) >> SHIFT) as i16;
+            }
+        }
+        self.sums::<P>(side)
+    }
+
+    /// The template's intensities and gradients from the grown window in `ext`, and their sums.
+    #[inline(always)]
+    fn sums<const P: usize>(&mut self, side: usize) -> TemplateSums {
         let mask: &[i16; P] = self.mask[..P].try_into().expect("P ≤ COLS");
         for j in 0..side {
             let (above, row, below) = (j * COLS, (j + 1) * COLS, (j + 2) * COLS);
@@ -388,6 +457,58 @@ mod tests {
             }
             let fixed = sums.t as f32 / (1 << FRAC_BITS) as f32;
             assert!((fixed - exact).abs() < 9.0 * 0.5 / (1 << FRAC_BITS) as f32 + 1e-3, "{fixed} against {exact}");
+        }
+    }
+
+    #[test]
+    fn the_warped_template_is_its_definition_and_the_plain_one_under_the_identity() {
+        let (width, height) = (61usize, 43usize);
+        let mut state = Rng(11);
+        let pixels: Vec<u8> = (0..width * height).map(|_| next(&mut state) as u8).collect();
+        let level = Level { pixels: &pixels, width, height };
+        let mut scratch = FixedScratch::default();
+        let unit = |s: &mut Rng| (next(s) % 1_000_000) as f32 / 1e6;
+        for case in 0..2000 {
+            let side = 3 + 2 * (next(&mut state) as usize % 10);
+            let half = (side / 2) as f32;
+            let (x, y) =
+                (unit(&mut state) * (width as f32 + 20.0) - 10.0, unit(&mut state) * (height as f32 + 20.0) - 10.0);
+            let what = format!("case {case}: side {side} at ({x}, {y})");
+            let plain = scratch.template(&level, &Grid::new(x - half - 1.0, y - half - 1.0), side);
+            let warped = scratch.template_warped(&level, (x, y), &[1.0, 0.0, 0.0, 1.0], side);
+            assert_same((plain, WindowSums::default()), (warped, WindowSums::default()), &what);
+            // A rotation by up to 0.3 rad and a scale within ±20%, against sums taken pixel by pixel.
+            let (angle, scale) = (0.6 * unit(&mut state) - 0.3, 0.8 + 0.4 * unit(&mut state));
+            let (c, s) = (scale * angle.cos(), scale * angle.sin());
+            let m = [c, -s, s, c + 0.1 * unit(&mut state)];
+            let sums = scratch.template_warped(&level, (x, y), &m, side);
+            let pixel = |px: isize, py: isize| {
+                let (px, py) = (px.clamp(0, width as isize - 1), py.clamp(0, height as isize - 1));
+                i64::from(pixels[py as usize * width + px as usize])
+            };
+            let sample = |i: isize, j: isize| {
+                let (ox, oy) = (i as f32 - half - 1.0, j as f32 - half - 1.0);
+                let g = Grid::new(x + m[0] * ox + m[1] * oy, y + m[2] * ox + m[3] * oy);
+                let w = g.w.map(i64::from);
+                let v = w[0] * pixel(g.x, g.y)
+                    + w[1] * pixel(g.x + 1, g.y)
+                    + w[2] * pixel(g.x, g.y + 1)
+                    + w[3] * pixel(g.x + 1, g.y + 1);
+                (v + i64::from(ROUND)) >> SHIFT
+            };
+            let mut t = [0i64; 7];
+            for j in 0..side as isize {
+                for i in 0..side as isize {
+                    let tv = sample(i + 1, j + 1);
+                    let gx = sample(i + 2, j + 1) - sample(i, j + 1);
+                    let gy = sample(i + 1, j + 2) - sample(i + 1, j);
+                    for (s, v) in t.iter_mut().zip([tv, tv * tv, gx * tv, gy * tv, gx * gx, gx * gy, gy * gy]) {
+                        *s += v;
+                    }
+                }
+            }
+            let got = [sums.t, sums.tt, sums.gx_t, sums.gy_t, sums.gxx, sums.gxy, sums.gyy].map(i64::from);
+            assert_eq!(got, t, "{what}, warp {m:?}");
         }
     }
 }

@@ -3,12 +3,14 @@
 //!
 //! Per frame: the pyramid of the new image; every track followed by pyramidal KLT ([`klt`]) from a
 //! gyro-predicted start (the previous pixel rotated by `cam_cur_from_cam_prev` at infinite depth, through the
-//! camera model) and checked backwards (tracked from the new image to the old, it must land within
+//! camera model), its template seen through the same rotation's local affine map where the patch turns or stretches
+//! (a roll of the camera turns every patch by the same angle, which biases a translation-only window by tenths of a
+//! pixel per frame, and the bias accumulates along the track), and checked backwards (tracked from the new image to the old, it must land within
 //! `forward_backward_px` of where it started); the survivors undistorted and, with a rotation prior, tested by the
 //! two-point RANSAC ([`ransac`]); then new FAST-9 corners ([`fast`]) in the grid cells
 //! that hold fewer tracks than their share, at least `min_distance_px` from every track.
 
-use nalgebra::{UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix2, UnitQuaternion, Vector2, Vector3};
 
 use super::fast::{self, Corner};
 use super::image::{GrayImage, Pyramid, MAX_LEVELS};
@@ -57,7 +59,21 @@ pub struct TrackerConfig {
     pub ransac_iterations: usize,
     /// Seed of the RANSAC's sampling. Default 1.
     pub seed: u64,
+    /// With a rotation prior, a template whose window corners the rotation's local affine map moves by more than
+    /// this (pixels) is tracked through that map ([`klt::track_warped_with`]: the patch turned and stretched as the
+    /// rotation alone would, at infinite depth); below it the plain template is as good and cheaper. `None`: never.
+    /// Default 0.2.
+    #[cfg_attr(feature = "serde", serde(default = "default_warp_min_px"))]
+    pub warp_min_px: Option<f32>,
 }
+
+#[cfg(feature = "serde")]
+fn default_warp_min_px() -> Option<f32> {
+    Some(DEFAULT_WARP_MIN_PX)
+}
+
+/// The default of [`TrackerConfig::warp_min_px`], pixels.
+pub const DEFAULT_WARP_MIN_PX: f32 = 0.2;
 
 impl TrackerConfig {
     /// The defaults for a camera and image size.
@@ -77,6 +93,7 @@ impl TrackerConfig {
             ransac_threshold_px: Some(1.5),
             ransac_iterations: 64,
             seed: 1,
+            warp_min_px: Some(DEFAULT_WARP_MIN_PX),
         }
     }
 
@@ -116,6 +133,9 @@ impl TrackerConfig {
         }
         if self.ransac_threshold_px.is_some_and(|v| !positive(v)) {
             return bad("ransac_threshold_px", "finite and > 0");
+        }
+        if self.warp_min_px.is_some_and(|v| !(v >= 0.0 && v.is_finite())) {
+            return bad("warp_min_px", "finite and ≥ 0");
         }
         Ok(())
     }
@@ -255,15 +275,30 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
         // The previous normalised position of each survivor, for the RANSAC.
         let mut x_prev = [Vector2::zeros(); N];
         let mut scratch = klt::KltScratch::default();
+        let rotation = prior.map(|r| *r.to_rotation_matrix().matrix());
+        let reach = (config.klt.half_window + 1) as f32;
         for track in &self.tracks[..self.len] {
-            let guess = prior
-                .and_then(|r| {
-                    let x = r * Vector3::new(track.xy_normalized.x, track.xy_normalized.y, 1.0);
-                    camera.project(&x)
-                })
-                .unwrap_or(track.uv_px);
-            let forward =
-                klt::track_with(&mut scratch, &old_level, &new_level, levels, track.uv_px, guess, &config.klt);
+            let xy = track.xy_normalized;
+            let predicted = rotation.and_then(|r| {
+                let (uv, j_h) = camera.project_with_jacobian(&(r * Vector3::new(xy.x, xy.y, 1.0)))?;
+                // The map of small offsets: ∂u'/∂u = J_h(R x̄) · R · ∂x̄/∂u, with ∂x̄/∂u = (diag(f)·J_d(x))⁻¹ over a
+                // zero third row (the ray x̄ = (x, y, 1)).
+                let (_, j_d) = camera.distort(&xy);
+                let du_dx = Matrix2::new(camera.fx, 0.0, 0.0, camera.fy) * j_d;
+                let map = j_h * r.fixed_columns::<2>(0) * du_dx.try_inverse()?;
+                let deformation = (map - Matrix2::identity()).abs().max() * 2.0 * reach;
+                let warp = config.warp_min_px.filter(|&limit| deformation > limit).map(|_| map);
+                Some((uv, warp))
+            });
+            let guess = predicted.map_or(track.uv_px, |(uv, _)| uv);
+            let warp = predicted.and_then(|(_, w)| w);
+            let (from, klt_config) = (track.uv_px, &config.klt);
+            let forward = match &warp {
+                Some(map) => {
+                    klt::track_warped_with(&mut scratch, &old_level, &new_level, levels, from, guess, map, klt_config)
+                }
+                None => klt::track_with(&mut scratch, &old_level, &new_level, levels, from, guess, klt_config),
+            };
             let uv = match forward {
                 Ok(uv) => uv,
                 Err(KltFailure::OutOfImage) => {
@@ -278,8 +313,22 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
             if let Some(limit) = config.forward_backward_px {
                 // The way back starts where the point came from: the displacement is known, so the two finest
                 // levels suffice (the coarse ones would only find it again).
-                let back =
-                    klt::track_with(&mut scratch, &new_level, &old_level, levels.min(2), uv, track.uv_px, &config.klt);
+                let back = match &warp {
+                    Some(map) => match map.try_inverse() {
+                        Some(inverse) => klt::track_warped_with(
+                            &mut scratch,
+                            &new_level,
+                            &old_level,
+                            levels.min(2),
+                            uv,
+                            from,
+                            &inverse,
+                            klt_config,
+                        ),
+                        None => Err(KltFailure::NoMatch),
+                    },
+                    None => klt::track_with(&mut scratch, &new_level, &old_level, levels.min(2), uv, from, klt_config),
+                };
                 if back.map_or(true, |b| (b - track.uv_px).norm_squared() > limit * limit) {
                     report.rejected_forward_backward += 1;
                     continue;
