@@ -320,3 +320,30 @@ fn tracks_followed_over_ten_frames_drift_by_less_than_a_tenth_of_a_pixel() {
     assert_eq!(n, lengths);
     assert!(n >= 100 && rms < 0.1 && worst < 0.3, "{n} tracks, RMS {rms}, worst {worst}");
 }
+
+#[test]
+fn a_predicted_start_near_the_edge_is_not_pulled_to_the_next_corner_of_a_regular_texture() {
+    use liefuse::vision::klt::{self, KltConfig};
+    // Two consecutive images of liefuse's rendered room (V2_02, images 318 and 319, columns 592–751 and rows
+    // 96–223: the right edge is the image's): a corner of the block texture 10 px from the edge, its position in
+    // the second image from the ray's room point, and the start predicted by the camera's rotation (1.9 px off: the
+    // parallax). Matched at the coarse levels, whose windows are partly edge pixels, the start went 36 px to the
+    // next corner of the blocks (the plain `track_with` there still does).
+    let read =
+        |name: &str| liefuse::vio::euroc::read_gray_png(&std::path::Path::new("tests/data/vision_edge").join(name));
+    let (a, b) = (read("frame_a.png").unwrap(), read("frame_b.png").unwrap());
+    let (w, h) = (a.width, a.height);
+    let pyramid = |pixels: &[u8]| {
+        let mut p = Pyramid::new(vec![0u8; pyramid_bytes(w, h, 4)], w, h, 4).unwrap();
+        p.build(&GrayImage::new(pixels, w, h, w).unwrap()).unwrap();
+        p
+    };
+    let (pa, pb) = (pyramid(&a.pixels), pyramid(&b.pixels));
+    let (la, lb) = (|l| pa.level(l), |l| pb.level(l));
+    let (from, guess, truth) = (Vector2::new(141.0, 55.0), Vector2::new(78.31, 62.36), Vector2::new(79.88, 64.22));
+    let config = KltConfig::default();
+    let found = klt::track_predicted_with(&mut Default::default(), &la, &lb, 4, from, guess, None, &config).unwrap();
+    let plain = klt::track_with(&mut Default::default(), &la, &lb, 4, from, guess, &config);
+    println!("predicted {:?}, plain {:?}, truth {:?}", found.as_slice(), plain.map(|p| [p.x, p.y]), truth.as_slice());
+    assert!((found - truth).norm() < 0.5, "{found} against {truth}");
+}

@@ -84,35 +84,53 @@ pub fn track_with<'a>(
     guess_px: Vector2<f32>,
     config: &KltConfig,
 ) -> Result<Vector2<f32>, KltFailure> {
-    track_levels(scratch, template, target, levels, from_px, guess_px, None, config)
+    track_levels(scratch, template, target, levels, from_px, guess_px, Start { warp: None, predicted: false }, config)
 }
 
-/// [`track_with`] with the template seen through a predicted affine map at the full-resolution level:
-/// `target_from_template` (2×2) takes a small offset around `from_px` in the template image to the offset it has in
-/// the target, e.g. the Jacobian of the rotation predicted by a gyro (M. Hwangbo, J.-S. Kim, T. Kanade,
-/// *Inertial-aided KLT feature tracking for a moving camera*, IROS 2009). The translation is still what is
-/// estimated; the map only removes the patch's rotation and stretch, which bias a translation-only window (a roll of
-/// 4° between frames moves the corners of an 11 × 11 window by 0.5 px). The coarse levels, which only start the
-/// next, track the plain template. A map that cannot be inverted is refused as [`KltFailure::NoMatch`].
+/// [`track_with`] from a start predicted by a motion model (a gyro's rotation): `guess_px` is trusted, so the
+/// coarse levels only refine it, and a coarse template that reaches past the image's edge hands the start on
+/// unchanged instead of being matched (made partly of repeated edge pixels, which the scene does not show where the
+/// point has moved, it can pull the point to the wrong corner of a regular texture: a 36 px error on a rendered
+/// room). Without a prediction, [`track_with`] needs those levels to find the motion.
+///
+/// `target_from_template` (2×2), when given, takes a small offset around `from_px` in the template image to the
+/// offset it has in the target, e.g. the Jacobian of the rotation (M. Hwangbo, J.-S. Kim, T. Kanade,
+/// *Inertial-aided KLT feature tracking for a moving camera*, IROS 2009): the full-resolution template is seen
+/// through it. The translation is still what is estimated; the map removes the patch's rotation and stretch, which
+/// bias a translation-only window (a roll of 4° between frames moves the corners of an 11 × 11 window by 0.5 px).
+/// A map that cannot be inverted is refused as [`KltFailure::NoMatch`].
 #[allow(clippy::too_many_arguments)] // (the inputs of `track_with` and the map)
-pub fn track_warped_with<'a>(
+pub fn track_predicted_with<'a>(
     scratch: &mut KltScratch,
     template: &impl Fn(usize) -> Level<'a>,
     target: &impl Fn(usize) -> Level<'a>,
     levels: usize,
     from_px: Vector2<f32>,
     guess_px: Vector2<f32>,
-    target_from_template: &Matrix2<f32>,
+    target_from_template: Option<&Matrix2<f32>>,
     config: &KltConfig,
 ) -> Result<Vector2<f32>, KltFailure> {
     // The template's pixel at offset x in the target's frame is the template image's at M·x, M the inverse map.
-    let m = target_from_template.try_inverse().filter(|m| m.iter().all(|v| v.is_finite()));
-    let m = m.ok_or(KltFailure::NoMatch)?;
-    let m = [m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]];
-    track_levels(scratch, template, target, levels, from_px, guess_px, Some(&m), config)
+    let warp = match target_from_template {
+        Some(map) => {
+            let m = map.try_inverse().filter(|m| m.iter().all(|v| v.is_finite())).ok_or(KltFailure::NoMatch)?;
+            Some([m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]])
+        }
+        None => None,
+    };
+    let start = Start { warp: warp.as_ref(), predicted: true };
+    track_levels(scratch, template, target, levels, from_px, guess_px, start, config)
 }
 
-#[allow(clippy::too_many_arguments)] // (the inputs of `track_warped_with`)
+/// How a track starts: the template's map at the full-resolution level, and whether the start is a prediction
+/// ([`track_predicted_with`]).
+#[derive(Clone, Copy)]
+struct Start<'w> {
+    warp: Option<&'w [f32; 4]>,
+    predicted: bool,
+}
+
+#[allow(clippy::too_many_arguments)] // (the inputs of `track_predicted_with`)
 fn track_levels<'a>(
     scratch: &mut KltScratch,
     template: &impl Fn(usize) -> Level<'a>,
@@ -120,7 +138,7 @@ fn track_levels<'a>(
     levels: usize,
     from_px: Vector2<f32>,
     guess_px: Vector2<f32>,
-    warp: Option<&[f32; 4]>,
+    start: Start<'_>,
     config: &KltConfig,
 ) -> Result<Vector2<f32>, KltFailure> {
     let levels = levels.clamp(1, MAX_LEVELS);
@@ -131,9 +149,10 @@ fn track_levels<'a>(
         let scale = 1.0 / (1u32 << l) as f32;
         // A coarse level too flat to track hands its start on unchanged, as OpenCV's pyramidal LK does (a coarse
         // level that diverges fails the point: going on from its start finds wrong matches). The coarse levels
-        // extend the image by its edge pixels, so that a point near an edge still has them.
-        let warp = warp.filter(|_| l == 0);
-        match track_level(scratch, &template(l), &target(l), from_px * scale, d, warp, config, l == 0) {
+        // extend the image by its edge pixels, so that a point near an edge still has them (unless the start is
+        // a prediction).
+        let level = Start { warp: start.warp.filter(|_| l == 0), predicted: start.predicted };
+        match track_level(scratch, &template(l), &target(l), from_px * scale, d, level, config, l == 0) {
             Ok(found) => d = found,
             Err(KltFailure::Flat) if l > 0 => {}
             Err(e) => return Err(e),
@@ -146,7 +165,8 @@ fn track_levels<'a>(
 }
 
 /// One level: the displacement `d` of the window centred at `centre` (pixels of the level), from the start `d0`;
-/// `warp` (row-major) the template's affine map ([`track_warped_with`]); `final_level` applies the residual test.
+/// `start` the template's affine map (row-major) and whether `d0` is a prediction ([`track_predicted_with`]);
+/// `final_level` applies the residual test.
 ///
 /// The sums are exact integers ([`klt_fixed`](super::klt_fixed)): `T` the template, `W` the new image's window,
 /// `G` twice the template's central-difference gradient, in eighths of a grey level. With the mean normalisations
@@ -160,7 +180,7 @@ fn track_level(
     target: &Level<'_>,
     centre: Vector2<f32>,
     d0: Vector2<f32>,
-    warp: Option<&[f32; 4]>,
+    start: Start<'_>,
     config: &KltConfig,
     final_level: bool,
 ) -> Result<Vector2<f32>, KltFailure> {
@@ -173,8 +193,12 @@ fn track_level(
     if final_level && !template.contains(centre.x, centre.y, hf + 2.0) {
         return Err(KltFailure::OutOfImage);
     }
+    // (A predicted start is handed on past a coarse template that reaches past the edge: `track_predicted_with`.)
+    if start.predicted && !final_level && !template.contains(centre.x, centre.y, hf + 1.0) {
+        return Err(KltFailure::Flat);
+    }
     let fixed = &mut scratch.0;
-    let ts = match warp {
+    let ts = match start.warp {
         Some(m) => fixed.template_warped(template, (centre.x, centre.y), m, side),
         None => fixed.template(template, &Grid::new(centre.x - hf - 1.0, centre.y - hf - 1.0), side),
     };

@@ -60,7 +60,7 @@ pub struct TrackerConfig {
     /// Seed of the RANSAC's sampling. Default 1.
     pub seed: u64,
     /// With a rotation prior, a template whose window corners the rotation's local affine map moves by more than
-    /// this (pixels) is tracked through that map ([`klt::track_warped_with`]: the patch turned and stretched as the
+    /// this (pixels) is tracked through that map ([`klt::track_predicted_with`]: the patch turned and stretched as the
     /// rotation alone would, at infinite depth); below it the plain template is as good and cheaper. `None`: never.
     /// Default 0.2.
     #[cfg_attr(feature = "serde", serde(default = "default_warp_min_px"))]
@@ -293,10 +293,17 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
             let guess = predicted.map_or(track.uv_px, |(uv, _)| uv);
             let warp = predicted.and_then(|(_, w)| w);
             let (from, klt_config) = (track.uv_px, &config.klt);
-            let forward = match &warp {
-                Some(map) => {
-                    klt::track_warped_with(&mut scratch, &old_level, &new_level, levels, from, guess, map, klt_config)
-                }
+            let forward = match predicted {
+                Some(_) => klt::track_predicted_with(
+                    &mut scratch,
+                    &old_level,
+                    &new_level,
+                    levels,
+                    from,
+                    guess,
+                    warp.as_ref(),
+                    klt_config,
+                ),
                 None => klt::track_with(&mut scratch, &old_level, &new_level, levels, from, guess, klt_config),
             };
             let uv = match forward {
@@ -313,21 +320,33 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
             if let Some(limit) = config.forward_backward_px {
                 // The way back starts where the point came from: the displacement is known, so the two finest
                 // levels suffice (the coarse ones would only find it again).
-                let back = match &warp {
-                    Some(map) => match map.try_inverse() {
-                        Some(inverse) => klt::track_warped_with(
+                let back = match (predicted, &warp) {
+                    (Some(_), Some(map)) => match map.try_inverse() {
+                        Some(inverse) => klt::track_predicted_with(
                             &mut scratch,
                             &new_level,
                             &old_level,
                             levels.min(2),
                             uv,
                             from,
-                            &inverse,
+                            Some(&inverse),
                             klt_config,
                         ),
                         None => Err(KltFailure::NoMatch),
                     },
-                    None => klt::track_with(&mut scratch, &new_level, &old_level, levels.min(2), uv, from, klt_config),
+                    (Some(_), None) => klt::track_predicted_with(
+                        &mut scratch,
+                        &new_level,
+                        &old_level,
+                        levels.min(2),
+                        uv,
+                        from,
+                        None,
+                        klt_config,
+                    ),
+                    (None, _) => {
+                        klt::track_with(&mut scratch, &new_level, &old_level, levels.min(2), uv, from, klt_config)
+                    }
                 };
                 if back.map_or(true, |b| (b - track.uv_px).norm_squared() > limit * limit) {
                     report.rejected_forward_backward += 1;
