@@ -59,6 +59,50 @@ impl Grid {
     }
 }
 
+/// The points of a warped template in 16.16 fixed point: the grown window's first point `centre + M·(f, f)`
+/// (`f = −h − 1`) and the steps `M·(1, 0)` and `M·(0, 1)`, each rounded once; point `(i, j)` is
+/// `first + i·step_x + j·step_y`, exact integers from there (wrapping where a hostile map sends a point off the
+/// range: the pixels are then read clamped, and the track fails its tests).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct WarpGrid {
+    first: (i32, i32),
+    step_x: (i32, i32),
+    step_y: (i32, i32),
+}
+
+impl WarpGrid {
+    pub(super) fn new(centre: (f32, f32), m: &[f32; 4], side: usize) -> Self {
+        // (Rounded half away from zero by the conversion, which saturates far out; not finite is 0.)
+        let fixed = |v: f32| {
+            let t = if v.is_finite() { v.clamp(-FAR, FAR) * 65536.0 } else { 0.0 };
+            (t + if t >= 0.0 { 0.5 } else { -0.5 }) as i32
+        };
+        let f = -((side / 2) as f32) - 1.0;
+        let first = (fixed(centre.0 + (m[0] + m[1]) * f), fixed(centre.1 + (m[2] + m[3]) * f));
+        Self { first, step_x: (fixed(m[0]), fixed(m[2])), step_y: (fixed(m[1]), fixed(m[3])) }
+    }
+
+    /// Point `(i, j)` of the grid.
+    pub(super) fn at(&self, i: usize, j: usize) -> (i32, i32) {
+        let (i, j) = (i as i32, j as i32);
+        let c = |f: i32, a: i32, b: i32| f.wrapping_add(i.wrapping_mul(a)).wrapping_add(j.wrapping_mul(b));
+        (c(self.first.0, self.step_x.0, self.step_y.0), c(self.first.1, self.step_x.1, self.step_y.1))
+    }
+}
+
+/// The four bilinear weights (14 bits, summing to 2¹⁴) of a 16.16 point: from the 14 bits of its fraction,
+/// `(2¹⁴ − a)(2¹⁴ − b)`, `a(2¹⁴ − b)`, `(2¹⁴ − a)b` rounded and the last the remainder.
+#[inline(always)]
+fn bilinear_weights(x: i32, y: i32) -> [i32; 4] {
+    const S: i32 = 1 << WEIGHT_BITS;
+    let (a, b) = ((x >> 2) & (S - 1), (y >> 2) & (S - 1));
+    let round = |v: i32| (v + (S >> 1)) >> WEIGHT_BITS;
+    let w00 = round((S - a) * (S - b));
+    let w01 = round(a * (S - b));
+    let w10 = round((S - a) * b);
+    [w00, w01, w10, S - w00 - w01 - w10]
+}
+
 /// The template's sums, in the integer units of the module: `Σt, Σt², Σgx·t, Σgy·t, Σgx², Σgx·gy, Σgy²`.
 #[derive(Clone, Copy, Debug, Default)]
 pub(super) struct TemplateSums {
@@ -212,10 +256,10 @@ impl FixedScratch {
     }
 
     /// [`FixedScratch::template`] of the patch seen through an affine map: the template's pixel at offset `x` from
-    /// the window's centre is the level's intensity at `centre + M·x` (`m` row-major), bilinear with the same
-    /// weights and rounding, the image extended by its edge pixels. `M = I` is [`FixedScratch::template`] at the
-    /// grid of `centre − (h + 1, h + 1)` (each pixel's own weights would differ from the shared ones by the rounding
-    /// of its coordinate).
+    /// the window's centre is the level's intensity at `centre + M·x` (`m` row-major), bilinear, the image extended
+    /// by its edge pixels. The coordinates are in 16.16 fixed point ([`WarpGrid`]), the weights of 14 bits from
+    /// their fraction, rounded as the plain template's. `M = I` is [`FixedScratch::template`] at the grid of
+    /// `centre − (h + 1, h + 1)`.
     pub(super) fn template_warped(
         &mut self,
         level: &Level<'_>,
@@ -247,28 +291,55 @@ impl FixedScratch {
         for (i, v) in self.mask.iter_mut().enumerate() {
             *v = if i < side { -1 } else { 0 };
         }
-        let (w, h) = (level.width as isize, level.height as isize);
-        let pixel = |x: isize, y: isize| {
-            let (x, y) = (x.clamp(0, w - 1) as usize, y.clamp(0, h - 1) as usize);
-            i32::from(level.pixels[y * level.width + x])
-        };
-        // The offset of the grown window's first pixel from the centre.
-        let first = -((side / 2) as f32) - 1.0;
-        for j in 0..side + 2 {
-            let oy = first + j as f32;
+        let n = side + 2;
+        let grid = WarpGrid::new(centre, m, side);
+        // Inside when the four corners are (an affine map's extremes), with the pixel right of and below each.
+        let (w, h) = (level.width as i64, level.height as i64);
+        let inside = [(0, 0), (n - 1, 0), (0, n - 1), (n - 1, n - 1)].iter().all(|&(i, j)| {
+            let (x, y) = grid.at(i, j);
+            let (x, y) = (i64::from(x) >> 16, i64::from(y) >> 16);
+            x >= 0 && y >= 0 && x + 1 < w && y + 1 < h
+        });
+        const N: usize = MAX_ROWS + 1;
+        for j in 0..n {
             let row = &mut self.ext[j * COLS..(j + 1) * COLS];
-            for (i, out) in row.iter_mut().enumerate() {
-                if i >= side + 2 {
-                    *out = 0;
-                    continue;
+            row[n..].fill(0);
+            // The row's coordinates and weights (integer lanes, vectorised), then the four pixels of each point.
+            let (mut xs, mut ys) = ([0i32; N], [0i32; N]);
+            let (x0, y0) = grid.at(0, j);
+            for i in 0..N {
+                xs[i] = x0.wrapping_add((i as i32).wrapping_mul(grid.step_x.0));
+                ys[i] = y0.wrapping_add((i as i32).wrapping_mul(grid.step_x.1));
+            }
+            let mut weights = [[0i32; 4]; N];
+            for i in 0..N {
+                weights[i] = bilinear_weights(xs[i], ys[i]);
+            }
+            if inside {
+                let stride = level.width;
+                for (i, out) in row[..n].iter_mut().enumerate() {
+                    let k = (ys[i] >> 16) as usize * stride + (xs[i] >> 16) as usize;
+                    let (p, w) = (&level.pixels[k..k + stride + 2], &weights[i]);
+                    let v = w[0] * i32::from(p[0])
+                        + w[1] * i32::from(p[1])
+                        + w[2] * i32::from(p[stride])
+                        + w[3] * i32::from(p[stride + 1]);
+                    *out = ((v + ROUND) >> SHIFT) as i16;
                 }
-                let ox = first + i as f32;
-                let g = Grid::new(centre.0 + m[0] * ox + m[1] * oy, centre.1 + m[2] * ox + m[3] * oy);
-                let v = i32::from(g.w[0]) * pixel(g.x, g.y)
-                    + i32::from(g.w[1]) * pixel(g.x + 1, g.y)
-                    + i32::from(g.w[2]) * pixel(g.x, g.y + 1)
-                    + i32::from(g.w[3]) * pixel(g.x + 1, g.y + 1);
-                *out = ((v + ROUND) >> SHIFT) as i16;
+            } else {
+                let pixel = |x: i64, y: i64| {
+                    let (x, y) = (x.clamp(0, w - 1) as usize, y.clamp(0, h - 1) as usize);
+                    i32::from(level.pixels[y * level.width + x])
+                };
+                for (i, out) in row[..n].iter_mut().enumerate() {
+                    let (x, y) = (i64::from(xs[i] >> 16), i64::from(ys[i] >> 16));
+                    let w = &weights[i];
+                    let v = w[0] * pixel(x, y)
+                        + w[1] * pixel(x + 1, y)
+                        + w[2] * pixel(x, y + 1)
+                        + w[3] * pixel(x + 1, y + 1);
+                    *out = ((v + ROUND) >> SHIFT) as i16;
+                }
             }
         }
         self.sums::<P>(side)
@@ -486,16 +557,31 @@ mod tests {
                 let (px, py) = (px.clamp(0, width as isize - 1), py.clamp(0, height as isize - 1));
                 i64::from(pixels[py as usize * width + px as usize])
             };
+            // The points in 16.16 fixed point from the rounded first point and steps, in i64; the weights from
+            // the fraction's top 14 bits.
+            let grid = WarpGrid::new((x, y), &m, side);
             let sample = |i: isize, j: isize| {
-                let (ox, oy) = (i as f32 - half - 1.0, j as f32 - half - 1.0);
-                let g = Grid::new(x + m[0] * ox + m[1] * oy, y + m[2] * ox + m[3] * oy);
-                let w = g.w.map(i64::from);
-                let v = w[0] * pixel(g.x, g.y)
-                    + w[1] * pixel(g.x + 1, g.y)
-                    + w[2] * pixel(g.x, g.y + 1)
-                    + w[3] * pixel(g.x + 1, g.y + 1);
+                let (i, j) = (i as i64, j as i64);
+                let px = i64::from(grid.first.0) + i * i64::from(grid.step_x.0) + j * i64::from(grid.step_y.0);
+                let py = i64::from(grid.first.1) + i * i64::from(grid.step_x.1) + j * i64::from(grid.step_y.1);
+                let (ix, iy) = (px.div_euclid(65536), py.div_euclid(65536));
+                let (a, b) = (px.rem_euclid(65536) >> 2, py.rem_euclid(65536) >> 2);
+                let s = 1i64 << 14;
+                let w00 = ((s - a) * (s - b) + s / 2) >> 14;
+                let w01 = (a * (s - b) + s / 2) >> 14;
+                let w10 = ((s - a) * b + s / 2) >> 14;
+                let w11 = s - w00 - w01 - w10;
+                let (ix, iy) = (ix as isize, iy as isize);
+                let v = w00 * pixel(ix, iy)
+                    + w01 * pixel(ix + 1, iy)
+                    + w10 * pixel(ix, iy + 1)
+                    + w11 * pixel(ix + 1, iy + 1);
                 (v + i64::from(ROUND)) >> SHIFT
             };
+            // The rounded grid is within 2⁻¹⁶ px per step of the map's points.
+            let (fx, fy) = (grid.first.0 as f32 / 65536.0, grid.first.1 as f32 / 65536.0);
+            let f = -half - 1.0;
+            assert!((fx - (x + (m[0] + m[1]) * f)).abs() < 1e-3 && (fy - (y + (m[2] + m[3]) * f)).abs() < 1e-3);
             let mut t = [0i64; 7];
             for j in 0..side as isize {
                 for i in 0..side as isize {
