@@ -17,7 +17,7 @@ use liefuse::vision::{fast, pyramid_bytes, GrayImage, Pyramid};
 use swing::{H, W};
 
 fn bench(c: &mut Criterion) {
-    let frames = swing::sequence();
+    let frames = swing::sequence(0.0);
     for with_prior in [true, false] {
         let mut tracker = swing::tracker();
         let mut k = 0usize;

@@ -19,8 +19,10 @@ pub fn camera() -> PinholeRadTan<f32> {
     PinholeRadTan { fx: 458.0, fy: 457.0, cx: 367.0, cy: 248.0, distortion: [0.0; 4] }
 }
 
-/// The frames (image, camera orientation from the first) of the swing there and back.
-pub fn sequence() -> Vec<(Vec<u8>, UnitQuaternion<f64>)> {
+/// The frames (image, camera orientation from the first) of the swing there and back, the camera also rolling about
+/// its optical axis by `roll_deg` per frame (there and back; with a roll the patches turn, and the tracker sees its
+/// templates through the rotation's map).
+pub fn sequence(roll_deg: f64) -> Vec<(Vec<u8>, UnitQuaternion<f64>)> {
     let c = camera();
     let camera = PinholeRadTan {
         fx: f64::from(c.fx),
@@ -34,7 +36,8 @@ pub fn sequence() -> Vec<(Vec<u8>, UnitQuaternion<f64>)> {
     steps
         .iter()
         .map(|&k| {
-            let r = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.3f64.to_radians() * k as f64, 0.0));
+            let (pan, roll) = (0.3f64.to_radians() * k as f64, roll_deg.to_radians() * k as f64);
+            let r = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, pan, roll));
             (scene.render(&r, &Vector3::new(0.01 * k as f64, 0.0, 0.0), 1.0), r)
         })
         .collect()

@@ -142,6 +142,10 @@ enum Command {
         /// values read from the bottom up: write them as --readout-time=-0.02.
         #[arg(long)]
         readout_time: Option<f64>,
+        /// The pixel noise the estimator assumes for the tracks, px (default camera.yaml's pixel_noise_px; 1 for
+        /// images in the EuRoC layout and ROS 2 logs, which state none).
+        #[arg(long)]
+        pixel_noise: Option<f64>,
         /// Linearise at the current estimates instead of the first estimates.
         #[arg(long)]
         no_fej: bool,
@@ -399,6 +403,7 @@ fn main() -> ExitCode {
             no_calibration,
             calibrate,
             readout_time,
+            pixel_noise,
             no_fej,
             no_translation_gauge,
             no_joseph,
@@ -492,6 +497,7 @@ fn main() -> ExitCode {
                 tracks_out: tracks_out.as_deref(),
                 plot: plot.as_deref(),
                 out: out.as_deref(),
+                pixel_noise_px: pixel_noise,
             };
             vio_cmd::vio(&inputs, &options)
         }

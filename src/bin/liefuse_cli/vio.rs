@@ -27,6 +27,8 @@ pub(crate) struct VioInputs<'a> {
     pub(crate) tracks_out: Option<&'a std::path::Path>,
     pub(crate) plot: Option<&'a std::path::Path>,
     pub(crate) out: Option<&'a std::path::Path>,
+    /// The pixel noise the estimator assumes instead of the dataset's, px.
+    pub(crate) pixel_noise_px: Option<f64>,
 }
 
 /// `liefuse vio`: exit code 0; 1 when the run stopped on the data; 2 when the folder cannot be read.
@@ -41,13 +43,20 @@ pub(crate) fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOption
     } else {
         files::Dataset::read(dir).map(|d| (d, None)).map_err(|e| e.to_string())
     };
-    let (dataset, frontend) = match read {
+    let (mut dataset, frontend) = match read {
         Ok(d) => d,
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::from(2);
         }
     };
+    if let Some(px) = inputs.pixel_noise_px {
+        if !(px > 0.0 && px.is_finite()) {
+            eprintln!("error: --pixel-noise must be positive and finite");
+            return ExitCode::from(2);
+        }
+        dataset.camera.pixel_noise_px = px;
+    }
     if let Some(f) = &frontend {
         println!(
             "front end: {} of {} images tracked ({} left out), {:.1} tracks per image, {:.3} ms median {:.3} ms mean per image (decoding {:.3} ms more)",
