@@ -3,6 +3,8 @@
 //! summary table.
 #![cfg(feature = "mcap")]
 
+mod common;
+
 use std::fs;
 use std::io::{BufReader, Cursor};
 use std::path::{Path, PathBuf};
@@ -16,11 +18,8 @@ fn data(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("liefuse-replay-many-{}-{name}", std::process::id()));
-    let _ = fs::remove_dir_all(&dir);
-    fs::create_dir_all(&dir).unwrap();
-    dir
+fn temp_dir(name: &str) -> common::TempDir {
+    common::TempDir::new(&format!("replay-many-{name}"))
 }
 
 /// (stamp, w x y z, bias) of every estimate in an output file, read with the mcap crate alone.

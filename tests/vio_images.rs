@@ -3,8 +3,11 @@
 //! rendered images to the estimator against the same scene's ideal tracks.
 #![cfg(feature = "std")]
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
+use common::TempDir;
 use liefuse::nalgebra::{Isometry3, Matrix4, UnitQuaternion, Vector2, Vector3};
 use liefuse::vio::euroc::{self, Euroc};
 use liefuse::vio::files::Dataset;
@@ -21,13 +24,6 @@ fn data() -> PathBuf {
 
 fn tiny() -> PathBuf {
     data().join("euroc_tiny/mav0")
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("liefuse-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 /// The pixel pattern `make_fixture.py` wrote.
@@ -111,7 +107,8 @@ fn the_front_end_goes_on_without_the_bad_images() {
 #[test]
 fn the_writer_round_trips() {
     let e = Euroc::read(&tiny()).unwrap();
-    let dir = temp_dir("euroc-write").join("mav0");
+    let scratch = TempDir::new("euroc-write");
+    let dir = scratch.join("mav0");
     e.write(&dir).expect("written");
     for entry in &e.images {
         if let Ok(img) = euroc::read_gray_png(&entry.path) {
@@ -134,12 +131,13 @@ fn the_writer_round_trips() {
     assert_eq!(img.pixels, euroc::read_gray_png(&e.images[0].path).unwrap().pixels);
 }
 
-/// A copy of the fixture with one file replaced by `text`.
-fn fixture_with(name: &str, file: &str, text: &str) -> PathBuf {
-    let dir = temp_dir(name).join("mav0");
+/// A copy of the fixture (in `mav0` of the folder returned) with one file replaced by `text`.
+fn fixture_with(name: &str, file: &str, text: &str) -> TempDir {
+    let scratch = TempDir::new(name);
+    let dir = scratch.join("mav0");
     Euroc::read(&tiny()).unwrap().write(&dir).unwrap();
     std::fs::write(dir.join(file), text).unwrap();
-    dir
+    scratch
 }
 
 #[test]
@@ -167,8 +165,8 @@ fn bad_folders_are_refused_with_the_file_and_line() {
         ),
     ];
     for (k, (file, text, expected)) in cases.iter().enumerate() {
-        let dir = fixture_with(&format!("euroc-bad-{k}"), file, text);
-        let e = Euroc::read(&dir).expect_err(expected).to_string();
+        let scratch = fixture_with(&format!("euroc-bad-{k}"), file, text);
+        let e = Euroc::read(&scratch.join("mav0")).expect_err(expected).to_string();
         assert!(e.contains(expected), "case {k}: `{e}` does not contain `{expected}`");
     }
 }
@@ -231,12 +229,12 @@ fn rays_from_inside_the_room_meet_a_face() {
 }
 
 /// A rendered EuRoC-layout folder of the first `seconds` of V1_01, with the ideal tracks of the same room.
-fn rendered(name: &str, seconds: f64) -> (PathBuf, Dataset, RoomScene) {
+fn rendered(name: &str, seconds: f64) -> (TempDir, Dataset, RoomScene) {
     rendered_with(name, seconds, 0.0)
 }
 
 /// [`rendered`] with a rolling shutter of readout time `readout_s` (images and ideal tracks).
-fn rendered_with(name: &str, seconds: f64, readout_s: f64) -> (PathBuf, Dataset, RoomScene) {
+fn rendered_with(name: &str, seconds: f64, readout_s: f64) -> (TempDir, Dataset, RoomScene) {
     let poses = read_trajectory(&data().join("trajectories/euroc_mav_V1_01_easy.txt")).unwrap();
     let t0 = poses[0].t_s;
     let poses: Vec<_> = poses.into_iter().filter(|p| p.t_s < t0 + seconds).collect();
@@ -245,7 +243,7 @@ fn rendered_with(name: &str, seconds: f64, readout_s: f64) -> (PathBuf, Dataset,
     config.camera.readout_time_s = readout_s;
     config.visible_depth_m.1 = 1e3;
     let sim = simulate(&poses, &config, 3).unwrap();
-    let dir = temp_dir(name);
+    let dir = TempDir::new(name);
     render_sequence(&sim, &room, &RenderOptions::default(), &dir.join("mav0"), |_, _| {}).expect("rendered");
     (dir, sim.dataset, room)
 }

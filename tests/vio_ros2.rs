@@ -3,6 +3,8 @@
 //! from its log exactly as from its folder, also when the log is cut short, through the library and the CLI.
 #![cfg(feature = "mcap")]
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use liefuse::nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -16,19 +18,14 @@ use liefuse::vio::run::{run, RunOptions};
 use liefuse::vio::sim::{simulate, SimConfig};
 use liefuse::vio::spline::read_trajectory;
 
+use common::TempDir;
+
 fn data() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data")
 }
 
 fn fixture() -> PathBuf {
     data().join("euroc_tiny/ros2_images.mcap")
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("liefuse-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 /// The fixture's pixel pattern, and its colour channels (make_ros2_log.py).
@@ -189,7 +186,7 @@ fn a_log_without_what_the_run_needs_is_refused_with_the_reason() {
 }
 
 /// The first `seconds` of V1_01 rendered in its room, as a EuRoC folder without ground truth (the run starts at rest).
-fn rendered(name: &str, seconds: f64) -> PathBuf {
+fn rendered(name: &str, seconds: f64) -> TempDir {
     let poses = read_trajectory(&data().join("trajectories/euroc_mav_V1_01_easy.txt")).unwrap();
     let t0 = poses[0].t_s;
     let poses: Vec<_> = poses.into_iter().filter(|p| p.t_s < t0 + seconds).collect();
@@ -197,7 +194,7 @@ fn rendered(name: &str, seconds: f64) -> PathBuf {
     let mut config = SimConfig { scene: Some(room), ..SimConfig::default() };
     config.visible_depth_m.1 = 1e3;
     let sim = simulate(&poses, &config, 4).unwrap();
-    let dir = temp_dir(name);
+    let dir = TempDir::new(name);
     render_sequence(&sim, &room, &RenderOptions::default(), &dir.join("mav0"), |_, _| {}).expect("rendered");
     std::fs::remove_dir_all(dir.join("mav0/state_groundtruth_estimate0")).unwrap();
     dir
@@ -317,7 +314,6 @@ fn a_rendered_sequence_runs_the_same_from_its_log_as_from_its_folder() {
         .map(|(a, b)| (a.state.world_from_body.translation.vector - b.state.world_from_body.translation.vector).norm())
         .fold(0.0, f64::max);
     assert!(moved > 1e-6, "the tracks weighted as 0.5 px move the estimate ({moved} m)");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn bytes_of(path: &Path) -> Vec<u8> {

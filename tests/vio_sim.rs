@@ -21,11 +21,8 @@ fn trajectory(name: &str) -> Vec<liefuse::vio::spline::TimedPose> {
     read_trajectory(&data().join("trajectories").join(name)).expect("trajectory")
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("liefuse-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn temp_dir(name: &str) -> common::TempDir {
+    common::TempDir::new(name)
 }
 
 #[test]

@@ -89,3 +89,44 @@ pub fn rotation_test_points(seed: u64) -> Vec<Vector3<f64>> {
 pub fn t_ns(k: usize, h_s: f64) -> i64 {
     (k as f64 * h_s * 1e9).round() as i64
 }
+
+/// A scratch folder `liefuse-NAME-PID` under the system's temporary folder, emptied when made and removed when the
+/// guard drops, unless the test is failing (then it stays for inspection). Keep the guard alive while the folder is
+/// used: `let dir = TempDir::new("x"); … dir.join("mav0") …`.
+pub struct TempDir(std::path::PathBuf);
+
+impl TempDir {
+    pub fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("liefuse-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        TempDir(dir)
+    }
+}
+
+impl std::ops::Deref for TempDir {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for TempDir {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for TempDir {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
