@@ -181,6 +181,12 @@ fn a_run_started_in_flight_follows_the_truth_like_one_started_from_it_body() {
     let again = run(&d, &skipped).unwrap();
     assert_eq!(again.motion_start.unwrap().imu.t_ns, m.imu.t_ns);
     assert!((again.position_rmse_m - r.position_rmse_m).abs() < 1e-9);
+    // A drawn initial error perturbs a start from the truth only: the start in motion is an estimate already.
+    let seeded = run(&late, &RunOptions { initial_error_seed: Some(3), ..options }).unwrap();
+    assert_eq!(seeded.estimates.len(), r.estimates.len());
+    assert!((seeded.position_rmse_m - r.position_rmse_m).abs() < 1e-12, "the start in motion was perturbed");
+    let seeded_truth = run(&late, &RunOptions { initial_error_seed: Some(3), ..RunOptions::default() }).unwrap();
+    assert!((seeded_truth.position_rmse_m - from_truth.position_rmse_m).abs() > 1e-6, "the truth start was not");
 }
 
 #[test]

@@ -262,7 +262,8 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
         s.gyro_bias_rps = s.gyro_bias_rps.max(m.gyro_bias_std_rps);
     }
     let score_online = start_mode == StartMode::Truth;
-    if let Some(seed) = options.initial_error_seed {
+    // (Only a start from the truth is perturbed: a start at rest or in motion has its own error.)
+    if let Some(seed) = options.initial_error_seed.filter(|_| start_mode == StartMode::Truth) {
         use rand::SeedableRng;
         use rand_distr::{Distribution, StandardNormal};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

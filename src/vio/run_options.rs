@@ -47,7 +47,8 @@ pub struct RunOptions {
     pub initial_std: InitialStd<f64>,
     /// Draw the initial error from the initial covariance with this seed (for consistency tests: a filter
     /// started exactly at the truth with a non-zero covariance reports an unobservable error it never has).
-    /// Default `None`: start at the true state, as OpenVINS's simulation does.
+    /// Default `None`: start at the true state, as OpenVINS's simulation does. Only a start from the ground truth
+    /// ([`StartMode::Truth`]) is perturbed: a start at rest or in motion is an estimate with its own error.
     pub initial_error_seed: Option<u64>,
     /// First-estimate Jacobians ([`MsckfConfig::first_estimate_jacobians`]). Default true.
     pub first_estimate_jacobians: bool,
