@@ -291,7 +291,7 @@ fn a_rendered_sequence_runs_the_same_from_its_log_as_from_its_folder() {
     assert_eq!(written.len(), log_run.estimates.len());
     assert!(dir.join("images.liefuse.mcap").exists());
 
-    // --pixel-noise replaces the 1 px the log's images are assumed to have; a value that is not one is refused.
+    // --pixel-noise replaces the 0.5 px the log's images are assumed to have; a value that is not one is refused.
     let vio_with = |px: &str| {
         std::process::Command::new(env!("CARGO_BIN_EXE_liefuse"))
             .args(["vio", "--mcap"])
@@ -305,7 +305,7 @@ fn a_rendered_sequence_runs_the_same_from_its_log_as_from_its_folder() {
         assert_eq!(out.status.code(), Some(2), "--pixel-noise={bad}");
         assert!(String::from_utf8_lossy(&out.stderr).contains("--pixel-noise"), "--pixel-noise={bad}");
     }
-    assert!(vio_with("0.5").status.success());
+    assert!(vio_with("1").status.success());
     let half = files::read_estimates(&dir.join("images.estimate.csv")).unwrap();
     assert_eq!(half.len(), written.len());
     let moved = half
@@ -313,7 +313,7 @@ fn a_rendered_sequence_runs_the_same_from_its_log_as_from_its_folder() {
         .zip(&written)
         .map(|(a, b)| (a.state.world_from_body.translation.vector - b.state.world_from_body.translation.vector).norm())
         .fold(0.0, f64::max);
-    assert!(moved > 1e-6, "the tracks weighted as 0.5 px move the estimate ({moved} m)");
+    assert!(moved > 1e-6, "the tracks weighted as 1 px move the estimate ({moved} m)");
 }
 
 fn bytes_of(path: &Path) -> Vec<u8> {

@@ -142,7 +142,7 @@ enum Command {
         /// values read from the bottom up: write them as --readout-time=-0.02.
         #[arg(long)]
         readout_time: Option<f64>,
-        /// The pixel noise the estimator assumes for the tracks, px (default camera.yaml's pixel_noise_px; 1 for
+        /// The pixel noise the estimator assumes for the tracks, px (default camera.yaml's pixel_noise_px; 0.5 for
         /// images in the EuRoC layout and ROS 2 logs, which state none).
         #[arg(long)]
         pixel_noise: Option<f64>,

@@ -35,8 +35,12 @@ use crate::camera::PinholeRadTan;
 use crate::imu::{ImuNoise, ImuSample};
 use crate::lie::se3::pose_from_matrix;
 
-/// The pixel noise assumed for tracked corners (the layout has none), px.
-pub const DEFAULT_PIXEL_NOISE_PX: f64 = 1.0;
+/// The pixel noise assumed for tracked corners (the layout has none), px: 0.5, as Basalt assumes for its KLT
+/// tracks (`vio_obs_std_dev`). Our tracker's error against the true positions on the rendered rooms is 0.12–0.37 px
+/// RMS over the estimator's window, and with 0.5 px the estimator's NEES on those tracks stays at or below its NEES
+/// on ideal tracks of stated noise (BENCHMARKS.md, "Issue 16"); OpenVINS assumes 1 px. `liefuse vio --pixel-noise`
+/// sets another.
+pub const DEFAULT_PIXEL_NOISE_PX: f64 = 0.5;
 /// The gravity assumed (the layout has none), m/s².
 pub const DEFAULT_GRAVITY_MPS2: f64 = 9.81;
 /// The largest image the reader decodes, bytes of decoded pixels (a 16-bit RGBA 4096×4096 image).
