@@ -320,28 +320,17 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, const N: usize> Tracker<B, N> {
             if let Some(limit) = config.forward_backward_px {
                 // The way back starts where the point came from: the displacement is known, so the two finest
                 // levels suffice (the coarse ones would only find it again).
-                let back = match (predicted, &warp) {
-                    (Some(_), Some(map)) => match map.try_inverse() {
-                        Some(inverse) => klt::track_predicted_with(
-                            &mut scratch,
-                            &new_level,
-                            &old_level,
-                            levels.min(2),
-                            uv,
-                            from,
-                            Some(&inverse),
-                            klt_config,
-                        ),
-                        None => Err(KltFailure::NoMatch),
-                    },
-                    (Some(_), None) => klt::track_predicted_with(
+                // Back through the inverse map (a map without one fails the point).
+                let back = match (predicted, warp.map(|map| map.try_inverse())) {
+                    (Some(_), Some(None)) => Err(KltFailure::NoMatch),
+                    (Some(_), inverse) => klt::track_predicted_with(
                         &mut scratch,
                         &new_level,
                         &old_level,
                         levels.min(2),
                         uv,
                         from,
-                        None,
+                        inverse.flatten().as_ref(),
                         klt_config,
                     ),
                     (None, _) => {
