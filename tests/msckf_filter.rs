@@ -716,3 +716,56 @@ fn the_standard_form_update_equals_the_textbook_update_by_blocks() {
     let moved = |f: &Big| f.clones().next().unwrap().world_from_body.translation.vector;
     assert!((moved(&standard) - moved(&joseph)).norm() < 1e-12);
 }
+
+/// The covariance stepped once for a run of samples (`Msckf::propagate_samples`) is the one stepped sample by
+/// sample, with and without the IMU shape estimated, and the mean is the same to the bit; a refused sample in the
+/// run leaves the samples before it applied.
+#[test]
+fn a_run_of_samples_propagates_as_its_samples_one_by_one() {
+    type Big = Msckf<f64, 4, 80>;
+    let dense = |f: &Big| {
+        let c = f.covariance();
+        DMatrix::from_fn(f.dim(), f.dim(), |i, j| c[(i, j)])
+    };
+    for estimate_imu_shape in [false, true] {
+        let mut r = rng(91);
+        let mut shape = liefuse::msckf::imu_shape::ImuShape::identity();
+        shape.add(&(0..27).map(|_| normal(&mut r) * 0.01).collect::<Vec<_>>());
+        let config = MsckfConfig { estimate_imu_shape, imu_shape: Some(shape), ..config(true, true) };
+        let cam = PinholeRadTan { fx: 450.0, fy: 450.0, cx: 370.0, cy: 240.0, distortion: [0.0; 4] };
+        let mut f =
+            Big::new(config, cam, Isometry3::identity(), 0.0, random_state(91), &InitialStd::openvins_sim()).unwrap();
+        let readings: Vec<ImuSample<f64>> = (0..=60)
+            .map(|k| ImuSample {
+                t_ns: k * 2_500_000,
+                gyr_body_rps: normal3(&mut r) * 0.5,
+                acc_body_mps2: normal3(&mut r) + Vector3::new(0.0, 0.0, 9.8),
+            })
+            .collect();
+        for (k, s) in readings[..=30].iter().enumerate() {
+            f.propagate(s).unwrap();
+            if k == 15 || k == 30 {
+                f.augment(k as u64).unwrap();
+            }
+        }
+        let (mut one, mut run) = (f.clone(), f.clone());
+        for s in &readings[31..] {
+            one.propagate(s).unwrap();
+        }
+        assert_eq!(run.propagate_samples(readings[31..].iter().copied()), (30, Ok(())));
+        assert_eq!(one.imu_state(), run.imu_state());
+        let (a, b) = (dense(&one), dense(&run));
+        assert!((&a - &b).abs().max() <= 1e-12 * a.abs().max(), "{}", (&a - &b).abs().max());
+        assert_ne!(dense(&f), a);
+        let mut bad = readings[31..].to_vec();
+        bad[10].gyr_body_rps.x = f64::NAN;
+        let (mut part, mut ten) = (f.clone(), f.clone());
+        assert_eq!(part.propagate_samples(bad.iter().copied()), (10, Err(MsckfError::NonFinite(Input::Gyroscope))));
+        for s in &readings[31..41] {
+            ten.propagate(s).unwrap();
+        }
+        assert_eq!(part.imu_state(), ten.imu_state());
+        let (a, b) = (dense(&ten), dense(&part));
+        assert!((&a - &b).abs().max() <= 1e-12 * a.abs().max());
+    }
+}

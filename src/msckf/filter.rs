@@ -180,6 +180,20 @@ pub(super) struct Workspace<T: Real, const N: usize, const D: usize, const L: us
     pub(super) iteration: usize,
 }
 
+/// The IMU block's transition and noise accumulated over a run of samples ([`Msckf::propagate_samples`]).
+struct Accumulated<T: Real> {
+    phi: SMatrix<T, IMU_DIM, IMU_DIM>,
+    gamma: SMatrix<T, IMU_DIM, IMU_SHAPE_DIM>,
+    q: SMatrix<T, IMU_DIM, IMU_DIM>,
+    steps: usize,
+}
+
+impl<T: Real> Accumulated<T> {
+    fn identity() -> Self {
+        Accumulated { phi: SMatrix::identity(), gamma: SMatrix::zeros(), q: SMatrix::zeros(), steps: 0 }
+    }
+}
+
 /// The MSCKF with at most `N` clones, `L` landmarks (features kept in the state, module
 /// [`landmark`](super::landmark); none by default) and an error state of at most `D ≥ 22 + 6N + 3L` entries.
 #[derive(Clone)]
@@ -397,11 +411,48 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         self.state.n_clones
     }
 
-    /// Propagates to the sample's time with the previous sample (Shelley 2014 Sec. 6.3); the covariance by
-    /// blocks, `P_II ← Φ P_II Φᵀ + Q`, `P_IR ← Φ P_IR` (O(dim), not O(dim³)). The first sample after
-    /// construction is taken at the state's time: one at that time only sets the readings, a later one is held
-    /// back to it.
+    /// Propagates to the sample's time with the previous sample (Shelley 2014 Sec. 6.3): [`Msckf::propagate_samples`]
+    /// with one sample.
     pub fn propagate(&mut self, sample: &ImuSample<T>) -> Result<(), MsckfError> {
+        self.propagate_samples(core::iter::once(*sample)).1
+    }
+
+    /// Propagates through `samples` in turn (Shelley 2014 Sec. 6.3), each with the previous one; the number
+    /// propagated through and, when one was refused, why (those before it are applied, it and the rest are not).
+    /// The first sample after construction is taken at the state's time: one at that time only sets the
+    /// readings, a later one is held back to it.
+    ///
+    /// The mean steps sample by sample. The covariance steps once for the whole run of samples: the IMU block's
+    /// transition `Ψ = [Φ | Γ]` (Eq. (6.39), `Γ` on the estimated IMU shape, which propagation leaves as it is) and
+    /// its noise are accumulated over the steps (`Φ ← Φ_k·Φ`, `Γ ← Φ_k·Γ + Γ_k`, `Q ← Φ_k·Q·Φ_kᵀ + Q_k`), then
+    /// `P_II ← Ψ·P_{IS,IS}·Ψᵀ + Q` and `P_IR ← Ψ·P_{IS,R}`: the same covariance as step by step (to rounding),
+    /// with the `15 × dim` rows written once per run rather than per sample.
+    pub fn propagate_samples(
+        &mut self,
+        samples: impl IntoIterator<Item = ImuSample<T>>,
+    ) -> (usize, Result<(), MsckfError>) {
+        self.abandon_update();
+        let before = (self.state.mean.imu, self.state.fej, self.state.last_sample);
+        let mut acc = Accumulated::<T>::identity();
+        let mut done = 0;
+        let mut outcome = Ok(());
+        for sample in samples {
+            if let Err(e) = self.step_mean(&sample, &mut acc) {
+                outcome = Err(e);
+                break;
+            }
+            done += 1;
+        }
+        if acc.steps > 0 && !self.apply_accumulated(&acc) {
+            // (Readings of extreme magnitude overflow the covariance: nothing changes.)
+            (self.state.mean.imu, self.state.fej, self.state.last_sample) = before;
+            return (0, Err(MsckfError::Numerical));
+        }
+        (done, outcome)
+    }
+
+    /// One step of the mean and of the accumulated transition (see [`Msckf::propagate_samples`]).
+    fn step_mean(&mut self, sample: &ImuSample<T>, acc: &mut Accumulated<T>) -> Result<(), MsckfError> {
         if !sample.gyr_body_rps.iter().all(|v| v.is_finite()) {
             return Err(MsckfError::NonFinite(Input::Gyroscope));
         }
@@ -412,14 +463,12 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         let last = match self.state.last_sample {
             Some(last) if sample.t_ns > last.t_ns => last,
             None if sample.t_ns == t_state => {
-                self.abandon_update();
                 self.state.last_sample = Some(*sample);
                 return Ok(());
             }
             None if sample.t_ns > t_state => ImuSample { t_ns: t_state, ..*sample },
             _ => return Err(MsckfError::TimeNotIncreasing { previous_ns: t_state, t_ns: sample.t_ns }),
         };
-        self.abandon_update();
         let imu = self.state.mean.imu;
         let g = Vector3::new(T::zero(), T::zero(), -self.config.gravity_mps2);
         let dt = duration_s(last.t_ns, sample.t_ns);
@@ -437,47 +486,71 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                 let rates_a = (&ra.gyr_body_rps, &ra.acc_body_mps2);
                 let next = propagate_rates(&imu, sample.t_ns, dt, rates_a, (&rb.gyr_body_rps, &rb.acc_body_mps2), &g);
                 let (phi, gamma) = shaped_transition(&at, &next, &shape, &inv, (&ra, &rb), dt, &g);
-                (next, phi, self.layout.imu_shape.as_ref().map(|r| (r.start, gamma)))
+                (next, phi, self.layout.imu_shape.is_some().then_some(gamma))
             }
         };
         let q = process_noise(&phi, &self.config.imu_noise, dt);
+        let phi_acc = phi * acc.phi;
+        let q_acc = phi * acc.q * phi.transpose() + q;
+        let gamma_acc = gamma.map(|g| phi * acc.gamma + g);
+        let finite = |v: &Vector3<T>| v.iter().all(|x| x.is_finite());
+        if !(phi_acc.iter().chain(q_acc.iter()).all(|x| x.is_finite())
+            && gamma_acc.is_none_or(|g| g.iter().all(|x| x.is_finite()))
+            && next.world_from_body.coords.iter().all(|x| x.is_finite())
+            && finite(&next.pos_world_m)
+            && finite(&next.vel_world_mps))
+        {
+            // (Readings of extreme magnitude overflow the step; this step has changed nothing.)
+            return Err(MsckfError::Numerical);
+        }
+        acc.phi = phi_acc;
+        acc.q = q_acc;
+        if let Some(g) = gamma_acc {
+            acc.gamma = g;
+        }
+        acc.steps += 1;
+        self.state.mean.imu = next;
+        self.state.fej = FirstEstimate::of(&next);
+        self.state.last_sample = Some(*sample);
+        Ok(())
+    }
+
+    /// The covariance through the accumulated transition (see [`Msckf::propagate_samples`]); false, with nothing
+    /// changed, when it is not finite.
+    fn apply_accumulated(&mut self, acc: &Accumulated<T>) -> bool {
+        let (phi, q) = (&acc.phi, &acc.q);
+        let shape = self.layout.imu_shape.clone();
         let dim = self.dim();
         let cov = &mut self.state.cov;
         let p_ii: SMatrix<T, IMU_DIM, IMU_DIM> = cov.fixed_view::<IMU_DIM, IMU_DIM>(0, 0).into_owned();
         // P_II ← [Φ Γ]·P_{IS,IS}·[Φ Γ]ᵀ + Q (Eq. (6.39) with Ψ = [Φ_B Γ_imu]).
-        let p_ii = match &gamma {
+        let p_ii = match &shape {
             None => phi * p_ii * phi.transpose() + q,
-            Some((s, gamma)) => {
-                let p_is = cov.fixed_view::<IMU_DIM, IMU_SHAPE_DIM>(0, *s).into_owned();
-                let p_ss = cov.fixed_view::<IMU_SHAPE_DIM, IMU_SHAPE_DIM>(*s, *s).into_owned();
+            Some(r) => {
+                let gamma = &acc.gamma;
+                let p_is = cov.fixed_view::<IMU_DIM, IMU_SHAPE_DIM>(0, r.start).into_owned();
+                let p_ss = cov.fixed_view::<IMU_SHAPE_DIM, IMU_SHAPE_DIM>(r.start, r.start).into_owned();
                 let m = phi * p_ii + gamma * p_is.transpose();
                 let a_s = phi * p_is + gamma * p_ss;
                 m * phi.transpose() + a_s * gamma.transpose() + q
             }
         };
-        let finite = |v: &Vector3<T>| v.iter().all(|x| x.is_finite());
-        if !(p_ii.iter().all(|x| x.is_finite())
-            && next.world_from_body.coords.iter().all(|x| x.is_finite())
-            && finite(&next.pos_world_m)
-            && finite(&next.vel_world_mps))
-        {
-            // (Readings of extreme magnitude overflow the step; nothing has changed yet.)
-            return Err(MsckfError::Numerical);
+        if !p_ii.iter().all(|x| x.is_finite()) {
+            return false;
         }
         if dim > IMU_DIM {
             let rest = dim - IMU_DIM;
             // work_b[0..15, 0..rest] = Φ · P_IR (+ Γ · P_SR): the new IMU rows outside the IMU block.
-            {
-                let src = cov.view((0, IMU_DIM), (IMU_DIM, rest));
-                let mut dst = self.ws.work_b.view_mut((0, 0), (IMU_DIM, rest));
-                dst.gemm(T::one(), &phi, &src, T::zero());
-                if let Some((s, gamma)) = &gamma {
-                    let src = cov.view((*s, IMU_DIM), (IMU_SHAPE_DIM, rest));
-                    dst.gemm(T::one(), gamma, &src, T::one());
-                }
+            let mut dst = self.ws.work_b.view_mut((0, 0), (IMU_DIM, rest));
+            dst.gemm(T::one(), phi, &cov.view((0, IMU_DIM), (IMU_DIM, rest)), T::zero());
+            if let Some(r) = &shape {
+                dst.gemm(T::one(), &acc.gamma, &cov.view((r.start, IMU_DIM), (IMU_SHAPE_DIM, rest)), T::one());
             }
-            for i in 0..IMU_DIM {
-                for j in 0..rest {
+            if !dst.iter().all(|x| x.is_finite()) {
+                return false;
+            }
+            for j in 0..rest {
+                for i in 0..IMU_DIM {
                     let v = self.ws.work_b[(i, j)];
                     cov[(i, IMU_DIM + j)] = v;
                     cov[(IMU_DIM + j, i)] = v;
@@ -485,10 +558,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             }
         }
         cov.fixed_view_mut::<IMU_DIM, IMU_DIM>(0, 0).copy_from(&((p_ii + p_ii.transpose()) * c::<T>(0.5)));
-        self.state.mean.imu = next;
-        self.state.fej = FirstEstimate::of(&next);
-        self.state.last_sample = Some(*sample);
-        Ok(())
+        true
     }
 
     /// Clones the current IMU pose (Eqs. (6.45)–(6.46)), with the time-offset column when `t_d` is estimated. The

@@ -303,16 +303,19 @@ impl<T: Real, const N: usize, const D: usize, const M: usize, const L: usize> Vi
     /// Propagates through the buffered samples up to `t_img_ns`, the last step to it by interpolation.
     fn propagate_to(&mut self, t_img_ns: i64) -> Result<(), VioError> {
         let p = &mut self.policy;
-        while p.imu_applied < p.n_imu && p.imu[p.imu_applied].t_ns <= t_img_ns {
-            self.msckf.propagate(&p.imu[p.imu_applied]).map_err(VioError::Filter)?;
-            p.imu_applied += 1;
-        }
-        if self.msckf.imu_state().t_ns < t_img_ns && p.imu_applied < p.n_imu {
-            let next = p.imu[p.imu_applied];
-            let last = self.msckf.state().last_sample.unwrap_or(next);
-            self.msckf.propagate(&last.interpolate(&next, t_img_ns)).map_err(VioError::Filter)?;
-        }
-        Ok(())
+        let (from, n) = (p.imu_applied, p.n_imu);
+        let to = from + p.imu[from..n].partition_point(|s| s.t_ns <= t_img_ns);
+        // The last step to the image by interpolation, when the samples stop short of it; one run of samples
+        // for the covariance ([`Msckf::propagate_samples`]).
+        let reaches = if to > from { p.imu[to - 1].t_ns } else { self.msckf.imu_state().t_ns };
+        let interpolated = (reaches < t_img_ns && to < n).then(|| {
+            let next = p.imu[to];
+            let last = if to > from { p.imu[to - 1] } else { self.msckf.state().last_sample.unwrap_or(next) };
+            last.interpolate(&next, t_img_ns)
+        });
+        let (done, outcome) = self.msckf.propagate_samples(p.imu[from..to].iter().copied().chain(interpolated));
+        p.imu_applied += done.min(to - from);
+        outcome.map_err(VioError::Filter)
     }
 
     /// After an image: keeps, of the samples propagated through, only the last (the standstill detector of the
