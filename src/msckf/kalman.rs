@@ -425,11 +425,84 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         Ok(dx)
     }
 
-    /// The covariance update in Joseph form, `P ← (I − K T_H) P (I − K T_H)ᵀ + σ² K Kᵀ` (Eq. (6.97)).
+    /// The covariance update in Joseph form, `P ← (I − K T_H) P (I − K T_H)ᵀ + σ² K Kᵀ` (Eq. (6.97)), expanded:
+    /// `P − K·Xᵀ − X·Kᵀ + (K·L)(K·L)ᵀ` with `X = P·T_Hᵀ` (kept in `work_c` by the caller) and `S = L·Lᵀ`. The two
+    /// are equal for any gain `K` (`K·S·Kᵀ = K·T_H·P·T_Hᵀ·Kᵀ + σ²·K·Kᵀ`), so the expanded form keeps the Joseph
+    /// form's first-order insensitivity to errors in `K`, with `2·dim²·m + dim·m²` products instead of the
+    /// product form's `2·dim³ + 2·dim²·m` (`dim` 157, `m` 115: 7.8 against 13.4 million). In f64 only
+    /// ([`Self::joseph_expanded`]): in f32 the sum's cancellation refused more updates of the ill-conditioned test
+    /// case (the filter without its translation gauge, `tests/vio_estimator.rs`: 459 against 266 of 4 972), and the
+    /// product form is kept there.
     pub(super) fn joseph(&mut self, m: usize, dim: usize) -> Result<(), MsckfError> {
         if !self.config.joseph_form {
             return self.standard_form(m, dim);
         }
+        if !Self::joseph_expanded() {
+            return self.joseph_product(m, dim);
+        }
+        // K (comp_h, dim × m, free now) from Kᵀ (work_a); L alone in work_b (its upper triangle may hold a copy
+        // of its rows from the gain's solve).
+        for i in 0..dim {
+            for j in 0..m {
+                self.ws.comp_h[(i, j)] = self.ws.work_a[(j, i)];
+            }
+        }
+        for j in 1..m {
+            for i in 0..j {
+                self.ws.work_b[(i, j)] = T::zero();
+            }
+        }
+        // W = K·L (work_a, dim × m), then Wᵀ (work_b, m × dim) as a unit-stride operand (module note on
+        // nalgebra's gemm without `std`).
+        {
+            let k = self.ws.comp_h.view((0, 0), (dim, m));
+            let l = self.ws.work_b.view((0, 0), (m, m));
+            let mut w = self.ws.work_a.view_mut((0, 0), (dim, m));
+            w.gemm(T::one(), &k, &l, T::zero());
+        }
+        for i in 0..dim {
+            for j in 0..m {
+                self.ws.work_b[(j, i)] = self.ws.work_a[(i, j)];
+            }
+        }
+        // rows = ½·W·Wᵀ − K·Xᵀ, and P' = P + rows + rowsᵀ.
+        {
+            let w = self.ws.work_a.view((0, 0), (dim, m));
+            let wt = self.ws.work_b.view((0, 0), (m, dim));
+            let k = self.ws.comp_h.view((0, 0), (dim, m));
+            let xt = self.ws.work_c.view((0, 0), (m, dim));
+            let mut out = self.ws.rows.view_mut((0, 0), (dim, dim));
+            out.gemm(c::<T>(0.5), &w, &wt, T::zero());
+            out.gemm(-T::one(), &k, &xt, T::one());
+        }
+        // Into the covariance only if every variance comes out positive and every entry finite.
+        let (p, r) = (&self.state.cov, &self.ws.rows);
+        let usable = (0..dim).all(|i| {
+            let v = p[(i, i)] + r[(i, i)] + r[(i, i)];
+            v.is_finite() && v > T::zero() && (0..i).all(|j| (p[(i, j)] + r[(i, j)] + r[(j, i)]).is_finite())
+        });
+        if !usable {
+            return Err(MsckfError::Numerical);
+        }
+        for i in 0..dim {
+            for j in 0..=i {
+                let v = self.state.cov[(i, j)] + self.ws.rows[(i, j)] + self.ws.rows[(j, i)];
+                self.state.cov[(i, j)] = v;
+                self.state.cov[(j, i)] = v;
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the Joseph form is taken expanded ([`Self::joseph`]): in f64; the caller then keeps `Xᵀ` in
+    /// `work_c` before the gain.
+    pub(super) fn joseph_expanded() -> bool {
+        T::default_epsilon() < c(1e-10)
+    }
+
+    /// The Joseph form as the product `(I − K T_H) P (I − K T_H)ᵀ + σ² K Kᵀ`, every product a plain gemm (`2·dim³
+    /// + 2·dim²·m`): in f32, where it is kept (module note in [`Self::joseph`]).
+    fn joseph_product(&mut self, m: usize, dim: usize) -> Result<(), MsckfError> {
         let sigma2 = self.config.pixel_noise_px * self.config.pixel_noise_px;
         // Joseph form, every product a plain gemm: K (comp_h, dim × m, free now) from Kᵀ; B = I − K·T_H
         // (work_b); C = B·P (work_c, T_H no longer needed); Bᵀ in place; P' = C·Bᵀ + σ²·K·Kᵀ (cov).

@@ -343,6 +343,15 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         // The Joseph form needs the gain itself; the standard form only `Y = L⁻¹Xᵀ` (`K = YᵀL⁻¹`, so
         // `Δx = Yᵀ·(L⁻¹r)` and `K S Kᵀ = YᵀY`): half the triangular solves.
         let joseph = self.config.joseph_form;
+        if joseph && Self::joseph_expanded() {
+            // Xᵀ = T_H·P (work_a, overwritten by the gain) kept for the expanded Joseph form's covariance (work_c,
+            // where T_H is no longer needed).
+            for j in 0..dim {
+                for i in 0..m {
+                    self.ws.work_c[(i, j)] = self.ws.work_a[(i, j)];
+                }
+            }
+        }
         self.gain_transposed(m, dim, joseph);
         if !joseph {
             self.whiten_residual(m);
