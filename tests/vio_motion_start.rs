@@ -168,7 +168,19 @@ fn a_run_started_in_flight_follows_the_truth_like_one_started_from_it_body() {
     assert!(m.features >= 15 && m.images >= 5);
     assert!(r.position_rmse_m <= 1.25 * truth_aligned_m, "{} m against {truth_aligned_m} m", r.position_rmse_m);
     assert!(r.orientation_rmse_deg <= 1.25 * truth_aligned_deg);
-    assert!(r.nees_position.is_nan(), "no NEES in an aligned frame");
+    // The NEES in the start's gauge: the truth turned and moved to the start's heading and origin at its time.
+    let truth0 = groundtruth_at(late.groundtruth.as_ref().unwrap(), m.imu.t_ns).unwrap().world_from_body;
+    let gauge = liefuse::vio::run::start_gauge(&truth0, &m.imu);
+    let moved = gauge * truth0;
+    assert!((moved.translation.vector - m.imu.pos_world_m).norm() < 1e-9);
+    let heading = |r: &liefuse::nalgebra::UnitQuaternion<f64>| {
+        let x = r * Vector3::x();
+        x.y.atan2(x.x)
+    };
+    assert!((heading(&moved.rotation) - heading(&m.imu.world_from_body)).abs() < 1e-9);
+    assert!((moved.rotation.inverse() * Vector3::z()).angle(&(truth0.rotation.inverse() * Vector3::z())) < 1e-9);
+    println!("NEES in the start's gauge: orientation {:.2}, position {:.2}", r.nees_orientation, r.nees_position);
+    assert!(r.nees_orientation.is_finite() && r.nees_position.is_finite());
     let blind = Dataset { groundtruth: None, ..late.clone() };
     let rest = RunOptions { start: StartMode::Rest, ..RunOptions::default() };
     let e = run(&blind, &rest).expect_err("in motion").to_string();

@@ -146,9 +146,13 @@ pub struct RunResult {
     pub position_rmse_m: f64,
     /// Root mean square of the orientation error angle, degrees.
     pub orientation_rmse_deg: f64,
-    /// Average NEES of the orientation error (3 dof); NaN unless the run started from the truth.
+    /// Average NEES of the orientation error (3 dof); NaN without a ground truth. A run that did not start from
+    /// the truth is scored in its own gauge: the truth turned about z and moved so that at the start's time it
+    /// has the start's heading and position (which a start at rest or in motion sets, not estimates), see
+    /// [`start_gauge`].
     pub nees_orientation: f64,
-    /// Average NEES of the position error (3 dof); NaN unless the run started from the truth.
+    /// Average NEES of the position error (3 dof); NaN without a ground truth; in the start's gauge as
+    /// [`RunResult::nees_orientation`].
     pub nees_position: f64,
     /// Per estimate: the position and orientation NEES (3 dof each, from the 3×3 covariance blocks); NaN where
     /// there is no ground truth.
@@ -299,6 +303,11 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
     let (mut sq_p, mut sq_r, mut nees_r, mut nees_p) = (0.0, 0.0, 0.0, 0.0);
     let (mut zupts, mut relinearised, mut scored) = (0usize, 0usize, 0usize);
     let mut latest_ns = None;
+    // The truth in the estimate's gauge (the identity from the truth).
+    let gauge = match gt.and_then(|gt| groundtruth_at(gt, initial.t_ns)).filter(|_| !score_online) {
+        Some(first) => start_gauge(&first.world_from_body, &initial),
+        None => Isometry3::identity(),
+    };
     for frame in &dataset.frames {
         let t_img = vio.image_time_ns(frame.t_cam_ns);
         if t_img <= vio.imu_state().t_ns {
@@ -349,10 +358,10 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
             position_std_m: std(POS.start),
         };
         let mut frame_nees = (f64::NAN, f64::NAN);
-        if let Some(truth) = gt.filter(|_| score_online).and_then(|gt| groundtruth_at(gt, s.t_ns)) {
+        if let Some(truth) = gt.and_then(|gt| groundtruth_at(gt, s.t_ns)).map(|t| gauge * t.world_from_body) {
             scored += 1;
-            let e_p: Vector3<f64> = truth.world_from_body.translation.vector - s.pos_world_m;
-            let e_r = so3::log(&(truth.world_from_body.rotation * s.world_from_body.inverse()));
+            let e_p: Vector3<f64> = truth.translation.vector - s.pos_world_m;
+            let e_r = so3::log(&(truth.rotation * s.world_from_body.inverse()));
             sq_p += e_p.norm_squared();
             sq_r += e_r.norm_squared();
             let p_r = p.fixed_view::<3, 3>(THETA.start, THETA.start).into_owned();
@@ -407,6 +416,22 @@ fn run_here<T: crate::Real + Into<f64>, const D: usize, const L: usize>(
         calibration,
         reports,
     })
+}
+
+/// The gauge of a start that is not from the truth: the rotation about z and the translation that take the
+/// true pose at the start's time, `truth`, to the start's heading (the yaw of the body's x axis) and position.
+/// The start sets these (they are not observable); its tilt, velocity and biases are estimates, and stay compared
+/// with the truth's.
+pub fn start_gauge(truth: &Isometry3<f64>, start: &ImuState<f64>) -> Isometry3<f64> {
+    let yaw = |r: &nalgebra::UnitQuaternion<f64>| {
+        let x = r * Vector3::x();
+        x.y.atan2(x.x)
+    };
+    let turn = nalgebra::UnitQuaternion::from_axis_angle(
+        &Vector3::z_axis(),
+        yaw(&start.world_from_body) - yaw(&truth.rotation),
+    );
+    Isometry3::from_parts(Translation3::from(start.pos_world_m - turn * truth.translation.vector), turn)
 }
 
 /// The initial state of a run ([`RunOptions::start`]), the index of the next IMU sample, the start used and, in

@@ -94,8 +94,8 @@ pub(crate) fn vio(inputs: &VioInputs<'_>, options: &liefuse::vio::run::RunOption
         println!("{} frames (no ground truth: no errors computed)", result.frames);
     } else if result.start != run::StartMode::Truth {
         println!(
-            "{} frames: position RMSE {:.4} m, orientation RMSE {:.3} deg (aligned in heading and origin)",
-            result.frames, result.position_rmse_m, result.orientation_rmse_deg
+            "{} frames: position RMSE {:.4} m, orientation RMSE {:.3} deg (aligned in heading and origin); NEES orientation {:.2}, position {:.2} (in the start's heading and origin)",
+            result.frames, result.position_rmse_m, result.orientation_rmse_deg, result.nees_orientation, result.nees_position
         );
     } else {
         println!(
