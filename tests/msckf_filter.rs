@@ -688,10 +688,7 @@ fn the_standard_form_update_equals_the_textbook_update_by_blocks() {
         }
         f
     };
-    let dense = |f: &Big| {
-        let c = f.covariance();
-        DMatrix::from_fn(f.dim(), f.dim(), |i, j| c[(i, j)])
-    };
+    let dense = |f: &Big| -> DMatrix<f64> { f.covariance().view((0, 0), (f.dim(), f.dim())).into_owned() };
     let (mut standard, mut joseph) = (make(false), make(true));
     let p = dense(&standard);
     let dim = p.nrows();
@@ -723,10 +720,7 @@ fn the_standard_form_update_equals_the_textbook_update_by_blocks() {
 #[test]
 fn a_run_of_samples_propagates_as_its_samples_one_by_one() {
     type Big = Msckf<f64, 4, 80>;
-    let dense = |f: &Big| {
-        let c = f.covariance();
-        DMatrix::from_fn(f.dim(), f.dim(), |i, j| c[(i, j)])
-    };
+    let dense = |f: &Big| -> DMatrix<f64> { f.covariance().view((0, 0), (f.dim(), f.dim())).into_owned() };
     for estimate_imu_shape in [false, true] {
         let mut r = rng(91);
         let mut shape = liefuse::msckf::imu_shape::ImuShape::identity();
@@ -768,4 +762,34 @@ fn a_run_of_samples_propagates_as_its_samples_one_by_one() {
         let (a, b) = (dense(&ten), dense(&part));
         assert!((&a - &b).abs().max() <= 1e-12 * a.abs().max());
     }
+}
+
+/// A refused sample leaves an iterated update in progress as it was (the state bit-identical, the mean at the
+/// iterate); a sample that is taken drops it (the mean back at the prior before it steps).
+#[test]
+fn a_refused_sample_leaves_an_update_in_progress_as_it_was() {
+    let mut f = filter_with_clones(true, true, 75, 3);
+    let dim = f.dim();
+    let mut r = rng(76);
+    let h: Vec<f64> = (0..10 * dim).map(|k| if k % dim >= 15 { normal(&mut r) } else { 0.0 }).collect();
+    let res: Vec<f64> = (0..10).map(|_| normal(&mut r) * 0.1).collect();
+    let prior = f.state().clone();
+    f.begin_update();
+    f.add_rows(&h, &res);
+    let settings = IterationConfig { max_iterations: 3, relinearize_above: 0.0, ..IterationConfig::default() };
+    assert_eq!(f.finish_iteration(&settings), Ok(false));
+    let during = f.state().clone();
+    assert_ne!(during.mean, prior.mean, "the iterate has moved");
+    let t = f.imu_state().t_ns + 5_000_000;
+    let nan = ImuSample { t_ns: t, gyr_body_rps: Vector3::new(f64::NAN, 0.0, 0.0), ..reading(t) };
+    assert_eq!(f.propagate(&nan), Err(MsckfError::NonFinite(Input::Gyroscope)));
+    assert_eq!(*f.state(), during);
+    assert_eq!(f.propagate_samples([nan, reading(t)]), (0, Err(MsckfError::NonFinite(Input::Gyroscope))));
+    assert_eq!(*f.state(), during);
+    let mut g = f.clone();
+    g.propagate(&reading(t)).unwrap();
+    let mut h0 = Filter::clone(&f);
+    h0.set_state(&prior).unwrap();
+    h0.propagate(&reading(t)).unwrap();
+    assert_eq!(g.imu_state(), h0.imu_state(), "the update was dropped: the step from the prior");
 }

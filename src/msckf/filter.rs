@@ -186,11 +186,17 @@ struct Accumulated<T: Real> {
     gamma: SMatrix<T, IMU_DIM, IMU_SHAPE_DIM>,
     q: SMatrix<T, IMU_DIM, IMU_DIM>,
     steps: usize,
+    /// The mean, first estimate and last reading before the run's first sample taken.
+    before: Option<MeanAndReading<T>>,
 }
+
+/// The parts of the state that a run of samples steps before the covariance: the IMU mean, its first estimate and
+/// the last reading.
+type MeanAndReading<T> = (ImuState<T>, FirstEstimate<T>, Option<ImuSample<T>>);
 
 impl<T: Real> Accumulated<T> {
     fn identity() -> Self {
-        Accumulated { phi: SMatrix::identity(), gamma: SMatrix::zeros(), q: SMatrix::zeros(), steps: 0 }
+        Accumulated { phi: SMatrix::identity(), gamma: SMatrix::zeros(), q: SMatrix::zeros(), steps: 0, before: None }
     }
 }
 
@@ -431,8 +437,6 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         &mut self,
         samples: impl IntoIterator<Item = ImuSample<T>>,
     ) -> (usize, Result<(), MsckfError>) {
-        self.abandon_update();
-        let before = (self.state.mean.imu, self.state.fej, self.state.last_sample);
         let mut acc = Accumulated::<T>::identity();
         let mut done = 0;
         let mut outcome = Ok(());
@@ -444,8 +448,10 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             done += 1;
         }
         if acc.steps > 0 && !self.apply_accumulated(&acc) {
-            // (Readings of extreme magnitude overflow the covariance: nothing changes.)
-            (self.state.mean.imu, self.state.fej, self.state.last_sample) = before;
+            // (Readings of extreme magnitude overflow the covariance: the mean goes back to where the run began.)
+            if let Some(before) = acc.before {
+                (self.state.mean.imu, self.state.fej, self.state.last_sample) = before;
+            }
             return (0, Err(MsckfError::Numerical));
         }
         (done, outcome)
@@ -460,15 +466,20 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             return Err(MsckfError::NonFinite(Input::Accelerometer));
         }
         let t_state = self.state.mean.imu.t_ns;
-        let last = match self.state.last_sample {
-            Some(last) if sample.t_ns > last.t_ns => last,
-            None if sample.t_ns == t_state => {
-                self.state.last_sample = Some(*sample);
-                return Ok(());
-            }
-            None if sample.t_ns > t_state => ImuSample { t_ns: t_state, ..*sample },
+        let (last, first_reading) = match self.state.last_sample {
+            Some(last) if sample.t_ns > last.t_ns => (last, false),
+            None if sample.t_ns == t_state => (*sample, true),
+            None if sample.t_ns > t_state => (ImuSample { t_ns: t_state, ..*sample }, false),
             _ => return Err(MsckfError::TimeNotIncreasing { previous_ns: t_state, t_ns: sample.t_ns }),
         };
+        // A sample that is taken drops an update in progress (as every call that changes the state does); one
+        // that is refused leaves everything as it was.
+        self.abandon_update();
+        acc.before.get_or_insert((self.state.mean.imu, self.state.fej, self.state.last_sample));
+        if first_reading {
+            self.state.last_sample = Some(*sample);
+            return Ok(());
+        }
         let imu = self.state.mean.imu;
         let g = Vector3::new(T::zero(), T::zero(), -self.config.gravity_mps2);
         let dt = duration_s(last.t_ns, sample.t_ns);
