@@ -9,9 +9,11 @@
 //! compression took 27% of an update's time). Any order gives the same `T_HᵀT_H` and `T_Hᵀr`; the columns are put
 //! back in the state's order when the update reads the system.
 
+use nalgebra::SMatrix;
+
 use super::filter::Msckf;
 use super::layout::{Layout, IMU_DIM, LANDMARK_DIM};
-use crate::Real;
+use crate::{c, Real};
 
 /// The compression order as contiguous runs: `(first compressed column, first state entry, length)` for the
 /// landmarks, the clones, the calibration blocks a pixel sees (extrinsics, time offset, camera model), the IMU
@@ -91,12 +93,18 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     /// arrive so that the stack is never stored). The system is an upper-triangular `dim × dim` matrix `R` (row
     /// `k` stored as column `k` of `comp_h`) whose empty rows have a zero diagonal. Column by column, a Householder
     /// reflection of `[R_kk; A_·k]` zeroes the new rows' entries and is applied to the rest of row `k` of `R`, of
-    /// `A` and to the residuals: one square root per column and block (Givens rotations take one per row), and
-    /// every inner loop runs along a contiguous row. What the rows leave is `Q₂ᵀr`, which carries only noise and
-    /// is dropped.
+    /// `A` and to the residuals: one square root per column and block (Givens rotations take one per row). What
+    /// the rows leave is `Q₂ᵀr`, which carries only noise and is dropped.
+    ///
+    /// In the Joseph form the rows are kept as they are until there would be more than `dim` of them: its update
+    /// reads any `T_H`, and `m ≤ dim` rows and their `R` (`QᵀA = R` with `Q` square) give the same update, so the
+    /// reflections would buy nothing (with every calibration block, `m` ≈ 120 against `dim` ≈ 160 on EuRoC).
+    ///
+    /// With std's matrix kernel, in f64, and blocks of at least [`MIN_BLOCKED_ROWS`] rows, the reflections are
+    /// applied [`PANEL`] columns at a time in the compact WY form ([`Msckf::reflect_blocked`]); otherwise one by
+    /// one along contiguous rows ([`reflect_column`]). Both give the same system up to rounding (test below).
     pub(super) fn add_block(&mut self, r: &mut [T]) {
         let p = r.len().min(D);
-        let mut v = [T::zero(); D];
         let mut w = [T::zero(); D];
         let full = self.dim();
         let a = self.ws.work_c.as_mut_slice();
@@ -104,6 +112,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         let order = compression_order::<D>(&self.layout, self.state.n_clones, self.state.n_landmarks);
         // (A system begun at another dimension: every column.)
         let mut hi = if self.ws.comp_columns.1 == full { self.ws.comp_columns.0 } else { full };
+        let mut lo = full;
         for i in 0..p {
             let row = &mut a[i * D..i * D + full];
             w[..full].copy_from_slice(row);
@@ -111,64 +120,264 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                 *x = w[j];
             }
             hi = hi.max(row.iter().rposition(|x| *x != T::zero()).map_or(0, |k| k + 1));
+            lo = lo.min(row.iter().position(|x| *x != T::zero()).unwrap_or(full));
         }
-        // Columns from `hi` on are zero in R and in the rows: the reflections leave them so.
+        // Columns from `hi` on are zero in R and in the rows: the reflections leave them so. Columns before `lo`
+        // are zero in the rows: their reflections are the identity.
         self.ws.comp_columns = (hi, full);
-        let dim = hi;
-        let rmat = self.ws.comp_h.as_mut_slice();
-        for k in 0..dim {
-            let mut sigma = T::zero();
-            for (i, vi) in v.iter_mut().enumerate().take(p) {
-                *vi = a[i * D + k];
-                sigma += *vi * *vi;
+        if let Some(n) = self.ws.comp_raw {
+            if n + p <= full {
+                // Kept as they are: rows n.. of the system.
+                let ws = &mut self.ws;
+                for (i, ri) in r.iter().enumerate().take(p) {
+                    let dst = &mut ws.comp_h.as_mut_slice()[(n + i) * D..(n + i) * D + full];
+                    dst.copy_from_slice(&ws.work_c.as_slice()[i * D..i * D + full]);
+                    ws.comp_r[n + i] = *ri;
+                }
+                ws.comp_raw = Some(n + p);
+                return;
             }
-            if sigma == T::zero() {
+            self.triangularize_rows(n, hi, p, full);
+        }
+        if Self::blocked_reflections(p) {
+            self.reflect_blocked(r, lo, hi);
+            return;
+        }
+        let mut v = [T::zero(); D];
+        let ws = &mut self.ws;
+        for k in lo..hi {
+            reflect_column(
+                k,
+                hi,
+                ws.work_c.as_mut_slice(),
+                ws.comp_h.as_mut_slice(),
+                &mut ws.comp_r[k],
+                r,
+                &mut v,
+                &mut w,
+            );
+        }
+    }
+
+    /// Whether [`Msckf::add_block`] reflects a block of `p` rows [`PANEL`] columns at a time (std's matrix kernel,
+    /// f64, at least [`MIN_BLOCKED_ROWS`] rows).
+    fn blocked_reflections(p: usize) -> bool {
+        cfg!(feature = "std") && T::default_epsilon() < c(1e-10) && p >= MIN_BLOCKED_ROWS && D >= 3 * PANEL
+    }
+
+    /// The `n` rows kept as they were added (rows of `comp_h`, columns `..hi` non-zero) into the triangular
+    /// system, reflected into an empty `R` (`comp_h`) as a block of new rows. The `p` new rows of the block being
+    /// added (in `work_c`, `full` entries each) wait in `work_b` after the blocked reflections' scratch (or the
+    /// kept rows go through `work_a` one column at a time).
+    pub(super) fn triangularize_rows(&mut self, n: usize, hi: usize, p: usize, full: usize) {
+        let blocked = Self::blocked_reflections(n) && p + 2 * PANEL <= D;
+        let ws = &mut self.ws;
+        if blocked {
+            let (new, waiting) = (ws.work_c.as_slice(), ws.work_b.as_mut_slice());
+            waiting[2 * PANEL * D..(2 * PANEL + p) * D].copy_from_slice(&new[..p * D]);
+        }
+        let rows = if blocked { &mut ws.work_c } else { &mut ws.work_a };
+        let mut r = [T::zero(); D];
+        for (i, ri) in r.iter_mut().enumerate().take(n) {
+            let src = &mut ws.comp_h.as_mut_slice()[i * D..i * D + hi];
+            rows.as_mut_slice()[i * D..i * D + hi].copy_from_slice(src);
+            rows.as_mut_slice()[i * D + hi..i * D + full].fill(T::zero());
+            src.fill(T::zero());
+            *ri = core::mem::replace(&mut ws.comp_r[i], T::zero());
+        }
+        ws.comp_raw = None;
+        if blocked {
+            self.reflect_blocked(&mut r[..n], 0, hi);
+            let ws = &mut self.ws;
+            let (new, waiting) = (ws.work_c.as_mut_slice(), ws.work_b.as_slice());
+            new[..p * D].copy_from_slice(&waiting[2 * PANEL * D..(2 * PANEL + p) * D]);
+            return;
+        }
+        let (mut v, mut w) = ([T::zero(); D], [T::zero(); D]);
+        for k in 0..hi {
+            let comp_rk = &mut ws.comp_r[k];
+            reflect_column(
+                k,
+                hi,
+                ws.work_a.as_mut_slice(),
+                ws.comp_h.as_mut_slice(),
+                comp_rk,
+                &mut r[..n],
+                &mut v,
+                &mut w,
+            );
+        }
+    }
+
+    /// The reflections of [`Msckf::add_block`] for columns `lo..hi`, [`PANEL`] at a time: each panel's reflections
+    /// one by one on the panel's own columns ([`reflect_column`]), then their product `H_b⋯H_1 = I − U·Tᵀ·Uᵀ`
+    /// (LAPACK's `dlarft`, forward and columnwise: `T` upper triangular, `T_jj = β_j`, `T_{<j, j} = −β_j·T·U_{<j}ᵀu_j`)
+    /// on the columns after the panel in three gemms: `Yᵀ = Aᵀ·V + Rᵀ·diag(u₀)`, `Wᵀ = Yᵀ·T`, `Aᵀ ← Aᵀ − Wᵀ·Vᵀ`
+    /// (and `R ← R − diag(u₀)·W` on the panel's rows). Reflection `j`'s vector is `u₀` in row `k₀ + j` of `R` and
+    /// `V`'s column `j` in the new rows, so `u_iᵀu_j = V_iᵀV_j` for `i ≠ j`. Scratch: `V` in `work_b`'s first
+    /// columns, `Wᵀ` after it, `Yᵀ` in `work_a`'s first columns and `Vᵀ` in its last rows.
+    fn reflect_blocked(&mut self, r: &mut [T], lo: usize, hi: usize) {
+        let p = r.len().min(D);
+        let mut v = [T::zero(); D];
+        let mut w = [T::zero(); D];
+        let ws = &mut self.ws;
+        let mut k0 = lo;
+        while k0 < hi {
+            let k1 = (k0 + PANEL).min(hi);
+            let nb = k1 - k0;
+            let mut u0 = [T::zero(); PANEL];
+            let mut beta = [T::zero(); PANEL];
+            for k in k0..k1 {
+                let j = k - k0;
+                let reflection = reflect_column(
+                    k,
+                    k1,
+                    ws.work_c.as_mut_slice(),
+                    ws.comp_h.as_mut_slice(),
+                    &mut ws.comp_r[k],
+                    r,
+                    &mut v,
+                    &mut w,
+                );
+                let column = &mut ws.work_b.as_mut_slice()[j * D..j * D + p];
+                match reflection {
+                    Some((u, b)) => {
+                        (u0[j], beta[j]) = (u, b);
+                        column.copy_from_slice(&v[..p]);
+                    }
+                    None => column.fill(T::zero()),
+                }
+            }
+            if k1 == hi || beta.iter().all(|b| *b == T::zero()) {
+                k0 = k1;
                 continue;
             }
-            // H = I − β·u·uᵀ with u = [x₀ − α; v] maps [x₀; v] to [α; 0], α = −sign(x₀)·‖[x₀; v]‖.
-            let rk = &mut rmat[k * D..k * D + dim];
-            let x0 = rk[k];
-            // New entries below the rounding of R_kk change nothing: skip them (they are left in the dropped
-            // part). This also keeps β finite: in f32 a column of leftovers near 1e-20 has σ below the smallest
-            // normal number, and 1/(‖·‖·(‖·‖ + |x₀|)) overflowed to infinity (NaN in the compressed system).
-            if sigma <= T::default_epsilon() * T::default_epsilon() * x0 * x0 {
-                continue;
+            let t = hi - k1;
+            // T (upper triangular, nb × nb).
+            let mut tm = SMatrix::<T, PANEL, PANEL>::zeros();
+            {
+                let vs = ws.work_b.as_slice();
+                for j in 0..nb {
+                    let vj = &vs[j * D..j * D + p];
+                    let mut z = [T::zero(); PANEL];
+                    for (l, zl) in z.iter_mut().enumerate().take(j) {
+                        *zl = vs[l * D..l * D + p].iter().zip(vj).fold(T::zero(), |acc, (x, y)| acc + *x * *y);
+                    }
+                    for i in 0..j {
+                        let s = (i..j).fold(T::zero(), |acc, l| acc + tm[(i, l)] * z[l]);
+                        tm[(i, j)] = -beta[j] * s;
+                    }
+                    tm[(j, j)] = beta[j];
+                }
             }
-            let norm = (x0 * x0 + sigma).sqrt();
-            let alpha = if x0 > T::zero() { -norm } else { norm };
-            let u0 = x0 - alpha;
-            let beta = T::one() / (norm * (norm + x0.abs()));
-            if !beta.is_finite() {
-                continue;
-            }
-            for (wj, rj) in w[k + 1..dim].iter_mut().zip(&rk[k + 1..]) {
-                *wj = u0 * *rj;
-            }
-            for (i, vi) in v.iter().enumerate().take(p) {
-                if *vi != T::zero() {
-                    for (wj, aj) in w[k + 1..dim].iter_mut().zip(&a[i * D + k + 1..i * D + dim]) {
-                        *wj += *vi * *aj;
+            let (vm, mut wt) = ws.work_b.columns_range_pair_mut(0..nb, PANEL..PANEL + nb);
+            let vm = vm.rows(0, p);
+            let mut wt = wt.rows_mut(0, t);
+            let (mut yt, mut vt) = ws.work_a.rows_range_pair_mut(0..D - PANEL, D - PANEL..D);
+            let mut yt = yt.view_mut((0, 0), (t, nb));
+            let mut vt = vt.view_mut((0, 0), (nb, p));
+            vt.tr_copy_from(&vm);
+            let mut at = ws.work_c.view_mut((k1, 0), (t, p));
+            // Yᵀ = Aᵀ·V + Rᵀ·diag(u₀) (row k₀ + j of R is column k₀ + j of comp_h).
+            yt.gemm(T::one(), &at, &vm, T::zero());
+            for (j, &u) in u0.iter().enumerate().take(nb) {
+                if u != T::zero() {
+                    let row = &ws.comp_h.as_slice()[(k0 + j) * D + k1..(k0 + j) * D + hi];
+                    for (y, x) in yt.column_mut(j).iter_mut().zip(row) {
+                        *y += u * *x;
                     }
                 }
             }
-            rk[k] = alpha;
-            for (wj, rj) in w[k + 1..dim].iter_mut().zip(rk[k + 1..].iter_mut()) {
-                *wj *= beta;
-                *rj -= u0 * *wj;
-            }
-            for (i, vi) in v.iter().enumerate().take(p) {
-                if *vi != T::zero() {
-                    a[i * D + k] = T::zero();
-                    for (aj, wj) in a[i * D + k + 1..i * D + dim].iter_mut().zip(&w[k + 1..dim]) {
-                        *aj -= *vi * *wj;
+            wt.gemm(T::one(), &yt, &tm.view((0, 0), (nb, nb)), T::zero());
+            at.gemm(-T::one(), &wt, &vt, T::one());
+            for (j, &u) in u0.iter().enumerate().take(nb) {
+                if u != T::zero() {
+                    let row = &mut ws.comp_h.as_mut_slice()[(k0 + j) * D + k1..(k0 + j) * D + hi];
+                    for (x, y) in row.iter_mut().zip(wt.column(j).iter()) {
+                        *x -= u * *y;
                     }
                 }
             }
-            let wr = beta * r.iter().zip(&v[..p]).fold(u0 * self.ws.comp_r[k], |acc, (ri, vi)| acc + *ri * *vi);
-            self.ws.comp_r[k] -= u0 * wr;
-            for (ri, vi) in r.iter_mut().zip(&v[..p]) {
-                *ri -= *vi * wr;
+            k0 = k1;
+        }
+    }
+}
+
+/// Columns per panel of [`Msckf::reflect_blocked`].
+const PANEL: usize = 16;
+
+/// Fewer rows than this take the reflections one by one (below six rows nalgebra's gemm does not use the matrix
+/// kernel).
+const MIN_BLOCKED_ROWS: usize = 8;
+
+/// Column `k`'s reflection of [`Msckf::add_block`], applied to columns `k + 1..end` of row `k` of `R` (`rmat`, row
+/// `k` at `k·D`) and of the `p = r.len()` rows of `A` (`a`, row `i` at `i·D`), and to the residuals (`comp_rk`,
+/// `r`). `A`'s column `k` is zeroed; `v` holds it before (the reflection's vector below `R`). Returns `(u₀, β)`
+/// (`H = I − β·u·uᵀ`, `u = [u₀; v]`), `None` when the column is left as it is (nothing to zero). Every inner loop
+/// runs along a contiguous row.
+#[allow(clippy::too_many_arguments)]
+fn reflect_column<T: Real, const D: usize>(
+    k: usize,
+    end: usize,
+    a: &mut [T],
+    rmat: &mut [T],
+    comp_rk: &mut T,
+    r: &mut [T],
+    v: &mut [T; D],
+    w: &mut [T; D],
+) -> Option<(T, T)> {
+    let p = r.len().min(D);
+    let mut sigma = T::zero();
+    for (i, vi) in v.iter_mut().enumerate().take(p) {
+        *vi = a[i * D + k];
+        sigma += *vi * *vi;
+    }
+    if sigma == T::zero() {
+        return None;
+    }
+    // H = I − β·u·uᵀ with u = [x₀ − α; v] maps [x₀; v] to [α; 0], α = −sign(x₀)·‖[x₀; v]‖.
+    let rk = &mut rmat[k * D..k * D + end];
+    let x0 = rk[k];
+    // New entries below the rounding of R_kk change nothing: skip them (they are left in the dropped part). This
+    // also keeps β finite: in f32 a column of leftovers near 1e-20 has σ below the smallest normal number, and
+    // 1/(‖·‖·(‖·‖ + |x₀|)) overflowed to infinity (NaN in the compressed system).
+    if sigma <= T::default_epsilon() * T::default_epsilon() * x0 * x0 {
+        return None;
+    }
+    let norm = (x0 * x0 + sigma).sqrt();
+    let alpha = if x0 > T::zero() { -norm } else { norm };
+    let u0 = x0 - alpha;
+    let beta = T::one() / (norm * (norm + x0.abs()));
+    if !beta.is_finite() {
+        return None;
+    }
+    for (wj, rj) in w[k + 1..end].iter_mut().zip(&rk[k + 1..]) {
+        *wj = u0 * *rj;
+    }
+    for (i, vi) in v.iter().enumerate().take(p) {
+        if *vi != T::zero() {
+            for (wj, aj) in w[k + 1..end].iter_mut().zip(&a[i * D + k + 1..i * D + end]) {
+                *wj += *vi * *aj;
             }
         }
     }
+    rk[k] = alpha;
+    for (wj, rj) in w[k + 1..end].iter_mut().zip(rk[k + 1..].iter_mut()) {
+        *wj *= beta;
+        *rj -= u0 * *wj;
+    }
+    for (i, vi) in v.iter().enumerate().take(p) {
+        if *vi != T::zero() {
+            a[i * D + k] = T::zero();
+            for (aj, wj) in a[i * D + k + 1..i * D + end].iter_mut().zip(&w[k + 1..end]) {
+                *aj -= *vi * *wj;
+            }
+        }
+    }
+    let wr = beta * r.iter().zip(&v[..p]).fold(u0 * *comp_rk, |acc, (ri, vi)| acc + *ri * *vi);
+    *comp_rk -= u0 * wr;
+    for (ri, vi) in r.iter_mut().zip(&v[..p]) {
+        *ri -= *vi * wr;
+    }
+    Some((u0, beta))
 }

@@ -172,6 +172,9 @@ pub(super) struct Workspace<T: Real, const N: usize, const D: usize, const L: us
     /// The leading columns of the compressed system (in its order) that may hold non-zero entries, and the
     /// dimension they were counted at.
     pub(super) comp_columns: (usize, usize),
+    /// `Some(n)` while the system is the `n` rows as they were added (the Joseph form reads any `T_H`, and at most
+    /// `dim` rows need no compression; [`Msckf::add_block`]), `None` once it is triangular.
+    pub(super) comp_raw: Option<usize>,
     // Iterated update: the prior mean, the current iterate's offset from it (`x_i ⊖ x̂`), the previous
     // correction and the pass.
     pub(super) prior: Option<Estimate<T, N, L>>,
@@ -309,6 +312,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                 comp_h: SMatrix::zeros(),
                 comp_r: SMatrix::zeros(),
                 comp_columns: (0, 0),
+                comp_raw: None,
                 prior: None,
                 offset: SMatrix::zeros(),
                 last_dx: SMatrix::zeros(),

@@ -90,9 +90,19 @@ fn cholesky_blocked<T: Real, const D: usize>(a: &mut SMatrix<T, D, D>, m: usize)
 }
 
 impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> {
-    /// Moves the non-empty rows of the triangular system to the top; returns their number `m`.
+    /// Moves the non-empty rows of the triangular system to the top; returns their number `m`. Rows kept as they
+    /// were added stay so while they are no more than the columns they reach (`hi`, the rank's bound); more are
+    /// compressed first, to at most `hi` rows (on EuRoC with every calibration block, 140–160 rows into 121: the
+    /// update's products then cost less than the reflections).
     pub(super) fn compact_rows(&mut self) -> usize {
         let dim = self.dim();
+        if let Some(n) = self.ws.comp_raw {
+            let hi = if self.ws.comp_columns.1 == dim { self.ws.comp_columns.0 } else { dim };
+            if n <= hi {
+                return n;
+            }
+            self.triangularize_rows(n, hi, 0, dim);
+        }
         // Compact the non-empty rows of the triangular system to the top.
         let mut m = 0;
         for k in 0..dim {

@@ -92,6 +92,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
         }
         self.ws.offset.fill(T::zero());
         self.ws.comp_columns = (0, dim);
+        self.ws.comp_raw = self.config.joseph_form.then_some(0);
         match self.ws.prior {
             None => {
                 self.ws.prior = Some(self.state.mean);
