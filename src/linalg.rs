@@ -70,3 +70,20 @@ pub fn cholesky_solve<T: Real, const N: usize, const C: usize>(
     }
     x
 }
+
+/// `aᵀb` over the shorter of the two, summed in four interleaved partial sums (the products of a long dot product
+/// then pipeline instead of waiting on one running sum; the rounding differs from a sequential sum's).
+pub(crate) fn dot<T: Real>(a: &[T], b: &[T]) -> T {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut s = [T::zero(); 4];
+    let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (a4.remainder(), b4.remainder());
+    for (x, y) in a4.zip(b4) {
+        for k in 0..4 {
+            s[k] += x[k] * y[k];
+        }
+    }
+    let tail = ra.iter().zip(rb).fold(T::zero(), |acc, (x, y)| acc + *x * *y);
+    (s[0] + s[1]) + (s[2] + s[3]) + tail
+}

@@ -13,6 +13,7 @@ use nalgebra::SMatrix;
 
 use super::filter::Msckf;
 use super::layout::{Layout, IMU_DIM, LANDMARK_DIM};
+use crate::linalg::dot;
 use crate::{c, Real};
 
 /// The compression order as contiguous runs: `(first compressed column, first state entry, length)` for the
@@ -218,36 +219,19 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     /// columns, `Wᵀ` after it, `Yᵀ` in `work_a`'s first columns and `Vᵀ` in its last rows.
     fn reflect_blocked(&mut self, r: &mut [T], lo: usize, hi: usize) {
         let p = r.len().min(D);
-        let mut v = [T::zero(); D];
-        let mut w = [T::zero(); D];
         let ws = &mut self.ws;
         let mut k0 = lo;
         while k0 < hi {
             let k1 = (k0 + PANEL).min(hi);
             let nb = k1 - k0;
-            let mut u0 = [T::zero(); PANEL];
-            let mut beta = [T::zero(); PANEL];
-            for k in k0..k1 {
-                let j = k - k0;
-                let reflection = reflect_column(
-                    k,
-                    k1,
-                    ws.work_c.as_mut_slice(),
-                    ws.comp_h.as_mut_slice(),
-                    &mut ws.comp_r[k],
-                    r,
-                    &mut v,
-                    &mut w,
-                );
-                let column = &mut ws.work_b.as_mut_slice()[j * D..j * D + p];
-                match reflection {
-                    Some((u, b)) => {
-                        (u0[j], beta[j]) = (u, b);
-                        column.copy_from_slice(&v[..p]);
-                    }
-                    None => column.fill(T::zero()),
-                }
-            }
+            let (u0, beta) = reflect_panel::<T, D>(
+                (k0, k1),
+                ws.work_c.as_slice(),
+                ws.work_b.as_mut_slice(),
+                ws.comp_h.as_mut_slice(),
+                &mut ws.comp_r.as_mut_slice()[k0..k1],
+                &mut r[..p],
+            );
             if k1 == hi || beta.iter().all(|b| *b == T::zero()) {
                 k0 = k1;
                 continue;
@@ -261,7 +245,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
                     let vj = &vs[j * D..j * D + p];
                     let mut z = [T::zero(); PANEL];
                     for (l, zl) in z.iter_mut().enumerate().take(j) {
-                        *zl = vs[l * D..l * D + p].iter().zip(vj).fold(T::zero(), |acc, (x, y)| acc + *x * *y);
+                        *zl = dot(&vs[l * D..l * D + p], vj);
                     }
                     for i in 0..j {
                         let s = (i..j).fold(T::zero(), |acc, l| acc + tm[(i, l)] * z[l]);
@@ -309,6 +293,64 @@ const PANEL: usize = 16;
 /// Fewer rows than this take the reflections one by one (below six rows nalgebra's gemm does not use the matrix
 /// kernel).
 const MIN_BLOCKED_ROWS: usize = 8;
+
+/// The reflections of the panel `k₀..k₁` of [`Msckf::reflect_blocked`] on the panel's own columns: the new rows'
+/// panel (`a`, row `i` at `i·D`) is gathered into `panel` (column `j` at `j·D`, `p = r.len()` entries) so that every
+/// loop runs along a contiguous column, and each column's reflection ([`reflect_column`]'s) is applied to the
+/// panel's later columns, to rows `k₀..k₁` of `R` (`rmat`) there and to the residuals (`comp_r` rows `k₀..k₁`,
+/// `r`). `panel`'s column `j` is left holding reflection `j`'s vector below `R` (`V`'s column `j`; zero for a
+/// column left as it is, whose `(u₀, β)` is zero). Returns `(u₀, β)` per column.
+fn reflect_panel<T: Real, const D: usize>(
+    (k0, k1): (usize, usize),
+    a: &[T],
+    panel: &mut [T],
+    rmat: &mut [T],
+    comp_r: &mut [T],
+    r: &mut [T],
+) -> ([T; PANEL], [T; PANEL]) {
+    let p = r.len();
+    let nb = k1 - k0;
+    for j in 0..nb {
+        for (i, x) in panel[j * D..j * D + p].iter_mut().enumerate() {
+            *x = a[i * D + k0 + j];
+        }
+    }
+    let mut u0 = [T::zero(); PANEL];
+    let mut beta = [T::zero(); PANEL];
+    for j in 0..nb {
+        let k = k0 + j;
+        let (done, rest) = panel.split_at_mut((j + 1) * D);
+        let v = &mut done[j * D..j * D + p];
+        let sigma = dot(v, v);
+        let rk = &mut rmat[k * D..k * D + k1];
+        let x0 = rk[k];
+        // (The conditions of `reflect_column`.)
+        let norm = (x0 * x0 + sigma).sqrt();
+        let b = T::one() / (norm * (norm + x0.abs()));
+        if sigma == T::zero() || sigma <= T::default_epsilon() * T::default_epsilon() * x0 * x0 || !b.is_finite() {
+            v.fill(T::zero());
+            continue;
+        }
+        let alpha = if x0 > T::zero() { -norm } else { norm };
+        let u = x0 - alpha;
+        rk[k] = alpha;
+        for l in j + 1..nb {
+            let col = &mut rest[(l - j - 1) * D..(l - j - 1) * D + p];
+            let s = b * (u * rk[k0 + l] + dot(col, v));
+            rk[k0 + l] -= u * s;
+            for (x, y) in col.iter_mut().zip(v.iter()) {
+                *x -= *y * s;
+            }
+        }
+        let s = b * (u * comp_r[j] + dot(r, v));
+        comp_r[j] -= u * s;
+        for (x, y) in r.iter_mut().zip(v.iter()) {
+            *x -= *y * s;
+        }
+        (u0[j], beta[j]) = (u, b);
+    }
+    (u0, beta)
+}
 
 /// Column `k`'s reflection of [`Msckf::add_block`], applied to columns `k + 1..end` of row `k` of `R` (`rmat`, row
 /// `k` at `k·D`) and of the `p = r.len()` rows of `A` (`a`, row `i` at `i·D`), and to the residuals (`comp_rk`,
