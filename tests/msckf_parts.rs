@@ -397,7 +397,8 @@ fn nullspace_projection_removes_the_feature() {
     for n in [2usize, 3, 7, 11] {
         let rows = 2 * n;
         let h_f0 = DMatrix::from_fn(rows, 3, |_, _| common::normal(&mut r));
-        let h_x0 = DMatrix::from_fn(rows, 10, |_, _| common::normal(&mut r));
+        // (Columns 2 and 7 zero, as the clones a track does not see: they stay zero.)
+        let h_x0 = DMatrix::from_fn(rows, 10, |_, j| if j == 2 || j == 7 { 0.0 } else { common::normal(&mut r) });
         let r0: Vec<f64> = (0..rows).map(|_| common::normal(&mut r)).collect();
         let (mut h_f, mut h_x, mut res) = (h_f0.clone(), h_x0.clone(), r0.clone());
         let ok = {
@@ -431,6 +432,19 @@ fn nullspace_projection_removes_the_feature() {
             assert!(nullspace_project(&mut vf, &mut vx, &mut dummy));
         }
         assert!(cols.rows(3, rows - 3).amax() < 1e-12, "A·H_f ≠ 0");
+        assert!(h_x.column(2).amax() == 0.0 && h_x.column(7).amax() == 0.0);
+        // Each column is transformed alone: H_f0 projected beside H_x0 is H_f0 projected alone.
+        let (mut h_f2, mut both, mut dummy) = (h_f0.clone(), DMatrix::zeros(rows, 13), vec![0.0; rows]);
+        both.columns_mut(0, 10).copy_from(&h_x0);
+        both.columns_mut(10, 3).copy_from(&h_f0);
+        {
+            let mut vf = h_f2.view_mut((0, 0), (rows, 3));
+            let mut vx = both.view_mut((0, 0), (rows, 13));
+            let mut vf: liefuse::nalgebra::MatrixViewMut<'_, f64, Dyn, Dyn> = vf.as_view_mut();
+            let mut vx: liefuse::nalgebra::MatrixViewMut<'_, f64, Dyn, Dyn> = vx.as_view_mut();
+            assert!(nullspace_project(&mut vf, &mut vx, &mut dummy));
+        }
+        assert!((both.columns(10, 3) - &cols).amax() < 1e-12 && (both.columns(0, 10) - &h_x).amax() < 1e-12);
     }
 }
 

@@ -289,6 +289,10 @@ pub fn triangulate<T: Real>(
     (rms <= config.max_rms_px).then_some(p_world)
 }
 
+/// The rows of a track up to which [`nullspace_project`] reflects along a copy of the reflection's vector (longer
+/// tracks index the views directly).
+const MAX_PROJECTED_ROWS: usize = 64;
+
 /// Projects a stacked linearised residual `r = H_x·x̃ + H_f·p̃_f + n` onto the left null space of `H_f`
 /// (Eqs. (6.76)–(6.78)): Householder reflections make `H_f` (rows × 3) upper triangular and are applied to
 /// `h_x` and `r` too; rows `3..` then hold `A·H_x` and `A·r` with `AᵀA = I` (errata 5: `A_iᵀH_f = 0`,
@@ -304,6 +308,15 @@ pub fn nullspace_project<T: Real>(
         return false;
     }
     let scale = h_f.iter().fold(T::zero(), |m, v| m.max(v.abs()));
+    // A track sees a few clones of the window: the columns of H_x it leaves zero stay zero under the reflections
+    // (a bit per column; columns past the bits are all taken).
+    let mut seen = [0u64; 16];
+    for j in 0..h_x.ncols().min(16 * 64) {
+        if h_x.column(j).iter().any(|x| *x != T::zero()) {
+            seen[j / 64] |= 1 << (j % 64);
+        }
+    }
+    let seen = |j: usize| j >= 16 * 64 || seen[j / 64] & (1 << (j % 64)) != 0;
     for col in 0..3 {
         // Householder vector for column `col`, rows col..
         let mut norm_sq = T::zero();
@@ -338,14 +351,34 @@ pub fn nullspace_project<T: Real>(
                 h_f[(i, j)] -= s * vi;
             }
         }
+        let mut vs = [T::zero(); MAX_PROJECTED_ROWS];
+        let n = rows - col;
+        let long = n > MAX_PROJECTED_ROWS;
+        for (i, x) in vs.iter_mut().enumerate().take(n) {
+            *x = v(col + i, h_f);
+        }
         for j in 0..h_x.ncols() {
-            let mut s = T::zero();
-            for i in col..rows {
-                s += v(i, h_f) * h_x[(i, j)];
+            if long {
+                let mut s = T::zero();
+                for i in col..rows {
+                    s += v(i, h_f) * h_x[(i, j)];
+                }
+                s *= beta;
+                for i in col..rows {
+                    h_x[(i, j)] -= s * v(i, h_f);
+                }
+                continue;
             }
-            s *= beta;
-            for i in col..rows {
-                h_x[(i, j)] -= s * v(i, h_f);
+            if !seen(j) {
+                continue;
+            }
+            let mut column = h_x.column_mut(j);
+            let x = &mut column.as_mut_slice()[col..rows];
+            let s = beta * crate::linalg::dot(&vs[..n], x);
+            if s != T::zero() {
+                for (xi, vi) in x.iter_mut().zip(&vs[..n]) {
+                    *xi -= s * *vi;
+                }
             }
         }
         let mut s = T::zero();
