@@ -6,7 +6,6 @@
 use nalgebra::{Dyn, SMatrix};
 
 use super::filter::{Msckf, MsckfError};
-use crate::linalg::cholesky_in_place;
 use crate::{c, Real};
 
 /// Columns per block of the blocked products and factorisation of the standard-form update.
@@ -158,9 +157,9 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             for i in 0..m {
                 s[(i, i)] += sigma2;
             }
-            if !cholesky_in_place(&mut s) {
-                return Err(MsckfError::Numerical);
-            }
+        }
+        if !cholesky_blocked(&mut self.ws.work_b, m) {
+            return Err(MsckfError::Numerical);
         }
         Ok(())
     }
@@ -318,11 +317,18 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
             let start = end - (end - 1) % BLOCK - 1;
             let bs = end - start;
             if end < m {
-                let l = self.ws.work_b.view((end, start), (m - end, bs));
+                // L's panel below the block, transposed into the free upper triangle of work_b (nalgebra's
+                // `gemm_tr` is a dot product per entry, not the matrix kernel).
+                for j in start..end {
+                    for i in end..m {
+                        self.ws.work_b[(j, i)] = self.ws.work_b[(i, j)];
+                    }
+                }
+                let lt = self.ws.work_b.view((start, end), (bs, m - end));
                 let (mut block, done) = self.ws.work_a.rows_range_pair_mut(start..end, end..m);
                 let done = done.columns(0, dim);
                 let mut block = block.columns_mut(0, dim);
-                block.gemm_tr(-T::one(), &l, &done, T::one());
+                block.gemm(-T::one(), &lt, &done, T::one());
             }
             self.apply_diagonal_block_inverse(start, end, dim, true);
             end = start;
@@ -385,16 +391,20 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     /// block of `L` (in `work_b`), through one gemm into `rows`.
     fn apply_diagonal_block_inverse(&mut self, start: usize, end: usize, dim: usize, transposed: bool) {
         let bs = end - start;
-        let linv = self.diagonal_block_inverse(start, end);
+        let mut linv = self.diagonal_block_inverse(start, end);
+        if transposed {
+            // (A gemm with the transpose made, not `gemm_tr`: see `backward_solve_blocked`.)
+            for c in 0..bs {
+                for r in 0..c {
+                    linv.swap(c * bs + r, r * bs + c);
+                }
+            }
+        }
         {
             let linv = nalgebra::MatrixView::<T, Dyn, Dyn>::from_slice_generic(&linv[..bs * bs], Dyn(bs), Dyn(bs));
             let y = self.ws.work_a.view((start, 0), (bs, dim));
             let mut out = self.ws.rows.view_mut((0, 0), (bs, dim));
-            if transposed {
-                out.gemm_tr(T::one(), &linv, &y, T::zero());
-            } else {
-                out.gemm(T::one(), &linv, &y, T::zero());
-            }
+            out.gemm(T::one(), &linv, &y, T::zero());
         }
         let (out, y) = (self.ws.rows.as_slice(), self.ws.work_a.as_mut_slice());
         for j in 0..dim {
