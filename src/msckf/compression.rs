@@ -99,7 +99,8 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     ///
     /// In the Joseph form the rows are kept as they are until there would be more than `dim` of them: its update
     /// reads any `T_H`, and `m ≤ dim` rows and their `R` (`QᵀA = R` with `Q` square) give the same update, so the
-    /// reflections would buy nothing (with every calibration block, `m` ≈ 120 against `dim` ≈ 160 on EuRoC).
+    /// reflections would buy nothing (with every calibration block on EuRoC, 140–170 rows reach 121 of 163 columns;
+    /// [`Msckf::compact_rows`] compresses rows beyond the columns they reach).
     ///
     /// With std's matrix kernel, in f64, and blocks of at least [`MIN_BLOCKED_ROWS`] rows, the reflections are
     /// applied [`PANEL`] columns at a time in the compact WY form ([`Msckf::reflect_blocked`]); otherwise one by
@@ -211,7 +212,7 @@ impl<T: Real, const N: usize, const D: usize, const L: usize> Msckf<T, N, D, L> 
     }
 
     /// The reflections of [`Msckf::add_block`] for columns `lo..hi`, [`PANEL`] at a time: each panel's reflections
-    /// one by one on the panel's own columns ([`reflect_column`]), then their product `H_b⋯H_1 = I − U·Tᵀ·Uᵀ`
+    /// one by one on the panel's own columns ([`reflect_panel`]), then their product `H_b⋯H_1 = I − U·Tᵀ·Uᵀ`
     /// (LAPACK's `dlarft`, forward and columnwise: `T` upper triangular, `T_jj = β_j`, `T_{<j, j} = −β_j·T·U_{<j}ᵀu_j`)
     /// on the columns after the panel in three gemms: `Yᵀ = Aᵀ·V + Rᵀ·diag(u₀)`, `Wᵀ = Yᵀ·T`, `Aᵀ ← Aᵀ − Wᵀ·Vᵀ`
     /// (and `R ← R − diag(u₀)·W` on the panel's rows). Reflection `j`'s vector is `u₀` in row `k₀ + j` of `R` and
